@@ -1,0 +1,50 @@
+# ellipsoid_nav developer entry points. Each target builds .venv first if it is missing or stale.
+#   make demo [MAP=map-5]   closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
+#   make test               the whole pytest suite (what CI runs)
+#   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
+#   make bench              perception and MPC speed, reference vs default
+#   make bags               regenerate the committed replay bags in bags/
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+MAP ?= map-5
+PYTEST_ARGS ?=
+
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
+# pip's machine-wide config names index folders that may not exist; hide only those lines.
+PIP_FILTER := 2>&1 | sed '/is ignored: it is neither a file nor a directory/d'
+
+# DDS never leaves this machine (DESIGN §2).
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: venv demo test paper bench bags clean
+
+venv: $(STAMP)
+
+$(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py package.xml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --disable-pip-version-check \
+		-c constraints.txt -r requirements.txt -r requirements-test.txt $(PIP_FILTER)
+	$(PY) -m pip install --quiet --disable-pip-version-check --no-deps -e . $(PIP_FILTER)
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/ellipsoid-nav demo --map $(MAP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+paper: $(STAMP)
+	$(VENV)/bin/ellipsoid-nav bench paper $(if $(QUICK),--quick,)
+
+bench: $(STAMP)
+	$(VENV)/bin/ellipsoid-nav bench speed
+
+bags: $(STAMP)
+	$(VENV)/bin/ellipsoid-nav bags regenerate
+
+clean:
+	rm -rf $(VENV) build install log .pytest_cache

@@ -1,0 +1,59 @@
+"""``ellipsoid-nav``: the user CLI (``demo``, ``replay``, ``bench``, ``show``, ``bags``).
+
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and ``run(args) -> int``;
+modules are imported only when their subcommand runs, so ``--help`` stays fast.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    'demo': ('ellipsoid_nav.demo', 'closed-loop demo over Fast DDS: sim, perception, planner, '
+                                   'recorder; writes a bag and a PNG'),
+    'replay': ('ellipsoid_nav.replay', 'feed a recorded bag through perception (and planner), '
+                                       'write a bag of the outputs and a summary'),
+    'bench': ('ellipsoid_nav.bench', 'benchmarks: paper (Table II and figures), speed '
+                                     '(reference vs default), mpc, perception'),
+    'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
+    'bags': ('ellipsoid_nav.bag_tools', 'bag utilities: info, regenerate the committed bags'),
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with one sub-parser per available subcommand."""
+    parser = argparse.ArgumentParser(
+        prog='ellipsoid-nav',
+        description='Ellipse obstacle identification + MPC navigation (Kaymaz & Ure, ICRA 2023).')
+    subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')
+    for name, (module_name, help_text) in SUBCOMMANDS.items():
+        sub = subparsers.add_parser(name, help=help_text, description=help_text)
+        sub.set_defaults(_module=module_name)
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as error:
+            sub.set_defaults(_import_error=str(error))
+            continue
+        module.add_arguments(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Parse the command line and run the chosen subcommand; return its exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, 'command', None):
+        parser.print_help()
+        return 2
+    if getattr(args, '_import_error', None):
+        print(f'ellipsoid-nav {args.command}: not available ({args._import_error})',
+              file=sys.stderr)
+        return 2
+    module = importlib.import_module(args._module)
+    return int(module.run(args) or 0)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""Every perception parameter in one typed config (Table I of the paper plus ours).
+
+Loaded from ``config/perception.yaml`` (the same file the node reads) with
+``PerceptionConfig.from_yaml(path)``; the node declares each leaf as a ROS parameter with the
+dotted name (``clustering.n_components_max``) and the description given here.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ellipsoid_nav.config_io import describe, from_ros_params_yaml
+
+CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
+                      'hierarchical')
+
+
+@dataclass
+class ClusteringConfig:
+    """Which clustering runs before Khachiyan, and its knobs."""
+
+    method: str = describe('vbgmm', 'Clustering method: ' + ', '.join(CLUSTERING_METHODS))
+    vbgmm_backend: str = describe(
+        'fast', "VB-GMM implementation: 'fast' (vectorised numpy, warm-started) or "
+        "'sklearn' (scikit-learn BayesianGaussianMixture, the paper-faithful reference)")
+    n_components_max: int = describe(30, 'Upper bound of VB-GMM components (Table I n_ell_max)')
+    weight_concentration_prior: float = describe(
+        0.0, 'Dirichlet-process concentration gamma; 0 = 1/n_components_max (sklearn default)')
+    covariance_prior_scale: float = describe(
+        0.0, 'Isotropic covariance prior [m^2] of the Wishart; 0 = the cloud covariance '
+        '(sklearn default)')
+    max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit')
+    tol: float = describe(1e-3, 'VB-GMM convergence tolerance on the lower bound per point')
+    warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
+    cold_restart_every: int = describe(10, 'Cold restart after this many warm frames (0 = never)')
+    min_component_weight: float = describe(
+        1e-3, 'Components with less weight are dropped as empty')
+    random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)')
+    n_clusters: int = describe(6, 'Cluster count for baselines that need one '
+                                  '(spectral, kmeans, hierarchical)')
+    dbscan_eps: float = describe(0.5, 'DBSCAN neighbourhood radius [m]')
+    dbscan_min_samples: int = describe(3, 'DBSCAN core-point neighbour count')
+    meanshift_bandwidth: float = describe(0.0, 'Mean-shift bandwidth [m]; 0 = estimated')
+    affinity_damping: float = describe(0.9, 'Affinity propagation damping in [0.5, 1)')
+    hierarchical_linkage: str = describe('ward', 'Hierarchical linkage: ward, complete, '
+                                                 'average, single')
+
+
+@dataclass
+class MveeConfig:
+    """Khachiyan minimum-volume enclosing ellipse per cluster."""
+
+    tolerance: float = describe(0.05, 'Khachiyan tolerance (Table I e_khachiyan)')
+    max_iter: int = describe(1000, 'Khachiyan iteration cap')
+    on_hull: bool = describe(True, 'Run Khachiyan on the convex hull vertices only '
+                                   '(same ellipse, fewer points)')
+    min_semi_axis: float = describe(0.05, 'Smallest semi-axis [m] for degenerate clusters')
+
+
+@dataclass
+class RefinementConfig:
+    """Alg. 1: merge ellipse pairs whose (vol_i + vol_j) / vol(OBB) passes the threshold."""
+
+    enabled: bool = describe(True, 'Run the refinement (ellipse merging)')
+    merge_threshold: float = describe(0.6, 'Merge when the volume/OBB ratio is at least this '
+                                           '(Table I r_ell_threshold)')
+    solver: str = describe('clarabel', "Union SDP solver: 'clarabel' (direct API, fast) or "
+                                       "'cvxpy' (cvxpy + Clarabel, reference)")
+    max_passes: int = describe(10, 'Refinement passes until the ellipse count stops changing')
+    boundary_samples: int = describe(64, 'Boundary samples per ellipse for containment checks '
+                                         'and the Khachiyan fallback')
+
+
+@dataclass
+class TrackerConfig:
+    """Matching by feature vector [xc, yc, r1, r2, theta] and Kalman-filtered velocities."""
+
+    match_gate: float = describe(2.0, 'Largest feature distance accepted as the same obstacle')
+    max_missed_frames: int = describe(3, 'Drop a track after this many frames unseen')
+    process_noise_accel: float = describe(1.0, 'Kalman process noise: linear accel std '
+                                               '[m/s^2]')
+    process_noise_alpha: float = describe(1.0, 'Kalman process noise: angular accel std '
+                                               '[rad/s^2]')
+    measurement_noise_pos: float = describe(0.05, 'Centre measurement noise std [m]')
+    measurement_noise_theta: float = describe(0.05, 'Angle measurement noise std [rad]')
+
+
+@dataclass
+class PerceptionConfig:
+    """Everything ``EllipsoidPerception`` needs; defaults are the paper's Table I."""
+
+    clustering: ClusteringConfig = field(default_factory=ClusteringConfig)
+    mvee: MveeConfig = field(default_factory=MveeConfig)
+    refinement: RefinementConfig = field(default_factory=RefinementConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    max_points: int = describe(20000, 'Cloud size cap; larger clouds are downsampled '
+                                      'deterministically')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` on values no algorithm can use."""
+        if self.clustering.method not in CLUSTERING_METHODS:
+            raise ValueError(f'clustering.method must be one of {CLUSTERING_METHODS}')
+        if self.clustering.vbgmm_backend not in ('fast', 'sklearn'):
+            raise ValueError("clustering.vbgmm_backend must be 'fast' or 'sklearn'")
+        if self.clustering.n_components_max < 1 or self.clustering.n_clusters < 1:
+            raise ValueError('clustering.n_components_max and n_clusters must be >= 1')
+        if not 0.0 < self.mvee.tolerance < 1.0:
+            raise ValueError('mvee.tolerance must be in (0, 1)')
+        if self.mvee.min_semi_axis <= 0.0:
+            raise ValueError('mvee.min_semi_axis must be > 0')
+        if self.refinement.solver not in ('clarabel', 'cvxpy'):
+            raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
+        if self.max_points < 1:
+            raise ValueError('max_points must be >= 1')
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
+                  ) -> 'PerceptionConfig':
+        """Load the ``ros__parameters`` of ``node_name`` from a ROS parameter file."""
+        return from_ros_params_yaml(cls, path, node_name)
+
+    @classmethod
+    def reference(cls) -> 'PerceptionConfig':
+        """The paper-faithful reference: sklearn VB-GMM cold every frame, cvxpy SDP, plain
+        Khachiyan on all points."""
+        config = cls()
+        config.clustering.vbgmm_backend = 'sklearn'
+        config.clustering.warm_start = False
+        config.refinement.solver = 'cvxpy'
+        config.mvee.on_hull = False
+        return config

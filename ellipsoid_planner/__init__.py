@@ -1,0 +1,4 @@
+"""MPC on the paper's point mass with soft avoidance of moving, rotating ellipses (§V).
+
+ROS-free core in ``mpc`` (CasADi + IPOPT, built once, warm-started); ``node.py`` is the ROS shell.
+"""
