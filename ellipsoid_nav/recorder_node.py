@@ -1,0 +1,207 @@
+"""``bag_recorder``: record topics into a rosbag2 MCAP bag, like ``ros2 bag record`` (DESIGN §6).
+
+- Topics are discovered, not assumed: a timer looks for each wanted topic in the graph and
+  subscribes once a publisher is there, with the type the graph reports.
+- Subscriptions are raw (serialized CDR bytes go straight into the bag, no decode/encode) and
+  their QoS is adapted to the publishers' offers the way rosbag2 does: reliable only if every
+  publisher is reliable, transient local only if every publisher is (so latched ``/goal_pose``
+  and ``/sim/outcome`` are recorded even when published before we subscribed).
+- The publishers' offered QoS goes into ``offered_qos_profiles`` so ``ros2 bag play`` offers
+  the same.
+- ``log_time`` is the receive time. By default it is the system (wall) clock, as rosbag2 does,
+  so log times increase even when the graph runs on ``/clock``; ``log_time_source: node`` uses
+  the node clock instead (sim time with ``use_sim_time``, like ``ros2 bag record
+  --use-sim-time``). ``publish_time`` equals ``log_time`` (rclpy gives no send timestamp).
+- Callbacks only queue; a timer writes the queue into the bag, which flushes its chunk every
+  ``flush_period_s`` so a killed recorder leaves readable data. SIGINT and SIGTERM (rclpy's
+  signal handlers shut the context down) end the spin; ``destroy_node`` closes the bag and
+  writes ``metadata.yaml``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from datetime import datetime
+from functools import partial
+from pathlib import Path
+
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
+from ellipsoid_nav.config_io import describe
+from ellipsoid_nav.ros_params import declare_config
+
+DEMO_TOPICS = [
+    '/obstacles/points', '/scan', '/odom', '/ellipses', '/ellipses/markers', '/goal_pose',
+    '/cmd_force', '/planner/path', '/sim/ground_truth', '/sim/obstacle_states', '/sim/outcome',
+    '/clock', '/diagnostics',
+]
+LOG_TIME_SOURCES = ('system', 'node')
+
+
+@dataclasses.dataclass
+class RecorderConfig:
+    """Parameters of ``bag_recorder``."""
+
+    bag_path: str = describe('', 'output bag directory (must not exist or be empty); empty = '
+                                 'rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory')
+    topics: list[str] = describe(DEMO_TOPICS, 'topics to record; each is subscribed once a '
+                                              'publisher appears')
+    flush_period_s: float = describe(1.0, 'write buffered data to disk at least this often, so '
+                                          'a killed recorder loses at most this much [s]')
+    discovery_period_s: float = describe(0.5, 'how often to look for wanted topics [s]')
+    write_period_s: float = describe(0.05, 'how often queued messages go into the bag [s]')
+    queue_depth: int = describe(100, 'keep-last depth of each recording subscription [messages]')
+    chunk_size_bytes: int = describe(262144, 'MCAP chunk size before compression [bytes]')
+    log_time_source: str = describe('system', "receive-time clock: 'system' (wall, rosbag2's "
+                                              "default) or 'node' (node clock, sim time if "
+                                              'use_sim_time)')
+
+    def validate(self) -> None:
+        """Reject values the recorder cannot work with."""
+        if not self.topics or any(not t.startswith('/') for t in self.topics):
+            raise ValueError(f'topics must be absolute names, got {self.topics}')
+        for name in ('flush_period_s', 'discovery_period_s', 'write_period_s'):
+            if getattr(self, name) <= 0:
+                raise ValueError(f'{name} must be > 0 s')
+        if self.queue_depth < 1 or self.chunk_size_bytes < 1:
+            raise ValueError('queue_depth and chunk_size_bytes must be >= 1')
+        if self.log_time_source not in LOG_TIME_SOURCES:
+            raise ValueError(f'log_time_source must be one of {LOG_TIME_SOURCES}')
+
+
+def default_bag_path(now: datetime | None = None) -> Path:
+    """Return rosbag2's default bag name, ``rosbag2_YYYY_MM_DD-HH_MM_SS``."""
+    return Path((now or datetime.now()).strftime('rosbag2_%Y_%m_%d-%H_%M_%S'))
+
+
+def adapted_qos(offers: list[QoSProfile], depth: int) -> QoSProfile:
+    """Return the subscription QoS that matches every offer (rosbag2's adapt_request_to_offers)."""
+    reliable = bool(offers) and all(
+        o.reliability == ReliabilityPolicy.RELIABLE for o in offers)
+    transient = bool(offers) and all(
+        o.durability == DurabilityPolicy.TRANSIENT_LOCAL for o in offers)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+        durability=DurabilityPolicy.TRANSIENT_LOCAL if transient else DurabilityPolicy.VOLATILE)
+
+
+class BagRecorder(Node):
+    """Record the configured topics into one MCAP bag until shut down."""
+
+    def __init__(self) -> None:
+        super().__init__('bag_recorder')
+        self.config = declare_config(self, RecorderConfig)
+        self.bag_path = Path(self.config.bag_path) if self.config.bag_path \
+            else default_bag_path()
+        self._writer = BagWriter(self.bag_path, chunk_size=self.config.chunk_size_bytes,
+                                 flush_every_s=self.config.flush_period_s)
+        self._pending: list[tuple[str, bytes, int]] = []
+        self._recorded: dict[str, object] = {}
+        self._unusable: set[str] = set()
+        self.rejected = 0
+        self.create_timer(self.config.discovery_period_s, self._discover)
+        self.create_timer(self.config.write_period_s, self._write_pending)
+        self.create_timer(self.config.flush_period_s, self._flush)
+        self.get_logger().info(
+            f'recording {len(self.config.topics)} topics into {self.bag_path} '
+            f'(log time: {self.config.log_time_source} clock)')
+
+    def _receive_time_ns(self) -> int:
+        if self.config.log_time_source == 'node':
+            return self.get_clock().now().nanoseconds
+        return time.time_ns()
+
+    def _on_message(self, topic: str, data: bytes) -> None:
+        self._pending.append((topic, data, self._receive_time_ns()))
+
+    def _discover(self) -> None:
+        """Subscribe to each wanted topic that now has a publisher."""
+        graph = dict(self.get_topic_names_and_types())
+        for topic in self.config.topics:
+            if topic in self._recorded or topic in self._unusable or topic not in graph:
+                continue
+            types = graph[topic]
+            if len(types) > 1:
+                self.get_logger().warning(f'{topic} has several types {types}; using {types[0]}',
+                                          throttle_duration_sec=10.0)
+            type_name = types[0]
+            cls = message_class(type_name)
+            if cls is None:
+                self._unusable.add(topic)
+                self.get_logger().warning(f'not recording {topic}: type {type_name} is not '
+                                          'installed here')
+                continue
+            publishers = self.get_publishers_info_by_topic(topic)
+            if not publishers:
+                continue  # only subscribers so far: wait, so the QoS can match the publisher
+            offers = [p.qos_profile for p in publishers]
+            self._writer.add_topic(topic, type_name, [qos_profile_to_dict(q) for q in offers])
+            self._recorded[topic] = self.create_subscription(
+                cls, topic, partial(self._on_message, topic),
+                adapted_qos(offers, self.config.queue_depth), raw=True)
+            self.get_logger().info(f'recording {topic} [{type_name}]')
+
+    def _write_pending(self) -> None:
+        """Move queued messages into the bag (the writer flushes every flush_period_s)."""
+        pending, self._pending = self._pending, []
+        for topic, data, log_time_ns in pending:
+            try:
+                self._writer.write(topic, data, log_time_ns)
+            except (KeyError, ValueError) as error:
+                self.rejected += 1
+                self.get_logger().warning(f'dropped a message on {topic}: {error} '
+                                          f'({self.rejected} dropped so far)',
+                                          throttle_duration_sec=5.0)
+
+    def _flush(self) -> None:
+        if not self._writer.closed:
+            self._writer.flush()
+
+    def close_bag(self) -> None:
+        """Write what is queued, finish the MCAP and write ``metadata.yaml`` (idempotent)."""
+        if self._writer.closed:
+            return
+        self._write_pending()
+        count = self._writer.message_count
+        self._writer.close()
+        # After a signal the context is gone: log without the /rosout publisher.
+        rclpy.logging.get_logger(self.get_name()).info(
+            f'closed {self.bag_path}: {count} messages on {len(self._recorded)} topics')
+
+    def destroy_node(self) -> None:
+        """Close the bag first, so a shutdown by signal still leaves a complete bag."""
+        self.close_bag()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run the recorder until SIGINT/SIGTERM; the bag is closed in ``finally``.
+
+    Returns 1 (no traceback) when the parameters are invalid or the bag directory is taken.
+    """
+    rclpy.init(args=args)
+    node = None
+    exit_code = 0
+    try:
+        node = BagRecorder()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FileExistsError, ValueError) as error:
+        rclpy.logging.get_logger('bag_recorder').fatal(f'cannot record: {error}')
+        exit_code = 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return exit_code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

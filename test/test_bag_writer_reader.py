@@ -1,0 +1,263 @@
+"""The bag library on its own: write -> close -> reopen -> same messages, same stamps.
+
+Also: the schema text rosbag2 would write, failure paths of the writer, bags whose writer was
+killed (a real SIGKILLed process, and files cut at arbitrary bytes), and several files merged.
+No ROS graph: messages are serialized with ``rclpy.serialization`` only.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Float64MultiArray, Int32
+
+from ellipsoid_nav.bag import (BagFormatError, BagWriter, make_qos_dict, message_definition,
+                               open_bag, type_description_hash)
+from ellipsoid_nav import cli
+from ellipsoid_nav.bag.metadata import read_metadata
+
+T0 = 1_700_000_000_000_000_000  # [ns]
+
+
+def make_cloud(i: int) -> PointCloud2:
+    cloud = PointCloud2()
+    cloud.header.frame_id = 'odom'
+    cloud.header.stamp.sec = 100 + i
+    cloud.height, cloud.width, cloud.point_step = 1, 2, 12
+    cloud.row_step = 24
+    cloud.fields = [PointField(name=n, offset=4 * k, datatype=PointField.FLOAT32, count=1)
+                    for k, n in enumerate('xyz')]
+    cloud.data = bytes((i + k) % 256 for k in range(24))
+    return cloud
+
+
+def make_odom(i: int) -> Odometry:
+    odom = Odometry()
+    odom.header.frame_id = 'odom'
+    odom.child_frame_id = 'base_link'
+    odom.header.stamp.nanosec = 1000 * i
+    odom.pose.pose.position.x = 0.5 * i
+    odom.twist.twist.linear.y = -1.25
+    return odom
+
+
+def written_messages() -> list[tuple[str, object, int]]:
+    """(topic, message, log_time_ns), deliberately not in log-time order."""
+    out = []
+    for i in range(5):
+        out.append(('/obstacles/points', make_cloud(i), T0 + 50_000_000 * i))
+        out.append(('/odom', make_odom(i), T0 + 50_000_000 * i + 10_000_000))
+    out.append(('/ellipses', Float64MultiArray(data=[1.0, 2.0, 3.5]), T0 + 5_000_000))
+    wrench = WrenchStamped()
+    wrench.wrench.force.x = 3.0
+    out.append(('/cmd_force', wrench, T0 + 7_000_000))
+    goal = PoseStamped()
+    goal.pose.position.x = 9.0
+    out.append(('/goal_pose', goal, T0 - 1_000_000))  # earliest, written last
+    return out
+
+
+@pytest.fixture
+def bag_dir(tmp_path: Path) -> Path:
+    path = tmp_path / 'roundtrip'
+    with BagWriter(path, flush_every_s=None) as writer:
+        writer.add_topic('/obstacles/points', 'sensor_msgs/msg/PointCloud2',
+                         [make_qos_dict('best_effort', depth=5)])
+        writer.add_topic('/goal_pose', 'geometry_msgs/PoseStamped',
+                         [make_qos_dict('reliable', 'transient_local', depth=1)])
+        writer.add_topic('/cmd_force', 'geometry_msgs/msg/WrenchStamped')
+        for topic, msg, log_time in written_messages():
+            if topic == '/cmd_force':
+                writer.write(topic, serialize_message(msg), log_time, publish_time_ns=42)
+            else:
+                writer.write_message(topic, msg, log_time)
+    return path
+
+
+def test_roundtrip_messages_and_stamps(bag_dir: Path) -> None:
+    expected = sorted(written_messages(), key=lambda item: item[2])
+    with open_bag(bag_dir) as bag:
+        got = list(bag.deserialized())
+        raw = list(bag.messages(['/cmd_force']))
+    assert [(t, stamp) for t, stamp, _ in got] == [(t, stamp) for t, _, stamp in expected]
+    for (_, _, msg), (_, want, _) in zip(got, expected):
+        assert msg == want
+    assert raw[0].publish_time_ns == 42
+    assert raw[0].type_name == 'geometry_msgs/msg/WrenchStamped'
+    wrench = next(msg for topic, msg, _ in expected if topic == '/cmd_force')
+    # Compare decoded: CDR alignment padding bytes are not zeroed by the serializer.
+    assert deserialize_message(raw[0].data, WrenchStamped) == wrench
+
+
+def test_topics_qos_hashes_and_metadata(bag_dir: Path) -> None:
+    with open_bag(bag_dir) as bag:
+        topics = bag.topics
+        assert bag.message_count == 13
+        assert bag.time_range_ns() == (T0 - 1_000_000, T0 + 210_000_000)
+    assert {name: t.message_count for name, t in topics.items()} == {
+        '/obstacles/points': 5, '/goal_pose': 1, '/odom': 5, '/ellipses': 1, '/cmd_force': 1}
+    assert topics['/goal_pose'].type_name == 'geometry_msgs/msg/PoseStamped'
+    assert topics['/goal_pose'].qos[0]['durability'] == 'transient_local'
+    assert topics['/obstacles/points'].qos[0]['reliability'] == 'best_effort'
+    assert topics['/odom'].type_description_hash.startswith('RIHS01_')
+    assert topics['/odom'].type_description_hash == type_description_hash('nav_msgs/msg/Odometry')
+    information = read_metadata(bag_dir)
+    assert information['starting_time']['nanoseconds_since_epoch'] == T0 - 1_000_000
+    assert information['duration']['nanoseconds'] == 211_000_000
+    assert information['files'][0]['message_count'] == 13
+    assert (bag_dir / 'roundtrip_0.mcap').is_file()
+
+
+def test_bare_mcap_reads_like_the_directory(bag_dir: Path) -> None:
+    with open_bag(bag_dir) as whole, open_bag(bag_dir / 'roundtrip_0.mcap') as bare:
+        assert list(bare.messages()) == list(whole.messages())
+        assert bare.topics['/goal_pose'].qos == whole.topics['/goal_pose'].qos
+        assert bare.metadata is None
+
+
+def test_schema_is_the_full_rosbag2_definition() -> None:
+    text = message_definition('sensor_msgs/msg/PointCloud2')
+    blocks = text.split('\n' + '=' * 80 + '\n')
+    assert blocks[0].startswith('# This message holds a collection of N-dimensional points')
+    names = [block.splitlines()[0] for block in blocks[1:]]
+    # rosbag2: depth first, dependencies of each level sorted, each type once.
+    assert names == ['MSG: sensor_msgs/PointField', 'MSG: std_msgs/Header',
+                     'MSG: builtin_interfaces/Time']
+    marker_text = message_definition('visualization_msgs/msg/MarkerArray')
+    headers = [line for line in marker_text.splitlines() if line.startswith('MSG: ')]
+    assert len(headers) == len(set(headers)) and 'MSG: std_msgs/Header' in headers
+
+
+def test_writer_failure_paths(tmp_path: Path) -> None:
+    (tmp_path / 'taken').mkdir()
+    (tmp_path / 'taken' / 'file').write_text('x')
+    with pytest.raises(FileExistsError):
+        BagWriter(tmp_path / 'taken')
+    writer = BagWriter(tmp_path / 'fresh')
+    with pytest.raises(KeyError):
+        writer.write('/nowhere', serialize_message(Int32(data=1)), T0)
+    with pytest.raises(ValueError):
+        writer.add_topic('relative', 'std_msgs/msg/Int32')
+    with pytest.raises(ValueError):
+        writer.add_topic('/bad_type', 'not a type')
+    writer.add_topic('/i', 'std_msgs/msg/Int32')
+    with pytest.raises(ValueError):
+        writer.add_topic('/i', 'std_msgs/msg/String')
+    with pytest.raises(ValueError):
+        writer.write('/i', serialize_message(Int32(data=1)), -5)
+    writer.close()
+    writer.close()  # idempotent
+    with pytest.raises(ValueError):
+        writer.write('/i', serialize_message(Int32(data=1)), T0)
+    with open_bag(tmp_path / 'fresh') as bag:
+        assert bag.topics['/i'].message_count == 0 and bag.message_count == 0
+        assert bag.time_range_ns() is None
+    with pytest.raises(FileNotFoundError):
+        open_bag(tmp_path / 'missing')
+    with pytest.raises(BagFormatError):
+        open_bag(tmp_path / 'taken')
+
+
+def write_counting_bag(path: Path, count: int, flush_every: int) -> None:
+    with BagWriter(path, flush_every_s=None) as writer:
+        writer.add_topic('/count', 'std_msgs/msg/Int32')
+        for i in range(count):
+            writer.write('/count', serialize_message(Int32(data=i)), T0 + i)
+            if (i + 1) % flush_every == 0:
+                writer.flush()
+
+
+def read_counts(path: Path) -> list[int]:
+    with open_bag(path) as bag:
+        return [msg.data for _, _, msg in bag.deserialized()]
+
+
+def test_file_cut_anywhere_keeps_a_prefix_of_complete_chunks(tmp_path: Path) -> None:
+    write_counting_bag(tmp_path / 'full', 100, flush_every=10)
+    data = (tmp_path / 'full' / 'full_0.mcap').read_bytes()
+    previous = -1
+    for fraction in (0.2, 0.45, 0.7, 0.95):
+        cut = tmp_path / f'cut_{fraction}'
+        cut.mkdir()
+        (cut / 'cut_0.mcap').write_bytes(data[:int(len(data) * fraction)])
+        counts = read_counts(cut)
+        assert counts == list(range(len(counts)))  # a clean prefix, no torn message
+        assert len(counts) % 10 == 0 and len(counts) >= previous
+        previous = len(counts)
+    assert previous >= 80
+
+
+KILLED_WRITER = '''
+import sys, time
+from pathlib import Path
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Int32
+from ellipsoid_nav.bag import BagWriter
+writer = BagWriter(Path(sys.argv[1]), flush_every_s=None)
+writer.add_topic('/count', 'std_msgs/msg/Int32')
+i = 0
+while True:
+    writer.write('/count', serialize_message(Int32(data=i)), 1_000_000_000 + 1000 * i)
+    i += 1
+    if i % 25 == 0:
+        writer.flush()
+        print(i, flush=True)
+    time.sleep(0.0005)
+'''
+
+
+def test_sigkilled_writer_leaves_readable_messages(tmp_path: Path) -> None:
+    bag_dir = tmp_path / 'killed'
+    child = subprocess.Popen([sys.executable, '-c', KILLED_WRITER, str(bag_dir)],
+                             stdout=subprocess.PIPE, text=True)
+    flushed = 0
+    try:
+        while flushed < 300:
+            line = child.stdout.readline()
+            assert line, 'writer process died early'
+            flushed = int(line)
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=10)
+        child.stdout.close()
+    assert child.returncode == -signal.SIGKILL
+    assert not (bag_dir / 'metadata.yaml').exists()
+    counts = read_counts(bag_dir)
+    assert len(counts) >= flushed
+    assert counts == list(range(len(counts)))
+
+
+def test_files_of_a_directory_are_merged_by_log_time(tmp_path: Path) -> None:
+    for name, offset in (('a', 0), ('b', 1)):
+        with BagWriter(tmp_path / name) as writer:
+            for i in range(5):
+                writer.write_message(f'/{name}', Int32(data=10 * i + offset), T0 + 10 * i + offset)
+    merged = tmp_path / 'merged'
+    merged.mkdir()
+    shutil.copy(tmp_path / 'a' / 'a_0.mcap', merged / 'merged_0.mcap')
+    shutil.copy(tmp_path / 'b' / 'b_0.mcap', merged / 'merged_1.mcap')
+    with open_bag(merged) as bag:
+        values = [msg.data for _, _, msg in bag.deserialized()]
+        assert set(bag.topics) == {'/a', '/b'}
+    assert values == sorted(values) and len(values) == 10
+
+
+def test_bags_info_command(bag_dir: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli.main(['bags', 'info', str(bag_dir)]) == 0
+    out = capsys.readouterr().out
+    assert 'Files:             roundtrip_0.mcap' in out
+    assert 'Storage id:        mcap' in out and 'ROS Distro:        jazzy' in out
+    assert 'Duration:          0.211000000s' in out
+    assert 'Messages:          13' in out
+    assert 'Topic: /odom | Type: nav_msgs/msg/Odometry | Count: 5 | Serialization Format: cdr' \
+        in out
+    assert cli.main(['bags', 'info', str(bag_dir / 'missing')]) == 1
