@@ -1,0 +1,59 @@
+# planner_node parameters (ellipsoid_planner/config.py documents every one; `ros2 param describe`
+# shows the same text). Table I of Kaymaz & Ure 2023 where the paper gives a value; dt and the
+# vehicle radius are the team-wide choices of DESIGN §7.
+planner_node:
+  ros__parameters:
+    # --- MPC model and horizon ---
+    dt: 0.05                      # [s] MPC step = control period (ours; the paper gives none)
+    horizon: 20                   # N (Table I)
+    mass: 1.0                     # [kg] (Table I)
+    discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
+    # --- costs ---
+    q_diag: [1.0, 1.0, 1.0, 1.0]  # Q = eye(4) (Table I)
+    p_diag: [0.1, 0.1]            # P = diag(.1, .1) (Table I)
+    terminal_weight: 1.0          # 1 = no separate terminal cost, as in the paper
+    slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
+                                  # obstacles (python -m ellipsoid_planner.bench), hence 100
+    tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry
+    slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
+    psi: 0.15                     # relaxed-constraint sensitivity (Table I)
+    allow_slack: true
+    # --- bounds (Table I) ---
+    u_max: 20.0                   # [N] per axis
+    v_max: 20.0                   # [m/s] per axis
+    # --- obstacles ---
+    max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
+    vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
+    safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
+    enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)
+    max_extrapolation: 1.0        # [s]
+    max_obstacle_range: 50.0      # [m]
+    # --- IPOPT and warm start ---
+    stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
+    detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
+    detour_hold: 1.0              # [s]
+    guess_speed: 3.0              # [m/s] straight-line detour guess
+    max_iter: 100
+    max_cpu_time: 0.04            # [s]
+    tol: 0.0001
+    acceptable_tol: 0.01
+    warm_start: true
+    hessian_approximation: exact
+    # --- goal ---
+    goal_tolerance: 0.15          # [m]
+    goal_speed_tolerance: 0.3     # [m/s]
+    # --- node only ---
+    odom_topic: /odom
+    ellipses_topic: /ellipses
+    goal_topic: /goal_pose
+    cmd_force_topic: /cmd_force
+    path_topic: /planner/path
+    cmd_vel_topic: /cmd_vel
+    publish_cmd_vel: false
+    frame_id: odom
+    control_rate_hz: 20.0         # [Hz]
+    odom_timeout: 0.5             # [s]
+    ellipses_timeout: 0.5         # [s]
+    twist_in_child_frame: false
+    log_period: 5.0               # [s]
+    debug_solves: false

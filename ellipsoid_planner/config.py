@@ -1,0 +1,188 @@
+"""Every planner parameter in one typed config (Table I of the paper plus what it leaves open).
+
+``PlannerConfig`` is the MPC core's config (no ROS); ``PlannerNodeConfig`` holds what only the
+ROS shell needs (topics, rates, timeouts). Both live in ``config/planner.yaml`` under
+``planner_node: ros__parameters:`` with flat names, and the node declares both with
+``ellipsoid_nav.ros_params.declare_config``.
+
+Choices the paper leaves open (DESIGN §7), fixed team-wide: dt = 0.05 s, vehicle disc radius
+0.2 m.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ellipsoid_nav.config_io import describe, flatten, from_flat, load_ros_params_yaml
+
+DISCRETISATIONS = ('exact', 'euler')
+SLACK_COSTS = ('linear', 'quadratic')
+ENLARGEMENTS = ('minkowski', 'additive')
+
+
+def _positive(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f'{name} must be a positive number, got {value!r}')
+
+
+def _non_negative(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0.0):
+        raise ValueError(f'{name} must be a non-negative number, got {value!r}')
+
+
+@dataclass
+class PlannerConfig:
+    """The MPC of eq. (mpc): point mass, soft ellipse constraints, IPOPT through CasADi."""
+
+    # --- model and horizon (Table I; dt is ours) ---
+    dt: float = describe(0.05, 'MPC step and control period [s]')
+    horizon: int = describe(20, 'Prediction horizon N [steps] (Table I)')
+    mass: float = describe(1.0, 'Point mass m [kg] (Table I)')
+    discretisation: str = describe(
+        'exact', "Point-mass discretisation: 'exact' (zero-order hold, matches a fine "
+        "simulator) or 'euler' (forward Euler, as the paper writes eq. (mpc))")
+    # --- costs (Table I) ---
+    q_diag: list[float] = describe(
+        [1.0, 1.0, 1.0, 1.0], 'Tracking weight Q diagonal on (px, py, vx, vy) (Table I eye(4))')
+    p_diag: list[float] = describe([0.1, 0.1], 'Control weight P diagonal on (Fx, Fy) [1/N^2] '
+                                               '(Table I diag(.1, .1))')
+    terminal_weight: float = describe(
+        1.0, 'Multiplier of Q on the last stage (1 = the paper: no separate terminal cost)')
+    slack_weight: float = describe(
+        100.0, 'Slack weight S. Table I has S = eye(n_ell), i.e. 1; with Q = I and goals metres '
+        'away that lets the plan cut ~0.5 m into obstacles (bench), so we use 100')
+    tie_break_weight: float = describe(
+        0.01, 'Linear reward on moving right of the line to the goal [1/m], faded out within '
+        '1 m of the goal: breaks the symmetry of an obstacle dead ahead')
+    slack_cost: str = describe(
+        'linear', "Slack cost form: 'linear' S*sum(s) (exact penalty) or 'quadratic' S*sum(s^2)")
+    psi: float = describe(0.15, 'Sensitivity psi of the relaxed collision constraint (Table I)')
+    allow_slack: bool = describe(
+        True, 'Soft collision constraints; false makes them hard (tests force solver failures)')
+    # --- bounds (Table I) ---
+    u_max: float = describe(20.0, 'Force bound |F| per axis [N] (Table I)')
+    v_max: float = describe(20.0, 'Velocity bound |v| per axis [m/s] (Table I)')
+    # --- obstacles ---
+    max_ellipses: int = describe(12, 'Obstacle slots in the NLP (Map-5 has 12 ellipses); the '
+                                     'nearest ellipses are used when there are more')
+    vehicle_radius: float = describe(0.2, 'Vehicle disc radius [m]')
+    safety_margin: float = describe(0.1, 'Extra clearance added to the vehicle radius [m] '
+                                         '(covers motion between MPC samples)')
+    enlargement: str = describe(
+        'minkowski', "Enlarged ellipse: 'minkowski' (smallest-area ellipse of a family that "
+        "contains the ellipse grown by the disc: never overlaps) or 'additive' (alpha = r2 + r, "
+        "beta = r1 + r as written in Brito 2019; not conservative for elongated ellipses)")
+    max_extrapolation: float = describe(
+        1.0, 'Largest age of an ellipse estimate extrapolated to the present [s]')
+    max_obstacle_range: float = describe(
+        50.0, 'Ellipses whose surface is farther than this from the vehicle are ignored [m]')
+    # --- solver ---
+    stall_progress: float = describe(
+        0.05, 'A plan that brings the vehicle less than this closer to the goal, with a '
+        'collision constraint active, is stalled: the next solve starts from a detour guess [m]')
+    detour_weight: float = describe(
+        3.0, 'Sideways reward while a stalled plan is being steered around an obstacle [1/m]')
+    detour_hold: float = describe(1.0, 'How long the detour reward stays on after a stall [s]')
+    guess_speed: float = describe(3.0, 'Speed of the straight-line detour guess [m/s]')
+    max_iter: int = describe(100, 'IPOPT iteration cap per solve')
+    max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]')
+    tol: float = describe(1e-4, 'IPOPT convergence tolerance')
+    acceptable_tol: float = describe(1e-2, 'IPOPT acceptable tolerance (an acceptable, finite '
+                                           'result is used)')
+    warm_start: bool = describe(True, 'Warm-start primal and dual values from the shifted '
+                                      'previous solution')
+    hessian_approximation: str = describe(
+        'exact', "IPOPT Hessian: 'exact' or 'limited-memory'")
+    # --- goal ---
+    goal_tolerance: float = describe(0.15, 'Goal reached when the position is this close [m]')
+    goal_speed_tolerance: float = describe(0.3, 'and the speed below this [m/s]')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` when a value makes the problem ill-posed."""
+        _positive('dt', self.dt)
+        if self.horizon < 1:
+            raise ValueError(f'horizon must be >= 1, got {self.horizon}')
+        if self.max_ellipses < 0:
+            raise ValueError(f'max_ellipses must be >= 0, got {self.max_ellipses}')
+        if self.max_iter < 1:
+            raise ValueError(f'max_iter must be >= 1, got {self.max_iter}')
+        for name in ('mass', 'psi', 'stall_progress', 'guess_speed', 'u_max', 'v_max',
+                     'max_cpu_time', 'tol', 'acceptable_tol',
+                     'goal_tolerance', 'max_obstacle_range'):
+            _positive(name, getattr(self, name))
+        for name in ('slack_weight', 'vehicle_radius', 'safety_margin', 'max_extrapolation',
+                     'goal_speed_tolerance', 'terminal_weight', 'tie_break_weight',
+                     'detour_weight', 'detour_hold'):
+            _non_negative(name, getattr(self, name))
+        if len(self.q_diag) != 4 or len(self.p_diag) != 2:
+            raise ValueError('q_diag needs 4 values and p_diag 2 values')
+        for value in list(self.q_diag) + list(self.p_diag):
+            _non_negative('q_diag/p_diag entry', value)
+        if self.discretisation not in DISCRETISATIONS:
+            raise ValueError(f'discretisation must be one of {DISCRETISATIONS}')
+        if self.slack_cost not in SLACK_COSTS:
+            raise ValueError(f'slack_cost must be one of {SLACK_COSTS}')
+        if self.enlargement not in ENLARGEMENTS:
+            raise ValueError(f'enlargement must be one of {ENLARGEMENTS}')
+        if self.hessian_approximation not in ('exact', 'limited-memory'):
+            raise ValueError("hessian_approximation must be 'exact' or 'limited-memory'")
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerConfig':
+        """Load from the node's ROS params file, ignoring the node-only parameters."""
+        return _from_shared_yaml(cls, path, node_name)
+
+
+@dataclass
+class PlannerNodeConfig:
+    """What only ``planner_node`` needs: topics, rates, timeouts, logging."""
+
+    odom_topic: str = describe('/odom', 'Odometry input (nav_msgs/Odometry)')
+    ellipses_topic: str = describe('/ellipses', 'Ellipse array input (DESIGN §3)')
+    goal_topic: str = describe('/goal_pose', 'Goal input (geometry_msgs/PoseStamped)')
+    cmd_force_topic: str = describe('/cmd_force', 'Force command output (WrenchStamped) [N]')
+    path_topic: str = describe('/planner/path', 'Predicted trajectory output (nav_msgs/Path)')
+    cmd_vel_topic: str = describe('/cmd_vel', 'Optional next-step velocity output (Twist)')
+    publish_cmd_vel: bool = describe(False, 'Also publish the next-step velocity on cmd_vel_topic')
+    frame_id: str = describe('odom', 'Fixed frame of commands and paths')
+    control_rate_hz: float = describe(20.0, 'Rate of the MPC solve timer [Hz]')
+    odom_timeout: float = describe(0.5, 'Odometry older than this stops the planner (brake) [s]')
+    ellipses_timeout: float = describe(
+        0.5, 'Ellipses older than this are still used (extrapolated) but logged as stale [s]')
+    twist_in_child_frame: bool = describe(
+        False, 'Odometry twist is in child_frame_id (REP 105); false = in the odom frame '
+        '(our sim)')
+    log_period: float = describe(5.0, 'Period of the throttled solve-time summary [s]')
+    debug_solves: bool = describe(False, 'Log one line per solve')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` on non-positive rates or timeouts."""
+        for name in ('control_rate_hz', 'odom_timeout', 'ellipses_timeout', 'log_period'):
+            _positive(name, getattr(self, name))
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerNodeConfig':
+        """Load from the node's ROS params file, ignoring the MPC parameters."""
+        return _from_shared_yaml(cls, path, node_name)
+
+
+def _from_shared_yaml(cls: type, path: str | Path, node_name: str):
+    """Build ``cls`` from the part of a params file that is its own.
+
+    Both configs share one ``ros__parameters`` section, so names of the other class are
+    dropped; names known to neither still raise ``ValueError`` (typos).
+    """
+    flat = load_ros_params_yaml(path, node_name)
+    other = PlannerNodeConfig if cls is PlannerConfig else PlannerConfig
+    other_names = set(flatten(other()))
+    own = {name: value for name, value in flat.items() if name not in other_names}
+    return from_flat(cls, own)
+
+
+def config_replace(config: PlannerConfig, **changes) -> PlannerConfig:
+    """Return a validated copy of ``config`` with some fields changed."""
+    new = dataclasses.replace(config, **changes)
+    new.validate()
+    return new

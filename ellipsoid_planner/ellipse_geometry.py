@@ -1,0 +1,127 @@
+"""Ellipse geometry the planner needs: the enlarged ellipse and exact point-ellipse distances.
+
+An ellipse here is ``(cx, cy, a, b, theta)``: centre [m], semi-axis ``a`` along the direction
+``theta`` [rad] and ``b`` across it, ``a >= b`` (a Track's ``r2`` and ``r1``).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_BISECTION_STEPS = 48  # halves the root bracket 48 times: ~1e-14 of its length
+
+
+def ellipse_quadratic(points: np.ndarray, cx: float, cy: float, a: float, b: float,
+                      theta: float) -> np.ndarray:
+    """Return ``Δᵀ R(θ)ᵀ diag(1/a², 1/b²) R(θ) Δ`` for each point (< 1 inside, 1 on it).
+
+    :param points: (..., 2) positions [m].
+    """
+    local = to_local(points, cx, cy, theta)
+    return (local[..., 0] / a) ** 2 + (local[..., 1] / b) ** 2
+
+
+def to_local(points: np.ndarray, cx: float, cy: float, theta: float) -> np.ndarray:
+    """Express points in the ellipse frame: x along the ``a`` axis (``R(θ) Δ``)."""
+    delta = np.asarray(points, dtype=float) - np.array([cx, cy])
+    c, s = np.cos(theta), np.sin(theta)
+    return np.stack([c * delta[..., 0] + s * delta[..., 1],
+                     -s * delta[..., 0] + c * delta[..., 1]], axis=-1)
+
+
+def enlarged_semi_axes(a: float, b: float, radius: float, method: str = 'minkowski'
+                       ) -> tuple[float, float]:
+    """Return the semi-axes ``(alpha, beta)`` of an ellipse containing the ellipse grown by a disc.
+
+    ``'additive'`` is Brito et al. 2019: ``(a + r, b + r)``. It is exact for circles but does
+    NOT contain the grown ellipse when ``a >> b`` (a needle of length 2a grown by r is a stadium
+    whose corners ``(±a, ±r)`` lie outside ``(a + r, r)``).
+
+    ``'minkowski'`` uses the outer family of the Minkowski sum of two ellipses: comparing support
+    functions, ``h(u) = sqrt(a²u₁² + b²u₂²) + r`` and, by ``2xy <= t x² + y²/t``,
+    ``h(u)² <= (1 + 1/t)(a²u₁² + b²u₂²) + (1 + t) r²`` for every ``t > 0``, so
+    ``alpha² = (1 + 1/t) a² + (1 + t) r²``, ``beta² = (1 + 1/t) b² + (1 + t) r²`` contains it.
+    The ``t`` of smallest area is picked; for a circle it gives ``a + r`` exactly.
+
+    :param a: major semi-axis [m].
+    :param b: minor semi-axis [m].
+    :param radius: disc radius (vehicle + margin) [m].
+    :param method: ``'minkowski'`` or ``'additive'``.
+    """
+    if method == 'additive' or radius <= 0.0:
+        return a + max(radius, 0.0), b + max(radius, 0.0)
+    if method != 'minkowski':
+        raise ValueError(f'unknown enlargement {method!r}')
+    lo = max(min(a, b), 1e-9) / radius
+    hi = max(a, b, 1e-9) / radius
+    t = np.concatenate([np.geomspace(lo / 4.0, hi * 4.0, 129), [np.sqrt(lo * hi), hi, lo]])
+    alpha2 = (1.0 + 1.0 / t) * a * a + (1.0 + t) * radius * radius
+    beta2 = (1.0 + 1.0 / t) * b * b + (1.0 + t) * radius * radius
+    best = int(np.argmin(alpha2 * beta2))
+    return float(np.sqrt(alpha2[best])), float(np.sqrt(beta2[best]))
+
+
+def signed_distance_local(local: np.ndarray, a, b) -> np.ndarray:
+    """Return the exact signed distance of points to an axis-aligned ellipse (< 0 inside).
+
+    Eberly's method ("Distance from a point to an ellipse", 2013): by symmetry work in the
+    first quadrant with ``e0 >= e1``; the closest boundary point is ``x_i = e_i² y_i / (t + e_i²)``
+    where ``t`` is the unique root of ``F(t) = Σ (e_i y_i / (t + e_i²))² - 1`` above ``-e1²``,
+    found by vectorised bisection. Points on the major axis inside the evolute have the closed
+    form ``x0 = e0² y0 / (e0² - e1²)``.
+
+    :param local: (..., 2) points in the ellipse frame [m].
+    :param a: semi-axis along local x [m] (scalar or broadcastable to ``local[..., 0]``).
+    :param b: semi-axis along local y [m].
+    """
+    local = np.asarray(local, dtype=float)
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    swap = b > a
+    e0, e1 = np.where(swap, b, a), np.where(swap, a, b)
+    y0 = np.abs(np.where(swap, local[..., 1], local[..., 0]))
+    y1 = np.abs(np.where(swap, local[..., 0], local[..., 1]))
+    x0, x1 = _closest_first_quadrant(y0, y1, e0, e1)
+    distance = np.hypot(x0 - y0, x1 - y1)
+    inside = (y0 / e0) ** 2 + (y1 / e1) ** 2 < 1.0
+    return np.where(inside, -distance, distance)
+
+
+def _closest_first_quadrant(y0: np.ndarray, y1: np.ndarray, e0: np.ndarray, e1: np.ndarray
+                            ) -> tuple[np.ndarray, np.ndarray]:
+    """Closest ellipse point to ``(y0, y1) >= 0`` for semi-axes ``e0 >= e1 > 0``."""
+    y0, y1, e0, e1 = np.broadcast_arrays(y0, y1, e0, e1)
+    z0, z1 = e0 * y0, e1 * y1
+    sq0, sq1 = e0 * e0, e1 * e1
+    lo = -sq1 + z1
+    hi = -sq1 + np.hypot(z0, z1)
+    for _ in range(_BISECTION_STEPS):
+        t = 0.5 * (lo + hi)
+        f = (z0 / (t + sq0)) ** 2 + (z1 / (t + sq1)) ** 2 - 1.0
+        above = f > 0.0
+        lo = np.where(above, t, lo)
+        hi = np.where(above, hi, t)
+    t = 0.5 * (lo + hi)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        gx0 = sq0 * y0 / (t + sq0)
+        gx1 = sq1 * y1 / (t + sq1)
+        denom = sq0 - sq1
+        axis_x0 = np.where(z0 < denom, sq0 * y0 / np.where(denom > 0.0, denom, 1.0), e0)
+    axis_x0 = np.minimum(axis_x0, e0)
+    axis_x1 = e1 * np.sqrt(np.clip(1.0 - (axis_x0 / e0) ** 2, 0.0, None))
+    on_axis = y1 <= 0.0
+    return np.where(on_axis, axis_x0, gx0), np.where(on_axis, axis_x1, gx1)
+
+
+def signed_distance(points: np.ndarray, cx: float, cy: float, a: float, b: float,
+                    theta: float) -> np.ndarray:
+    """Return the exact signed distance [m] of points to a rotated ellipse (< 0 inside)."""
+    return signed_distance_local(to_local(points, cx, cy, theta), a, b)
+
+
+def boundary_points(cx: float, cy: float, a: float, b: float, theta: float,
+                    count: int = 360) -> np.ndarray:
+    """Return ``count`` points on the ellipse boundary, (count, 2) [m]."""
+    phi = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
+    c, s = np.cos(theta), np.sin(theta)
+    local_x, local_y = a * np.cos(phi), b * np.sin(phi)
+    return np.stack([cx + c * local_x - s * local_y, cy + s * local_x + c * local_y], axis=-1)

@@ -1,0 +1,537 @@
+"""The paper's MPC (§V, eq. (mpc)): a point mass avoiding moving, rotating ellipses, via IPOPT.
+
+Built once (CasADi SX → ``nlpsol('ipopt')``) for ``max_ellipses`` obstacle slots; each solve
+only sets parameters, bounds and a warm start, so nothing is rebuilt while the loop runs.
+
+Decision variables, stage-major: states ``X`` (4 × N+1), forces ``U`` (2 × N), slacks ``S``
+(M × N, one per stage i = 1..N and slot j). Constraints ``g`` (4 + M) × N, stage-major: the
+dynamics ``X_{i+1} = A_d X_i + B_d U_i`` and the relaxed collision constraint of Brito et al.
+2019 ``c_ij + ψ s_ij >= 1`` with ``c_ij = Δᵀ R(θ_ij)ᵀ diag(1/α², 1/β²) R(θ_ij) Δ``. An unused
+slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
+fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``.
+
+Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
+its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
+``θ_ij = θ_j + ω_j i dt``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import casadi as ca
+import numpy as np
+
+from ellipsoid_perception.types import Track
+from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
+
+N_STATE = 4   # (px, py, vx, vy)
+N_INPUT = 2   # (Fx, Fy)
+SLOT_FIELDS = ('cx', 'cy', 'alpha', 'beta', 'theta', 'vx', 'vy', 'omega', 'active')
+N_SLOT = len(SLOT_FIELDS)
+_INACTIVE_VALUE = 2.0   # what an unused slot's constraint evaluates to (>= 1 always)
+_SUCCESS = ('Solve_Succeeded',)
+_ACCEPTABLE = ('Solved_To_Acceptable_Level',)
+
+
+# ------------------------------------------------------------------ the model
+def discrete_matrices(dt: float, mass: float, method: str = 'exact'
+                      ) -> tuple[np.ndarray, np.ndarray]:
+    """Return ``(A_d, B_d)`` of the point mass ``ṗ = v, v̇ = F / m`` for a step ``dt``.
+
+    ``'exact'``: zero-order hold on F, ``p⁺ = p + v dt + F dt² / 2m``, ``v⁺ = v + F dt / m``
+    (exact for a force held over the step, what the simulator applies).
+    ``'euler'``: the paper's ``(ξ⁺ - ξ) / dt = A ξ + B u``, i.e. ``p⁺ = p + v dt``.
+    """
+    a_d = np.eye(N_STATE)
+    a_d[0, 2] = a_d[1, 3] = dt
+    b_d = np.zeros((N_STATE, N_INPUT))
+    b_d[2, 0] = b_d[3, 1] = dt / mass
+    if method == 'exact':
+        b_d[0, 0] = b_d[1, 1] = 0.5 * dt * dt / mass
+    elif method != 'euler':
+        raise ValueError(f'unknown discretisation {method!r}')
+    return a_d, b_d
+
+
+def simulate_point_mass(state: np.ndarray, force: np.ndarray, dt: float, mass: float = 1.0
+                        ) -> np.ndarray:
+    """Advance ``[px, py, vx, vy]`` by ``dt`` [s] under a constant force [N] (exact)."""
+    a_d, b_d = discrete_matrices(dt, mass, 'exact')
+    return a_d @ np.asarray(state, dtype=float) + b_d @ np.asarray(force, dtype=float)
+
+
+def brake_command(state: np.ndarray, dt: float, mass: float, u_max: float) -> np.ndarray:
+    """Return the force [N] that drives the velocity to zero in one step, within ``±u_max``.
+
+    ``clip(-m v / dt, ±u_max)`` per axis; a non-finite velocity component gives 0 there, so the
+    result is always finite.
+    """
+    velocity = np.asarray(state, dtype=float)[2:4]
+    velocity = np.where(np.isfinite(velocity), velocity, 0.0)
+    return np.clip(-mass * velocity / dt, -u_max, u_max)
+
+
+# ------------------------------------------------------------------ obstacles
+def extrapolate_track(track: Track, t_now: float, max_age: float) -> tuple[float, float, float]:
+    """Return the ellipse centre and angle ``(cx, cy, theta)`` at ``t_now`` [m, m, rad].
+
+    The age ``t_now - stamp`` is clipped to ``[0, max_age]`` so a badly stale estimate is not
+    flung across the map.
+    """
+    age = min(max(t_now - track.stamp, 0.0), max_age)
+    return (track.cx + track.vx * age, track.cy + track.vy * age, track.theta + track.omega * age)
+
+
+def _finite_track(track: Track) -> bool:
+    values = (track.stamp, track.cx, track.cy, track.r1, track.r2, track.theta, track.vx,
+              track.vy, track.omega)
+    return all(math.isfinite(v) for v in values) and track.r1 > 0.0 and track.r2 > 0.0
+
+
+@dataclass
+class MpcResult:
+    """One solve: the first force to apply and the predicted trajectory, never NaN."""
+
+    force: np.ndarray              # (2,) [N] in the fixed frame
+    trajectory: np.ndarray         # (N+1, 4) predicted [px, py, vx, vy]
+    status: str                    # 'ok' or 'brake: <why>'
+    ok: bool
+    solve_ms: float                # wall time of the whole solve() call [ms]
+    iterations: int = 0
+    n_obstacles_used: int = 0
+    solver_status: str = ''        # IPOPT's return_status ('' when IPOPT did not run)
+    max_slack: float = 0.0         # largest collision slack used (0 = constraints met)
+    controls: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUT)))  # (N, 2) [N]
+
+
+class MpcPlanner:
+    """Point-mass MPC with soft constraints for up to ``max_ellipses`` moving ellipses.
+
+    :param config: the planner configuration (validated here).
+    :param solver_options: extra ``nlpsol`` options (e.g. ``{'ipopt.mu_init': 1e-3}``) for
+        experiments; they override the ones derived from the config.
+    """
+
+    def __init__(self, config: PlannerConfig | None = None,
+                 solver_options: dict | None = None):
+        self.config = config if config is not None else PlannerConfig()
+        self._extra_options = dict(solver_options or {})
+        self.config.validate()
+        cfg = self.config
+        self.horizon = cfg.horizon
+        self.n_slots = cfg.max_ellipses
+        self._radius = cfg.vehicle_radius + cfg.safety_margin   # [m]
+        self._a_d, self._b_d = discrete_matrices(cfg.dt, cfg.mass, cfg.discretisation)
+        nlp = self._build_nlp()
+        self._cold_solver = self._make_solver(nlp, warm=False)
+        self._warm_solver = self._make_solver(nlp, warm=True) if cfg.warm_start else None
+        self._n_x = N_STATE * (self.horizon + 1)
+        self._n_u = N_INPUT * self.horizon
+        self._n_s = self.n_slots * self.horizon
+        self._lbx, self._ubx = self._static_bounds()
+        self._slot_ids: list[int | None] = [None] * self.n_slots
+        self._side = np.zeros(2)
+        self._detour_until = -np.inf     # [s] detour reward on until then
+        self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
+        self._enlarged_cache: dict[tuple[float, float], tuple[float, float]] = {}
+        self.reset()
+
+    # ------------------------------------------------------------ build once
+    def _build_nlp(self) -> dict[str, ca.SX]:
+        """Return the symbolic NLP ``{x, p, f, g}`` of eq. (mpc) for all slots."""
+        cfg = self.config
+        n, m = self.horizon, self.n_slots
+        x = ca.SX.sym('X', N_STATE, n + 1)
+        u = ca.SX.sym('U', N_INPUT, n)
+        s = ca.SX.sym('S', m, n)
+        goal = ca.SX.sym('goal', 2)
+        side = ca.SX.sym('side', 2)   # sideways reward [1/m]: tie-break or detour
+        obs = ca.SX.sym('obs', N_SLOT, m)
+        x_goal = ca.vertcat(goal, 0.0, 0.0)
+        q = ca.diag(ca.DM(cfg.q_diag))
+        p = ca.diag(ca.DM(cfg.p_diag))
+        a_d, b_d = ca.DM(self._a_d), ca.DM(self._b_d)
+
+        cost = 0.0
+        constraints = []
+        for i in range(n):
+            error = x[:, i + 1] - x_goal
+            weight = cfg.terminal_weight if i == n - 1 else 1.0
+            cost += weight * ca.mtimes([error.T, q, error]) + ca.mtimes([u[:, i].T, p, u[:, i]])
+            cost -= ca.dot(side, x[0:2, i + 1])
+            dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
+            constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
+                                                                    s[:, i], (i + 1) * cfg.dt)))
+        if cfg.slack_cost == 'linear':
+            cost += cfg.slack_weight * ca.sum1(ca.vec(s))
+        else:
+            cost += cfg.slack_weight * ca.sumsqr(s)
+        nlp = {'x': ca.vertcat(ca.vec(x), ca.vec(u), ca.vec(s)),
+               'p': ca.vertcat(goal, side, ca.vec(obs)),
+               'f': cost, 'g': ca.vertcat(*constraints)}
+        return nlp
+
+    def _make_solver(self, nlp: dict[str, ca.SX], warm: bool) -> ca.Function:
+        """Return a silent, capped IPOPT solver; ``warm`` takes primal and dual start values.
+
+        Two solvers share the NLP: IPOPT's warm-start mode helps only when the duals are good,
+        so a cold start (first solve, after a failure, a detour guess) uses default settings.
+        """
+        cfg = self.config
+        options = {
+            'print_time': False,
+            'ipopt.print_level': 0,
+            'ipopt.sb': 'yes',
+            'ipopt.max_iter': cfg.max_iter,
+            'ipopt.max_cpu_time': cfg.max_cpu_time,
+            'ipopt.tol': cfg.tol,
+            'ipopt.acceptable_tol': cfg.acceptable_tol,
+            'ipopt.acceptable_iter': 5,
+            'ipopt.hessian_approximation': cfg.hessian_approximation,
+            'ipopt.mu_strategy': 'adaptive',
+        }
+        if warm:
+            options.update({
+                'ipopt.warm_start_init_point': 'yes',
+                'ipopt.warm_start_bound_push': 1e-6,
+                'ipopt.warm_start_slack_bound_push': 1e-6,
+                'ipopt.warm_start_mult_bound_push': 1e-6,
+            })
+        options.update(self._extra_options)
+        return ca.nlpsol('mpc_warm' if warm else 'mpc_cold', 'ipopt', nlp, options)
+
+    def _collision(self, position: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
+        """Return ``active c_ij + (1 - active) 2 + ψ s_ij`` for every slot at time ``t`` [s]."""
+        rows = []
+        for j in range(self.n_slots):
+            cx, cy, alpha, beta, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
+            dx = position[0] - (cx + vx * t)
+            dy = position[1] - (cy + vy * t)
+            angle = theta + omega * t
+            along = ca.cos(angle) * dx + ca.sin(angle) * dy
+            across = -ca.sin(angle) * dx + ca.cos(angle) * dy
+            c = (along / alpha) ** 2 + (across / beta) ** 2
+            rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
+                        + self.config.psi * slack[j])
+        return ca.vertcat(*rows) if rows else ca.SX(0, 1)
+
+    def _static_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        cfg = self.config
+        x_lb = np.tile([-np.inf, -np.inf, -cfg.v_max, -cfg.v_max], self.horizon + 1)
+        u_lb = np.full(self._n_u, -cfg.u_max)
+        s_lb = np.zeros(self._n_s)
+        s_ub = np.full(self._n_s, np.inf if cfg.allow_slack else 0.0)
+        lbx = np.concatenate([x_lb, u_lb, s_lb])
+        ubx = np.concatenate([-x_lb, -u_lb, s_ub])
+        return lbx, ubx
+
+    # ------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Forget the previous solution (the next solve starts cold)."""
+        self._previous: dict[str, np.ndarray] | None = None
+        self._slot_ids = [None] * self.n_slots
+
+    def brake_command(self, state: np.ndarray) -> np.ndarray:
+        """Return the safe brake force [N] for ``state`` (see :func:`brake_command`)."""
+        cfg = self.config
+        return brake_command(state, cfg.dt, cfg.mass, cfg.u_max)
+
+    def enlarged_axes(self, r1: float, r2: float) -> tuple[float, float]:
+        """Return ``(alpha, beta)`` [m] the constraint uses for an ellipse with semi-axes r1 <= r2.
+
+        ``alpha`` lies along the r2 axis; the ellipse is grown by vehicle radius + margin.
+        """
+        key = (float(r1), float(r2))
+        if key not in self._enlarged_cache:
+            if len(self._enlarged_cache) > 4096:
+                self._enlarged_cache.clear()
+            self._enlarged_cache[key] = enlarged_semi_axes(r2, r1, self._radius,
+                                                           self.config.enlargement)
+        return self._enlarged_cache[key]
+
+    # ------------------------------------------------------------ obstacles → parameters
+    def select_tracks(self, state: np.ndarray, tracks: Sequence[Track], t_now: float
+                      ) -> list[tuple[Track, tuple[float, float, float]]]:
+        """Return the tracks to use, nearest surface first, with their pose at ``t_now``.
+
+        Tracks with non-finite values or farther than ``max_obstacle_range`` are dropped; when
+        more remain than slots, the exact distance from the vehicle to each ellipse decides.
+        """
+        cfg = self.config
+        candidates = [(t, extrapolate_track(t, t_now, cfg.max_extrapolation))
+                      for t in tracks if _finite_track(t)]
+        if not candidates:
+            return []
+        poses = np.array([pose for _, pose in candidates])
+        r1 = np.array([t.r1 for t, _ in candidates])
+        r2 = np.array([t.r2 for t, _ in candidates])
+        delta = state[0:2] - poses[:, 0:2]
+        # The centre distance minus the major semi-axis is a lower bound on the true distance.
+        lower_bound = np.hypot(delta[:, 0], delta[:, 1]) - r2
+        keep = lower_bound <= cfg.max_obstacle_range
+        candidates = [c for c, k in zip(candidates, keep) if k]
+        if len(candidates) <= self.n_slots:
+            return candidates
+        delta, poses, r1, r2 = delta[keep], poses[keep], r1[keep], r2[keep]
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        local = np.stack([c * delta[:, 0] + s * delta[:, 1], -s * delta[:, 0] + c * delta[:, 1]],
+                         axis=-1)
+        distance = signed_distance_local(local, r2, r1)
+        order = np.argsort(distance, kind='stable')[:self.n_slots]
+        return [candidates[k] for k in order]
+
+    def _assign_slots(self, selected: list[tuple[Track, tuple[float, float, float]]]
+                      ) -> tuple[list[int], list[bool]]:
+        """Give each selected track a slot, keeping a track's slot from the last solve.
+
+        Stable slots let the dual warm start of a slot belong to the same obstacle.
+        :returns: slot index per selected track, and per slot whether its occupant is new.
+        """
+        ids = [track.id for track, _ in selected]
+        new_slot_ids: list[int | None] = [sid if sid in ids else None for sid in self._slot_ids]
+        slots = []
+        fresh = [False] * self.n_slots
+        for track_id in ids:
+            if track_id in new_slot_ids:
+                slots.append(new_slot_ids.index(track_id))
+                continue
+            free = new_slot_ids.index(None)
+            new_slot_ids[free] = track_id
+            fresh[free] = True
+            slots.append(free)
+        self._slot_ids = new_slot_ids
+        return slots, fresh
+
+    def _parameters(self, goal: np.ndarray, selected, slots) -> tuple[np.ndarray, np.ndarray]:
+        obs = np.zeros((self.n_slots, N_SLOT))
+        obs[:, 2:4] = 1.0   # harmless semi-axes for unused slots
+        for (track, (cx, cy, theta)), slot in zip(selected, slots):
+            alpha, beta = self.enlarged_axes(track.r1, track.r2)
+            obs[slot] = (cx, cy, alpha, beta, theta, track.vx, track.vy, track.omega, 1.0)
+        return np.concatenate([goal, self._side, obs.ravel()]), obs
+
+    # ------------------------------------------------------------ warm start
+    def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
+                       fresh: list[bool]) -> dict[str, np.ndarray]:
+        """Return the shifted previous solution (primal and dual), or a cold detour guess.
+
+        The cold guess (the straight line to the goal pushed out of obstacles, no duals) is
+        used on the first solve and after a failure; the cold solver then runs.
+        """
+        n, m = self.horizon, self.n_slots
+        prev = self._previous if self.config.warm_start else None
+        if prev is None:
+            x = self._detour_guess(state, goal, obs)
+            return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
+        x = _shift(prev['x'][:self._n_x].reshape(n + 1, N_STATE))
+        x[0] = state
+        u = _shift(prev['x'][self._n_x:self._n_x + self._n_u].reshape(n, N_INPUT))
+        s = _shift(prev['x'][self._n_x + self._n_u:].reshape(n, m))
+        lam_x_x = _shift(prev['lam_x'][:self._n_x].reshape(n + 1, N_STATE))
+        lam_x_u = _shift(prev['lam_x'][self._n_x:self._n_x + self._n_u].reshape(n, N_INPUT))
+        lam_x_s = _shift(prev['lam_x'][self._n_x + self._n_u:].reshape(n, m))
+        lam_g = _shift(prev['lam_g'].reshape(n, N_STATE + m))
+        fresh_slots = np.flatnonzero(fresh)
+        s[:, fresh_slots] = 0.0
+        lam_x_s[:, fresh_slots] = 0.0
+        lam_g[:, N_STATE + fresh_slots] = 0.0
+        return {'x0': np.concatenate([x.ravel(), u.ravel(), s.ravel()]),
+                'lam_x0': np.concatenate([lam_x_x.ravel(), lam_x_u.ravel(), lam_x_s.ravel()]),
+                'lam_g0': lam_g.ravel()}
+
+    def _stalled(self, prev: dict[str, np.ndarray], state: np.ndarray, goal: np.ndarray) -> bool:
+        """True when the last plan makes almost no progress while far from the goal."""
+        cfg = self.config
+        plan = prev['x'][:self._n_x].reshape(self.horizon + 1, N_STATE)
+        distance = float(np.hypot(*(goal - state[0:2])))
+        progress = distance - float(np.hypot(*(goal - plan[-1, 0:2])))
+        blocked = prev['lam_g'].reshape(self.horizon, N_STATE + self.n_slots)[:, N_STATE:]
+        return (distance > 4.0 * cfg.goal_tolerance and progress < cfg.stall_progress
+                and bool(np.any(np.abs(blocked) > 1e-6)))
+
+    def _sideways_reward(self, state: np.ndarray, goal: np.ndarray, t_now: float
+                         ) -> np.ndarray:
+        """Return the ``side`` parameter: a linear reward on lateral position [1/m].
+
+        Normally ``tie_break_weight`` to the right of the way to the goal (faded within 1 m of
+        it), which only breaks exact symmetry. When the last plan stalled in front of an
+        obstacle — a local minimum of a 1 s horizon that tracks the goal directly, since
+        going sideways first increases the distance — ``detour_weight`` is applied for
+        ``detour_hold`` seconds on the side the vehicle already leans to.
+        """
+        cfg = self.config
+        heading = goal - state[0:2]
+        distance = float(np.hypot(*heading))
+        right = _right_of(heading)
+        prev = self._previous
+        if prev is not None and self._stalled(prev, state, goal):
+            if t_now >= self._detour_until:
+                self._detour_sign = self._lean(prev, state, right)
+            self._detour_until = t_now + cfg.detour_hold
+        if t_now < self._detour_until:
+            return self._detour_sign * cfg.detour_weight * right
+        return cfg.tie_break_weight * min(1.0, distance) * right
+
+    def _lean(self, prev: dict[str, np.ndarray], state: np.ndarray, right: np.ndarray
+              ) -> float:
+        """+1 when the vehicle is right of the most blocking obstacle's centre (or level)."""
+        blocked = np.abs(prev['lam_g'].reshape(self.horizon, N_STATE + self.n_slots)[:, N_STATE:])
+        slot = int(np.argmax(blocked.sum(axis=0)))
+        centre = prev['obs'][slot, 0:2]
+        offset = float(np.dot(state[0:2] - centre, right))
+        return -1.0 if offset < -1e-3 else 1.0
+
+    def _detour_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray
+                      ) -> np.ndarray:
+        """Return a (N+1, 4) state guess: the straight line to the goal pushed out of obstacles.
+
+        Each stage point inside a predicted enlarged ellipse is moved sideways (perpendicular to
+        the way to the goal) to just outside it, on the nearer side, right on a tie.
+        """
+        cfg = self.config
+        n = self.horizon
+        heading = goal - state[0:2]
+        distance = float(np.hypot(*heading))
+        direction = heading / distance if distance > 1e-9 else np.zeros(2)
+        speed = min(distance / (n * cfg.dt), cfg.guess_speed)       # [m/s]
+        times = np.arange(n + 1) * cfg.dt
+        x = np.zeros((n + 1, N_STATE))
+        x[:, 0:2] = state[0:2] + np.outer(times * speed, direction)
+        x[:, 2:4] = speed * direction
+        x[0] = state
+        side = _right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
+        for i in range(1, n + 1):
+            for cx, cy, alpha, beta, theta, vx, vy, omega, active in obs:
+                if active < 0.5:
+                    continue
+                x[i, 0:2] = _push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
+                                      1.1 * alpha, 1.1 * beta, theta + omega * times[i])
+        return x
+
+    # ------------------------------------------------------------ solve
+    def solve(self, state: np.ndarray, goal: np.ndarray, tracks: Sequence[Track],
+              t_now: float) -> MpcResult:
+        """Plan from ``state`` to ``goal`` around ``tracks``; return the first force and the plan.
+
+        Never raises on bad numbers and never returns NaN: non-finite input, a solver failure or
+        a timeout gives the brake command with ``ok=False`` and a status saying why. An
+        IPOPT result that is only 'acceptable' is used when all its values are finite.
+
+        :param state: ``[px, py, vx, vy]`` [m, m/s] in the fixed frame.
+        :param goal: ``[x, y]`` [m].
+        :param tracks: ellipses with motion estimates; each is extrapolated from its stamp.
+        :param t_now: the present [s], on the same clock as the track stamps.
+        """
+        start = time.perf_counter()
+        state = np.asarray(state, dtype=float).reshape(-1)
+        goal = np.asarray(goal, dtype=float).reshape(-1)
+        if state.shape != (N_STATE,) or not np.all(np.isfinite(state)):
+            return self._brake(state, start, 'brake: non-finite or malformed state')
+        if goal.shape != (2,) or not np.all(np.isfinite(goal)):
+            return self._brake(state, start, 'brake: non-finite or malformed goal')
+        if not math.isfinite(t_now):
+            return self._brake(state, start, 'brake: non-finite time')
+        self._side = self._sideways_reward(state, goal, t_now)
+        selected = self.select_tracks(state, tracks, t_now)
+        slots, fresh = self._assign_slots(selected)
+        params, obs = self._parameters(goal, selected, slots)
+        active = obs[:, -1] > 0.5
+        lbx, ubx = self._lbx.copy(), self._ubx.copy()
+        lbx[:N_STATE] = ubx[:N_STATE] = state
+        slack_ub = ubx[self._n_x + self._n_u:].reshape(self.horizon, self.n_slots)
+        slack_ub[:, ~active] = 0.0
+        guess = self._initial_guess(state, goal, obs, fresh)
+        n_g = (N_STATE + self.n_slots) * self.horizon
+        lbg = np.zeros((self.horizon, N_STATE + self.n_slots))
+        lbg[:, N_STATE:] = 1.0
+        ubg = np.zeros_like(lbg)
+        ubg[:, N_STATE:] = np.inf
+        try:
+            solver = self._warm_solver if 'lam_g0' in guess else self._cold_solver
+            solution = solver(p=params, lbx=lbx, ubx=ubx, lbg=lbg.ravel(), ubg=ubg.ravel(),
+                              **guess)
+            stats = solver.stats()
+        except RuntimeError as error:   # CasADi raises on evaluation errors
+            self._previous = None
+            return self._brake(state, start, f'brake: solver error ({error})'[:200],
+                               n_used=len(selected))
+        solver_status = str(stats.get('return_status', 'unknown'))
+        iterations = int(stats.get('iter_count', 0))
+        w = np.asarray(solution['x'], dtype=float).ravel()
+        lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
+        lam_g = np.asarray(solution['lam_g'], dtype=float).ravel()
+        usable = solver_status in _SUCCESS + _ACCEPTABLE
+        finite = np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x)) and np.all(
+            np.isfinite(lam_g)) and lam_g.size == n_g
+        if not (usable and finite):
+            self._previous = None
+            why = solver_status if finite else f'{solver_status}, non-finite solution'
+            return self._brake(state, start, f'brake: solver failed ({why})',
+                               n_used=len(selected), iterations=iterations,
+                               solver_status=solver_status)
+        self._previous = {'x': w, 'lam_x': lam_x, 'lam_g': lam_g, 'obs': obs}
+        trajectory = w[:self._n_x].reshape(self.horizon + 1, N_STATE)
+        controls = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
+        slack = w[self._n_x + self._n_u:]
+        force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
+        return MpcResult(force=force, trajectory=trajectory.copy(), status='ok', ok=True,
+                         solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
+                         n_obstacles_used=len(selected), solver_status=solver_status,
+                         max_slack=float(slack.max()) if slack.size else 0.0,
+                         controls=controls.copy())
+
+    def _brake(self, state: np.ndarray, start: float, status: str, n_used: int = 0,
+               iterations: int = 0, solver_status: str = '') -> MpcResult:
+        """Return the brake result: the brake force and a constant-deceleration rollout."""
+        state = state if state.shape == (N_STATE,) else np.zeros(N_STATE)
+        safe_state = np.where(np.isfinite(state), state, 0.0)
+        force = self.brake_command(safe_state)
+        trajectory = np.empty((self.horizon + 1, N_STATE))
+        trajectory[0] = safe_state
+        controls = np.zeros((self.horizon, N_INPUT))
+        for i in range(self.horizon):
+            controls[i] = self.brake_command(trajectory[i])
+            trajectory[i + 1] = self._a_d @ trajectory[i] + self._b_d @ controls[i]
+        return MpcResult(force=force, trajectory=trajectory, status=status, ok=False,
+                         solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
+                         n_obstacles_used=n_used, solver_status=solver_status,
+                         controls=controls)
+
+
+def _push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, alpha: float,
+              beta: float, theta: float) -> np.ndarray:
+    """Move ``point`` along ``±side`` to the boundary of an ellipse it lies inside.
+
+    Solves ``q(point + λ side) = 1``, a quadratic in λ, and takes the root of smaller size
+    (``+side`` on a tie); a point outside is returned unchanged.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    dx, dy = point[0] - cx, point[1] - cy
+    p_along, p_across = c * dx + s * dy, -s * dx + c * dy
+    d_along, d_across = c * side[0] + s * side[1], -s * side[0] + c * side[1]
+    qa = (d_along / alpha) ** 2 + (d_across / beta) ** 2
+    qb = 2.0 * (p_along * d_along / alpha ** 2 + p_across * d_across / beta ** 2)
+    qc = (p_along / alpha) ** 2 + (p_across / beta) ** 2 - 1.0
+    if qc >= 0.0 or qa <= 0.0:
+        return point
+    root = np.sqrt(qb * qb - 4.0 * qa * qc)
+    forward, backward = (-qb + root) / (2.0 * qa), (-qb - root) / (2.0 * qa)
+    step = forward if forward <= -backward + 1e-9 else backward
+    return point + step * side
+
+
+def _right_of(direction: np.ndarray) -> np.ndarray:
+    """Unit vector 90° clockwise of ``direction`` (``[0, 0]`` when it has no length)."""
+    length = float(np.hypot(direction[0], direction[1]))
+    if length < 1e-9:
+        return np.zeros(2)
+    return np.array([direction[1], -direction[0]]) / length
+
+
+def _shift(rows: np.ndarray) -> np.ndarray:
+    """Drop the first stage and repeat the last one (the shifted warm start)."""
+    return np.concatenate([rows[1:], rows[-1:]], axis=0)

@@ -1,0 +1,259 @@
+"""MPC core (no rclpy): closed loops with the point-mass model, the enlarged ellipse, failures."""
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from ellipsoid_perception.types import Track
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.ellipse_geometry import (boundary_points, enlarged_semi_axes,
+                                                signed_distance)
+from ellipsoid_planner.mpc import (MpcPlanner, brake_command, discrete_matrices,
+                                   extrapolate_track, simulate_point_mass)
+
+CONFIG = PlannerConfig()
+DT = CONFIG.dt
+RADIUS = CONFIG.vehicle_radius
+SUBSTEPS = 10   # collision checks between control steps
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope='module')
+def planner():
+    """One planner built once for the whole module (as the node does); reset per test."""
+    return MpcPlanner(CONFIG)
+
+
+def true_pose(obstacle: dict, t: float) -> tuple[float, float, float]:
+    """The TRUE obstacle pose at time ``t``: constant velocity and spin from t = 0."""
+    return (obstacle['cx'] + obstacle['vx'] * t, obstacle['cy'] + obstacle['vy'] * t,
+            obstacle['theta'] + obstacle['omega'] * t)
+
+
+def as_track(obstacle: dict, t: float) -> Track:
+    """What perception would publish at ``t``: the true ellipse and motion."""
+    cx, cy, theta = true_pose(obstacle, t)
+    return Track(id=obstacle.get('id', 0), stamp=t, cx=cx, cy=cy, r1=obstacle['r1'],
+                 r2=obstacle['r2'], theta=theta % np.pi, vx=obstacle['vx'],
+                 vy=obstacle['vy'], omega=obstacle['omega'])
+
+
+def clearance(position: np.ndarray, obstacle: dict, t: float) -> float:
+    """Distance [m] between the vehicle disc and the TRUE ellipse (< 0 = collision)."""
+    cx, cy, theta = true_pose(obstacle, t)
+    return float(signed_distance(position[None, :], cx, cy, obstacle['r2'], obstacle['r1'],
+                                 theta)[0]) - RADIUS
+
+
+def closed_loop(planner: MpcPlanner, goal, obstacles=(), steps=300, start=(0.0, 0.0)):
+    """Run plan → apply force for dt (exact model) → repeat; check collisions on substeps."""
+    planner.reset()
+    state = np.array([start[0], start[1], 0.0, 0.0])
+    states, results = [state], []
+    min_clearance = np.inf
+    for step in range(steps):
+        t = step * DT
+        result = planner.solve(state, np.asarray(goal, float),
+                               [as_track(o, t) for o in obstacles], t)
+        assert np.all(np.isfinite(result.force)) and np.all(np.isfinite(result.trajectory))
+        results.append(result)
+        for k in range(1, SUBSTEPS + 1):
+            sub = simulate_point_mass(state, result.force, DT * k / SUBSTEPS)
+            for obstacle in obstacles:
+                min_clearance = min(min_clearance,
+                                    clearance(sub[:2], obstacle, t + DT * k / SUBSTEPS))
+        state = simulate_point_mass(state, result.force, DT)
+        states.append(state)
+    return np.array(states), results, min_clearance
+
+
+def first_arrival(states: np.ndarray, goal, tol=CONFIG.goal_tolerance,
+                  speed_tol=CONFIG.goal_speed_tolerance) -> int:
+    """Index of the first state within the goal tolerance and nearly at rest (-1 = never)."""
+    near = np.linalg.norm(states[:, :2] - np.asarray(goal), axis=1) < tol
+    slow = np.linalg.norm(states[:, 2:], axis=1) < speed_tol
+    hits = np.flatnonzero(near & slow)
+    return int(hits[0]) if hits.size else -1
+
+
+# ------------------------------------------------------------------ model and helpers
+def test_exact_model_matches_fine_integration():
+    state, force = np.array([1.0, -2.0, 3.0, 0.5]), np.array([4.0, -20.0])
+    fine = state.copy()
+    for _ in range(1000):
+        fine = fine + DT / 1000 * np.array([fine[2], fine[3], force[0], force[1]])
+    assert_allclose(simulate_point_mass(state, force, DT), fine, atol=1e-4)
+    a_e, b_e = discrete_matrices(DT, 1.0, 'euler')
+    assert_allclose(b_e[0:2], 0.0)   # Euler: position does not see the force in one step
+
+
+def test_brake_command_stops_or_saturates():
+    assert_allclose(brake_command(np.array([0, 0, 0.5, -0.25]), DT, 1.0, 20.0), [-10.0, 5.0])
+    assert_allclose(brake_command(np.array([0, 0, 30.0, -30.0]), DT, 1.0, 20.0), [-20.0, 20.0])
+    assert_allclose(brake_command(np.array([0, 0, np.nan, 1.0]), DT, 1.0, 20.0), [0.0, -20.0])
+    state = np.array([0, 0, 0.5, -0.25])
+    assert_allclose(simulate_point_mass(state, brake_command(state, DT, 1.0, 20.0), DT)[2:], 0.0,
+                    atol=1e-12)
+
+
+def test_signed_distance_matches_dense_boundary_sampling():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(-3.0, 3.0, size=(500, 2))
+    for a, b, theta in [(2.0, 0.3, 0.7), (1.0, 1.0, 0.0), (1.5, 0.05, 2.5)]:
+        dense = boundary_points(0.2, -0.1, a, b, theta, count=200_000)
+        nearest = np.min(np.linalg.norm(points[:, None, :] - dense[None, ::50], axis=2), axis=1)
+        exact = np.abs(signed_distance(points, 0.2, -0.1, a, b, theta))
+        assert np.all(exact <= nearest + 1e-9)              # never farther than a sample
+        assert np.max(nearest - exact) < 5e-3                # and close to the 4000-sample bound
+
+
+def test_extrapolation_moves_a_late_ellipse_to_now():
+    track = Track(id=1, stamp=10.0, cx=1.0, cy=2.0, r1=0.5, r2=1.0, theta=0.1, vx=2.0, vy=-1.0,
+                  omega=0.5)
+    assert_allclose(extrapolate_track(track, 10.5, 1.0), (2.0, 1.5, 0.35))
+    assert_allclose(extrapolate_track(track, 20.0, 1.0), (3.0, 1.0, 0.6))   # age capped at 1 s
+
+
+# ------------------------------------------------------------------ the enlarged ellipse
+@pytest.mark.parametrize('r1,r2', [(0.5, 0.5), (0.3, 1.0), (0.05, 2.0), (0.1, 0.4)])
+def test_enlarged_ellipse_keeps_the_disc_off_the_true_ellipse(r1, r2):
+    radius = RADIUS + CONFIG.safety_margin
+    alpha, beta = enlarged_semi_axes(r2, r1, radius, 'minkowski')
+    on_enlarged = boundary_points(0.0, 0.0, alpha, beta, 0.4, count=4000)
+    assert signed_distance(on_enlarged, 0.0, 0.0, r2, r1, 0.4).min() >= radius - 1e-6
+    if r1 == r2:
+        assert_allclose((alpha, beta), (r2 + radius, r1 + radius), atol=1e-3)
+
+
+def test_additive_enlargement_is_not_conservative_for_a_needle():
+    """Why 'minkowski' is the default: (r2 + r, r1 + r) lets the disc touch a thin bar."""
+    radius = 0.3
+    alpha, beta = enlarged_semi_axes(2.0, 0.05, radius, 'additive')
+    on_enlarged = boundary_points(0.0, 0.0, alpha, beta, 0.0, count=4000)
+    assert signed_distance(on_enlarged, 0.0, 0.0, 2.0, 0.05, 0.0).min() < radius - 0.05
+
+
+def test_planner_uses_the_enlarged_ellipse(planner):
+    alpha, beta = planner.enlarged_axes(0.3, 1.0)
+    assert (alpha, beta) == enlarged_semi_axes(1.0, 0.3, RADIUS + CONFIG.safety_margin,
+                                               'minkowski')
+    obstacle = {'cx': 3.0, 'cy': 0.0, 'r1': 0.3, 'r2': 1.0, 'theta': np.pi / 2, 'vx': 0.0,
+                'vy': 0.0, 'omega': 0.0}
+    planner.reset()
+    result = planner.solve(np.array([0.0, 0.0, 6.0, 0.0]), np.array([6.0, 0.0]),
+                           [as_track(obstacle, 0.0)], 0.0)
+    assert result.ok and result.max_slack < 1e-4
+    for point in result.trajectory[1:, :2]:    # every planned stage keeps the disc clear
+        assert clearance(point, obstacle, 0.0) >= CONFIG.safety_margin - 1e-3
+
+
+# ------------------------------------------------------------------ closed loops
+def test_free_space_reaches_a_goal_10_m_away_and_stops(planner):
+    goal = (10.0, 0.0)
+    states, results, _ = closed_loop(planner, goal, steps=300)   # 15 s
+    arrival = first_arrival(states, goal)
+    assert 0 < arrival < 240, f'not at rest at the goal within 12 s (arrival {arrival})'
+    after = states[arrival:]
+    assert np.max(np.linalg.norm(after[:, :2] - goal, axis=1)) < CONFIG.goal_tolerance
+    assert np.max(np.abs(states[:, 2:])) <= CONFIG.v_max + 1e-6
+    assert all(r.ok for r in results)
+    assert max(np.max(np.abs(r.force)) for r in results) <= CONFIG.u_max + 1e-9
+
+
+def test_static_ellipse_on_the_line_is_avoided(planner):
+    goal = (10.0, 0.0)
+    wall = {'cx': 5.0, 'cy': 0.0, 'r1': 0.4, 'r2': 1.2, 'theta': np.pi / 2, 'vx': 0.0,
+            'vy': 0.0, 'omega': 0.0}
+    states, _, min_clearance = closed_loop(planner, goal, [wall], steps=300)
+    assert min_clearance > 0.0
+    assert np.max(np.abs(states[:, 1])) > wall['r2']          # it went around, not through
+    assert first_arrival(states, goal) > 0
+
+
+def test_moving_ellipse_crossing_the_path_is_avoided(planner):
+    goal = (10.0, 0.0)
+    crossing = {'cx': 4.0, 'cy': -6.0, 'r1': 0.5, 'r2': 0.8, 'theta': 0.0, 'vx': 0.0,
+                'vy': 5.0, 'omega': 0.0}
+    # Honest setup: the obstacle-free run would be hit by it.
+    free, _, free_clearance = closed_loop(planner, goal, [], steps=120)
+    hit = min(clearance(free[k, :2], crossing, k * DT) for k in range(len(free)))
+    assert hit < 0.0
+    states, _, min_clearance = closed_loop(planner, goal, [crossing], steps=300)
+    assert min_clearance > 0.0
+    assert first_arrival(states, goal) > 0
+
+
+def test_rotating_bar_is_avoided(planner):
+    goal = (10.0, 0.0)
+    bar = {'cx': 5.0, 'cy': 0.0, 'r1': 0.15, 'r2': 1.5, 'theta': 0.0, 'vx': 0.0, 'vy': 0.0,
+           'omega': np.pi / 2}
+    states, _, min_clearance = closed_loop(planner, goal, [bar], steps=300)
+    assert min_clearance > 0.0
+    assert first_arrival(states, goal) > 0
+
+
+# ------------------------------------------------------------------ selection and slots
+def test_nearest_surfaces_are_selected_when_slots_run_out(planner):
+    state = np.zeros(4)
+    tracks = [Track(id=k, stamp=0.0, cx=3.0 + k, cy=5.0, r1=0.3, r2=0.3, theta=0.0)
+              for k in range(20)]
+    # Far centre but long axis pointing at the vehicle: its surface is the nearest one.
+    tracks.append(Track(id=99, stamp=0.0, cx=30.0, cy=0.0, r1=0.2, r2=29.0, theta=0.0))
+    selected = planner.select_tracks(state, tracks, 0.0)
+    ids = {track.id for track, _ in selected}
+    assert len(selected) == CONFIG.max_ellipses
+    assert 99 in ids and ids - {99} == set(range(CONFIG.max_ellipses - 1))
+
+
+def test_empty_and_non_finite_tracks(planner):
+    planner.reset()
+    bad = Track(id=1, stamp=0.0, cx=float('nan'), cy=0.0, r1=0.3, r2=0.5, theta=0.0)
+    result = planner.solve(np.zeros(4), np.array([1.0, 0.0]), [bad], 0.0)
+    assert result.ok and result.n_obstacles_used == 0
+    assert np.all(np.isfinite(result.trajectory))
+
+
+# ------------------------------------------------------------------ failure paths
+def test_forced_failure_inside_an_obstacle_without_slack_brakes():
+    hard = MpcPlanner(replace(CONFIG, allow_slack=False, horizon=5, max_ellipses=1))
+    state = np.array([0.0, 0.0, 1.0, -2.0])
+    inside = Track(id=1, stamp=0.0, cx=0.0, cy=0.0, r1=1.0, r2=2.0, theta=0.0)
+    result = hard.solve(state, np.array([10.0, 0.0]), [inside], 0.0)
+    assert not result.ok and result.status.startswith('brake: solver failed')
+    assert_allclose(result.force, hard.brake_command(state))
+    assert np.all(np.isfinite(result.trajectory)) and result.trajectory.shape == (6, 4)
+
+
+@pytest.mark.parametrize('state,goal,why', [
+    ([np.nan, 0.0, 1.0, 0.0], [1.0, 0.0], 'state'),
+    ([0.0, 0.0, np.inf, 0.0], [1.0, 0.0], 'state'),
+    ([0.0, 0.0, 1.0, 0.0], [np.nan, 0.0], 'goal'),
+    ([0.0, 0.0, 1.0], [1.0, 0.0], 'state'),
+])
+def test_non_finite_input_brakes_without_nan(planner, state, goal, why):
+    result = planner.solve(np.array(state), np.array(goal), [], 0.0)
+    assert not result.ok and result.status.startswith('brake:') and why in result.status
+    assert np.all(np.isfinite(result.force)) and np.all(np.isfinite(result.trajectory))
+    assert result.trajectory.shape == (CONFIG.horizon + 1, 4)
+
+
+# ------------------------------------------------------------------ config
+def test_config_rejects_ill_posed_values():
+    for bad in ({'horizon': 0}, {'dt': 0.0}, {'dt': -0.05}, {'u_max': -1.0},
+                {'slack_cost': 'cubic'}, {'q_diag': [1.0, 1.0]}, {'max_ellipses': -1}):
+        with pytest.raises(ValueError):
+            replace(CONFIG, **bad).validate()
+    with pytest.raises(ValueError):
+        PlannerNodeConfig(control_rate_hz=0.0).validate()
+
+
+def test_planner_yaml_holds_table_i_values():
+    config = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')
+    assert config == PlannerConfig()
+    assert (config.horizon, config.psi, config.u_max, config.v_max, config.mass) == (
+        20, 0.15, 20.0, 20.0, 1.0)
+    assert config.q_diag == [1.0] * 4 and config.p_diag == [0.1, 0.1]
+    node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
+    assert node_config == PlannerNodeConfig()
