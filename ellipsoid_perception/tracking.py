@@ -1,0 +1,253 @@
+"""Obstacle matching and motion estimation over ellipses (§IV.B).
+
+Each frame's ellipses are matched one-to-one to the existing tracks by the smallest distance of
+the feature vector ``[xc, yc, r1, r2, theta]`` (the paper's ``fte``), after predicting each track
+to the new stamp with its filtered velocity, so a fast mover still lands next to its previous
+self. A match farther than ``match_gate`` starts a new track instead of stealing an id.
+
+The paper's numerical derivative ``v = dx / dt``, ``omega = dtheta / dt`` is noisy because the
+ellipses come from an approximation; like the paper we filter it, here with a constant-velocity
+Kalman filter per track on ``[x, y, theta, vx, vy, omega]`` measuring ``[x, y, theta]``.
+``theta`` is kept unwrapped inside the filter: an ellipse is symmetric, so each measured angle
+(in [0, pi)) is taken modulo pi to the value nearest the prediction.
+"""
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.optimize import linear_sum_assignment
+
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.types import Track
+
+_LOG = logging.getLogger(__name__)
+
+_NO_MATCH = 1e9        # cost of a pair outside the gate (never chosen over a gated pair)
+_UNMEASURED_VAR = 1e6  # [rad^2] angle measurement variance of a near-circular ellipse
+_DUPLICATE_DT = 1e-9   # [s] stamps closer than this are the same frame
+
+
+def wrap_half_pi(angle: float | np.ndarray) -> float | np.ndarray:
+    """Wrap an angle difference to (-pi/2, pi/2] [rad]: ellipse axes are pi-periodic."""
+    return np.pi / 2 - np.mod(np.pi / 2 - angle, np.pi)
+
+
+def normalise_theta(theta: float) -> float:
+    """Return ``theta`` modulo pi in [0, pi) [rad]."""
+    value = math.fmod(theta, math.pi)
+    if value < 0.0:
+        value += math.pi
+    return 0.0 if value >= math.pi else value
+
+
+def canonical(ellipse: Ellipse) -> tuple[float, float, float, float, float]:
+    """Return ``(cx, cy, r1, r2, theta)`` with ``r1 <= r2`` and ``theta`` in [0, pi)."""
+    r1, r2, theta = ellipse.r1, ellipse.r2, ellipse.theta
+    if r1 > r2:
+        r1, r2, theta = r2, r1, theta + math.pi / 2
+    return ellipse.cx, ellipse.cy, r1, r2, normalise_theta(theta)
+
+
+def is_near_circular(r1: float, r2: float, tolerance: float) -> bool:
+    """True when ``(r2 - r1) / r2`` is below ``tolerance``: the axis angle means nothing."""
+    return r2 <= 0.0 or (r2 - r1) / r2 < tolerance
+
+
+# --------------------------------------------------------------------------------------------
+# Kalman model: state [x, y, theta, vx, vy, omega], measurement [x, y, theta]
+# --------------------------------------------------------------------------------------------
+
+def transition(dt: float) -> np.ndarray:
+    """Constant-velocity transition ``F(dt)`` (6x6)."""
+    f = np.eye(6)
+    f[0, 3] = f[1, 4] = f[2, 5] = dt
+    return f
+
+
+def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
+    """Piecewise-constant white acceleration noise ``Q(dt)`` (6x6).
+
+    Per axis with acceleration std ``s``: ``[[dt^4/4, dt^3/2], [dt^3/2, dt^2]] * s^2`` on
+    (position, velocity); ``accel_std`` [m/s^2] for x and y, ``alpha_std`` [rad/s^2] for theta.
+    """
+    q = np.zeros((6, 6))
+    for axis, std in ((0, accel_std), (1, accel_std), (2, alpha_std)):
+        var = std * std
+        q[axis, axis] = 0.25 * dt ** 4 * var
+        q[axis, axis + 3] = q[axis + 3, axis] = 0.5 * dt ** 3 * var
+        q[axis + 3, axis + 3] = dt * dt * var
+    return q
+
+
+def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig) -> KalmanFilter:
+    """A filter at the first sighting: zero velocity with a large velocity variance."""
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x = np.array([cx, cy, theta, 0.0, 0.0, 0.0])
+    pos_var = config.measurement_noise_pos ** 2
+    theta_var = config.measurement_noise_theta ** 2
+    kf.P = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
+                    config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
+    kf.H = np.hstack((np.eye(3), np.zeros((3, 3))))
+    kf.R = np.diag([pos_var, pos_var, theta_var])
+    return kf
+
+
+@dataclass
+class _TrackState:
+    """One live track: its filter, last measured shape and bookkeeping."""
+
+    id: int
+    kf: KalmanFilter
+    r1: float                 # last measured minor semi-axis [m]
+    r2: float                 # last measured major semi-axis [m]
+    measured: tuple           # last measured (cx, cy, r1, r2, theta) [m, m, m, m, rad]
+    age: int = 1              # frames matched
+    missed: int = 0           # consecutive frames unmatched
+    seen_now: bool = True     # matched in the latest frame
+
+    def predicted_features(self) -> np.ndarray:
+        """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
+        x = self.kf.x
+        return np.array([x[0], x[1], self.r1, self.r2, x[2]])
+
+
+@dataclass
+class Tracker:
+    """Match ellipses frame to frame and estimate their linear and angular velocities.
+
+    ``update(ellipses, stamp)`` returns the tracks of the ellipses seen in that frame (plus, if
+    ``config.publish_missed``, the tracks coasting through missed frames), sorted by id. Ids are
+    never reused within one ``Tracker``, even across ``reset()``.
+    """
+
+    config: TrackerConfig = field(default_factory=TrackerConfig)
+    _tracks: list[_TrackState] = field(default_factory=list, init=False)
+    _stamp: float | None = field(default=None, init=False)
+    _next_id: int = field(default=0, init=False)
+    _last_output: list[Track] = field(default_factory=list, init=False)
+    resets: int = field(default=0, init=False)   # times time went backwards
+
+    def reset(self) -> None:
+        """Drop every track and forget the time (ids keep counting up)."""
+        self._tracks = []
+        self._stamp = None
+        self._last_output = []
+
+    # ---- the frame step --------------------------------------------------------------------
+    def update(self, ellipses: list[Ellipse], stamp: float) -> list[Track]:
+        """Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
+
+        :param ellipses: this frame's ellipses (any ``r1``/``r2`` order, any ``theta``).
+        :param stamp: source stamp [s]; only differences matter.
+        """
+        stamp = float(stamp)
+        if self._stamp is not None:
+            dt = stamp - self._stamp
+            if abs(dt) < _DUPLICATE_DT:
+                _LOG.warning('tracker: duplicate stamp %.9f, frame skipped', stamp)
+                return list(self._last_output)
+            if dt < 0.0:
+                _LOG.warning('tracker: stamp went backwards (%.3f s -> %.3f s), reset',
+                             self._stamp, stamp)
+                self.resets += 1
+                self.reset()
+            else:
+                self._predict(dt)
+        measurements = [canonical(e) for e in ellipses]
+        pairs = self._match(measurements)
+        matched_tracks = {t for t, _ in pairs}
+        matched_meas = {m for _, m in pairs}
+        for track in self._tracks:
+            track.seen_now = False
+        for t, m in pairs:
+            self._correct(self._tracks[t], measurements[m])
+        for index, track in enumerate(self._tracks):
+            if index not in matched_tracks:
+                track.missed += 1
+        self._tracks = [t for t in self._tracks if t.missed <= self.config.max_missed_frames]
+        for m, meas in enumerate(measurements):
+            if m not in matched_meas:
+                self._start(meas)
+        self._stamp = stamp
+        self._last_output = self._output(stamp)
+        return list(self._last_output)
+
+    # ---- steps -----------------------------------------------------------------------------
+    def _predict(self, dt: float) -> None:
+        cfg = self.config
+        f = transition(dt)
+        q = process_noise(dt, cfg.process_noise_accel, cfg.process_noise_alpha)
+        for track in self._tracks:
+            track.kf.predict(F=f, Q=q)
+
+    def _feature_distance(self, track: _TrackState, meas: tuple) -> float:
+        """Euclidean distance of ``[xc, yc, r1, r2, theta]`` with theta modulo pi.
+
+        The angle term is left out when either ellipse is near-circular (its axis is arbitrary).
+        """
+        pred = track.predicted_features()
+        cx, cy, r1, r2, theta = meas
+        d = [pred[0] - cx, pred[1] - cy, pred[2] - r1, pred[3] - r2]
+        tol = self.config.circular_tolerance
+        if not (is_near_circular(r1, r2, tol) or is_near_circular(track.r1, track.r2, tol)):
+            d.append(self.config.theta_weight * float(wrap_half_pi(theta - pred[4])))
+        return math.sqrt(sum(v * v for v in d))
+
+    def _match(self, measurements: list[tuple]) -> list[tuple[int, int]]:
+        """One-to-one assignment of minimum total distance, pairs beyond the gate refused."""
+        if not self._tracks or not measurements:
+            return []
+        cost = np.array([[self._feature_distance(t, m) for m in measurements]
+                         for t in self._tracks])
+        gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
+        rows, cols = linear_sum_assignment(gated)
+        return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+
+    def _measurement_noise(self, r1: float, r2: float) -> np.ndarray:
+        cfg = self.config
+        pos_var = cfg.measurement_noise_pos ** 2
+        theta_var = cfg.measurement_noise_theta ** 2
+        if is_near_circular(r1, r2, cfg.circular_tolerance):
+            theta_var = _UNMEASURED_VAR
+        return np.diag([pos_var, pos_var, theta_var])
+
+    def _correct(self, track: _TrackState, meas: tuple) -> None:
+        cx, cy, r1, r2, theta = meas
+        predicted_theta = float(track.kf.x[2])
+        theta_unwrapped = predicted_theta + float(wrap_half_pi(theta - predicted_theta))
+        track.kf.update(np.array([cx, cy, theta_unwrapped]),
+                        R=self._measurement_noise(r1, r2))
+        track.r1, track.r2 = r1, r2
+        track.measured = meas
+        track.age += 1
+        track.missed = 0
+        track.seen_now = True
+
+    def _start(self, meas: tuple) -> None:
+        cx, cy, r1, r2, theta = meas
+        self._tracks.append(_TrackState(self._next_id, new_filter(cx, cy, theta, self.config),
+                                        r1, r2, meas))
+        self._next_id += 1
+
+    def _output(self, stamp: float) -> list[Track]:
+        out = []
+        for track in self._tracks:
+            if not (track.seen_now or self.config.publish_missed):
+                continue
+            x = track.kf.x
+            p = track.kf.P
+            # The shape is the measured ellipse (it covers this frame's points); a coasting
+            # track shows its prediction.
+            cx, cy, r1, r2, theta = track.measured if track.seen_now else \
+                (x[0], x[1], track.r1, track.r2, x[2])
+            out.append(Track(id=track.id, stamp=stamp, cx=float(cx), cy=float(cy),
+                             r1=float(r1), r2=float(r2),
+                             theta=normalise_theta(float(theta)), vx=float(x[3]),
+                             vy=float(x[4]), omega=float(x[5]), var_vx=float(p[3, 3]),
+                             var_vy=float(p[4, 4]), var_omega=float(p[5, 5]), age=track.age))
+        return sorted(out, key=lambda t: t.id)
