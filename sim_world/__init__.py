@@ -3,3 +3,12 @@
 ROS-free core (scenarios, rigid polygon obstacles, map/lidar sensing, vehicle, episode outcome);
 ``node.py`` is the ROS shell.
 """
+
+from sim_world.config import LidarConfig, SimConfig
+from sim_world.generator import generate_scenario
+from sim_world.scenario import ObstacleSpec, Scenario, load_scenario, save_scenario
+from sim_world.world import OBSTACLE_STATE_FIELDS, EpisodeOutcome, Observation, SimWorld
+
+__all__ = ['LidarConfig', 'SimConfig', 'generate_scenario', 'ObstacleSpec', 'Scenario',
+           'load_scenario', 'save_scenario', 'OBSTACLE_STATE_FIELDS', 'EpisodeOutcome',
+           'Observation', 'SimWorld']

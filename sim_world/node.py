@@ -1,0 +1,268 @@
+"""``sim_world_node``: a thin ROS 2 shell over :class:`sim_world.world.SimWorld`.
+
+Publishes ``/obstacles/points`` (PointCloud2, sensor-data QoS), ``/scan`` (lidar mode),
+``/odom`` (``odom`` -> ``base_link``), ``/sim/ground_truth`` (MarkerArray),
+``/sim/obstacle_states`` (self-describing table), ``/goal_pose`` (latched), ``/clock``
+(``publish_clock``) and the episode outcome on ``/sim/outcome`` (latched JSON). Subscribes
+``/cmd_force`` (WrenchStamped): the callback only stores the force and the sim time it arrived;
+a wall timer at ``sensor_rate_hz * real_time_factor`` steps the world with the latest fresh force
+(stale -> zero, the watchdog).
+
+Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
+``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
+are always the true 0.05 s and velocity estimates never see timer jitter.
+"""
+from __future__ import annotations
+
+import json
+import time
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import LaserScan, PointCloud2
+from std_msgs.msg import Float64MultiArray, String
+from visualization_msgs.msg import MarkerArray
+
+from ellipsoid_nav import qos
+from ellipsoid_nav.ellipse_array import encode_table
+from ellipsoid_nav.marker_conversions import polygons_to_markers
+from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, seconds_to_stamp,
+                                           state_to_odometry, wrench_stamped_to_force)
+from ellipsoid_nav.ros_params import declare_config
+from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
+from sim_world.config import SimConfig
+from sim_world.scenario import load_scenario
+from sim_world.world import OBSTACLE_STATE_FIELDS, Observation, SimWorld
+
+WARN_PERIOD_S = 2.0   # throttle of repeated warnings [s]
+
+
+# ----------------------------------------------------------------------------- messages
+
+def check_force(msg: WrenchStamped, limit_n: float, frames: tuple[str, ...]
+                ) -> tuple[np.ndarray | None, str]:
+    """Return ``(force [N], '')`` for a usable command or ``(None, reason)``.
+
+    ``base_link`` is parallel to ``odom`` (the point mass never turns), so a force in either
+    frame (or with no frame) is the same vector.
+    """
+    force = wrench_stamped_to_force(msg)
+    if not np.all(np.isfinite(force)):
+        return None, f'non-finite force {force.tolist()}'
+    if np.any(np.abs(force) > limit_n):
+        return None, f'force {force.tolist()} beyond command_limit_n = {limit_n} N'
+    if msg.header.frame_id not in frames:
+        return None, f'frame {msg.header.frame_id!r} is not one of {frames}'
+    return force, ''
+
+
+# ----------------------------------------------------------------------------- node
+
+class SimWorldNode(Node):
+    """Steps the simulated world on a wall timer and publishes what ROS consumers need."""
+
+    def __init__(self) -> None:
+        super().__init__('sim_world_node')
+        self.config: SimConfig = declare_config(self, SimConfig, self._on_config_change)
+        self.scenario = load_scenario(self.config.scenario)
+        self.world = SimWorld(self.scenario, self.config)
+        self.phase = 'waiting'          # waiting -> delay -> running -> done
+        self.finished = False           # main() exits when set (exit_on_outcome)
+        self.rejected_commands = 0
+        self.frames_published = 0
+        self._command: tuple[np.ndarray, float] | None = None   # (force [N], sim time [s])
+        self._epoch_s = 0.0
+        self._phase_since = time.monotonic()
+        self._done_since = 0.0
+        frame = self.config.fixed_frame
+
+        self.cloud_pub = self.create_publisher(PointCloud2, '/obstacles/points', qos.sensor_data())
+        self.scan_pub = (self.create_publisher(LaserScan, '/scan', qos.sensor_data())
+                         if self.config.sensing_mode == 'lidar' else None)
+        self.odom_pub = self.create_publisher(Odometry, '/odom', qos.reliable(10))
+        self.truth_pub = self.create_publisher(MarkerArray, '/sim/ground_truth', qos.reliable(5))
+        self.states_pub = self.create_publisher(Float64MultiArray, '/sim/obstacle_states',
+                                                qos.reliable(10))
+        self.goal_pub = self.create_publisher(PoseStamped, '/goal_pose', qos.latched())
+        self.outcome_pub = self.create_publisher(String, '/sim/outcome', qos.latched())
+        self.clock_pub = (self.create_publisher(ClockMsg, '/clock', qos.reliable(1))
+                          if self.config.publish_clock else None)
+        self.create_subscription(WrenchStamped, '/cmd_force', self._on_force, qos.reliable(10))
+
+        self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp_now(), frame))
+        period_s = self.config.sensor_dt / self.config.real_time_factor
+        self.timer = self.create_timer(period_s, self._on_timer,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f'{self.scenario.name}: {len(self.scenario.obstacles)} obstacles, '
+            f'{self.scenario.n_points} points, sensing {self.config.sensing_mode}, '
+            f'{self.config.sensor_rate_hz:g} Hz x rtf {self.config.real_time_factor:g}, '
+            f'start {self.scenario.start} goal {self.scenario.goal}'
+            + (', waiting for perception and planner' if self.config.wait_for_subscribers
+               else ''))
+
+    # ------------------------------------------------------------------ inputs
+    def _on_config_change(self, config: SimConfig) -> None:
+        self.get_logger().warning('sim_world_node reads its parameters at start-up; '
+                                  'restart it to use the new values')
+
+    def _on_force(self, msg: WrenchStamped) -> None:
+        """Store a valid force command with the sim time it arrived; reject bad ones."""
+        frames = ('', self.config.fixed_frame, self.config.vehicle_frame)
+        force, reason = check_force(msg, self.config.command_limit_n, frames)
+        if force is None:
+            self.rejected_commands += 1
+            self.get_logger().warning(f'rejected /cmd_force ({self.rejected_commands} so far): '
+                                      f'{reason}', throttle_duration_sec=WARN_PERIOD_S)
+            return
+        self._command = (force, self.world.t)
+
+    def current_force(self) -> np.ndarray:
+        """Return the latest command, or zero when none is fresher than the timeout (watchdog)."""
+        if self._command is None:
+            return np.zeros(2)
+        force, received_t = self._command
+        if self.world.t - received_t > self.config.command_timeout_s:
+            self.get_logger().warning(
+                f'no /cmd_force for {self.world.t - received_t:.2f} s (sim): zero force',
+                throttle_duration_sec=WARN_PERIOD_S)
+            return np.zeros(2)
+        return force
+
+    # ------------------------------------------------------------------ time
+    def _stamp(self, t: float) -> Time:
+        return seconds_to_stamp(self._epoch_s + t)
+
+    def _stamp_now(self) -> Time:
+        """Stamp for messages outside the running episode (waiting, goal)."""
+        if self.config.publish_clock:
+            return seconds_to_stamp(self.world.t)
+        return seconds_to_stamp(time.time())
+
+    def _publish_clock(self, t: float) -> None:
+        if self.clock_pub is not None:
+            self.clock_pub.publish(ClockMsg(clock=seconds_to_stamp(t)))
+
+    # ------------------------------------------------------------------ timer
+    def _peers_ready(self) -> bool:
+        return (self.cloud_pub.get_subscription_count() > 0
+                and self.count_publishers('/cmd_force') > 0)
+
+    def _on_timer(self) -> None:
+        now = time.monotonic()
+        if self.phase == 'waiting':
+            self._publish_waiting()
+            waited = now - self._phase_since
+            timed_out = 0.0 < self.config.wait_timeout_s <= waited
+            if not self.config.wait_for_subscribers or self._peers_ready() or timed_out:
+                if timed_out and not self._peers_ready():
+                    self.get_logger().warning(f'peers not connected after {waited:.1f} s: '
+                                              'starting anyway')
+                self.phase, self._phase_since = 'delay', now
+            return
+        if self.phase == 'delay':
+            self._publish_waiting()
+            if now - self._phase_since >= self.config.start_delay_s:
+                self._start_episode()
+            return
+        if self.phase == 'running':
+            observation = self.world.step(self.current_force())
+            self._publish_observation(observation)
+            if observation.outcome is not None:
+                self._finish(observation)
+            return
+        self._after_outcome(now)
+
+    def _publish_waiting(self) -> None:
+        """Before t starts: vehicle at rest on /odom (and /clock at 0)."""
+        self._publish_clock(0.0)
+        self.odom_pub.publish(state_to_odometry(self.world.state, self._stamp_now(),
+                                                self.config.fixed_frame,
+                                                self.config.vehicle_frame))
+
+    def _start_episode(self) -> None:
+        self._epoch_s = 0.0 if self.config.publish_clock else time.time()
+        self.phase = 'running'
+        self.get_logger().info(f'episode started: {self.scenario.name}')
+        self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp(0.0),
+                                                   self.config.fixed_frame))
+        self._publish_observation(self.world.observe())
+
+    def _publish_observation(self, obs: Observation) -> None:
+        stamp = self._stamp(obs.t)
+        frame = self.config.fixed_frame
+        self._publish_clock(obs.t)
+        self.odom_pub.publish(state_to_odometry(obs.state, stamp, frame,
+                                                self.config.vehicle_frame))
+        self.cloud_pub.publish(xy_to_cloud(obs.points, frame, stamp))
+        if self.scan_pub is not None and obs.scan is not None:
+            scan = obs.scan
+            self.scan_pub.publish(ranges_to_scan(scan.ranges, scan.angle_min,
+                                                 scan.angle_increment, scan.range_min,
+                                                 scan.range_max, self.config.vehicle_frame,
+                                                 stamp))
+        self.states_pub.publish(encode_table('obstacles', OBSTACLE_STATE_FIELDS,
+                                             self.world.obstacle_states(obs.t)))
+        if self.frames_published % self.config.ground_truth_every == 0:
+            self.truth_pub.publish(polygons_to_markers(self.world.polygons(obs.t), frame, stamp))
+        self.frames_published += 1
+
+    def _finish(self, obs: Observation) -> None:
+        outcome = obs.outcome
+        payload = outcome.to_dict()
+        payload['rejected_commands'] = self.rejected_commands
+        self.outcome_pub.publish(String(data=json.dumps(payload, sort_keys=True)))
+        ttg = outcome.time_to_goal_s
+        self.get_logger().info(
+            f'episode {outcome.status} at t = {outcome.t:.2f} s'
+            + (f', time to goal {ttg:.2f} s' if ttg is not None else '')
+            + f', min clearance {outcome.min_clearance_m:.3f} m, '
+            f'path {outcome.path_length_m:.2f} m')
+        self.phase, self._done_since = 'done', time.monotonic()
+
+    def _after_outcome(self, now: float) -> None:
+        """Frozen world: exit or restart once the outcome has had time to reach readers."""
+        if now - self._done_since < self.config.exit_linger_s:
+            return
+        if self.config.exit_on_outcome:
+            self.finished = True
+        elif not self.config.stop_on_outcome:
+            self.world = SimWorld(self.scenario, self.config)
+            self._command = None
+            self._start_episode()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Run ``sim_world_node`` until SIGINT (or the episode's end with ``exit_on_outcome``).
+
+    Returns 1 when the scenario or a parameter cannot be used (the reason is logged).
+    """
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimWorldNode()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.finished:
+            executor.spin_once(timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FileNotFoundError, ValueError) as error:
+        rclpy.logging.get_logger('sim_world_node').error(f'cannot start: {error}')
+        return 1
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

@@ -1,0 +1,209 @@
+"""The simulated world: moving rigid obstacles, the point-mass vehicle, sensing, the episode.
+
+``SimWorld.step(force)`` holds the (saturated) force for one sensor period, integrates the
+vehicle exactly at the physics rate, checks the vehicle disc against the true polygons after
+every physics step and returns what the sensor sees at the end of the period. Deterministic for a
+given scenario and seed, with no ROS, so benchmarks can run the closed loop in-process.
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from sim_world import geometry
+from sim_world.config import SimConfig
+from sim_world.obstacles import RigidObstacle
+from sim_world.scenario import Scenario
+from sim_world.sensing import Lidar, LidarScan, map_points
+from sim_world.vehicle import PointMass
+
+OBSTACLE_STATE_FIELDS = ('id', 'x', 'y', 'theta', 'vx', 'vy', 'omega')
+OUTCOME_STATUSES = ('reached', 'collided', 'timeout')
+_TIME_EPS = 1e-9
+
+
+@dataclass
+class EpisodeOutcome:
+    """How an episode ended (DESIGN §8)."""
+
+    status: str                      # 'reached' | 'collided' | 'timeout'
+    t: float                         # sim time the episode ended [s]
+    time_to_goal_s: float | None     # = t when reached, else None
+    min_clearance_m: float           # smallest disc-to-polygon gap seen [m]
+    path_length_m: float             # distance driven [m]
+    final_state: list[float]         # [px, py, vx, vy]
+    scenario: str = ''
+    collided_with: int = -1          # obstacle id on 'collided'
+
+    def to_dict(self) -> dict:
+        """Return a JSON-ready dict."""
+        return asdict(self)
+
+    def to_json(self) -> str:
+        """Return the outcome as one JSON line (what ``/sim/outcome`` carries)."""
+        return json.dumps(self.to_dict(), sort_keys=True)
+
+
+@dataclass
+class Observation:
+    """What the vehicle knows at time ``t``: its state and the sensed obstacle points."""
+
+    t: float                          # sim time [s]
+    state: np.ndarray                 # [px, py, vx, vy] [m, m/s]
+    points: np.ndarray                # (M, 2) obstacle points in the fixed frame [m]
+    point_obstacle_ids: np.ndarray    # (M,) true obstacle id of each point
+    clearance_m: float                # current disc-to-polygon gap [m]
+    scan: LidarScan | None = None     # lidar mode: ranges and angles
+    outcome: EpisodeOutcome | None = None
+
+    @property
+    def ranges(self) -> np.ndarray | None:
+        """The lidar ranges (B,) [m] (``inf`` = no return), or None in map mode."""
+        return None if self.scan is None else self.scan.ranges
+
+
+@dataclass
+class _EpisodeStats:
+    min_clearance_m: float = math.inf
+    path_length_m: float = 0.0
+    collided_with: int = -1
+
+
+class SimWorld:
+    """A scenario brought to life: obstacles move, the vehicle obeys forces, sensors sense."""
+
+    def __init__(self, scenario: Scenario, config: SimConfig | None = None):
+        """Place the vehicle at rest at the scenario start, at t = 0.
+
+        :param scenario: obstacles, start, goal and limits.
+        :param config: rates, sensing and vehicle limits (defaults: the team's fixed values).
+        """
+        self.scenario = scenario
+        self.config = config if config is not None else SimConfig()
+        self.config.validate()
+        self.obstacles = [RigidObstacle.from_spec(spec) for spec in scenario.obstacles]
+        self.vehicle = PointMass(self.config.mass_kg, self.config.max_force_n,
+                                 self.config.max_speed_mps)
+        self.lidar = Lidar(self.config.lidar)
+        self.rng = np.random.default_rng(self.config.seed)
+        self.radius = scenario.vehicle_radius_m
+        self.goal = np.asarray(scenario.goal, dtype=float)
+        self.state = np.array([scenario.start[0], scenario.start[1], 0.0, 0.0])
+        self.point_ids = np.concatenate(
+            [np.full(obs.local_points.shape[0], obs.obstacle_id) for obs in self.obstacles]
+        ).astype(int) if self.obstacles else np.zeros(0, dtype=int)
+        self._physics_steps = 0
+        self._stats = _EpisodeStats()
+        self.outcome: EpisodeOutcome | None = None
+        self._judge()
+
+    # ------------------------------------------------------------------ time and truth
+    @property
+    def t(self) -> float:
+        """Sim time [s], an exact multiple of the physics step."""
+        return self._physics_steps * self.config.physics_dt
+
+    def _time(self, t: float | None) -> float:
+        return self.t if t is None else float(t)
+
+    def polygons(self, t: float | None = None) -> list[tuple[int, np.ndarray]]:
+        """Return ``(obstacle_id, polygon (k, 2))`` of every obstacle at ``t`` (default: now)."""
+        tt = self._time(t)
+        return [(obs.obstacle_id, obs.polygon(tt)) for obs in self.obstacles]
+
+    def obstacle_points(self, t: float | None = None) -> np.ndarray:
+        """Return all true obstacle points (M, 2) at ``t``; row order matches ``point_ids``."""
+        tt = self._time(t)
+        if not self.obstacles:
+            return np.zeros((0, 2))
+        return np.concatenate([obs.points(tt) for obs in self.obstacles])
+
+    def point_velocities(self, t: float | None = None) -> np.ndarray:
+        """Return the true velocity (M, 2) [m/s] of every obstacle point at ``t``."""
+        tt = self._time(t)
+        if not self.obstacles:
+            return np.zeros((0, 2))
+        return np.concatenate([obs.point_velocities(tt) for obs in self.obstacles])
+
+    def obstacle_states(self, t: float | None = None) -> np.ndarray:
+        """Return one row per obstacle with :data:`OBSTACLE_STATE_FIELDS` at ``t``."""
+        tt = self._time(t)
+        rows = [(obs.obstacle_id, *obs.pose(tt), obs.vx, obs.vy, obs.omega)
+                for obs in self.obstacles]
+        return np.asarray(rows, dtype=float).reshape(-1, len(OBSTACLE_STATE_FIELDS))
+
+    def true_areas(self) -> dict[int, float]:
+        """Return the true area [m^2] of every obstacle by id."""
+        return {obs.obstacle_id: obs.area for obs in self.obstacles}
+
+    def clearance(self, position: np.ndarray | None = None, t: float | None = None) -> float:
+        """Return the gap [m] between the vehicle disc at ``position`` and the nearest true
+        polygon at ``t`` (defaults: now); <= 0 means collision."""
+        pos = self.state[:2] if position is None else np.asarray(position, dtype=float)
+        gaps = geometry.signed_distances_to_polygons(pos, [p for _, p in self.polygons(t)])
+        return float(gaps.min()) - self.radius if gaps.size else math.inf
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, force: np.ndarray, duration: float | None = None) -> Observation:
+        """Hold ``force`` [N] (saturated per axis) for one sensor period or ``duration`` [s].
+
+        Integrates at the physics rate, judging collision, goal and timeout after every physics
+        step; a finished episode is frozen (further steps change nothing).
+        """
+        if self.outcome is None:
+            period = self.config.sensor_dt if duration is None else float(duration)
+            n_steps = max(1, int(round(period / self.config.physics_dt)))
+            force = np.asarray(force, dtype=float).reshape(2)
+            if not np.all(np.isfinite(force)):
+                raise ValueError(f'force must be finite, got {force}')
+            for _ in range(n_steps):
+                before = self.state[:2].copy()
+                self.state = self.vehicle.step(self.state, force, self.config.physics_dt)
+                self._physics_steps += 1
+                self._stats.path_length_m += float(np.linalg.norm(self.state[:2] - before))
+                if self._judge():
+                    break
+        return self.observe()
+
+    def _judge(self) -> bool:
+        """Update clearance stats and end the episode on collision, goal or timeout."""
+        polygons = self.polygons()
+        gaps = geometry.signed_distances_to_polygons(
+            self.state[:2], [poly for _, poly in polygons]) - self.radius
+        gap = float(gaps.min()) if gaps.size else math.inf
+        self._stats.min_clearance_m = min(self._stats.min_clearance_m, gap)
+        status = None
+        if gap <= 0.0:
+            status = 'collided'
+            self._stats.collided_with = polygons[int(np.argmin(gaps))][0]
+        elif np.linalg.norm(self.state[:2] - self.goal) <= self.scenario.goal_tolerance_m:
+            status = 'reached'
+        elif self.t >= self.scenario.time_limit_s - _TIME_EPS:
+            status = 'timeout'
+        if status is not None:
+            self.outcome = EpisodeOutcome(
+                status=status, t=self.t,
+                time_to_goal_s=self.t if status == 'reached' else None,
+                min_clearance_m=self._stats.min_clearance_m,
+                path_length_m=self._stats.path_length_m,
+                final_state=[float(v) for v in self.state], scenario=self.scenario.name,
+                collided_with=self._stats.collided_with)
+        return status is not None
+
+    # ------------------------------------------------------------------ sensing
+    def observe(self) -> Observation:
+        """Return the observation at the current time (draws sensor noise from the seed)."""
+        scan = None
+        if self.config.sensing_mode == 'lidar':
+            scan = self.lidar.scan(self.state[:2], self.polygons(), self.rng)
+            points, ids = scan.points, scan.point_obstacle_ids
+        else:
+            points, keep = map_points(self.obstacle_points(), self.rng,
+                                      self.config.point_noise_std_m, self.config.dropout_prob)
+            ids = self.point_ids[keep]
+        return Observation(t=self.t, state=self.state.copy(), points=points,
+                           point_obstacle_ids=ids, clearance_m=self.clearance(), scan=scan,
+                           outcome=self.outcome)
