@@ -1,0 +1,32 @@
+# perception_node parameters (ros2 run ellipsoid_nav perception_node --ros-args --params-file
+# config/perception.yaml). The same file loads without ROS:
+#   PerceptionConfig.from_yaml('config/perception.yaml')
+# Values not listed keep the defaults of ellipsoid_perception/config.py (each has a description).
+# Table I of the paper: n_ell_max 30, Khachiyan tolerance 0.05, merge threshold 0.6.
+#
+# The node's own settings (points_topic, scan_topic, odom_topic, ellipses_topic, markers_topic,
+# fixed_frame 'odom', use_points true, use_scan false, odom_buffer_length, odom_max_dt,
+# diagnostics_period) are defaults in ellipsoid_perception/node.py:PerceptionNodeConfig; set
+# them with -p or in a launch file, not here, so this file stays a pure PerceptionConfig.
+perception_node:
+  ros__parameters:
+    clustering:
+      # ours: vbgmm; baselines: spectral, dbscan, affinity, kmeans, meanshift, hierarchical
+      method: vbgmm
+      vbgmm_backend: fast
+      n_components_max: 30          # Table I n_ell_max
+      random_state: 0
+      n_clusters: 6                 # baselines that need a cluster count
+      dbscan_eps: 0.5               # [m]
+      dbscan_min_samples: 3
+    mvee:
+      tolerance: 0.05               # Table I Khachiyan tolerance
+      max_iter: 1000
+    refinement:
+      enabled: true
+      merge_threshold: 0.6          # Table I r_ell_threshold
+      solver: clarabel
+    tracker:
+      match_gate: 2.0
+      max_missed_frames: 3
+    max_points: 20000               # cloud cap; larger clouds are stride-downsampled

@@ -1,0 +1,203 @@
+"""PointCloud2 / LaserScan adapters: round trips, odd-but-valid layouts, and every rejection."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+from sensor_msgs.msg import PointCloud2, PointField
+
+from ellipsoid_nav.sensor_conversions import (CloudRejected, cloud_to_xy, ranges_to_scan,
+                                              scan_to_xy, scan_to_xy_with_stats,
+                                              transform_xy, xy_to_cloud)
+
+POINTS = np.array([[0.0, 0.0], [1.5, -2.25], [-3.0, 4.0], [10.0, 0.125]])
+
+
+def make_cloud(points: np.ndarray, *, dtype: str = '<f4', pad_point: int = 0,
+               pad_row: int = 0, height: int = 1, big_endian: bool = False,
+               x_type: int | None = None) -> PointCloud2:
+    """Build a cloud by hand with x, y (and an extra intensity byte) at chosen layouts."""
+    item = np.dtype(dtype)
+    size = item.itemsize
+    point_step = 2 * size + 1 + pad_point         # x, y, one uint8 'i', padding
+    width = points.shape[0] // height
+    row_step = width * point_step + pad_row
+    data = bytearray(row_step * height)
+    order = '>' if big_endian else '<'
+    typed = np.dtype(order + item.str[1:])
+    for row in range(height):
+        for col in range(width):
+            base = row * row_step + col * point_step
+            x, y = points[row * width + col]
+            data[base:base + size] = np.array(x, typed).tobytes()
+            data[base + size:base + 2 * size] = np.array(y, typed).tobytes()
+            data[base + 2 * size] = 7
+    datatype = PointField.FLOAT32 if size == 4 else PointField.FLOAT64
+    msg = PointCloud2(height=height, width=width, point_step=point_step, row_step=row_step,
+                      is_bigendian=big_endian, is_dense=True)
+    msg.fields = [
+        PointField(name='x', offset=0, datatype=x_type or datatype, count=1),
+        PointField(name='y', offset=size, datatype=datatype, count=1),
+        PointField(name='i', offset=2 * size, datatype=PointField.UINT8, count=1),
+    ]
+    msg.data = bytes(data)
+    return msg
+
+
+def test_round_trip_xy_to_cloud():
+    msg = xy_to_cloud(POINTS, 'odom', 12.5)
+    assert msg.header.frame_id == 'odom'
+    assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)
+    assert msg.height == 1 and msg.width == 4 and msg.is_dense and not msg.is_bigendian
+    assert [f.name for f in msg.fields] == ['x', 'y', 'z']
+    xy, stats = cloud_to_xy(msg, 100)
+    assert xy.dtype == np.float64 and xy.shape == (4, 2)
+    assert_allclose(xy, POINTS, atol=1e-6)
+    assert stats.n_nonfinite == 0 and stats.n_capped == 0
+
+
+def test_empty_cloud_is_valid():
+    xy, stats = cloud_to_xy(xy_to_cloud(np.zeros((0, 2)), 'odom', 0.0), 10)
+    assert xy.shape == (0, 2)
+    assert stats.n_dropped == 0
+
+
+def test_padded_row_step_organized_cloud():
+    msg = make_cloud(POINTS, pad_point=3, pad_row=5, height=2)
+    assert msg.row_step > msg.width * msg.point_step
+    xy, _ = cloud_to_xy(msg, 100)
+    assert_allclose(xy, POINTS, atol=1e-6)
+
+
+def test_float64_coordinates():
+    points = POINTS + 1e-9  # survives only in float64
+    xy, _ = cloud_to_xy(make_cloud(points, dtype='<f8'), 100)
+    assert_allclose(xy, points, rtol=0, atol=1e-12)
+
+
+def test_big_endian_decoded_and_message_unchanged():
+    msg = make_cloud(POINTS, big_endian=True, pad_row=2, height=2)
+    before = bytes(msg.data)
+    xy, _ = cloud_to_xy(msg, 100)
+    assert_allclose(xy, POINTS, atol=1e-6)
+    assert bytes(msg.data) == before
+    # Read as little-endian the same bytes would be garbage: the flag really is honoured.
+    msg.is_bigendian = False
+    wrong, _ = cloud_to_xy(msg, 100)
+    assert not np.allclose(wrong, POINTS, atol=1e-3)
+
+
+def test_nonfinite_points_dropped_even_if_dense_claimed():
+    points = POINTS.copy()
+    points[1, 0] = np.nan
+    points[2, 1] = np.inf
+    msg = make_cloud(points)
+    assert msg.is_dense
+    xy, stats = cloud_to_xy(msg, 100)
+    assert_allclose(xy, POINTS[[0, 3]], atol=1e-6)
+    assert stats.n_nonfinite == 2
+
+
+def test_point_cap_is_deterministic_stride():
+    points = np.column_stack((np.arange(1000.0), np.zeros(1000)))
+    xy, stats = cloud_to_xy(xy_to_cloud(points, 'odom', 0.0), 300)
+    assert xy.shape[0] <= 300
+    assert stats.n_capped == 1000 - xy.shape[0]
+    assert_allclose(xy[:, 0], np.arange(0.0, 1000.0, 4.0))  # ceil(1000/300) = 4
+    again, _ = cloud_to_xy(xy_to_cloud(points, 'odom', 0.0), 300)
+    assert np.array_equal(xy, again)
+
+
+def _mutate(name: str) -> PointCloud2:
+    msg = make_cloud(POINTS)
+    if name == 'point_step_zero':
+        msg.point_step = 0
+    elif name == 'short_row_step':
+        msg.row_step = msg.width * msg.point_step - 1
+    elif name == 'short_data':
+        msg.data = bytes(msg.data)[:-1]
+    elif name == 'bad_datatype':
+        msg.fields[2].datatype = 9
+    elif name == 'zero_datatype':
+        msg.fields[2].datatype = 0
+    elif name == 'field_overflow':
+        msg.fields[2].offset = msg.point_step
+    elif name == 'count_overflow':
+        msg.fields[1].count = 3
+    elif name == 'missing_x':
+        msg.fields = [f for f in msg.fields if f.name != 'x']
+    elif name == 'missing_y':
+        msg.fields[1].name = 'z'
+    elif name == 'x_int8':
+        msg.fields[0].datatype = PointField.INT8
+    elif name == 'height_lies':
+        msg.height = 5
+    return msg
+
+
+@pytest.mark.parametrize('case, reason', [
+    ('point_step_zero', 'point_step'), ('short_row_step', 'row_step'),
+    ('short_data', 'short_data'), ('bad_datatype', 'datatype'), ('zero_datatype', 'datatype'),
+    ('field_overflow', 'field_overflow'), ('count_overflow', 'field_overflow'),
+    ('missing_x', 'missing_field'), ('missing_y', 'missing_field'), ('x_int8', 'field_type'),
+    ('height_lies', 'short_data'),
+])
+def test_invalid_clouds_rejected_with_reason(case, reason):
+    with pytest.raises(CloudRejected) as info:
+        cloud_to_xy(_mutate(case), 100)
+    assert info.value.reason == reason
+    assert isinstance(info.value, ValueError)
+    assert str(info.value)
+
+
+def make_scan(ranges, angle_min=-1.0, increment=0.5, range_min=0.1, range_max=10.0):
+    return ranges_to_scan(ranges, angle_min, increment, range_min, range_max, 'laser', 3.0)
+
+
+def test_scan_to_points_in_scan_frame():
+    ranges = [1.0, 2.0, 3.0, 4.0, 5.0]
+    xy = scan_to_xy(make_scan(ranges))
+    angles = -1.0 + 0.5 * np.arange(5)
+    assert_allclose(xy, np.column_stack((ranges * np.cos(angles), ranges * np.sin(angles))),
+                    atol=1e-6)
+
+
+def test_scan_invalid_readings_dropped():
+    ranges = [1.0, math.inf, math.nan, 0.0, 0.05, 11.0, -1.0, 2.0]
+    xy, stats = scan_to_xy_with_stats(make_scan(ranges, increment=0.25))
+    assert xy.shape == (2, 2)
+    assert stats.n_nonfinite == 6
+    assert_allclose(np.hypot(xy[:, 0], xy[:, 1]), [1.0, 2.0], atol=1e-6)
+
+
+@pytest.mark.parametrize('mutation', ['inconsistent', 'zero', 'nan', 'limits'])
+def test_bad_scans_rejected(mutation):
+    msg = make_scan([1.0] * 100, increment=0.01)
+    if mutation == 'inconsistent':
+        msg.angle_increment = 0.005  # grid says 199 readings, array has 100
+        expected = 'angle_increment'
+    elif mutation == 'zero':
+        msg.angle_increment = 0.0
+        expected = 'angle_increment'
+    elif mutation == 'nan':
+        msg.angle_increment = math.nan
+        expected = 'angle_increment'
+    else:
+        msg.range_max = 0.0
+        expected = 'range_limits'
+    with pytest.raises(CloudRejected) as info:
+        scan_to_xy(msg)
+    assert info.value.reason == expected
+
+
+def test_scan_off_by_one_grid_accepted():
+    msg = make_scan([1.0] * 100, increment=0.01)
+    msg.angle_max = msg.angle_min + 0.01 * 100  # driver convention: one past the end
+    assert scan_to_xy(msg).shape == (100, 2)
+
+
+def test_transform_xy_rotates_then_translates():
+    out = transform_xy(np.array([[1.0, 0.0], [0.0, 2.0]]), (10.0, -1.0, math.pi / 2))
+    assert_allclose(out, [[10.0, 0.0], [8.0, -1.0]], atol=1e-12)
