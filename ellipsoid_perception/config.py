@@ -30,12 +30,22 @@ class ClusteringConfig:
         0.0, 'Isotropic covariance prior [m^2] of the Wishart; 0 = the cloud covariance '
         '(sklearn default)')
     max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit')
-    tol: float = describe(1e-3, 'VB-GMM convergence tolerance on the lower bound per point')
+    tol: float = describe(1e-3, 'VB-GMM convergence tolerance: absolute change of the lower '
+                                'bound between iterations (as sklearn)')
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
     cold_restart_every: int = describe(10, 'Cold restart after this many warm frames (0 = never)')
     min_component_weight: float = describe(
         1e-3, 'Components with less weight are dropped as empty')
     random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)')
+    vbgmm_init: str = describe(
+        'fast_kmeans', "Cold-start init of the fast VB-GMM: 'fast_kmeans' (seeded numpy "
+        "k-means++ + few Lloyd steps) or 'sklearn_kmeans' (sklearn KMeans, as the reference)")
+    vbgmm_init_kmeans_iter: int = describe(10, 'Lloyd iterations of the fast k-means init')
+    warm_max_point_change: float = describe(
+        0.2, 'Cold restart when the point count changes by more than this fraction')
+    warm_lower_bound_margin: float = describe(
+        0.5, 'Redo a warm frame cold when its lower bound per point is this much below the '
+        "previous frame's [nats/point]")
     n_clusters: int = describe(6, 'Cluster count for baselines that need one '
                                   '(spectral, kmeans, hierarchical)')
     dbscan_eps: float = describe(0.5, 'DBSCAN neighbourhood radius [m]')
@@ -55,6 +65,14 @@ class MveeConfig:
     on_hull: bool = describe(True, 'Run Khachiyan on the convex hull vertices only '
                                    '(same ellipse, fewer points)')
     min_semi_axis: float = describe(0.05, 'Smallest semi-axis [m] for degenerate clusters')
+    hull_directions: int = describe(
+        32, 'With on_hull: hull vertices taken as the extreme points in this many directions '
+        '(0 = every vertex via Qhull)')
+    variant: str = describe(
+        'away-steps', "Khachiyan variant: 'away-steps' (Wolfe-Atwood away steps, Todd & "
+        "Yildirim 2007; stops when every lifted distance <= 3 (1 + tolerance), so the area is "
+        "within (1 + tolerance)^1.5 of the optimum) or 'plain' (stops when the weight update "
+        "norm < tolerance, Moshtagh's rule, the reference)")
 
 
 @dataclass
@@ -83,6 +101,14 @@ class TrackerConfig:
                                                '[rad/s^2]')
     measurement_noise_pos: float = describe(0.05, 'Centre measurement noise std [m]')
     measurement_noise_theta: float = describe(0.05, 'Angle measurement noise std [rad]')
+    initial_velocity_std: float = describe(10.0, 'Velocity std of a new track [m/s]')
+    initial_omega_std: float = describe(5.0, 'Angular velocity std of a new track [rad/s]')
+    circular_tolerance: float = describe(
+        0.1, 'Ellipses with (r2 - r1) / r2 below this have no meaningful angle: theta is '
+        'neither matched nor measured')
+    theta_weight: float = describe(1.0, 'Weight of the angle in the feature distance [m/rad]')
+    publish_missed: bool = describe(False, 'Also output tracks coasting through missed frames '
+                                           '(at their predicted pose)')
 
 
 @dataclass
@@ -108,6 +134,10 @@ class PerceptionConfig:
             raise ValueError('mvee.tolerance must be in (0, 1)')
         if self.mvee.min_semi_axis <= 0.0:
             raise ValueError('mvee.min_semi_axis must be > 0')
+        if self.mvee.hull_directions < 0 or self.mvee.max_iter < 1:
+            raise ValueError('mvee.hull_directions must be >= 0 and mvee.max_iter >= 1')
+        if self.mvee.variant not in ('away-steps', 'plain'):
+            raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
         if self.refinement.solver not in ('clarabel', 'cvxpy'):
             raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
         if self.max_points < 1:
@@ -128,4 +158,5 @@ class PerceptionConfig:
         config.clustering.warm_start = False
         config.refinement.solver = 'cvxpy'
         config.mvee.on_hull = False
+        config.mvee.variant = 'plain'
         return config

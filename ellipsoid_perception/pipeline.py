@@ -1,0 +1,228 @@
+"""The one entry point of perception: points in, tracked ellipses with velocities out.
+
+``EllipsoidPerception(config).update(points_xy, stamp) -> list[Track]`` runs, per frame:
+input validation (finite rows, size cap) -> clustering (VB-GMM or a baseline) -> one covering
+Khachiyan ellipse per cluster -> refinement (Alg. 1) -> tracking (matching and Kalman-filtered
+velocities). ``ellipses_only(points)`` stops before tracking (benchmarks, tests, the paper's
+tables).
+
+Coverage is guaranteed, not hoped for: every cluster ellipse contains its points (``mvee``
+rescales), every merged ellipse contains both inputs (``refinement``), and as a last line each
+output ellipse is checked against the points of the clusters it stands for and, in the rare case
+of a shortfall from solver tolerance, grown about its centre to cover them.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, fields
+from typing import Any, Protocol
+
+import numpy as np
+
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.mvee import mvee_many
+from ellipsoid_perception.refinement import refine_groups
+from ellipsoid_perception.types import Track
+
+_LOG = logging.getLogger(__name__)
+_COVER_MARGIN = 1e-12
+
+
+class ClustererLike(Protocol):
+    """What the pipeline needs of a clusterer (``clustering.make_clusterer`` returns one)."""
+
+    def fit_predict(self, points: np.ndarray) -> np.ndarray:
+        """Return one label >= 0 per point."""
+
+    def reset(self) -> None:
+        """Forget any warm-start state."""
+
+
+class TrackerLike(Protocol):
+    """What the pipeline needs of a tracker (``tracking.Tracker`` is one)."""
+
+    def update(self, ellipses: list[Ellipse], stamp: float) -> list[Track]:
+        """Match the frame's ellipses to tracks; return the current tracks."""
+
+    def reset(self) -> None:
+        """Drop every track."""
+
+
+@dataclass
+class FrameStats(Mapping):
+    """What the last ``update``/``ellipses_only`` call did: stage times [ms] and counts.
+
+    Also a read-only mapping (``dict(stats)``, ``stats['total_ms']``) so tools that log or
+    aggregate stage times need not know the class.
+    """
+
+    clustering_ms: float = 0.0
+    mvee_ms: float = 0.0
+    refinement_ms: float = 0.0
+    tracking_ms: float = 0.0
+    total_ms: float = 0.0
+    n_points_in: int = 0            # rows given
+    n_dropped_nonfinite: int = 0    # rows dropped for a NaN/inf x or y
+    n_dropped_cap: int = 0          # rows dropped by the max_points downsampling
+    n_clusters: int = 0
+    n_ellipses: int = 0             # after refinement
+    n_merges: int = 0
+    n_cover_fixes: int = 0          # output ellipses grown by the final coverage check
+
+    def __getitem__(self, key: str) -> Any:
+        if key not in self._names():
+            raise KeyError(key)
+        return getattr(self, key)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._names())
+
+    def __len__(self) -> int:
+        return len(self._names())
+
+    @classmethod
+    def _names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+
+def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, int, int]:
+    """Return the usable (n, 2) points, the count of non-finite rows and of capped rows.
+
+    Accepts (n, 2) or (n, >=2) arrays (x, y are the first two columns; z and the rest are
+    ignored) and an empty array of any shape. Rows with a non-finite x or y are dropped; above
+    ``max_points`` rows are kept evenly strided (deterministic, spread over the whole cloud).
+
+    :raises ValueError: for arrays that are not (n, >=2).
+    """
+    array = np.asarray(points_xy, dtype=float)
+    if array.size == 0:
+        return np.empty((0, 2)), 0, 0
+    if array.ndim != 2 or array.shape[1] < 2:
+        raise ValueError(f'points must be (n, 2) or (n, >=2), got shape {array.shape}')
+    xy = array[:, :2]
+    finite = np.all(np.isfinite(xy), axis=1)
+    n_nonfinite = int(array.shape[0] - np.count_nonzero(finite))
+    xy = xy[finite]
+    n_capped = 0
+    if xy.shape[0] > max_points:
+        n_capped = xy.shape[0] - max_points
+        xy = xy[(np.arange(max_points) * xy.shape[0]) // max_points]
+    return np.ascontiguousarray(xy), n_nonfinite, n_capped
+
+
+def _grow_to_cover(ellipse: Ellipse, points: np.ndarray) -> tuple[Ellipse, bool]:
+    """Return ``ellipse`` grown about its centre to contain ``points`` (and if it had to)."""
+    farthest = float(ellipse.level(points).max())
+    if farthest <= 1.0:
+        return ellipse, False
+    return ellipse.scaled(np.sqrt(farthest) * (1.0 + _COVER_MARGIN)), True
+
+
+class EllipsoidPerception:
+    """Points in, tracked ellipses out; holds the clusterer's and tracker's frame-to-frame state.
+
+    :param config: every parameter; ``PerceptionConfig()`` (the paper's Table I + ours) if None.
+    :param clusterer: a clusterer to use instead of ``make_clusterer(config.clustering)``.
+    :param tracker: a tracker to use instead of ``Tracker(config.tracker)``.
+    """
+
+    def __init__(self, config: PerceptionConfig | None = None, *,
+                 clusterer: ClustererLike | None = None,
+                 tracker: TrackerLike | None = None) -> None:
+        self.config = config if config is not None else PerceptionConfig()
+        self.config.validate()
+        if clusterer is None:
+            from ellipsoid_perception.clustering import make_clusterer
+            clusterer = make_clusterer(self.config.clustering)
+        if tracker is None:
+            from ellipsoid_perception.tracking import Tracker
+            tracker = Tracker(self.config.tracker)
+        self._clusterer = clusterer
+        self._tracker = tracker
+        self.last_stats = FrameStats()
+
+    def reset(self) -> None:
+        """Forget warm starts and tracks (e.g. when time jumps back)."""
+        self._clusterer.reset()
+        self._tracker.reset()
+
+    def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
+        """Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
+
+        An empty (or all non-finite) cloud still ticks the tracker, so unseen tracks age out.
+
+        :param points_xy: (n, 2) or (n, >=2) points [m] in the fixed frame.
+        :param stamp: the cloud's stamp [s] (velocities use stamps, never arrival time).
+        """
+        started = time.perf_counter()
+        ellipses = self._ellipses(points_xy)
+        tick = time.perf_counter()
+        tracks = self._tracker.update(ellipses, float(stamp))
+        self.last_stats.tracking_ms = (time.perf_counter() - tick) * 1e3
+        self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
+        return tracks
+
+    def ellipses_only(self, points_xy: np.ndarray) -> list[Ellipse]:
+        """Return the frame's ellipses (clustering + Khachiyan + refinement), no tracking.
+
+        Uses (and warms) the same clusterer state as ``update``.
+        """
+        started = time.perf_counter()
+        ellipses = self._ellipses(points_xy)
+        self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
+        return ellipses
+
+    # ------------------------------------------------------------------ stages
+    def _ellipses(self, points_xy: np.ndarray) -> list[Ellipse]:
+        """Validate, cluster, fit and refine; fill ``last_stats`` (all but tracking/total)."""
+        stats = FrameStats()
+        self.last_stats = stats
+        stats.n_points_in = int(np.asarray(points_xy).shape[0]) if np.ndim(points_xy) else 0
+        points, stats.n_dropped_nonfinite, stats.n_dropped_cap = clean_points(
+            points_xy, self.config.max_points)
+        if points.shape[0] == 0:
+            return []
+
+        tick = time.perf_counter()
+        labels = self._cluster(points)
+        order = np.argsort(labels, kind='stable')
+        bounds = np.flatnonzero(np.diff(labels[order])) + 1
+        members = np.split(order, bounds)
+        stats.n_clusters = len(members)
+        stats.clustering_ms = (time.perf_counter() - tick) * 1e3
+
+        tick = time.perf_counter()
+        cluster_ellipses = mvee_many([points[m] for m in members], self.config.mvee)
+        stats.mvee_ms = (time.perf_counter() - tick) * 1e3
+
+        tick = time.perf_counter()
+        refined = refine_groups(cluster_ellipses, self.config.refinement)
+        ellipses = []
+        for ellipse, group in zip(refined.ellipses, refined.groups):
+            if len(group) > 1:   # single clusters are covered by mvee already
+                ellipse, grown = _grow_to_cover(
+                    ellipse, points[np.concatenate([members[k] for k in group])])
+                stats.n_cover_fixes += int(grown)
+            ellipses.append(ellipse)
+        stats.n_merges = refined.n_merges
+        stats.n_ellipses = len(ellipses)
+        stats.refinement_ms = (time.perf_counter() - tick) * 1e3
+        return ellipses
+
+    def _cluster(self, points: np.ndarray) -> np.ndarray:
+        """Return contiguous labels 0..K-1; one cluster if the clusterer fails or misbehaves."""
+        try:
+            labels = np.asarray(self._clusterer.fit_predict(points))
+        except Exception as error:  # noqa: BLE001 - a clusterer failure must not lose a frame
+            _LOG.warning('clustering failed on %d points (%s: %s); using one cluster',
+                         points.shape[0], type(error).__name__, error)
+            self._clusterer.reset()
+            return np.zeros(points.shape[0], dtype=np.int64)
+        if labels.shape != (points.shape[0],):
+            _LOG.warning('clusterer returned labels of shape %s for %d points; using one '
+                         'cluster', labels.shape, points.shape[0])
+            return np.zeros(points.shape[0], dtype=np.int64)
+        return np.unique(labels, return_inverse=True)[1].reshape(-1)
