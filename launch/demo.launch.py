@@ -47,6 +47,8 @@ def generate_launch_description() -> LaunchDescription:
              output='screen', parameters=[_params_file('planner.yaml'), sim_time]),
         Node(package=PACKAGE, executable='bag_recorder', name='bag_recorder',
              output='screen', condition=IfCondition(LaunchConfiguration('record')),
+             # Wall clock on purpose: its discovery timer must tick while the sim holds
+             # /clock at 0 waiting for its peers (log times are wall time, like rosbag2).
              parameters=[_params_file('bag_recorder.yaml'),
-                         {'bag_path': LaunchConfiguration('bag_path')}, sim_time]),
+                         {'bag_path': LaunchConfiguration('bag_path')}]),
     ])

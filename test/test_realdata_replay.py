@@ -1,0 +1,104 @@
+"""Real data: ``ellipsoid-nav replay`` of a Humble sqlite3 bag from a Neato person follower.
+
+``../shared/realdata/neato_person_follower`` holds 138 ``/projected_stable_scan`` clouds (already
+in ``odom``) and 138 ``/scan`` LaserScans (in ``base_laser_link``, mounted backwards: the bag's
+``/tf_static`` gives its pose on the robot) with ``/odom``. Both paths must replay every frame
+with every point inside an ellipse (the paper's problem requires coverage 1.0).
+
+Static walls: the tracks seen in at least 25 frames that stay farther than 1.5 m from the robot
+(the followed person stays within about 1 m). Their visible part changes with the viewpoint, so
+single-frame speeds are noisy; what must hold is that they do not drift: the mean of the
+velocity estimates over the track's life (after 3 frames of filter warm-up) is below 0.15 m/s,
+and the median speed below 0.6 m/s (measured: |mean v| 0.01-0.09 m/s, median 0.05-0.51 m/s).
+"""
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ellipsoid_nav.replay import ReplayOptions, replay_bag
+
+BAG = Path(__file__).resolve().parent.parent.parent / 'shared' / 'realdata' / \
+    'neato_person_follower'
+N_FRAMES = 138
+WALL_MIN_FRAMES = 25
+WALL_MIN_DISTANCE_M = 1.5
+WALL_MEAN_V_BOUND = 0.15     # [m/s]
+WALL_MEDIAN_SPEED_BOUND = 0.6   # [m/s]
+WARMUP = 3                   # frames of a new track before its velocity counts
+
+pytestmark = pytest.mark.skipif(not BAG.is_dir(), reason=f'{BAG} not present')
+
+
+def _robot_positions() -> np.ndarray:
+    from ellipsoid_nav.bag import open_bag
+    rows = []
+    with open_bag(BAG) as bag:
+        for _, _, msg in bag.deserialized(['/odom']):
+            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+            rows.append((stamp, msg.pose.pose.position.x, msg.pose.pose.position.y))
+    return np.array(rows)
+
+
+@pytest.fixture(scope='module', params=['clouds', 'scans'])
+def replayed(request):
+    options = ReplayOptions(bag=str(BAG), cloud_topic='/projected_stable_scan')
+    if request.param == 'scans':
+        options.scan_topic = '/scan'
+    return request.param, replay_bag(options)
+
+
+def _wall_tracks(result) -> dict[int, np.ndarray]:
+    robot = _robot_positions()
+    rows = defaultdict(list)
+    for frame in result.frames:
+        for t in frame.tracks:
+            pose = robot[np.argmin(np.abs(robot[:, 0] - t.stamp)), 1:]
+            rows[t.id].append((t.vx, t.vy, float(np.hypot(*(pose - (t.cx, t.cy))))))
+    walls = {}
+    for track_id, values in rows.items():
+        a = np.array(values)
+        if len(a) >= WALL_MIN_FRAMES and np.median(a[:, 2]) > WALL_MIN_DISTANCE_M:
+            walls[track_id] = a[WARMUP:, :2]
+    return walls
+
+
+def test_every_frame_is_replayed(replayed):
+    kind, result = replayed
+    assert len(result.frames) == N_FRAMES, (kind, result.skipped)
+    expected_frame = 'odom' if kind == 'clouds' else 'base_laser_link'
+    assert result.source_frame == expected_frame
+
+
+def test_every_frame_is_covered(replayed):
+    kind, result = replayed
+    coverage = [f.coverage for f in result.frames]
+    assert min(coverage) == 1.0, f'{kind}: frames not fully covered: ' \
+        f'{[i for i, c in enumerate(coverage) if c < 1.0]}'
+    assert all(f.tracks for f in result.frames if f.n_points)
+
+
+def test_scans_land_on_the_clouds():
+    """The scan path (odometry + tf_static offset) puts points where the projected clouds are."""
+    from scipy.spatial import cKDTree
+    clouds = replay_bag(ReplayOptions(bag=str(BAG), cloud_topic='/projected_stable_scan',
+                                      max_frames=40))
+    scans = replay_bag(ReplayOptions(bag=str(BAG), scan_topic='/scan', max_frames=40))
+    gaps = [np.median(cKDTree(s.points).query(c.points)[0])
+            for c, s in zip(clouds.frames, scans.frames) if len(c.points) and len(s.points)]
+    assert np.median(gaps) < 0.15, gaps
+
+
+def test_static_walls_report_near_zero_speed(replayed):
+    kind, result = replayed
+    walls = _wall_tracks(result)
+    assert len(walls) >= 2, f'{kind}: expected the two long-seen walls, got {sorted(walls)}'
+    for track_id, velocity in walls.items():
+        mean_v = float(np.hypot(*velocity.mean(axis=0)))
+        median_speed = float(np.median(np.hypot(velocity[:, 0], velocity[:, 1])))
+        assert mean_v < WALL_MEAN_V_BOUND, f'{kind} track {track_id}: mean v {mean_v:.3f}'
+        assert median_speed < WALL_MEDIAN_SPEED_BOUND, \
+            f'{kind} track {track_id}: median speed {median_speed:.3f}'
