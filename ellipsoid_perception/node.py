@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import collections
 import math
-import statistics
 import threading
 import time
 from dataclasses import dataclass
@@ -28,7 +27,7 @@ from typing import Any, Callable
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
@@ -39,6 +38,7 @@ from visualization_msgs.msg import MarkerArray
 
 from ellipsoid_nav import qos
 from ellipsoid_nav.config_io import describe
+from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.marker_conversions import tracks_to_markers
 from ellipsoid_nav.nav_conversions import quaternion_to_yaw, stamp_to_seconds
@@ -349,9 +349,7 @@ class PerceptionNode(Node):
                 'points_capped': self.points_capped,
                 'tracks_last': self._last_n_tracks,
                 'rejected_total': sum(self.rejected.values()),
-                'compute_ms_last': round(self._compute_ms[-1], 3) if self._compute_ms else 0.0,
-                'compute_ms_median': (round(statistics.median(self._compute_ms), 3)
-                                      if self._compute_ms else 0.0),
+                **timing_values('compute', self._compute_ms),
                 'method': self.config.clustering.method,
             }
             values.update({f'rejected.{k}': v for k, v in sorted(self.rejected.items())})
@@ -361,15 +359,12 @@ class PerceptionNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
-        status = DiagnosticStatus(name=f'{self.get_name()}: perception', hardware_id='')
         rejected = int(values['rejected_total'])
-        status.level = DiagnosticStatus.WARN if rejected else DiagnosticStatus.OK
-        status.message = (f'{values["frames_processed"]} frames, {values["compute_ms_median"]} '
-                          f'ms median, {values["clouds_skipped"]} skipped, {rejected} rejected')
-        status.values = [KeyValue(key=k, value=v) for k, v in values.items()]
-        array = DiagnosticArray(status=[status])
-        array.header.stamp = self.get_clock().now().to_msg()
-        self.diagnostics_pub.publish(array)
+        message = (f'{values["frames_processed"]} frames, {values["compute_ms_median"]} '
+                   f'ms median, {values["clouds_skipped"]} skipped, {rejected} rejected')
+        self.diagnostics_pub.publish(diagnostic_array(
+            f'{self.get_name()}: perception', message, values, warn=rejected > 0,
+            stamp=self.get_clock().now().to_msg()))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -13,6 +13,7 @@ Non-finite odometry or goals are rejected and counted. ``t_now`` is ``self.get_c
 """
 from __future__ import annotations
 
+import collections
 import threading
 from collections import Counter
 from dataclasses import dataclass
@@ -21,12 +22,15 @@ import numpy as np
 import rclpy
 from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
 from nav_msgs.msg import Odometry, Path
+from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ellipsoid_nav import qos
+from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
                                            pose_stamped_to_goal, seconds_to_stamp,
@@ -59,9 +63,10 @@ class PlannerNode(Node):
         self.counters: Counter[str] = Counter()
         self._lock = threading.Lock()
         self._inputs = _Inputs()
-        self._planner: MpcPlanner | None = None      # built on the first tick, not here
+        self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
         self._pending_config: PlannerConfig | None = None
         self._solve_ms: list[float] = []
+        self._recent_solve_ms: collections.deque[float] = collections.deque(maxlen=200)
         ncfg = self.node_config
 
         self._force_pub = self.create_publisher(WrenchStamped, ncfg.cmd_force_topic,
@@ -73,8 +78,18 @@ class PlannerNode(Node):
         self.create_subscription(Float64MultiArray, ncfg.ellipses_topic, self._on_ellipses,
                                  qos.reliable(5))
         self.create_subscription(PoseStamped, ncfg.goal_topic, self._on_goal, qos.latched())
+        solve_group = MutuallyExclusiveCallbackGroup()
         self._timer = self.create_timer(1.0 / ncfg.control_rate_hz, self._on_timer,
-                                        callback_group=MutuallyExclusiveCallbackGroup())
+                                        callback_group=solve_group)
+        # Build and warm up the NLP at once on the steady clock: under use_sim_time the control
+        # timer first fires only when /clock moves, and a first solve that also builds the
+        # solver would then cost the episode its first ~0.1 s.
+        self._build_timer = self.create_timer(0.0, self._build_once, callback_group=solve_group,
+                                              clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self._diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
+                                                      qos.reliable(10))
+        self.create_timer(1.0, self._publish_diagnostics,
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         self._last_summary = self._now()
         self.get_logger().info(
             f'planner_node: N={self.config.horizon}, dt={self.config.dt} s, '
@@ -175,6 +190,14 @@ class PlannerNode(Node):
         self._publish_result(result, now)
         self._log_solve(result, now)
 
+    def _build_once(self) -> None:
+        self._build_timer.cancel()
+        if self._planner is None:
+            self._rebuild()
+            # One throw-away solve so IPOPT's first-call costs are not paid in the loop.
+            self._planner.solve(np.zeros(4), np.array([1.0, 0.0]), (), 0.0)
+            self._planner.reset()
+
     def _rebuild(self) -> None:
         config = self._pending_config or self.config
         self._pending_config = None
@@ -206,6 +229,7 @@ class PlannerNode(Node):
         logger = self.get_logger()
         self.counters['solves'] += 1
         self._solve_ms.append(result.solve_ms)
+        self._recent_solve_ms.append(result.solve_ms)
         if not result.ok:
             self.counters['failures'] += 1
             logger.warning(f'MPC {result.status}', throttle_duration_sec=2.0)
@@ -220,6 +244,22 @@ class PlannerNode(Node):
                         f'{self.counters["failures"]} failures in total')
             self._solve_ms.clear()
             self._last_summary = now
+
+
+    def _publish_diagnostics(self) -> None:
+        values = {**timing_values('solve', self._recent_solve_ms),
+                  'solves': self.counters['solves'], 'failures': self.counters['failures'],
+                  'rejected_odom': self.counters['rejected_odom'],
+                  'rejected_goal': self.counters['rejected_goal'],
+                  'bad_ellipses': self.counters['bad_ellipses'],
+                  'solver_ready': self._planner is not None}
+        message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
+                   f'{values["failures"]} failures')
+        warn = bool(self.counters['failures'] or self.counters['rejected_odom']
+                    or self.counters['bad_ellipses'])
+        self._diagnostics_pub.publish(diagnostic_array(
+            f'{self.get_name()}: planner', message, values, warn,
+            self.get_clock().now().to_msg()))
 
 
 def main(args=None):
