@@ -15,6 +15,11 @@ perception_node:
       method: vbgmm
       vbgmm_backend: fast
       n_components_max: 30          # Table I n_ell_max
+      # VB-GMM priors/init (the paper gives none; sklearn's defaults give Map-4 3, Map-5 8):
+      covariance_prior_scale: 0.02  # [m^2] Wishart prior; 0 = cloud covariance (sklearn)
+      mean_precision_prior: 0.03    # sklearn default 1 inflates components far from the centre
+      init_by_object: true          # coarse fit -> k-means pieces per object -> real fit
+      object_mean_precision_prior: 1.0
       random_state: 0
       n_clusters: 6                 # baselines that need a cluster count
       dbscan_eps: 0.5               # [m]

@@ -179,6 +179,37 @@ def kmeans_labels(points: np.ndarray, n_clusters: int, seed: int, max_iter: int 
     return labels
 
 
+def split_by_object(points: np.ndarray, labels: np.ndarray, n_components: int, seed: int,
+                    max_iter: int = 10) -> np.ndarray:
+    """Return labels ``0..n_components-1`` splitting each cluster of ``labels`` by k-means.
+
+    The ``n_components`` pieces are shared out evenly over the ``K`` clusters (the larger
+    clusters get the remainder), never more pieces than a cluster has points. This is the
+    initial partition of :class:`VBGMMClusterer`'s ``init_by_object`` cold start: every
+    object found by a coarse fit starts over-segmented into ~n_components/K pieces, whereas
+    k-means on the whole map spends nearly all centres on the long walls (measured on Map-5:
+    25-27 of 30 on the walls, one on each plus-shape, for every bar length up to 5 m).
+
+    :param points: ``(n, 2)`` points [m].
+    :param labels: ``(n,)`` contiguous labels ``0..K-1`` of the coarse partition.
+    :param n_components: total number of pieces (>= K).
+    :param seed: seed of the k-means draws.
+    :param max_iter: Lloyd iterations cap per cluster.
+    """
+    ids, sizes = np.unique(labels, return_counts=True)
+    pieces = np.full(ids.shape[0], n_components // ids.shape[0])
+    pieces[np.argsort(-sizes, kind='stable')[:n_components - int(pieces.sum())]] += 1
+    pieces = np.minimum(pieces, sizes)
+    out = np.empty(labels.shape[0], dtype=np.int64)
+    start = 0
+    for cluster, k in zip(ids, pieces):
+        members = labels == cluster
+        out[members] = start + (kmeans_labels(points[members], int(k), seed, max_iter)
+                                if k > 1 else 0)
+        start += int(k)
+    return out
+
+
 def hard_responsibilities(labels: np.ndarray, n_components: int) -> np.ndarray:
     """Return the one-hot ``(n, n_components)`` responsibilities of ``labels``."""
     resp = np.zeros((labels.shape[0], n_components))
@@ -233,19 +264,20 @@ class FitResult:
 class FastVBGMM:
     """scikit-learn's Dirichlet-process ``BayesianGaussianMixture`` ('full') for 2-D points.
 
-    Same priors (``mean_precision_prior`` 1, ``mean_prior`` the cloud mean,
+    Same priors (``mean_precision_prior`` as given, sklearn's default 1, ``mean_prior`` the
+    cloud mean,
     ``degrees_of_freedom_prior`` 2, the given covariance prior and concentration), same
     ``reg_covar`` 1e-6, same stopping rule (absolute lower-bound change below ``tol``), same final
     E-step for labels. Points are expected centred (the model is translation equivariant).
     """
 
-    def __init__(self, n_components: int, concentration: float, max_iter: int, tol: float
-                 ) -> None:
+    def __init__(self, n_components: int, concentration: float, max_iter: int, tol: float,
+                 mean_precision_prior: float = 1.0) -> None:
         self.n_components = n_components
         self.concentration = concentration
         self.max_iter = max_iter
         self.tol = tol
-        self.mean_precision_prior = 1.0
+        self.mean_precision_prior = mean_precision_prior
         self.dof_prior = 2.0
         self.params: VariationalParameters | None = None
         self._mean_prior = np.zeros(2)
@@ -414,6 +446,39 @@ def labels_from_fit(log_resp: np.ndarray, weights: np.ndarray, min_weight: float
     return contiguous_labels(np.argmax(log_resp, axis=1))
 
 
+def _given_init_bgm() -> type:
+    from sklearn.mixture import BayesianGaussianMixture
+
+    class GivenInitBGM(BayesianGaussianMixture):
+        """sklearn's VB-GMM started from given responsibilities ``init_resp`` (sklearn's own
+        ``init_params`` offers only k-means/random starts); every update is sklearn's."""
+
+        init_resp: np.ndarray | None = None
+
+        def _initialize_parameters(self, X: np.ndarray, random_state: Any, **kwargs: Any
+                                   ) -> None:
+            if self.init_resp is None:
+                super()._initialize_parameters(X, random_state, **kwargs)
+            else:
+                self._initialize(X, np.asarray(self.init_resp, dtype=X.dtype))
+
+    return GivenInitBGM
+
+
+class _LazyGivenInitBGM:
+    """Build :func:`_given_init_bgm`'s class on first use (sklearn imports lazily)."""
+
+    _cls: type | None = None
+
+    def __call__(self, **kwargs: Any) -> Any:
+        if _LazyGivenInitBGM._cls is None:
+            _LazyGivenInitBGM._cls = _given_init_bgm()
+        return _LazyGivenInitBGM._cls(**kwargs)
+
+
+_GivenInitBGM = _LazyGivenInitBGM()
+
+
 class VBGMMClusterer:
     """VB-GMM with a Dirichlet-process prior; backend and warm starts from the config.
 
@@ -456,28 +521,70 @@ class VBGMMClusterer:
         return self._fit_fast(centred, origin, prior, n_components)
 
     # ---- reference backend -----------------------------------------------------------------
-    def _fit_sklearn(self, centred: np.ndarray, prior: np.ndarray, n_components: int
-                     ) -> np.ndarray:
-        from sklearn.exceptions import ConvergenceWarning
+    def _sklearn_model(self, prior: np.ndarray, n_components: int, mean_precision: float,
+                       init_resp: np.ndarray | None = None) -> Any:
+        """Return an unfitted sklearn ``BayesianGaussianMixture`` with this config's priors,
+        initialised by sklearn's k-means or, if given, by ``init_resp`` ``(n, K)``."""
         from sklearn.mixture import BayesianGaussianMixture
-        model = BayesianGaussianMixture(
+        cls = BayesianGaussianMixture if init_resp is None else _GivenInitBGM
+        model = cls(
             n_components=n_components, covariance_type='full',
             weight_concentration_prior_type='dirichlet_process',
             weight_concentration_prior=weight_concentration(self.config, n_components),
+            mean_precision_prior=mean_precision,
             covariance_prior=prior, max_iter=self.config.max_iter, tol=self.config.tol,
             random_state=self.config.random_state)
+        model.init_resp = init_resp
+        return model
+
+    def _fit_sklearn(self, centred: np.ndarray, prior: np.ndarray, n_components: int
+                     ) -> np.ndarray:
+        from sklearn.exceptions import ConvergenceWarning
+        cfg = self.config
         with warnings.catch_warnings(), single_threaded():
             warnings.simplefilter('ignore', ConvergenceWarning)
-            model.fit(centred)
-        self.last_n_iter = int(model.n_iter_)
+            init_resp = None
+            n_iter = 0
+            if cfg.init_by_object:
+                coarse = self._sklearn_model(prior, n_components,
+                                             cfg.object_mean_precision_prior).fit(centred)
+                n_iter += int(coarse.n_iter_)
+                objects = contiguous_labels(coarse.predict(centred))
+                init_resp = hard_responsibilities(
+                    split_by_object(centred, objects, n_components, cfg.random_state,
+                                    cfg.vbgmm_init_kmeans_iter), n_components)
+            model = self._sklearn_model(prior, n_components, cfg.mean_precision_prior,
+                                        init_resp).fit(centred)
+        self.last_n_iter = n_iter + int(model.n_iter_)
         self.last_cold = True
         self.last_lower_bound = float(model.lower_bound_)
         with np.errstate(under='ignore'):
             log_resp = np.log(np.maximum(model.predict_proba(centred), 1e-300))
-        return labels_from_fit(log_resp, model.weights_, self.config.min_component_weight)
+        return labels_from_fit(log_resp, model.weights_, cfg.min_component_weight)
 
     # ---- fast backend ----------------------------------------------------------------------
-    def _initial_resp(self, centred: np.ndarray, n_components: int) -> np.ndarray:
+    def _new_model(self, n_components: int, mean_precision: float | None = None) -> FastVBGMM:
+        cfg = self.config
+        return FastVBGMM(n_components, weight_concentration(cfg, n_components), cfg.max_iter,
+                         cfg.tol, cfg.mean_precision_prior if mean_precision is None
+                         else mean_precision)
+
+    def _initial_resp(self, centred: np.ndarray, prior: np.ndarray, n_components: int
+                      ) -> tuple[np.ndarray, int]:
+        """Return the cold-start responsibilities and the VB iterations spent on them."""
+        cfg = self.config
+        resp = self._kmeans_resp(centred, n_components)
+        if not cfg.init_by_object:
+            return resp, 0
+        coarse = self._new_model(n_components, cfg.object_mean_precision_prior)
+        coarse.set_priors(centred, prior)
+        result = coarse.fit(centred, resp)
+        objects = labels_from_fit(result.log_resp, result.weights, cfg.min_component_weight)
+        labels = split_by_object(centred, objects, n_components, cfg.random_state,
+                                 cfg.vbgmm_init_kmeans_iter)
+        return hard_responsibilities(labels, n_components), result.n_iter
+
+    def _kmeans_resp(self, centred: np.ndarray, n_components: int) -> np.ndarray:
         if self.config.vbgmm_init == 'sklearn_kmeans':
             from sklearn.cluster import KMeans
             with warnings.catch_warnings(), single_threaded():
@@ -505,29 +612,34 @@ class VBGMMClusterer:
         cfg = self.config
         n = centred.shape[0]
         cold = self._needs_cold_start(n, n_components)
+        n_iter = 0
         if cold:
-            self._model = FastVBGMM(n_components, weight_concentration(cfg, n_components),
-                                    cfg.max_iter, cfg.tol)
+            init_resp, n_iter = self._initial_resp(centred, prior, n_components)
+            self._model = self._new_model(n_components)
         else:
+            init_resp = None
             self._model.shift_origin(self._origin - origin)
         model = self._model
         model.set_priors(centred, prior)
-        result = model.fit(centred, self._initial_resp(centred, n_components) if cold else None)
-        n_iter = result.n_iter
+        result = model.fit(centred, init_resp)
+        n_iter += result.n_iter
         lb_per_point = result.lower_bound / n
-        if not cold and (not result.converged
+        worse = lb_per_point < self._previous_lb_per_point
+        if not cold and ((not result.converged and worse)
                          or lb_per_point < self._previous_lb_per_point - cfg.warm_lower_bound_margin):
             # The warm solution is poor (e.g. an obstacle appeared where only dead components
-            # are): redo this frame cold.
+            # are): redo this frame cold. A warm fit that is still improving on the previous
+            # frame (cold fits of over-segmented maps stop at max_iter while pieces slowly
+            # merge) is kept: refitting cold would stop at max_iter again, 5-10x slower.
             _LOG.debug('vbgmm: warm fit poor (converged=%s, %.3f vs previous %.3f nats/point), '
                        'refitting cold', result.converged, lb_per_point,
                        self._previous_lb_per_point)
-            self._model = FastVBGMM(n_components, weight_concentration(cfg, n_components),
-                                    cfg.max_iter, cfg.tol)
+            init_resp, init_iter = self._initial_resp(centred, prior, n_components)
+            self._model = self._new_model(n_components)
             model = self._model
             model.set_priors(centred, prior)
-            result = model.fit(centred, self._initial_resp(centred, n_components))
-            n_iter += result.n_iter
+            result = model.fit(centred, init_resp)
+            n_iter += init_iter + result.n_iter
             lb_per_point = result.lower_bound / n
             cold = True
         self._warm_frames = 0 if cold else self._warm_frames + 1

@@ -16,6 +16,10 @@ from ellipsoid_perception.clustering import (FastVBGMM, VBGMMClusterer, bar_clou
 from ellipsoid_perception.config import CLUSTERING_METHODS, ClusteringConfig
 
 THREE_BARS = [(-4.0, 0.0, 3.0, 0.4, 0.2), (1.0, 3.0, 2.0, 0.5, 1.4), (3.0, -2.0, 2.5, 1.0, 2.5)]
+# scikit-learn's default priors and init (the project defaults differ: see ClusteringConfig);
+# the warm-start tests below check the machinery under them.
+SKLEARN_PRIORS = dict(covariance_prior_scale=0.0, mean_precision_prior=1.0,
+                      init_by_object=False)
 SIX_BARS = [(-6.0, 3.0, 3.0, 0.5, 0.0), (0.0, 4.0, 2.0, 2.0, 0.3), (6.0, 3.0, 4.0, 0.4, 1.2),
             (-5.0, -3.0, 2.5, 1.0, 2.0), (1.0, -4.0, 1.5, 1.5, 0.0), (6.0, -3.0, 3.0, 0.6, 0.7)]
 
@@ -87,7 +91,8 @@ def test_clusterer_backends_give_the_same_partition(scale):
 
 
 def test_default_fast_vbgmm_finds_the_six_obstacles():
-    labels = make_clusterer(ClusteringConfig()).fit_predict(bar_cloud(520, SIX_BARS, seed=1))
+    labels = make_clusterer(ClusteringConfig(**SKLEARN_PRIORS)).fit_predict(
+        bar_cloud(520, SIX_BARS, seed=1))
     _assert_valid_labels(labels, 520)
     assert labels.max() + 1 == 6
 
@@ -95,8 +100,9 @@ def test_default_fast_vbgmm_finds_the_six_obstacles():
 def test_warm_start_matches_cold_on_a_slowly_moving_cloud():
     cloud = bar_cloud(240, THREE_BARS, seed=3)
     rng = np.random.RandomState(0)
-    warm = VBGMMClusterer(ClusteringConfig(warm_start=True, cold_restart_every=0))
-    cold = VBGMMClusterer(ClusteringConfig(warm_start=False))
+    warm = VBGMMClusterer(ClusteringConfig(warm_start=True, cold_restart_every=0,
+                                           **SKLEARN_PRIORS))
+    cold = VBGMMClusterer(ClusteringConfig(warm_start=False, **SKLEARN_PRIORS))
     warm_iterations, cold_iterations = [], []
     for frame in range(8):
         points = cloud + frame * np.array([0.05, 0.02]) + rng.normal(0, 0.003, cloud.shape)
@@ -131,12 +137,13 @@ def test_warm_start_recovers_when_a_new_obstacle_appears():
     far below the previous frame's: the frame is refitted cold and matches a cold fit."""
     base = bar_cloud(240, THREE_BARS, seed=3)
     extra = bar_cloud(40, [(12.0, 12.0, 2.0, 0.4, 0.5)], seed=4)
-    config = ClusteringConfig(warm_start=True, cold_restart_every=0, warm_max_point_change=1.0)
+    config = ClusteringConfig(warm_start=True, cold_restart_every=0, warm_max_point_change=1.0,
+                              **SKLEARN_PRIORS)
     warm = VBGMMClusterer(config)
     warm.fit_predict(base)
     labels = warm.fit_predict(np.vstack([base, extra]))
     assert warm.last_cold
-    cold = VBGMMClusterer(ClusteringConfig(warm_start=False))
+    cold = VBGMMClusterer(ClusteringConfig(warm_start=False, **SKLEARN_PRIORS))
     reference = cold.fit_predict(np.vstack([base, extra]))
     assert adjusted_rand_score(reference, labels) > 0.99
     # the new obstacle has a cluster of its own

@@ -1,0 +1,47 @@
+"""The default perception pipeline finds the paper's ellipse counts on the five maps (DESIGN §7).
+
+Each map is run for a short frame sequence at the sensor rate (20 Hz) through the default
+pipeline (fast VB-GMM, warm-started); every frame must cover every point, and most frames must
+give the expected count (Map-1 6, Map-2 2, Map-3 4, Map-4 4, Map-5 12). Pure core: no rclpy.
+"""
+import numpy as np
+import pytest
+
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.geometry import covered_mask
+from ellipsoid_perception.pipeline import EllipsoidPerception
+from sim_world import SimWorld, load_scenario
+from sim_world.scenario import PAPER_MAPS
+
+N_FRAMES = 12               # 0.6 s: a plus turns 54 deg, Map-2's plus travels 3.2 m
+MIN_CORRECT_FRACTION = 0.8
+
+
+def _counts_and_coverage(name: str) -> tuple[list[int], list[float], int]:
+    scenario = load_scenario(name)
+    world = SimWorld(scenario)
+    perception = EllipsoidPerception(PerceptionConfig())
+    counts, coverage = [], []
+    for frame in range(N_FRAMES):
+        observation = world.step(np.zeros(2)) if frame else world.observe()
+        ellipses = perception.ellipses_only(observation.points)
+        counts.append(len(ellipses))
+        coverage.append(float(covered_mask(ellipses, observation.points).mean()))
+    return counts, coverage, scenario.expected_ellipses
+
+
+@pytest.mark.parametrize('name', PAPER_MAPS)
+def test_default_pipeline_finds_the_expected_ellipse_count(name):
+    counts, coverage, expected = _counts_and_coverage(name)
+    assert min(coverage) == 1.0
+    correct = sum(count == expected for count in counts)
+    assert correct >= MIN_CORRECT_FRACTION * N_FRAMES, f'{name}: {counts}, expected {expected}'
+    assert counts[0] == expected        # the cold start (two-stage init) alone gets it right
+
+
+def test_the_reference_shares_the_clustering_priors():
+    default, reference = PerceptionConfig().clustering, PerceptionConfig.reference().clustering
+    for name in ('n_components_max', 'weight_concentration_prior', 'covariance_prior_scale',
+                 'mean_precision_prior', 'init_by_object', 'object_mean_precision_prior'):
+        assert getattr(reference, name) == getattr(default, name)
+    assert reference.vbgmm_backend == 'sklearn'
