@@ -27,8 +27,22 @@ class ClusteringConfig:
     weight_concentration_prior: float = describe(
         0.0, 'Dirichlet-process concentration gamma; 0 = 1/n_components_max (sklearn default)')
     covariance_prior_scale: float = describe(
-        0.0, 'Isotropic covariance prior [m^2] of the Wishart; 0 = the cloud covariance '
-        '(sklearn default)')
+        0.02, 'Isotropic covariance prior [m^2] of the Wishart; 0 = the cloud covariance '
+        '(sklearn default, which blurs obstacles much smaller than the map into one component)')
+    mean_precision_prior: float = describe(
+        0.03, 'Precision beta0 of the Gaussian prior on component means (sklearn '
+        'mean_precision_prior, default 1). The Normal-Wishart prior adds '
+        'beta0 N/(beta0 + N) (mean - cloud mean)(...)^T to a component scatter, so with 1 every '
+        'component far from the map centre is inflated towards it (Map-5 pluses 6 m out became '
+        'one blob each); 0.03: measured to give the expected count on all five maps')
+    init_by_object: bool = describe(
+        True, 'Cold starts in two fits: a coarse fit (object_mean_precision_prior) finds the '
+        'objects, k-means splits each into ~n_components_max/K pieces, and that partition '
+        'starts the real fit. k-means on the whole map gives each compact obstacle (a plus) '
+        'only one of the 30 centres, and the VB-GMM can only remove components')
+    object_mean_precision_prior: float = describe(
+        1.0, 'beta0 of the coarse object-finding fit of init_by_object (1 = sklearn default: '
+        'merges the pieces of each obstacle)')
     max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit')
     tol: float = describe(1e-3, 'VB-GMM convergence tolerance: absolute change of the lower '
                                 'bound between iterations (as sklearn)')
@@ -73,6 +87,11 @@ class MveeConfig:
         "Yildirim 2007; stops when every lifted distance <= 3 (1 + tolerance), so the area is "
         "within (1 + tolerance)^1.5 of the optimum) or 'plain' (stops when the weight update "
         "norm < tolerance, Moshtagh's rule, the reference)")
+    vectorised: bool = describe(
+        True, 'Fit all clusters of a frame in one vectorised pass (moments, hull, Khachiyan '
+        'with rank-one updates of the inverse, cover); the same ellipses as the per-cluster '
+        'code up to rounding. False = per-cluster preparation and Khachiyan recomputing the '
+        'scatter each iteration (the reference)')
 
 
 @dataclass
@@ -87,6 +106,14 @@ class RefinementConfig:
     max_passes: int = describe(10, 'Refinement passes until the ellipse count stops changing')
     boundary_samples: int = describe(64, 'Boundary samples per ellipse for containment checks '
                                          'and the Khachiyan fallback')
+    pair_prefilter: bool = describe(
+        True, 'Skip the OBB search for pairs whose cheap upper bound of the ratio (convex hull '
+        'area from centres and shapes) is below the threshold: the same merges, fewer OBBs. '
+        'False = the OBB ratio of every pair (the reference)')
+    batch_solves: bool = describe(
+        True, "With solver 'clarabel': solve all merges of a pass as one block-diagonal "
+        'Clarabel problem (the same optimum per pair, one set-up per pass); False = one solve '
+        'per merge')
 
 
 @dataclass
@@ -109,6 +136,10 @@ class TrackerConfig:
     theta_weight: float = describe(1.0, 'Weight of the angle in the feature distance [m/rad]')
     publish_missed: bool = describe(False, 'Also output tracks coasting through missed frames '
                                            '(at their predicted pose)')
+    kalman: str = describe(
+        'batch', "Kalman filter implementation: 'batch' (the same predict/update equations as "
+        "filterpy, Joseph form, on all tracks at once in numpy) or 'filterpy' (one filterpy "
+        "KalmanFilter per track, the reference)")
 
 
 @dataclass
@@ -121,6 +152,10 @@ class PerceptionConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     max_points: int = describe(20000, 'Cloud size cap; larger clouds are downsampled '
                                       'deterministically')
+    max_threads: int = describe(
+        1, 'Threads BLAS and OpenMP may use while a frame is processed (0 = the libraries\' '
+        'own setting); the per-frame matrices are tiny, so extra threads only spin-wait and, '
+        'on a shared machine, slowed frames 5-20x (measured)')
 
     def validate(self) -> None:
         """Raise ``ValueError`` on values no algorithm can use."""
@@ -130,6 +165,12 @@ class PerceptionConfig:
             raise ValueError("clustering.vbgmm_backend must be 'fast' or 'sklearn'")
         if self.clustering.n_components_max < 1 or self.clustering.n_clusters < 1:
             raise ValueError('clustering.n_components_max and n_clusters must be >= 1')
+        if not (self.clustering.mean_precision_prior > 0.0
+                and self.clustering.object_mean_precision_prior > 0.0):
+            raise ValueError('clustering.mean_precision_prior and object_mean_precision_prior '
+                             'must be > 0')
+        if self.clustering.covariance_prior_scale < 0.0:
+            raise ValueError('clustering.covariance_prior_scale must be >= 0')
         if not 0.0 < self.mvee.tolerance < 1.0:
             raise ValueError('mvee.tolerance must be in (0, 1)')
         if self.mvee.min_semi_axis <= 0.0:
@@ -140,8 +181,12 @@ class PerceptionConfig:
             raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
         if self.refinement.solver not in ('clarabel', 'cvxpy'):
             raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
+        if self.tracker.kalman not in ('batch', 'filterpy'):
+            raise ValueError("tracker.kalman must be 'batch' or 'filterpy'")
         if self.max_points < 1:
             raise ValueError('max_points must be >= 1')
+        if self.max_threads < 0:
+            raise ValueError('max_threads must be >= 0')
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
@@ -151,12 +196,17 @@ class PerceptionConfig:
 
     @classmethod
     def reference(cls) -> 'PerceptionConfig':
-        """The paper-faithful reference: sklearn VB-GMM cold every frame, cvxpy SDP, plain
-        Khachiyan on all points."""
+        """The paper-faithful reference: sklearn VB-GMM cold every frame, cvxpy SDP per merge
+        on every pair's OBB ratio, plain Khachiyan on all points per cluster, one filterpy
+        filter per track."""
         config = cls()
         config.clustering.vbgmm_backend = 'sklearn'
         config.clustering.warm_start = False
         config.refinement.solver = 'cvxpy'
         config.mvee.on_hull = False
         config.mvee.variant = 'plain'
+        config.mvee.vectorised = False
+        config.refinement.pair_prefilter = False
+        config.refinement.batch_solves = False
+        config.tracker.kalman = 'filterpy'
         return config

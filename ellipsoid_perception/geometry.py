@@ -208,6 +208,52 @@ def max_level_on(inner: Ellipse, outer: Ellipse, samples: int = 64) -> float:
     return best_value
 
 
+def max_levels_on(inners: list[Ellipse], outer: Ellipse | list[Ellipse], samples: int = 64
+                  ) -> np.ndarray:
+    """Return ``max_level_on(inner, outer, samples)`` for each inner, all searched at once.
+
+    The same grid and zoom rounds as ``max_level_on``, on (inners, samples) arrays, with each
+    boundary point written out as ``c + r2 cos(phi) u2 + r1 sin(phi) u1`` (equal up to
+    rounding).
+
+    :param outer: one ellipse for all inners, or one per inner.
+    """
+    def column(items: list[Ellipse], name: str) -> np.ndarray:
+        return np.array([getattr(e, name) for e in items], dtype=float)[:, None]
+
+    outers = outer if isinstance(outer, list) else [outer] * len(inners)
+    cx, cy, r1, r2 = (column(inners, name) for name in ('cx', 'cy', 'r1', 'r2'))
+    theta = column(inners, 'theta')
+    ox, oy, o1, o2 = (column(outers, name) for name in ('cx', 'cy', 'r1', 'r2'))
+    cos_t, sin_t = np.cos(theta), np.sin(theta)
+    cos_o, sin_o = np.cos(column(outers, 'theta')), np.sin(column(outers, 'theta'))
+
+    def levels(phis: np.ndarray) -> np.ndarray:
+        along_r2, across_r1 = r2 * np.cos(phis), r1 * np.sin(phis)
+        dx = cx + along_r2 * cos_t - across_r1 * sin_t - ox
+        dy = cy + along_r2 * sin_t + across_r1 * cos_t - oy
+        along = (dx * cos_o + dy * sin_o) / o2
+        across = (-dx * sin_o + dy * cos_o) / o1
+        return along * along + across * across
+
+    angles = np.linspace(0.0, 2.0 * np.pi, max(8, int(samples)), endpoint=False)
+    step = angles[1] - angles[0]
+    rows = np.arange(len(inners))
+    values = levels(angles[None, :])
+    index = np.argmax(values, axis=1)
+    best, best_value = angles[index], values[rows, index]
+    offsets = np.linspace(-1.0, 1.0, _ZOOM_SAMPLES)
+    for _ in range(_ZOOM_ROUNDS):
+        phis = best[:, None] + step * offsets
+        values = levels(phis)
+        index = np.argmax(values, axis=1)
+        better = values[rows, index] > best_value
+        best = np.where(better, phis[rows, index], best)
+        best_value = np.where(better, values[rows, index], best_value)
+        step /= 0.5 * (_ZOOM_SAMPLES - 1)
+    return best_value
+
+
 # ---------------------------------------------------------------------- oriented bounding box
 @dataclass(frozen=True)
 class OrientedBox:
@@ -278,6 +324,20 @@ def _pair_extents(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.nda
     return tuple(out)
 
 
+def _union_widths(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.ndarray,
+                  nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
+    """Width [m] of the union of each pair along unit normals ``(nx, ny)`` (P, K): the
+    ``hi - lo`` of ``_pair_extents``, computed the same way."""
+    proj_i = ci[:, :1] * nx + ci[:, 1:] * ny
+    proj_j = cj[:, :1] * nx + cj[:, 1:] * ny
+    sup_i = np.sqrt(np.maximum(covi[:, :1] * nx * nx + 2.0 * covi[:, 1:2] * nx * ny
+                               + covi[:, 2:] * ny * ny, 0.0))
+    sup_j = np.sqrt(np.maximum(covj[:, :1] * nx * nx + 2.0 * covj[:, 1:2] * nx * ny
+                               + covj[:, 2:] * ny * ny, 0.0))
+    return np.maximum(proj_i + sup_i, proj_j + sup_j) - np.minimum(proj_i - sup_i,
+                                                                   proj_j - sup_j)
+
+
 def _min_area_orientation(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray,
                           covj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Return per pair the OBB orientation [rad] in [0, pi/2) and its area [m^2], (P,) each."""
@@ -286,8 +346,12 @@ def _min_area_orientation(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray,
     phis = np.broadcast_to(np.arange(_COARSE_ANGLES) * step, (n_pairs, _COARSE_ANGLES))
 
     def areas(angles: np.ndarray) -> np.ndarray:
-        lo_u, hi_u, lo_v, hi_v = _pair_extents(ci, covi, cj, covj, angles)
-        return (hi_u - lo_u) * (hi_v - lo_v)
+        # u and v extents in one pass: the normals (cos, sin) and (-sin, cos) side by side.
+        cos_p, sin_p = np.cos(angles), np.sin(angles)
+        nx, ny = np.hstack((cos_p, -sin_p)), np.hstack((sin_p, cos_p))
+        widths = _union_widths(ci, covi, cj, covj, nx, ny)
+        count = angles.shape[1]
+        return widths[:, :count] * widths[:, count:]
 
     values = areas(phis)
     rows = np.arange(n_pairs)
@@ -329,22 +393,69 @@ def volume_ratio(e1: Ellipse, e2: Ellipse) -> float:
 def volume_ratio_matrix(ellipses: list[Ellipse]) -> np.ndarray:
     """Return the symmetric (E, E) matrix of ``volume_ratio`` for all pairs (diagonal 0).
 
-    One vectorised evaluation for all ``E (E - 1) / 2`` pairs: the refinement calls this once per
-    pass instead of one OBB per pair.
+    One vectorised evaluation for all ``E (E - 1) / 2`` pairs (``volume_ratio_pairs``).
     """
     count = len(ellipses)
     ratios = np.zeros((count, count))
     if count < 2:
         return ratios
-    centres, cov = _stack(ellipses)
-    rel = centres - centres.mean(axis=0)
     first, second = np.triu_indices(count, k=1)
-    _, obb_area = _min_area_orientation(rel[first], cov[first], rel[second], cov[second])
-    areas = np.pi * np.array([e.r1 * e.r2 for e in ellipses])
-    values = (areas[first] + areas[second]) / obb_area
+    values = volume_ratio_pairs(ellipses, first, second)
     ratios[first, second] = values
     ratios[second, first] = values
     return ratios
+
+
+def volume_ratio_pairs(ellipses: list[Ellipse], first: np.ndarray, second: np.ndarray
+                       ) -> np.ndarray:
+    """Return ``volume_ratio(ellipses[first[k]], ellipses[second[k]])`` per k, vectorised.
+
+    Each pair is evaluated on its own (relative to the mean centre of all ``ellipses``), so a
+    subset of pairs gets exactly the values ``volume_ratio_matrix`` gives them.
+    """
+    first, second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
+    if first.size == 0:
+        return np.zeros(0)
+    centres, cov = _stack(ellipses)
+    rel = centres - centres.mean(axis=0)
+    _, obb_area = _min_area_orientation(rel[first], cov[first], rel[second], cov[second])
+    areas = np.pi * np.array([e.r1 * e.r2 for e in ellipses])
+    return (areas[first] + areas[second]) / obb_area
+
+
+def volume_ratio_upper_bounds(ellipses: list[Ellipse], first: np.ndarray,
+                              second: np.ndarray) -> np.ndarray:
+    """Return an upper bound of ``volume_ratio`` per pair, from centres and shapes only.
+
+    Any rectangle containing both ellipses contains their convex hull, which contains three
+    disjoint pieces: the trapezoid between the two chords through the centres perpendicular to
+    the centre line (area ``D (rho_i + rho_j)``, ``D`` the centre distance, ``rho`` the
+    chord's half-length ``1 / sqrt(n^T M n)``) and, beyond each chord, half of that ellipse
+    (area ``A / 2``). So ``ratio <= (A_i + A_j) / (D (rho_i + rho_j) + (A_i + A_j) / 2)``:
+    pairs far apart for their size are rejected without the OBB search (the computed OBB is
+    never smaller than the true minimum, so the bound holds for the computed ratio too).
+    """
+    first, second = np.asarray(first, dtype=int), np.asarray(second, dtype=int)
+    centres = np.array([[e.cx, e.cy] for e in ellipses], dtype=float).reshape(-1, 2)
+    r1 = np.array([e.r1 for e in ellipses], dtype=float)
+    r2 = np.array([e.r2 for e in ellipses], dtype=float)
+    theta = np.array([e.theta for e in ellipses], dtype=float)
+    delta = centres[second] - centres[first]
+    distance = np.hypot(delta[:, 0], delta[:, 1])
+    apart = distance > 0.0                           # same centre: any chord, bound 2
+    safe = np.where(apart, distance, 1.0)
+    normal_x = np.where(apart, -delta[:, 1] / safe, 1.0)            # unit, across the line
+    normal_y = np.where(apart, delta[:, 0] / safe, 0.0)
+
+    def half_chord(index: np.ndarray) -> np.ndarray:
+        along = normal_x * np.cos(theta[index]) + normal_y * np.sin(theta[index])
+        across = -normal_x * np.sin(theta[index]) + normal_y * np.cos(theta[index])
+        return 1.0 / np.sqrt((along / r2[index]) ** 2 + (across / r1[index]) ** 2)
+
+    area_sum = np.pi * (r1[first] * r2[first] + r1[second] * r2[second])
+    hull_area = distance * (half_chord(first) + half_chord(second)) + 0.5 * area_sum
+    bound = area_sum / hull_area
+    return np.where(np.isnan(bound), np.inf, bound)   # never reject a pair on a NaN
 
 
 def covered_mask(ellipses: list[Ellipse], points: np.ndarray, tol: float = 1e-9) -> np.ndarray:

@@ -13,6 +13,7 @@ of a shortfall from solver tolerance, grown about its centre to cover them.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import time
 from collections.abc import Iterator, Mapping
@@ -142,6 +143,7 @@ class EllipsoidPerception:
             tracker = Tracker(self.config.tracker)
         self._clusterer = clusterer
         self._tracker = tracker
+        self._thread_pools: Any = None   # threadpoolctl controller, made on the first frame
         self.last_stats = FrameStats()
 
     def reset(self) -> None:
@@ -158,9 +160,10 @@ class EllipsoidPerception:
         :param stamp: the cloud's stamp [s] (velocities use stamps, never arrival time).
         """
         started = time.perf_counter()
-        ellipses = self._ellipses(points_xy)
-        tick = time.perf_counter()
-        tracks = self._tracker.update(ellipses, float(stamp))
+        with self._limited_threads():
+            ellipses = self._ellipses(points_xy)
+            tick = time.perf_counter()
+            tracks = self._tracker.update(ellipses, float(stamp))
         self.last_stats.tracking_ms = (time.perf_counter() - tick) * 1e3
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return tracks
@@ -171,9 +174,26 @@ class EllipsoidPerception:
         Uses (and warms) the same clusterer state as ``update``.
         """
         started = time.perf_counter()
-        ellipses = self._ellipses(points_xy)
+        with self._limited_threads():
+            ellipses = self._ellipses(points_xy)
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return ellipses
+
+    def _limited_threads(self) -> contextlib.AbstractContextManager:
+        """Return a context capping BLAS/OpenMP threads at ``config.max_threads`` (0: no cap).
+
+        Every matrix of a frame is tiny (2x2 blocks, (n, K) with K <= 30), so library threads
+        never help, and their spin-waiting on a shared 2-core machine slowed whole frames
+        5-20x (measured). The cap is lifted after the frame, so nothing else in the process is
+        affected. The controller is made on the first frame (~1 ms), after the clusterer's
+        imports, and entering its limit costs ~15 us.
+        """
+        if self.config.max_threads <= 0:
+            return contextlib.nullcontext()
+        if self._thread_pools is None:
+            from threadpoolctl import ThreadpoolController
+            self._thread_pools = ThreadpoolController()
+        return self._thread_pools.limit(limits=int(self.config.max_threads))
 
     # ------------------------------------------------------------------ stages
     def _ellipses(self, points_xy: np.ndarray) -> list[Ellipse]:

@@ -1,7 +1,9 @@
 """Alg. 1 of the paper: merge ellipse pairs that fill their bounding box well.
 
 A pair passes when ``(area_i + area_j) / area(OBB(E_i, E_j)) >= merge_threshold`` (eq. ratio,
-``geometry.volume_ratio_matrix``: one vectorised evaluation for all pairs, no optimisation).
+``geometry.volume_ratio_pairs``: one vectorised evaluation for all pairs, no optimisation;
+with ``pair_prefilter``, pairs whose cheap upper bound ``geometry.volume_ratio_upper_bounds``
+is below the threshold are skipped, which never changes a merge).
 Only passing pairs are replaced by the minimum-area ellipse covering their union, the SDP of
 eq. (sdp2) (Boyd & Vandenberghe §8.4.1, S-procedure). With ``X = A^2`` and ``bt = A b`` of the
 merged ellipse ``||A x + b|| <= 1`` and input quadratic forms ``(Aq_i, bq_i, cq_i)``::
@@ -21,10 +23,12 @@ Two solvers give the same optimum:
   ``[X11, X12, X22, bt1, bt2, tau1, tau2, t]``, maximising ``t <= sqrt(det X)`` (monotone in
   ``log det X``) through the 4-dimensional second-order cone
   ``((X11 + X22)/2, (X11 - X22)/2, X12, t)`` (i.e. ``X11 X22 >= X12^2 + t^2``), plus two 5x5
-  PSD-triangle cones for the LMIs and a 2-dim nonnegative cone for ``tau`` (~1 ms per merge).
+  PSD-triangle cones for the LMIs and a 2-dim nonnegative cone for ``tau`` (~1 ms per merge);
+  with ``batch_solves`` all merges of one pass are one block-diagonal problem
+  (``union_ellipses``, ~0.4 ms per merge).
 
 Both solve in a frame centred on the pair and scaled to unit size. The result is then checked
-against both inputs on their boundaries (``geometry.max_level_on``) and inflated by the tiny
+against both inputs on their boundaries (``geometry.max_levels_on``) and inflated by the tiny
 factor the solver tolerance needs; if a solver fails, the fallback is Khachiyan on boundary
 samples of both inputs (also checked and inflated), logged as a warning.
 """
@@ -37,12 +41,15 @@ import numpy as np
 from scipy import sparse
 
 from ellipsoid_perception.config import MveeConfig, RefinementConfig
-from ellipsoid_perception.geometry import Ellipse, max_level_on, volume_ratio_matrix
+from ellipsoid_perception.geometry import (Ellipse, max_levels_on, volume_ratio_pairs,
+                                           volume_ratio_upper_bounds)
 from ellipsoid_perception.mvee import mvee
 
 _LOG = logging.getLogger(__name__)
 _CONTAIN_MARGIN = 1e-9           # relative inflation on top of the measured shortfall
 _FALLBACK_TOLERANCE = 1e-3       # Khachiyan tolerance of the fallback (small sets: cheap)
+_BOUND_SLACK = 1e-9              # relative: a pair is skipped only when its bound is this far
+                                 # below the threshold (rounding of the bound and of the OBB)
 SOLVERS = ('clarabel', 'cvxpy')
 
 
@@ -176,6 +183,54 @@ def _solve_clarabel(u1: Ellipse, u2: Ellipse) -> tuple[np.ndarray, np.ndarray]:
     return np.array([[x[0], x[1]], [x[1], x[2]]]), x[3:5].copy()
 
 
+_TAU_ENTRIES = ((0, 0), (0, 1), (1, 1), (0, 2), (1, 2), (2, 2))   # (Aq, bq, cq) entries
+_TAU_ROWS = np.array([_svec_index(i, j) for i, j in _TAU_ENTRIES])
+_TAU_SCALE = np.array([1.0 if i == j else np.sqrt(2.0) for i, j in _TAU_ENTRIES])
+_ROWS_PER_PAIR = 6 + 2 * _PSD_ROWS
+
+
+def _pair_rows(u1: Ellipse, u2: Ellipse) -> np.ndarray:
+    """Return the dense (36, 8) rows of ``A`` of one pair: ``_HEAD`` and both LMI blocks."""
+    rows = np.vstack((_HEAD, _LMI_STATIC, _LMI_STATIC))
+    for block, (ellipse, tau_column) in enumerate(zip((u1, u2), _TAU)):
+        aq, bq, cq = ellipse.quadratic_form()
+        values = np.array([aq[0, 0], aq[0, 1], aq[1, 1], bq[0], bq[1], cq])
+        rows[6 + block * _PSD_ROWS + _TAU_ROWS, tau_column] = -values * _TAU_SCALE
+    return rows
+
+
+def _solve_clarabel_many(unit_pairs: list[tuple[Ellipse, Ellipse]]
+                         ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Solve several union SDPs as one block-diagonal Clarabel problem; ``(X, bt)`` each.
+
+    The problems share no variable, so maximising the sum of the ``t``s maximises each: the
+    same optimum as ``_solve_clarabel`` per pair (to solver tolerance), for one solver set-up
+    and one interior-point run per refinement pass instead of one per merge.
+    """
+    import clarabel
+
+    count = len(unit_pairs)
+    blocks = np.stack([_pair_rows(u1, u2) for u1, u2 in unit_pairs])      # (k, 36, 8)
+    pair, row, col = np.nonzero(blocks)
+    a_matrix = sparse.csc_matrix(
+        (blocks[pair, row, col], (pair * _ROWS_PER_PAIR + row, pair * _N_VARS + col)),
+        shape=(count * _ROWS_PER_PAIR, count * _N_VARS))
+    b_vector = np.tile(np.concatenate((np.zeros(6), _LMI_CONST, _LMI_CONST)), count)
+    q_vector = np.tile(np.eye(_N_VARS)[7] * -1.0, count)                  # maximise sum t
+    cones = [clarabel.NonnegativeConeT(2), clarabel.SecondOrderConeT(4),
+             clarabel.PSDTriangleConeT(_PSD_DIM), clarabel.PSDTriangleConeT(_PSD_DIM)] * count
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    solver = clarabel.DefaultSolver(sparse.csc_matrix((count * _N_VARS, count * _N_VARS)),
+                                    q_vector, a_matrix, b_vector, cones, settings)
+    solution = solver.solve()
+    if solution.status not in (clarabel.SolverStatus.Solved,
+                               clarabel.SolverStatus.AlmostSolved):
+        raise UnionSolverError(f'Clarabel status {solution.status}')
+    x = np.asarray(solution.x, dtype=float).reshape(count, _N_VARS)
+    return [(np.array([[v[0], v[1]], [v[1], v[2]]]), v[3:5].copy()) for v in x]
+
+
 # ---------------------------------------------------------------------- cvxpy reference
 def _solve_cvxpy(u1: Ellipse, u2: Ellipse) -> tuple[np.ndarray, np.ndarray]:
     """Solve the union SDP as written in the paper, with cvxpy + Clarabel; return (X, bt)."""
@@ -210,7 +265,11 @@ def ensure_contains(outer: Ellipse, inners: list[Ellipse], samples: int = 64) ->
     Always grown by a tiny margin too: ``1e-9`` for the boundary search plus the rounding of
     levels computed at large coordinates (``1e-15 |c| / r1``, e.g. 2e-9 at 1e6 m).
     """
-    worst = max(max_level_on(inner, outer, samples) for inner in inners)
+    return _inflated(outer, float(max_levels_on(inners, outer, samples).max()))
+
+
+def _inflated(outer: Ellipse, worst: float) -> Ellipse:
+    """Return ``outer`` grown so the inner ellipse whose largest level is ``worst`` fits."""
     if not np.isfinite(worst):
         raise UnionSolverError('containment check is not finite')
     margin = _CONTAIN_MARGIN + 1e-15 * float(np.abs(outer.center).max()) / outer.r1
@@ -253,6 +312,59 @@ def union_ellipse(e1: Ellipse, e2: Ellipse, solver: str = 'clarabel',
         return fallback_union(e1, e2, samples)
 
 
+def candidate_pairs(ellipses: list[Ellipse], config: RefinementConfig
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Return the index pairs ``(first, second)``, ``first < second`` in ``np.triu_indices``
+    order, whose ratio can reach the threshold.
+
+    With ``config.pair_prefilter`` the pairs whose ``volume_ratio_upper_bounds`` is below
+    the threshold are left out: they cannot pass, so the merges are the same.
+    """
+    first, second = np.triu_indices(len(ellipses), k=1)
+    if config.pair_prefilter and first.size:
+        bounds = volume_ratio_upper_bounds(ellipses, first, second)
+        keep = bounds >= config.merge_threshold * (1.0 - _BOUND_SLACK)
+        first, second = first[keep], second[keep]
+    return first, second
+
+
+def union_ellipses(pairs: list[tuple[Ellipse, Ellipse]], solver: str = 'clarabel',
+                    samples: int = 64, batch: bool = True) -> list[Ellipse]:
+    """Return ``union_ellipse`` of each pair; with ``batch`` and Clarabel, one solve for all.
+
+    If the batched solve fails, or a batched result is unusable, the pairs concerned are
+    redone one by one with ``union_ellipse`` (which has its own fallback).
+    """
+    if not (batch and solver == 'clarabel' and len(pairs) > 1):
+        return [union_ellipse(e1, e2, solver, samples) for e1, e2 in pairs]
+    frames = [_normalising_frame(e1, e2) for e1, e2 in pairs]
+    try:
+        solutions = _solve_clarabel_many([(_in_frame(e1, *frame), _in_frame(e2, *frame))
+                                          for (e1, e2), frame in zip(pairs, frames)])
+    except (UnionSolverError, ValueError, ArithmeticError) as error:
+        _LOG.warning('batched union SDP of %d pairs failed: %s; solving them one by one',
+                     len(pairs), error)
+        return [union_ellipse(e1, e2, solver, samples) for e1, e2 in pairs]
+    merged: list[Ellipse | None] = []
+    for (origin, scale), solution in zip(frames, solutions):
+        try:
+            merged.append(_from_solution(*solution, origin, scale))
+        except (UnionSolverError, ValueError, ArithmeticError):
+            merged.append(None)
+    solved = [k for k, ellipse in enumerate(merged) if ellipse is not None]
+    if solved:   # ensure_contains of every solved pair, the boundary searches in one go
+        inners = [e for k in solved for e in pairs[k]]
+        worst = max_levels_on(inners, [merged[k] for k in solved for _ in range(2)],
+                              samples).reshape(-1, 2).max(axis=1)
+        for k, level in zip(solved, worst):
+            try:
+                merged[k] = _inflated(merged[k], float(level))
+            except UnionSolverError:
+                merged[k] = None
+    return [ellipse if ellipse is not None else union_ellipse(*pair, solver, samples)
+            for ellipse, pair in zip(merged, pairs)]
+
+
 @dataclass
 class RefinementResult:
     """Refined ellipses and, for each, the indices of the input ellipses it covers."""
@@ -267,9 +379,10 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
                   ) -> RefinementResult:
     """Run Alg. 1 and keep track of which inputs each output covers.
 
-    One pass evaluates the ratio of every pair at once and merges passing pairs best ratio
-    first, each ellipse at most once per pass (Alg. 1 walks pairs in index order, but cluster
-    indices are arbitrary; the best-first order makes the result independent of them). Passes
+    One pass evaluates the ratio of every candidate pair at once and merges passing pairs best
+    ratio first, each ellipse at most once per pass (Alg. 1 walks pairs in index order, but
+    cluster indices are arbitrary; the best-first order makes the result independent of them).
+    Passes
     repeat until the count stops changing or ``max_passes``.
     """
     config = config if config is not None else RefinementConfig()
@@ -282,22 +395,22 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
         if len(current) < 2:
             break
         result.n_passes += 1
-        ratios = volume_ratio_matrix(current)
-        first, second = np.triu_indices(len(current), k=1)
-        values = ratios[first, second]
+        first, second = candidate_pairs(current, config)
+        values = volume_ratio_pairs(current, first, second)
         passing = np.flatnonzero(values >= config.merge_threshold)
         if passing.size == 0:
             break
         used: set[int] = set()
-        merged_ellipses, merged_groups = [], []
+        chosen, merged_groups = [], []
         for pair in passing[np.argsort(-values[passing], kind='stable')]:
             i, j = int(first[pair]), int(second[pair])
             if i in used or j in used:
                 continue
             used.update((i, j))
-            merged_ellipses.append(union_ellipse(current[i], current[j], config.solver,
-                                                 config.boundary_samples))
+            chosen.append((current[i], current[j]))
             merged_groups.append(groups[i] + groups[j])
+        merged_ellipses = union_ellipses(chosen, config.solver, config.boundary_samples,
+                                         config.batch_solves)
         keep = [k for k in range(len(current)) if k not in used]
         current = [current[k] for k in keep] + merged_ellipses
         groups = [groups[k] for k in keep] + merged_groups

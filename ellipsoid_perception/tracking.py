@@ -7,7 +7,9 @@ self. A match farther than ``match_gate`` starts a new track instead of stealing
 
 The paper's numerical derivative ``v = dx / dt``, ``omega = dtheta / dt`` is noisy because the
 ellipses come from an approximation; like the paper we filter it, here with a constant-velocity
-Kalman filter per track on ``[x, y, theta, vx, vy, omega]`` measuring ``[x, y, theta]``.
+Kalman filter per track on ``[x, y, theta, vx, vy, omega]`` measuring ``[x, y, theta]``
+(filterpy's ``KalmanFilter`` per track, or with ``kalman='batch'`` the same equations on all
+tracks at once: ``predict_batch`` and ``update_batch``).
 ``theta`` is kept unwrapped inside the filter: an ellipse is symmetric, so each measured angle
 (in [0, pi)) is taken modulo pi to the value nearest the prediction.
 """
@@ -84,17 +86,68 @@ def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
     return q
 
 
-def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig) -> KalmanFilter:
-    """A filter at the first sighting: zero velocity with a large velocity variance."""
-    kf = KalmanFilter(dim_x=6, dim_z=3)
-    kf.x = np.array([cx, cy, theta, 0.0, 0.0, 0.0])
+@dataclass
+class KalmanState:
+    """One track's state ``x`` (6,) and covariance ``P`` (6, 6) for the batch filter (the
+    attribute names of filterpy's ``KalmanFilter``, so tracks read either the same way)."""
+
+    x: np.ndarray
+    P: np.ndarray
+
+
+_H = np.hstack((np.eye(3), np.zeros((3, 3))))   # measurement [x, y, theta] of the state
+
+
+def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
+               ) -> KalmanFilter | KalmanState:
+    """A filter at the first sighting: zero velocity with a large velocity variance.
+
+    A filterpy ``KalmanFilter``, or a ``KalmanState`` when ``config.kalman == 'batch'``.
+    """
+    x = np.array([cx, cy, theta, 0.0, 0.0, 0.0])
     pos_var = config.measurement_noise_pos ** 2
     theta_var = config.measurement_noise_theta ** 2
-    kf.P = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
-                    config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
-    kf.H = np.hstack((np.eye(3), np.zeros((3, 3))))
+    covariance = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
+                          config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
+    if config.kalman == 'batch':
+        return KalmanState(x, covariance)
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x = x
+    kf.P = covariance
+    kf.H = _H.copy()
     kf.R = np.diag([pos_var, pos_var, theta_var])
     return kf
+
+
+def predict_batch(states: list[KalmanState], f: np.ndarray, q: np.ndarray) -> None:
+    """filterpy's ``predict(F=f, Q=q)`` on every state at once: ``x = F x``,
+    ``P = F P F^T + Q``."""
+    x = np.stack([state.x for state in states]) @ f.T
+    covariance = f @ np.stack([state.P for state in states]) @ f.T + q
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k
+
+
+def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> None:
+    """filterpy's ``update(z, R=r)`` with ``H = [I 0]`` on every state at once.
+
+    ``y = z - H x``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x += K y`` and the Joseph form
+    ``P = (I - K H) P (I - K H)^T + K R K^T``, as filterpy computes them.
+
+    :param z: (M, 3) measurements, one per state.
+    :param r: (M, 3, 3) measurement noise covariances.
+    """
+    x = np.stack([state.x for state in states])
+    covariance = np.stack([state.P for state in states])
+    residual = z - x[:, :3]
+    p_ht = covariance[:, :, :3]                                   # P H^T
+    gain = p_ht @ np.linalg.inv(covariance[:, :3, :3] + r)       # K = P H^T S^-1
+    x = x + (gain @ residual[:, :, None])[:, :, 0]
+    i_kh = np.eye(6) - gain @ _H
+    covariance = (i_kh @ covariance @ i_kh.transpose(0, 2, 1)
+                  + gain @ r @ gain.transpose(0, 2, 1))
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k
 
 
 @dataclass
@@ -102,7 +155,7 @@ class _TrackState:
     """One live track: its filter, last measured shape and bookkeeping."""
 
     id: int
-    kf: KalmanFilter
+    kf: KalmanFilter | KalmanState
     r1: float                 # last measured minor semi-axis [m]
     r2: float                 # last measured major semi-axis [m]
     measured: tuple           # last measured (cx, cy, r1, r2, theta) [m, m, m, m, rad]
@@ -131,6 +184,10 @@ class Tracker:
     _next_id: int = field(default=0, init=False)
     _last_output: list[Track] = field(default_factory=list, init=False)
     resets: int = field(default=0, init=False)   # times time went backwards
+
+    def __post_init__(self) -> None:
+        if self.config.kalman not in ('batch', 'filterpy'):
+            raise ValueError(f"kalman must be 'batch' or 'filterpy', got {self.config.kalman!r}")
 
     def reset(self) -> None:
         """Drop every track and forget the time (ids keep counting up)."""
@@ -164,8 +221,7 @@ class Tracker:
         matched_meas = {m for _, m in pairs}
         for track in self._tracks:
             track.seen_now = False
-        for t, m in pairs:
-            self._correct(self._tracks[t], measurements[m])
+        self._correct_all([(self._tracks[t], measurements[m]) for t, m in pairs])
         for index, track in enumerate(self._tracks):
             if index not in matched_tracks:
                 track.missed += 1
@@ -182,6 +238,10 @@ class Tracker:
         cfg = self.config
         f = transition(dt)
         q = process_noise(dt, cfg.process_noise_accel, cfg.process_noise_alpha)
+        if cfg.kalman == 'batch':
+            if self._tracks:
+                predict_batch([track.kf for track in self._tracks], f, q)
+            return
         for track in self._tracks:
             track.kf.predict(F=f, Q=q)
 
@@ -202,11 +262,28 @@ class Tracker:
         """One-to-one assignment of minimum total distance, pairs beyond the gate refused."""
         if not self._tracks or not measurements:
             return []
-        cost = np.array([[self._feature_distance(t, m) for m in measurements]
-                         for t in self._tracks])
+        cost = self._cost_matrix(measurements)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
         return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+
+    def _cost_matrix(self, measurements: list[tuple]) -> np.ndarray:
+        """``_feature_distance`` of every (track, measurement) pair, (T, M), vectorised.
+
+        The squares are summed in the same order as ``_feature_distance``, so the costs (and
+        the assignment) are the same.
+        """
+        tol = self.config.circular_tolerance
+        pred = np.array([track.predicted_features() for track in self._tracks])    # (T, 5)
+        meas = np.array(measurements, dtype=float).reshape(-1, 5)                 # (M, 5)
+        track_round = np.array([is_near_circular(t.r1, t.r2, tol) for t in self._tracks])
+        meas_round = np.array([is_near_circular(m[2], m[3], tol) for m in measurements])
+        diff = pred[:, None, :4] - meas[None, :, :4]
+        total = diff[..., 0] ** 2 + diff[..., 1] ** 2 + diff[..., 2] ** 2 + diff[..., 3] ** 2
+        angle = self.config.theta_weight * wrap_half_pi(meas[None, :, 4] - pred[:, None, 4])
+        with_angle = ~(track_round[:, None] | meas_round[None, :])
+        total = np.where(with_angle, total + angle * angle, total)
+        return np.sqrt(total)
 
     def _measurement_noise(self, r1: float, r2: float) -> np.ndarray:
         cfg = self.config
@@ -216,12 +293,37 @@ class Tracker:
             theta_var = _UNMEASURED_VAR
         return np.diag([pos_var, pos_var, theta_var])
 
-    def _correct(self, track: _TrackState, meas: tuple) -> None:
-        cx, cy, r1, r2, theta = meas
+    def _correct_all(self, matches: list[tuple[_TrackState, tuple]]) -> None:
+        """Correct every matched track with its measurement (batched when configured)."""
+        if not matches:
+            return
+        if self.config.kalman == 'filterpy':
+            for track, meas in matches:
+                self._correct(track, meas)
+            return
+        z = np.array([self._unwrapped_measurement(track, meas) for track, meas in matches])
+        r = np.array([self._measurement_noise(meas[2], meas[3]) for _, meas in matches])
+        update_batch([track.kf for track, _ in matches], z, r)
+        for track, meas in matches:
+            self._record(track, meas)
+
+    @staticmethod
+    def _unwrapped_measurement(track: _TrackState, meas: tuple) -> np.ndarray:
+        """``[cx, cy, theta]`` with theta taken modulo pi nearest the prediction."""
+        cx, cy, _, _, theta = meas
         predicted_theta = float(track.kf.x[2])
         theta_unwrapped = predicted_theta + float(wrap_half_pi(theta - predicted_theta))
-        track.kf.update(np.array([cx, cy, theta_unwrapped]),
-                        R=self._measurement_noise(r1, r2))
+        return np.array([cx, cy, theta_unwrapped])
+
+    def _correct(self, track: _TrackState, meas: tuple) -> None:
+        track.kf.update(self._unwrapped_measurement(track, meas),
+                        R=self._measurement_noise(meas[2], meas[3]))
+        self._record(track, meas)
+
+    @staticmethod
+    def _record(track: _TrackState, meas: tuple) -> None:
+        """Keep the measured shape and mark the track seen."""
+        _, _, r1, r2, _ = meas
         track.r1, track.r2 = r1, r2
         track.measured = meas
         track.age += 1
