@@ -25,6 +25,7 @@ BAG = Path(__file__).resolve().parent.parent.parent / 'shared' / 'realdata' / \
     'neato_person_follower'
 N_FRAMES = 138
 WALL_MIN_FRAMES = 25
+LIDAR_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'perception_lidar.yaml'
 WALL_MIN_DISTANCE_M = 1.5
 WALL_MEAN_V_BOUND = 0.15     # [m/s]
 WALL_MEDIAN_SPEED_BOUND = 0.6   # [m/s]
@@ -45,7 +46,9 @@ def _robot_positions() -> np.ndarray:
 
 @pytest.fixture(scope='module', params=['clouds', 'scans'])
 def replayed(request):
-    options = ReplayOptions(bag=str(BAG), cloud_topic='/projected_stable_scan')
+    # A real laser: the lidar parameter file (README, config/perception_lidar.yaml).
+    options = ReplayOptions(bag=str(BAG), cloud_topic='/projected_stable_scan',
+                            config=str(LIDAR_CONFIG))
     if request.param == 'scans':
         options.scan_topic = '/scan'
     return request.param, replay_bag(options)

@@ -1,0 +1,26 @@
+# perception_node parameters for a real 2D laser (LaserScan or a projected scan cloud).
+#   ros2 run ellipsoid_nav perception_node --ros-args --params-file config/perception_lidar.yaml
+#   ellipsoid-nav replay BAG --config config/perception_lidar.yaml
+# A laser sees obstacle SURFACES (thin, partial, growing as the robot moves), not the filled
+# shapes of the paper's maps that config/perception.yaml is tuned for. On those the map-tuned
+# VB-GMM priors and the per-object over-segmentation split walls into pieces whose visible
+# extent changes frame to frame, which reads as wall motion (measured on
+# ../shared/realdata/neato_person_follower: mean wall speed up to 0.41 m/s vs <= 0.09 m/s
+# here). So this file goes back to scikit-learn's default priors and k-means init.
+# Everything else (Table I values, tracker) is as in config/perception.yaml.
+perception_node:
+  ros__parameters:
+    clustering:
+      method: vbgmm
+      vbgmm_backend: fast
+      n_components_max: 30          # Table I n_ell_max
+      covariance_prior_scale: 0.0   # 0 = the cloud covariance (scikit-learn's default)
+      mean_precision_prior: 1.0     # scikit-learn's default
+      init_by_object: false         # plain k-means initialisation (scikit-learn's default)
+    mvee:
+      tolerance: 0.05               # Table I Khachiyan tolerance
+    refinement:
+      merge_threshold: 0.6          # Table I r_ell_threshold
+    tracker:
+      match_gate: 2.0
+      max_missed_frames: 3
