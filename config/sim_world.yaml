@@ -29,6 +29,7 @@ sim_world_node:
     publish_clock: false
     wait_for_subscribers: true      # hold t = 0 until perception and planner are connected
     wait_timeout_s: 0.0
+    ready_topic: /ellipses          # ... and until perception answered the t = 0 frame
     start_delay_s: 0.5
     stop_on_outcome: true
     exit_on_outcome: false

@@ -208,7 +208,7 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
     # so the recorder has discovered /cmd_force and /ellipses by the first frame.
     params: dict[str, Any] = {'scenario': options.scenario, 'publish_clock': True,
                               'wait_for_subscribers': True, 'stop_on_outcome': True,
-                              'start_delay_s': SIM_START_DELAY_S}
+                              'ready_topic': '/ellipses', 'start_delay_s': SIM_START_DELAY_S}
     if options.lidar:
         params['sensing_mode'] = 'lidar'
     if options.real_time_factor > 0:

@@ -59,6 +59,10 @@ class SimConfig:
                                                 'a subscriber and /cmd_force a publisher')
     wait_timeout_s: float = describe(0.0, 'Start anyway after waiting this long [s] (0 = wait '
                                           'forever)')
+    ready_topic: str = describe(
+        '', 'While holding t = 0, publish the t = 0 frame and wait for one message on this '
+            'std_msgs/Float64MultiArray topic (e.g. /ellipses), so the cold first perception '
+            'frame is paid before time runs ('' = off)')
     start_delay_s: float = describe(0.5, 'Wall-time pause after the peers connect, before t '
                                          'starts running [s]')
     stop_on_outcome: bool = describe(True, 'Freeze the world when the episode ends')

@@ -15,6 +15,7 @@ are always the true 0.05 s and velocity estimates never see timer jitter.
 from __future__ import annotations
 
 import json
+import math
 import time
 
 from builtin_interfaces.msg import Time
@@ -42,6 +43,7 @@ from sim_world.scenario import load_scenario
 from sim_world.world import OBSTACLE_STATE_FIELDS, Observation, SimWorld
 
 WARN_PERIOD_S = 2.0   # throttle of repeated warnings [s]
+WAITING_FRAME_PERIOD_S = 1.0   # resend period of the t = 0 frame while holding t = 0 [s]
 
 
 # ----------------------------------------------------------------------------- messages
@@ -78,7 +80,8 @@ class SimWorldNode(Node):
         self.rejected_commands = 0
         self.frames_published = 0
         self._command: tuple[np.ndarray, float] | None = None   # (force [N], sim time [s])
-        self._epoch_s = 0.0
+        # Stamps are epoch + sim t; in wall-clock mode the epoch is reset when t starts.
+        self._epoch_s = 0.0 if self.config.publish_clock else time.time()
         self._phase_since = time.monotonic()
         self._done_since = 0.0
         frame = self.config.fixed_frame
@@ -95,6 +98,12 @@ class SimWorldNode(Node):
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', qos.reliable(1))
                           if self.config.publish_clock else None)
         self.create_subscription(WrenchStamped, '/cmd_force', self._on_force, qos.reliable(10))
+        self._ready_seen = not self.config.ready_topic
+        self._waiting_frame_sent = False
+        self._waiting_frame_time = -math.inf      # monotonic [s]
+        if self.config.ready_topic:
+            self.create_subscription(Float64MultiArray, self.config.ready_topic,
+                                     self._on_ready_message, qos.reliable(5))
 
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp_now(), frame))
         period_s = self.config.sensor_dt / self.config.real_time_factor
@@ -124,6 +133,10 @@ class SimWorldNode(Node):
             return
         self._command = (force, self.world.t)
 
+    def _on_ready_message(self, msg: Float64MultiArray) -> None:
+        """Perception answered a frame: the loop is live (only used while holding t = 0)."""
+        self._ready_seen = True
+
     def current_force(self) -> np.ndarray:
         """Return the latest command, or zero when none is fresher than the timeout (watchdog)."""
         if self._command is None:
@@ -152,8 +165,13 @@ class SimWorldNode(Node):
 
     # ------------------------------------------------------------------ timer
     def _peers_ready(self) -> bool:
-        return (self.cloud_pub.get_subscription_count() > 0
-                and self.count_publishers('/cmd_force') > 0)
+        connected = (self.cloud_pub.get_subscription_count() > 0
+                     and self.count_publishers('/cmd_force') > 0)
+        if not connected or not self.config.ready_topic:
+            return connected
+        # Not "a /cmd_force arrived": under use_sim_time the planner's timer only ticks once
+        # /clock moves (its solver is built and warmed up on the steady clock instead).
+        return self._ready_seen
 
     def _on_timer(self) -> None:
         now = time.monotonic()
@@ -181,11 +199,21 @@ class SimWorldNode(Node):
         self._after_outcome(now)
 
     def _publish_waiting(self) -> None:
-        """Before t starts: vehicle at rest on /odom (and /clock at 0)."""
+        """Before t starts: vehicle at rest on /odom (and /clock at 0).
+
+        With ``ready_topic`` the t = 0 frame is published too, until perception has answered,
+        so its first (cold, slow) frame is not paid while the obstacles already move.
+        """
         self._publish_clock(0.0)
         self.odom_pub.publish(state_to_odometry(self.world.state, self._stamp_now(),
                                                 self.config.fixed_frame,
                                                 self.config.vehicle_frame))
+        if not self.config.ready_topic or self._ready_seen:
+            return
+        now = time.monotonic()
+        if now - self._waiting_frame_time >= WAITING_FRAME_PERIOD_S:   # resend if it was lost
+            self._publish_observation(self.world.observe())
+            self._waiting_frame_sent, self._waiting_frame_time = True, now
 
     def _start_episode(self) -> None:
         self._epoch_s = 0.0 if self.config.publish_clock else time.time()
@@ -193,7 +221,8 @@ class SimWorldNode(Node):
         self.get_logger().info(f'episode started: {self.scenario.name}')
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp(0.0),
                                                    self.config.fixed_frame))
-        self._publish_observation(self.world.observe())
+        if not self._waiting_frame_sent:    # else perception has this very frame already
+            self._publish_observation(self.world.observe())
 
     def _publish_observation(self, obs: Observation) -> None:
         stamp = self._stamp(obs.t)

@@ -95,8 +95,8 @@ def test_collision_ends_and_freezes_the_episode():
     assert outcome.collided_with == 1
     assert outcome.time_to_goal_s is None
     assert outcome.min_clearance_m <= 0.0
-    # the first physics step that overlaps ends it: y + r just past the wall face at y = 2.5
-    assert 2.3 <= obs.state[1] <= 2.3 + 0.1
+    # the first physics step that overlaps ends it: y + r just past the wall face at y = 3.0
+    assert 2.8 <= obs.state[1] <= 2.8 + 0.1
     frozen = world.step(np.array([20.0, 0.0]))
     assert frozen.t == obs.t and frozen.outcome is outcome
     assert_allclose(frozen.state, obs.state)
