@@ -62,7 +62,7 @@ def generate_scenario(seed: int, n_static: int = 4, n_moving: int = 2, difficult
                       *, layout: str = 'arena', length_m: float = 10.0, width_m: float = 6.0,
                       point_density: float = 120.0, max_speed_mps: float = 5.0,
                       max_omega_rps: float = math.pi / 2, vehicle_radius_m: float = 0.2,
-                      clearance_m: float = 0.3, time_limit_s: float = 10.0,
+                      clearance_m: float = 0.8, time_limit_s: float = 10.0,
                       max_attempts: int = 400) -> Scenario:
     """Return a random scenario; the same arguments always give the same scenario.
 

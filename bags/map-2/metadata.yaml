@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 16815445888
+    nanoseconds: 17173110762
   starting_time:
-    nanoseconds_since_epoch: 1797146783206734918
-  message_count: 368
+    nanoseconds_since_epoch: 1797149911672466771
+  message_count: 380
   topics_with_message_count:
     - topic_metadata:
         name: /obstacles/points
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-      message_count: 86
+      message_count: 87
     - topic_metadata:
         name: /goal_pose
         type: geometry_msgs/msg/PoseStamped
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 2
+      message_count: 13
     - topic_metadata:
         name: /cmd_force
         type: geometry_msgs/msg/WrenchStamped
@@ -212,9 +212,9 @@ rosbag2_bagfile_information:
   files:
     - path: map-2_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797146783206734918
+        nanoseconds_since_epoch: 1797149911672466771
       duration:
-        nanoseconds: 16815445888
-      message_count: 368
+        nanoseconds: 17173110762
+      message_count: 380
   custom_data: ~
   ros_distro: jazzy
