@@ -331,6 +331,9 @@ class ReplayOptions:
     sensor_pose: tuple[float, float, float] | None = None   # sensor in the odom child frame
     odom_max_dt: float = 0.5                   # [s] largest stamp gap to the pose used
     max_frames: int = 0                        # 0 = all
+    # Feed only the clouds the recording's perception answered (a recorded /ellipses row with
+    # that stamp), so a live run that skipped clouds (latest-only) is reproduced exactly.
+    follow_recorded: bool = False
     overwrite: bool = True
     quiet: bool = False
 
@@ -447,6 +450,11 @@ def _make_planner(options: ReplayOptions) -> Any:
     return MpcPlanner(config)
 
 
+def _recorded_stamps(recorded: list[tuple[int, Any]]) -> set[float]:
+    """Return the source stamps [s] that recorded ``/ellipses`` messages answer."""
+    return {track.stamp for _, msg in recorded for track in _safe_decode(msg)}
+
+
 def replay_bag(options: ReplayOptions) -> ReplayResult:
     """Replay one bag through perception (and the MPC); see the module docstring."""
     from ellipsoid_nav.bag import open_bag
@@ -468,12 +476,17 @@ def replay_bag(options: ReplayOptions) -> ReplayResult:
     planner = _make_planner(options) if options.planner else None
     output = _OutputBag(options.out, bool(planner), options.overwrite) if options.out else None
     last_stamp = None
+    answered = _recorded_stamps(inputs['recorded']) if options.follow_recorded else None
     try:
         for log_ns, msg in inputs['source']:
             if options.max_frames and len(result.frames) >= options.max_frames:
                 break
             result.source_frame = result.source_frame or msg.header.frame_id
             stamp = stamp_seconds(msg.header.stamp)
+            if answered is not None and stamp not in answered:
+                result.skipped['not_in_recording'] = result.skipped.get('not_in_recording',
+                                                                        0) + 1
+                continue
             try:
                 points = _decode(msg, is_scan, config.max_points)
             except CloudRejected as error:
@@ -578,6 +591,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--out', default='', help='output bag directory (replaced if present)')
     parser.add_argument('--png', default='', help='write a figure of the replay here')
     parser.add_argument('--max-frames', type=int, default=0, help='stop after N frames')
+    parser.add_argument('--follow-recorded', action='store_true',
+                        help="feed only the clouds the recording's perception answered (its "
+                             '/ellipses stamps): reproduces a live run that skipped clouds')
     parser.add_argument('--json', action='store_true', help='print the summary as JSON')
 
 
@@ -593,7 +609,8 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
                          odom_topic=args.odom_topic, fixed_frame=args.fixed_frame,
                          config=args.config, planner=args.planner,
                          planner_config=args.planner_config, out=args.out, png=args.png,
-                         sensor_pose=sensor_pose, max_frames=args.max_frames)
+                         sensor_pose=sensor_pose, max_frames=args.max_frames,
+                         follow_recorded=args.follow_recorded)
 
 
 def format_summary(summary: dict[str, Any]) -> str:

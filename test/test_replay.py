@@ -55,7 +55,7 @@ def replayed(request, tmp_path_factory):
     if not bag_dir.is_dir():
         pytest.fail(f'{bag_dir} missing: run `ellipsoid-nav bags regenerate`')
     out = tmp_path_factory.mktemp('replay') / request.param
-    result = replay_bag(ReplayOptions(bag=str(bag_dir), out=str(out)))
+    result = replay_bag(ReplayOptions(bag=str(bag_dir), out=str(out), follow_recorded=True))
     return request.param, bag_dir, result
 
 
