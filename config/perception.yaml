@@ -4,10 +4,8 @@
 # Values not listed keep the defaults of ellipsoid_perception/config.py (each has a description).
 # Table I of the paper: n_ell_max 30, Khachiyan tolerance 0.05, merge threshold 0.6.
 #
-# The node's own settings (points_topic, scan_topic, odom_topic, ellipses_topic, markers_topic,
-# fixed_frame 'odom', use_points true, use_scan false, odom_buffer_length, odom_max_dt,
-# diagnostics_period) are defaults in ellipsoid_perception/node.py:PerceptionNodeConfig; set
-# them with -p or in a launch file, not here, so this file stays a pure PerceptionConfig.
+# The node's own settings (topics, frames, inputs) are PerceptionNodeConfig in the same module;
+# they share this section (PerceptionConfig.from_yaml skips them, typos still raise).
 perception_node:
   ros__parameters:
     clustering:
@@ -35,3 +33,15 @@ perception_node:
       match_gate: 2.0
       max_missed_frames: 3
     max_points: 20000               # cloud cap; larger clouds are stride-downsampled
+    # --- node only (ellipsoid_perception.config.PerceptionNodeConfig) ---
+    points_topic: /obstacles/points
+    scan_topic: /scan
+    odom_topic: /odom
+    ellipses_topic: /ellipses
+    markers_topic: /ellipses/markers
+    fixed_frame: odom
+    use_points: true
+    use_scan: false               # true: also take sensor_msgs/LaserScan on scan_topic
+    odom_buffer_length: 200
+    odom_max_dt: 0.5              # [s] largest cloud-odometry stamp gap accepted
+    diagnostics_period: 1.0       # [s]

@@ -24,3 +24,6 @@ perception_node:
     tracker:
       match_gate: 2.0
       max_missed_frames: 3
+    # --- node only ---
+    use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
+    use_points: false

@@ -145,6 +145,14 @@ def load_ros_params_yaml(path: str | Path, node_name: str) -> dict[str, Any]:
     return merged
 
 
-def from_ros_params_yaml(cls: type[C], path: str | Path, node_name: str) -> C:
-    """Load a config from the same YAML file the node gets with ``--params-file``."""
-    return from_flat(cls, load_ros_params_yaml(path, node_name))
+def from_ros_params_yaml(cls: type[C], path: str | Path, node_name: str,
+                         ignore: tuple[type, ...] = ()) -> C:
+    """Load a config from the same YAML file the node gets with ``--params-file``.
+
+    :param ignore: other config classes whose parameters share the node's
+        ``ros__parameters`` section (e.g. its topics); their names are skipped, while names
+        known to no class still raise ``ValueError`` (typos).
+    """
+    flat = load_ros_params_yaml(path, node_name)
+    shared = {name for other in ignore for name in flatten(other())}
+    return from_flat(cls, {name: value for name, value in flat.items() if name not in shared})

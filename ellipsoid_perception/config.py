@@ -191,8 +191,9 @@ class PerceptionConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
                   ) -> 'PerceptionConfig':
-        """Load the ``ros__parameters`` of ``node_name`` from a ROS parameter file."""
-        return from_ros_params_yaml(cls, path, node_name)
+        """Load the ``ros__parameters`` of ``node_name`` from a ROS parameter file (the
+        node's own settings, :class:`PerceptionNodeConfig`, may share the file)."""
+        return from_ros_params_yaml(cls, path, node_name, ignore=(PerceptionNodeConfig,))
 
     @classmethod
     def reference(cls) -> 'PerceptionConfig':
@@ -210,3 +211,41 @@ class PerceptionConfig:
         config.refinement.batch_solves = False
         config.tracker.kalman = 'filterpy'
         return config
+
+
+@dataclass
+class PerceptionNodeConfig:
+    """``perception_node``'s own settings (topics and frames are read once at start-up)."""
+
+    points_topic: str = describe('/obstacles/points', 'PointCloud2 input topic (start-up only)')
+    scan_topic: str = describe('/scan', 'LaserScan input topic, used when use_scan is true '
+                                        '(start-up only)')
+    odom_topic: str = describe('/odom', 'Odometry used to move robot-frame clouds into the '
+                                        'fixed frame (start-up only)')
+    ellipses_topic: str = describe('/ellipses', 'Output ellipse array topic (start-up only)')
+    markers_topic: str = describe('/ellipses/markers', 'Output MarkerArray topic '
+                                                       '(start-up only)')
+    fixed_frame: str = describe('odom', 'Fixed frame of the output; clouds in it are used as '
+                                        'they are')
+    use_points: bool = describe(True, 'Subscribe to the PointCloud2 topic (start-up only)')
+    use_scan: bool = describe(False, 'Subscribe to the LaserScan topic (start-up only)')
+    odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup')
+    odom_max_dt: float = describe(0.5, 'Largest |cloud stamp - odometry stamp| accepted [s]')
+    diagnostics_period: float = describe(1.0, 'Period of /diagnostics [s] (start-up only)')
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` on unusable settings."""
+        if not self.fixed_frame:
+            raise ValueError('fixed_frame must not be empty')
+        if self.odom_buffer_length < 1:
+            raise ValueError('odom_buffer_length must be >= 1')
+        if self.odom_max_dt <= 0.0 or self.diagnostics_period <= 0.0:
+            raise ValueError('odom_max_dt and diagnostics_period must be > 0')
+        if not (self.use_points or self.use_scan):
+            raise ValueError('at least one of use_points, use_scan must be true')
+
+    @classmethod
+    def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
+                  ) -> 'PerceptionNodeConfig':
+        """Load the node settings from its ROS parameter file, skipping the perception ones."""
+        return from_ros_params_yaml(cls, path, node_name, ignore=(PerceptionConfig,))

@@ -37,7 +37,6 @@ from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from ellipsoid_nav import qos
-from ellipsoid_nav.config_io import describe
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.marker_conversions import tracks_to_markers
@@ -45,42 +44,12 @@ from ellipsoid_nav.nav_conversions import quaternion_to_yaw, stamp_to_seconds
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import (CloudRejected, CloudStats, cloud_to_xy,
                                               scan_to_xy_with_stats, transform_xy)
-from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.config import PerceptionConfig, PerceptionNodeConfig
 
 WARN_THROTTLE = 5.0   # [s] between repeated warnings of one kind
 COMPUTE_WINDOW = 100  # frames in the compute-time median
 
 
-@dataclass
-class PerceptionNodeConfig:
-    """The node's own settings (topics and frames are read once at start-up)."""
-
-    points_topic: str = describe('/obstacles/points', 'PointCloud2 input topic (start-up only)')
-    scan_topic: str = describe('/scan', 'LaserScan input topic, used when use_scan is true '
-                                        '(start-up only)')
-    odom_topic: str = describe('/odom', 'Odometry used to move robot-frame clouds into the '
-                                        'fixed frame (start-up only)')
-    ellipses_topic: str = describe('/ellipses', 'Output ellipse array topic (start-up only)')
-    markers_topic: str = describe('/ellipses/markers', 'Output MarkerArray topic '
-                                                       '(start-up only)')
-    fixed_frame: str = describe('odom', 'Fixed frame of the output; clouds in it are used as '
-                                        'they are')
-    use_points: bool = describe(True, 'Subscribe to the PointCloud2 topic (start-up only)')
-    use_scan: bool = describe(False, 'Subscribe to the LaserScan topic (start-up only)')
-    odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup')
-    odom_max_dt: float = describe(0.5, 'Largest |cloud stamp - odometry stamp| accepted [s]')
-    diagnostics_period: float = describe(1.0, 'Period of /diagnostics [s] (start-up only)')
-
-    def validate(self) -> None:
-        """Raise ``ValueError`` on unusable settings."""
-        if not self.fixed_frame:
-            raise ValueError('fixed_frame must not be empty')
-        if self.odom_buffer_length < 1:
-            raise ValueError('odom_buffer_length must be >= 1')
-        if self.odom_max_dt <= 0.0 or self.diagnostics_period <= 0.0:
-            raise ValueError('odom_max_dt and diagnostics_period must be > 0')
-        if not (self.use_points or self.use_scan):
-            raise ValueError('at least one of use_points, use_scan must be true')
 
 
 @dataclass(frozen=True)

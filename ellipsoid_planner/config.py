@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ellipsoid_nav.config_io import describe, flatten, from_flat, load_ros_params_yaml
+from ellipsoid_nav.config_io import describe, from_ros_params_yaml
 
 DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')
@@ -132,7 +132,7 @@ class PlannerConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerConfig':
         """Load from the node's ROS params file, ignoring the node-only parameters."""
-        return _from_shared_yaml(cls, path, node_name)
+        return from_ros_params_yaml(cls, path, node_name, ignore=(PlannerNodeConfig,))
 
 
 @dataclass
@@ -165,20 +165,9 @@ class PlannerNodeConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerNodeConfig':
         """Load from the node's ROS params file, ignoring the MPC parameters."""
-        return _from_shared_yaml(cls, path, node_name)
+        return from_ros_params_yaml(cls, path, node_name, ignore=(PlannerConfig,))
 
 
-def _from_shared_yaml(cls: type, path: str | Path, node_name: str):
-    """Build ``cls`` from the part of a params file that is its own.
-
-    Both configs share one ``ros__parameters`` section, so names of the other class are
-    dropped; names known to neither still raise ``ValueError`` (typos).
-    """
-    flat = load_ros_params_yaml(path, node_name)
-    other = PlannerNodeConfig if cls is PlannerConfig else PlannerConfig
-    other_names = set(flatten(other()))
-    own = {name: value for name, value in flat.items() if name not in other_names}
-    return from_flat(cls, own)
 
 
 def config_replace(config: PlannerConfig, **changes) -> PlannerConfig:
