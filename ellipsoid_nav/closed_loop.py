@@ -1,0 +1,462 @@
+"""The closed loop in one process: sim -> perception -> MPC -> sim, deterministic, no DDS.
+
+The same core classes the ROS nodes wrap (``SimWorld``, ``EllipsoidPerception``, ``MpcPlanner``)
+are called in sequence once per control period, so a run is reproducible bit for bit and a
+benchmark measures the algorithms, not the middleware. Perception and planning are treated as
+instantaneous in simulated time (the sim waits for them); their wall-clock cost is recorded.
+
+Velocity error (DESIGN §8) is measured per frame and per track: each estimated ellipse is matched
+to the true obstacle whose points it contains most (ties and empty ellipses: the obstacle nearest
+to the ellipse centre). The truth it is compared with is the rigid-body velocity of that obstacle
+*at the ellipse centre*, ``v_obs + omega x (c - p_obs)``, because an ellipse that covers one arm
+of a rotating obstacle moves with that arm; ``omega_hat`` is compared with ``omega``.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.types import Track
+
+VELOCITY_ERROR_COLUMNS: tuple[str, ...] = (
+    'frame', 't', 'track_id', 'track_age', 'obstacle_id', 'err_v', 'err_omega',
+    'true_vx', 'true_vy', 'true_omega', 'est_vx', 'est_vy', 'est_omega')
+TRAJECTORY_COLUMNS: tuple[str, ...] = ('t', 'px', 'py', 'vx', 'vy')
+FINAL_STATUSES: tuple[str, ...] = ('reached', 'collided', 'timeout')
+STAGE_NAMES: tuple[str, ...] = ('clustering', 'mvee', 'refinement', 'tracking', 'total')
+
+
+@dataclass
+class Snapshot:
+    """What perception believed at one instant, for figures."""
+
+    frame: int
+    t: float                   # [s]
+    state: np.ndarray          # vehicle (px, py, vx, vy) [m, m/s]
+    points: np.ndarray         # (n, 2) observed points [m]
+    tracks: list[Track]
+    plan: np.ndarray           # (N+1, >=2) predicted MPC trajectory [m]
+
+
+@dataclass
+class EpisodeResult:
+    """Everything one closed-loop episode produced (numpy arrays, picklable)."""
+
+    scenario: str
+    method: str
+    status: str                             # reached / collided / timeout
+    time_to_goal_s: float                   # nan unless reached
+    min_clearance_m: float
+    path_length_m: float
+    sim_time_s: float
+    wall_s: float
+    n_frames: int
+    perception_ms: np.ndarray               # (frames,) total per frame [ms]
+    perception_stages: dict[str, np.ndarray]  # stage -> (frames,) [ms]
+    n_points: np.ndarray                    # (frames,)
+    n_ellipses: np.ndarray                  # (frames,)
+    coverage: np.ndarray                    # (frames,) share of points inside an ellipse
+    area_ratio: np.ndarray                  # (frames,) ellipse area / true area (nan: unknown)
+    mpc_ms: np.ndarray                      # (solves,) [ms]
+    mpc_ok: np.ndarray                      # (solves,) bool
+    mpc_status: list[str]
+    mpc_n_obstacles: np.ndarray             # (solves,) ellipses the NLP used
+    mpc_max_slack: np.ndarray               # (solves,) largest collision slack (0 = met)
+    clearance: np.ndarray                   # (frames,) true vehicle-disc gap at the frame [m]
+    trajectory: np.ndarray                  # (steps, 5) TRAJECTORY_COLUMNS
+    velocity_errors: np.ndarray             # (rows, 13) VELOCITY_ERROR_COLUMNS
+    snapshots: list[Snapshot] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def reached(self) -> bool:
+        """True when the vehicle reached the goal without collision before the time limit."""
+        return self.status == 'reached'
+
+    def frame_velocity_errors(self, how: str = 'mean') -> tuple[np.ndarray, np.ndarray]:
+        """Return per-frame ``(err_v [m/s], err_omega [rad/s])`` over the frame's tracks.
+
+        :param how: ``'mean'`` or ``'max'`` over the tracks seen in that frame; frames without
+            a track give nan.
+        """
+        reduce = np.nanmean if how == 'mean' else np.nanmax
+        err_v = np.full(self.n_frames, np.nan)
+        err_w = np.full(self.n_frames, np.nan)
+        rows = self.velocity_errors
+        for frame in range(self.n_frames):
+            sel = rows[:, 0] == frame
+            if np.any(sel):
+                err_v[frame] = reduce(rows[sel, 5])
+                err_w[frame] = reduce(rows[sel, 6])
+        return err_v, err_w
+
+    def summary(self) -> dict[str, Any]:
+        """Return scalar results (JSON-friendly) for tables."""
+        return {
+            'scenario': self.scenario, 'method': self.method, 'status': self.status,
+            'time_to_goal_s': self.time_to_goal_s, 'min_clearance_m': self.min_clearance_m,
+            'path_length_m': self.path_length_m, 'n_frames': self.n_frames,
+            'perception_ms_median': _percentile(self.perception_ms, 50),
+            'perception_ms_p95': _percentile(self.perception_ms, 95),
+            'mpc_ms_median': _percentile(self.mpc_ms, 50),
+            'mpc_ms_p95': _percentile(self.mpc_ms, 95),
+            'mpc_failures': int(np.sum(~self.mpc_ok)) if self.mpc_ok.size else 0,
+            'ellipses_median': _percentile(self.n_ellipses, 50),
+            'coverage_min': float(np.min(self.coverage)) if self.coverage.size else float('nan'),
+            'wall_s': self.wall_s,
+        }
+
+
+def _percentile(values: np.ndarray, q: float) -> float:
+    values = np.asarray(values, dtype=float)
+    values = values[np.isfinite(values)]
+    return float(np.percentile(values, q)) if values.size else float('nan')
+
+
+# --------------------------------------------------------------------------------------------
+# Ground truth: which obstacle each point belongs to, rigid-body velocity at a point
+# --------------------------------------------------------------------------------------------
+
+def _segment_distances(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Return the distance [m] of each point to the boundary of a closed polygon (k, 2)."""
+    start = polygon
+    end = np.roll(polygon, -1, axis=0)
+    edge = end - start                                   # (k, 2)
+    rel = points[:, None, :] - start[None, :, :]         # (n, k, 2)
+    length2 = np.maximum(np.sum(edge * edge, axis=1), 1e-18)
+    s = np.clip(np.sum(rel * edge[None], axis=2) / length2[None], 0.0, 1.0)
+    closest = start[None] + s[..., None] * edge[None]
+    return np.min(np.linalg.norm(points[:, None, :] - closest, axis=2), axis=1)
+
+
+def _inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Return an even-odd rule mask of points inside a closed polygon."""
+    x, y = points[:, 0:1], points[:, 1:2]
+    x0, y0 = polygon[None, :, 0], polygon[None, :, 1]
+    x1, y1 = np.roll(polygon, -1, axis=0)[None, :, 0], np.roll(polygon, -1, axis=0)[None, :, 1]
+    crosses = (y0 > y) != (y1 > y)
+    with np.errstate(divide='ignore', invalid='ignore'):
+        x_at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+    return np.sum(crosses & (x < x_at), axis=1) % 2 == 1
+
+
+def polygon_area(polygon: np.ndarray) -> float:
+    """Return the area [m^2] of a simple polygon (shoelace)."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
+
+
+def assign_points_to_polygons(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
+    """Return, per point, the index of the nearest polygon (0 distance inside it); -1 if none.
+
+    :param points: (n, 2) [m].
+    :param polygons: closed polygons, each (k, 2) [m].
+    """
+    if len(polygons) == 0 or len(points) == 0:
+        return np.full(len(points), -1, dtype=np.int64)
+    distances = np.empty((len(points), len(polygons)))
+    for index, polygon in enumerate(polygons):
+        d = _segment_distances(points, polygon)
+        d[_inside_polygon(points, polygon)] = 0.0
+        distances[:, index] = d
+    return np.argmin(distances, axis=1)
+
+
+def rigid_velocity_at(point: np.ndarray, obstacle_state: np.ndarray) -> np.ndarray:
+    """Return ``v + omega x (point - p)`` [m/s] for an obstacle row (id, x, y, θ, vx, vy, ω)."""
+    _, x, y, _, vx, vy, omega = obstacle_state[:7]
+    return np.array([vx - omega * (point[1] - y), vy + omega * (point[0] - x)])
+
+
+@dataclass
+class GroundTruthFrame:
+    """The true world at one observation: polygons, their obstacle rows, point ownership."""
+
+    polygons: list[np.ndarray]
+    polygon_obstacle: np.ndarray     # (m,) row index into ``states`` for each polygon
+    states: np.ndarray               # (k, 7) id, x, y, θ, vx, vy, ω
+    point_obstacle: np.ndarray       # (n,) row index into ``states`` for each point (-1 none)
+    true_area: float                 # [m^2] sum of polygon areas
+
+
+def ground_truth_frame(world: Any, t: float, points: np.ndarray,
+                       point_ids: np.ndarray | None = None) -> GroundTruthFrame:
+    """Collect the truth the sim knows at time ``t`` and tell which obstacle each point is on.
+
+    :param point_ids: the observation's true obstacle id per point, when the sim gives it;
+        otherwise each point goes to the nearest true polygon.
+    """
+    states = np.asarray(world.obstacle_states(t), dtype=float).reshape(-1, 7)
+    polygons, owners = _world_polygons(world, t, states)
+    if point_ids is not None and len(point_ids) == len(points):
+        point_ids = np.asarray(point_ids).astype(np.int64)
+        point_obstacle = np.full(len(points), -1, dtype=np.int64)
+        for index, obstacle_id in enumerate(states[:, 0].astype(np.int64)):
+            point_obstacle[point_ids == obstacle_id] = index
+    else:
+        point_polygon = assign_points_to_polygons(points, polygons)
+        point_obstacle = np.where(point_polygon >= 0, owners[np.maximum(point_polygon, 0)], -1)
+    area = float(sum(polygon_area(p) for p in polygons))
+    return GroundTruthFrame(polygons, owners, states, point_obstacle, area)
+
+
+def _world_polygons(world: Any, t: float, states: np.ndarray
+                    ) -> tuple[list[np.ndarray], np.ndarray]:
+    """Return the world's polygons at ``t`` and, per polygon, the row of its obstacle.
+
+    ``SimWorld.polygons(t)`` may give plain arrays (one per obstacle, in state order) or
+    ``(obstacle_id, polygon)`` pairs (several parts per obstacle); both are accepted.
+    """
+    raw = world.polygons(t)
+    if isinstance(raw, dict):
+        raw = list(raw.items())
+    polygons: list[np.ndarray] = []
+    owners: list[int] = []
+    ids = [int(row[0]) for row in states]
+    for index, item in enumerate(raw):
+        if isinstance(item, tuple) and len(item) == 2 and np.ndim(item[1]) == 2:
+            obstacle_id, polygon = item
+            owner = ids.index(int(obstacle_id)) if int(obstacle_id) in ids else index
+        else:
+            polygon, owner = item, index
+        polygons.append(np.asarray(polygon, dtype=float).reshape(-1, 2))
+        owners.append(min(owner, max(len(ids) - 1, 0)))
+    return polygons, np.asarray(owners, dtype=np.int64)
+
+
+def match_track(track: Track, points: np.ndarray, truth: GroundTruthFrame) -> int:
+    """Return the row in ``truth.states`` of the obstacle this track covers (-1 if no truth).
+
+    The obstacle with most of its points inside the ellipse wins; an ellipse that contains no
+    points goes to the obstacle with the nearest polygon to its centre.
+    """
+    from ellipsoid_perception.geometry import Ellipse
+    if truth.states.shape[0] == 0:
+        return -1
+    ellipse = Ellipse(track.cx, track.cy, track.r1, track.r2, track.theta)
+    inside = ellipse.contains(points) & (truth.point_obstacle >= 0) if len(points) else []
+    if np.any(inside):
+        counts = np.bincount(truth.point_obstacle[inside], minlength=truth.states.shape[0])
+        return int(np.argmax(counts))
+    if not truth.polygons:
+        centres = truth.states[:, 1:3]
+        return int(np.argmin(np.linalg.norm(centres - track.center, axis=1)))
+    nearest = assign_points_to_polygons(track.center[None, :], truth.polygons)[0]
+    return int(truth.polygon_obstacle[nearest])
+
+
+def velocity_error_rows(frame: int, t: float, tracks: list[Track], points: np.ndarray,
+                        truth: GroundTruthFrame) -> list[list[float]]:
+    """Return one ``VELOCITY_ERROR_COLUMNS`` row per matched track."""
+    rows = []
+    for track in tracks:
+        row_index = match_track(track, points, truth)
+        if row_index < 0:
+            continue
+        state = truth.states[row_index]
+        v_true = rigid_velocity_at(track.center, state)
+        err_v = float(np.hypot(track.vx - v_true[0], track.vy - v_true[1]))
+        err_w = float(abs(track.omega - state[6]))
+        rows.append([frame, t, track.id, track.age, state[0], err_v, err_w,
+                     v_true[0], v_true[1], state[6], track.vx, track.vy, track.omega])
+    return rows
+
+
+def coverage_and_area(tracks: list[Track], points: np.ndarray, true_area: float
+                      ) -> tuple[float, float]:
+    """Return (share of points inside some ellipse, total ellipse area / true area)."""
+    from ellipsoid_perception.geometry import Ellipse
+    ellipses = [Ellipse(t.cx, t.cy, t.r1, t.r2, t.theta) for t in tracks]
+    area = float(sum(np.pi * e.r1 * e.r2 for e in ellipses))
+    ratio = area / true_area if true_area > 0.0 else float('nan')
+    if len(points) == 0:
+        return 1.0, ratio
+    covered = np.zeros(len(points), dtype=bool)
+    for ellipse in ellipses:
+        covered |= ellipse.contains(points, 1e-6)
+    return float(np.mean(covered)), ratio
+
+
+# --------------------------------------------------------------------------------------------
+# The episode
+# --------------------------------------------------------------------------------------------
+
+def _status_of(outcome: Any) -> str:
+    if outcome is None:
+        return 'running'
+    status = getattr(outcome, 'status', outcome)
+    return str(getattr(status, 'value', status))
+
+
+def _scenario_name(scenario: Any) -> str:
+    return str(getattr(scenario, 'name', 'scenario'))
+
+
+def method_name(config: PerceptionConfig) -> str:
+    """Return a short label for the perception configuration (the clustering method)."""
+    return config.clustering.method
+
+
+def _record_frame_stats(stats: dict[str, Any], stages: dict[str, list[float]], frame: int
+                        ) -> None:
+    """Append the per-stage [ms] values of one frame; a stage missing in a frame gives nan."""
+    for key, value in (stats or {}).items():
+        is_stage = key.endswith('_ms') or key in STAGE_NAMES
+        if is_stage and isinstance(value, (int, float)):
+            name = key[:-3] if key.endswith('_ms') else key
+            stages.setdefault(name, [float('nan')] * frame).append(float(value))
+    for values in stages.values():
+        if len(values) < frame + 1:
+            values.append(float('nan'))
+
+
+def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None,
+                planner_config: Any = None, sim_config: Any = None, record_every: int = 0,
+                record_frames: tuple[int, ...] = (), measure_velocity: bool = True,
+                max_frames: int = 0, perception: Any = None) -> EpisodeResult:
+    """Run one closed-loop episode until the goal is reached, a collision or the time limit.
+
+    :param scenario: a ``sim_world`` Scenario (or a name / path for ``load_scenario``).
+    :param perception_config: perception configuration (method and knobs); default = ours.
+    :param planner_config: ``PlannerConfig``; default = the planner's defaults.
+    :param sim_config: ``SimConfig``; default = the sim's defaults.
+    :param record_every: keep a snapshot (points, tracks, plan) every this many frames, from
+        frame 0 (0 = none).
+    :param record_frames: extra frame indices to snapshot.
+    :param measure_velocity: compute velocity errors against ground truth per frame.
+    :param max_frames: stop after this many frames (0 = run to the scenario's end).
+    :param perception: an object with ``update(points, stamp) -> list[Track]`` (and optional
+        ``last_stats``) used instead of ``EllipsoidPerception(perception_config)`` (tests).
+    """
+    from ellipsoid_planner.config import PlannerConfig
+    from ellipsoid_planner.mpc import MpcPlanner
+    from sim_world.config import SimConfig
+    from sim_world.scenario import load_scenario
+    from sim_world.world import SimWorld
+
+    if isinstance(scenario, str):
+        scenario = load_scenario(scenario)
+    perception_config = perception_config or PerceptionConfig()
+    planner_config = planner_config or PlannerConfig()
+    world = SimWorld(scenario, sim_config or SimConfig())
+    if perception is None:
+        from ellipsoid_perception.pipeline import EllipsoidPerception
+        perception = EllipsoidPerception(perception_config)
+    planner = MpcPlanner(planner_config)
+    goal = np.asarray(scenario.goal, dtype=float)[:2]
+
+    wall_start = time.perf_counter()
+    perception_ms: list[float] = []
+    stages: dict[str, list[float]] = {}
+    n_points: list[int] = []
+    n_ellipses: list[int] = []
+    coverage: list[float] = []
+    area_ratio: list[float] = []
+    mpc_ms: list[float] = []
+    mpc_ok: list[bool] = []
+    mpc_status: list[str] = []
+    mpc_n_obstacles: list[int] = []
+    mpc_max_slack: list[float] = []
+    clearance: list[float] = []
+    velocity_rows: list[list[float]] = []
+    snapshots: list[Snapshot] = []
+    notes: list[str] = []
+
+    observation = _initial_observation(world)
+    total_true_area = _total_true_area(world)
+    trajectory = [[observation.t, *np.asarray(observation.state, dtype=float)[:4]]]
+    frame = 0
+    while _status_of(observation.outcome) not in FINAL_STATUSES:
+        points = np.asarray(observation.points, dtype=float).reshape(-1, 2)
+        state = np.asarray(observation.state, dtype=float)[:4]
+        t_now = float(observation.t)
+
+        start = time.perf_counter()
+        tracks = list(perception.update(points, t_now))
+        elapsed_ms = (time.perf_counter() - start) * 1e3
+        stats = dict(getattr(perception, 'last_stats', None) or {})
+        perception_ms.append(float(stats.get('total', stats.get('total_ms', elapsed_ms))))
+        _record_frame_stats(stats, stages, frame)
+        n_points.append(len(points))
+        n_ellipses.append(len(tracks))
+
+        truth = (ground_truth_frame(world, t_now, points,
+                                    getattr(observation, 'point_obstacle_ids', None))
+                 if measure_velocity else None)
+        cov, ratio = coverage_and_area(tracks, points, total_true_area)
+        coverage.append(cov)
+        area_ratio.append(ratio)
+        if truth is not None:
+            velocity_rows.extend(velocity_error_rows(frame, t_now, tracks, points, truth))
+
+        result = planner.solve(state, goal, tracks, t_now)
+        mpc_ms.append(float(result.solve_ms))
+        mpc_ok.append(bool(result.ok))
+        mpc_status.append(str(result.status))
+        mpc_n_obstacles.append(int(getattr(result, 'n_obstacles_used', len(tracks))))
+        mpc_max_slack.append(float(getattr(result, 'max_slack', float('nan'))))
+        clearance.append(float(getattr(observation, 'clearance_m', float('nan'))))
+
+        if _wants_snapshot(frame, record_every, record_frames):
+            snapshots.append(Snapshot(frame, t_now, state.copy(), points.copy(), tracks,
+                                      np.asarray(result.trajectory, dtype=float)))
+        observation = world.step(np.asarray(result.force, dtype=float)[:2])
+        trajectory.append([observation.t, *np.asarray(observation.state, dtype=float)[:4]])
+        frame += 1
+        if max_frames and frame >= max_frames:
+            notes.append(f'stopped after max_frames={max_frames}')
+            break
+
+    outcome = observation.outcome if observation.outcome is not None else world.outcome
+    status = _status_of(outcome)
+    if status not in FINAL_STATUSES:
+        status = 'timeout'
+    ttg = getattr(outcome, 'time_to_goal_s', None)
+    return EpisodeResult(
+        scenario=_scenario_name(scenario), method=method_name(perception_config),
+        status=status,
+        time_to_goal_s=float(ttg) if (status == 'reached' and ttg is not None) else float('nan'),
+        min_clearance_m=float(getattr(outcome, 'min_clearance_m', float('nan'))),
+        path_length_m=float(getattr(outcome, 'path_length_m', float('nan'))),
+        sim_time_s=float(observation.t), wall_s=time.perf_counter() - wall_start,
+        n_frames=frame, perception_ms=np.asarray(perception_ms),
+        perception_stages={k: np.asarray(v) for k, v in stages.items()},
+        n_points=np.asarray(n_points), n_ellipses=np.asarray(n_ellipses),
+        coverage=np.asarray(coverage), area_ratio=np.asarray(area_ratio),
+        mpc_ms=np.asarray(mpc_ms), mpc_ok=np.asarray(mpc_ok, dtype=bool), mpc_status=mpc_status,
+        mpc_n_obstacles=np.asarray(mpc_n_obstacles),
+        mpc_max_slack=np.asarray(mpc_max_slack), clearance=np.asarray(clearance),
+        trajectory=np.asarray(trajectory),
+        velocity_errors=np.asarray(velocity_rows, dtype=float).reshape(-1,
+                                                                      len(VELOCITY_ERROR_COLUMNS)),
+        snapshots=snapshots, notes=notes)
+
+
+def _total_true_area(world: Any) -> float:
+    """Return the summed true obstacle area [m^2] (0 when the sim does not say)."""
+    areas = getattr(world, 'true_areas', None)
+    if callable(areas):
+        return float(sum(areas().values()))
+    return float(sum(polygon_area(p) for p in _world_polygons(
+        world, 0.0, np.asarray(world.obstacle_states(), dtype=float).reshape(-1, 7))[0]))
+
+
+def _wants_snapshot(frame: int, record_every: int, record_frames: tuple[int, ...]) -> bool:
+    if frame in record_frames:
+        return True
+    return record_every > 0 and frame % record_every == 0
+
+
+def _initial_observation(world: Any) -> Any:
+    """Return the observation at t = 0 (before any force was applied)."""
+    for name in ('observe', 'observation', 'reset'):
+        method = getattr(world, name, None)
+        if callable(method):
+            observation = method()
+            if observation is not None:
+                return observation
+    raise AttributeError('SimWorld offers no initial observation (observe/reset)')
