@@ -313,29 +313,33 @@ def _pair_extents(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.nda
     cos_p, sin_p = np.cos(phis), np.sin(phis)
     out = []
     for nx, ny in ((cos_p, sin_p), (-sin_p, cos_p)):
-        proj_i = ci[:, :1] * nx + ci[:, 1:] * ny
-        proj_j = cj[:, :1] * nx + cj[:, 1:] * ny
-        sup_i = np.sqrt(np.maximum(covi[:, :1] * nx * nx + 2.0 * covi[:, 1:2] * nx * ny
-                                   + covi[:, 2:] * ny * ny, 0.0))
-        sup_j = np.sqrt(np.maximum(covj[:, :1] * nx * nx + 2.0 * covj[:, 1:2] * nx * ny
-                                   + covj[:, 2:] * ny * ny, 0.0))
-        out.append(np.minimum(proj_i - sup_i, proj_j - sup_j))
-        out.append(np.maximum(proj_i + sup_i, proj_j + sup_j))
+        out.extend(_union_interval(ci, covi, cj, covj, nx, ny))
     return tuple(out)
+
+
+def _support(c: np.ndarray, cov: np.ndarray, nx: np.ndarray, ny: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Centre projection and half-width of each ellipse along unit normals ``(nx, ny)``."""
+    projection = c[:, :1] * nx + c[:, 1:] * ny
+    half_width = np.sqrt(np.maximum(cov[:, :1] * nx * nx + 2.0 * cov[:, 1:2] * nx * ny
+                                    + cov[:, 2:] * ny * ny, 0.0))
+    return projection, half_width
+
+
+def _union_interval(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.ndarray,
+                    nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` [m] of the union of each pair projected on unit normals ``(nx, ny)``."""
+    proj_i, sup_i = _support(ci, covi, nx, ny)
+    proj_j, sup_j = _support(cj, covj, nx, ny)
+    return (np.minimum(proj_i - sup_i, proj_j - sup_j),
+            np.maximum(proj_i + sup_i, proj_j + sup_j))
 
 
 def _union_widths(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.ndarray,
                   nx: np.ndarray, ny: np.ndarray) -> np.ndarray:
-    """Width [m] of the union of each pair along unit normals ``(nx, ny)`` (P, K): the
-    ``hi - lo`` of ``_pair_extents``, computed the same way."""
-    proj_i = ci[:, :1] * nx + ci[:, 1:] * ny
-    proj_j = cj[:, :1] * nx + cj[:, 1:] * ny
-    sup_i = np.sqrt(np.maximum(covi[:, :1] * nx * nx + 2.0 * covi[:, 1:2] * nx * ny
-                               + covi[:, 2:] * ny * ny, 0.0))
-    sup_j = np.sqrt(np.maximum(covj[:, :1] * nx * nx + 2.0 * covj[:, 1:2] * nx * ny
-                               + covj[:, 2:] * ny * ny, 0.0))
-    return np.maximum(proj_i + sup_i, proj_j + sup_j) - np.minimum(proj_i - sup_i,
-                                                                   proj_j - sup_j)
+    """Width [m] of the union of each pair along unit normals ``(nx, ny)`` (P, K)."""
+    lo, hi = _union_interval(ci, covi, cj, covj, nx, ny)
+    return hi - lo
 
 
 def _min_area_orientation(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray,
