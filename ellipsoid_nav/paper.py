@@ -230,9 +230,11 @@ def scenario_for(task: Task) -> Any:
     return load_scenario(task.scenario)
 
 
-# In-process runs wait for the planner in sim time, so IPOPT's 40 ms CPU cap (the node's,
-# which must keep up with the wall clock) would only make results depend on machine load.
-BENCH_MAX_CPU_TIME_S = 0.5
+# IPOPT's CPU cap per solve in benchmark episodes [s]. The node's 0.04 s keeps the benchmark
+# faithful to what runs on the robot (a solve that is too slow brakes), at the price that a
+# loaded machine can change an episode. 0.5 s makes episodes load-independent but lets the
+# hopeless solves of bad baselines run 12x longer (the full run then takes hours, measured).
+BENCH_MAX_CPU_TIME_S = 0.04
 
 
 def bench_planner_config() -> Any:
@@ -721,8 +723,8 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any
              '200 Hz physics, 20 Hz map-mode clouds (every obstacle point, as the paper), '
              'perception and MPC (N = 20, dt = 0.05 s) once per frame, treated as instantaneous '
              'in simulated time; vehicle disc radius 0.2 m. Planner: `config/planner.yaml` '
-             f'values except IPOPT\'s CPU cap, {BENCH_MAX_CPU_TIME_S} s instead of the node\'s '
-             '0.04 s, so that results do not depend on machine load.', '']
+             f'values, IPOPT CPU cap {BENCH_MAX_CPU_TIME_S} s per solve as in the node (a '
+             'slower solve brakes, so a loaded machine can change an episode).', '']
 
     lines += ['## Table II — time to reach the goal [s]', '',
               'Cell: ours / the paper\'s. `-` = did not reach the goal, with the reason '
