@@ -208,8 +208,8 @@ class SimWorldNode(Node):
         self.odom_pub.publish(state_to_odometry(self.world.state, self._stamp_now(),
                                                 self.config.fixed_frame,
                                                 self.config.vehicle_frame))
-        if not self.config.ready_topic or self._ready_seen:
-            return
+        if not (self.config.wait_for_subscribers and self.config.ready_topic) or self._ready_seen:
+            return    # not holding for perception: t = 0 is published when the episode starts
         now = time.monotonic()
         if now - self._waiting_frame_time >= WAITING_FRAME_PERIOD_S:   # resend if it was lost
             self._publish_observation(self.world.observe())
