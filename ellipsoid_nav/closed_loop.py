@@ -21,6 +21,7 @@ import numpy as np
 
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.types import Track
+from sim_world.geometry import polygon_area, signed_distance
 
 VELOCITY_ERROR_COLUMNS: tuple[str, ...] = (
     'frame', 't', 'track_id', 'track_age', 'obstacle_id', 'err_v', 'err_omega',
@@ -121,35 +122,6 @@ def _percentile(values: np.ndarray, q: float) -> float:
 # Ground truth: which obstacle each point belongs to, rigid-body velocity at a point
 # --------------------------------------------------------------------------------------------
 
-def _segment_distances(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Return the distance [m] of each point to the boundary of a closed polygon (k, 2)."""
-    start = polygon
-    end = np.roll(polygon, -1, axis=0)
-    edge = end - start                                   # (k, 2)
-    rel = points[:, None, :] - start[None, :, :]         # (n, k, 2)
-    length2 = np.maximum(np.sum(edge * edge, axis=1), 1e-18)
-    s = np.clip(np.sum(rel * edge[None], axis=2) / length2[None], 0.0, 1.0)
-    closest = start[None] + s[..., None] * edge[None]
-    return np.min(np.linalg.norm(points[:, None, :] - closest, axis=2), axis=1)
-
-
-def _inside_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Return an even-odd rule mask of points inside a closed polygon."""
-    x, y = points[:, 0:1], points[:, 1:2]
-    x0, y0 = polygon[None, :, 0], polygon[None, :, 1]
-    x1, y1 = np.roll(polygon, -1, axis=0)[None, :, 0], np.roll(polygon, -1, axis=0)[None, :, 1]
-    crosses = (y0 > y) != (y1 > y)
-    with np.errstate(divide='ignore', invalid='ignore'):
-        x_at = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
-    return np.sum(crosses & (x < x_at), axis=1) % 2 == 1
-
-
-def polygon_area(polygon: np.ndarray) -> float:
-    """Return the area [m^2] of a simple polygon (shoelace)."""
-    x, y = polygon[:, 0], polygon[:, 1]
-    return float(0.5 * abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))))
-
-
 def assign_points_to_polygons(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
     """Return, per point, the index of the nearest polygon (0 distance inside it); -1 if none.
 
@@ -160,9 +132,7 @@ def assign_points_to_polygons(points: np.ndarray, polygons: list[np.ndarray]) ->
         return np.full(len(points), -1, dtype=np.int64)
     distances = np.empty((len(points), len(polygons)))
     for index, polygon in enumerate(polygons):
-        d = _segment_distances(points, polygon)
-        d[_inside_polygon(points, polygon)] = 0.0
-        distances[:, index] = d
+        distances[:, index] = np.maximum(signed_distance(points, polygon), 0.0)
     return np.argmin(distances, axis=1)
 
 

@@ -288,7 +288,7 @@ class TruthTimeline:
     def frame(self, t: float, points: np.ndarray, max_dt: float = 0.1):
         """Return closed_loop's ``GroundTruthFrame`` nearest to ``t``, None when too far."""
         from ellipsoid_nav.closed_loop import GroundTruthFrame, assign_points_to_polygons
-        from ellipsoid_nav.closed_loop import polygon_area
+        from sim_world.geometry import polygon_area
         k = int(np.argmin(np.abs(np.asarray(self.state_times) - t)))
         if abs(self.state_times[k] - t) > max_dt:
             return None

@@ -85,7 +85,7 @@ def _true_area(scenario: Any) -> float:
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
     world = SimWorld(scenario, SimConfig())
-    from ellipsoid_nav.closed_loop import polygon_area
+    from sim_world.geometry import polygon_area
     return float(sum(polygon_area(np.asarray(p)) for p in _plain_polygons(world.polygons(0.0))))
 
 

@@ -112,23 +112,8 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
     for _ in range(int(max_iter)):
         distances = _lifted_distances(px, py, weights)[0]
         far = np.argmax(np.where(valid, distances, -np.inf), axis=1)
-        far_distance = distances[rows, far]
-        toward = (far_distance - lifted_dim) / (lifted_dim * np.maximum(far_distance - 1.0,
-                                                                         1e-300))
-        if away:
-            active &= far_distance > lifted_dim * (1.0 + tol)
-            near = np.argmin(np.where(weights > 0.0, distances, np.inf), axis=1)
-            near_distance = distances[rows, near]
-            near_weight = weights[rows, near]
-            drop = (far_distance / lifted_dim - 1.0) < (1.0 - near_distance / lifted_dim)
-            back = np.minimum((lifted_dim - near_distance)
-                              / (lifted_dim * np.maximum(near_distance - 1.0, 1e-300)),
-                              near_weight / np.maximum(1.0 - near_weight, 1e-300))
-            # A drop step is u <- (1 + b) u - b e_near: the same update with step = -b.
-            step = np.where(active, np.where(drop, -back, toward), 0.0)
-            target = np.where(drop, near, far)
-        else:
-            step, target = np.where(active, toward, 0.0), far
+        step, target, _, active = _step_rule(distances, far, weights, lifted_dim, tol,
+                                             active, away)
         # ||u_new - u||^2 with u_new = (1 - step) u + step e_target, without building it.
         change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
                                    - 2.0 * weights[rows, target] + 1.0)
@@ -145,6 +130,40 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
         inverse = np.array([[syy[index], -sxy[index]], [-sxy[index], sxx[index]]]) / det[index]
         results.append((np.array([cx[index], cy[index]]), inverse / _DIM))
     return results
+
+
+def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim: float,
+               tol: float, active: np.ndarray, away: bool
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Return one Khachiyan step per set: ``(step, target, target_distance, active)``.
+
+    Plain Khachiyan moves weight towards the farthest point ``far``. With away steps a set
+    may instead take weight off its nearest weighted point when that gains more; a drop step
+    is ``u <- (1 + b) u - b e_near``, the same update with ``step = -b``. Away steps stop a set
+    once no point lies beyond ``dim (1 + tol)`` (the area-bound stopping rule); the plain
+    variant's rule (update size) is the caller's, since it needs the weights before the update.
+
+    :param distances: ``q^T X^-1 q`` of every point (C, n).
+    :param far: index of each set's farthest (valid) point (C,).
+    :param weights: current weights (C, n).
+    :param dim: lifted dimension (3 in 2-D).
+    :param active: sets still iterating (C,); inactive ones get step 0.
+    """
+    rows = np.arange(distances.shape[0])
+    far_distance = distances[rows, far]
+    toward = (far_distance - dim) / (dim * np.maximum(far_distance - 1.0, 1e-300))
+    if not away:
+        return np.where(active, toward, 0.0), far, far_distance, active
+    active = active & (far_distance > dim * (1.0 + tol))
+    near = np.argmin(np.where(weights > 0.0, distances, np.inf), axis=1)
+    near_distance = distances[rows, near]
+    near_weight = weights[rows, near]
+    drop = (far_distance / dim - 1.0) < (1.0 - near_distance / dim)
+    back = np.minimum((dim - near_distance) / (dim * np.maximum(near_distance - 1.0, 1e-300)),
+                      near_weight / np.maximum(1.0 - near_weight, 1e-300))
+    step = np.where(active, np.where(drop, -back, toward), 0.0)
+    return (step, np.where(drop, near, far), np.where(drop, near_distance, far_distance),
+            active)
 
 
 def _box_ellipse(points: np.ndarray, direction: np.ndarray, min_semi_axis: float) -> Ellipse:
@@ -370,22 +389,9 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
     active = np.ones(n_sets, dtype=bool)
     for iteration in range(int(max_iter)):
         far = np.argmax(distances, axis=1)
-        far_distance = distances[rows, far]
-        toward = (far_distance - dim) / (dim * np.maximum(far_distance - 1.0, 1e-300))
-        if away:
-            active &= far_distance > dim * (1.0 + tol)
-            near = np.argmin(np.where(weights > 0.0, distances, np.inf), axis=1)
-            near_distance = distances[rows, near]
-            near_weight = weights[rows, near]
-            drop = (far_distance / dim - 1.0) < (1.0 - near_distance / dim)
-            back = np.minimum((dim - near_distance)
-                              / (dim * np.maximum(near_distance - 1.0, 1e-300)),
-                              near_weight / np.maximum(1.0 - near_weight, 1e-300))
-            step = np.where(active, np.where(drop, -back, toward), 0.0)
-            target = np.where(drop, near, far)
-            target_distance = np.where(drop, near_distance, far_distance)
-        else:
-            step, target, target_distance = np.where(active, toward, 0.0), far, far_distance
+        step, target, target_distance, active = _step_rule(distances, far, weights, dim, tol,
+                                                           active, away)
+        if not away:
             change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
                                        - 2.0 * weights[rows, target] + 1.0)
             active &= change_sq >= tol * tol
