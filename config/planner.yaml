@@ -54,6 +54,7 @@ planner_node:
     control_rate_hz: 20.0         # [Hz]
     odom_timeout: 0.5             # [s]
     ellipses_timeout: 0.5         # [s]
+    wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)
     twist_in_child_frame: false
     log_period: 5.0               # [s]
     debug_solves: false

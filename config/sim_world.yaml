@@ -30,6 +30,8 @@ sim_world_node:
     wait_for_subscribers: true      # hold t = 0 until perception and planner are connected
     wait_timeout_s: 0.0
     ready_topic: /ellipses          # ... and until perception answered the t = 0 frame
+    lockstep: false                 # true: step only when perception + planner answered the frame
+    lockstep_timeout_s: 2.0         # ... or after this much wall time (warned, counted) [s]
     start_delay_s: 0.5
     stop_on_outcome: true
     exit_on_outcome: false

@@ -39,10 +39,9 @@ FINAL_STATUSES = ('reached', 'collided', 'timeout')
 # Topics a bag must be subscribed to before the episode may start (the rest join when they
 # appear: /ellipses, /cmd_force, ... have no publisher until their node runs).
 GATE_TOPICS = ('/obstacles/points', '/odom', '/sim/obstacle_states', '/ellipses')
-# Sim seconds per wall second. The loop's first step is slow in wall time (the first, cold
-# VB-GMM fit of Map-5 takes ~1.2 s here, the MPC is built on the planner's first tick), and the
-# sim does not wait for it: at 0.5 that start-up lag costs half as much sim time.
-DEMO_REAL_TIME_FACTOR = 0.5
+# Sim seconds per wall second: in lockstep (the default) the top speed of the synchronous loop;
+# in a free run the pace the loop must keep up with.
+DEMO_REAL_TIME_FACTOR = 1.0
 SIM_START_DELAY_S = 3.0   # [s] wall time between "peers connected" and t = 0
 # (DDS discovery between two processes takes 1-3 s here, DESIGN §2)
 
@@ -59,6 +58,7 @@ class DemoOptions:
     timeout_s: float = 180.0              # wall-clock limit of the whole demo [s]
     startup_timeout_s: float = 60.0       # recorder subscribed + planner up within this [s]
     real_time_factor: float = DEMO_REAL_TIME_FACTOR   # 0 = the value in config/sim_world.yaml
+    lockstep: bool = True                 # the sim waits for perception + planner each frame
     record_topics: list[str] = field(default_factory=list)
     png: bool = True
     grace_s: float = 8.0
@@ -208,7 +208,8 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
     # so the recorder has discovered /cmd_force and /ellipses by the first frame.
     params: dict[str, Any] = {'scenario': options.scenario, 'publish_clock': True,
                               'wait_for_subscribers': True, 'stop_on_outcome': True,
-                              'ready_topic': '/ellipses', 'start_delay_s': SIM_START_DELAY_S}
+                              'ready_topic': '/ellipses', 'start_delay_s': SIM_START_DELAY_S,
+                              'lockstep': options.lockstep}
     if options.lidar:
         params['sensing_mode'] = 'lidar'
     if options.real_time_factor > 0:
@@ -374,6 +375,19 @@ def _p95(samples: list[float]) -> float | None:
     return ordered[min(len(ordered) - 1, int(round(0.95 * (len(ordered) - 1))))]
 
 
+def loop_summary(outcome: dict[str, Any]) -> str:
+    """How fast the loop ran (sim time / wall time) and, in lockstep, how often it waited."""
+    t, wall = _float(outcome, 't'), _float(outcome, 'wall_s')
+    if t is None or not wall:
+        return ''
+    text = (f'{"lockstep" if outcome.get("lockstep") else "free run"}, {t / wall:.2f}x real '
+            f'time ({t:.2f} s sim in {wall:.2f} s wall)')
+    if outcome.get('lockstep'):
+        text += (f', {int(outcome.get("lockstep_timeouts", 0))} lockstep timeouts, '
+                 f'{float(outcome.get("lockstep_wait_s", 0.0)):.2f} s waiting for answers')
+    return text
+
+
 def format_report(result: DemoResult, options: DemoOptions) -> str:
     """The lines the demo prints at the end."""
     o = result.outcome
@@ -385,6 +399,9 @@ def format_report(result: DemoResult, options: DemoOptions) -> str:
                      else f'  episode time: {t_goal:.2f} s (sim time)')
     if clearance is not None:
         lines.append(f'  min clearance: {clearance:.3f} m')
+    loop = loop_summary(o)
+    if loop:
+        lines.append(f'  loop: {loop}')
     extra = {k: v for k, v in o.items() if k not in ('status',)}
     if extra:
         lines.append(f'  sim outcome: {json.dumps(extra, default=str)}')
@@ -443,6 +460,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--real-time-factor', type=float, default=DEMO_REAL_TIME_FACTOR,
                         help='sim seconds per wall second (default %(default)s; 0 = the value '
                              'in config/sim_world.yaml)')
+    parser.add_argument('--free-run', action='store_true',
+                        help='do not run the sim in lockstep: it steps on its wall timer whether '
+                             'or not perception and planner have answered (a real-time test; '
+                             'outcomes then depend on machine speed, try --real-time-factor 0.5)')
     parser.add_argument('--no-png', action='store_true', help='do not draw the figure')
 
 
@@ -451,7 +472,7 @@ def run(args: argparse.Namespace) -> int:
     options = DemoOptions(scenario=args.scenario, out_dir=Path(args.out),
                           bag_name=args.bag_name, record=not args.no_record, lidar=args.lidar,
                           timeout_s=args.timeout_s, real_time_factor=args.real_time_factor,
-                          png=not args.no_png)
+                          lockstep=not args.free_run, png=not args.no_png)
     result = run_demo(options)
     print(format_report(result, options))
     return 0 if result.reached else 1

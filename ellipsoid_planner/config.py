@@ -151,6 +151,9 @@ class PlannerNodeConfig:
     odom_timeout: float = describe(0.5, 'Odometry older than this stops the planner (brake) [s]')
     ellipses_timeout: float = describe(
         0.5, 'Ellipses older than this are still used (extrapolated) but logged as stale [s]')
+    wait_for_ellipses: bool = describe(
+        True, 'Brake until the first ellipse message arrives (never drive blind at start-up); '
+              'false = plan in free space until perception speaks')
     twist_in_child_frame: bool = describe(
         False, 'Odometry twist is in child_frame_id (REP 105); false = in the odom frame '
         '(our sim)')

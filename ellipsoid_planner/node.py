@@ -6,7 +6,8 @@ plans and publishes ``/cmd_force`` (WrenchStamped, force in ``odom`` [N]) and ``
 
 Safety rules (issue 4): no odometry yet, or odometry older than ``odom_timeout`` → zero force
 (the loop cannot be closed: a brake computed from a stale velocity would push forever); no goal
-or goal reached → brake (hold position); ellipses older than ``ellipses_timeout`` → still used,
+or goal reached → brake (hold position); no ellipse message yet → brake too (``wait_for_ellipses``,
+default) or plan in free space; ellipses older than ``ellipses_timeout`` → still used,
 extrapolated from their stamps, and logged; an empty ellipse message means free space.
 Non-finite odometry or goals are rejected and counted. ``t_now`` is ``self.get_clock().now()``
 (honours ``use_sim_time``); track stamps come from the messages.
@@ -178,6 +179,11 @@ class PlannerNode(Node):
             return
         if self._goal_reached(state, inputs.goal):
             logger.info('goal reached: holding position', throttle_duration_sec=10.0)
+            self._publish_force(planner.brake_command(state), now)
+            return
+        if inputs.ellipses_received is None and ncfg.wait_for_ellipses:
+            logger.info('no ellipse message yet: braking until perception speaks',
+                        throttle_duration_sec=5.0)
             self._publish_force(planner.brake_command(state), now)
             return
         if inputs.ellipses_received is None:

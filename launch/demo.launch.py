@@ -2,7 +2,7 @@
 
 Starts the same four processes as ``ellipsoid-nav demo`` (sim world, perception, planner, bag
 recorder) with the installed parameter files. Arguments: ``scenario:=map-3``,
-``use_sim_time:=true``, ``record:=false``, ``bag_path:=/tmp/ellipsoid_nav_demo``.
+``use_sim_time:=true``, ``lockstep:=false``, ``record:=false``, ``bag_path:=/tmp/ellipsoid_nav_demo``.
 """
 import os
 
@@ -31,6 +31,10 @@ def generate_launch_description() -> LaunchDescription:
                               description='Scenario name (map-1 ... map-5) or a YAML path'),
         DeclareLaunchArgument('use_sim_time', default_value='true',
                               description='Run every node on the /clock the sim publishes'),
+        DeclareLaunchArgument('lockstep', default_value='true',
+                              description='The sim steps only once perception and planner '
+                                          'answered the frame (synchronous loop, same outcome '
+                                          'on any machine); false = free run on its timer'),
         DeclareLaunchArgument('record', default_value='true',
                               description='Record the demo topics to a rosbag2 MCAP bag'),
         DeclareLaunchArgument('bag_path', default_value='ellipsoid_nav_demo_bag',
@@ -39,7 +43,9 @@ def generate_launch_description() -> LaunchDescription:
              output='screen',
              parameters=[_params_file('sim_world.yaml'),
                          {'scenario': scenario,
-                          'publish_clock': ParameterValue(use_sim_time, value_type=bool)},
+                          'publish_clock': ParameterValue(use_sim_time, value_type=bool),
+                          'lockstep': ParameterValue(LaunchConfiguration('lockstep'),
+                                                     value_type=bool)},
                          sim_time]),
         Node(package=PACKAGE, executable='perception_node', name='perception_node',
              output='screen', parameters=[_params_file('perception.yaml'), sim_time]),

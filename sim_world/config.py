@@ -63,6 +63,14 @@ class SimConfig:
         '', 'While holding t = 0, publish the t = 0 frame and wait for one message on this '
             'std_msgs/Float64MultiArray topic (e.g. /ellipses), so the cold first perception '
             'frame is paid before time runs ('' = off)')
+    lockstep: bool = describe(
+        False, 'Synchronous loop: step t -> t + dt only once perception answered frame t on '
+               'ready_topic and a /cmd_force stamped >= t arrived; with publish_clock, /clock '
+               'reaches t only after that answer, so the planner plans frame t with its '
+               'ellipses. Outcomes then do not depend on machine speed; real_time_factor '
+               'becomes the top speed. Assumes the planner runs at sensor_rate_hz')
+    lockstep_timeout_s: float = describe(2.0, 'In lockstep, wall time to wait for an answer '
+                                              'before stepping anyway (warned and counted) [s]')
     start_delay_s: float = describe(0.5, 'Wall-time pause after the peers connect, before t '
                                          'starts running [s]')
     stop_on_outcome: bool = describe(True, 'Freeze the world when the episode ends')
@@ -107,6 +115,8 @@ class SimConfig:
             raise ValueError('real_time_factor must be > 0')
         if self.wait_timeout_s < 0 or self.start_delay_s < 0 or self.exit_linger_s < 0:
             raise ValueError('wait_timeout_s, start_delay_s and exit_linger_s must be >= 0')
+        if self.lockstep_timeout_s <= 0:
+            raise ValueError('lockstep_timeout_s must be > 0')
         if self.ground_truth_every < 1:
             raise ValueError('ground_truth_every must be >= 1')
         if not self.scenario:

@@ -6,7 +6,9 @@ Publishes ``/obstacles/points`` (PointCloud2, sensor-data QoS), ``/scan`` (lidar
 (``publish_clock``) and the episode outcome on ``/sim/outcome`` (latched JSON). Subscribes
 ``/cmd_force`` (WrenchStamped): the callback only stores the force and the sim time it arrived;
 a wall timer at ``sensor_rate_hz * real_time_factor`` steps the world with the latest fresh force
-(stale -> zero, the watchdog).
+(stale -> zero, the watchdog). With ``lockstep`` a step also waits until perception and planner
+answered the last frame (:mod:`sim_world.lockstep`): the loop is then synchronous and its outcome
+does not depend on how fast the machine is.
 
 Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
 ``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
@@ -32,13 +34,14 @@ from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
 from ellipsoid_nav import qos
-from ellipsoid_nav.ellipse_array import encode_table
+from ellipsoid_nav.ellipse_array import TableFormatError, decode_table, encode_table
 from ellipsoid_nav.marker_conversions import polygons_to_markers
 from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, seconds_to_stamp,
                                            state_to_odometry, wrench_stamped_to_force)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
 from sim_world.config import SimConfig
+from sim_world.lockstep import PERCEPTION, LockstepGate
 from sim_world.scenario import load_scenario
 from sim_world.world import OBSTACLE_STATE_FIELDS, Observation, SimWorld
 
@@ -47,6 +50,20 @@ WAITING_FRAME_PERIOD_S = 1.0   # resend period of the t = 0 frame while holding 
 
 
 # ----------------------------------------------------------------------------- messages
+
+def answer_stamp(msg: Float64MultiArray) -> float | None:
+    """The newest ``stamp`` of a self-describing table (an ``/ellipses`` answer), if any.
+
+    An empty world is an answer with no rows and hence no stamp: ``None``.
+    """
+    try:
+        fields, rows = decode_table(msg)
+    except TableFormatError:
+        return None
+    if 'stamp' not in fields or len(rows) == 0:
+        return None
+    return float(np.max(np.asarray(rows, dtype=float)[:, list(fields).index('stamp')]))
+
 
 def check_force(msg: WrenchStamped, limit_n: float, frames: tuple[str, ...]
                 ) -> tuple[np.ndarray | None, str]:
@@ -84,6 +101,12 @@ class SimWorldNode(Node):
         self._epoch_s = 0.0 if self.config.publish_clock else time.time()
         self._phase_since = time.monotonic()
         self._done_since = 0.0
+        self._episode_wall_start = 0.0
+        self._last_step_wall = -math.inf
+        self._period_s = self.config.sensor_dt / self.config.real_time_factor
+        self.gate = (LockstepGate(self.config.lockstep_timeout_s,
+                                  wait_for_perception=bool(self.config.ready_topic))
+                     if self.config.lockstep else None)
         frame = self.config.fixed_frame
 
         self.cloud_pub = self.create_publisher(PointCloud2, '/obstacles/points', qos.sensor_data())
@@ -106,14 +129,14 @@ class SimWorldNode(Node):
                                      self._on_ready_message, qos.reliable(5))
 
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp_now(), frame))
-        period_s = self.config.sensor_dt / self.config.real_time_factor
-        self.timer = self.create_timer(period_s, self._on_timer,
+        self.timer = self.create_timer(self._period_s, self._on_timer,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'{self.scenario.name}: {len(self.scenario.obstacles)} obstacles, '
             f'{self.scenario.n_points} points, sensing {self.config.sensing_mode}, '
             f'{self.config.sensor_rate_hz:g} Hz x rtf {self.config.real_time_factor:g}, '
             f'start {self.scenario.start} goal {self.scenario.goal}'
+            + (', lockstep' if self.gate is not None else '')
             + (', waiting for perception and planner' if self.config.wait_for_subscribers
                else ''))
 
@@ -132,10 +155,21 @@ class SimWorldNode(Node):
                                       f'{reason}', throttle_duration_sec=WARN_PERIOD_S)
             return
         self._command = (force, self.world.t)
+        if self.gate is not None and self.phase == 'running':
+            stamp = msg.header.stamp
+            stamp_t = stamp.sec + stamp.nanosec * 1e-9 - self._epoch_s
+            if self.gate.command_arrived(stamp_t, time.monotonic()):
+                self._step_if_due(time.monotonic())
 
     def _on_ready_message(self, msg: Float64MultiArray) -> None:
-        """Perception answered a frame: the loop is live (only used while holding t = 0)."""
+        """Perception answered a frame: the loop is live; in lockstep, release /clock."""
         self._ready_seen = True
+        if self.gate is None or self.phase != 'running':
+            return
+        stamp = answer_stamp(msg)
+        stamp_t = None if stamp is None else stamp - self._epoch_s
+        if self.gate.perception_answered(stamp_t, time.monotonic()):
+            self._publish_clock(self.world.t)
 
     def current_force(self) -> np.ndarray:
         """Return the latest command, or zero when none is fresher than the timeout (watchdog)."""
@@ -191,12 +225,36 @@ class SimWorldNode(Node):
                 self._start_episode()
             return
         if self.phase == 'running':
-            observation = self.world.step(self.current_force())
-            self._publish_observation(observation)
-            if observation.outcome is not None:
-                self._finish(observation)
+            if self.gate is not None and not self.gate.ready:
+                if not self.gate.expired(now):
+                    return
+                self._give_up_waiting(now)
+            self._step_if_due(now, slack=0.9)
             return
         self._after_outcome(now)
+
+    def _step_if_due(self, now: float, slack: float = 1.0) -> None:
+        """Step once if ``slack`` periods have passed since the last step (rtf = top speed)."""
+        if self.phase != 'running' or now - self._last_step_wall < slack * self._period_s:
+            return
+        self._last_step_wall = now
+        observation = self.world.step(self.current_force())
+        self._publish_observation(observation)
+        if self.gate is not None:
+            self.gate.frame_published(observation.t, now)
+        if observation.outcome is not None:
+            self._finish(observation)
+
+    def _give_up_waiting(self, now: float) -> None:
+        stage = self.gate.give_up(now)
+        what = ('perception answer on ' + self.config.ready_topic if stage == PERCEPTION
+                else '/cmd_force (is the planner running at sensor_rate_hz?)')
+        self.get_logger().warning(
+            f'lockstep: no {what} for frame t = {self.world.t:.2f} s within '
+            f'{self.config.lockstep_timeout_s:g} s: stepping anyway '
+            f'({self.gate.timeouts} timeouts so far)', throttle_duration_sec=WARN_PERIOD_S)
+        if stage == PERCEPTION:
+            self._publish_clock(self.world.t)
 
     def _publish_waiting(self) -> None:
         """Before t starts: vehicle at rest on /odom (and /clock at 0).
@@ -218,16 +276,20 @@ class SimWorldNode(Node):
     def _start_episode(self) -> None:
         self._epoch_s = 0.0 if self.config.publish_clock else time.time()
         self.phase = 'running'
+        self._episode_wall_start = self._last_step_wall = time.monotonic()
         self.get_logger().info(f'episode started: {self.scenario.name}')
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp(0.0),
                                                    self.config.fixed_frame))
         if not self._waiting_frame_sent:    # else perception has this very frame already
             self._publish_observation(self.world.observe())
+            if self.gate is not None:
+                self.gate.frame_published(0.0, self._last_step_wall)
 
     def _publish_observation(self, obs: Observation) -> None:
         stamp = self._stamp(obs.t)
         frame = self.config.fixed_frame
-        self._publish_clock(obs.t)
+        if self.gate is None or not self.gate.wait_for_perception or self.phase != 'running':
+            self._publish_clock(obs.t)   # else released when perception answered (lockstep)
         self.odom_pub.publish(state_to_odometry(obs.state, stamp, frame,
                                                 self.config.vehicle_frame))
         self.cloud_pub.publish(xy_to_cloud(obs.points, frame, stamp))
@@ -247,6 +309,11 @@ class SimWorldNode(Node):
         outcome = obs.outcome
         payload = outcome.to_dict()
         payload['rejected_commands'] = self.rejected_commands
+        payload['wall_s'] = time.monotonic() - self._episode_wall_start
+        payload['lockstep'] = self.gate is not None
+        if self.gate is not None:
+            payload['lockstep_timeouts'] = self.gate.timeouts
+            payload['lockstep_wait_s'] = self.gate.waited_s
         self.outcome_pub.publish(String(data=json.dumps(payload, sort_keys=True)))
         ttg = outcome.time_to_goal_s
         self.get_logger().info(
@@ -265,6 +332,9 @@ class SimWorldNode(Node):
         elif not self.config.stop_on_outcome:
             self.world = SimWorld(self.scenario, self.config)
             self._command = None
+            self._waiting_frame_sent = False     # the new episode's t = 0 frame goes out
+            if self.gate is not None:
+                self.gate.reset()
             self._start_episode()
 
 

@@ -2,7 +2,10 @@
 
 ``ellipsoid_nav.demo.run_demo`` starts ``sim_world_node``, ``perception_node``, ``planner_node``
 and ``bag_recorder`` as separate OS processes (loopback DDS, this run's ``ROS_DOMAIN_ID`` from
-conftest), waits for ``/sim/outcome`` and stops them with SIGINT. The vehicle must reach the goal
+conftest), waits for ``/sim/outcome`` and stops them with SIGINT. The sim runs in lockstep (the
+demo's default): it steps only when perception and planner answered the frame, so a slow or
+loaded CI machine changes the wall time, not the outcome (run free, a 250 ms stall at the start
+of Map-3 let the obstacles arrive unseen and the vehicle collided). The vehicle must reach the goal
 without a collision, every node must have exited by itself on SIGINT (not killed), and the bag
 must be readable and replay through perception with the same number of frames as it recorded.
 The small process-helper tests run first and need no ROS graph.
@@ -83,6 +86,8 @@ def test_reaches_the_goal_over_dds(e2e_run):
     assert result.error == '', report
     assert result.status == 'reached', report
     assert result.outcome.get('collided', False) is False, report
+    assert result.outcome.get('lockstep') is True, report
+    assert result.outcome.get('lockstep_timeouts') == 0, report     # every frame was answered
     # Every node ended on SIGINT by itself (0 or -SIGINT), none needed SIGTERM/SIGKILL.
     for name, code in result.exit_codes.items():
         assert code in (0, -signal.SIGINT), f'{name} exited with {code}\n{report}'

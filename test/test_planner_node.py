@@ -136,6 +136,33 @@ def test_plans_with_odometry_ellipses_and_goal(ros):
     assert np.all(np.isfinite(np.array(forces[before:])))
 
 
+def test_brakes_until_the_first_ellipse_message(ros):
+    """Odometry and a goal but no perception yet: brake (never drive blind), then plan."""
+    planner, peer, executor = ros
+    forces = []
+    peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
+                             lambda m: forces.append(wrench_stamped_to_force(m)),
+                             qos.reliable(10))
+    odom_pub = peer.create_publisher(Odometry, TOPICS['odom_topic'], qos.reliable(10))
+    ellipse_pub = peer.create_publisher(Float64MultiArray, TOPICS['ellipses_topic'],
+                                        qos.reliable(5))
+    goal_pub = peer.create_publisher(PoseStamped, TOPICS['goal_topic'], qos.latched())
+    moving = [0.0, 0.0, 1.0, 0.0]          # at the origin, 1 m/s towards the goal
+
+    def step():
+        odom_pub.publish(state_to_odometry(moving, peer.get_clock().now().nanoseconds * 1e-9))
+
+    assert spin_until(executor, lambda: ellipse_pub.get_subscription_count() > 0
+                      and goal_pub.get_subscription_count() > 0, step=step)
+    goal_pub.publish(goal_to_pose_stamped((5.0, 0.0), peer.get_clock().now().nanoseconds * 1e-9))
+    start = len(forces)
+    assert spin_until(executor, lambda: len(forces) - start >= 5 and forces[-1][0] < -1e-3,
+                      step=step), forces[start:]
+    assert planner.counters['solves'] == 0            # braked, never solved blind
+    ellipse_pub.publish(encode_tracks([]))             # perception speaks: an empty world
+    assert spin_until(executor, lambda: planner.counters['solves'] > 0, step=step)
+
+
 def test_invalid_horizon_is_rejected_at_set_time(ros):
     planner, _, _ = ros
     result = planner.set_parameters([Parameter('horizon', Parameter.Type.INTEGER, 0)])[0]

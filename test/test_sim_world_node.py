@@ -186,3 +186,80 @@ def test_node_lidar_mode_publishes_scan_and_clock(probe):
         assert clocks[-1] > clocks[0]
     finally:
         stop(sim)
+
+
+def test_lockstep_waits_for_perception_then_the_planner(probe):
+    """In lockstep the world steps only once frame t is answered: clock held, then released."""
+    from ellipsoid_nav.ellipse_array import encode_tracks
+    from ellipsoid_perception.types import Track
+    ready_topic = '/lockstep_test_ready'
+    answer_pub = probe.node.create_publisher(Float64MultiArray, ready_topic, qos.reliable(5))
+    sim = start_sim('scenario:=map-4', 'publish_clock:=true', 'lockstep:=true',
+                    f'ready_topic:={ready_topic}', 'wait_for_subscribers:=true',
+                    'start_delay_s:=0.0', 'lockstep_timeout_s:=60.0', 'ground_truth_every:=100')
+    probe.process = sim
+
+    def stamps() -> list[float]:
+        return [round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 6)
+                for m in probe.msgs['/obstacles/points']]
+
+    def clock() -> float:
+        c = probe.msgs['/clock'][-1].clock if probe.msgs['/clock'] else None
+        return -1.0 if c is None else round(c.sec + 1e-9 * c.nanosec, 6)
+
+    def answer(t: float) -> None:
+        """What perception sends for frame t: one ellipse stamped t."""
+        answer_pub.publish(encode_tracks([Track(id=1, stamp=t, cx=0.0, cy=0.0, r1=0.1, r2=0.2,
+                                                theta=0.0)]))
+
+    def command(t: float) -> None:
+        msg = WrenchStamped()
+        msg.header.frame_id = 'odom'
+        msg.header.stamp.sec, msg.header.stamp.nanosec = 0, int(round(t * 1e9))
+        msg.wrench.force.y = 2.0
+        probe.force_pub.publish(msg)
+
+    try:
+        # hold at t = 0: the t = 0 frame is resent until "perception" answers it
+        assert probe.spin_until(lambda: stamps() and answer_pub.get_subscription_count() > 0)
+        answered = [0]
+
+        def answer_each_new_t0_frame() -> None:
+            if len(stamps()) > answered[0] and 0.05 not in stamps():
+                answered[0] = len(stamps())
+                answer(0.0)      # a late duplicate is stamped 0: stale for frame 0.05
+
+        assert probe.spin_until(lambda: 0.05 in stamps(), every=answer_each_new_t0_frame)
+        # frame 0.05 is out, unanswered: no new frame and /clock stays at 0 (rtf 1 would have
+        # run 20 frames in this second)
+        probe.spin_until(lambda: False, timeout_s=1.0)
+        assert max(stamps()) == 0.05 and clock() == 0.0
+        # perception answers: /clock is released to 0.05; the planner has not: still no step
+        answer(0.0)                                   # stale (frame 0): ignored
+        probe.spin_until(lambda: False, timeout_s=0.3)
+        assert clock() == 0.0
+        answer(0.05)
+        assert probe.spin_until(lambda: clock() == 0.05)
+        probe.spin_until(lambda: False, timeout_s=0.5)
+        assert max(stamps()) == 0.05
+        # a stale command (stamped before the frame) does not count; a fresh one steps the world
+        command(0.0)
+        probe.spin_until(lambda: False, timeout_s=0.5)
+        assert max(stamps()) == 0.05
+        command(0.05)
+        assert probe.spin_until(lambda: 0.1 in stamps())
+        # answer ten frames as the loop would: every frame, none skipped, force applied
+        for k in range(2, 12):
+            t = round(0.05 * k, 6)
+            if k % 2:
+                answer(t - 0.05)
+            else:
+                answer_pub.publish(encode_tracks([]))     # an empty world: no stamp
+            assert probe.spin_until(lambda: clock() == round(t - 0.05, 6))
+            command(t - 0.05)
+            assert probe.spin_until(lambda: t in stamps()), (t, stamps()[-3:])
+        assert sorted(set(stamps())) == [round(0.05 * k, 6) for k in range(12)]
+        assert probe.last_odom().twist.twist.linear.y > 0.0
+    finally:
+        log = stop(sim)
+    assert 'lockstep' in log and 'stepping anyway' not in log
