@@ -32,6 +32,7 @@ perception_node:
     tracker:
       match_gate: 2.0
       max_missed_frames: 3
+      shape_change_noise: 1.0       # [m^2/m^2] centre shift a refit's semi-axis change explains
     max_points: 20000               # cloud cap; larger clouds are stride-downsampled
     # --- node only (ellipsoid_perception.config.PerceptionNodeConfig) ---
     points_topic: /obstacles/points

@@ -24,6 +24,7 @@ perception_node:
     tracker:
       match_gate: 2.0
       max_missed_frames: 3
+      shape_change_noise: 1.0       # [m^2/m^2] centre shift a refit's semi-axis change explains
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
     use_points: false

@@ -868,11 +868,34 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              ', '.join(k for k, _, _ in METHODS) + ')')
     parser.add_argument('--no-speed', action='store_true',
                         help='skip the issue-7 speed section in the full run')
+    parser.add_argument('--motion-only', action='store_true',
+                        help='only the Map-2 episode of ours: print the motion-error table '
+                             '(frames 1, 3, 5, 10), write no report')
+
+
+def motion_only(planner_config: Any = None) -> tuple[list[str], bool]:
+    """Run *ours* on Map-2 alone (as :func:`run_paper` does) and return the motion-error
+    table of :func:`motion_error_lines` and whether the target is met: the cheap way to
+    reproduce the report's motion numbers while tuning the tracker."""
+    from sim_world.scenario import load_scenario
+
+    from ellipsoid_nav.closed_loop import run_episode
+    _limit_threads()
+    scenario = load_scenario('map-2')
+    episode = run_episode(scenario, method_config('vbgmm', scenario),
+                          planner_config or bench_planner_config(), measure_velocity=True)
+    return motion_error_lines(episode)
 
 
 def run(args: argparse.Namespace) -> int:
     """Run ``bench paper`` and print where the report went."""
     start = time.perf_counter()
+    if getattr(args, 'motion_only', False):
+        lines, met = motion_only()
+        print('\n'.join(lines))
+        print(f'target (< 0.3 m/s and < 0.15 rad/s from frame 5 on, max over tracks): '
+              f"{'met' if met else 'missed'}")
+        return 0
     path = run_paper(args)
     print(f'wrote {path} (+ PNGs in {path.parent}) in {time.perf_counter() - start:.0f} s')
     return 0

@@ -130,6 +130,13 @@ class TrackerConfig:
     measurement_noise_theta: float = describe(0.05, 'Angle measurement noise std [rad]')
     initial_velocity_std: float = describe(10.0, 'Velocity std of a new track [m/s]')
     initial_omega_std: float = describe(5.0, 'Angular velocity std of a new track [rad/s]')
+    shape_change_noise: float = describe(
+        1.0, 'Position variance added to a matched track before its update, per squared '
+        'change of each semi-axis since its last measurement, along that axis [m^2/m^2]. A '
+        'refitted ellipse that grows or shrinks by dr shifts its centre by up to about dr '
+        'without the obstacle moving (a cold VB-GMM restart does this every '
+        'cold_restart_every frames); the filter then takes the shift as a jump in position, '
+        'not as velocity. 0 = off (every centre shift is motion)')
     circular_tolerance: float = describe(
         0.1, 'Ellipses with (r2 - r1) / r2 below this have no meaningful angle: theta is '
         'neither matched nor measured')
@@ -181,6 +188,8 @@ class PerceptionConfig:
             raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
         if self.refinement.solver not in ('clarabel', 'cvxpy'):
             raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
+        if self.tracker.shape_change_noise < 0.0:
+            raise ValueError('tracker.shape_change_noise must be >= 0')
         if self.tracker.kalman not in ('batch', 'filterpy'):
             raise ValueError("tracker.kalman must be 'batch' or 'filterpy'")
         if self.max_points < 1:

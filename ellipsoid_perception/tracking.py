@@ -10,6 +10,11 @@ ellipses come from an approximation; like the paper we filter it, here with a co
 Kalman filter per track on ``[x, y, theta, vx, vy, omega]`` measuring ``[x, y, theta]``
 (filterpy's ``KalmanFilter`` per track, or with ``kalman='batch'`` the same equations on all
 tracks at once: ``predict_batch`` and ``update_batch``).
+A matched ellipse whose semi-axes changed since its last measurement (a refit, e.g. a cold
+VB-GMM restart) has its centre moved by about as much without the obstacle moving, so before the
+update the track's position covariance is widened along those axes
+(:func:`shape_change_covariance`, ``shape_change_noise``): the shift goes into the position,
+not into the velocity.
 ``theta`` is kept unwrapped inside the filter: an ellipse is symmetric, so each measured angle
 (in [0, pi)) is taken modulo pi to the value nearest the prediction.
 """
@@ -84,6 +89,29 @@ def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
         q[axis, axis + 3] = q[axis + 3, axis] = 0.5 * dt ** 3 * var
         q[axis + 3, axis + 3] = dt * dt * var
     return q
+
+
+def shape_change_covariance(previous: tuple, current: tuple, gain: float,
+                            circular_tolerance: float) -> np.ndarray:
+    """Position covariance (2x2) [m^2] of the centre shift a change of shape explains.
+
+    An ellipse refitted to the same obstacle whose semi-axis changes by ``dr`` (one end of the
+    fit moving by ``2 dr``) has its centre moved by up to ``dr`` along that axis, with no
+    motion of the obstacle. Variance ``gain * dr2^2`` along the major axis (angle ``theta``)
+    and ``gain * dr1^2`` along the minor one; isotropic with the larger of the two when
+    either ellipse is near-circular (its axes are arbitrary).
+
+    :param previous: the track's last measured ``(cx, cy, r1, r2, theta)``.
+    :param current: this frame's matched ``(cx, cy, r1, r2, theta)``.
+    """
+    d_minor = (current[2] - previous[2]) ** 2 * gain
+    d_major = (current[3] - previous[3]) ** 2 * gain
+    if (is_near_circular(previous[2], previous[3], circular_tolerance)
+            or is_near_circular(current[2], current[3], circular_tolerance)):
+        return np.eye(2) * max(d_minor, d_major)
+    c, s = math.cos(current[4]), math.sin(current[4])
+    major, minor = np.array([c, s]), np.array([-s, c])
+    return d_major * np.outer(major, major) + d_minor * np.outer(minor, minor)
 
 
 @dataclass
@@ -297,6 +325,7 @@ class Tracker:
         """Correct every matched track with its measurement (batched when configured)."""
         if not matches:
             return
+        self._add_shape_change_noise(matches)
         if self.config.kalman == 'filterpy':
             for track, meas in matches:
                 self._correct(track, meas)
@@ -306,6 +335,17 @@ class Tracker:
         update_batch([track.kf for track, _ in matches], z, r)
         for track, meas in matches:
             self._record(track, meas)
+
+    def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
+        """Widen each matched track's position covariance by the centre shift its change of
+        shape explains (:func:`shape_change_covariance`), before the update: the same
+        ``P`` for either filter implementation."""
+        cfg = self.config
+        if cfg.shape_change_noise <= 0.0:
+            return
+        for track, meas in matches:
+            track.kf.P[:2, :2] += shape_change_covariance(
+                track.measured, meas, cfg.shape_change_noise, cfg.circular_tolerance)
 
     @staticmethod
     def _unwrapped_measurement(track: _TrackState, meas: tuple) -> np.ndarray:

@@ -9,7 +9,8 @@ import pytest
 
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.tracking import Tracker, normalise_theta, wrap_half_pi
+from ellipsoid_perception.tracking import (Tracker, normalise_theta, shape_change_covariance,
+                                          wrap_half_pi)
 
 V_TRUE = np.array([5.0, 2.0])    # [m/s]
 OMEGA_TRUE = math.pi / 2         # [rad/s] CCW
@@ -199,3 +200,61 @@ def test_wrap_half_pi_range():
     assert wrap_half_pi(math.pi / 2) == pytest.approx(math.pi / 2)
     assert wrap_half_pi(math.pi - 0.1) == pytest.approx(-0.1)
     assert normalise_theta(-1e-20) < math.pi and normalise_theta(math.pi) == 0.0
+
+
+def refit_bar_frames(n_frames: int, jump: float, dt: float = 0.05):
+    """Yield ``(stamp, [ellipse])`` of a bar moving at V_TRUE whose first fit reaches ``jump``
+    [m] farther at one end (a cold refit; the later warm fits agree): its major semi-axis is
+    ``jump / 2`` longer and its centre ``jump / 2`` off along the bar, the obstacle unmoved."""
+    angle = 1.2
+    axis = np.array([math.cos(angle), math.sin(angle)])
+    for k in range(n_frames):
+        centre = np.array([-5.0, -2.0]) + V_TRUE * k * dt
+        bar = bar_ellipse(*centre, angle)
+        if k == 0:
+            centre = centre + 0.5 * jump * axis
+            bar = Ellipse(*centre, bar.r1, bar.r2 + 0.5 * jump, bar.theta)
+        yield k * dt, [bar]
+
+
+def velocity_errors_of(config: TrackerConfig, frames) -> list[float]:
+    tracker = Tracker(config)
+    errors = []
+    for stamp, ellipses in frames:
+        (track,) = tracker.update(ellipses, stamp)
+        errors.append(float(np.hypot(track.vx - V_TRUE[0], track.vy - V_TRUE[1])))
+    return errors
+
+
+def test_a_refit_that_changes_the_shape_is_not_taken_as_velocity():
+    # 0.3 m at 20 Hz would be a 3 m/s velocity jump; the filter puts it into the position.
+    frames = list(refit_bar_frames(10, jump=0.3))
+    with_shape = velocity_errors_of(TrackerConfig(), frames)
+    every_shift_is_motion = velocity_errors_of(TrackerConfig(shape_change_noise=0.0), frames)
+    assert max(with_shape[4:]) < 0.3            # from frame 5 on, as the Map-2 target
+    assert every_shift_is_motion[4] > 0.3       # the old behaviour misses it
+    assert with_shape[-1] < every_shift_is_motion[-1]
+
+
+def test_batch_and_filterpy_agree_with_shape_changes():
+    frames = list(refit_bar_frames(8, jump=0.3)) + [
+        (0.4 + 0.05 * k, ellipses) for k, (_, ellipses) in enumerate(plus_shape_frames(6))]
+    batch, reference = Tracker(TrackerConfig()), Tracker(TrackerConfig(kalman='filterpy'))
+    for stamp, ellipses in frames:
+        for a, b in zip(batch.update(ellipses, stamp), reference.update(ellipses, stamp)):
+            assert a.id == b.id
+            for name in ('cx', 'cy', 'vx', 'vy', 'omega', 'var_vx', 'var_vy', 'var_omega'):
+                assert getattr(a, name) == pytest.approx(getattr(b, name), rel=1e-9, abs=1e-9)
+
+
+def test_shape_change_covariance_lies_along_the_changed_axis():
+    angle = 0.7
+    major = np.array([math.cos(angle), math.sin(angle)])
+    minor = np.array([-major[1], major[0]])
+    cov = shape_change_covariance((0, 0, 0.2, 1.0, angle), (0, 0, 0.2, 1.3, angle), 1.0, 0.1)
+    assert major @ cov @ major == pytest.approx(0.09)
+    assert minor @ cov @ minor == pytest.approx(0.0, abs=1e-12)
+    unchanged = shape_change_covariance((0, 0, 0.2, 1.0, angle), (5, 5, 0.2, 1.0, 0.1), 1.0, 0.1)
+    assert np.all(unchanged == 0.0)
+    round_cov = shape_change_covariance((0, 0, 1.0, 1.0, 0.0), (0, 0, 1.1, 1.2, 0.0), 2.0, 0.1)
+    np.testing.assert_allclose(round_cov, 2.0 * 0.04 * np.eye(2))
