@@ -19,6 +19,7 @@ perception_node:
       init_by_object: true          # coarse fit -> k-means pieces per object -> real fit
       object_mean_precision_prior: 1.0
       random_state: 0
+      tol_per_point: 2.0e-6         # [nats/point] convergence; 0 = absolute tol (sklearn)
       n_clusters: 6                 # baselines that need a cluster count
       dbscan_eps: 0.5               # [m]
       dbscan_min_samples: 3
@@ -29,6 +30,7 @@ perception_node:
       enabled: true
       merge_threshold: 0.6          # Table I r_ell_threshold
       solver: clarabel
+      reuse_unions: true            # congruent pair of the last frame: move its union, no SDP
     tracker:
       match_gate: 2.0
       max_missed_frames: 3

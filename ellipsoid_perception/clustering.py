@@ -569,6 +569,11 @@ class VBGMMClusterer:
                          cfg.tol, cfg.mean_precision_prior if mean_precision is None
                          else mean_precision)
 
+    def _tolerance(self, n: int) -> float:
+        """The lower-bound change that counts as converged for ``n`` points."""
+        per_point = self.config.tol_per_point
+        return per_point * n if per_point > 0.0 else self.config.tol
+
     def _initial_resp(self, centred: np.ndarray, prior: np.ndarray, n_components: int
                       ) -> tuple[np.ndarray, int]:
         """Return the cold-start responsibilities and the VB iterations spent on them."""
@@ -577,6 +582,7 @@ class VBGMMClusterer:
         if not cfg.init_by_object:
             return resp, 0
         coarse = self._new_model(n_components, cfg.object_mean_precision_prior)
+        coarse.tol = self._tolerance(centred.shape[0])
         coarse.set_priors(centred, prior)
         result = coarse.fit(centred, resp)
         objects = labels_from_fit(result.log_resp, result.weights, cfg.min_component_weight)
@@ -620,6 +626,7 @@ class VBGMMClusterer:
             init_resp = None
             self._model.shift_origin(self._origin - origin)
         model = self._model
+        model.tol = self._tolerance(n)
         model.set_priors(centred, prior)
         result = model.fit(centred, init_resp)
         n_iter += result.n_iter
@@ -637,6 +644,7 @@ class VBGMMClusterer:
             init_resp, init_iter = self._initial_resp(centred, prior, n_components)
             self._model = self._new_model(n_components)
             model = self._model
+            model.tol = self._tolerance(n)
             model.set_priors(centred, prior)
             result = model.fit(centred, init_resp)
             n_iter += init_iter + result.n_iter

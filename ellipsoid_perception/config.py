@@ -46,6 +46,12 @@ class ClusteringConfig:
     max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit')
     tol: float = describe(1e-3, 'VB-GMM convergence tolerance: absolute change of the lower '
                                 'bound between iterations (as sklearn)')
+    tol_per_point: float = describe(
+        2e-6, 'If > 0, the fast backend stops when the lower bound changes by less than this '
+        'per point [nats], i.e. tol = tol_per_point * n points, instead of the absolute tol: '
+        'the bound is a sum over points, so an absolute tol asks big clouds for ever finer '
+        'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at Map-1\'s 520 '
+        'points. 0 = absolute tol (as sklearn, the reference)')
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
     cold_restart_every: int = describe(10, 'Cold restart after this many warm frames (0 = never)')
     min_component_weight: float = describe(
@@ -114,6 +120,15 @@ class RefinementConfig:
         True, "With solver 'clarabel': solve all merges of a pass as one block-diagonal "
         'Clarabel problem (the same optimum per pair, one set-up per pass); False = one solve '
         'per merge')
+    reuse_unions: bool = describe(
+        True, 'Reuse the previous frame\'s union of a pair that comes back congruent (same '
+        'semi-axes and relative pose to reuse_tolerance: a rigid obstacle with the same '
+        'partition) moved rigidly, instead of solving its SDP again; the SDP commutes with '
+        'rigid motions, and containment is checked either way. False = solve every merge (the '
+        'reference)')
+    reuse_tolerance: float = describe(
+        1e-6, 'Relative agreement of shapes and relative pose for reuse_unions (a partition '
+        'that differs by one point changes them by ~1e-2)')
 
 
 @dataclass
@@ -178,6 +193,8 @@ class PerceptionConfig:
                              'must be > 0')
         if self.clustering.covariance_prior_scale < 0.0:
             raise ValueError('clustering.covariance_prior_scale must be >= 0')
+        if self.clustering.tol_per_point < 0.0:
+            raise ValueError('clustering.tol_per_point must be >= 0')
         if not 0.0 < self.mvee.tolerance < 1.0:
             raise ValueError('mvee.tolerance must be in (0, 1)')
         if self.mvee.min_semi_axis <= 0.0:
@@ -188,6 +205,8 @@ class PerceptionConfig:
             raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
         if self.refinement.solver not in ('clarabel', 'cvxpy'):
             raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
+        if not 0.0 < self.refinement.reuse_tolerance < 1e-2:
+            raise ValueError('refinement.reuse_tolerance must be in (0, 1e-2)')
         if self.tracker.shape_change_noise < 0.0:
             raise ValueError('tracker.shape_change_noise must be >= 0')
         if self.tracker.kalman not in ('batch', 'filterpy'):
@@ -218,6 +237,8 @@ class PerceptionConfig:
         config.mvee.vectorised = False
         config.refinement.pair_prefilter = False
         config.refinement.batch_solves = False
+        config.refinement.reuse_unions = False
+        config.clustering.tol_per_point = 0.0
         config.tracker.kalman = 'filterpy'
         return config
 

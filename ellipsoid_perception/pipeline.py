@@ -25,7 +25,7 @@ import numpy as np
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
-from ellipsoid_perception.refinement import refine_groups
+from ellipsoid_perception.refinement import UnionCache, refine_groups
 from ellipsoid_perception.types import Track
 
 _LOG = logging.getLogger(__name__)
@@ -71,6 +71,7 @@ class FrameStats(Mapping):
     n_clusters: int = 0
     n_ellipses: int = 0             # after refinement
     n_merges: int = 0
+    n_unions_reused: int = 0        # merges whose SDP was skipped (congruent pair, last frame)
     n_cover_fixes: int = 0          # output ellipses grown by the final coverage check
 
     def __getitem__(self, key: str) -> Any:
@@ -144,12 +145,17 @@ class EllipsoidPerception:
         self._clusterer = clusterer
         self._tracker = tracker
         self._thread_pools: Any = None   # threadpoolctl controller, made on the first frame
+        refinement = self.config.refinement
+        self._union_cache = (UnionCache(refinement.reuse_tolerance) if refinement.reuse_unions
+                             else None)
         self.last_stats = FrameStats()
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
         self._clusterer.reset()
         self._tracker.reset()
+        if self._union_cache is not None:
+            self._union_cache.clear()
 
     def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
         """Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
@@ -219,7 +225,12 @@ class EllipsoidPerception:
         stats.mvee_ms = (time.perf_counter() - tick) * 1e3
 
         tick = time.perf_counter()
-        refined = refine_groups(cluster_ellipses, self.config.refinement)
+        cache = self._union_cache
+        hits_before = cache.hits if cache is not None else 0
+        refined = refine_groups(cluster_ellipses, self.config.refinement, cache)
+        if cache is not None:
+            stats.n_unions_reused = cache.hits - hits_before
+            cache.next_frame()
         ellipses = []
         for ellipse, group in zip(refined.ellipses, refined.groups):
             if len(group) > 1:   # single clusters are covered by mvee already

@@ -328,41 +328,151 @@ def candidate_pairs(ellipses: list[Ellipse], config: RefinementConfig
     return first, second
 
 
-def union_ellipses(pairs: list[tuple[Ellipse, Ellipse]], solver: str = 'clarabel',
-                    samples: int = 64, batch: bool = True) -> list[Ellipse]:
-    """Return ``union_ellipse`` of each pair; with ``batch`` and Clarabel, one solve for all.
-
-    If the batched solve fails, or a batched result is unusable, the pairs concerned are
-    redone one by one with ``union_ellipse`` (which has its own fallback).
-    """
-    if not (batch and solver == 'clarabel' and len(pairs) > 1):
-        return [union_ellipse(e1, e2, solver, samples) for e1, e2 in pairs]
+def _raw_unions(pairs: list[tuple[Ellipse, Ellipse]], solver: str, batch: bool
+                ) -> list[Ellipse | None]:
+    """Return each pair's SDP optimum, not yet checked for containment (None: no usable
+    solution). With ``batch`` and Clarabel, one block-diagonal solve for all pairs; if that
+    fails as a whole, the pairs are solved one by one."""
     frames = [_normalising_frame(e1, e2) for e1, e2 in pairs]
-    try:
-        solutions = _solve_clarabel_many([(_in_frame(e1, *frame), _in_frame(e2, *frame))
-                                          for (e1, e2), frame in zip(pairs, frames)])
-    except (UnionSolverError, ValueError, ArithmeticError) as error:
-        _LOG.warning('batched union SDP of %d pairs failed: %s; solving them one by one',
-                     len(pairs), error)
-        return [union_ellipse(e1, e2, solver, samples) for e1, e2 in pairs]
+    units = [(_in_frame(e1, *frame), _in_frame(e2, *frame)) for (e1, e2), frame in zip(pairs, frames)]
+    solutions: list[tuple[np.ndarray, np.ndarray] | None]
+    if batch and solver == 'clarabel' and len(pairs) > 1:
+        try:
+            solutions = list(_solve_clarabel_many(units))
+        except (UnionSolverError, ValueError, ArithmeticError) as error:
+            _LOG.warning('batched union SDP of %d pairs failed: %s; solving them one by one',
+                         len(pairs), error)
+            solutions = [None] * len(pairs)
+            batch = False
+    if not (batch and solver == 'clarabel' and len(pairs) > 1):
+        solve = _solve_clarabel if solver == 'clarabel' else _solve_cvxpy
+        solutions = []
+        for u1, u2 in units:
+            try:
+                solutions.append(solve(u1, u2))
+            except (UnionSolverError, ValueError, ArithmeticError) as error:
+                _LOG.warning('union SDP (%s) failed: %s', solver, error)
+                solutions.append(None)
     merged: list[Ellipse | None] = []
     for (origin, scale), solution in zip(frames, solutions):
         try:
-            merged.append(_from_solution(*solution, origin, scale))
+            merged.append(None if solution is None
+                          else _from_solution(*solution, origin, scale))
         except (UnionSolverError, ValueError, ArithmeticError):
             merged.append(None)
-    solved = [k for k, ellipse in enumerate(merged) if ellipse is not None]
-    if solved:   # ensure_contains of every solved pair, the boundary searches in one go
+    return merged
+
+
+def union_ellipses(pairs: list[tuple[Ellipse, Ellipse]], solver: str = 'clarabel',
+                   samples: int = 64, batch: bool = True, cache: 'UnionCache | None' = None
+                   ) -> list[Ellipse]:
+    """Return ``union_ellipse`` of each pair; with ``batch`` and Clarabel, one solve for all.
+
+    With a ``cache``, a pair congruent to one merged in the previous frame takes that frame's
+    optimum moved rigidly instead of a solve (:class:`UnionCache`). Every result, solved or
+    reused, is checked against both inputs and inflated as needed (boundary searches in one
+    go). A pair without a usable solution is redone with ``union_ellipse`` (which has its own
+    Khachiyan fallback).
+    """
+    if solver not in SOLVERS:
+        raise ValueError(f'solver must be one of {SOLVERS}, got {solver!r}')
+    raw: list[Ellipse | None] = [cache.lookup(e1, e2) if cache is not None else None
+                                 for e1, e2 in pairs]
+    todo = [k for k, ellipse in enumerate(raw) if ellipse is None]
+    if todo:
+        for k, ellipse in zip(todo, _raw_unions([pairs[k] for k in todo], solver, batch)):
+            raw[k] = ellipse
+    if cache is not None:
+        for pair, ellipse in zip(pairs, raw):
+            if ellipse is not None:
+                cache.store(*pair, ellipse)
+    merged: list[Ellipse | None] = list(raw)
+    solved = [k for k, ellipse in enumerate(raw) if ellipse is not None]
+    if solved:
         inners = [e for k in solved for e in pairs[k]]
-        worst = max_levels_on(inners, [merged[k] for k in solved for _ in range(2)],
+        worst = max_levels_on(inners, [raw[k] for k in solved for _ in range(2)],
                               samples).reshape(-1, 2).max(axis=1)
         for k, level in zip(solved, worst):
             try:
-                merged[k] = _inflated(merged[k], float(level))
+                merged[k] = _inflated(raw[k], float(level))
             except UnionSolverError:
                 merged[k] = None
     return [ellipse if ellipse is not None else union_ellipse(*pair, solver, samples)
             for ellipse, pair in zip(merged, pairs)]
+
+
+class UnionCache:
+    """The previous frame's union optima, reused when a pair comes back congruent.
+
+    The union SDP commutes with rigid motions: if two input ellipses have the same semi-axes
+    and the same pose relative to each other as a pair merged one frame earlier (a rigid
+    obstacle seen again with the same partition into clusters, which the warm-started VB-GMM
+    and the equivariant Khachiyan iteration produce), the optimum is that frame's optimum moved
+    along. Shapes and relative poses must agree to ``tolerance`` (relative; a partition that
+    differs by one point changes them by ~1e-2, rounding by ~1e-12), and the moved optimum is
+    checked for containment like a solved one. Entries live one frame: call
+    :meth:`next_frame` between frames.
+
+    The key is taken in the first ellipse's frame (origin at its centre, x along its major
+    axis). A pair whose angle wrapped at 0/pi, or a near-circular first ellipse, simply misses.
+    """
+
+    def __init__(self, tolerance: float = 1e-6) -> None:
+        self.tolerance = tolerance
+        self.hits = 0
+        self.misses = 0
+        self._previous: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 7)), np.zeros((0, 5)))
+        self._keys: list[np.ndarray] = []
+        self._values: list[np.ndarray] = []
+
+    @staticmethod
+    def _key(e1: Ellipse, e2: Ellipse) -> np.ndarray:
+        c, s = np.cos(e1.theta), np.sin(e1.theta)
+        dx, dy = e2.cx - e1.cx, e2.cy - e1.cy
+        return np.array([e1.r1, e1.r2, e2.r1, e2.r2, c * dx + s * dy, -s * dx + c * dy,
+                         (e2.theta - e1.theta) % np.pi])
+
+    def lookup(self, e1: Ellipse, e2: Ellipse) -> Ellipse | None:
+        """Return the moved optimum of a congruent pair of the previous frame, or None."""
+        keys, values = self._previous
+        if keys.shape[0]:
+            for first, second in ((e1, e2), (e2, e1)):
+                key = self._key(first, second)
+                error = np.abs(keys - key) / (1.0 + np.abs(key))
+                match = np.flatnonzero(error.max(axis=1) <= self.tolerance)
+                if match.size:
+                    self.hits += 1
+                    return self._moved(first, values[match[0]])
+        self.misses += 1
+        return None
+
+    def store(self, e1: Ellipse, e2: Ellipse, union: Ellipse) -> None:
+        """Remember ``union`` (the raw optimum) of the pair for the next frame."""
+        c, s = np.cos(e1.theta), np.sin(e1.theta)
+        dx, dy = union.cx - e1.cx, union.cy - e1.cy
+        self._keys.append(self._key(e1, e2))
+        self._values.append(np.array([c * dx + s * dy, -s * dx + c * dy, union.r1, union.r2,
+                                      union.theta - e1.theta]))
+
+    def next_frame(self) -> None:
+        """Make this frame's unions the ones to reuse; forget older ones."""
+        if self._keys:
+            self._previous = (np.array(self._keys), np.array(self._values))
+        else:
+            self._previous = (np.zeros((0, 7)), np.zeros((0, 5)))
+        self._keys, self._values = [], []
+
+    def clear(self) -> None:
+        """Forget everything (the tracker was reset, time jumped)."""
+        self._keys, self._values = [], []
+        self.next_frame()
+
+    @staticmethod
+    def _moved(first: Ellipse, value: np.ndarray) -> Ellipse:
+        c, s = np.cos(first.theta), np.sin(first.theta)
+        x, y, r1, r2, theta = value
+        return Ellipse(float(first.cx + c * x - s * y), float(first.cy + s * x + c * y),
+                       float(r1), float(r2), float((theta + first.theta) % np.pi))
 
 
 @dataclass
@@ -375,15 +485,16 @@ class RefinementResult:
     n_passes: int = 0
 
 
-def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = None
-                  ) -> RefinementResult:
+def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = None,
+                  cache: UnionCache | None = None) -> RefinementResult:
     """Run Alg. 1 and keep track of which inputs each output covers.
 
     One pass evaluates the ratio of every candidate pair at once and merges passing pairs best
     ratio first, each ellipse at most once per pass (Alg. 1 walks pairs in index order, but
     cluster indices are arbitrary; the best-first order makes the result independent of them).
     Passes
-    repeat until the count stops changing or ``max_passes``.
+    repeat until the count stops changing or ``max_passes``. ``cache`` (kept by the caller
+    across frames) lets congruent pairs of the previous frame skip their SDP.
     """
     config = config if config is not None else RefinementConfig()
     current = list(ellipses)
@@ -410,7 +521,7 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
             chosen.append((current[i], current[j]))
             merged_groups.append(groups[i] + groups[j])
         merged_ellipses = union_ellipses(chosen, config.solver, config.boundary_samples,
-                                         config.batch_solves)
+                                         config.batch_solves, cache)
         keep = [k for k in range(len(current)) if k not in used]
         current = [current[k] for k in keep] + merged_ellipses
         groups = [groups[k] for k in keep] + merged_groups

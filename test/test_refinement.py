@@ -138,3 +138,71 @@ def test_disabled_or_trivial_refinement_is_identity():
     assert refine(items, RefinementConfig(enabled=False)) == items
     assert refine(items[:1], RefinementConfig()) == items[:1]
     assert refine([], RefinementConfig()) == []
+
+
+# ---------------------------------------------------------------------- union reuse
+def _rigidly_moved(ellipse: Ellipse, angle: float, shift: tuple[float, float]) -> Ellipse:
+    c, s = np.cos(angle), np.sin(angle)
+    return Ellipse.from_axes(c * ellipse.cx - s * ellipse.cy + shift[0],
+                             s * ellipse.cx + c * ellipse.cy + shift[1],
+                             ellipse.r2, ellipse.r1, ellipse.theta + angle)
+
+
+def _same_ellipse(a: Ellipse, b: Ellipse, tol: float) -> bool:
+    scale = max(a.r2, b.r2)
+    return (np.hypot(a.cx - b.cx, a.cy - b.cy) <= tol * scale
+            and abs(a.area - b.area) <= tol * b.area
+            and max_level_on(a, b) <= 1.0 + tol and max_level_on(b, a) <= 1.0 + tol)
+
+
+def test_a_congruent_pair_reuses_last_frames_union_moved_rigidly():
+    from ellipsoid_perception.refinement import UnionCache, union_ellipses
+    cache = UnionCache(tolerance=1e-6)
+    pair = (Ellipse(0.0, 0.0, 0.1, 0.6, 0.3), Ellipse(0.5, 0.4, 0.15, 0.5, 1.2))
+    first = union_ellipses([pair], cache=cache)[0]
+    assert (cache.hits, cache.misses) == (0, 1)
+    cache.next_frame()
+    moved = tuple(_rigidly_moved(e, 0.4, (3.0, -1.0)) for e in pair)
+    reused = union_ellipses([moved[::-1]], cache=cache)[0]     # order does not matter
+    assert cache.hits == 1
+    fresh = union_ellipse(*moved)
+    # a fresh solve of the moved pair agrees to the solver's accuracy (~1e-5 in the optimum's
+    # flat directions at Clarabel's default 1e-8 gap)
+    assert _same_ellipse(reused, fresh, 1e-4)
+    for inner in moved:                                        # still checked for containment
+        assert max_level_on(inner, reused) <= 1.0
+    assert first.area == pytest.approx(fresh.area, rel=1e-5)
+
+
+def test_a_changed_pair_or_an_old_frame_is_solved_again():
+    from ellipsoid_perception.refinement import UnionCache, union_ellipses
+    cache = UnionCache(tolerance=1e-6)
+    pair = (Ellipse(0.0, 0.0, 0.1, 0.6, 0.3), Ellipse(0.5, 0.4, 0.15, 0.5, 1.2))
+    union_ellipses([pair], cache=cache)
+    cache.next_frame()
+    grown = (pair[0], Ellipse(0.5, 0.4, 0.15, 0.5 * 1.001, 1.2))   # one point more, say
+    merged = union_ellipses([grown], cache=cache)[0]
+    assert cache.hits == 0 and cache.misses == 2
+    assert _same_ellipse(merged, union_ellipse(*grown), 1e-4)
+    cache.next_frame()
+    cache.next_frame()                                 # entries live one frame only
+    union_ellipses([pair], cache=cache)
+    assert cache.hits == 0
+
+
+def test_pipeline_reuse_gives_the_same_ellipses_as_solving_every_merge():
+    from ellipsoid_perception.clustering import map_frames
+    from ellipsoid_perception.config import PerceptionConfig
+    from ellipsoid_perception.pipeline import EllipsoidPerception
+    reuse, solve = PerceptionConfig(), PerceptionConfig()
+    solve.refinement.reuse_unions = False
+    fast, slow = EllipsoidPerception(reuse), EllipsoidPerception(solve)
+    reused = merges = 0
+    for cloud in map_frames(6)['map-1']:
+        with_reuse, without = fast.ellipses_only(cloud), slow.ellipses_only(cloud)
+        reused += fast.last_stats.n_unions_reused
+        merges += fast.last_stats.n_merges
+        assert len(with_reuse) == len(without)
+        assert sorted(e.area for e in with_reuse) == pytest.approx(
+            sorted(e.area for e in without), rel=1e-4)
+    assert merges > 0 and reused > merges // 2     # most merges of a rigid map are reused
