@@ -82,15 +82,15 @@ def format_info(path: Path, show_qos: bool = False) -> str:
 # ----------------------------------------------------------------------------- regenerate
 # The committed replay bags (bags/map-2, bags/map-5): short demo runs over DDS (the four node
 # processes of ``ellipsoid-nav demo``), only the topics replay and its tests read, so each
-# stays < 2 MB. The sim runs slower than real time so perception never skips a cloud and a
-# replay of the bag sees the same frames the node saw. Map-2 is a motion-estimation map: its
+# stays < 2 MB. The sim runs in lockstep (the demo's default), so perception answers every
+# cloud before the next one and a replay of the bag sees the same frames the node saw. Map-2 is a motion-estimation map: its
 # 2.5 s cover the plus crossing the origin (t = 1 s) while the planner drives anyway.
 REGENERATE_TOPICS = ['/obstacles/points', '/odom', '/ellipses', '/goal_pose', '/cmd_force',
                      '/sim/obstacle_states', '/sim/ground_truth', '/sim/outcome',
                      '/diagnostics']
 REGENERATE_PLAN: dict[str, dict[str, float]] = {
-    'map-2': {'max_sim_s': 2.5, 'real_time_factor': 0.25},
-    'map-5': {'max_sim_s': 2.5, 'real_time_factor': 0.1},
+    'map-2': {'max_sim_s': 2.5, 'real_time_factor': 1.0},
+    'map-5': {'max_sim_s': 2.5, 'real_time_factor': 1.0},
 }
 MAX_COMMITTED_BAG_BYTES = 2 * 1024 * 1024
 
@@ -115,7 +115,8 @@ def regenerate(out_dir: Path, maps: list[str]) -> int:
         options = DemoOptions(scenario=name, out_dir=Path(out_dir), bag_name=name,
                               record_topics=list(REGENERATE_TOPICS), png=False,
                               max_sim_s=plan['max_sim_s'],
-                              real_time_factor=plan['real_time_factor'], timeout_s=240.0)
+                              real_time_factor=plan['real_time_factor'], lockstep=True,
+                              timeout_s=240.0)
         result = run_demo(options)
         print(format_report(result, options))
         if result.error or not target.is_dir():

@@ -47,6 +47,7 @@ from sim_world.world import OBSTACLE_STATE_FIELDS, Observation, SimWorld
 
 WARN_PERIOD_S = 2.0   # throttle of repeated warnings [s]
 WAITING_FRAME_PERIOD_S = 1.0   # resend period of the t = 0 frame while holding t = 0 [s]
+LOCKSTEP_CHECKS_PER_FRAME = 5  # lockstep: timer checks per frame period (answers come any time)
 
 
 # ----------------------------------------------------------------------------- messages
@@ -102,7 +103,8 @@ class SimWorldNode(Node):
         self._phase_since = time.monotonic()
         self._done_since = 0.0
         self._episode_wall_start = 0.0
-        self._last_step_wall = -math.inf
+        self._next_step_wall = math.inf    # lockstep: when the next step is due (monotonic)
+        self._waiting_published = -math.inf
         self._period_s = self.config.sensor_dt / self.config.real_time_factor
         self.gate = (LockstepGate(self.config.lockstep_timeout_s,
                                   wait_for_perception=bool(self.config.ready_topic))
@@ -129,7 +131,8 @@ class SimWorldNode(Node):
                                      self._on_ready_message, qos.reliable(5))
 
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp_now(), frame))
-        self.timer = self.create_timer(self._period_s, self._on_timer,
+        tick_s = self._period_s / (LOCKSTEP_CHECKS_PER_FRAME if self.gate is not None else 1)
+        self.timer = self.create_timer(tick_s, self._on_timer,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'{self.scenario.name}: {len(self.scenario.obstacles)} obstacles, '
@@ -229,15 +232,26 @@ class SimWorldNode(Node):
                 if not self.gate.expired(now):
                     return
                 self._give_up_waiting(now)
-            self._step_if_due(now, slack=0.9)
+            self._step_if_due(now)
             return
         self._after_outcome(now)
 
-    def _step_if_due(self, now: float, slack: float = 1.0) -> None:
-        """Step once if ``slack`` periods have passed since the last step (rtf = top speed)."""
-        if self.phase != 'running' or now - self._last_step_wall < slack * self._period_s:
+    def _step_if_due(self, now: float) -> None:
+        """Step the world: every timer tick when running free; in lockstep once the frame is
+        answered and its slot on the real-time schedule has come.
+
+        The lockstep schedule is one frame per period from the episode start, so a late frame
+        is made up by the next ones (at most one period of debt is kept: after a long stall the
+        sim does not race): ``real_time_factor`` is then the mean speed whenever the loop's
+        answers take less than a period on average.
+        """
+        if self.phase != 'running':
             return
-        self._last_step_wall = now
+        if self.gate is not None:
+            if not self.gate.ready or now < self._next_step_wall:
+                return
+            self._next_step_wall = max(self._next_step_wall + self._period_s,
+                                       now - self._period_s)
         observation = self.world.step(self.current_force())
         self._publish_observation(observation)
         if self.gate is not None:
@@ -261,14 +275,18 @@ class SimWorldNode(Node):
 
         With ``ready_topic`` the t = 0 frame is published too, until perception has answered,
         so its first (cold, slow) frame is not paid while the obstacles already move.
+        Once per frame period, however often the timer checks.
         """
+        now = time.monotonic()
+        if now - self._waiting_published < 0.99 * self._period_s:
+            return
+        self._waiting_published = now
         self._publish_clock(0.0)
         self.odom_pub.publish(state_to_odometry(self.world.state, self._stamp_now(),
                                                 self.config.fixed_frame,
                                                 self.config.vehicle_frame))
         if not (self.config.wait_for_subscribers and self.config.ready_topic) or self._ready_seen:
             return    # not holding for perception: t = 0 is published when the episode starts
-        now = time.monotonic()
         if now - self._waiting_frame_time >= WAITING_FRAME_PERIOD_S:   # resend if it was lost
             self._publish_observation(self.world.observe())
             self._waiting_frame_sent, self._waiting_frame_time = True, now
@@ -276,14 +294,15 @@ class SimWorldNode(Node):
     def _start_episode(self) -> None:
         self._epoch_s = 0.0 if self.config.publish_clock else time.time()
         self.phase = 'running'
-        self._episode_wall_start = self._last_step_wall = time.monotonic()
+        self._episode_wall_start = time.monotonic()
+        self._next_step_wall = self._episode_wall_start + self._period_s
         self.get_logger().info(f'episode started: {self.scenario.name}')
         self.goal_pub.publish(goal_to_pose_stamped(self.scenario.goal, self._stamp(0.0),
                                                    self.config.fixed_frame))
         if not self._waiting_frame_sent:    # else perception has this very frame already
             self._publish_observation(self.world.observe())
             if self.gate is not None:
-                self.gate.frame_published(0.0, self._last_step_wall)
+                self.gate.frame_published(0.0, self._episode_wall_start)
 
     def _publish_observation(self, obs: Observation) -> None:
         stamp = self._stamp(obs.t)

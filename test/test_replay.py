@@ -1,8 +1,8 @@
 """Replaying the committed bags (``bags/map-2``, ``bags/map-5``) reproduces their ``/ellipses``.
 
-The bags were recorded over DDS by ``ellipsoid-nav bags regenerate`` with the sim slowed down so
-``perception_node`` processed every cloud (its ``/diagnostics`` in the bag say so; checked
-below). Replay runs the same deterministic perception core (fixed seed, same config file) on the
+The bags were recorded over DDS by ``ellipsoid-nav bags regenerate`` with the sim in lockstep,
+so ``perception_node`` answered every cloud (the bag's ``/ellipses`` and ``/diagnostics`` say
+so; checked below). Replay runs the same deterministic perception core (fixed seed, same config file) on the
 same clouds in the same order, and CDR float64 values round-trip exactly, so each recorded frame
 must come back with the same number of ellipses and the same centres. The tolerance is 1e-6 m:
 the two runs do the same arithmetic in the same order on the same machine, so any real
@@ -66,10 +66,19 @@ def test_committed_bags_are_small():
 
 
 def test_node_processed_every_recorded_cloud(replayed):
+    """Every recorded cloud has its recorded answer (the sim ran in lockstep), not just the
+    clouds up to the last once-a-second /diagnostics."""
     name, bag_dir, result = replayed
-    _, diag = _recorded(bag_dir)
+    frames, diag = _recorded(bag_dir)
     assert diag, f'{name}: no perception /diagnostics in the bag'
     assert diag['clouds_skipped'] == '0', diag
+    with open_bag(bag_dir) as bag:
+        clouds = sorted(round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 6)
+                        for _, _, m in bag.deserialized(['/obstacles/points']))
+    answered = {round(stamp, 6) for stamp, _ in frames}
+    unanswered = [stamp for stamp in clouds if stamp not in answered]
+    # the recorder may stop between the last cloud and its answer
+    assert unanswered in ([], clouds[-1:]), f'{name}: clouds without an answer: {unanswered}'
 
 
 def test_replay_reproduces_recorded_ellipses(replayed):
