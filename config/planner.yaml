@@ -28,6 +28,14 @@ planner_node:
     enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)
     max_extrapolation: 1.0        # [s]
     max_obstacle_range: 50.0      # [m]
+    # --- global guide (ours; guide: false = the paper's MPC, which tracks the goal directly) ---
+    guide: true                   # blocked straight line -> virtual goal along a grid path
+    guide_resolution: 0.1         # [m] grid cell
+    guide_padding: 4.0            # [m] grid covers the ellipses, at most this beyond the box
+    guide_lookahead: 1.0          # [m] carrot arc length along the path
+    guide_margin: 0.1             # [m] extra ellipse growth on the grid
+    guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
+    guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
     detour_weight: 3.0            # [1/m] sideways reward while steering round a stall

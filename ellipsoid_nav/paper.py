@@ -868,6 +868,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              ', '.join(k for k, _, _ in METHODS) + ')')
     parser.add_argument('--no-speed', action='store_true',
                         help='skip the issue-7 speed section in the full run')
+    parser.add_argument('--seeds', type=int, nargs='*', default=[],
+                        help='only run these random-suite seeds (one process, --methods or '
+                             'ours), print status / time / min clearance per seed, no report')
     parser.add_argument('--motion-only', action='store_true',
                         help='only the Map-2 episode of ours: print the motion-error table '
                              '(frames 1, 3, 5, 10), write no report')
@@ -896,6 +899,39 @@ def run(args: argparse.Namespace) -> int:
         print(f'target (< 0.3 m/s and < 0.15 rad/s from frame 5 on, max over tracks): '
               f"{'met' if met else 'missed'}")
         return 0
+    if getattr(args, 'seeds', None):
+        return run_seeds(args.seeds, args.methods or ['vbgmm'])
     path = run_paper(args)
     print(f'wrote {path} (+ PNGs in {path.parent}) in {time.perf_counter() - start:.0f} s')
+    return 0
+
+
+def seed_line(result: TaskResult) -> str:
+    """Return one line for a random-suite episode: status, times, clearance, MPC health."""
+    episode = result.episode
+    if episode is None:
+        return f'{result.task.seed} {result.task.method}: error {result.error.splitlines()[0]}'
+    failed = int(np.sum(~episode.mpc_ok)) if episode.mpc_ok.size else 0
+    slack = float(np.nanmax(episode.mpc_max_slack)) if episode.mpc_max_slack.size else 0.0
+    return (f'{result.task.seed} {result.task.method:<12} {episode.status:<8} '
+            f't = {episode.sim_time_s:5.2f} s  min clearance {episode.min_clearance_m:6.3f} m  '
+            f'MPC not ok {failed}/{len(episode.mpc_ok)}  max slack {slack:.2f}  '
+            f'wall {episode.wall_s:.1f} s')
+
+
+def run_seeds(seeds: list[int], methods: list[str]) -> int:
+    """Run the given random-suite seeds in this process and print one line each.
+
+    The quick loop for planner work (``ellipsoid-nav bench paper --seeds 1002 1003``): the same
+    scenario, perception config (tuned for baselines) and bench planner config as the suite.
+    """
+    _limit_threads()
+    reached = total = 0
+    for method in methods:
+        for seed in seeds:
+            result = run_task(Task(f'random-{seed}', method, seed=seed))
+            print(seed_line(result), flush=True)
+            total += 1
+            reached += int(result.episode is not None and result.episode.reached)
+    print(f'reached {reached}/{total}')
     return 0

@@ -86,6 +86,26 @@ class PlannerConfig:
         3.0, 'Sideways reward while a stalled plan is being steered around an obstacle [1/m]')
     detour_hold: float = describe(1.0, 'How long the detour reward stays on after a stall [s]')
     guess_speed: float = describe(3.0, 'Speed of the straight-line detour guess [m/s]')
+    guide: bool = describe(
+        True, 'Global guide (ours, not in the paper): when the straight line to the goal crosses '
+        'an enlarged ellipse, the MPC tracks a virtual goal in the direction of the shortest grid '
+        'path round the ellipses, as far away as that path is long (ellipsoid_planner/guide.py); '
+        'false = the paper\'s MPC that tracks the goal directly')
+    guide_resolution: float = describe(0.1, 'Grid cell of the guide [m]')
+    guide_padding: float = describe(
+        4.0, 'The guide grid covers the ellipses, but at most this far beyond the vehicle-goal '
+        'box [m]')
+    guide_lookahead: float = describe(
+        1.0, 'Arc length along the guide path of the point the virtual goal is aimed at [m]')
+    guide_margin: float = describe(
+        0.1, 'Extra growth of the enlarged ellipses on the guide grid, so the path keeps off '
+        'the MPC constraint boundary [m]')
+    guide_escape_radius: float = describe(
+        0.5, 'The guide path may start this far from the vehicle (the vehicle can stand inside '
+        'a grown ellipse) [m]')
+    guide_retry_slack: float = describe(
+        0.5, 'When the guide is engaged and a solve fails or its largest slack exceeds this, '
+        'a second solve starts cold from the guide path and the cheaper usable plan is kept')
     max_iter: int = describe(100, 'IPOPT iteration cap per solve')
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]')
     tol: float = describe(1e-4, 'IPOPT convergence tolerance')
@@ -110,11 +130,13 @@ class PlannerConfig:
             raise ValueError(f'max_iter must be >= 1, got {self.max_iter}')
         for name in ('mass', 'psi', 'stall_progress', 'guess_speed', 'u_max', 'v_max',
                      'max_cpu_time', 'tol', 'acceptable_tol',
-                     'goal_tolerance', 'max_obstacle_range'):
+                     'goal_tolerance', 'max_obstacle_range', 'guide_resolution',
+                     'guide_lookahead', 'guide_escape_radius'):
             _positive(name, getattr(self, name))
         for name in ('slack_weight', 'vehicle_radius', 'safety_margin', 'max_extrapolation',
                      'goal_speed_tolerance', 'terminal_weight', 'tie_break_weight',
-                     'detour_weight', 'detour_hold'):
+                     'detour_weight', 'detour_hold', 'guide_padding', 'guide_margin',
+                     'guide_retry_slack'):
             _non_negative(name, getattr(self, name))
         if len(self.q_diag) != 4 or len(self.p_diag) != 2:
             raise ValueError('q_diag needs 4 values and p_diag 2 values')

@@ -27,6 +27,7 @@ import numpy as np
 from ellipsoid_perception.types import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
+from ellipsoid_planner.guide import guide_goal, path_guess
 
 N_STATE = 4   # (px, py, vx, vy)
 N_INPUT = 2   # (Fx, Fy)
@@ -106,6 +107,24 @@ class MpcResult:
     solver_status: str = ''        # IPOPT's return_status ('' when IPOPT did not run)
     max_slack: float = 0.0         # largest collision slack used (0 = constraints met)
     controls: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUT)))  # (N, 2) [N]
+    goal_used: np.ndarray = field(default_factory=lambda: np.zeros(2))  # goal the NLP tracked
+    guide_engaged: bool = False    # the guide replaced the goal by a virtual one
+
+
+@dataclass
+class _Attempt:
+    """One IPOPT run inside a solve."""
+
+    error: str = ''
+    solver_status: str = ''
+    iterations: int = 0
+    w: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    lam_g: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    finite: bool = False
+    usable: bool = False
+    cost: float = math.inf
+    max_slack: float = 0.0
 
 
 class MpcPlanner:
@@ -138,6 +157,7 @@ class MpcPlanner:
         self._detour_until = -np.inf     # [s] detour reward on until then
         self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
         self._enlarged_cache: dict[tuple[float, float], tuple[float, float]] = {}
+        self._guide_path: np.ndarray | None = None   # (k, 2) [m] when the guide is engaged
         self.reset()
 
     # ------------------------------------------------------------ build once
@@ -314,6 +334,39 @@ class MpcPlanner:
             obs[slot] = (cx, cy, alpha, beta, theta, track.vx, track.vy, track.omega, 1.0)
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
+    def _guided_goal(self, state: np.ndarray, goal: np.ndarray,
+                     selected: list[tuple[Track, tuple[float, float, float]]]
+                     ) -> tuple[np.ndarray, bool]:
+        """Return the goal the NLP tracks: ``goal``, or the guide's virtual goal.
+
+        See :mod:`ellipsoid_planner.guide`; the ellipses are the selected ones where they are
+        now, grown by vehicle radius + safety margin + ``guide_margin``.
+        """
+        cfg = self.config
+        self._guide_path = None
+        if not cfg.guide or not selected:
+            return goal, False
+        radius = self._radius + cfg.guide_margin
+        ellipses = np.array([(cx, cy, *enlarged_semi_axes(track.r2, track.r1, radius,
+                                                          cfg.enlargement), theta)
+                             for track, (cx, cy, theta) in selected])
+        guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
+                            padding=cfg.guide_padding, lookahead=cfg.guide_lookahead,
+                            escape_radius=cfg.guide_escape_radius)
+        if guided.engaged:
+            self._guide_path = guided.path
+        return np.asarray(guided.goal, dtype=float), guided.engaged
+
+    def _path_guess(self, state: np.ndarray) -> dict[str, np.ndarray]:
+        """Return a cold start along the guide path (no duals), at ``guess_speed`` at most."""
+        cfg = self.config
+        path = self._guide_path
+        length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
+        speed = max(min(cfg.guess_speed, length / (self.horizon * cfg.dt)), 1e-3)
+        x = path_guess(path, speed, np.arange(self.horizon + 1) * cfg.dt)
+        x[0] = state
+        return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
+
     # ------------------------------------------------------------ warm start
     def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
                        fresh: list[bool]) -> dict[str, np.ndarray]:
@@ -324,6 +377,8 @@ class MpcPlanner:
         """
         n, m = self.horizon, self.n_slots
         prev = self._previous if self.config.warm_start else None
+        if prev is None and self._guide_path is not None:
+            return self._path_guess(state)
         if prev is None:
             x = self._detour_guess(state, goal, obs)
             return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
@@ -435,8 +490,9 @@ class MpcPlanner:
             return self._brake(state, start, 'brake: non-finite or malformed goal')
         if not math.isfinite(t_now):
             return self._brake(state, start, 'brake: non-finite time')
-        self._side = self._sideways_reward(state, goal, t_now)
         selected = self.select_tracks(state, tracks, t_now)
+        goal, engaged = self._guided_goal(state, goal, selected)
+        self._side = self._sideways_reward(state, goal, t_now)
         slots, fresh = self._assign_slots(selected)
         params, obs = self._parameters(goal, selected, slots)
         active = obs[:, -1] > 0.5
@@ -445,31 +501,28 @@ class MpcPlanner:
         slack_ub = ubx[self._n_x + self._n_u:].reshape(self.horizon, self.n_slots)
         slack_ub[:, ~active] = 0.0
         guess = self._initial_guess(state, goal, obs, fresh)
-        n_g = (N_STATE + self.n_slots) * self.horizon
         lbg = np.zeros((self.horizon, N_STATE + self.n_slots))
         lbg[:, N_STATE:] = 1.0
         ubg = np.zeros_like(lbg)
         ubg[:, N_STATE:] = np.inf
-        try:
-            solver = self._warm_solver if 'lam_g0' in guess else self._cold_solver
-            solution = solver(p=params, lbx=lbx, ubx=ubx, lbg=lbg.ravel(), ubg=ubg.ravel(),
-                              **guess)
-            stats = solver.stats()
-        except RuntimeError as error:   # CasADi raises on evaluation errors
+        bounds = {'p': params, 'lbx': lbx, 'ubx': ubx, 'lbg': lbg.ravel(), 'ubg': ubg.ravel()}
+        attempt = self._run_solver(bounds, guess)
+        if self._guide_path is not None and 'lam_g0' in guess and (
+                not attempt.usable or attempt.max_slack > self.config.guide_retry_slack):
+            # A failed solve, or a plan that cuts through an ellipse: also try the local
+            # minimum that goes the guide's way round, keep the cheaper usable one.
+            retry = self._run_solver(bounds, self._path_guess(state))
+            if retry.usable and (not attempt.usable or retry.cost < attempt.cost):
+                attempt = retry
+        if attempt.error:
             self._previous = None
-            return self._brake(state, start, f'brake: solver error ({error})'[:200],
+            return self._brake(state, start, f'brake: solver error ({attempt.error})'[:200],
                                n_used=len(selected))
-        solver_status = str(stats.get('return_status', 'unknown'))
-        iterations = int(stats.get('iter_count', 0))
-        w = np.asarray(solution['x'], dtype=float).ravel()
-        lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
-        lam_g = np.asarray(solution['lam_g'], dtype=float).ravel()
-        usable = solver_status in _SUCCESS + _ACCEPTABLE
-        finite = np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x)) and np.all(
-            np.isfinite(lam_g)) and lam_g.size == n_g
-        if not (usable and finite):
+        solver_status, iterations = attempt.solver_status, attempt.iterations
+        w, lam_x, lam_g = attempt.w, attempt.lam_x, attempt.lam_g
+        if not attempt.usable:
             self._previous = None
-            why = solver_status if finite else f'{solver_status}, non-finite solution'
+            why = solver_status if attempt.finite else f'{solver_status}, non-finite solution'
             return self._brake(state, start, f'brake: solver failed ({why})',
                                n_used=len(selected), iterations=iterations,
                                solver_status=solver_status)
@@ -482,7 +535,32 @@ class MpcPlanner:
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=len(selected), solver_status=solver_status,
                          max_slack=float(slack.max()) if slack.size else 0.0,
-                         controls=controls.copy())
+                         controls=controls.copy(), goal_used=goal.copy(),
+                         guide_engaged=engaged)
+
+    def _run_solver(self, bounds: dict[str, np.ndarray], guess: dict[str, np.ndarray]
+                    ) -> '_Attempt':
+        """Run IPOPT once (warm when the guess has duals); never raises."""
+        solver = self._warm_solver if 'lam_g0' in guess else self._cold_solver
+        try:
+            solution = solver(**bounds, **guess)
+            stats = solver.stats()
+        except RuntimeError as error:   # CasADi raises on evaluation errors
+            return _Attempt(error=str(error))
+        n_g = (N_STATE + self.n_slots) * self.horizon
+        solver_status = str(stats.get('return_status', 'unknown'))
+        w = np.asarray(solution['x'], dtype=float).ravel()
+        lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
+        lam_g = np.asarray(solution['lam_g'], dtype=float).ravel()
+        finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x))
+                      and np.all(np.isfinite(lam_g)) and lam_g.size == n_g)
+        slack = w[self._n_x + self._n_u:]
+        return _Attempt(
+            solver_status=solver_status, iterations=int(stats.get('iter_count', 0)), w=w,
+            lam_x=lam_x, lam_g=lam_g, finite=finite,
+            usable=finite and solver_status in _SUCCESS + _ACCEPTABLE,
+            cost=float(np.asarray(solution['f']).ravel()[0]),
+            max_slack=float(slack.max()) if slack.size and finite else 0.0)
 
     def _brake(self, state: np.ndarray, start: float, status: str, n_used: int = 0,
                iterations: int = 0, solver_status: str = '') -> MpcResult:

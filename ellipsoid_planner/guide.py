@@ -1,0 +1,196 @@
+"""A coarse global guide for the MPC: which way round the ellipses, not how.
+
+The paper's MPC looks 1 s ahead and tracks the goal directly, so an obstacle whose far side is
+farther from the goal than its near side (a wall across the way, the pocket of an L) is a local
+minimum it cannot leave: every sideways step first increases the distance to the goal. The
+guide removes that trap without changing the MPC itself: on a grid over the enlarged ellipses
+(as they stand now) it computes the shortest path to the goal (8-connected Dijkstra), takes the
+point ``lookahead`` metres along it (the *carrot*) and hands the MPC a *virtual goal* in the
+direction of the carrot,
+
+    ``g_virtual = p + L_path * (carrot - p) / |carrot - p|``
+
+with ``L_path`` the remaining path length. Where the straight line to the goal is free the guide
+returns the goal itself, so the MPC behaves exactly as in the paper; and because the virtual goal
+keeps the true remaining distance, the Q = I tracking cost pulls as hard as it would without
+obstacles (no slowing down). The path also gives the MPC a cold start that goes the right way
+round (:func:`path_guess`), used when a warm solve fails or cuts through an ellipse.
+Moving ellipses enter the grid where they are now; the MPC still predicts their motion.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+_DIAGONAL = float(np.sqrt(2.0))
+# 8-connected grid moves (row, column) and their lengths [cells]
+_MOVES = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, _DIAGONAL), (1, -1, _DIAGONAL))
+
+
+@dataclass
+class GuideResult:
+    """What the guide decided for one solve."""
+
+    goal: np.ndarray          # (2,) the goal the MPC should track [m]
+    engaged: bool             # False: the straight line was free (goal unchanged)
+    path: np.ndarray          # (k, 2) the grid path from near the vehicle to the goal [m]
+    path_length: float        # [m] (straight-line distance when not engaged)
+
+
+def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
+    """Return the smallest ellipse quadratic form over ``ellipses`` per point (< 1: inside one).
+
+    :param points: (n, 2) [m].
+    :param ellipses: (m, 5) rows ``(cx, cy, alpha, beta, theta)``, alpha along theta [m, rad].
+    """
+    values = np.full(len(points), np.inf)
+    for cx, cy, alpha, beta, theta in ellipses:
+        c, s = np.cos(theta), np.sin(theta)
+        dx, dy = points[:, 0] - cx, points[:, 1] - cy
+        q = ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
+        values = np.minimum(values, q)
+    return values
+
+
+def segment_is_free(start: np.ndarray, end: np.ndarray, ellipses: np.ndarray,
+                    step: float) -> bool:
+    """True when no point of the segment, sampled every ``step`` [m], lies inside an ellipse."""
+    length = float(np.hypot(*(end - start)))
+    n = max(2, int(np.ceil(length / step)) + 1)
+    samples = start + np.linspace(0.0, 1.0, n)[:, None] * (end - start)
+    return bool(np.all(ellipse_values(samples, ellipses) >= 1.0))
+
+
+def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolution: float,
+              padding: float, escape_radius: float) -> np.ndarray | None:
+    """Return the shortest 8-connected grid path (k, 2) [m] from near ``start`` to ``goal``.
+
+    The grid spans the box around start, goal and the ellipses (plus two cells), but at most
+    ``padding`` [m] beyond the start-goal box; a cell is blocked when its centre is inside an
+    ellipse. The goal cell is always free. The vehicle may stand
+    inside an enlarged ellipse (margins, estimate noise), so the path starts at the free cell
+    within ``escape_radius`` [m] that minimises (distance to it + its cost to go). ``None`` when
+    no free cell there reaches the goal.
+    """
+    reach = np.max(ellipses[:, 2:4], axis=1)[:, None]       # [m] a box round each ellipse
+    low = np.maximum(np.minimum(np.minimum(start, goal), np.min(ellipses[:, 0:2] - reach, axis=0))
+                     - 2.0 * resolution, np.minimum(start, goal) - padding)
+    high = np.minimum(np.maximum(np.maximum(start, goal), np.max(ellipses[:, 0:2] + reach, axis=0))
+                      + 2.0 * resolution, np.maximum(start, goal) + padding)
+    shape = np.maximum(np.ceil((high - low) / resolution).astype(int) + 1, 2)  # (nx, ny)
+    xs = low[0] + resolution * np.arange(shape[0])
+    ys = low[1] + resolution * np.arange(shape[1])
+    grid_x, grid_y = np.meshgrid(xs, ys, indexing='ij')
+    centres = np.stack([grid_x.ravel(), grid_y.ravel()], axis=-1)
+    free = ellipse_values(centres, ellipses) >= 1.0
+    goal_cell = _cell(goal, low, resolution, shape)
+    free[goal_cell] = True
+    cost_to_go, predecessors = _dijkstra(free.reshape(shape), goal_cell, resolution)
+    near = np.flatnonzero(np.hypot(centres[:, 0] - start[0], centres[:, 1] - start[1])
+                          <= max(escape_radius, resolution))
+    total = cost_to_go[near] + np.hypot(centres[near, 0] - start[0], centres[near, 1] - start[1])
+    if near.size == 0 or not np.isfinite(total).any():
+        return None
+    cell = int(near[np.argmin(total)])
+    cells = [cell]
+    while cell != goal_cell and len(cells) <= free.size:
+        cell = int(predecessors[cell])
+        if cell < 0:
+            return None
+        cells.append(cell)
+    path = centres[cells]
+    path[-1] = goal
+    return np.vstack([start, path])
+
+
+def _cell(point: np.ndarray, low: np.ndarray, resolution: float, shape: np.ndarray) -> int:
+    index = np.clip(np.round((point - low) / resolution).astype(int), 0, shape - 1)
+    return int(index[0] * shape[1] + index[1])
+
+
+def _span(step: int, n: int) -> tuple[slice, slice]:
+    """Return the slices of the cells and of their neighbours ``step`` cells on (step in ±1, 0)."""
+    if step >= 0:
+        return slice(0, n - step), slice(step, n)
+    return slice(-step, n), slice(0, n + step)
+
+
+def _dijkstra(free: np.ndarray, source: int, resolution: float
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """Return cost to go [m] and predecessor of every cell of an 8-connected free grid."""
+    nx, ny = free.shape
+    index = np.arange(nx * ny).reshape(nx, ny)
+    rows, cols, weights = [], [], []
+    for di, dj, length in _MOVES:
+        (ia, ib), (ja, jb) = _span(di, nx), _span(dj, ny)
+        both = free[ia, ja] & free[ib, jb]
+        rows.append(index[ia, ja][both])
+        cols.append(index[ib, jb][both])
+        weights.append(np.full(int(both.sum()), length * resolution))
+    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
+    graph = coo_matrix((w, (r, c)), shape=(nx * ny, nx * ny)).tocsr()
+    cost, predecessors = dijkstra(graph, directed=False, indices=source,
+                                  return_predecessors=True)
+    return cost, predecessors
+
+
+def carrot(path: np.ndarray, lookahead: float) -> tuple[np.ndarray, float]:
+    """Return the point ``lookahead`` [m] along ``path`` and the whole path length [m]."""
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    length = float(arc[-1])
+    target = min(lookahead, length)
+    k = int(np.clip(np.searchsorted(arc, target), 1, len(path) - 1))
+    share = (target - arc[k - 1]) / max(steps[k - 1], 1e-12)
+    return path[k - 1] + share * (path[k] - path[k - 1]), length
+
+
+def guide_goal(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
+               resolution: float, padding: float, lookahead: float,
+               escape_radius: float) -> GuideResult:
+    """Return the goal the MPC should track from ``position`` (see the module docstring).
+
+    :param position: vehicle position (2,) [m].
+    :param goal: the true goal (2,) [m].
+    :param ellipses: (m, 5) enlarged ellipses ``(cx, cy, alpha, beta, theta)`` at the present.
+    :param resolution: grid cell size [m].
+    :param padding: grid margin around the start-goal box [m].
+    :param lookahead: arc length of the carrot along the path [m].
+    :param escape_radius: how far from the vehicle the path may start [m].
+    """
+    position = np.asarray(position, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    distance = float(np.hypot(*(goal - position)))
+    straight = GuideResult(goal, False, np.vstack([position, goal]), distance)
+    ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    if len(ellipses) == 0 or segment_is_free(position, goal, ellipses, 0.5 * resolution):
+        return straight
+    path = grid_path(position, goal, ellipses, resolution, padding, escape_radius)
+    if path is None:
+        return straight
+    point, length = carrot(path, lookahead)
+    heading = point - position
+    norm = float(np.hypot(*heading))
+    if norm < 1e-6 or length <= lookahead:
+        return GuideResult(goal, True, path, length)
+    return GuideResult(position + length * heading / norm, True, path, length)
+
+
+def path_guess(path: np.ndarray, speed: float, times: np.ndarray) -> np.ndarray:
+    """Return (len(times), 4) states moving along ``path`` at ``speed`` [m/s], stopping at its end.
+
+    The MPC's cold start after a failure or a cut through an obstacle: a guess that already
+    goes the guide's way round.
+    """
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    arc = np.concatenate([[0.0], np.cumsum(steps)])
+    s = np.minimum(speed * times, arc[-1])
+    x = np.interp(s, arc, path[:, 0])
+    y = np.interp(s, arc, path[:, 1])
+    moving = speed * times < arc[-1]
+    vx = np.where(moving, np.gradient(x, times) if len(times) > 1 else 0.0, 0.0)
+    vy = np.where(moving, np.gradient(y, times) if len(times) > 1 else 0.0, 0.0)
+    return np.stack([x, y, vx, vy], axis=-1)

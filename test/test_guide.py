@@ -1,0 +1,61 @@
+"""The planner's global guide (ellipsoid_planner/guide.py): pure, no rclpy."""
+import numpy as np
+from numpy.testing import assert_allclose
+
+from ellipsoid_perception.types import Track
+from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.guide import (carrot, ellipse_values, guide_goal, path_guess,
+                                     segment_is_free)
+from ellipsoid_planner.mpc import MpcPlanner
+
+GRID = {'resolution': 0.1, 'padding': 4.0, 'lookahead': 1.0, 'escape_radius': 0.5}
+WALL = np.array([[0.0, 0.0, 2.0, 0.4, np.pi / 2]])   # 4 m tall, 0.8 m thick, across x = 0
+
+
+def test_free_straight_line_keeps_the_goal():
+    goal = np.array([3.0, 3.0])
+    result = guide_goal(np.array([-3.0, 3.0]), goal, WALL, **GRID)
+    assert not result.engaged
+    assert_allclose(result.goal, goal)
+
+
+def test_wall_across_the_way_gives_a_path_round_it():
+    start, goal = np.array([-3.0, 0.2]), np.array([3.0, 0.0])
+    result = guide_goal(start, goal, WALL, **GRID)
+    assert result.engaged
+    assert np.all(ellipse_values(result.path[1:-1], WALL) >= 1.0)      # the path is free
+    assert result.path_length > 6.0 + 1.0                             # and goes round
+    assert_allclose(np.hypot(*(result.goal - start)), result.path_length, rtol=1e-9)
+    # the virtual goal points to a side of the wall, not at it
+    direction = (result.goal - start) / result.path_length
+    assert abs(direction[1]) > 0.3
+
+
+def test_goal_enclosed_falls_back_to_the_goal():
+    ring = np.array([[3.0, 0.0, 1.0, 1.0, 0.0]])
+    goal = np.array([3.0, 0.0])   # inside an ellipse but its own cell is free: reachable
+    result = guide_goal(np.array([-3.0, 0.0]), goal, ring, **GRID)
+    assert np.all(np.isfinite(result.goal))
+
+
+def test_carrot_and_path_guess_follow_the_polyline():
+    path = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 2.0]])
+    point, length = carrot(path, 1.5)
+    assert_allclose(point, [1.0, 0.5])
+    assert length == 3.0
+    states = path_guess(path, 2.0, np.arange(5) * 0.5)
+    assert_allclose(states[-1, :2], [1.0, 2.0])        # stops at the end
+    assert_allclose(states[1, :2], [1.0, 0.0])
+    assert segment_is_free(np.array([-3.0, 3.0]), np.array([3.0, 3.0]), WALL, 0.05)
+
+
+def test_mpc_tracks_the_virtual_goal_behind_a_wall():
+    planner = MpcPlanner(PlannerConfig(max_cpu_time=1.0))
+    wall = Track(id=1, stamp=0.0, cx=0.0, cy=0.0, r1=0.3, r2=2.0, theta=np.pi / 2)
+    result = planner.solve(np.array([-3.0, 0.05, 0.0, 0.0]), np.array([3.0, 0.0]), [wall], 0.0)
+    assert result.ok and result.guide_engaged
+    assert abs(result.goal_used[1]) > 1.0
+    unguided = MpcPlanner(PlannerConfig(max_cpu_time=1.0, guide=False))
+    plain = unguided.solve(np.array([-3.0, 0.05, 0.0, 0.0]), np.array([3.0, 0.0]), [wall], 0.0)
+    assert not plain.guide_engaged
+    assert_allclose(plain.goal_used, [3.0, 0.0])
