@@ -19,6 +19,7 @@ perception_node:
       init_by_object: true          # coarse fit -> k-means pieces per object -> real fit
       object_mean_precision_prior: 1.0
       random_state: 0
+      cold_restart_every: 30        # warm frames between cold VB-GMM restarts
       tol_per_point: 2.0e-6         # [nats/point] convergence; 0 = absolute tol (sklearn)
       n_clusters: 6                 # baselines that need a cluster count
       dbscan_eps: 0.5               # [m]

@@ -17,6 +17,7 @@ perception_node:
       covariance_prior_scale: 0.0   # 0 = the cloud covariance (scikit-learn's default)
       mean_precision_prior: 1.0     # scikit-learn's default
       init_by_object: false         # plain k-means initialisation (scikit-learn's default)
+      cold_restart_every: 10        # a laser's point set changes: restart more often
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:

@@ -53,7 +53,11 @@ class ClusteringConfig:
         'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at Map-1\'s 520 '
         'points. 0 = absolute tol (as sklearn, the reference)')
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
-    cold_restart_every: int = describe(10, 'Cold restart after this many warm frames (0 = never)')
+    cold_restart_every: int = describe(
+        30, 'Cold restart after this many warm frames (0 = never); a safety net besides the '
+        'restarts on a poor warm fit or a changed point count. A cold Map-5 frame costs '
+        '~150-200 ms, 10x a warm one (60 frames per paper map: the expected count on as many '
+        'frames with 30 as with 10)')
     min_component_weight: float = describe(
         1e-3, 'Components with less weight are dropped as empty')
     random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)')
