@@ -49,3 +49,4 @@ perception_node:
     odom_buffer_length: 200
     odom_max_dt: 0.5              # [s] largest cloud-odometry stamp gap accepted
     diagnostics_period: 1.0       # [s]
+    executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded

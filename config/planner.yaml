@@ -65,4 +65,5 @@ planner_node:
     wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)
     twist_in_child_frame: false
     log_period: 5.0               # [s]
+    executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded
     debug_solves: false

@@ -266,6 +266,12 @@ class PerceptionNodeConfig:
     odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup')
     odom_max_dt: float = describe(0.5, 'Largest |cloud stamp - odometry stamp| accepted [s]')
     diagnostics_period: float = describe(1.0, 'Period of /diagnostics [s] (start-up only)')
+    executor_threads: int = describe(
+        1, 'Executor threads (start-up only): 1 = SingleThreadedExecutor (a cloud arriving '
+        'during a frame waits for it, nothing is lost); > 1 = MultiThreadedExecutor with inputs '
+        'and processing in separate callback groups. rclpy\'s MultiThreadedExecutor spins while '
+        'a mutually exclusive group is busy (ros2/rclpy#1223, #1452): measured here it made every '
+        'perception stage ~2x slower and the lockstep demo loop 35 % slower')
 
     def validate(self) -> None:
         """Raise ``ValueError`` on unusable settings."""
@@ -277,6 +283,8 @@ class PerceptionNodeConfig:
             raise ValueError('odom_max_dt and diagnostics_period must be > 0')
         if not (self.use_points or self.use_scan):
             raise ValueError('at least one of use_points, use_scan must be true')
+        if self.executor_threads < 1:
+            raise ValueError('executor_threads must be >= 1')
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'

@@ -180,11 +180,18 @@ class PlannerNodeConfig:
         False, 'Odometry twist is in child_frame_id (REP 105); false = in the odom frame '
         '(our sim)')
     log_period: float = describe(5.0, 'Period of the throttled solve-time summary [s]')
+    executor_threads: int = describe(
+        1, 'Executor threads (start-up only): 1 = SingleThreadedExecutor (a message arriving '
+        'during a solve waits for it, ~10 ms, nothing is lost: reliable keep-last queues); > 1 = '
+        'MultiThreadedExecutor, the solve timer in its own callback group so it can never delay '
+        'the subscriptions. rclpy\'s MultiThreadedExecutor spins while a mutually exclusive group '
+        'is busy (ros2/rclpy#1223, #1452), which slowed the lockstep demo loop measurably')
     debug_solves: bool = describe(False, 'Log one line per solve')
 
     def validate(self) -> None:
         """Raise ``ValueError`` on non-positive rates or timeouts."""
-        for name in ('control_rate_hz', 'odom_timeout', 'ellipses_timeout', 'log_period'):
+        for name in ('control_rate_hz', 'odom_timeout', 'ellipses_timeout', 'log_period',
+                     'executor_threads'):
             _positive(name, getattr(self, name))
 
     @classmethod

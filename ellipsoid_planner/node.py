@@ -26,11 +26,12 @@ from nav_msgs.msg import Odometry, Path
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ellipsoid_nav import qos
+from ellipsoid_nav.executors import make_executor
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
@@ -269,13 +270,14 @@ class PlannerNode(Node):
 
 
 def main(args=None):
-    """Run ``planner_node`` on a multi-threaded executor until shutdown."""
+    """Run ``planner_node`` until shutdown on the executor ``executor_threads`` asks for
+    (default one thread; see :mod:`ellipsoid_nav.executors`)."""
     rclpy.init(args=args)
     node = None
     executor = None
     try:
         node = PlannerNode()
-        executor = MultiThreadedExecutor()
+        executor = make_executor(node.node_config.executor_threads)
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):

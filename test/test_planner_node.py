@@ -168,3 +168,19 @@ def test_invalid_horizon_is_rejected_at_set_time(ros):
     result = planner.set_parameters([Parameter('horizon', Parameter.Type.INTEGER, 0)])[0]
     assert not result.successful and 'horizon' in result.reason
     assert planner.get_parameter('horizon').value == 20
+
+
+def test_executor_threads_picks_the_executor():
+    from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+
+    from ellipsoid_nav.executors import make_executor
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        single, multi = make_executor(1, context), make_executor(3, context)
+        assert isinstance(single, SingleThreadedExecutor)
+        assert isinstance(multi, MultiThreadedExecutor) and multi._executor._max_workers == 3
+        single.shutdown()
+        multi.shutdown()
+    finally:
+        rclpy.try_shutdown(context=context)
