@@ -31,6 +31,7 @@ perception_node:
       enabled: true
       merge_threshold: 0.6          # Table I r_ell_threshold
       solver: clarabel
+      union_fill_threshold: 0.58    # ours: undo merges whose union its parts fill < 0.58
       reuse_unions: true            # congruent pair of the last frame: move its union, no SDP
     tracker:
       match_gate: 2.0

@@ -124,6 +124,14 @@ class RefinementConfig:
         True, "With solver 'clarabel': solve all merges of a pass as one block-diagonal "
         'Clarabel problem (the same optimum per pair, one set-up per pass); False = one solve '
         'per merge')
+    union_fill_threshold: float = describe(
+        0.58, 'Ours, not in Alg. 1: undo a merge whose union ellipse its two parts fill less than '
+        'this ((area_i + area_j) / area(union)), and never try that pair again this frame. The '
+        'OBB ratio alone lets a merged ellipse absorb anything inside its bounding box (a lone '
+        'ellipse fills pi/4 = 0.79 of it), and on crowded scenes the merges snowballed into one '
+        'ellipse over the whole scene. 0.58: just below the least-filled merge Alg. 1 makes on the '
+        'paper\'s five maps (0.589 over 40 frames each), so none of those changes; 0 = off (Alg. 1 '
+        'as the paper, the reference)')
     reuse_unions: bool = describe(
         True, 'Reuse the previous frame\'s union of a pair that comes back congruent (same '
         'semi-axes and relative pose to reuse_tolerance: a rigid obstacle with the same '
@@ -209,6 +217,8 @@ class PerceptionConfig:
             raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
         if self.refinement.solver not in ('clarabel', 'cvxpy'):
             raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
+        if not 0.0 <= self.refinement.union_fill_threshold < 1.0:
+            raise ValueError('refinement.union_fill_threshold must be in [0, 1)')
         if not 0.0 < self.refinement.reuse_tolerance < 1e-2:
             raise ValueError('refinement.reuse_tolerance must be in (0, 1e-2)')
         if self.tracker.shape_change_noise < 0.0:
@@ -242,6 +252,7 @@ class PerceptionConfig:
         config.refinement.pair_prefilter = False
         config.refinement.batch_solves = False
         config.refinement.reuse_unions = False
+        config.refinement.union_fill_threshold = 0.0
         config.clustering.tol_per_point = 0.0
         config.tracker.kalman = 'filterpy'
         return config

@@ -475,6 +475,10 @@ class UnionCache:
                        float(r1), float(r2), float((theta + first.theta) % np.pi))
 
 
+def _group_key(first: list[int], second: list[int]) -> frozenset[int]:
+    return frozenset(first) | frozenset(second)
+
+
 @dataclass
 class RefinementResult:
     """Refined ellipses and, for each, the indices of the input ellipses it covers."""
@@ -483,6 +487,7 @@ class RefinementResult:
     groups: list[list[int]]
     n_merges: int = 0
     n_passes: int = 0
+    n_rejected: int = 0     # merges undone by the union-fill check
 
 
 def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = None,
@@ -499,6 +504,7 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
     config = config if config is not None else RefinementConfig()
     current = list(ellipses)
     groups = [[index] for index in range(len(current))]
+    rejected: set[frozenset[int]] = set()
     result = RefinementResult(current, groups)
     if not config.enabled:
         return result
@@ -512,20 +518,31 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
         if passing.size == 0:
             break
         used: set[int] = set()
-        chosen, merged_groups = [], []
+        chosen, chosen_index = [], []
         for pair in passing[np.argsort(-values[passing], kind='stable')]:
             i, j = int(first[pair]), int(second[pair])
-            if i in used or j in used:
+            if i in used or j in used or _group_key(groups[i], groups[j]) in rejected:
                 continue
             used.update((i, j))
             chosen.append((current[i], current[j]))
-            merged_groups.append(groups[i] + groups[j])
+            chosen_index.append((i, j))
+        if not chosen:
+            break
         merged_ellipses = union_ellipses(chosen, config.solver, config.boundary_samples,
                                          config.batch_solves, cache)
+        accepted = []
+        for (e1, e2), (i, j), merged in zip(chosen, chosen_index, merged_ellipses):
+            fill = (e1.area + e2.area) / merged.area
+            if fill < config.union_fill_threshold:
+                rejected.add(_group_key(groups[i], groups[j]))
+                used.difference_update((i, j))
+                result.n_rejected += 1
+            else:
+                accepted.append((merged, groups[i] + groups[j]))
         keep = [k for k in range(len(current)) if k not in used]
-        current = [current[k] for k in keep] + merged_ellipses
-        groups = [groups[k] for k in keep] + merged_groups
-        result.n_merges += len(merged_ellipses)
+        current = [current[k] for k in keep] + [m for m, _ in accepted]
+        groups = [groups[k] for k in keep] + [g for _, g in accepted]
+        result.n_merges += len(accepted)
     result.ellipses, result.groups = current, groups
     return result
 

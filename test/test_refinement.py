@@ -206,3 +206,21 @@ def test_pipeline_reuse_gives_the_same_ellipses_as_solving_every_merge():
         assert sorted(e.area for e in with_reuse) == pytest.approx(
             sorted(e.area for e in without), rel=1e-4)
     assert merges > 0 and reused > merges // 2     # most merges of a rigid map are reused
+
+
+def test_a_merge_whose_union_its_parts_barely_fill_is_undone():
+    """Two thin ellipses crossing at an angle fill their bounding box well enough for the OBB
+    ratio, but their union ellipse has to be far larger than both (a random search over pairs
+    found this one: ratio 0.61, fill 0.53)."""
+    first = Ellipse(0.0, 0.0, 0.41, 1.44, 0.0)
+    second = Ellipse(0.02, -0.49, 0.29, 1.54, 2.27)
+    assert volume_ratio(first, second) >= 0.6                     # Alg. 1 alone merges them
+    paper = refine_groups([first, second], RefinementConfig(union_fill_threshold=0.0))
+    assert len(paper.ellipses) == 1
+    fill = (first.area + second.area) / paper.ellipses[0].area
+    assert fill < 0.58
+    ours = refine_groups([first, second], RefinementConfig())
+    assert len(ours.ellipses) == 2 and ours.n_rejected == 1 and ours.n_merges == 0
+    # two halves of one bar fill their union well: still merged
+    halves = [Ellipse(-0.5, 0.0, 0.2, 0.55, 0.0), Ellipse(0.5, 0.0, 0.2, 0.55, 0.0)]
+    assert len(refine_groups(halves, RefinementConfig()).ellipses) == 1
