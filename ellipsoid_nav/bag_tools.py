@@ -95,12 +95,51 @@ REGENERATE_PLAN: dict[str, dict[str, float]] = {
 MAX_COMMITTED_BAG_BYTES = 2 * 1024 * 1024
 
 
-def regenerate(out_dir: Path, maps: list[str]) -> int:
-    """Re-record ``bags/<map>/`` for each map; return 0 when every bag is written and small."""
+def unanswered_clouds(bag_dir: Path) -> list[float]:
+    """Stamps [s] of recorded ``/obstacles/points`` clouds with no recorded ``/ellipses``
+    answer (an answer carries its cloud's stamp in every row; an empty world has no rows and
+    counts as no answer). The last cloud is left out: the recorder can stop between a cloud
+    and its answer."""
+    from ellipsoid_nav.bag import open_bag
+    from ellipsoid_nav.ellipse_array import decode_tracks
+
+    clouds, answered = [], set()
+    with open_bag(bag_dir) as bag:
+        for topic, _, msg in bag.deserialized(['/obstacles/points', '/ellipses']):
+            if topic == '/obstacles/points':
+                clouds.append(round(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, 6))
+            else:
+                answered.update(round(track.stamp, 6) for track in decode_tracks(msg))
+    return [stamp for stamp in sorted(set(clouds))[:-1] if stamp not in answered]
+
+
+def _record_once(name: str, target: Path, out_dir: Path) -> bool:
+    """Record ``target`` once; True when it was written."""
     import shutil
 
     from ellipsoid_nav.demo import DemoOptions, format_report, run_demo
 
+    plan = REGENERATE_PLAN[name]
+    if target.exists():
+        shutil.rmtree(target)
+    options = DemoOptions(scenario=name, out_dir=Path(out_dir), bag_name=name,
+                          record_topics=list(REGENERATE_TOPICS), png=False,
+                          max_sim_s=plan['max_sim_s'],
+                          real_time_factor=plan['real_time_factor'], lockstep=True,
+                          timeout_s=240.0)
+    result = run_demo(options)
+    print(format_report(result, options))
+    return not result.error and target.is_dir()
+
+
+def regenerate(out_dir: Path, maps: list[str], attempts: int = 3) -> int:
+    """Re-record ``bags/<map>/`` for each map; return 0 when every bag is written, small and
+    has every cloud answered.
+
+    A recording whose first answer was published before the recorder had matched
+    ``/ellipses`` (DDS discovery) is recorded again, up to ``attempts`` times: the replay test
+    needs the whole sequence.
+    """
     status = 0
     for name in maps:
         if name not in REGENERATE_PLAN:
@@ -108,18 +147,19 @@ def regenerate(out_dir: Path, maps: list[str]) -> int:
                   file=sys.stderr)
             status = 1
             continue
-        plan = REGENERATE_PLAN[name]
         target = Path(out_dir) / name
-        if target.exists():
-            shutil.rmtree(target)
-        options = DemoOptions(scenario=name, out_dir=Path(out_dir), bag_name=name,
-                              record_topics=list(REGENERATE_TOPICS), png=False,
-                              max_sim_s=plan['max_sim_s'],
-                              real_time_factor=plan['real_time_factor'], lockstep=True,
-                              timeout_s=240.0)
-        result = run_demo(options)
-        print(format_report(result, options))
-        if result.error or not target.is_dir():
+        complete = False
+        for attempt in range(1, attempts + 1):
+            if not _record_once(name, target, out_dir):
+                continue
+            missing = unanswered_clouds(target)
+            if missing:
+                print(f'regenerate: {target} attempt {attempt}: clouds without an answer '
+                      f'{missing}; recording again', file=sys.stderr)
+                continue
+            complete = True
+            break
+        if not complete:
             status = 1
             continue
         size = _bag_size(target)

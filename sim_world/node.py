@@ -201,9 +201,13 @@ class SimWorldNode(Node):
             self.clock_pub.publish(ClockMsg(clock=seconds_to_stamp(t)))
 
     # ------------------------------------------------------------------ timer
+    def _connected(self) -> bool:
+        """The cloud has a subscriber and ``/cmd_force`` a publisher."""
+        return (self.cloud_pub.get_subscription_count() > 0
+                and self.count_publishers('/cmd_force') > 0)
+
     def _peers_ready(self) -> bool:
-        connected = (self.cloud_pub.get_subscription_count() > 0
-                     and self.count_publishers('/cmd_force') > 0)
+        connected = self._connected()
         if not connected or not self.config.ready_topic:
             return connected
         # Not "a /cmd_force arrived": under use_sim_time the planner's timer only ticks once
@@ -287,6 +291,9 @@ class SimWorldNode(Node):
                                                 self.config.vehicle_frame))
         if not (self.config.wait_for_subscribers and self.config.ready_topic) or self._ready_seen:
             return    # not holding for perception: t = 0 is published when the episode starts
+        if not self._connected():
+            return    # the t = 0 frame goes out once the planner is up: a recorder started
+                      # before it (the demo's order) then hears the answer too
         if now - self._waiting_frame_time >= WAITING_FRAME_PERIOD_S:   # resend if it was lost
             self._publish_observation(self.world.observe())
             self._waiting_frame_sent, self._waiting_frame_time = True, now

@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.bag_tools import unanswered_clouds
 from ellipsoid_nav.ellipse_array import decode_tracks
 from ellipsoid_nav.replay import ReplayOptions, replay_bag
 
@@ -69,16 +70,10 @@ def test_node_processed_every_recorded_cloud(replayed):
     """Every recorded cloud has its recorded answer (the sim ran in lockstep), not just the
     clouds up to the last once-a-second /diagnostics."""
     name, bag_dir, result = replayed
-    frames, diag = _recorded(bag_dir)
+    _, diag = _recorded(bag_dir)
     assert diag, f'{name}: no perception /diagnostics in the bag'
     assert diag['clouds_skipped'] == '0', diag
-    with open_bag(bag_dir) as bag:
-        clouds = sorted(round(m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, 6)
-                        for _, _, m in bag.deserialized(['/obstacles/points']))
-    answered = {round(stamp, 6) for stamp, _ in frames}
-    unanswered = [stamp for stamp in clouds if stamp not in answered]
-    # the recorder may stop between the last cloud and its answer
-    assert unanswered in ([], clouds[-1:]), f'{name}: clouds without an answer: {unanswered}'
+    assert unanswered_clouds(bag_dir) == [], f'{name}: clouds without an answer'
 
 
 def test_replay_reproduces_recorded_ellipses(replayed):
