@@ -73,12 +73,18 @@ def spin_until(executor, condition, timeout=TIMEOUT, step=None):
     return False
 
 
-def test_without_odometry_publishes_zero_force(ros):
-    planner, peer, executor = ros
+def record_forces(peer) -> list:
+    """Subscribe ``peer`` to the planner's force output; return the list it fills [N]."""
     forces = []
     peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
                              lambda m: forces.append(wrench_stamped_to_force(m)),
                              qos.reliable(10))
+    return forces
+
+
+def test_without_odometry_publishes_zero_force(ros):
+    planner, peer, executor = ros
+    forces = record_forces(peer)
     assert spin_until(executor, lambda: len(forces) >= 3)
     assert all(np.array_equal(f, [0.0, 0.0]) for f in forces)
 
@@ -139,10 +145,7 @@ def test_plans_with_odometry_ellipses_and_goal(ros):
 def test_brakes_until_the_first_ellipse_message(ros):
     """Odometry and a goal but no perception yet: brake (never drive blind), then plan."""
     planner, peer, executor = ros
-    forces = []
-    peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
-                             lambda m: forces.append(wrench_stamped_to_force(m)),
-                             qos.reliable(10))
+    forces = record_forces(peer)
     odom_pub = peer.create_publisher(Odometry, TOPICS['odom_topic'], qos.reliable(10))
     ellipse_pub = peer.create_publisher(Float64MultiArray, TOPICS['ellipses_topic'],
                                         qos.reliable(5))
