@@ -10,8 +10,15 @@ the default is one thread.
 """
 from __future__ import annotations
 
+from typing import Callable, TypeVar
+
+import rclpy
 from rclpy.context import Context
-from rclpy.executors import Executor, MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.executors import (Executor, ExternalShutdownException, MultiThreadedExecutor,
+                             SingleThreadedExecutor)
+from rclpy.node import Node
+
+N = TypeVar('N', bound=Node)
 
 
 def make_executor(threads: int, context: Context | None = None) -> Executor:
@@ -19,3 +26,29 @@ def make_executor(threads: int, context: Context | None = None) -> Executor:
     if threads <= 1:
         return SingleThreadedExecutor(context=context)
     return MultiThreadedExecutor(num_threads=int(threads), context=context)
+
+
+def spin_node(make_node: Callable[[], N], threads_of: Callable[[N], int],
+              args: list[str] | None = None) -> None:
+    """The Jazzy ``main()`` of a node whose executor is chosen by one of its parameters.
+
+    ``rclpy.init`` (not a context manager in Jazzy), build the node, spin it on
+    ``make_executor(threads_of(node))`` until Ctrl-C or an external shutdown, then destroy
+    the executor and the node and shut rclpy down, whatever happened.
+    """
+    rclpy.init(args=args)
+    node = None
+    executor = None
+    try:
+        node = make_node()
+        executor = make_executor(threads_of(node))
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()

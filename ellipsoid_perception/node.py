@@ -25,19 +25,17 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 import numpy as np
-import rclpy
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from nav_msgs.msg import Odometry
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import LaserScan, PointCloud2
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import MarkerArray
 
 from ellipsoid_nav import qos
-from ellipsoid_nav.executors import make_executor
+from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.marker_conversions import tracks_to_markers
@@ -340,19 +338,7 @@ class PerceptionNode(Node):
 def main(args: list[str] | None = None) -> None:
     """Run ``perception_node`` on the executor ``executor_threads`` asks for (default one
     thread; see :mod:`ellipsoid_nav.executors`)."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = PerceptionNode()
-        executor = make_executor(node.settings.executor_threads)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(PerceptionNode, lambda node: node.settings.executor_threads, args)
 
 
 if __name__ == '__main__':

@@ -20,18 +20,16 @@ from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
-import rclpy
 from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.clock import Clock, ClockType
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from ellipsoid_nav import qos
-from ellipsoid_nav.executors import make_executor
+from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
@@ -272,22 +270,7 @@ class PlannerNode(Node):
 def main(args=None):
     """Run ``planner_node`` until shutdown on the executor ``executor_threads`` asks for
     (default one thread; see :mod:`ellipsoid_nav.executors`)."""
-    rclpy.init(args=args)
-    node = None
-    executor = None
-    try:
-        node = PlannerNode()
-        executor = make_executor(node.node_config.executor_threads)
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    spin_node(PlannerNode, lambda node: node.node_config.executor_threads, args)
 
 
 if __name__ == '__main__':
