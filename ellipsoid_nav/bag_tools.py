@@ -83,8 +83,9 @@ def format_info(path: Path, show_qos: bool = False) -> str:
 # The committed replay bags (bags/map-2, bags/map-5): short demo runs over DDS (the four node
 # processes of ``ellipsoid-nav demo``), only the topics replay and its tests read, so each
 # stays < 2 MB. The sim runs in lockstep (the demo's default), so perception answers every
-# cloud before the next one and a replay of the bag sees the same frames the node saw. Map-2 is a motion-estimation map: its
-# 2.5 s cover the plus crossing the origin (t = 1 s) while the planner drives anyway.
+# cloud before the next one and a replay of the bag sees the same frames the node saw.
+# Map-2 is a motion-estimation map: its 2.5 s cover the plus crossing the origin (t = 1 s)
+# while the planner drives anyway.
 REGENERATE_TOPICS = ['/obstacles/points', '/odom', '/ellipses', '/goal_pose', '/cmd_force',
                      '/sim/obstacle_states', '/sim/ground_truth', '/sim/outcome',
                      '/diagnostics']

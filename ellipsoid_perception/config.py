@@ -50,8 +50,8 @@ class ClusteringConfig:
         2e-6, 'If > 0, the fast backend stops when the lower bound changes by less than this '
         'per point [nats], i.e. tol = tol_per_point * n points, instead of the absolute tol: '
         'the bound is a sum over points, so an absolute tol asks big clouds for ever finer '
-        'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at Map-1\'s 520 '
-        'points. 0 = absolute tol (as sklearn, the reference)')
+        'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at '
+        'Map-1\'s 520 points. 0 = absolute tol (as sklearn, the reference)')
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
     cold_restart_every: int = describe(
         30, 'Cold restart after this many warm frames (0 = never); a safety net besides the '
@@ -129,9 +129,9 @@ class RefinementConfig:
         'this ((area_i + area_j) / area(union)), and never try that pair again this frame. The '
         'OBB ratio alone lets a merged ellipse absorb anything inside its bounding box (a lone '
         'ellipse fills pi/4 = 0.79 of it), and on crowded scenes the merges snowballed into one '
-        'ellipse over the whole scene. 0.58: just below the least-filled merge Alg. 1 makes on the '
-        'paper\'s five maps (0.589 over 40 frames each), so none of those changes; 0 = off (Alg. 1 '
-        'as the paper, the reference)')
+        'ellipse over the whole scene. 0.58: just below the least-filled merge Alg. 1 makes on '
+        'the paper\'s five maps (0.589 over 40 frames each), so none of those changes; 0 = off '
+        '(Alg. 1 as the paper, the reference)')
     reuse_unions: bool = describe(
         True, 'Reuse the previous frame\'s union of a pair that comes back congruent (same '
         'semi-axes and relative pose to reuse_tolerance: a rigid obstacle with the same '

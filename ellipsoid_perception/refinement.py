@@ -334,17 +334,16 @@ def _raw_unions(pairs: list[tuple[Ellipse, Ellipse]], solver: str, batch: bool
     solution). With ``batch`` and Clarabel, one block-diagonal solve for all pairs; if that
     fails as a whole, the pairs are solved one by one."""
     frames = [_normalising_frame(e1, e2) for e1, e2 in pairs]
-    units = [(_in_frame(e1, *frame), _in_frame(e2, *frame)) for (e1, e2), frame in zip(pairs, frames)]
-    solutions: list[tuple[np.ndarray, np.ndarray] | None]
+    units = [(_in_frame(e1, *frame), _in_frame(e2, *frame))
+             for (e1, e2), frame in zip(pairs, frames)]
+    solutions: list[tuple[np.ndarray, np.ndarray] | None] | None = None
     if batch and solver == 'clarabel' and len(pairs) > 1:
         try:
             solutions = list(_solve_clarabel_many(units))
         except (UnionSolverError, ValueError, ArithmeticError) as error:
             _LOG.warning('batched union SDP of %d pairs failed: %s; solving them one by one',
                          len(pairs), error)
-            solutions = [None] * len(pairs)
-            batch = False
-    if not (batch and solver == 'clarabel' and len(pairs) > 1):
+    if solutions is None:
         solve = _solve_clarabel if solver == 'clarabel' else _solve_cvxpy
         solutions = []
         for u1, u2 in units:
@@ -421,15 +420,18 @@ class UnionCache:
         self.tolerance = tolerance
         self.hits = 0
         self.misses = 0
-        self._previous: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 7)), np.zeros((0, 5)))
-        self._keys: list[np.ndarray] = []
-        self._values: list[np.ndarray] = []
+        self.clear()
 
     @staticmethod
-    def _key(e1: Ellipse, e2: Ellipse) -> np.ndarray:
+    def _in_frame_of(e1: Ellipse, x: float, y: float) -> tuple[float, float]:
+        """World point (x, y) [m] in ``e1``'s frame (origin its centre, x its major axis)."""
         c, s = np.cos(e1.theta), np.sin(e1.theta)
-        dx, dy = e2.cx - e1.cx, e2.cy - e1.cy
-        return np.array([e1.r1, e1.r2, e2.r1, e2.r2, c * dx + s * dy, -s * dx + c * dy,
+        dx, dy = x - e1.cx, y - e1.cy
+        return c * dx + s * dy, -s * dx + c * dy
+
+    @classmethod
+    def _key(cls, e1: Ellipse, e2: Ellipse) -> np.ndarray:
+        return np.array([e1.r1, e1.r2, e2.r1, e2.r2, *cls._in_frame_of(e1, e2.cx, e2.cy),
                          (e2.theta - e1.theta) % np.pi])
 
     def lookup(self, e1: Ellipse, e2: Ellipse) -> Ellipse | None:
@@ -448,11 +450,9 @@ class UnionCache:
 
     def store(self, e1: Ellipse, e2: Ellipse, union: Ellipse) -> None:
         """Remember ``union`` (the raw optimum) of the pair for the next frame."""
-        c, s = np.cos(e1.theta), np.sin(e1.theta)
-        dx, dy = union.cx - e1.cx, union.cy - e1.cy
         self._keys.append(self._key(e1, e2))
-        self._values.append(np.array([c * dx + s * dy, -s * dx + c * dy, union.r1, union.r2,
-                                      union.theta - e1.theta]))
+        self._values.append(np.array([*self._in_frame_of(e1, union.cx, union.cy), union.r1,
+                                      union.r2, union.theta - e1.theta]))
 
     def next_frame(self) -> None:
         """Make this frame's unions the ones to reuse; forget older ones."""
@@ -518,16 +518,16 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
         if passing.size == 0:
             break
         used: set[int] = set()
-        chosen, chosen_index = [], []
+        chosen_index: list[tuple[int, int]] = []
         for pair in passing[np.argsort(-values[passing], kind='stable')]:
             i, j = int(first[pair]), int(second[pair])
             if i in used or j in used or _group_key(groups[i], groups[j]) in rejected:
                 continue
             used.update((i, j))
-            chosen.append((current[i], current[j]))
             chosen_index.append((i, j))
-        if not chosen:
+        if not chosen_index:
             break
+        chosen = [(current[i], current[j]) for i, j in chosen_index]
         merged_ellipses = union_ellipses(chosen, config.solver, config.boundary_samples,
                                          config.batch_solves, cache)
         accepted = []

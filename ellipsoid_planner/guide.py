@@ -112,7 +112,8 @@ def _cell(point: np.ndarray, low: np.ndarray, resolution: float, shape: np.ndarr
 
 
 def _span(step: int, n: int) -> tuple[slice, slice]:
-    """Return the slices of the cells and of their neighbours ``step`` cells on (step in ±1, 0)."""
+    """Return the slices of the cells and of their neighbours ``step`` cells on
+    (step in ±1, 0)."""
     if step >= 0:
         return slice(0, n - step), slice(step, n)
     return slice(-step, n), slice(0, n + step)

@@ -6,9 +6,10 @@ plans and publishes ``/cmd_force`` (WrenchStamped, force in ``odom`` [N]) and ``
 
 Safety rules (issue 4): no odometry yet, or odometry older than ``odom_timeout`` → zero force
 (the loop cannot be closed: a brake computed from a stale velocity would push forever); no goal
-or goal reached → brake (hold position); no ellipse message yet → brake too (``wait_for_ellipses``,
-default) or plan in free space; ellipses older than ``ellipses_timeout`` → still used,
-extrapolated from their stamps, and logged; an empty ellipse message means free space.
+or goal reached → brake (hold position); no ellipse message yet → brake too
+(``wait_for_ellipses``, default) or plan in free space; ellipses older than
+``ellipses_timeout`` → still used, extrapolated from their stamps, and logged; an empty
+ellipse message means free space.
 Non-finite odometry or goals are rejected and counted. ``t_now`` is ``self.get_clock().now()``
 (honours ``use_sim_time``); track stamps come from the messages.
 """

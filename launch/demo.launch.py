@@ -2,7 +2,8 @@
 
 Starts the same four processes as ``ellipsoid-nav demo`` (sim world, perception, planner, bag
 recorder) with the installed parameter files. Arguments: ``scenario:=map-3``,
-``use_sim_time:=true``, ``lockstep:=false``, ``record:=false``, ``bag_path:=/tmp/ellipsoid_nav_demo``.
+``use_sim_time:=true``, ``lockstep:=false``, ``record:=false``,
+``bag_path:=/tmp/ellipsoid_nav_demo``.
 """
 import os
 

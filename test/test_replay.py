@@ -2,12 +2,12 @@
 
 The bags were recorded over DDS by ``ellipsoid-nav bags regenerate`` with the sim in lockstep,
 so ``perception_node`` answered every cloud (the bag's ``/ellipses`` and ``/diagnostics`` say
-so; checked below). Replay runs the same deterministic perception core (fixed seed, same config file) on the
-same clouds in the same order, and CDR float64 values round-trip exactly, so each recorded frame
-must come back with the same number of ellipses and the same centres. The tolerance is 1e-6 m:
-the two runs do the same arithmetic in the same order on the same machine, so any real
-divergence (a skipped or reordered cloud, another config, a changed seed) shows up as
-centimetres to metres, far above it.
+so; checked below). Replay runs the same deterministic perception core (fixed seed, same
+config file) on the same clouds in the same order, and CDR float64 values round-trip
+exactly, so each recorded frame must come back with the same number of ellipses and the same
+centres. The tolerance is 1e-6 m: the two runs do the same arithmetic in the same order on
+the same machine, so any real divergence (a skipped or reordered cloud, another config, a
+changed seed) shows up as centimetres to metres, far above it.
 
 Map-2 (one plus translating at (5, 2) m/s and turning at pi/2 rad/s) also checks the velocity
 estimates against ``/sim/obstacle_states`` from frame 5 on: |v - v_true| < 0.3 m/s and
