@@ -20,6 +20,7 @@ perception_node:
       object_mean_precision_prior: 1.0
       random_state: 0
       cold_restart_every: 30        # warm frames between cold VB-GMM restarts
+      restart_point_iterations: 36000  # a frame's budget of the background restart; 0 = at once
       tol_per_point: 2.0e-6         # [nats/point] convergence; 0 = absolute tol (sklearn)
       n_clusters: 6                 # baselines that need a cluster count
       dbscan_eps: 0.5               # [m]

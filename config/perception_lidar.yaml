@@ -18,6 +18,7 @@ perception_node:
       mean_precision_prior: 1.0     # scikit-learn's default
       init_by_object: false         # plain k-means initialisation (scikit-learn's default)
       cold_restart_every: 10        # a laser's point set changes: restart more often
+      restart_point_iterations: 0   # ... and at once, not in the background
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:

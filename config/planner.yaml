@@ -38,6 +38,7 @@ planner_node:
     guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
+    stall_multiplier: 0.001       # a collision multiplier above this = the plan is blocked
     detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
     detour_hold: 1.0              # [s]
     guess_speed: 3.0              # [m/s] straight-line detour guess

@@ -1,15 +1,21 @@
-"""``ellipsoid-nav bags``: look into bags without a ROS install (``info``), regenerate ours.
+"""``ellipsoid-nav bags``: look into bags without a ROS install (``info``, ``loop``),
+regenerate ours.
 
 ``bags info BAG`` prints what ``ros2 bag info`` prints (files, size, storage, distro, duration,
 start/end, message count, one line per topic) for a bag directory, a bare ``.mcap`` or a
-Humble/Iron ``.db3``; ``--qos`` adds each topic's offered QoS.
+Humble/Iron ``.db3``; ``--qos`` adds each topic's offered QoS. ``bags loop BAG`` measures how
+fast a recorded closed loop ran: clouds per wall second and the cloud -> ``/ellipses`` ->
+``/cmd_force`` latencies.
 """
 from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
+
+import numpy as np
 
 INDENT = ' ' * 19
 
@@ -96,22 +102,106 @@ REGENERATE_PLAN: dict[str, dict[str, float]] = {
 MAX_COMMITTED_BAG_BYTES = 2 * 1024 * 1024
 
 
+# ----------------------------------------------------------------------------- loop timing
+
+@dataclass
+class LoopTiming:
+    """How fast a recorded closed loop ran, from the recorder's receive (log) times.
+
+    Latencies pair messages by stamp: a cloud, the ``/ellipses`` answer carrying its stamp and
+    (lockstep runs only, where the planner answers each frame) the first ``/cmd_force``
+    stamped at that time. Receive times are the recorder's, so each latency includes one DDS
+    hop more than the nodes see.
+    """
+
+    clouds: int                 # distinct cloud stamps after t = 0
+    unanswered: list[float]     # stamps [s] of clouds without an answer (but the last one)
+    rate_hz: float              # clouds per second of wall time (first to last cloud)
+    perception_ms: list[float] = field(default_factory=list)   # cloud -> its answer
+    planner_ms: list[float] = field(default_factory=list)      # answer -> command
+    loop_ms: list[float] = field(default_factory=list)         # cloud -> command
+    lockstep: bool = True       # False (free run): commands are not paired with clouds
+
+    def summary(self) -> str:
+        """One line: rate, answers, and the median / p95 / max of each latency."""
+        parts = [f'{self.clouds} clouds at {self.rate_hz:.1f} Hz (wall), '
+                 f'{len(self.unanswered)} unanswered']
+        if not self.lockstep:
+            parts.append('free run: commands are not paired with clouds')
+        for name, values in (('cloud -> /ellipses', self.perception_ms),
+                             ('/ellipses -> /cmd_force', self.planner_ms),
+                             ('cloud -> /cmd_force', self.loop_ms)):
+            if values:
+                ordered = np.sort(values)
+                parts.append(f'{name} median {np.median(ordered):.1f} p95 '
+                             f'{np.percentile(ordered, 95):.1f} max {ordered[-1]:.1f} ms')
+        return '; '.join(parts)
+
+
 def unanswered_clouds(bag_dir: Path) -> list[float]:
     """Stamps [s] of recorded ``/obstacles/points`` clouds with no recorded ``/ellipses``
-    answer (an answer carries its cloud's stamp in every row; an empty world has no rows and
-    counts as no answer). The last cloud is left out: the recorder can stop between a cloud
-    and its answer."""
+    answer, the last cloud left out (see :func:`loop_timing`)."""
+    return loop_timing(bag_dir).unanswered
+
+
+def _outcome_says_lockstep(data: str) -> bool:
+    """The ``lockstep`` flag of a ``/sim/outcome`` JSON (true when it is missing)."""
+    import json
+    try:
+        return bool(json.loads(data).get('lockstep', True))
+    except (ValueError, AttributeError):
+        return True
+
+
+def _stamp_key(seconds: float) -> float:
+    return round(seconds, 6)
+
+
+def loop_timing(bag_dir: Path) -> LoopTiming:
+    """Measure the loop rate and its per-stage latencies in a recorded run (see LoopTiming).
+
+    The held t = 0 frame (sent again while perception starts) is left out of the rate. An
+    answer carries its cloud's stamp in every row (an empty world has no rows and counts as
+    no answer); the last cloud is not counted as unanswered: the recorder can stop between a
+    cloud and its answer.
+    """
     from ellipsoid_nav.bag import open_bag
     from ellipsoid_nav.ellipse_array import decode_tracks
+    from ellipsoid_nav.nav_conversions import stamp_to_seconds
 
-    clouds, answered = [], set()
+    clouds: dict[float, int] = {}
+    answers: dict[float, int] = {}
+    commands: dict[float, int] = {}
+    lockstep = True
     with open_bag(bag_dir) as bag:
-        for topic, _, msg in bag.deserialized(['/obstacles/points', '/ellipses']):
-            if topic == '/obstacles/points':
-                clouds.append(round(msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec, 6))
-            else:
-                answered.update(round(track.stamp, 6) for track in decode_tracks(msg))
-    return [stamp for stamp in sorted(set(clouds))[:-1] if stamp not in answered]
+        for topic, log_ns, msg in bag.deserialized(['/obstacles/points', '/ellipses',
+                                                    '/cmd_force', '/sim/outcome']):
+            if topic == '/sim/outcome':
+                lockstep = _outcome_says_lockstep(msg.data)
+                continue
+            if topic == '/ellipses':
+                for stamp in {_stamp_key(track.stamp) for track in decode_tracks(msg)}:
+                    answers.setdefault(stamp, log_ns)
+                continue
+            book = clouds if topic == '/obstacles/points' else commands
+            book.setdefault(_stamp_key(stamp_to_seconds(msg.header.stamp)), log_ns)
+    running = sorted(stamp for stamp in clouds if stamp > 0.0)
+    span_s = (clouds[running[-1]] - clouds[running[0]]) * 1e-9 if len(running) > 1 else 0.0
+    unanswered = [stamp for stamp in sorted(clouds)[:-1] if stamp not in answers]
+    timing = LoopTiming(len(running), unanswered,
+                        (len(running) - 1) / span_s if span_s > 0.0 else 0.0)
+    timing.lockstep = lockstep
+    if not lockstep:       # the planner ticks on its own: a command answers no one cloud
+        commands = {}
+    for stamp in running:
+        cloud, answer, command = clouds[stamp], answers.get(stamp), commands.get(stamp)
+        if answer is not None:
+            timing.perception_ms.append((answer - cloud) * 1e-6)
+        if answer is not None and command is not None:
+            timing.planner_ms.append((command - answer) * 1e-6)
+        if command is not None:
+            timing.loop_ms.append((command - cloud) * 1e-6)
+    return timing
 
 
 def _record_once(name: str, target: Path, out_dir: Path) -> bool:
@@ -177,6 +267,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     info = sub.add_parser('info', help='print topics, types, counts and duration of a bag')
     info.add_argument('bag', type=Path, help='bag directory, .mcap or .db3')
     info.add_argument('--qos', action='store_true', help='also print offered QoS per topic')
+    loop = sub.add_parser('loop', help='closed-loop rate and per-stage latencies of a '
+                                       'recorded run (clouds, /ellipses, /cmd_force)')
+    loop.add_argument('bag', type=Path, help='bag directory, .mcap or .db3')
     regenerate = sub.add_parser('regenerate', help='re-record the committed bags in bags/')
     regenerate.add_argument('--out', type=Path, default=Path('bags'),
                             help='directory for the regenerated bags')
@@ -196,7 +289,14 @@ def run(args: argparse.Namespace) -> int:
             print(f'ellipsoid-nav bags info: {error}', file=sys.stderr)
             return 1
         return 0
+    if command == 'loop':
+        try:
+            print(loop_timing(args.bag).summary())
+        except (BagFormatError, FileNotFoundError) as error:
+            print(f'ellipsoid-nav bags loop: {error}', file=sys.stderr)
+            return 1
+        return 0
     if command == 'regenerate':
         return regenerate(args.out, args.maps)
-    print('usage: ellipsoid-nav bags {info BAG, regenerate}', file=sys.stderr)
+    print('usage: ellipsoid-nav bags {info BAG, loop BAG, regenerate}', file=sys.stderr)
     return 2

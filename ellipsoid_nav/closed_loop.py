@@ -348,6 +348,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         start = time.perf_counter()
         tracks = list(perception.update(points, t_now))
         elapsed_ms = (time.perf_counter() - start) * 1e3
+        background = getattr(perception, 'run_background', None)
+        if callable(background):     # as the node: after the answer (stage 'background')
+            background()
         stats = dict(getattr(perception, 'last_stats', None) or {})
         perception_ms.append(float(stats.get('total', stats.get('total_ms', elapsed_ms))))
         _record_frame_stats(stats, stages, frame)

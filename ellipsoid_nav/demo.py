@@ -81,6 +81,7 @@ class DemoResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     log_dir: Path | None = None
     mpc_windows: list[tuple[int, float, float]] = field(default_factory=list)
+    loop_timing: str = ''       # bag_tools.LoopTiming.summary() of the recorded run
     error: str = ''
     wall_s: float = 0.0
 
@@ -302,6 +303,12 @@ def run_demo(options: DemoOptions) -> DemoResult:
             tail = proc.log_tail(12)
             if tail:
                 _log(options, f'--- {proc.name} (exit {proc.returncode}) ---\n{tail}')
+    if options.record and bag_path.exists():
+        try:
+            from ellipsoid_nav.bag_tools import loop_timing
+            result.loop_timing = loop_timing(bag_path).summary()
+        except Exception as error:  # noqa: BLE001 - a measurement must not hide the outcome
+            _log(options, f'demo: could not time the loop: {type(error).__name__}: {error}')
     if options.record and options.png and bag_path.exists():
         try:
             from ellipsoid_nav.run_plot import plot_bag
@@ -402,6 +409,8 @@ def format_report(result: DemoResult, options: DemoOptions) -> str:
     loop = loop_summary(o)
     if loop:
         lines.append(f'  loop: {loop}')
+    if result.loop_timing:
+        lines.append(f'  loop in the bag: {result.loop_timing}')
     extra = {k: v for k, v in o.items() if k not in ('status',)}
     if extra:
         lines.append(f'  sim outcome: {json.dumps(extra, default=str)}')
@@ -414,7 +423,8 @@ def format_report(result: DemoResult, options: DemoOptions) -> str:
         if p95 is None and sampled is not None:
             p95_text = (f', p95 {sampled:.1f} (of {len(result.perception_ms)} once-a-second '
                         'samples of the last frame)')
-        lines.append(f'  perception: {pd.get("frames_processed", "?")} frames, '
+        lines.append(f'  perception (last /diagnostics): '
+                     f'{pd.get("frames_processed", "?")} frames, '
                      f'{pd.get("clouds_skipped", "?")} clouds skipped, ms median '
                      f'{med if med is not None else float("nan"):.1f}{p95_text} '
                      f'(method {pd.get("method", "?")})')

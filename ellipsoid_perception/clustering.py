@@ -210,6 +210,18 @@ def split_by_object(points: np.ndarray, labels: np.ndarray, n_components: int, s
     return out
 
 
+def strided_subsample(points: np.ndarray, max_points: int) -> np.ndarray:
+    """Return every k-th point so that at most ``max_points`` remain (all when 0 or fewer).
+
+    Strided, not random: the cloud's order is the sensor's (scan order, or per obstacle), so
+    every object keeps its share of points and the result is deterministic.
+    """
+    n = points.shape[0]
+    if max_points <= 0 or n <= max_points:
+        return points
+    return points[::-(-n // max_points)]
+
+
 def hard_responsibilities(labels: np.ndarray, n_components: int) -> np.ndarray:
     """Return the one-hot ``(n, n_components)`` responsibilities of ``labels``."""
     resp = np.zeros((labels.shape[0], n_components))
@@ -423,6 +435,11 @@ class FastVBGMM:
             _, log_resp = self.e_step(phi)
         return FitResult(log_resp.T, self.params.weights(), lower_bound, n_iter, converged)
 
+    def log_resp(self, points: np.ndarray) -> np.ndarray:
+        """Return the ``(n, K)`` log responsibilities of ``points`` under the fitted model."""
+        with np.errstate(under='ignore'):
+            return self.e_step(self.features(points))[1].T
+
     def shift_origin(self, delta: np.ndarray) -> None:
         """Move the stored means by ``delta`` [m] (a new frame centred at another origin)."""
         if self.params is not None:
@@ -479,6 +496,49 @@ class _LazyGivenInitBGM:
 _GivenInitBGM = _LazyGivenInitBGM()
 
 
+@dataclass
+class BackgroundRestart:
+    """A cold start spread over frames: the coarse object fit, then the real fit.
+
+    Each :meth:`step` runs at most a budget of VB iterations on the frame it is given and
+    continues from there on the next frame, as a warm start does, so the restart follows moving
+    obstacles; a stage is done when it converges or has run ``max_iter`` iterations.
+    """
+
+    model: FastVBGMM
+    init_resp: np.ndarray | None    # (n, K) start of the stage, consumed by its first step
+    origin: np.ndarray              # (2,) [m] the model's means are relative to this
+    objects: bool = True            # in the coarse object-finding stage (else the real fit)
+    iterations: int = 0             # run in the current stage
+    done: bool = False              # the current stage has finished
+
+    def step(self, points: np.ndarray, prior: np.ndarray, budget: int, max_iter: int,
+             tolerance: Any) -> FitResult:
+        """Advance the current stage on ``points`` (centred) by at most ``budget`` iterations.
+
+        :param tolerance: ``n points -> lower-bound tolerance`` of the clusterer.
+        """
+        result = self._fit(points, prior, min(budget, max_iter - self.iterations), tolerance)
+        self.iterations += result.n_iter
+        self.done = result.converged or self.iterations >= max_iter
+        return result
+
+    def follow(self, points: np.ndarray, prior: np.ndarray, budget: int, tolerance: Any
+               ) -> int:
+        """Refit a finished stage to ``points`` (they moved); return the iterations run."""
+        return self._fit(points, prior, budget, tolerance).n_iter
+
+    def _fit(self, points: np.ndarray, prior: np.ndarray, iterations: int, tolerance: Any
+             ) -> FitResult:
+        model = self.model
+        model.max_iter = max(1, iterations)
+        model.tol = tolerance(points.shape[0])
+        model.set_priors(points, prior)
+        result = model.fit(points, self.init_resp)
+        self.init_resp = None
+        return result
+
+
 class VBGMMClusterer:
     """VB-GMM with a Dirichlet-process prior; backend and warm starts from the config.
 
@@ -493,13 +553,18 @@ class VBGMMClusterer:
         self._last_n_points = 0
         self._warm_frames = 0
         self._previous_lb_per_point = -np.inf
+        self._restart: BackgroundRestart | None = None    # running
+        self._finished: BackgroundRestart | None = None   # done: the next frame adopts it
+        self._pending: tuple[np.ndarray, np.ndarray, np.ndarray, int] | None = None
         self.last_n_iter = 0
         self.last_cold = True
+        self.last_restarted = False     # the frame's labels came from a background restart
         self.last_lower_bound = float('nan')
 
     def reset(self) -> None:
         """Forget the previous frame's solution; the next frame starts cold."""
         self._model = None
+        self._restart = self._finished = self._pending = None
         self._warm_frames = 0
         self._last_n_points = 0
         self._previous_lb_per_point = -np.inf
@@ -578,17 +643,30 @@ class VBGMMClusterer:
                       ) -> tuple[np.ndarray, int]:
         """Return the cold-start responsibilities and the VB iterations spent on them."""
         cfg = self.config
-        resp = self._kmeans_resp(centred, n_components)
         if not cfg.init_by_object:
-            return resp, 0
+            return self._kmeans_resp(centred, n_components), 0
+        sample = self._object_sample(centred, n_components)
         coarse = self._new_model(n_components, cfg.object_mean_precision_prior)
-        coarse.tol = self._tolerance(centred.shape[0])
-        coarse.set_priors(centred, prior)
-        result = coarse.fit(centred, resp)
-        objects = labels_from_fit(result.log_resp, result.weights, cfg.min_component_weight)
+        coarse.tol = self._tolerance(sample.shape[0])
+        coarse.set_priors(sample, prior)
+        result = coarse.fit(sample, self._kmeans_resp(sample, n_components))
+        return self._pieces_resp(coarse, centred, n_components), result.n_iter
+
+    def _object_sample(self, centred: np.ndarray, n_components: int) -> np.ndarray:
+        """The points the coarse object-finding fit runs on (``object_max_points``)."""
+        limit = self.config.object_max_points
+        # At least two points per component, so k-means always has enough seeds.
+        return strided_subsample(centred, limit and max(limit, 2 * n_components))
+
+    def _pieces_resp(self, coarse: FastVBGMM, centred: np.ndarray, n_components: int
+                     ) -> np.ndarray:
+        """Split the objects ``coarse`` finds among ``centred`` into the real fit's start."""
+        cfg = self.config
+        objects = labels_from_fit(coarse.log_resp(centred), coarse.params.weights(),
+                                  cfg.min_component_weight)
         labels = split_by_object(centred, objects, n_components, cfg.random_state,
                                  cfg.vbgmm_init_kmeans_iter)
-        return hard_responsibilities(labels, n_components), result.n_iter
+        return hard_responsibilities(labels, n_components)
 
     def _kmeans_resp(self, centred: np.ndarray, n_components: int) -> np.ndarray:
         if self.config.vbgmm_init == 'sklearn_kmeans':
@@ -608,7 +686,7 @@ class VBGMMClusterer:
             return True
         if self._model.n_components != n_components:
             return True
-        if cfg.cold_restart_every > 0 and self._warm_frames >= cfg.cold_restart_every:
+        if self._restart_due() and cfg.restart_point_iterations == 0:
             return True
         change = abs(n - self._last_n_points) / max(self._last_n_points, 1)
         return change > cfg.warm_max_point_change
@@ -617,14 +695,22 @@ class VBGMMClusterer:
                   n_components: int) -> np.ndarray:
         cfg = self.config
         n = centred.shape[0]
+        n_iter = self.run_background()     # last frame's, if the caller did not run it
         cold = self._needs_cold_start(n, n_components)
-        n_iter = 0
+        restarted = False
         if cold:
-            init_resp, n_iter = self._initial_resp(centred, prior, n_components)
+            self._restart = self._finished = None
+            init_resp, init_iter = self._initial_resp(centred, prior, n_components)
+            n_iter += init_iter
             self._model = self._new_model(n_components)
         else:
             init_resp = None
-            self._model.shift_origin(self._origin - origin)
+            if self._finished is not None:     # a background restart replaces the warm model
+                self._model, origin_then = self._finished.model, self._finished.origin
+                self._finished, restarted = None, True
+            else:
+                origin_then = self._origin
+            self._model.shift_origin(origin_then - origin)
         model = self._model
         model.tol = self._tolerance(n)
         model.set_priors(centred, prior)
@@ -632,7 +718,7 @@ class VBGMMClusterer:
         n_iter += result.n_iter
         lb_per_point = result.lower_bound / n
         worse = lb_per_point < self._previous_lb_per_point
-        if not cold and ((not result.converged and worse)
+        if not cold and not restarted and ((not result.converged and worse)
                          or lb_per_point < self._previous_lb_per_point - cfg.warm_lower_bound_margin):
             # The warm solution is poor (e.g. an obstacle appeared where only dead components
             # are): redo this frame cold. A warm fit that is still improving on the previous
@@ -650,14 +736,86 @@ class VBGMMClusterer:
             n_iter += init_iter + result.n_iter
             lb_per_point = result.lower_bound / n
             cold = True
-        self._warm_frames = 0 if cold else self._warm_frames + 1
+            self._restart = None
+        self._warm_frames = 0 if cold or restarted else self._warm_frames + 1
         self._previous_lb_per_point = lb_per_point
         self._origin = origin
         self._last_n_points = n
+        if cfg.restart_point_iterations > 0 and self._finished is None and (
+                self._restart is not None or self._restart_due()):
+            self._pending = (centred, origin, prior, n_components)
         self.last_n_iter = n_iter
         self.last_cold = cold
+        self.last_restarted = restarted
         self.last_lower_bound = result.lower_bound
         return labels_from_fit(result.log_resp, result.weights, cfg.min_component_weight)
+
+    # ---- background restart ----------------------------------------------------------------
+    def run_background(self) -> int:
+        """Advance the background restart on the last frame's points; return its iterations.
+
+        The labels of a frame never depend on this step (it prepares a model for later
+        frames), so a node runs it after publishing, while the planner solves; ``fit_predict``
+        runs it first when the caller has not. Either way the same steps run on the same
+        points: the labels do not depend on who calls it.
+        """
+        work, self._pending = self._pending, None
+        return 0 if work is None else self._advance_restart(*work)
+
+    def _restart_due(self) -> bool:
+        every = self.config.cold_restart_every
+        return every > 0 and self._warm_frames >= every
+
+    def _restart_budget(self, points: np.ndarray, share: float = 1.0) -> int:
+        """VB iterations the background restart may run on ``points`` with ``share`` of
+        this frame's budget (at least one)."""
+        budget = share * self.config.restart_point_iterations
+        return max(1, int(budget // max(points.shape[0], 1)))
+
+    def _advance_restart(self, centred: np.ndarray, origin: np.ndarray, prior: np.ndarray,
+                         n_components: int) -> int:
+        """Start or advance the background restart on one frame's points; return the
+        iterations run. A finished restart waits in ``_finished`` for the next frame.
+
+        :param centred: the frame's points minus ``origin`` [m].
+        """
+        cfg = self.config
+        restart = self._restart
+        if restart is None:
+            if cfg.init_by_object:
+                restart = BackgroundRestart(
+                    self._new_model(n_components, cfg.object_mean_precision_prior),
+                    self._kmeans_resp(self._object_sample(centred, n_components),
+                                      n_components), origin)
+            else:
+                restart = BackgroundRestart(self._new_model(n_components),
+                                            self._kmeans_resp(centred, n_components), origin,
+                                            objects=False)
+            self._restart = restart
+        restart.model.shift_origin(restart.origin - origin)
+        restart.origin = origin
+        if restart.objects:
+            sample = self._object_sample(centred, n_components)
+            if not restart.done:
+                return restart.step(sample, prior, self._restart_budget(sample),
+                                    cfg.max_iter, self._tolerance).n_iter
+            # The objects were found on earlier frames and have moved since: follow this
+            # frame's points with half the budget, split them here, and start the real fit
+            # with the other half (split on last frame's objects, fast movers start badly).
+            n_iter = restart.follow(sample, prior, self._restart_budget(sample, 0.5),
+                                    self._tolerance)
+            restart.model, restart.init_resp = self._new_model(n_components), \
+                self._pieces_resp(restart.model, centred, n_components)
+            restart.objects, restart.done, restart.iterations = False, False, 0
+            n_iter += restart.step(centred, prior, self._restart_budget(centred, 0.5),
+                                   cfg.max_iter, self._tolerance).n_iter
+        else:
+            n_iter = restart.step(centred, prior, self._restart_budget(centred), cfg.max_iter,
+                                  self._tolerance).n_iter
+        if restart.done:
+            restart.model.max_iter = cfg.max_iter     # the warm model from the next frame on
+            self._restart, self._finished = None, restart
+        return n_iter
 
 
 # --------------------------------------------------------------------------------------------

@@ -43,7 +43,11 @@ class ClusteringConfig:
     object_mean_precision_prior: float = describe(
         1.0, 'beta0 of the coarse object-finding fit of init_by_object (1 = sklearn default: '
         'merges the pieces of each obstacle)')
-    max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit')
+    object_max_points: int = describe(
+        0, 'If > 0, the coarse object-finding fit of init_by_object runs on an evenly strided '
+        'subsample of at most this many points (every point is then labelled by one E-step of '
+        'that fit): objects are metres across, a few hundred points find them. 0 = all points')
+    max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit (each stage)')
     tol: float = describe(1e-3, 'VB-GMM convergence tolerance: absolute change of the lower '
                                 'bound between iterations (as sklearn)')
     tol_per_point: float = describe(
@@ -58,6 +62,16 @@ class ClusteringConfig:
         'restarts on a poor warm fit or a changed point count. A cold Map-5 frame costs '
         '~150-200 ms, 10x a warm one (60 frames per paper map: the expected count on as many '
         'frames with 30 as with 10)')
+    restart_point_iterations: int = describe(
+        36000, 'If > 0, the periodic cold restart (cold_restart_every) runs in the background '
+        'of the next frames instead of stalling one: each frame advances the cold fit by this '
+        'budget of VB iterations x points on that frame\'s points (at least one iteration) '
+        'while the warm fit keeps giving the labels, and the finished restart replaces the '
+        'warm model. A cost budget: 36000 = 14 iterations a frame at Map-5\'s 2418 points '
+        '(+10 ms a frame for ~15 frames instead of one 150 ms frame), 69 at Map-1\'s 520, so a '
+        'small cloud restarts within a frame or two. Deterministic: the same frames give the '
+        'same labels in a node and in-process. 0 = the whole cold fit in one frame. Restarts on '
+        'a poor warm fit or a changed point count are always done at once')
     min_component_weight: float = describe(
         1e-3, 'Components with less weight are dropped as empty')
     random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)')
@@ -205,6 +219,12 @@ class PerceptionConfig:
                              'must be > 0')
         if self.clustering.covariance_prior_scale < 0.0:
             raise ValueError('clustering.covariance_prior_scale must be >= 0')
+        if (self.clustering.object_max_points < 0
+                or self.clustering.restart_point_iterations < 0):
+            raise ValueError('clustering.object_max_points and restart_point_iterations must '
+                             'be >= 0')
+        if self.clustering.max_iter < 1:
+            raise ValueError('clustering.max_iter must be >= 1')
         if self.clustering.tol_per_point < 0.0:
             raise ValueError('clustering.tol_per_point must be >= 0')
         if not 0.0 < self.mvee.tolerance < 1.0:

@@ -295,6 +295,11 @@ class PerceptionNode(Node):
         self.ellipses_pub.publish(encode_tracks(tracks))
         self.markers_pub.publish(tracks_to_markers(tracks, self.settings.fixed_frame,
                                                    cloud.stamp))
+        # Deferred work (a background restart step) runs once the answer is out, while the
+        # planner solves; it never changes this frame's answer.
+        background = getattr(core, 'run_background', None)
+        if callable(background):
+            background()
         stage_ms = getattr(core, 'last_stats', None) or {}
         with self._lock:
             self.frames_processed += 1

@@ -73,6 +73,10 @@ class FrameStats(Mapping):
     n_merges: int = 0
     n_unions_reused: int = 0        # merges whose SDP was skipped (congruent pair, last frame)
     n_cover_fixes: int = 0          # output ellipses grown by the final coverage check
+    clustering_iterations: int = 0  # VB-GMM iterations this frame (0 for other methods)
+    clustering_cold: int = 0        # 1: the VB-GMM started cold this frame
+    clustering_restarted: int = 0   # 1: a background restart replaced the warm model
+    background_ms: float = 0.0      # run_background() after this frame (off its path)
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._names():
@@ -174,6 +178,29 @@ class EllipsoidPerception:
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return tracks
 
+    def run_background(self) -> float:
+        """Do the last frame's deferred work now; return its wall time [ms].
+
+        That is a step of the VB-GMM's background restart (``restart_point_iterations``),
+        which prepares a model for later frames and never changes the frame just returned.
+        A node calls it after publishing, so it runs while the planner solves; when nobody
+        calls it the next ``update`` does it first, with the same result. The time is also
+        kept in ``last_stats.background_ms``.
+        """
+        run = getattr(self._clusterer, 'run_background', None)
+        if run is None:
+            return 0.0
+        started = time.perf_counter()
+        with self._limited_threads():
+            try:
+                run()
+            except Exception as error:  # noqa: BLE001 - deferred work must not lose frames
+                _LOG.warning('clustering background work failed (%s: %s); warm state reset',
+                             type(error).__name__, error)
+                self._clusterer.reset()
+        self.last_stats.background_ms = (time.perf_counter() - started) * 1e3
+        return self.last_stats.background_ms
+
     def ellipses_only(self, points_xy: np.ndarray) -> list[Ellipse]:
         """Return the frame's ellipses (clustering + Khachiyan + refinement), no tracking.
 
@@ -219,6 +246,9 @@ class EllipsoidPerception:
         members = np.split(order, bounds)
         stats.n_clusters = len(members)
         stats.clustering_ms = (time.perf_counter() - tick) * 1e3
+        stats.clustering_iterations = int(getattr(self._clusterer, 'last_n_iter', 0))
+        stats.clustering_cold = int(bool(getattr(self._clusterer, 'last_cold', False)))
+        stats.clustering_restarted = int(bool(getattr(self._clusterer, 'last_restarted', False)))
 
         tick = time.perf_counter()
         cluster_ellipses = mvee_many([points[m] for m in members], self.config.mvee)

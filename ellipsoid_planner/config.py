@@ -82,6 +82,11 @@ class PlannerConfig:
     stall_progress: float = describe(
         0.05, 'A plan that brings the vehicle less than this closer to the goal, with a '
         'collision constraint active, is stalled: the next solve starts from a detour guess [m]')
+    stall_multiplier: float = describe(
+        1e-3, 'A collision constraint blocks a plan when its multiplier exceeds this. Real '
+        'blocks measured 10-700; an interior-point solve leaves ~1e-6 on constraints far from '
+        'the plan, which once read as a block kept a detour reward on for good (random seed '
+        '1094 orbited its goal at 0.6 m until timeout)')
     detour_weight: float = describe(
         3.0, 'Sideways reward while a stalled plan is being steered around an obstacle [1/m]')
     detour_hold: float = describe(1.0, 'How long the detour reward stays on after a stall [s]')
@@ -128,7 +133,8 @@ class PlannerConfig:
             raise ValueError(f'max_ellipses must be >= 0, got {self.max_ellipses}')
         if self.max_iter < 1:
             raise ValueError(f'max_iter must be >= 1, got {self.max_iter}')
-        for name in ('mass', 'psi', 'stall_progress', 'guess_speed', 'u_max', 'v_max',
+        for name in ('mass', 'psi', 'stall_progress', 'stall_multiplier', 'guess_speed',
+                     'u_max', 'v_max',
                      'max_cpu_time', 'tol', 'acceptable_tol',
                      'goal_tolerance', 'max_obstacle_range', 'guide_resolution',
                      'guide_lookahead', 'guide_escape_radius'):

@@ -55,6 +55,32 @@ def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
     return values
 
 
+def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
+    """Return the ``(len(xs), len(ys))`` mask of grid cells whose centre is in no ellipse.
+
+    The same test as ``ellipse_values(centres) >= 1``, but each ellipse is evaluated only on
+    the cells of its axis-aligned bounding box (a cell outside it cannot be inside), which for
+    the long thin walls of a map is a small share of the grid.
+
+    :param xs: cell centre x coordinates, increasing [m].
+    :param ys: cell centre y coordinates, increasing [m].
+    :param ellipses: (m, 5) rows ``(cx, cy, alpha, beta, theta)`` [m, rad].
+    """
+    free = np.ones((len(xs), len(ys)), dtype=bool)
+    for cx, cy, alpha, beta, theta in ellipses:
+        c, s = np.cos(theta), np.sin(theta)
+        half_x, half_y = np.hypot(alpha * c, beta * s), np.hypot(alpha * s, beta * c)   # [m]
+        i0, i1 = np.searchsorted(xs, (cx - half_x, cx + half_x), side='left')
+        j0, j1 = np.searchsorted(ys, (cy - half_y, cy + half_y), side='left')
+        i1, j1 = min(i1 + 1, len(xs)), min(j1 + 1, len(ys))
+        if i0 >= i1 or j0 >= j1:
+            continue
+        dx, dy = xs[i0:i1, None] - cx, ys[None, j0:j1] - cy
+        q = ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
+        free[i0:i1, j0:j1] &= q >= 1.0
+    return free
+
+
 def segment_is_free(start: np.ndarray, end: np.ndarray, ellipses: np.ndarray,
                     step: float) -> bool:
     """True when no point of the segment, sampled every ``step`` [m], lies inside an ellipse."""
@@ -85,7 +111,7 @@ def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolut
     ys = low[1] + resolution * np.arange(shape[1])
     grid_x, grid_y = np.meshgrid(xs, ys, indexing='ij')
     centres = np.stack([grid_x.ravel(), grid_y.ravel()], axis=-1)
-    free = ellipse_values(centres, ellipses) >= 1.0
+    free = free_cells(xs, ys, ellipses).ravel()
     goal_cell = _cell(goal, low, resolution, shape)
     free[goal_cell] = True
     cost_to_go, predecessors = _dijkstra(free.reshape(shape), goal_cell, resolution)

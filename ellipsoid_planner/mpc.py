@@ -213,6 +213,11 @@ class MpcPlanner:
             'ipopt.acceptable_iter': 5,
             'ipopt.hessian_approximation': cfg.hessian_approximation,
             'ipopt.mu_strategy': 'adaptive',
+            # MUMPS' own matrix scalings cost more than they help on this small, IPOPT-scaled
+            # KKT system: a 3-iteration warm solve of the Map-5 loop 4.6 -> 3.8 ms (same
+            # iterations and cost), loop p95 20-23 -> 17-18 ms (`ellipsoid-nav bench speed`).
+            'ipopt.mumps_permuting_scaling': 0,
+            'ipopt.mumps_scaling': 0,
         }
         if warm:
             options.update({
@@ -406,7 +411,7 @@ class MpcPlanner:
         progress = distance - float(np.hypot(*(goal - plan[-1, 0:2])))
         blocked = prev['lam_g'].reshape(self.horizon, N_STATE + self.n_slots)[:, N_STATE:]
         return (distance > 4.0 * cfg.goal_tolerance and progress < cfg.stall_progress
-                and bool(np.any(np.abs(blocked) > 1e-6)))
+                and bool(np.any(np.abs(blocked) > cfg.stall_multiplier)))
 
     def _sideways_reward(self, state: np.ndarray, goal: np.ndarray, t_now: float
                          ) -> np.ndarray:

@@ -115,3 +115,19 @@ def test_episode_results_are_well_formed(episode):
     assert [s.frame for s in episode.snapshots][:3] == [0, 5, 10]
     summary = episode.summary()
     assert summary['status'] == 'reached' and summary['n_frames'] == n
+
+
+def test_a_vehicle_near_its_goal_settles_instead_of_circling():
+    """Random-suite seed 1094 once circled its goal 0.6 m out until the time limit: the
+    interior-point solver leaves ~1e-6 multipliers on far, inactive collision constraints,
+    which the stall test read as a blocking obstacle, so the sideways detour reward was
+    renewed every solve. Only a real multiplier (stall_multiplier) is a block now. Perception
+    as in the run that circled (restarts at once), so the planner sees the same ellipses."""
+    from ellipsoid_nav.paper import bench_planner_config, suite_scenario
+    from ellipsoid_perception.config import PerceptionConfig
+    perception = PerceptionConfig()
+    perception.clustering.restart_point_iterations = 0
+    result = run_episode(suite_scenario(1094), perception, bench_planner_config(),
+                         measure_velocity=False)
+    assert result.status == 'reached', result.summary()
+    assert result.min_clearance_m > 0.0

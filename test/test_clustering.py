@@ -12,7 +12,8 @@ from sklearn.mixture import BayesianGaussianMixture
 from ellipsoid_perception.clustering import (FastVBGMM, VBGMMClusterer, bar_cloud,
                                              contiguous_labels, covariance_prior,
                                              hard_responsibilities, kmeans_labels,
-                                             make_clusterer, single_threaded)
+                                             make_clusterer, single_threaded,
+                                             strided_subsample)
 from ellipsoid_perception.config import CLUSTERING_METHODS, ClusteringConfig
 
 THREE_BARS = [(-4.0, 0.0, 3.0, 0.4, 0.2), (1.0, 3.0, 2.0, 0.5, 1.4), (3.0, -2.0, 2.5, 1.0, 2.5)]
@@ -119,7 +120,8 @@ def test_warm_start_matches_cold_on_a_slowly_moving_cloud():
 
 def test_warm_start_restarts_cold_periodically_and_on_point_count_change():
     cloud = bar_cloud(240, THREE_BARS, seed=3)
-    clusterer = VBGMMClusterer(ClusteringConfig(warm_start=True, cold_restart_every=2))
+    clusterer = VBGMMClusterer(ClusteringConfig(warm_start=True, cold_restart_every=2,
+                                                restart_point_iterations=0))
     colds = []
     for _ in range(5):
         clusterer.fit_predict(cloud)
@@ -130,6 +132,67 @@ def test_warm_start_restarts_cold_periodically_and_on_point_count_change():
     clusterer.reset()
     clusterer.fit_predict(cloud[:120])
     assert clusterer.last_cold
+
+
+@pytest.mark.parametrize('priors', [{}, SKLEARN_PRIORS], ids=['project', 'sklearn'])
+def test_background_restart_gives_the_cold_restart_partition_without_a_cold_frame(priors):
+    """On a static cloud the restart spread over frames runs the very E/M steps of the cold
+    restart it replaces (chunked), so it ends in the same partition; no frame is cold."""
+    cloud = bar_cloud(520, SIX_BARS, seed=1)
+    every, budget = 3, 7                                # iterations a frame
+    spread = VBGMMClusterer(ClusteringConfig(cold_restart_every=every,
+                                             restart_point_iterations=budget * len(cloud),
+                                             **priors))
+    labels, restarted = [], []
+    for _ in range(every + 1 + 2 * (100 // budget + 2)):
+        labels.append(spread.fit_predict(cloud))
+        restarted.append(spread.last_restarted)
+        assert spread.last_cold == (len(labels) == 1)
+        if spread.last_restarted:
+            break
+    assert restarted[-1], 'the background restart never finished'
+    assert not any(restarted[:every + 1])     # it starts when due and takes frames
+    at_once = VBGMMClusterer(ClusteringConfig(warm_start=False, **priors))
+    reference = at_once.fit_predict(cloud)
+    assert labels[-1].max() == reference.max()
+    assert adjusted_rand_score(reference, labels[-1]) > 0.99
+
+
+def test_labels_do_not_depend_on_who_runs_the_background_work():
+    """A node runs the restart step after publishing; fit_predict runs it otherwise."""
+    cloud = bar_cloud(520, SIX_BARS, seed=1)
+    config = ClusteringConfig(cold_restart_every=2, restart_point_iterations=40 * len(cloud))
+    eager, lazy = VBGMMClusterer(config), VBGMMClusterer(config)
+    restarts = 0
+    for frame in range(30):
+        points = cloud + frame * np.array([0.08, -0.03])
+        np.testing.assert_array_equal(eager.fit_predict(points), lazy.fit_predict(points))
+        eager.run_background()
+        restarts += eager.last_restarted
+    assert restarts >= 2
+
+
+def test_background_restart_stops_when_a_cold_start_is_needed_anyway():
+    cloud = bar_cloud(240, THREE_BARS, seed=3)
+    clusterer = VBGMMClusterer(ClusteringConfig(cold_restart_every=1,
+                                                restart_point_iterations=2 * len(cloud)))
+    clusterer.fit_predict(cloud)
+    clusterer.fit_predict(cloud)
+    clusterer.fit_predict(cloud)                      # restart running
+    assert clusterer._restart is not None
+    clusterer.fit_predict(cloud[:100])                # point count change: cold at once
+    assert clusterer.last_cold and clusterer._restart is None
+
+
+def test_strided_subsample_keeps_every_part_of_the_cloud():
+    cloud = bar_cloud(520, SIX_BARS, seed=1)
+    assert strided_subsample(cloud, 0) is cloud
+    assert strided_subsample(cloud, 600) is cloud
+    sample = strided_subsample(cloud, 200)
+    assert 100 < sample.shape[0] <= 200
+    np.testing.assert_array_equal(sample, strided_subsample(cloud, 200))
+    # every bar keeps points (bar_cloud lists the points bar by bar)
+    assert set(contiguous_labels(kmeans_labels(sample, 6, 0))) == set(range(6))
 
 
 def test_warm_start_recovers_when_a_new_obstacle_appears():

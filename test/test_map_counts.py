@@ -17,16 +17,23 @@ N_FRAMES = 12               # 0.6 s: a plus turns 54 deg, Map-2's plus travels 3
 MIN_CORRECT_FRACTION = 0.8
 
 
-def _counts_and_coverage(name: str) -> tuple[list[int], list[float], int]:
+def _counts_and_coverage(name: str, config: PerceptionConfig | None = None,
+                         n_frames: int = N_FRAMES, starts: list[str] | None = None
+                         ) -> tuple[list[int], list[float], int]:
+    """Counts and coverage per frame; ``starts`` gets 'cold' / 'restarted' / 'warm' each."""
     scenario = load_scenario(name)
     world = SimWorld(scenario)
-    perception = EllipsoidPerception(PerceptionConfig())
+    perception = EllipsoidPerception(config or PerceptionConfig())
     counts, coverage = [], []
-    for frame in range(N_FRAMES):
+    for frame in range(n_frames):
         observation = world.step(np.zeros(2)) if frame else world.observe()
         ellipses = perception.ellipses_only(observation.points)
         counts.append(len(ellipses))
         coverage.append(float(covered_mask(ellipses, observation.points).mean()))
+        if starts is not None:
+            stats = perception.last_stats
+            starts.append('cold' if stats.clustering_cold else
+                          'restarted' if stats.clustering_restarted else 'warm')
     return counts, coverage, scenario.expected_ellipses
 
 
@@ -37,6 +44,27 @@ def test_default_pipeline_finds_the_expected_ellipse_count(name):
     correct = sum(count == expected for count in counts)
     assert correct >= MIN_CORRECT_FRACTION * N_FRAMES, f'{name}: {counts}, expected {expected}'
     assert counts[0] == expected        # the cold start (two-stage init) alone gets it right
+
+
+@pytest.mark.parametrize('name', ['map-1', 'map-5'])
+def test_an_object_fit_on_a_subsample_finds_the_expected_count(name):
+    config = PerceptionConfig()
+    config.clustering.object_max_points = 200      # Map-1 520 points, Map-5 2418
+    counts, coverage, expected = _counts_and_coverage(name, config, n_frames=1)
+    assert counts == [expected] and coverage == [1.0]
+
+
+def test_background_restarts_keep_the_expected_count():
+    """Map-5 with a restart every 10 frames: the restarts run beside the warm fit (none is
+    cold after frame 0) and the count stays right as on the default path."""
+    config = PerceptionConfig()
+    config.clustering.cold_restart_every = 10
+    starts: list[str] = []
+    counts, coverage, expected = _counts_and_coverage('map-5', config, 70, starts)
+    assert starts[0] == 'cold' and 'cold' not in starts[1:]
+    assert starts.count('restarted') >= 2, starts
+    assert min(coverage) == 1.0
+    assert sum(count == expected for count in counts) >= 0.9 * len(counts), counts
 
 
 def test_the_reference_shares_the_clustering_priors():

@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from ellipsoid_nav.bag import open_bag
-from ellipsoid_nav.bag_tools import unanswered_clouds
+from ellipsoid_nav.bag_tools import loop_timing, unanswered_clouds
 from ellipsoid_nav.ellipse_array import decode_tracks
 from ellipsoid_nav.replay import ReplayOptions, replay_bag
 
@@ -74,6 +74,19 @@ def test_node_processed_every_recorded_cloud(replayed):
     assert diag, f'{name}: no perception /diagnostics in the bag'
     assert diag['clouds_skipped'] == '0', diag
     assert unanswered_clouds(bag_dir) == [], f'{name}: clouds without an answer'
+
+
+@pytest.mark.parametrize('name', sorted(BAGS))
+def test_loop_timing_pairs_each_cloud_with_its_answer_and_command(name):
+    """In a lockstep recording every cloud is answered, then commanded, in that order."""
+    timing = loop_timing(BAGS[name])
+    assert timing.lockstep and timing.clouds >= 20
+    assert timing.unanswered == []
+    assert len(timing.perception_ms) >= timing.clouds - 1       # the last answer may be cut
+    assert len(timing.loop_ms) >= timing.clouds - 1           # the last command may be cut
+    assert min(timing.perception_ms) > 0.0 and min(timing.loop_ms) > 0.0
+    assert 5.0 < timing.rate_hz < 40.0                          # recorded at 20 Hz x rtf 1
+    assert f'{timing.clouds} clouds at' in timing.summary()
 
 
 def test_replay_reproduces_recorded_ellipses(replayed):

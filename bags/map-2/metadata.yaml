@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 9608142946
+    nanoseconds: 9922158502
   starting_time:
-    nanoseconds_since_epoch: 1797158283279531733
-  message_count: 568
+    nanoseconds_since_epoch: 1797164738371398195
+  message_count: 564
   topics_with_message_count:
     - topic_metadata:
         name: /obstacles/points
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
-      message_count: 73
+      message_count: 72
     - topic_metadata:
         name: /odom
         type: nav_msgs/msg/Odometry
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-      message_count: 193
+      message_count: 195
     - topic_metadata:
         name: /goal_pose
         type: geometry_msgs/msg/PoseStamped
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-      message_count: 73
+      message_count: 72
     - topic_metadata:
         name: /sim/ground_truth
         type: visualization_msgs/msg/MarkerArray
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-      message_count: 73
+      message_count: 72
     - topic_metadata:
         name: /sim/outcome
         type: std_msgs/msg/String
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-      message_count: 73
+      message_count: 71
     - topic_metadata:
         name: /diagnostics
         type: diagnostic_msgs/msg/DiagnosticArray
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-      message_count: 71
+      message_count: 70
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -212,9 +212,9 @@ rosbag2_bagfile_information:
   files:
     - path: map-2_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797158283279531733
+        nanoseconds_since_epoch: 1797164738371398195
       duration:
-        nanoseconds: 9608142946
-      message_count: 568
+        nanoseconds: 9922158502
+      message_count: 564
   custom_data: ~
   ros_distro: jazzy

@@ -2,10 +2,10 @@ rosbag2_bagfile_information:
   version: 9
   storage_identifier: mcap
   duration:
-    nanoseconds: 10218022982
+    nanoseconds: 10199530477
   starting_time:
-    nanoseconds_since_epoch: 1797158294280695483
-  message_count: 545
+    nanoseconds_since_epoch: 1797164749658140371
+  message_count: 576
   topics_with_message_count:
     - topic_metadata:
         name: /obstacles/points
@@ -28,7 +28,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_9198cabf7da3796ae6fe19c4cb3bdd3525492988c70522628af5daa124bae2b5
-      message_count: 68
+      message_count: 73
     - topic_metadata:
         name: /odom
         type: nav_msgs/msg/Odometry
@@ -50,7 +50,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_3cc97dc7fb7502f8714462c526d369e35b603cfc34d946e3f2eda2766dfec6e0
-      message_count: 197
+      message_count: 200
     - topic_metadata:
         name: /goal_pose
         type: geometry_msgs/msg/PoseStamped
@@ -94,7 +94,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-      message_count: 68
+      message_count: 73
     - topic_metadata:
         name: /sim/ground_truth
         type: visualization_msgs/msg/MarkerArray
@@ -116,7 +116,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf
-      message_count: 68
+      message_count: 73
     - topic_metadata:
         name: /sim/outcome
         type: std_msgs/msg/String
@@ -160,7 +160,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_1025ddc6b9552d191f89ef1a8d2f60f3d373e28b283d8891ddcc974e8c55397f
-      message_count: 67
+      message_count: 73
     - topic_metadata:
         name: /diagnostics
         type: diagnostic_msgs/msg/DiagnosticArray
@@ -182,7 +182,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_5a8a36efb05fb25070fa0fb3810290c0e6cd4862b54a8fb975a1ee8dc55a333e
-      message_count: 9
+      message_count: 11
     - topic_metadata:
         name: /cmd_force
         type: geometry_msgs/msg/WrenchStamped
@@ -204,7 +204,7 @@ rosbag2_bagfile_information:
               nsec: 854775807
             avoid_ros_namespace_conventions: false
         type_description_hash: RIHS01_8dc3deaf06b2ab281f9f9a742a8961c328ca7cec16e3fd6586d3a5c83fa78f77
-      message_count: 66
+      message_count: 71
   compression_format: ''
   compression_mode: ''
   relative_file_paths:
@@ -212,9 +212,9 @@ rosbag2_bagfile_information:
   files:
     - path: map-5_0.mcap
       starting_time:
-        nanoseconds_since_epoch: 1797158294280695483
+        nanoseconds_since_epoch: 1797164749658140371
       duration:
-        nanoseconds: 10218022982
-      message_count: 545
+        nanoseconds: 10199530477
+      message_count: 576
   custom_data: ~
   ros_distro: jazzy
