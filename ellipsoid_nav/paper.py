@@ -535,15 +535,23 @@ def compute_lines(episodes: dict[str, Any]) -> list[str]:
     """Return the per-map perception (median, p95, stages) and MPC table."""
     stages = ('clustering', 'mvee', 'refinement', 'tracking')
     lines = ['| map | points | frames | perception median ms | p95 ms | ' +
-             ' | '.join(f'{s} median' for s in stages) + ' | MPC median ms | MPC p95 ms |',
-             '|' + '---|' * (8 + len(stages) - 1)]
+             ' | '.join(f'{s} median' for s in stages) + ' | background max ms | '
+             'MPC median ms | MPC p95 ms |',
+             '|' + '---|' * (9 + len(stages) - 1)]
     for name, ep in episodes.items():
         s = ep.summary()
         stage_cells = ' | '.join(_fmt(_median(ep.perception_stages.get(st)), 2) for st in stages)
+        background = np.asarray(ep.perception_stages.get('background', [np.nan]), dtype=float)
         lines.append(f'| {name} | {int(np.median(ep.n_points))} | {ep.n_frames} | '
                      f'{_fmt(s["perception_ms_median"])} | {_fmt(s["perception_ms_p95"])} | '
-                     f'{stage_cells} | {_fmt(s["mpc_ms_median"])} | {_fmt(s["mpc_ms_p95"])} |')
+                     f'{stage_cells} | {_fmt(_max(background))} | '
+                     f'{_fmt(s["mpc_ms_median"])} | {_fmt(s["mpc_ms_p95"])} |')
     return lines
+
+
+def _max(values: np.ndarray) -> float:
+    values = values[np.isfinite(values)]
+    return float(values.max()) if values.size else float('nan')
 
 
 def _median(values: Any) -> float:
@@ -777,7 +785,10 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any
     lines += ['## Compute time (ours)', '', f'![compute time]({figures["compute"]})', '',
               f'Machine: {machine_description()}. Timed runs, one at a time, nothing else of this '
               'program running (other processes on the machine may be). Paper: < 100 ms per '
-              'frame on Map-1 with a 7th-generation Intel Core i7.', '']
+              'frame on Map-1 with a 7th-generation Intel Core i7. Perception ms = what a '
+              'frame waits for its ellipses; *background* = the VB-GMM restart steps run after '
+              'the answer (`clustering.restart_point_iterations`; the node runs them while the '
+              'planner solves).', '']
     lines += compute_lines(ours)
     lines += ['', f'![paths]({figures["paths"]})', '',
               'Vehicle paths of ours (blue) with estimated ellipses every 10 frames (orange).', '']
