@@ -32,6 +32,7 @@ sim_world_node:
     ready_topic: /ellipses          # ... and until perception answered the t = 0 frame
     lockstep: false                 # true: step only when perception + planner answered the frame
     lockstep_timeout_s: 2.0         # ... or after this much wall time (warned, counted) [s]
+    lockstep_max_lag_s: 0.25        # [s] behind the real-time schedule that is still made up
     start_delay_s: 0.5
     stop_on_outcome: true
     exit_on_outcome: false

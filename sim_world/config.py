@@ -71,6 +71,12 @@ class SimConfig:
                'becomes the top speed. Assumes the planner runs at sensor_rate_hz')
     lockstep_timeout_s: float = describe(2.0, 'In lockstep, wall time to wait for an answer '
                                               'before stepping anyway (warned and counted) [s]')
+    lockstep_max_lag_s: float = describe(
+        0.25, 'In lockstep, how far (wall time) the sim may fall behind its real-time schedule '
+        'and still make it up by stepping as soon as the loop answers; beyond that the '
+        'schedule restarts from now, so after a long stall the sim does not race. With a '
+        'lag of a few frames real_time_factor is the mean speed whenever the loop answers in '
+        'less than a period on average; 0 = never catch up [s]')
     start_delay_s: float = describe(0.5, 'Wall-time pause after the peers connect, before t '
                                          'starts running [s]')
     stop_on_outcome: bool = describe(True, 'Freeze the world when the episode ends')
@@ -117,6 +123,8 @@ class SimConfig:
             raise ValueError('wait_timeout_s, start_delay_s and exit_linger_s must be >= 0')
         if self.lockstep_timeout_s <= 0:
             raise ValueError('lockstep_timeout_s must be > 0')
+        if self.lockstep_max_lag_s < 0:
+            raise ValueError('lockstep_max_lag_s must be >= 0')
         if self.ground_truth_every < 1:
             raise ValueError('ground_truth_every must be >= 1')
         if not self.scenario:

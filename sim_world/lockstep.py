@@ -102,3 +102,15 @@ class LockstepGate:
             self.stage = PLANNER
         else:
             self.stage = IDLE
+
+
+def next_step_due(due: float, now: float, period_s: float, max_lag_s: float) -> float:
+    """Return when the step after one taken at wall time ``now`` is due (monotonic [s]).
+
+    One frame per ``period_s`` from the previous due time, so late frames are made up by
+    stepping the next ones as soon as they are answered; never more than ``max_lag_s`` behind
+    ``now`` (after a longer stall the schedule starts again from there, the sim does not race).
+
+    :param due: when the step just taken was due [s].
+    """
+    return max(due + period_s, now - max_lag_s)

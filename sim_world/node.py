@@ -41,7 +41,7 @@ from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, seconds_to_stam
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
 from sim_world.config import SimConfig
-from sim_world.lockstep import PERCEPTION, LockstepGate
+from sim_world.lockstep import PERCEPTION, LockstepGate, next_step_due
 from sim_world.scenario import load_scenario
 from sim_world.world import OBSTACLE_STATE_FIELDS, Observation, SimWorld
 
@@ -245,17 +245,18 @@ class SimWorldNode(Node):
         answered and its slot on the real-time schedule has come.
 
         The lockstep schedule is one frame per period from the episode start, so a late frame
-        is made up by the next ones (at most one period of debt is kept: after a long stall the
-        sim does not race): ``real_time_factor`` is then the mean speed whenever the loop's
-        answers take less than a period on average.
+        is made up by the next ones, stepped as soon as they are answered, up to
+        ``lockstep_max_lag_s`` behind (after a longer stall the schedule restarts from now and
+        the sim does not race): ``real_time_factor`` is then the mean speed whenever the
+        loop's answers take less than a period on average.
         """
         if self.phase != 'running':
             return
         if self.gate is not None:
             if not self.gate.ready or now < self._next_step_wall:
                 return
-            self._next_step_wall = max(self._next_step_wall + self._period_s,
-                                       now - self._period_s)
+            self._next_step_wall = next_step_due(self._next_step_wall, now, self._period_s,
+                                                 self.config.lockstep_max_lag_s)
         observation = self.world.step(self.current_force())
         self._publish_observation(observation)
         if self.gate is not None:

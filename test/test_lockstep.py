@@ -1,5 +1,7 @@
 """The lockstep gate's bookkeeping: which answer releases the clock and the step, timeouts."""
-from sim_world.lockstep import IDLE, PERCEPTION, PLANNER, LockstepGate
+import pytest
+
+from sim_world.lockstep import IDLE, PERCEPTION, PLANNER, LockstepGate, next_step_due
 
 
 def test_frame_waits_for_perception_then_a_fresh_command():
@@ -45,3 +47,19 @@ def test_a_silent_stage_expires_and_is_counted():
     gate.frame_published(0.55, now=1.0)
     gate.reset()
     assert gate.ready and gate.timeouts == 1
+
+
+def test_the_schedule_makes_up_late_frames_but_never_races_after_a_stall():
+    period, lag = 0.05, 0.25
+    # On time: the next step is one period after this one was due.
+    assert next_step_due(1.0, 1.01, period, lag) == pytest.approx(1.05)
+    # A 120 ms frame: the schedule is kept, so the next frames step as soon as answered ...
+    due, now, steps = 1.0, 1.12, 0
+    while due < now:                     # frames answered instantly after the slow one
+        due = next_step_due(due, now, period, lag)
+        steps += 1
+    assert steps == 3                    # 1.05, 1.10, then back on the schedule at 1.15
+    # ... but after a 2 s stall only lag's worth is made up.
+    assert next_step_due(1.0, 3.0, period, lag) == pytest.approx(3.0 - lag)
+    # lag 0: never catch up (every late frame is lost time)
+    assert next_step_due(1.0, 1.12, period, 0.0) == pytest.approx(1.12)
