@@ -323,7 +323,7 @@ def machine_description() -> str:
 
 
 def git_commit() -> str:
-    """Return ``git rev-parse HEAD`` (+ ' (dirty tree)' when files differ), or 'unknown'."""
+    """Return ``git rev-parse HEAD`` (+ a note when tracked files differ), or 'unknown'."""
     root = Path(__file__).resolve().parents[1]
     try:
         head = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=root, capture_output=True,
@@ -653,6 +653,7 @@ def run_paper(args: argparse.Namespace) -> Path:
 
     from ellipsoid_nav.closed_loop import run_episode
     started = time.perf_counter()
+    commit = git_commit()     # before this run writes its own report and PNGs
     plan = plan_for(args)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -704,7 +705,7 @@ def run_paper(args: argparse.Namespace) -> Path:
     elapsed = time.perf_counter() - started
     text = render_report(args, plan, ours, free_space, table_results, random_results, speed_text,
                          {'motion': motion_png.name, 'compute': compute_png.name,
-                          'paths': paths_png.name}, elapsed)
+                          'paths': paths_png.name}, elapsed, commit)
     out.write_text(text)
     return out
 
@@ -712,8 +713,8 @@ def run_paper(args: argparse.Namespace) -> Path:
 def render_report(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any],
                   free_space: dict[str, float], table_results: dict[tuple[str, str], TaskResult],
                   random_results: list[TaskResult], speed_text: str, figures: dict[str, str],
-                  elapsed_s: float) -> str:
-    """Return the Markdown report."""
+                  elapsed_s: float, commit: str) -> str:
+    """Return the Markdown report; ``commit`` is ``git_commit()`` when the run started."""
     from sim_world.scenario import load_scenario
     command = 'ellipsoid-nav bench paper' + (' --quick' if args.quick else '') + \
         f' --jobs {args.jobs} --out {args.out}'
@@ -722,7 +723,7 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any
              f' in {elapsed_s / 60:.1f} min' + (' (**quick mode**: fewer maps, methods and '
                                                  'scenarios)' if args.quick else '') + '.', '',
              f'- Machine: {machine_description()}',
-             f'- Git commit: `{git_commit()}`',
+             f'- Git commit: `{commit}`',
              '- Scenario files: ' + ', '.join(f'`{p}` (sha256 {d})' for p, d in
                                                scenario_files(sorted(set(ours)))),
              f'- Random scenarios: {SUITE_DESCRIPTION} with seeds '
