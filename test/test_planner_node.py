@@ -12,7 +12,7 @@ import pytest
 import rclpy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -42,7 +42,7 @@ def ros():
             Parameter('max_ellipses', Parameter.Type.INTEGER, 4)] + [
             Parameter(name, Parameter.Type.STRING, topic) for name, topic in TOPICS.items()])
         peer = rclpy.create_node('planner_test_peer', context=context)
-        executor = MultiThreadedExecutor(context=context)
+        executor = SingleThreadedExecutor(context=context)
         executor.add_node(planner)
         executor.add_node(peer)
         spinner = threading.Thread(target=executor.spin, daemon=True)
