@@ -132,9 +132,8 @@ class LoopTiming:
                              ('/ellipses -> /cmd_force', self.planner_ms),
                              ('cloud -> /cmd_force', self.loop_ms)):
             if values:
-                ordered = np.sort(values)
-                parts.append(f'{name} median {np.median(ordered):.1f} p95 '
-                             f'{np.percentile(ordered, 95):.1f} max {ordered[-1]:.1f} ms')
+                parts.append(f'{name} median {np.median(values):.1f} p95 '
+                             f'{np.percentile(values, 95):.1f} max {max(values):.1f} ms')
         return '; '.join(parts)
 
 
@@ -189,8 +188,8 @@ def loop_timing(bag_dir: Path) -> LoopTiming:
     span_s = (clouds[running[-1]] - clouds[running[0]]) * 1e-9 if len(running) > 1 else 0.0
     unanswered = [stamp for stamp in sorted(clouds)[:-1] if stamp not in answers]
     timing = LoopTiming(len(running), unanswered,
-                        (len(running) - 1) / span_s if span_s > 0.0 else 0.0)
-    timing.lockstep = lockstep
+                        (len(running) - 1) / span_s if span_s > 0.0 else 0.0,
+                        lockstep=lockstep)
     if not lockstep:       # the planner ticks on its own: a command answers no one cloud
         commands = {}
     for stamp in running:

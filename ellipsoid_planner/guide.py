@@ -48,11 +48,16 @@ def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
     """
     values = np.full(len(points), np.inf)
     for cx, cy, alpha, beta, theta in ellipses:
-        c, s = np.cos(theta), np.sin(theta)
-        dx, dy = points[:, 0] - cx, points[:, 1] - cy
-        q = ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
+        q = _quadratic_form(points[:, 0] - cx, points[:, 1] - cy, alpha, beta, theta)
         values = np.minimum(values, q)
     return values
+
+
+def _quadratic_form(dx: np.ndarray, dy: np.ndarray, alpha: float, beta: float, theta: float
+                    ) -> np.ndarray:
+    """Ellipse quadratic form of offsets ``(dx, dy)`` from its centre (< 1: inside)."""
+    c, s = np.cos(theta), np.sin(theta)
+    return ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
 
 
 def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
@@ -75,8 +80,7 @@ def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarr
         i1, j1 = min(i1 + 1, len(xs)), min(j1 + 1, len(ys))
         if i0 >= i1 or j0 >= j1:
             continue
-        dx, dy = xs[i0:i1, None] - cx, ys[None, j0:j1] - cy
-        q = ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
+        q = _quadratic_form(xs[i0:i1, None] - cx, ys[None, j0:j1] - cy, alpha, beta, theta)
         free[i0:i1, j0:j1] &= q >= 1.0
     return free
 

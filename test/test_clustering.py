@@ -190,9 +190,10 @@ def test_strided_subsample_keeps_every_part_of_the_cloud():
     assert strided_subsample(cloud, 600) is cloud
     sample = strided_subsample(cloud, 200)
     assert 100 < sample.shape[0] <= 200
-    np.testing.assert_array_equal(sample, strided_subsample(cloud, 200))
+    np.testing.assert_array_equal(sample, cloud[::3])      # every 3rd point, deterministic
     # every bar keeps points (bar_cloud lists the points bar by bar)
-    assert set(contiguous_labels(kmeans_labels(sample, 6, 0))) == set(range(6))
+    bars = kmeans_labels(cloud, 6, 0)
+    assert set(bars[::3]) == set(bars) and len(set(bars)) == 6
 
 
 def test_warm_start_recovers_when_a_new_obstacle_appears():
