@@ -25,11 +25,11 @@ setup(
     tests_require=['pytest'],
     entry_points={
         'console_scripts': [
-            'sim_world_node = sim_world.node:main',
-            'perception_node = ellipsoid_perception.node:main',
-            'planner_node = ellipsoid_planner.node:main',
+            'sim_world_node = ellipsoid_nav.sim_world_node:main',
+            'perception_node = ellipsoid_nav.perception_node:main',
+            'planner_node = ellipsoid_nav.planner_node:main',
             'bag_recorder = ellipsoid_nav.recorder_node:main',
-            'ellipsoid-nav = ellipsoid_nav.cli:main',
+            'ellipsoid-nav = ellipsoid_tools.cli:main',
         ],
     },
 )

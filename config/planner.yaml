@@ -13,7 +13,7 @@ planner_node:
     p_diag: [0.1, 0.1]            # P = diag(.1, .1) (Table I)
     terminal_weight: 1.0          # 1 = no separate terminal cost, as in the paper
     slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
-                                  # obstacles (python -m ellipsoid_planner.bench), hence 100
+                                  # obstacles (python -m ellipsoid_tools.planner_bench), hence 100
     tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)

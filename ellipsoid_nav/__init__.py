@@ -1,5 +1,7 @@
-"""Shared ROS-side library of ellipsoid_nav: message adapters, bags, CLI and tools.
+"""The ROS layer of ellipsoid_nav: message adapters, QoS, parameters, the four nodes, bags.
 
-The algorithm packages (``ellipsoid_perception``, ``ellipsoid_planner``, ``sim_world``) stay
-free of rclpy; this package holds what talks to ROS and what ties the parts together.
+Layers look only down (docs/design.md, "Layers"): ``ellipsoid_common`` (the floor) <- the
+ROS-free cores (``ellipsoid_perception``, ``ellipsoid_planner``, ``sim_world``) <- this package
+<- ``ellipsoid_tools`` (demo, replay, benchmarks, the ``ellipsoid-nav`` CLI). Nothing here
+imports a tool.
 """

@@ -13,7 +13,7 @@ from typing import Iterable, Sequence
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
-from ellipsoid_perception.types import (REQUIRED_TRACK_FIELDS, TRACK_FIELDS, Track,
+from ellipsoid_common.track import (REQUIRED_TRACK_FIELDS, TRACK_FIELDS, Track,
                                         track_from_columns, track_to_row)
 
 

@@ -19,7 +19,7 @@ from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
 
 from ellipsoid_nav.nav_conversions import seconds_to_stamp, yaw_to_quaternion
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 ELLIPSE_HEIGHT = 0.05       # cylinder thickness [m] (flat disc)
 ELLIPSE_ALPHA = 0.5         # fill opacity of the ellipse disc

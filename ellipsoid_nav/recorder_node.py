@@ -32,7 +32,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
-from ellipsoid_nav.config_io import describe
+from ellipsoid_common.config_io import describe
 from ellipsoid_nav.ros_params import declare_config
 
 DEMO_TOPICS = [

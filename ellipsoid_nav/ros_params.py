@@ -7,7 +7,7 @@ from typing import Any, Callable, TypeVar
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
 
-from ellipsoid_nav import config_io
+from ellipsoid_common import config_io
 
 C = TypeVar('C')
 
@@ -20,7 +20,7 @@ def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | No
     and is rejected with the reason when that fails; ``on_change`` gets the new config.
 
     :param node: the node that owns the parameters.
-    :param cls: a config dataclass built with :func:`ellipsoid_nav.config_io.describe`.
+    :param cls: a config dataclass built with :func:`ellipsoid_common.config_io.describe`.
     :param on_change: called with the new config after an accepted change.
     """
     defaults = config_io.flatten(cls())

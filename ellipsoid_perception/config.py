@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ellipsoid_nav.config_io import describe, from_ros_params_yaml
+from ellipsoid_common.config_io import describe, from_ros_params_yaml
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')

@@ -26,7 +26,7 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.refinement import UnionCache, refine_groups
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 _LOG = logging.getLogger(__name__)
 _COVER_MARGIN = 1e-12

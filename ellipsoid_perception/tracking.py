@@ -30,7 +30,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 _LOG = logging.getLogger(__name__)
 

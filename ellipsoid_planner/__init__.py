@@ -1,4 +1,4 @@
 """MPC on the paper's point mass with soft avoidance of moving, rotating ellipses (§V).
 
-ROS-free core in ``mpc`` (CasADi + IPOPT, built once, warm-started); ``node.py`` is the ROS shell.
+ROS-free core in ``mpc`` (CasADi + IPOPT, built once, warm-started); ROS shell: ``ellipsoid_nav.planner_node``.
 """

@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ellipsoid_nav.config_io import describe, from_ros_params_yaml
+from ellipsoid_common.config_io import describe, from_ros_params_yaml
 
 DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')

@@ -24,7 +24,7 @@ from typing import Sequence
 import casadi as ca
 import numpy as np
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
 from ellipsoid_planner.guide import guide_goal, path_guess

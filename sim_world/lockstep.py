@@ -6,7 +6,7 @@ machine (a CI box that stalls 250 ms lets the obstacles move 0.25 m unseen). In 
 waits for the loop instead: after publishing frame ``t`` it waits until perception answered that
 frame, then releases ``/clock`` to ``t`` (so the planner's timer fires with frame ``t``'s
 ellipses in hand), then waits for a force command stamped ``t`` or later, and only then steps.
-This is the in-process loop of :func:`ellipsoid_nav.closed_loop.run_episode` (perceive, plan,
+This is the in-process loop of :func:`ellipsoid_tools.closed_loop.run_episode` (perceive, plan,
 step) spread over processes. A stage that never answers is given up after a wall-clock timeout,
 so a dead node slows the sim down but never freezes it.
 

@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray, Int32
 
 from ellipsoid_nav.bag import (BagFormatError, BagWriter, make_qos_dict, message_definition,
                                open_bag, type_description_hash)
-from ellipsoid_nav import cli
+from ellipsoid_tools import cli
 from ellipsoid_nav.bag.metadata import read_metadata
 
 T0 = 1_700_000_000_000_000_000  # [ns]

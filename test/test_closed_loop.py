@@ -4,11 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from ellipsoid_nav.closed_loop import (
+from ellipsoid_tools.closed_loop import (
     FINAL_STATUSES, TRAJECTORY_COLUMNS, VELOCITY_ERROR_COLUMNS, GroundTruthFrame,
     assign_points_to_polygons, coverage_and_area, match_track, polygon_area, rigid_velocity_at,
     run_episode, velocity_error_rows)
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 FAR_SQUARE = SQUARE + np.array([5.0, 0.0])
@@ -123,7 +123,7 @@ def test_a_vehicle_near_its_goal_settles_instead_of_circling():
     which the stall test read as a blocking obstacle, so the sideways detour reward was
     renewed every solve. Only a real multiplier (stall_multiplier) is a block now. Perception
     as in the run that circled (restarts at once), so the planner sees the same ellipses."""
-    from ellipsoid_nav.paper import bench_planner_config, suite_scenario
+    from ellipsoid_tools.paper import bench_planner_config, suite_scenario
     from ellipsoid_perception.config import PerceptionConfig
     perception = PerceptionConfig()
     perception.clustering.restart_point_iterations = 0

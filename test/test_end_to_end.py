@@ -1,6 +1,6 @@
 """End to end: the four node processes over Fast DDS on Map-3, then the bag they wrote replays.
 
-``ellipsoid_nav.demo.run_demo`` starts ``sim_world_node``, ``perception_node``, ``planner_node``
+``ellipsoid_tools.demo.run_demo`` starts ``sim_world_node``, ``perception_node``, ``planner_node``
 and ``bag_recorder`` as separate OS processes (loopback DDS, this run's ``ROS_DOMAIN_ID`` from
 conftest), waits for ``/sim/outcome`` and stops them with SIGINT. The sim runs in lockstep (the
 demo's default): it steps only when perception and planner answered the frame, so a slow or
@@ -17,8 +17,8 @@ import signal
 
 import pytest
 
-from ellipsoid_nav import process_graph
-from ellipsoid_nav.process_graph import format_param_value, node_command, ros_environment
+from ellipsoid_tools import process_graph
+from ellipsoid_tools.process_graph import format_param_value, node_command, ros_environment
 
 E2E_TIMEOUT_S = 90.0          # wall clock for the whole episode incl. start-up [s]
 # Map-3 is the issue's choice (short: 9 m, two obstacles coming at 5 m/s); the variable lets a
@@ -69,7 +69,7 @@ def test_stop_processes_escalates_to_sigterm(tmp_path):
 
 @pytest.fixture(scope='module')
 def e2e_run(tmp_path_factory):
-    from ellipsoid_nav.demo import DemoOptions, run_demo
+    from ellipsoid_tools.demo import DemoOptions, run_demo
     out = tmp_path_factory.mktemp('e2e')
     options = DemoOptions(scenario=E2E_MAP, out_dir=out, bag_name=f'{E2E_MAP}_e2e',
                           timeout_s=E2E_TIMEOUT_S, png=False, quiet=True,
@@ -80,7 +80,7 @@ def e2e_run(tmp_path_factory):
 
 
 def test_reaches_the_goal_over_dds(e2e_run):
-    from ellipsoid_nav.demo import format_report
+    from ellipsoid_tools.demo import format_report
     options, result = e2e_run
     report = format_report(result, options)
     assert result.error == '', report
@@ -96,7 +96,7 @@ def test_reaches_the_goal_over_dds(e2e_run):
 
 def test_the_recorded_bag_replays(e2e_run, tmp_path):
     from ellipsoid_nav.bag import open_bag
-    from ellipsoid_nav.replay import ReplayOptions, replay_bag
+    from ellipsoid_tools.replay import ReplayOptions, replay_bag
     _, result = e2e_run
     with open_bag(result.bag_path) as bag:
         counts = {name: info.message_count for name, info in bag.topics.items()}

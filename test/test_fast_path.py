@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from ellipsoid_perception.bench import make_frames
+from ellipsoid_tools.perception_bench import make_frames
 from ellipsoid_perception.config import (MveeConfig, PerceptionConfig, RefinementConfig,
                                          TrackerConfig)
 from ellipsoid_perception.geometry import (Ellipse, covered_mask, max_level_on, max_levels_on,

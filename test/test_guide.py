@@ -2,7 +2,7 @@
 import numpy as np
 from numpy.testing import assert_allclose
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.guide import (carrot, ellipse_values, guide_goal, path_guess,
                                      segment_is_free)

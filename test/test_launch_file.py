@@ -3,7 +3,7 @@
 The file is parsed with ``ast``, not run: every executable it names must be a console script of
 setup.py, every parameter file it names must exist in config/ (and load into the node's config
 dataclasses), and every parameter name it passes must be a field of the node's configs. The
-demo CLI (``ellipsoid_nav.process_graph``) must start the same executables with the same files.
+demo CLI (``ellipsoid_tools.process_graph``) must start the same executables with the same files.
 """
 from __future__ import annotations
 
@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from ellipsoid_nav import config_io
-from ellipsoid_nav.process_graph import NODE_PARAMS_FILES
+from ellipsoid_common import config_io
+from ellipsoid_tools.process_graph import NODE_PARAMS_FILES
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'demo.launch.py'

@@ -8,7 +8,7 @@ from numpy.testing import assert_allclose
 from visualization_msgs.msg import Marker
 
 from ellipsoid_nav.marker_conversions import id_color, polygons_to_markers, tracks_to_markers
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 TRACKS = [
     Track(id=3, stamp=5.0, cx=1.0, cy=2.0, r1=0.5, r2=1.5, theta=0.7, vx=1.0, vy=-2.0),

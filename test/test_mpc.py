@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.ellipse_geometry import (boundary_points, enlarged_semi_axes,
                                                 signed_distance)

@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from ellipsoid_nav import cli
+from ellipsoid_tools import cli
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
 

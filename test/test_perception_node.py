@@ -29,7 +29,7 @@ from visualization_msgs.msg import Marker, MarkerArray
 from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import decode_table, decode_tracks
 from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
-from ellipsoid_perception.node import PerceptionNode
+from ellipsoid_nav.perception_node import PerceptionNode
 
 TIMEOUT = 8.0  # [s] per condition
 

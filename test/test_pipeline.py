@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from ellipsoid_perception.bench import make_frames
+from ellipsoid_tools.perception_bench import make_frames
 from ellipsoid_perception.config import CLUSTERING_METHODS, PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse, covered_mask
 from ellipsoid_perception.pipeline import EllipsoidPerception, FrameStats, clean_points
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 
 class SplitAtX:

@@ -20,9 +20,9 @@ from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, state_to_odometry,
                                            wrench_stamped_to_force)
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.mpc import simulate_point_mass
-from ellipsoid_planner.node import PlannerNode
+from ellipsoid_nav.planner_node import PlannerNode
 
 TIMEOUT = 15.0   # [s] per condition; discovery takes 1-3 s
 PREFIX = f'/planner_test_{os.getpid()}'

@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ellipsoid_nav.replay import ReplayOptions, replay_bag
+from ellipsoid_tools.replay import ReplayOptions, replay_bag
 
 BAG = Path(__file__).resolve().parent.parent.parent / 'shared' / 'realdata' / \
     'neato_person_follower'

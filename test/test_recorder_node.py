@@ -25,7 +25,7 @@ from std_msgs.msg import String
 from ellipsoid_nav import qos
 from ellipsoid_nav.bag import BagFormatError, open_bag
 from ellipsoid_nav.bag.metadata import read_metadata
-from ellipsoid_nav.config_io import from_ros_params_yaml
+from ellipsoid_common.config_io import from_ros_params_yaml
 from ellipsoid_nav.recorder_node import DEMO_TOPICS, RecorderConfig, adapted_qos
 
 CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'bag_recorder.yaml'

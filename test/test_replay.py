@@ -4,10 +4,16 @@ The bags were recorded over DDS by ``ellipsoid-nav bags regenerate`` with the si
 so ``perception_node`` answered every cloud (the bag's ``/ellipses`` and ``/diagnostics`` say
 so; checked below). Replay runs the same deterministic perception core (fixed seed, same
 config file) on the same clouds in the same order, and CDR float64 values round-trip
-exactly, so each recorded frame must come back with the same number of ellipses and the same
-centres. The tolerance is 1e-6 m: the two runs do the same arithmetic in the same order on
-the same machine, so any real divergence (a skipped or reordered cloud, another config, a
-changed seed) shows up as centimetres to metres, far above it.
+exactly, so each recorded frame must come back with the same number of ellipses and centres
+within ``CENTRE_TOLERANCE_M``.
+
+Why 1e-4 m. The replay is bit-exact only on the machine that recorded the bag: OpenBLAS picks
+its kernels per CPU (and ``OPENBLAS_CORETYPE``), and another kernel rounds a dot product
+differently in the last bits. Through the VB-GMM iterations and Khachiyan's loop that grows
+to ~3e-6 m on an AMD EPYC against bags recorded on an Intel CPU (measured; issue 15). A real
+divergence (a skipped or reordered cloud, another config, a changed seed or algorithm) changes
+counts or moves centres by centimetres to metres, so 1e-4 m (30x the cross-CPU noise, 100x
+below a real change) still catches every one, and equal counts are required per frame.
 
 Map-2 (one plus translating at (5, 2) m/s and turning at pi/2 rad/s) also checks the velocity
 estimates against ``/sim/obstacle_states`` from frame 5 on: |v - v_true| < 0.3 m/s and
@@ -22,13 +28,13 @@ import numpy as np
 import pytest
 
 from ellipsoid_nav.bag import open_bag
-from ellipsoid_nav.bag_tools import loop_timing, unanswered_clouds
+from ellipsoid_tools.bag_tools import loop_timing, unanswered_clouds
 from ellipsoid_nav.ellipse_array import decode_tracks
-from ellipsoid_nav.replay import ReplayOptions, replay_bag
+from ellipsoid_tools.replay import ReplayOptions, replay_bag
 
 ROOT = Path(__file__).resolve().parent.parent
 BAGS = {name: ROOT / 'bags' / name for name in ('map-2', 'map-5')}
-CENTRE_TOLERANCE_M = 1e-6
+CENTRE_TOLERANCE_M = 1e-4   # [m] cross-CPU rounding ~3e-6 m; a real change >= 1e-2 m
 V_BOUND = 0.3        # [m/s]
 OMEGA_BOUND = 0.15   # [rad/s]
 WARMUP_FRAMES = 5

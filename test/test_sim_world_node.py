@@ -28,7 +28,7 @@ TIMEOUT_S = 20.0
 
 def start_sim(*params: str) -> subprocess.Popen:
     script = Path(sys.executable).parent / 'sim_world_node'
-    command = [str(script)] if script.exists() else [sys.executable, '-m', 'sim_world.node']
+    command = [str(script)] if script.exists() else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node']
     args = ['--ros-args']
     for param in params:
         args += ['-p', param]
@@ -191,7 +191,7 @@ def test_node_lidar_mode_publishes_scan_and_clock(probe):
 def test_lockstep_waits_for_perception_then_the_planner(probe):
     """In lockstep the world steps only once frame t is answered: clock held, then released."""
     from ellipsoid_nav.ellipse_array import encode_tracks
-    from ellipsoid_perception.types import Track
+    from ellipsoid_common.track import Track
     ready_topic = '/lockstep_test_ready'
     answer_pub = probe.node.create_publisher(Float64MultiArray, ready_topic, qos.reliable(5))
     sim = start_sim('scenario:=map-4', 'publish_clock:=true', 'lockstep:=true',

@@ -1,7 +1,7 @@
 """``ellipsoid-nav demo``: the closed loop over Fast DDS as four OS processes, recorded to a bag.
 
 ``sim_world_node``, ``perception_node``, ``planner_node`` and ``bag_recorder`` are started as
-separate processes (:mod:`ellipsoid_nav.process_graph`: the console scripts with
+separate processes (:mod:`ellipsoid_tools.process_graph`: the console scripts with
 ``--params-file config/<node>.yaml -p use_sim_time:=true``), on loopback DDS in one
 ``ROS_DOMAIN_ID`` (the one already set, else a random one). A small rclpy node in this process
 watches the graph:
@@ -14,7 +14,7 @@ watches the graph:
    crashed node also end the demo.
 3. Everything is stopped politely (SIGINT, then SIGTERM/SIGKILL after a grace period), the
    outcome is printed with the perception and MPC compute times from ``/diagnostics``, and a PNG
-   of the run is drawn from the bag (:mod:`ellipsoid_nav.run_plot`).
+   of the run is drawn from the bag (:mod:`ellipsoid_tools.run_plot`).
 
 The recorder runs on the wall clock (``use_sim_time:=false``): its discovery timer must tick
 while the sim holds ``/clock`` at zero, and rosbag2's log times are wall-clock receive times.
@@ -33,7 +33,7 @@ from datetime import datetime
 from pathlib import Path
 from typing import Any
 
-from ellipsoid_nav.process_graph import REPO_ROOT, ProcessGraph, ros_environment
+from ellipsoid_tools.process_graph import REPO_ROOT, ProcessGraph, ros_environment
 
 FINAL_STATUSES = ('reached', 'collided', 'timeout')
 # Topics a bag must be subscribed to before the episode may start (the rest join when they
@@ -305,13 +305,13 @@ def run_demo(options: DemoOptions) -> DemoResult:
                 _log(options, f'--- {proc.name} (exit {proc.returncode}) ---\n{tail}')
     if options.record and bag_path.exists():
         try:
-            from ellipsoid_nav.bag_tools import loop_timing
+            from ellipsoid_tools.bag_tools import loop_timing
             result.loop_timing = loop_timing(bag_path).summary()
         except Exception as error:  # noqa: BLE001 - a measurement must not hide the outcome
             _log(options, f'demo: could not time the loop: {type(error).__name__}: {error}')
     if options.record and options.png and bag_path.exists():
         try:
-            from ellipsoid_nav.run_plot import plot_bag
+            from ellipsoid_tools.run_plot import plot_bag
             result.png_path = plot_bag(bag_path, bag_path.with_suffix('.png'))
         except Exception as error:  # noqa: BLE001 - a figure must not hide the outcome
             _log(options, f'demo: could not draw the figure: {type(error).__name__}: {error}')

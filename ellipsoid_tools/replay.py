@@ -25,7 +25,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'perception.yaml'
 DEFAULT_PLANNER_CONFIG = DEFAULT_CONFIG.with_name('planner.yaml')
@@ -287,7 +287,7 @@ class TruthTimeline:
 
     def frame(self, t: float, points: np.ndarray, max_dt: float = 0.1):
         """Return closed_loop's ``GroundTruthFrame`` nearest to ``t``, None when too far."""
-        from ellipsoid_nav.closed_loop import GroundTruthFrame, assign_points_to_polygons
+        from ellipsoid_tools.closed_loop import GroundTruthFrame, assign_points_to_polygons
         from sim_world.geometry import polygon_area
         k = int(np.argmin(np.abs(np.asarray(self.state_times) - t)))
         if abs(self.state_times[k] - t) > max_dt:
@@ -415,7 +415,7 @@ class _OutputBag:
     def __init__(self, path: str, planner: bool, overwrite: bool) -> None:
         from ellipsoid_nav.bag import BagWriter, make_qos_dict
         self.writer = BagWriter(path, overwrite=overwrite,
-                                custom_data={'ellipsoid_nav.replay': 'perception replay'})
+                                custom_data={'ellipsoid_tools.replay': 'perception replay'})
         qos = [make_qos_dict('reliable', 'volatile', 5)]
         self.writer.add_topic('/ellipses', 'std_msgs/msg/Float64MultiArray', qos)
         self.writer.add_topic('/ellipses/markers', 'visualization_msgs/msg/MarkerArray', qos)
@@ -458,7 +458,7 @@ def _recorded_stamps(recorded: list[tuple[int, Any]]) -> set[float]:
 def replay_bag(options: ReplayOptions) -> ReplayResult:
     """Replay one bag through perception (and the MPC); see the module docstring."""
     from ellipsoid_nav.bag import open_bag
-    from ellipsoid_nav.closed_loop import velocity_error_rows
+    from ellipsoid_tools.closed_loop import velocity_error_rows
     from ellipsoid_nav.sensor_conversions import CloudRejected
     from ellipsoid_perception.config import PerceptionConfig
     from ellipsoid_perception.pipeline import EllipsoidPerception
@@ -552,7 +552,7 @@ def _plan(planner: Any, inputs: dict[str, Any], stamp: float, tracks: list[Track
 
 
 def _write_png(result: ReplayResult, inputs: dict[str, Any], options: ReplayOptions) -> Path:
-    from ellipsoid_nav.run_plot import RunData, plot_run, snapshots_from_frames
+    from ellipsoid_tools.run_plot import RunData, plot_run, snapshots_from_frames
     snapshots = snapshots_from_frames((f.stamp, f.points, f.tracks) for f in result.frames)
     truth: TruthTimeline = inputs['truth']
     for snap in snapshots:

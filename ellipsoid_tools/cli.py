@@ -11,14 +11,14 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    'demo': ('ellipsoid_nav.demo', 'closed-loop demo over Fast DDS: sim, perception, planner, '
+    'demo': ('ellipsoid_tools.demo', 'closed-loop demo over Fast DDS: sim, perception, planner, '
                                    'recorder; writes a bag and a PNG'),
-    'replay': ('ellipsoid_nav.replay', 'feed a recorded bag through perception (and planner), '
+    'replay': ('ellipsoid_tools.replay', 'feed a recorded bag through perception (and planner), '
                                        'write a bag of the outputs and a summary'),
-    'bench': ('ellipsoid_nav.bench', 'benchmarks: paper (Table II and figures), speed '
+    'bench': ('ellipsoid_tools.bench', 'benchmarks: paper (Table II and figures), speed '
                                      '(reference vs default), mpc, perception'),
     'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
-    'bags': ('ellipsoid_nav.bag_tools', 'bag utilities: info, regenerate the committed bags'),
+    'bags': ('ellipsoid_tools.bag_tools', 'bag utilities: info, regenerate the committed bags'),
 }
 
 

@@ -70,7 +70,7 @@ def record_closed_loop_frames(map_name: str, n_frames: int) -> tuple[FrameSequen
 
     :returns: the frames and the episode result (whose MPC times the MPC table uses).
     """
-    from ellipsoid_nav.closed_loop import run_episode
+    from ellipsoid_tools.closed_loop import run_episode
     result = run_episode(map_name, record_every=1, max_frames=n_frames)
     frames = FrameSequence(map_name, [s.t for s in result.snapshots],
                            [s.points for s in result.snapshots])
@@ -98,7 +98,7 @@ def _plain_polygons(raw: Any) -> list[np.ndarray]:
 
 def run_interleaved(frames: FrameSequence, configs: dict[str, Any]) -> dict[str, ConfigRun]:
     """Feed every frame to every configuration in turn; alternate the order per frame."""
-    from ellipsoid_nav.closed_loop import coverage_and_area
+    from ellipsoid_tools.closed_loop import coverage_and_area
     from ellipsoid_perception.pipeline import EllipsoidPerception
     pipelines = {label: EllipsoidPerception(cfg) for label, cfg in configs.items()}
     runs = {label: ConfigRun(label) for label in configs}
@@ -182,7 +182,7 @@ def resampled_frames(map_name: str, n_points: int, n_frames: int) -> FrameSequen
 
 
 def _first_observation(world: Any) -> Any:
-    from ellipsoid_nav.closed_loop import _initial_observation
+    from ellipsoid_tools.closed_loop import _initial_observation
     return _initial_observation(world)
 
 
@@ -250,7 +250,7 @@ def mpc_section(map_name: str, n_ellipses: int = 12) -> list[str]:
     """Return the MPC tables of the map's closed loop with the default perception and, when
     that never gives the planner ``n_ellipses`` ellipses, with Hierarchical* clustering given
     ``n_ellipses`` clusters (the same MPC, the same map; only the ellipse count differs)."""
-    from ellipsoid_nav.closed_loop import run_episode
+    from ellipsoid_tools.closed_loop import run_episode
     from ellipsoid_perception.config import PerceptionConfig
     episode = run_episode(map_name, measure_velocity=False)
     parts = [mpc_table(episode), '']
@@ -271,7 +271,7 @@ def speed_report(maps: tuple[str, ...] = DEFAULT_MAPS, n_frames: int = 30,
                  reference_up_to: int = 5000, mpc_map: str = 'map-5') -> str:
     """Run the whole speed benchmark and return it as Markdown."""
     from ellipsoid_perception.config import PerceptionConfig
-    from ellipsoid_nav.paper import machine_description
+    from ellipsoid_tools.paper import machine_description
     parts = ['## Speed: reference vs default perception (issue 7)', '',
              f'Machine: {machine_description()}. Reference = `PerceptionConfig.reference()` '
              '(scikit-learn VB-GMM cold every frame, cvxpy union SDP, Khachiyan on all points); '

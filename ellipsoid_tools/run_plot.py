@@ -17,7 +17,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 
 VEHICLE_RADIUS = 0.2      # [m] (fixed cross-team constant)
 VELOCITY_ARROW_S = 1.0    # arrow length = velocity * this [s]

@@ -207,7 +207,7 @@ def _record_once(name: str, target: Path, out_dir: Path) -> bool:
     """Record ``target`` once; True when it was written."""
     import shutil
 
-    from ellipsoid_nav.demo import DemoOptions, format_report, run_demo
+    from ellipsoid_tools.demo import DemoOptions, format_report, run_demo
 
     plan = REGENERATE_PLAN[name]
     if target.exists():

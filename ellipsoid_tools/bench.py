@@ -1,11 +1,11 @@
 """``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
 
 - ``paper``: Table II, the Map-2 motion-error figure, the compute-time figure and the random
-  suite, written to a Markdown report (``ellipsoid_nav.paper``).
+  suite, written to a Markdown report (``ellipsoid_tools.paper``).
 - ``speed``: the paper-faithful reference perception vs the default, interleaved on the same
-  frames, plus MPC solve times in the closed loop (``ellipsoid_nav.speed``).
-- ``mpc``: the planner's own micro benchmark (``ellipsoid_planner.bench``).
-- ``perception``: the perception's own micro benchmark (``ellipsoid_perception.bench``).
+  frames, plus MPC solve times in the closed loop (``ellipsoid_tools.speed``).
+- ``mpc``: the planner's own micro benchmark (``ellipsoid_tools.planner_bench``).
+- ``perception``: the perception's own micro benchmark (``ellipsoid_tools.perception_bench``).
 """
 from __future__ import annotations
 
@@ -19,17 +19,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     paper = subparsers.add_parser('paper', help='Table II, Map-2 errors, compute time, random '
                                                 'suite -> Markdown report + PNGs')
-    from ellipsoid_nav.paper import add_arguments as add_paper_arguments
+    from ellipsoid_tools.paper import add_arguments as add_paper_arguments
     add_paper_arguments(paper)
 
     speed = subparsers.add_parser('speed', help='reference vs default perception on the same '
                                                 'frames; MPC solve times in the closed loop')
-    from ellipsoid_nav.speed import add_arguments as add_speed_arguments
+    from ellipsoid_tools.speed import add_arguments as add_speed_arguments
     add_speed_arguments(speed)
 
     for name, module, help_text in (
-            ('mpc', 'ellipsoid_planner.bench', 'MPC solve-time micro benchmark'),
-            ('perception', 'ellipsoid_perception.bench', 'perception micro benchmark')):
+            ('mpc', 'ellipsoid_tools.planner_bench', 'MPC solve-time micro benchmark'),
+            ('perception', 'ellipsoid_tools.perception_bench', 'perception micro benchmark')):
         sub = subparsers.add_parser(name, help=help_text, add_help=False,
                                     description=f'{help_text}; arguments go to {module}')
         sub.add_argument('rest', nargs=argparse.REMAINDER,
@@ -44,10 +44,10 @@ def run(args: argparse.Namespace) -> int:
         print('usage: ellipsoid-nav bench {paper,speed,mpc,perception} [...]')
         return 2
     if which == 'paper':
-        from ellipsoid_nav.paper import run as run_paper
+        from ellipsoid_tools.paper import run as run_paper
         return run_paper(args)
     if which == 'speed':
-        from ellipsoid_nav.speed import run as run_speed
+        from ellipsoid_tools.speed import run as run_speed
         return run_speed(args)
     module = importlib.import_module(args._delegate)
     rest = [arg for arg in args.rest if arg != '--']

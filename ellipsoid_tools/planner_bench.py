@@ -1,6 +1,6 @@
 """MPC solve-time benchmark: N = 20 with 0, 4 and 12 moving, rotating ellipses in a closed loop.
 
-``python -m ellipsoid_planner.bench`` prints median and p95 solve times [ms]. The vehicle shuttles
+``python -m ellipsoid_tools.planner_bench`` prints median and p95 solve times [ms]. The vehicle shuttles
 between two goals 20 m apart through a field of ellipses that translate (bouncing inside a box)
 and rotate; the planner sees their true state every step (perception is not part of this
 measurement). Every number comes from ``time.perf_counter`` around ``MpcPlanner.solve``.
@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import signed_distance
 from ellipsoid_planner.mpc import MpcPlanner, simulate_point_mass

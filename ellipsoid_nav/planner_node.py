@@ -37,7 +37,7 @@ from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_
                                            pose_stamped_to_goal, seconds_to_stamp,
                                            trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 

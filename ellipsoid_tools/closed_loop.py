@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ellipsoid_perception.config import PerceptionConfig
-from ellipsoid_perception.types import Track
+from ellipsoid_common.track import Track
 from sim_world.geometry import polygon_area, signed_distance
 
 VELOCITY_ERROR_COLUMNS: tuple[str, ...] = (

@@ -1,4 +1,4 @@
-"""Perception speed and quality on synthetic frames: ``python -m ellipsoid_perception.bench``.
+"""Perception speed and quality on synthetic frames: ``python -m ellipsoid_tools.perception_bench``.
 
 Prints median and p95 ms per frame (``EllipsoidPerception.update``, tracking included) on a
 520-point and a 2418-point cloud of rigid bars, plus-shapes and walls moving slowly over
