@@ -1,6 +1,7 @@
 # ellipsoid_nav developer entry points. Each target builds .venv first if it is missing or stale.
 #   make demo [MAP=map-5]   closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
 #   make test               the whole pytest suite (what CI runs)
+#   make test-blas          the suite under other OpenBLAS kernels / thread counts (.ci/blas-matrix)
 #   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
 #   make bench              perception and MPC speed, reference vs default
 #   make bags               regenerate the committed replay bags in bags/
@@ -20,7 +21,7 @@ PIP_FILTER := 2>&1 | sed '/is ignored: it is neither a file nor a directory/d'
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
 export PYTHONDONTWRITEBYTECODE := 1
 
-.PHONY: venv demo test paper bench bags clean
+.PHONY: venv demo test test-blas paper bench bags clean
 
 venv: $(STAMP)
 
@@ -36,6 +37,9 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+test-blas: $(STAMP)
+	bash .ci/blas-matrix
 
 paper: $(STAMP)
 	$(VENV)/bin/ellipsoid-nav bench paper $(if $(QUICK),--quick,)
