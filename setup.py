@@ -20,7 +20,8 @@ setup(
     zip_safe=True,
     maintainer='ellipsoid_nav maintainers',
     maintainer_email='ellipsoid-nav@example.com',
-    description='Ellipse obstacle identification, tracking and MPC navigation (Kaymaz & Ure 2023).',
+    description=('Ellipse obstacle identification, tracking and MPC navigation '
+                 '(Kaymaz & Ure 2023).'),
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

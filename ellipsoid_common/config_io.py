@@ -1,4 +1,5 @@
-"""Typed configs as nested dataclasses, flattened to ROS parameter names and back.
+"""
+Typed configs as nested dataclasses, flattened to ROS parameter names and back.
 
 One mechanism serves every node: a config dataclass whose fields carry a ``description`` in their
 metadata is flattened to dotted names (``clustering.max_iter``) that the node declares as ROS
@@ -8,8 +9,8 @@ Field types are bool, int, float, str or lists of them: ROS parameters have no `
 from __future__ import annotations
 
 import dataclasses
-import typing
 from pathlib import Path
+import typing
 from typing import Any, Mapping, TypeVar
 
 import yaml
@@ -18,7 +19,8 @@ C = TypeVar('C')
 
 
 def describe(default: Any, description: str, **kwargs: Any) -> Any:
-    """Declare a config field with a default and the description its ROS parameter shows.
+    """
+    Declare a config field with a default and the description its ROS parameter shows.
 
     :param default: the default value (lists are copied per instance).
     :param description: one line for ``ParameterDescriptor.description``; say the unit.
@@ -90,7 +92,8 @@ def _coerce(value: Any, ftype: Any, name: str) -> Any:
 
 def from_flat(cls: type[C], flat: Mapping[str, Any], prefix: str = '',
               strict: bool = True) -> C:
-    """Build a config dataclass from dotted names; missing names keep their defaults.
+    """
+    Build a config dataclass from dotted names; missing names keep their defaults.
 
     :param strict: raise ``ValueError`` on names that match no field (typos in YAML).
     """
@@ -147,7 +150,8 @@ def load_ros_params_yaml(path: str | Path, node_name: str) -> dict[str, Any]:
 
 def from_ros_params_yaml(cls: type[C], path: str | Path, node_name: str,
                          ignore: tuple[type, ...] = ()) -> C:
-    """Load a config from the same YAML file the node gets with ``--params-file``.
+    """
+    Load a config from the same YAML file the node gets with ``--params-file``.
 
     :param ignore: other config classes whose parameters share the node's
         ``ros__parameters`` section (e.g. its topics); their names are skipped, while names

@@ -1,4 +1,5 @@
-"""The one ellipse of ellipsoid_nav: its axis convention and its quadratic form.
+"""
+The one ellipse of ellipsoid_nav: its axis convention and its quadratic form.
 
 Convention everywhere (perception, the ``/ellipses`` table, the planner, the tools): semi-axes
 ``r1 <= r2`` (minor, major) [m]; ``theta`` in [0, pi) is the angle of the ``r2`` (major) axis
@@ -21,7 +22,8 @@ import numpy as np
 def ellipse_level(px: Any, py: Any, cx: Any, cy: Any, r1: Any, r2: Any, theta: Any,
                   cos: Callable[[Any], Any] = np.cos, sin: Callable[[Any], Any] = np.sin
                   ) -> Any:
-    """Return ``(x - c)^T M (x - c)`` of points ``(px, py)`` (<= 1 inside; 1 on the boundary).
+    """
+    Return ``(x - c)^T M (x - c)`` of points ``(px, py)`` (<= 1 inside; 1 on the boundary).
 
     Computed in the ellipse frame from differences, so coordinates like 1e6 m lose nothing.
 
@@ -58,7 +60,8 @@ class Ellipse:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_axes(cls, cx: float, cy: float, a: float, b: float, theta: float) -> 'Ellipse':
-        """Build a normalised ellipse from semi-axis ``a`` along ``theta`` and ``b`` across it.
+        """
+        Build a normalised ellipse from semi-axis ``a`` along ``theta`` and ``b`` across it.
 
         :param a: semi-axis [m] along direction ``theta``.
         :param b: semi-axis [m] along ``theta + pi/2``.
@@ -74,7 +77,8 @@ class Ellipse:
 
     @classmethod
     def from_shape_matrix(cls, center: np.ndarray, shape: np.ndarray) -> 'Ellipse':
-        """Build from ``(x - c)^T M (x - c) <= 1`` with ``M`` SPD (closed-form 2x2 eigen).
+        """
+        Build from ``(x - c)^T M (x - c) <= 1`` with ``M`` SPD (closed-form 2x2 eigen).
 
         :param center: centre ``c`` [m], shape (2,).
         :param shape: shape matrix ``M`` [1/m^2], symmetric positive definite (2, 2).
@@ -95,7 +99,8 @@ class Ellipse:
 
     @classmethod
     def from_general(cls, a_matrix: np.ndarray, b_vector: np.ndarray) -> 'Ellipse':
-        """Build from the general form ``||A x + b|| <= 1`` (``A`` symmetric positive definite).
+        """
+        Build from the general form ``||A x + b|| <= 1`` (``A`` symmetric positive definite).
 
         ``M = A^T A`` and ``c = -A^-1 b``.
         """
@@ -105,7 +110,8 @@ class Ellipse:
 
     @classmethod
     def from_quadratic(cls, aq: np.ndarray, bq: np.ndarray, cq: float) -> 'Ellipse':
-        """Build from ``x^T Aq x + 2 bq^T x + cq <= 0`` (any positive scaling of the form).
+        """
+        Build from ``x^T Aq x + 2 bq^T x + cq <= 0`` (any positive scaling of the form).
 
         Completing the square: ``c = -Aq^-1 bq`` and ``M = Aq / (bq^T Aq^-1 bq - cq)``.
 

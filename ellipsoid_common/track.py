@@ -1,4 +1,5 @@
-"""The value types that cross module boundaries: one tracked ellipse with its motion estimate.
+"""
+The value types that cross module boundaries: one tracked ellipse with its motion estimate.
 
 ``Track`` is what perception outputs, what the ``/ellipses`` array carries row by row, and what
 the planner predicts forward. It is a plain frozen dataclass so the planner and the tools depend
@@ -13,13 +14,14 @@ import numpy as np
 
 @dataclass(frozen=True)
 class Track:
-    """A tracked ellipse at one source stamp.
+    """
+    A tracked ellipse at one source stamp.
 
     Standard form: ``(x - c)^T R(theta)^T H R(theta) (x - c) <= 1`` with semi-axes ``r1 <= r2``
     and ``theta`` in [0, pi) the angle of the ``r2`` axis.
     """
 
-    id: int                  # persistent track id
+    id: int  # noqa: A003 - persistent track id; the /ellipses field name, part of the contract
     stamp: float             # source cloud stamp [s]
     cx: float                # centre x [m, fixed frame]
     cy: float                # centre y [m, fixed frame]
@@ -65,5 +67,3 @@ def track_from_columns(columns: dict[str, float]) -> Track:
     if 'age' in kwargs:
         kwargs['age'] = int(kwargs['age'])
     return Track(**kwargs)
-
-

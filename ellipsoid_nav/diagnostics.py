@@ -1,4 +1,5 @@
-"""``/diagnostics`` messages for our nodes: one status per node, counters and timings as values.
+"""
+``/diagnostics`` messages for our nodes: one status per node, counters and timings as values.
 
 Both ``perception_node`` and ``planner_node`` report through here, so a monitor (rqt_robot_monitor,
 Foxglove, ``ros2 topic echo /diagnostics``) sees the same keys: ``*_ms_median``, ``*_ms_p95``,
@@ -8,9 +9,9 @@ from __future__ import annotations
 
 from typing import Iterable, Mapping
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+import numpy as np
 
 
 def timing_values(prefix: str, samples_ms: Iterable[float]) -> dict[str, float]:
@@ -25,7 +26,8 @@ def timing_values(prefix: str, samples_ms: Iterable[float]) -> dict[str, float]:
 
 def diagnostic_array(name: str, message: str, values: Mapping[str, object], warn: bool,
                      stamp: Time) -> DiagnosticArray:
-    """Build a one-status ``DiagnosticArray``.
+    """
+    Build a one-status ``DiagnosticArray``.
 
     :param name: status name, conventionally ``'<node>: <role>'``.
     :param message: one human line summarising the state.

@@ -1,4 +1,5 @@
-"""Self-describing ``Float64MultiArray`` tables (DESIGN §3): the one codec for ``/ellipses``.
+"""
+Self-describing ``Float64MultiArray`` tables (DESIGN §3): the one codec for ``/ellipses``.
 
 Perception encodes, the planner, replay and tests decode, the sim encodes its true obstacle
 states with the same rules. Consumers look columns up by name, never by position.
@@ -10,11 +11,10 @@ from __future__ import annotations
 
 from typing import Iterable, Sequence
 
+from ellipsoid_common.track import (REQUIRED_TRACK_FIELDS, Track, TRACK_FIELDS,
+                                    track_from_columns, track_to_row)
 import numpy as np
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
-from ellipsoid_common.track import (REQUIRED_TRACK_FIELDS, TRACK_FIELDS, Track,
-                                        track_from_columns, track_to_row)
 
 
 class TableFormatError(ValueError):
@@ -23,7 +23,8 @@ class TableFormatError(ValueError):
 
 def encode_table(label: str, fields: Sequence[str], rows: np.ndarray | Iterable[Sequence[float]]
                  ) -> Float64MultiArray:
-    """Encode ``rows`` (N x F) with named columns into a ``Float64MultiArray``.
+    """
+    Encode ``rows`` (N x F) with named columns into a ``Float64MultiArray``.
 
     :param label: what a row is (``'ellipses'``, ``'obstacles'``).
     :param fields: the F column names; no commas inside a name.
@@ -46,7 +47,8 @@ def encode_table(label: str, fields: Sequence[str], rows: np.ndarray | Iterable[
 
 def decode_table(msg: Float64MultiArray, required: Sequence[str] = ()
                  ) -> tuple[list[str], np.ndarray]:
-    """Return ``(field_names, rows)`` of a self-describing table, checking its layout.
+    """
+    Return ``(field_names, rows)`` of a self-describing table, checking its layout.
 
     :param required: names that must be present; :class:`TableFormatError` lists missing ones.
     :raises TableFormatError: on a layout that does not follow DESIGN §3.
@@ -76,7 +78,8 @@ def encode_tracks(tracks: Sequence[Track]) -> Float64MultiArray:
 
 
 def decode_tracks(msg: Float64MultiArray) -> list[Track]:
-    """Decode an ``/ellipses`` message into tracks; rows with non-finite values are skipped.
+    """
+    Decode an ``/ellipses`` message into tracks; rows with non-finite values are skipped.
 
     :raises TableFormatError: when the layout is wrong or a required field is missing.
     """

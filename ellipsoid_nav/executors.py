@@ -1,4 +1,5 @@
-"""The executor a node's ``executor_threads`` parameter asks for.
+"""
+The executor a node's ``executor_threads`` parameter asks for.
 
 1 thread (the nodes' default) is a ``SingleThreadedExecutor``: callbacks run one after the
 other, a message arriving during a long callback waits in its (reliable or keep-last) queue.
@@ -30,7 +31,8 @@ def make_executor(threads: int, context: Context | None = None) -> Executor:
 
 def spin_node(make_node: Callable[[], N], threads_of: Callable[[N], int],
               args: list[str] | None = None) -> None:
-    """The Jazzy ``main()`` of a node whose executor is chosen by one of its parameters.
+    """
+    Run the Jazzy ``main()`` of a node whose executor is chosen by one of its parameters.
 
     ``rclpy.init`` (not a context manager in Jazzy), build the node, spin it on
     ``make_executor(threads_of(node))`` until Ctrl-C or an external shutdown, then destroy

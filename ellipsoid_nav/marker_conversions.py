@@ -1,4 +1,5 @@
-"""MarkerArray adapters (DESIGN §4): tracked ellipses and true polygons for RViz / Foxglove.
+"""
+MarkerArray adapters (DESIGN §4): tracked ellipses and true polygons for RViz / Foxglove.
 
 Each array starts with a ``DELETEALL`` so a viewer never keeps ellipses of tracks that ended.
 Per track: a flat ``CYLINDER`` (ns ``ellipses``), an ``ARROW`` for the velocity over 1 s
@@ -12,14 +13,13 @@ from __future__ import annotations
 import colorsys
 from typing import Sequence
 
-import numpy as np
 from builtin_interfaces.msg import Time
+from ellipsoid_common.track import Track
+from ellipsoid_nav.nav_conversions import seconds_to_stamp, yaw_to_quaternion
 from geometry_msgs.msg import Point, Quaternion
+import numpy as np
 from std_msgs.msg import ColorRGBA, Header
 from visualization_msgs.msg import Marker, MarkerArray
-
-from ellipsoid_nav.nav_conversions import seconds_to_stamp, yaw_to_quaternion
-from ellipsoid_common.track import Track
 
 ELLIPSE_HEIGHT = 0.05       # cylinder thickness [m] (flat disc)
 ELLIPSE_ALPHA = 0.5         # fill opacity of the ellipse disc
@@ -38,7 +38,8 @@ def _stamp(stamp: Time | float) -> Time:
 
 
 def id_color(track_id: int, alpha: float = 1.0) -> ColorRGBA:
-    """Return a colour that depends only on the id: hues spread by the golden ratio.
+    """
+    Return a colour that depends only on the id: hues spread by the golden ratio.
 
     Consecutive ids get far-apart hues; the same id gets the same colour in every frame and in
     every process (no Python ``hash`` randomisation involved).
@@ -94,7 +95,8 @@ def _id_marker(track: Track, header: Header) -> Marker:
 
 def tracks_to_markers(tracks: Sequence[Track], frame_id: str, stamp: Time | float
                       ) -> MarkerArray:
-    """Build the ``/ellipses/markers`` array: DELETEALL, then 3 markers per track.
+    """
+    Build the ``/ellipses/markers`` array: DELETEALL, then 3 markers per track.
 
     :param tracks: the tracks of one frame (fixed frame coordinates).
     :param frame_id: the fixed frame (``odom``).
@@ -110,7 +112,8 @@ def tracks_to_markers(tracks: Sequence[Track], frame_id: str, stamp: Time | floa
 
 def polygons_to_markers(polygons: Sequence[tuple[int, np.ndarray]], frame_id: str,
                         stamp: Time | float, ns: str = 'ground_truth') -> MarkerArray:
-    """Build a MarkerArray of closed outlines: DELETEALL, then one LINE_STRIP per polygon.
+    """
+    Build a MarkerArray of closed outlines: DELETEALL, then one LINE_STRIP per polygon.
 
     :param polygons: ``(id, vertices (k, 2) [m])`` pairs; the strip repeats the first vertex.
     :param frame_id: frame of the vertices.

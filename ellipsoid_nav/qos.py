@@ -1,8 +1,8 @@
 """QoS profiles named by intent (DESIGN §2), so every node picks the same ones."""
 from __future__ import annotations
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy,
-                       qos_profile_sensor_data)
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, qos_profile_sensor_data, QoSProfile,
+                       ReliabilityPolicy)
 
 
 def sensor_data() -> QoSProfile:

@@ -1,4 +1,5 @@
-"""``bag_recorder``: record topics into a rosbag2 MCAP bag, like ``ros2 bag record`` (DESIGN §6).
+"""
+``bag_recorder``: record topics into a rosbag2 MCAP bag, like ``ros2 bag record`` (DESIGN §6).
 
 - Topics are discovered, not assumed: a timer looks for each wanted topic in the graph and
   subscribes once a publisher is there, with the type the graph reports.
@@ -20,20 +21,19 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
-import time
 from datetime import datetime
 from functools import partial
 from pathlib import Path
+import sys
+import time
 
+from ellipsoid_common.config_io import describe
+from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
+from ellipsoid_nav.ros_params import declare_config
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
-from ellipsoid_common.config_io import describe
-from ellipsoid_nav.ros_params import declare_config
 
 DEMO_TOPICS = [
     '/obstacles/points', '/scan', '/odom', '/ellipses', '/ellipses/markers', '/goal_pose',
@@ -181,7 +181,8 @@ class BagRecorder(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    """Run the recorder until SIGINT/SIGTERM; the bag is closed in ``finally``.
+    """
+    Run the recorder until SIGINT/SIGTERM; the bag is closed in ``finally``.
 
     Returns 1 (no traceback) when the parameters are invalid or the bag directory is taken.
     """

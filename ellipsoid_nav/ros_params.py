@@ -4,16 +4,16 @@ from __future__ import annotations
 import dataclasses
 from typing import Any, Callable, TypeVar
 
+from ellipsoid_common import config_io
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.node import Node
-
-from ellipsoid_common import config_io
 
 C = TypeVar('C')
 
 
 def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | None = None) -> C:
-    """Declare every leaf field of ``cls`` as a parameter and return the typed config.
+    """
+    Declare every leaf field of ``cls`` as a parameter and return the typed config.
 
     Values from ``--params-file`` or ``-p`` override the dataclass defaults. A later
     ``ros2 param set`` is checked by building the whole config again (``validate()`` included)

@@ -1,4 +1,5 @@
-"""Every perception parameter in one typed config (Table I of the paper plus ours).
+"""
+Every perception parameter in one typed config (Table I of the paper plus ours).
 
 Loaded from ``config/perception.yaml`` (the same file the node reads) with
 ``PerceptionConfig.from_yaml(path)``; the node declares each leaf as a ROS parameter with the
@@ -55,7 +56,7 @@ class ClusteringConfig:
         'per point [nats], i.e. tol = tol_per_point * n points, instead of the absolute tol: '
         'the bound is a sum over points, so an absolute tol asks big clouds for ever finer '
         'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at '
-        'Map-1\'s 520 points. 0 = absolute tol (as sklearn, the reference)')
+        "Map-1's 520 points. 0 = absolute tol (as sklearn, the reference)")
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
     cold_restart_every: int = describe(
         30, 'Cold restart after this many warm frames (0 = never); a safety net besides the '
@@ -65,10 +66,10 @@ class ClusteringConfig:
     restart_point_iterations: int = describe(
         36000, 'If > 0, the periodic cold restart (cold_restart_every) runs in the background '
         'of the next frames instead of stalling one: each frame advances the cold fit by this '
-        'budget of VB iterations x points on that frame\'s points (at least one iteration) '
+        "budget of VB iterations x points on that frame's points (at least one iteration) "
         'while the warm fit keeps giving the labels, and the finished restart replaces the '
-        'warm model. A cost budget: 36000 = 14 iterations a frame at Map-5\'s 2418 points '
-        '(+10 ms a frame for ~15 frames instead of one 150 ms frame), 69 at Map-1\'s 520, so a '
+        "warm model. A cost budget: 36000 = 14 iterations a frame at Map-5's 2418 points "
+        "(+10 ms a frame for ~15 frames instead of one 150 ms frame), 69 at Map-1's 520, so a "
         'small cloud restarts within a frame or two. Deterministic: the same frames give the '
         'same labels in a node and in-process. 0 = the whole cold fit in one frame. Restarts on '
         'a poor warm fit or a changed point count are always done at once')
@@ -108,7 +109,7 @@ class MveeConfig:
         '(0 = every vertex via Qhull)')
     variant: str = describe(
         'away-steps', "Khachiyan variant: 'away-steps' (Wolfe-Atwood away steps, Todd & "
-        "Yildirim 2007; stops when every lifted distance <= 3 (1 + tolerance), so the area is "
+        'Yildirim 2007; stops when every lifted distance <= 3 (1 + tolerance), so the area is '
         "within (1 + tolerance)^1.5 of the optimum) or 'plain' (stops when the weight update "
         "norm < tolerance, Moshtagh's rule, the reference)")
     vectorised: bool = describe(
@@ -144,10 +145,10 @@ class RefinementConfig:
         'OBB ratio alone lets a merged ellipse absorb anything inside its bounding box (a lone '
         'ellipse fills pi/4 = 0.79 of it), and on crowded scenes the merges snowballed into one '
         'ellipse over the whole scene. 0.58: just below the least-filled merge Alg. 1 makes on '
-        'the paper\'s five maps (0.589 over 40 frames each), so none of those changes; 0 = off '
+        "the paper's five maps (0.589 over 40 frames each), so none of those changes; 0 = off "
         '(Alg. 1 as the paper, the reference)')
     reuse_unions: bool = describe(
-        True, 'Reuse the previous frame\'s union of a pair that comes back congruent (same '
+        True, "Reuse the previous frame's union of a pair that comes back congruent (same "
         'semi-axes and relative pose to reuse_tolerance: a rigid obstacle with the same '
         'partition) moved rigidly, instead of solving its SDP again; the SDP commutes with '
         'rigid motions, and containment is checked either way. False = solve every merge (the '
@@ -187,7 +188,7 @@ class TrackerConfig:
     kalman: str = describe(
         'batch', "Kalman filter implementation: 'batch' (the same predict/update equations as "
         "filterpy, Joseph form, on all tracks at once in numpy) or 'filterpy' (one filterpy "
-        "KalmanFilter per track, the reference)")
+        'KalmanFilter per track, the reference)')
 
 
 @dataclass
@@ -201,7 +202,7 @@ class PerceptionConfig:
     max_points: int = describe(20000, 'Cloud size cap; larger clouds are downsampled '
                                       'deterministically')
     max_threads: int = describe(
-        1, 'Threads BLAS and OpenMP may use while a frame is processed (0 = the libraries\' '
+        1, "Threads BLAS and OpenMP may use while a frame is processed (0 = the libraries' "
         'own setting); the per-frame matrices are tiny, so extra threads only spin-wait and, '
         'on a shared machine, slowed frames 5-20x (measured)')
 
@@ -253,15 +254,21 @@ class PerceptionConfig:
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
                   ) -> 'PerceptionConfig':
-        """Load the ``ros__parameters`` of ``node_name`` from a ROS parameter file (the
-        node's own settings, :class:`PerceptionNodeConfig`, may share the file)."""
+        """
+        Load the ``ros__parameters`` of ``node_name`` from a ROS parameter file.
+
+        The node's own settings, :class:`PerceptionNodeConfig`, may share the file.
+        """
         return from_ros_params_yaml(cls, path, node_name, ignore=(PerceptionNodeConfig,))
 
     @classmethod
     def reference(cls) -> 'PerceptionConfig':
-        """The paper-faithful reference: sklearn VB-GMM cold every frame, cvxpy SDP per merge
-        on every pair's OBB ratio, plain Khachiyan on all points per cluster, one filterpy
-        filter per track."""
+        """
+        Return the paper-faithful reference configuration.
+
+        sklearn VB-GMM cold every frame, cvxpy SDP per merge on every pair's OBB ratio, plain
+        Khachiyan on all points per cluster, one filterpy filter per track.
+        """
         config = cls()
         config.clustering.vbgmm_backend = 'sklearn'
         config.clustering.warm_start = False
@@ -300,7 +307,7 @@ class PerceptionNodeConfig:
     executor_threads: int = describe(
         1, 'Executor threads (start-up only): 1 = SingleThreadedExecutor (a cloud arriving '
         'during a frame waits for it, nothing is lost); > 1 = MultiThreadedExecutor with inputs '
-        'and processing in separate callback groups. rclpy\'s MultiThreadedExecutor spins while '
+        "and processing in separate callback groups. rclpy's MultiThreadedExecutor spins while "
         'a mutually exclusive group is busy (ros2/rclpy#1223, #1452): measured here it made every '
         'perception stage ~2x slower and the lockstep demo loop 35 % slower')
 

@@ -1,4 +1,5 @@
-"""Ellipse geometry in the paper's three forms (§III) and the OBB of two ellipses (eq. ratio).
+"""
+Ellipse geometry in the paper's three forms (§III) and the OBB of two ellipses (eq. ratio).
 
 Convention everywhere: semi-axes ``r1 <= r2``, ``theta`` in [0, pi) is the angle of the r2 axis.
 
@@ -21,9 +22,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+# wrap_angle_pi is re-exported: callers of this module's geometry use it from here.
+from ellipsoid_common.ellipse import Ellipse, wrap_angle_pi  # noqa: F401
 import numpy as np
-
-from ellipsoid_common.ellipse import Ellipse, wrap_angle_pi
 
 _COARSE_ANGLES = 64        # grid over [0, pi/2) for the OBB orientation
 _ZOOM_ROUNDS = 8           # local refinement rounds around the best grid angle (x4 finer each)
@@ -31,7 +32,8 @@ _ZOOM_SAMPLES = 9          # samples per zoom round (odd: includes the current b
 
 
 def max_level_on(inner: Ellipse, outer: Ellipse, samples: int = 64) -> float:
-    """Return ``max over inner's boundary of outer.level`` (<= 1 iff inner is inside outer).
+    """
+    Return ``max over inner's boundary of outer.level`` (<= 1 iff inner is inside outer).
 
     The maximum of a convex quadratic over an ellipse lies on its boundary; it is found on
     ``samples`` parameter angles and then refined by zooming around the best one, so thin
@@ -60,7 +62,8 @@ def max_level_on(inner: Ellipse, outer: Ellipse, samples: int = 64) -> float:
 
 def max_levels_on(inners: list[Ellipse], outer: Ellipse | list[Ellipse], samples: int = 64
                   ) -> np.ndarray:
-    """Return ``max_level_on(inner, outer, samples)`` for each inner, all searched at once.
+    """
+    Return ``max_level_on(inner, outer, samples)`` for each inner, all searched at once.
 
     The same grid and zoom rounds as ``max_level_on``, on (inners, samples) arrays, with each
     boundary point written out as ``c + r2 cos(phi) u2 + r1 sin(phi) u1`` (equal up to
@@ -153,7 +156,8 @@ def _stack(ellipses: list[Ellipse]) -> tuple[np.ndarray, np.ndarray]:
 
 def _pair_extents(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.ndarray,
                   phis: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Exact extents of the union of ellipse pairs along ``phi`` and ``phi + pi/2``.
+    """
+    Exact extents of the union of ellipse pairs along ``phi`` and ``phi + pi/2``.
 
     :param ci, cj: centres of the pairs' ellipses (P, 2) [m], relative to any common origin.
     :param covi, covj: ``M^-1`` entries (xx, xy, yy) per pair (P, 3) [m^2].
@@ -245,7 +249,8 @@ def volume_ratio(e1: Ellipse, e2: Ellipse) -> float:
 
 
 def volume_ratio_matrix(ellipses: list[Ellipse]) -> np.ndarray:
-    """Return the symmetric (E, E) matrix of ``volume_ratio`` for all pairs (diagonal 0).
+    """
+    Return the symmetric (E, E) matrix of ``volume_ratio`` for all pairs (diagonal 0).
 
     One vectorised evaluation for all ``E (E - 1) / 2`` pairs (``volume_ratio_pairs``).
     """
@@ -262,7 +267,8 @@ def volume_ratio_matrix(ellipses: list[Ellipse]) -> np.ndarray:
 
 def volume_ratio_pairs(ellipses: list[Ellipse], first: np.ndarray, second: np.ndarray
                        ) -> np.ndarray:
-    """Return ``volume_ratio(ellipses[first[k]], ellipses[second[k]])`` per k, vectorised.
+    """
+    Return ``volume_ratio(ellipses[first[k]], ellipses[second[k]])`` per k, vectorised.
 
     Each pair is evaluated on its own (relative to the mean centre of all ``ellipses``), so a
     subset of pairs gets exactly the values ``volume_ratio_matrix`` gives them.
@@ -279,7 +285,8 @@ def volume_ratio_pairs(ellipses: list[Ellipse], first: np.ndarray, second: np.nd
 
 def volume_ratio_upper_bounds(ellipses: list[Ellipse], first: np.ndarray,
                               second: np.ndarray) -> np.ndarray:
-    """Return an upper bound of ``volume_ratio`` per pair, from centres and shapes only.
+    """
+    Return an upper bound of ``volume_ratio`` per pair, from centres and shapes only.
 
     Any rectangle containing both ellipses contains their convex hull, which contains three
     disjoint pieces: the trapezoid between the two chords through the centres perpendicular to

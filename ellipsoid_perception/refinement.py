@@ -1,4 +1,5 @@
-"""Alg. 1 of the paper: merge ellipse pairs that fill their bounding box well.
+"""
+Alg. 1 of the paper: merge ellipse pairs that fill their bounding box well.
 
 A pair passes when ``(area_i + area_j) / area(OBB(E_i, E_j)) >= merge_threshold`` (eq. ratio,
 ``geometry.volume_ratio_pairs``: one vectorised evaluation for all pairs, no optimisation;
@@ -34,22 +35,22 @@ samples of both inputs (also checked and inflated), logged as a warning.
 """
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
-
-import numpy as np
-from scipy import sparse
+import logging
 
 from ellipsoid_perception.config import MveeConfig, RefinementConfig
 from ellipsoid_perception.geometry import (Ellipse, max_levels_on, volume_ratio_pairs,
                                            volume_ratio_upper_bounds)
 from ellipsoid_perception.mvee import mvee
+import numpy as np
+from scipy import sparse
 
 _LOG = logging.getLogger(__name__)
 _CONTAIN_MARGIN = 1e-9           # relative inflation on top of the measured shortfall
 _FALLBACK_TOLERANCE = 1e-3       # Khachiyan tolerance of the fallback (small sets: cheap)
-_BOUND_SLACK = 1e-9              # relative: a pair is skipped only when its bound is this far
-                                 # below the threshold (rounding of the bound and of the OBB)
+# Relative: a pair is skipped only when its bound is this far below the threshold (rounding
+# of the bound and of the OBB).
+_BOUND_SLACK = 1e-9
 SOLVERS = ('clarabel', 'cvxpy')
 
 
@@ -93,7 +94,8 @@ _PSD_ROWS = _PSD_DIM * (_PSD_DIM + 1) // 2
 
 
 def _svec_index(i: int, j: int) -> int:
-    """Row of entry (i, j) of a 5x5 symmetric matrix in Clarabel's triangle vector.
+    """
+    Row of entry (i, j) of a 5x5 symmetric matrix in Clarabel's triangle vector.
 
     Clarabel stacks the upper triangle column by column, off-diagonals scaled by sqrt(2).
     """
@@ -107,7 +109,8 @@ def _svec_add(vector: np.ndarray, i: int, j: int, value: float) -> None:
 
 
 def _lmi_static_columns() -> np.ndarray:
-    """svec of ``dF/dx_k`` for the input-independent variables X and bt, (15, 8).
+    """
+    Return svec of ``dF/dx_k`` for the input-independent variables X and bt, (15, 8).
 
     ``F`` is the 5x5 LMI matrix of the module docstring (rows/cols: X block 0-1, scalar 2,
     the -X block 3-4); the constraint ``F <= 0`` is given to Clarabel as ``-F`` in the PSD cone,
@@ -201,7 +204,8 @@ def _pair_rows(u1: Ellipse, u2: Ellipse) -> np.ndarray:
 
 def _solve_clarabel_many(unit_pairs: list[tuple[Ellipse, Ellipse]]
                          ) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Solve several union SDPs as one block-diagonal Clarabel problem; ``(X, bt)`` each.
+    """
+    Solve several union SDPs as one block-diagonal Clarabel problem; ``(X, bt)`` each.
 
     The problems share no variable, so maximising the sum of the ``t``s maximises each: the
     same optimum as ``_solve_clarabel`` per pair (to solver tolerance), for one solver set-up
@@ -260,7 +264,8 @@ def _solve_cvxpy(u1: Ellipse, u2: Ellipse) -> tuple[np.ndarray, np.ndarray]:
 
 # ---------------------------------------------------------------------- public API
 def ensure_contains(outer: Ellipse, inners: list[Ellipse], samples: int = 64) -> Ellipse:
-    """Return ``outer`` grown about its centre just enough to contain every inner ellipse.
+    """
+    Return ``outer`` grown about its centre just enough to contain every inner ellipse.
 
     Always grown by a tiny margin too: ``1e-9`` for the boundary search plus the rounding of
     levels computed at large coordinates (``1e-15 |c| / r1``, e.g. 2e-9 at 1e6 m).
@@ -278,7 +283,8 @@ def _inflated(outer: Ellipse, worst: float) -> Ellipse:
 
 def fallback_union(e1: Ellipse, e2: Ellipse, samples: int = 64,
                    tolerance: float = _FALLBACK_TOLERANCE) -> Ellipse:
-    """Return Khachiyan's ellipse of boundary samples of both inputs, inflated to contain them.
+    """
+    Return Khachiyan's ellipse of boundary samples of both inputs, inflated to contain them.
 
     :param samples: boundary samples per ellipse.
     :param tolerance: Khachiyan tolerance (small point set, so a tight one is cheap).
@@ -291,7 +297,8 @@ def fallback_union(e1: Ellipse, e2: Ellipse, samples: int = 64,
 
 def union_ellipse(e1: Ellipse, e2: Ellipse, solver: str = 'clarabel',
                   samples: int = 64) -> Ellipse:
-    """Return the minimum-area ellipse containing both ellipses (eq. sdp2).
+    """
+    Return the minimum-area ellipse containing both ellipses (eq. sdp2).
 
     Falls back to ``fallback_union`` (with a logged warning) if the solver fails.
 
@@ -314,9 +321,10 @@ def union_ellipse(e1: Ellipse, e2: Ellipse, solver: str = 'clarabel',
 
 def candidate_pairs(ellipses: list[Ellipse], config: RefinementConfig
                     ) -> tuple[np.ndarray, np.ndarray]:
-    """Return the index pairs ``(first, second)``, ``first < second`` in ``np.triu_indices``
-    order, whose ratio can reach the threshold.
+    """
+    Return the index pairs whose ratio can reach the threshold.
 
+    The pairs are ``(first, second)``, ``first < second`` in ``np.triu_indices`` order.
     With ``config.pair_prefilter`` the pairs whose ``volume_ratio_upper_bounds`` is below
     the threshold are left out: they cannot pass, so the merges are the same.
     """
@@ -330,9 +338,12 @@ def candidate_pairs(ellipses: list[Ellipse], config: RefinementConfig
 
 def _raw_unions(pairs: list[tuple[Ellipse, Ellipse]], solver: str, batch: bool
                 ) -> list[Ellipse | None]:
-    """Return each pair's SDP optimum, not yet checked for containment (None: no usable
-    solution). With ``batch`` and Clarabel, one block-diagonal solve for all pairs; if that
-    fails as a whole, the pairs are solved one by one."""
+    """
+    Return each pair's SDP optimum, not yet checked for containment.
+
+    None: no usable solution. With ``batch`` and Clarabel, one block-diagonal solve for all
+    pairs; if that fails as a whole, the pairs are solved one by one.
+    """
     frames = [_normalising_frame(e1, e2) for e1, e2 in pairs]
     units = [(_in_frame(e1, *frame), _in_frame(e2, *frame))
              for (e1, e2), frame in zip(pairs, frames)]
@@ -365,7 +376,8 @@ def _raw_unions(pairs: list[tuple[Ellipse, Ellipse]], solver: str, batch: bool
 def union_ellipses(pairs: list[tuple[Ellipse, Ellipse]], solver: str = 'clarabel',
                    samples: int = 64, batch: bool = True, cache: 'UnionCache | None' = None
                    ) -> list[Ellipse]:
-    """Return ``union_ellipse`` of each pair; with ``batch`` and Clarabel, one solve for all.
+    """
+    Return ``union_ellipse`` of each pair; with ``batch`` and Clarabel, one solve for all.
 
     With a ``cache``, a pair congruent to one merged in the previous frame takes that frame's
     optimum moved rigidly instead of a solve (:class:`UnionCache`). Every result, solved or
@@ -401,7 +413,8 @@ def union_ellipses(pairs: list[tuple[Ellipse, Ellipse]], solver: str = 'clarabel
 
 
 class UnionCache:
-    """The previous frame's union optima, reused when a pair comes back congruent.
+    """
+    The previous frame's union optima, reused when a pair comes back congruent.
 
     The union SDP commutes with rigid motions: if two input ellipses have the same semi-axes
     and the same pose relative to each other as a pair merged one frame earlier (a rigid
@@ -492,7 +505,8 @@ class RefinementResult:
 
 def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = None,
                   cache: UnionCache | None = None) -> RefinementResult:
-    """Run Alg. 1 and keep track of which inputs each output covers.
+    """
+    Run Alg. 1 and keep track of which inputs each output covers.
 
     One pass evaluates the ratio of every candidate pair at once and merges passing pairs best
     ratio first, each ellipse at most once per pass (Alg. 1 walks pairs in index order, but

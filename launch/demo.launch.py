@@ -1,4 +1,5 @@
-"""Closed-loop demo for a real Jazzy install: ``ros2 launch ellipsoid_nav demo.launch.py``.
+"""
+Closed-loop demo for a real Jazzy install: ``ros2 launch ellipsoid_nav demo.launch.py``.
 
 Starts the same four processes as ``ellipsoid-nav demo`` (sim world, perception, planner, bag
 recorder) with the installed parameter files. Arguments: ``scenario:=map-3``,

@@ -1,4 +1,5 @@
-"""rosbag2-compatible bags (DESIGN §6): MCAP writer, and a reader for MCAP and sqlite3 bags.
+"""
+rosbag2-compatible bags (DESIGN §6): MCAP writer, and a reader for MCAP and sqlite3 bags.
 
 Writing::
 
@@ -19,7 +20,7 @@ from ellipsoid_nav.bag.metadata import (INFINITE_DURATION, make_qos_dict, normal
 from ellipsoid_nav.bag.reader import Bag, message_class, open_bag
 from ellipsoid_nav.bag.schemas import (DefinitionNotFoundError, message_definition,
                                        type_description_hash)
-from ellipsoid_nav.bag.types import BagFormatError, BagMessage, TopicInfo
+from ellipsoid_nav.bag.values import BagFormatError, BagMessage, TopicInfo
 from ellipsoid_nav.bag.writer import BagWriter
 
 __all__ = [

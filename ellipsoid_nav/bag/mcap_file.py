@@ -1,4 +1,5 @@
-"""Read one rosbag2 MCAP file, complete or cut short by a crash.
+"""
+Read one rosbag2 MCAP file, complete or cut short by a crash.
 
 A file closed properly ends with a summary and footer: we read it with ``mcap``'s seeking reader
 (indexes, log-time order without loading everything). A file whose recorder was killed has no
@@ -11,12 +12,11 @@ import logging
 from pathlib import Path
 from typing import Iterable, Iterator
 
+from ellipsoid_nav.bag import metadata as md
+from ellipsoid_nav.bag.values import BagFormatError, BagMessage
 from mcap.reader import SeekingReader
 from mcap.records import Channel, Message, Schema
 from mcap.stream_reader import StreamReader
-
-from ellipsoid_nav.bag import metadata as md
-from ellipsoid_nav.bag.types import BagFormatError, BagMessage
 
 _LOG = logging.getLogger(__name__)
 MCAP_MAGIC = b'\x89MCAP0\r\n'
@@ -32,7 +32,8 @@ def _has_footer(path: Path) -> bool:
 
 
 class McapFile:
-    """One ``.mcap`` of a bag: its topics and its messages in log-time order.
+    """
+    One ``.mcap`` of a bag: its topics and its messages in log-time order.
 
     :param path: the ``.mcap`` file.
     :raises BagFormatError: for a file that is not MCAP, not the ``ros2`` profile, or holds a
@@ -105,7 +106,7 @@ class McapFile:
         messages = [m for m in messages if m.channel_id in self._channels]
         messages.sort(key=lambda m: m.log_time)
         self._scanned = messages
-        self._counts = {cid: 0 for cid in self._channels}
+        self._counts = dict.fromkeys(self._channels, 0)
         for message in messages:
             self._counts[message.channel_id] += 1
 

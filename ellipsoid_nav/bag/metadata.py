@@ -1,4 +1,5 @@
-"""rosbag2 ``metadata.yaml`` (version 9) and the QoS profile maps it and MCAP channels carry.
+"""
+rosbag2 ``metadata.yaml`` (version 9) and the QoS profile maps it and MCAP channels carry.
 
 Format facts (rosbag2 jazzy, ``rosbag2_storage/yaml.hpp`` and ``qos.cpp``):
 
@@ -41,7 +42,8 @@ _DURATIONS = ('deadline', 'lifespan', 'liveliness_lease_duration')
 
 def make_qos_dict(reliability: str = 'reliable', durability: str = 'volatile', depth: int = 10,
                   history: str = 'keep_last') -> dict[str, Any]:
-    """Return one offered-QoS map in the v9 shape, durations "infinite" as DDS reports them.
+    """
+    Return one offered-QoS map in the v9 shape, durations "infinite" as DDS reports them.
 
     :param reliability: ``reliable`` or ``best_effort``.
     :param durability: ``volatile`` or ``transient_local``.
@@ -67,7 +69,8 @@ def _duration_dict(duration: Any) -> dict[str, int]:
 
 
 def qos_profile_to_dict(profile: Any) -> dict[str, Any]:
-    """Convert an ``rclpy.qos.QoSProfile`` (duck-typed) into the v9 QoS map.
+    """
+    Convert an ``rclpy.qos.QoSProfile`` (duck-typed) into the v9 QoS map.
 
     rclpy's policy enums are named like rmw's strings (``KEEP_LAST`` -> ``keep_last``).
     """
@@ -85,7 +88,8 @@ def qos_profile_to_dict(profile: Any) -> dict[str, Any]:
 
 
 def normalize_qos(profiles: str | Iterable[Mapping[str, Any]] | None) -> list[dict[str, Any]]:
-    """Parse offered QoS profiles of any metadata version into a list of v9 maps.
+    """
+    Parse offered QoS profiles of any metadata version into a list of v9 maps.
 
     :param profiles: a YAML string (v4..v8, and MCAP channel metadata), a list (v9) or ``None``.
     :raises ValueError: when the text is not a YAML list of maps.
@@ -146,7 +150,8 @@ class FileRecord:
 def build_metadata(topics: Iterable[TopicRecord], files: list[FileRecord],
                    storage_identifier: str = STORAGE_MCAP, ros_distro: str = 'jazzy',
                    custom_data: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """Return the ``rosbag2_bagfile_information`` mapping (v9) with every field rosbag2 writes.
+    """
+    Return the ``rosbag2_bagfile_information`` mapping (v9) with every field rosbag2 writes.
 
     Bag start and duration span all files; an empty bag starts at 0 with duration 0.
     """
@@ -219,7 +224,8 @@ def write_metadata(bag_dir: Path, information: Mapping[str, Any]) -> Path:
 
 
 def read_metadata(bag_dir: Path) -> dict[str, Any] | None:
-    """Return the ``rosbag2_bagfile_information`` mapping of a bag directory, or ``None``.
+    """
+    Return the ``rosbag2_bagfile_information`` mapping of a bag directory, or ``None``.
 
     :raises ValueError: when the file exists but is not rosbag2 metadata.
     """

@@ -1,4 +1,5 @@
-"""Open a rosbag2 bag (a directory, a bare ``.mcap`` or a ``.db3``) and read it in log-time order.
+"""
+Open a rosbag2 bag (a directory, a bare ``.mcap`` or a ``.db3``) and read it in log-time order.
 
 - A bag directory with ``metadata.yaml`` is read through the files it lists; without one (a
   killed recording) through the ``*.mcap`` / ``*.db3`` files it holds.
@@ -22,7 +23,7 @@ from ellipsoid_nav.bag import metadata as md
 from ellipsoid_nav.bag import schemas
 from ellipsoid_nav.bag.mcap_file import McapFile
 from ellipsoid_nav.bag.sqlite_reader import SqliteFile
-from ellipsoid_nav.bag.types import BagFormatError, BagMessage, TopicInfo
+from ellipsoid_nav.bag.values import BagFormatError, BagMessage, TopicInfo
 
 _LOG = logging.getLogger(__name__)
 _SUFFIX_STORAGE = {'.mcap': 'mcap', '.db3': 'sqlite3'}
@@ -60,7 +61,8 @@ def _open_storage(path: Path, storage_identifier: str) -> _StorageFile:
 
 
 class Bag:
-    """An open bag. Use :func:`open_bag`; close it or use it as a context manager.
+    """
+    An open bag. Use :func:`open_bag`; close it or use it as a context manager.
 
     :ivar path: what was opened (directory or file).
     :ivar storage_identifier: ``mcap`` or ``sqlite3``.
@@ -114,7 +116,7 @@ class Bag:
 
     @property
     def files(self) -> list[Path]:
-        """The storage files, in bag order."""
+        """Return the storage files, in bag order."""
         return [f.path for f in self._files]
 
     @property
@@ -123,7 +125,8 @@ class Bag:
         return sum(t.message_count for t in self.topics.values())
 
     def time_range_ns(self) -> tuple[int, int] | None:
-        """Return ``(first, last)`` log time [ns], or ``None`` for an empty bag.
+        """
+        Return ``(first, last)`` log time [ns], or ``None`` for an empty bag.
 
         Reads the metadata when it is there, else scans the messages once.
         """
@@ -147,7 +150,8 @@ class Bag:
 
     def deserialized(self, topics: Iterable[str] | None = None
                      ) -> Iterator[tuple[str, int, Any]]:
-        """Yield ``(topic, log_time_ns, ros_message)`` in log-time order.
+        """
+        Yield ``(topic, log_time_ns, ros_message)`` in log-time order.
 
         Topics whose message type is not installed here are skipped with one warning each.
         """
@@ -209,7 +213,8 @@ def _resolve_directory(bag_dir: Path) -> tuple[str, list[Path], dict[str, Any] |
 
 
 def open_bag(path: str | Path) -> Bag:
-    """Open a bag directory, a bare ``.mcap`` or a bare ``.db3``.
+    """
+    Open a bag directory, a bare ``.mcap`` or a bare ``.db3``.
 
     :raises FileNotFoundError: when the path does not exist.
     :raises BagFormatError: for storage, compression or serialization we cannot read.

@@ -1,4 +1,5 @@
-"""Message definitions and type hashes for MCAP schemas, found in the installed ``share/`` dirs.
+"""
+Message definitions and type hashes for MCAP schemas, found in the installed ``share/`` dirs.
 
 rosbag2 (Jazzy, ``LocalMessageDefinitionSource``) stores, per message type, the root ``.msg``
 text followed by every dependency it names (depth first, each once, in sorted order per level),
@@ -14,9 +15,9 @@ import functools
 import importlib.util
 import json
 import os
+from pathlib import Path
 import re
 import sys
-from pathlib import Path
 
 DELIMITER = '=' * 80
 # Same pattern rosbag2 uses: the type word at the start of a (non-comment) line.
@@ -33,7 +34,8 @@ class DefinitionNotFoundError(LookupError):
 
 
 def split_type_name(type_name: str) -> tuple[str, str, str]:
-    """Split ``pkg/msg/Type`` (or the short ``pkg/Type``) into ``(pkg, 'msg', Type)``.
+    """
+    Split ``pkg/msg/Type`` (or the short ``pkg/Type``) into ``(pkg, 'msg', Type)``.
 
     :raises ValueError: for names that are not ROS interface names.
     """
@@ -69,7 +71,8 @@ def _prefix_candidates(package: str) -> list[Path]:
 
 @functools.lru_cache(maxsize=None)
 def share_directory(package: str) -> Path | None:
-    """Return ``<prefix>/share/<package>`` for an installed interface package, or ``None``.
+    """
+    Return ``<prefix>/share/<package>`` for an installed interface package, or ``None``.
 
     ``ament_index_python`` needs ``AMENT_PREFIX_PATH``, which a plain venv does not set, so we
     look next to the Python package first, then along ``AMENT_PREFIX_PATH``, then ``sys.prefix``.
@@ -99,7 +102,8 @@ def msg_text(type_name: str) -> str:
 
 
 def msg_dependencies(text: str, package: str) -> list[str]:
-    """Return the sorted, unique non-primitive field types a ``.msg`` text names (``pkg/Type``).
+    """
+    Return the sorted, unique non-primitive field types a ``.msg`` text names (``pkg/Type``).
 
     :param package: package of the message, for unqualified names (``Header`` in std_msgs).
     """
@@ -114,7 +118,8 @@ def msg_dependencies(text: str, package: str) -> list[str]:
 
 @functools.lru_cache(maxsize=None)
 def message_definition(type_name: str) -> str:
-    """Return the full ``ros2msg`` definition of a type, as rosbag2 writes it into MCAP schemas.
+    """
+    Return the full ``ros2msg`` definition of a type, as rosbag2 writes it into MCAP schemas.
 
     :param type_name: ``pkg/msg/Type``.
     :raises DefinitionNotFoundError: when the type's (or a dependency's) ``.msg`` is missing.
@@ -140,7 +145,8 @@ def message_definition(type_name: str) -> str:
 
 @functools.lru_cache(maxsize=None)
 def type_description_hash(type_name: str) -> str:
-    """Return the ``RIHS01_…`` type hash from the installed ``<Type>.json``, or ``''``.
+    """
+    Return the ``RIHS01_…`` type hash from the installed ``<Type>.json``, or ``''``.
 
     An empty hash is what rosbag2 writes when it does not know one; readers accept it.
     """

@@ -1,4 +1,5 @@
-"""Read one rosbag2 ``sqlite3`` storage file (``.db3``), the Foxy..Iron default.
+"""
+Read one rosbag2 ``sqlite3`` storage file (``.db3``), the Foxy..Iron default.
 
 Tables: ``topics(id, name, type, serialization_format, offered_qos_profiles
 [, type_description_hash])`` and ``messages(id, topic_id, timestamp, data)``; ``timestamp`` is
@@ -7,17 +8,18 @@ the receive time [ns]. The file is opened read-only and immutable, so bags on re
 """
 from __future__ import annotations
 
-import sqlite3
 from pathlib import Path
+import sqlite3
 from typing import Iterable, Iterator
 from urllib.parse import quote
 
 from ellipsoid_nav.bag import metadata as md
-from ellipsoid_nav.bag.types import BagFormatError, BagMessage
+from ellipsoid_nav.bag.values import BagFormatError, BagMessage
 
 
 class SqliteFile:
-    """One ``.db3`` of a bag: its topics and its messages in log-time order.
+    """
+    One ``.db3`` of a bag: its topics and its messages in log-time order.
 
     :raises BagFormatError: for a file that is not a rosbag2 database, or a topic whose
         serialization format is not ``cdr``.

@@ -1,4 +1,5 @@
-"""Write rosbag2 bags (MCAP storage, metadata v9) that ``ros2 bag``, Foxglove and rosbags open.
+"""
+Write rosbag2 bags (MCAP storage, metadata v9) that ``ros2 bag``, Foxglove and rosbags open.
 
 A bag is a directory ``<name>/`` holding ``<name>_0.mcap`` and, once closed, ``metadata.yaml``
 (DESIGN §6). Messages arrive already CDR-serialized (what a raw subscription or
@@ -10,18 +11,17 @@ SIGKILL leaves a file without summary or footer whose flushed chunks the reader 
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
 import logging
+from pathlib import Path
 import shutil
 import time
-from dataclasses import dataclass
-from pathlib import Path
 from types import TracebackType
 from typing import Any, BinaryIO
 
-from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
-
 from ellipsoid_nav.bag import metadata as md
 from ellipsoid_nav.bag import schemas
+from mcap.writer import CompressionType, LIBRARY_IDENTIFIER, Writer
 
 _LOG = logging.getLogger(__name__)
 PROFILE = 'ros2'
@@ -40,7 +40,8 @@ class _Channel:
 
 
 class BagWriter:
-    """Write one rosbag2 MCAP bag; use as a context manager or call :meth:`close`.
+    """
+    Write one rosbag2 MCAP bag; use as a context manager or call :meth:`close`.
 
     :param bag_dir: the bag directory to create; it must not exist or be empty.
     :param chunk_size: MCAP chunk size [bytes] before a chunk is compressed and written.
@@ -109,7 +110,8 @@ class BagWriter:
     def add_topic(self, name: str, type_name: str,
                   qos_profiles: list[dict[str, Any]] | None = None,
                   type_description_hash: str | None = None) -> None:
-        """Register a topic before writing to it.
+        """
+        Register a topic before writing to it.
 
         :param name: topic name, e.g. ``/odom``.
         :param type_name: ``pkg/msg/Type`` (``pkg/Type`` is accepted and expanded).
@@ -141,7 +143,7 @@ class BagWriter:
 
     @property
     def topics(self) -> dict[str, str]:
-        """Registered topics: name -> ``pkg/msg/Type``."""
+        """Return the registered topics: name -> ``pkg/msg/Type``."""
         return {name: c.record.type_name for name, c in self._channels.items()}
 
     @property
@@ -152,7 +154,8 @@ class BagWriter:
     # -- messages -------------------------------------------------------------------------
     def write(self, topic: str, serialized: bytes | bytearray | memoryview, log_time_ns: int,
               publish_time_ns: int | None = None) -> None:
-        """Append one serialized (CDR) message.
+        """
+        Append one serialized (CDR) message.
 
         :param topic: a topic added with :meth:`add_topic`.
         :param serialized: CDR bytes with the 4-byte encapsulation header.
@@ -211,7 +214,8 @@ class BagWriter:
                                  ros_distro=self._ros_distro, custom_data=self._custom_data)
 
     def close(self) -> Path:
-        """Finish the MCAP (summary, statistics, indexes) and write ``metadata.yaml``.
+        """
+        Finish the MCAP (summary, statistics, indexes) and write ``metadata.yaml``.
 
         Safe to call twice. Returns the bag directory.
         """

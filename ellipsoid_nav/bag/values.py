@@ -11,7 +11,8 @@ class BagFormatError(ValueError):
 
 @dataclass(frozen=True)
 class BagMessage:
-    """One stored message, still serialized.
+    """
+    One stored message, still serialized.
 
     :param topic: topic name.
     :param type_name: ``pkg/msg/Type``.
