@@ -22,7 +22,8 @@ _LOG = logging.getLogger(__name__)
 MCAP_MAGIC = b'\x89MCAP0\r\n'
 
 
-def _has_footer(path: Path) -> bool:
+def has_footer(path: Path) -> bool:
+    """Return True when the file ends with the MCAP magic (it was closed properly)."""
     size = path.stat().st_size
     if size < 2 * len(MCAP_MAGIC):
         return False
@@ -51,7 +52,7 @@ class McapFile:
         self._reader: SeekingReader | None = None
         try:
             self._check_header()
-            if _has_footer(self.path):
+            if has_footer(self.path):
                 self._load_summary()
             else:
                 self._scan()
@@ -139,6 +140,25 @@ class McapFile:
                 serialization_format=channel.message_encoding,
                 message_count=self._counts.get(cid, 0))
         return list(records.values())
+
+    @property
+    def schemas(self) -> dict[int, Schema]:
+        """Return the file's schema records by id (a copy)."""
+        return dict(self._schemas)
+
+    @property
+    def channels(self) -> dict[int, Channel]:
+        """Return the file's channel records by id (a copy)."""
+        return dict(self._channels)
+
+    def records(self) -> Iterator[Message]:
+        """Yield the raw MCAP message records in log-time order (to rewrite or index a file)."""
+        if self._scanned is not None:
+            yield from self._scanned
+            return
+        assert self._reader is not None
+        for _, _, message in self._reader.iter_messages(log_time_order=True):
+            yield message
 
     def messages(self, topics: Iterable[str] | None = None) -> Iterator[BagMessage]:
         """Yield messages in log-time order (file order among equal times)."""

@@ -1,0 +1,130 @@
+"""
+``reindex`` makes a SIGKILLed recording readable by the readers we did not write.
+
+A writer process is killed with SIGKILL after it flushed some chunks: its bag has no
+``metadata.yaml`` and its MCAP no footer. Before reindexing, rosbags refuses the directory
+and mcap's default reader yields no message (it raises at the torn tail): checked, so the
+test shows what it repairs. After it, both read every flushed message, in order, QoS kept.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+import signal
+import subprocess
+import sys
+
+from ellipsoid_nav.bag import BagWriter, make_qos_dict, open_bag
+from ellipsoid_nav.bag import metadata as md
+from ellipsoid_nav.bag.mcap_file import has_footer
+from ellipsoid_nav.bag.reindex import reindex
+from mcap.reader import make_reader
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from rosbags.rosbag2 import Reader
+from std_msgs.msg import Int32
+
+T0 = 1_000_000_000   # [ns]
+KILLED_WRITER = """
+import sys, time
+from pathlib import Path
+from rclpy.serialization import serialize_message
+from std_msgs.msg import Int32
+from ellipsoid_nav.bag import BagWriter, make_qos_dict
+writer = BagWriter(Path(sys.argv[1]), flush_every_s=None)
+writer.add_topic('/count', 'std_msgs/msg/Int32', [make_qos_dict('best_effort', depth=5)])
+writer.add_topic('/other', 'std_msgs/msg/Int32')
+i = 0
+while True:
+    writer.write('/count', serialize_message(Int32(data=i)), 1_000_000_000 + 1000 * i)
+    if i % 10 == 0:
+        writer.write('/other', serialize_message(Int32(data=-i)), 1_000_000_000 + 1000 * i + 1)
+    i += 1
+    if i % 25 == 0:
+        writer.flush()
+        print(i, flush=True)
+    time.sleep(0.0005)
+"""
+
+
+@pytest.fixture()
+def killed_bag(tmp_path: Path) -> tuple[Path, int]:
+    """Return a bag whose writer was SIGKILLed and how many /count messages it had flushed."""
+    bag_dir = tmp_path / 'killed'
+    child = subprocess.Popen([sys.executable, '-c', KILLED_WRITER, str(bag_dir)],
+                             stdout=subprocess.PIPE, text=True)
+    flushed = 0
+    try:
+        while flushed < 200:
+            line = child.stdout.readline()
+            assert line, 'writer process died early'
+            flushed = int(line)
+    finally:
+        os.kill(child.pid, signal.SIGKILL)
+        child.wait(timeout=10)
+        child.stdout.close()
+    assert child.returncode == -signal.SIGKILL
+    return bag_dir, flushed
+
+
+def _mcap_counts(path: Path) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    with open(path, 'rb') as stream:
+        for _, channel, _ in make_reader(stream).iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+    return counts
+
+
+def test_a_killed_bag_is_unreadable_by_rosbags_and_mcap_before_reindex(killed_bag):
+    bag_dir, _ = killed_bag
+    mcap_path = bag_dir / 'killed_0.mcap'
+    assert not (bag_dir / md.METADATA_FILE).exists() and not has_footer(mcap_path)
+    with pytest.raises(Exception):
+        with Reader(bag_dir):
+            pass
+    try:
+        seen = sum(_mcap_counts(mcap_path).values())
+    except Exception:   # noqa: B902 - today mcap raises on the torn tail (RecordLengthLimit...)
+        seen = 0
+    assert seen == 0
+
+
+def test_after_reindex_rosbags_and_mcap_read_every_flushed_message(killed_bag):
+    bag_dir, flushed = killed_bag
+    report = reindex(bag_dir)
+    assert report.repaired == ['killed_0.mcap'] and report.files == ['killed_0.mcap']
+    assert has_footer(bag_dir / 'killed_0.mcap')
+    assert report.topics['/count'] >= flushed
+    counts = _mcap_counts(bag_dir / 'killed_0.mcap')
+    assert counts == report.topics
+    with Reader(bag_dir) as reader:
+        assert reader.message_count == report.message_count == sum(counts.values())
+        values = [deserialize_message(raw, Int32).data for c, _, raw in reader.messages()
+                  if c.topic == '/count']
+        qos = {c.topic: c.ext.offered_qos_profiles for c in reader.connections}
+    assert values == list(range(len(values)))
+    assert qos['/count'][0].reliability.name == 'BEST_EFFORT' and qos['/count'][0].depth == 5
+    with open_bag(bag_dir) as bag:
+        assert bag.message_count == report.message_count
+    assert 'rebuilt from 1 file(s)' in report.summary()
+
+
+def test_reindex_of_a_complete_bag_rebuilds_the_metadata_its_writer_wrote(tmp_path: Path):
+    bag_dir = tmp_path / 'complete'
+    with BagWriter(bag_dir) as writer:
+        writer.add_topic('/a', 'std_msgs/msg/Int32', [make_qos_dict('reliable', depth=7)])
+        for i in range(30):
+            writer.write('/a', serialize_message(Int32(data=i)), T0 + 10 * i)
+    written = md.read_metadata(bag_dir)
+    (bag_dir / md.METADATA_FILE).unlink()
+    report = reindex(bag_dir)
+    assert report.repaired == []
+    rebuilt = md.read_metadata(bag_dir)
+    for key in ('message_count', 'starting_time', 'duration', 'files', 'relative_file_paths',
+                'topics_with_message_count', 'storage_identifier', 'version'):
+        assert rebuilt[key] == written[key], key
+
+
+def test_a_directory_without_mcap_is_refused(tmp_path: Path):
+    with pytest.raises(ValueError, match='no .mcap file'):
+        reindex(tmp_path)
