@@ -1,4 +1,5 @@
-"""Obstacle matching and motion estimation over ellipses (§IV.B).
+"""
+Obstacle matching and motion estimation over ellipses (§IV.B).
 
 Each frame's ellipses are matched one-to-one to the existing tracks by the smallest distance of
 the feature vector ``[xc, yc, r1, r2, theta]`` (the paper's ``fte``), after predicting each track
@@ -20,17 +21,17 @@ not into the velocity.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import logging
 import math
-from dataclasses import dataclass, field
 
-import numpy as np
-from filterpy.kalman import KalmanFilter
-from scipy.optimize import linear_sum_assignment
-
+from ellipsoid_common.ellipse import wrap_angle_pi
+from ellipsoid_common.track import Track
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_common.track import Track
+from filterpy.kalman import KalmanFilter
+import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 _LOG = logging.getLogger(__name__)
 
@@ -44,24 +45,16 @@ def wrap_half_pi(angle: float | np.ndarray) -> float | np.ndarray:
     return np.pi / 2 - np.mod(np.pi / 2 - angle, np.pi)
 
 
-def normalise_theta(theta: float) -> float:
-    """Return ``theta`` modulo pi in [0, pi) [rad]."""
-    value = math.fmod(theta, math.pi)
-    if value < 0.0:
-        value += math.pi
-    return 0.0 if value >= math.pi else value
-
-
 def canonical(ellipse: Ellipse) -> tuple[float, float, float, float, float]:
     """Return ``(cx, cy, r1, r2, theta)`` with ``r1 <= r2`` and ``theta`` in [0, pi)."""
     r1, r2, theta = ellipse.r1, ellipse.r2, ellipse.theta
     if r1 > r2:
         r1, r2, theta = r2, r1, theta + math.pi / 2
-    return ellipse.cx, ellipse.cy, r1, r2, normalise_theta(theta)
+    return ellipse.cx, ellipse.cy, r1, r2, wrap_angle_pi(theta)
 
 
 def is_near_circular(r1: float, r2: float, tolerance: float) -> bool:
-    """True when ``(r2 - r1) / r2`` is below ``tolerance``: the axis angle means nothing."""
+    """Return True when ``(r2 - r1) / r2`` is below ``tolerance`` (the angle means nothing)."""
     return r2 <= 0.0 or (r2 - r1) / r2 < tolerance
 
 
@@ -77,7 +70,8 @@ def transition(dt: float) -> np.ndarray:
 
 
 def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
-    """Piecewise-constant white acceleration noise ``Q(dt)`` (6x6).
+    """
+    Piecewise-constant white acceleration noise ``Q(dt)`` (6x6).
 
     Per axis with acceleration std ``s``: ``[[dt^4/4, dt^3/2], [dt^3/2, dt^2]] * s^2`` on
     (position, velocity); ``accel_std`` [m/s^2] for x and y, ``alpha_std`` [rad/s^2] for theta.
@@ -93,7 +87,8 @@ def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
 
 def shape_change_covariance(previous: tuple, current: tuple, gain: float,
                             circular_tolerance: float) -> np.ndarray:
-    """Position covariance (2x2) [m^2] of the centre shift a change of shape explains.
+    """
+    Position covariance (2x2) [m^2] of the centre shift a change of shape explains.
 
     An ellipse refitted to the same obstacle whose semi-axis changes by ``dr`` (one end of the
     fit moving by ``2 dr``) has its centre moved by up to ``dr`` along that axis, with no
@@ -116,8 +111,11 @@ def shape_change_covariance(previous: tuple, current: tuple, gain: float,
 
 @dataclass
 class KalmanState:
-    """One track's state ``x`` (6,) and covariance ``P`` (6, 6) for the batch filter (the
-    attribute names of filterpy's ``KalmanFilter``, so tracks read either the same way)."""
+    """
+    One track's state ``x`` (6,) and covariance ``P`` (6, 6) for the batch filter.
+
+    The attribute names are filterpy's ``KalmanFilter``'s, so tracks read either the same way.
+    """
 
     x: np.ndarray
     P: np.ndarray
@@ -128,7 +126,8 @@ _H = np.hstack((np.eye(3), np.zeros((3, 3))))   # measurement [x, y, theta] of t
 
 def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
                ) -> KalmanFilter | KalmanState:
-    """A filter at the first sighting: zero velocity with a large velocity variance.
+    """
+    Return a filter at the first sighting: zero velocity with a large velocity variance.
 
     A filterpy ``KalmanFilter``, or a ``KalmanState`` when ``config.kalman == 'batch'``.
     """
@@ -148,8 +147,11 @@ def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
 
 
 def predict_batch(states: list[KalmanState], f: np.ndarray, q: np.ndarray) -> None:
-    """filterpy's ``predict(F=f, Q=q)`` on every state at once: ``x = F x``,
-    ``P = F P F^T + Q``."""
+    """
+    Run filterpy's ``predict(F=f, Q=q)`` on every state at once.
+
+    ``x = F x``, ``P = F P F^T + Q``.
+    """
     x = np.stack([state.x for state in states]) @ f.T
     covariance = f @ np.stack([state.P for state in states]) @ f.T + q
     for state, x_k, p_k in zip(states, x, covariance):
@@ -157,7 +159,8 @@ def predict_batch(states: list[KalmanState], f: np.ndarray, q: np.ndarray) -> No
 
 
 def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> None:
-    """filterpy's ``update(z, R=r)`` with ``H = [I 0]`` on every state at once.
+    """
+    Run filterpy's ``update(z, R=r)`` with ``H = [I 0]`` on every state at once.
 
     ``y = z - H x``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x += K y`` and the Joseph form
     ``P = (I - K H) P (I - K H)^T + K R K^T``, as filterpy computes them.
@@ -182,7 +185,7 @@ def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> Non
 class _TrackState:
     """One live track: its filter, last measured shape and bookkeeping."""
 
-    id: int
+    id: int  # noqa: A003 (the Track field's name)
     kf: KalmanFilter | KalmanState
     r1: float                 # last measured minor semi-axis [m]
     r2: float                 # last measured major semi-axis [m]
@@ -199,7 +202,8 @@ class _TrackState:
 
 @dataclass
 class Tracker:
-    """Match ellipses frame to frame and estimate their linear and angular velocities.
+    """
+    Match ellipses frame to frame and estimate their linear and angular velocities.
 
     ``update(ellipses, stamp)`` returns the tracks of the ellipses seen in that frame (plus, if
     ``config.publish_missed``, the tracks coasting through missed frames), sorted by id. Ids are
@@ -225,7 +229,8 @@ class Tracker:
 
     # ---- the frame step --------------------------------------------------------------------
     def update(self, ellipses: list[Ellipse], stamp: float) -> list[Track]:
-        """Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
+        """
+        Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
 
         :param ellipses: this frame's ellipses (any ``r1``/``r2`` order, any ``theta``).
         :param stamp: source stamp [s]; only differences matter.
@@ -274,7 +279,8 @@ class Tracker:
             track.kf.predict(F=f, Q=q)
 
     def _feature_distance(self, track: _TrackState, meas: tuple) -> float:
-        """Euclidean distance of ``[xc, yc, r1, r2, theta]`` with theta modulo pi.
+        """
+        Euclidean distance of ``[xc, yc, r1, r2, theta]`` with theta modulo pi.
 
         The angle term is left out when either ellipse is near-circular (its axis is arbitrary).
         """
@@ -296,7 +302,8 @@ class Tracker:
         return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
 
     def _cost_matrix(self, measurements: list[tuple]) -> np.ndarray:
-        """``_feature_distance`` of every (track, measurement) pair, (T, M), vectorised.
+        """
+        ``_feature_distance`` of every (track, measurement) pair, (T, M), vectorised.
 
         The squares are summed in the same order as ``_feature_distance``, so the costs (and
         the assignment) are the same.
@@ -337,9 +344,12 @@ class Tracker:
             self._record(track, meas)
 
     def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
-        """Widen each matched track's position covariance by the centre shift its change of
-        shape explains (:func:`shape_change_covariance`), before the update: the same
-        ``P`` for either filter implementation."""
+        """
+        Widen each matched track's position covariance by the shift its change of shape explains.
+
+        See :func:`shape_change_covariance`; done before the update, the same ``P`` for either
+        filter implementation.
+        """
         cfg = self.config
         if cfg.shape_change_noise <= 0.0:
             return
@@ -389,7 +399,7 @@ class Tracker:
                 (x[0], x[1], track.r1, track.r2, x[2])
             out.append(Track(id=track.id, stamp=stamp, cx=float(cx), cy=float(cy),
                              r1=float(r1), r2=float(r2),
-                             theta=normalise_theta(float(theta)), vx=float(x[3]),
+                             theta=wrap_angle_pi(float(theta)), vx=float(x[3]),
                              vy=float(x[4]), omega=float(x[5]), var_vx=float(p[3, 3]),
                              var_vy=float(p[4, 4]), var_omega=float(p[5, 5]), age=track.age))
         return sorted(out, key=lambda t: t.id)

@@ -1,4 +1,5 @@
-"""``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
+"""
+``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
 
 - ``paper``: Table II, the Map-2 motion-error figure, the compute-time figure and the random
   suite, written to a Markdown report (``ellipsoid_tools.paper``).
@@ -6,6 +7,8 @@
   frames, plus MPC solve times in the closed loop (``ellipsoid_tools.speed``).
 - ``mpc``: the planner's own micro benchmark (``ellipsoid_tools.planner_bench``).
 - ``perception``: the perception's own micro benchmark (``ellipsoid_tools.perception_bench``).
+- ``clustering``: the VB-GMM backends, sklearn vs fast, cold vs warm
+  (``ellipsoid_tools.clustering_bench``).
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import importlib
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``paper``, ``speed``, ``mpc`` and ``perception`` sub-subcommands."""
+    """Add the ``paper``, ``speed``, ``mpc``, ``perception`` and ``clustering`` sub-commands."""
     subparsers = parser.add_subparsers(dest='bench', metavar='BENCH')
 
     paper = subparsers.add_parser('paper', help='Table II, Map-2 errors, compute time, random '
@@ -29,7 +32,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
     for name, module, help_text in (
             ('mpc', 'ellipsoid_tools.planner_bench', 'MPC solve-time micro benchmark'),
-            ('perception', 'ellipsoid_tools.perception_bench', 'perception micro benchmark')):
+            ('perception', 'ellipsoid_tools.perception_bench', 'perception micro benchmark'),
+            ('clustering', 'ellipsoid_tools.clustering_bench',
+             'VB-GMM backends: sklearn vs fast, cold vs warm')):
         sub = subparsers.add_parser(name, help=help_text, add_help=False,
                                     description=f'{help_text}; arguments go to {module}')
         sub.add_argument('rest', nargs=argparse.REMAINDER,
@@ -41,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; return its exit code."""
     which = getattr(args, 'bench', None)
     if which is None:
-        print('usage: ellipsoid-nav bench {paper,speed,mpc,perception} [...]')
+        print('usage: ellipsoid-nav bench {paper,speed,mpc,perception,clustering} [...]')
         return 2
     if which == 'paper':
         from ellipsoid_tools.paper import run as run_paper

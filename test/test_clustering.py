@@ -3,31 +3,33 @@ from __future__ import annotations
 
 import warnings
 
+from ellipsoid_perception.clusterer_base import contiguous_labels, single_threaded
+from ellipsoid_perception.clustering import make_clusterer
+from ellipsoid_perception.config import CLUSTERING_METHODS, ClusteringConfig
+from ellipsoid_perception.vbgmm import covariance_prior, FastVBGMM
+from ellipsoid_perception.vbgmm_init import (hard_responsibilities, kmeans_labels,
+                                             strided_subsample)
+from ellipsoid_perception.vbgmm_restarts import VBGMMClusterer
+from ellipsoid_tools.clustering_bench import bar_cloud
 import numpy as np
 import pytest
 from sklearn.cluster import KMeans
 from sklearn.metrics import adjusted_rand_score
 from sklearn.mixture import BayesianGaussianMixture
 
-from ellipsoid_perception.clustering import (FastVBGMM, VBGMMClusterer, bar_cloud,
-                                             contiguous_labels, covariance_prior,
-                                             hard_responsibilities, kmeans_labels,
-                                             make_clusterer, single_threaded,
-                                             strided_subsample)
-from ellipsoid_perception.config import CLUSTERING_METHODS, ClusteringConfig
 
 THREE_BARS = [(-4.0, 0.0, 3.0, 0.4, 0.2), (1.0, 3.0, 2.0, 0.5, 1.4), (3.0, -2.0, 2.5, 1.0, 2.5)]
 # scikit-learn's default priors and init (the project defaults differ: see ClusteringConfig);
 # the warm-start tests below check the machinery under them.
-SKLEARN_PRIORS = dict(covariance_prior_scale=0.0, mean_precision_prior=1.0,
-                      init_by_object=False)
+SKLEARN_PRIORS = {'covariance_prior_scale': 0.0, 'mean_precision_prior': 1.0,
+                  'init_by_object': False}
 SIX_BARS = [(-6.0, 3.0, 3.0, 0.5, 0.0), (0.0, 4.0, 2.0, 2.0, 0.3), (6.0, 3.0, 4.0, 0.4, 1.2),
             (-5.0, -3.0, 2.5, 1.0, 2.0), (1.0, -4.0, 1.5, 1.5, 0.0), (6.0, -3.0, 3.0, 0.6, 0.7)]
 
 
 @pytest.fixture(autouse=True, scope='module')
 def _one_thread():
-    """sklearn's OpenMP workers spin-wait on a shared 2-core machine (10-40x slower)."""
+    """Run on one thread: sklearn's OpenMP workers spin-wait on 2 shared cores (10-40x)."""
     with single_threaded():
         yield
 
@@ -80,7 +82,8 @@ def test_fast_vbgmm_matches_sklearn_given_the_same_init(name, cloud, seed):
 @pytest.mark.parametrize('scale', [0.0, 0.1])
 def test_clusterer_backends_give_the_same_partition(scale):
     cloud = bar_cloud(520, SIX_BARS, seed=1)
-    common = dict(warm_start=False, covariance_prior_scale=scale, vbgmm_init='sklearn_kmeans')
+    common = {'warm_start': False, 'covariance_prior_scale': scale,
+              'vbgmm_init': 'sklearn_kmeans'}
     fast = make_clusterer(ClusteringConfig(vbgmm_backend='fast', **common))
     reference = make_clusterer(ClusteringConfig(vbgmm_backend='sklearn', **common))
     fast_labels = fast.fit_predict(cloud)
@@ -136,8 +139,12 @@ def test_warm_start_restarts_cold_periodically_and_on_point_count_change():
 
 @pytest.mark.parametrize('priors', [{}, SKLEARN_PRIORS], ids=['project', 'sklearn'])
 def test_background_restart_gives_the_cold_restart_partition_without_a_cold_frame(priors):
-    """On a static cloud the restart spread over frames runs the very E/M steps of the cold
-    restart it replaces (chunked), so it ends in the same partition; no frame is cold."""
+    """
+    Check that a background restart ends in the cold restart's partition.
+
+    On a static cloud the restart spread over frames runs the very E/M steps of the cold
+    restart it replaces (chunked), so it ends in the same partition; no frame is cold.
+    """
     cloud = bar_cloud(520, SIX_BARS, seed=1)
     every, budget = 3, 7                                # iterations a frame
     spread = VBGMMClusterer(ClusteringConfig(cold_restart_every=every,
@@ -197,8 +204,12 @@ def test_strided_subsample_keeps_every_part_of_the_cloud():
 
 
 def test_warm_start_recovers_when_a_new_obstacle_appears():
-    """A new far obstacle (point count within the warm limit) drops the lower bound per point
-    far below the previous frame's: the frame is refitted cold and matches a cold fit."""
+    """
+    Check that a warm fit made poor by a new obstacle is redone cold.
+
+    A new far obstacle (point count within the warm limit) drops the lower bound per point
+    far below the previous frame's: the frame is refitted cold and matches a cold fit.
+    """
     base = bar_cloud(240, THREE_BARS, seed=3)
     extra = bar_cloud(40, [(12.0, 12.0, 2.0, 0.4, 0.5)], seed=4)
     config = ClusteringConfig(warm_start=True, cold_restart_every=0, warm_max_point_change=1.0,

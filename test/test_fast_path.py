@@ -1,4 +1,5 @@
-"""The fast non-clustering stages give the reference's answers (no rclpy, no speed checks).
+"""
+The fast non-clustering stages give the reference's answers (no rclpy, no speed checks).
 
 Each fast switch of the default configuration (``mvee.vectorised``, ``refinement.pair_prefilter``,
 ``refinement.batch_solves``, ``tracker.kalman = 'batch'``) is compared with its reference setting
@@ -9,22 +10,22 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-import pytest
-
-from ellipsoid_tools.perception_bench import make_frames
 from ellipsoid_perception.config import (MveeConfig, PerceptionConfig, RefinementConfig,
                                          TrackerConfig)
-from ellipsoid_perception.geometry import (Ellipse, covered_mask, max_level_on, max_levels_on,
+from ellipsoid_perception.geometry import (covered_mask, Ellipse, max_level_on, max_levels_on,
                                            volume_ratio_matrix, volume_ratio_upper_bounds)
-from ellipsoid_perception.mvee import khachiyan_batch, khachiyan_rank_one, mvee_many
+from ellipsoid_perception.khachiyan import khachiyan_batch, khachiyan_rank_one
+from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_perception.refinement import refine_groups, union_ellipse, union_ellipses
 from ellipsoid_perception.tracking import Tracker
+from ellipsoid_tools.perception_bench import make_frames
+import numpy as np
+import pytest
 
 
 def random_cluster(rng: np.random.Generator) -> np.ndarray:
-    """A seeded cluster: Gaussian or uniform bar, random pose and size, 3-300 points."""
+    """Return a seeded cluster: Gaussian or uniform bar, random pose and size, 3-300 points."""
     n = int(rng.integers(3, 300))
     size = [rng.uniform(0.1, 3.0), rng.uniform(0.01, 0.5)]
     local = (rng.normal(size=(n, 2)) if rng.random() < 0.5
@@ -94,8 +95,7 @@ def test_rank_one_khachiyan_matches_the_recomputing_one(variant):
 # ---------------------------------------------------------------------- refinement
 def random_ellipses(rng: np.random.Generator, count: int, spread: float,
                     largest: float = 2.0) -> list[Ellipse]:
-    """Seeded ellipses: centres in a square of half side ``spread``, semi-axes up to
-    ``largest`` [m]."""
+    """Return seeded ellipses: centres within ``spread`` [m], semi-axes up to ``largest`` [m]."""
     return [Ellipse.from_axes(*rng.uniform(-spread, spread, 2), rng.uniform(0.05, largest),
                               rng.uniform(0.05, largest), rng.uniform(0.0, np.pi))
             for _ in range(count)]
@@ -105,7 +105,7 @@ def test_ratio_upper_bound_is_never_below_the_ratio():
     rng = np.random.default_rng(5)
     for spread in (0.5, 3.0, 10.0):
         ellipses = random_ellipses(rng, 14, spread) + [Ellipse(0.0, 0.0, 0.5, 1.0, 0.3),
-                                                        Ellipse(0.0, 0.0, 0.2, 2.0, 1.3)]
+                                                       Ellipse(0.0, 0.0, 0.2, 2.0, 1.3)]
         first, second = np.triu_indices(len(ellipses), k=1)
         ratios = volume_ratio_matrix(ellipses)[first, second]
         assert np.all(ratios <= volume_ratio_upper_bounds(ellipses, first, second))
@@ -173,7 +173,7 @@ def test_unknown_kalman_backend_is_rejected():
 
 # ---------------------------------------------------------------------- whole pipeline
 def reference_stages() -> PerceptionConfig:
-    """The default clustering with every non-clustering stage as in the reference."""
+    """Return the default clustering with every non-clustering stage as in the reference."""
     config = PerceptionConfig()
     reference = PerceptionConfig.reference()
     config.mvee.vectorised = reference.mvee.vectorised
@@ -188,8 +188,8 @@ def test_fast_stages_give_the_reference_answers_on_fixed_seeds(n_points, seed):
     frames = make_frames(n_points, 6, seed=seed)
     fast, slow = EllipsoidPerception(PerceptionConfig()), EllipsoidPerception(reference_stages())
     for index, cloud in enumerate(frames):
-        fast_tracks, slow_tracks = fast.update(cloud, 0.05 * index), slow.update(cloud,
-                                                                               0.05 * index)
+        stamp = 0.05 * index
+        fast_tracks, slow_tracks = fast.update(cloud, stamp), slow.update(cloud, stamp)
         assert fast.last_stats.n_clusters == slow.last_stats.n_clusters
         assert fast.last_stats.n_merges == slow.last_stats.n_merges
         assert len(fast_tracks) == len(slow_tracks)

@@ -1,10 +1,11 @@
 """Khachiyan MVEE: coverage after rescaling, tightness, degenerate clusters (no rclpy)."""
+from ellipsoid_perception.config import MveeConfig
+from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.khachiyan import khachiyan, khachiyan_batch
+from ellipsoid_perception.mvee import mvee, mvee_many
 import numpy as np
 import pytest
 
-from ellipsoid_perception.config import MveeConfig
-from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.mvee import khachiyan, khachiyan_batch, mvee, mvee_many
 
 CONFIGS = {
     'default': MveeConfig(),
@@ -14,7 +15,7 @@ CONFIGS = {
 
 
 def random_cloud(rng: np.random.Generator) -> np.ndarray:
-    """A seeded random cluster: Gaussian, uniform box or noisy ring, random pose and size."""
+    """Return a seeded random cluster: Gaussian, uniform box or noisy ring, random pose."""
     n = int(rng.integers(3, 400))
     kind = rng.integers(3)
     if kind == 0:
@@ -135,6 +136,6 @@ def test_known_ellipse_recovered():
     points = truth.boundary(200)
     ellipse = mvee(points, MveeConfig(tolerance=1e-6, max_iter=100000, hull_directions=0))
     assert ellipse.area == pytest.approx(truth.area, rel=1e-4)
-    assert (ellipse.cx, ellipse.cy) == (pytest.approx(3.0, abs=1e-4), pytest.approx(-1.0,
-                                                                                   abs=1e-4))
+    assert (ellipse.cx, ellipse.cy) == (pytest.approx(3.0, abs=1e-4),
+                                        pytest.approx(-1.0, abs=1e-4))
     assert ellipse.theta == pytest.approx(0.6, abs=1e-3)

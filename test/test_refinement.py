@@ -1,15 +1,14 @@
 """Alg. 1 and the union SDP (both solvers) against containment and the Khachiyan fallback."""
 import logging
 
-import numpy as np
-import pytest
-
 from ellipsoid_perception import refinement
 from ellipsoid_perception.config import MveeConfig, RefinementConfig
 from ellipsoid_perception.geometry import Ellipse, max_level_on, volume_ratio
 from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.refinement import (fallback_union, refine, refine_groups,
                                              union_ellipse)
+import numpy as np
+import pytest
 
 
 def random_pairs(count: int, seed: int) -> list[tuple[Ellipse, Ellipse]]:
@@ -32,7 +31,8 @@ PAIRS = random_pairs(6, seed=1) + [
 
 
 def optimum_lower_bound(e1: Ellipse, e2: Ellipse) -> float:
-    """A lower bound on the optimal union area from Khachiyan on boundary samples.
+    """
+    Return a lower bound on the optimal union area from Khachiyan on boundary samples.
 
     The samples lie in the union, so their MVEE is no larger than the union's; Khachiyan with
     away steps at tolerance 1e-3 is within ``(1 + 1e-3)^(3/2)`` of the samples' MVEE.
@@ -191,7 +191,7 @@ def test_a_changed_pair_or_an_old_frame_is_solved_again():
 
 
 def test_pipeline_reuse_gives_the_same_ellipses_as_solving_every_merge():
-    from ellipsoid_perception.clustering import map_frames
+    from ellipsoid_tools.clustering_bench import map_frames
     from ellipsoid_perception.config import PerceptionConfig
     from ellipsoid_perception.pipeline import EllipsoidPerception
     reuse, solve = PerceptionConfig(), PerceptionConfig()
@@ -209,9 +209,13 @@ def test_pipeline_reuse_gives_the_same_ellipses_as_solving_every_merge():
 
 
 def test_a_merge_whose_union_its_parts_barely_fill_is_undone():
-    """Two thin ellipses crossing at an angle fill their bounding box well enough for the OBB
+    """
+    Check that a merge whose union its parts barely fill is undone.
+
+    Two thin ellipses crossing at an angle fill their bounding box well enough for the OBB
     ratio, but their union ellipse has to be far larger than both (a random search over pairs
-    found this one: ratio 0.61, fill 0.53)."""
+    found this one: ratio 0.61, fill 0.53).
+    """
     first = Ellipse(0.0, 0.0, 0.41, 1.44, 0.0)
     second = Ellipse(0.02, -0.49, 0.29, 1.54, 2.27)
     assert volume_ratio(first, second) >= 0.6                     # Alg. 1 alone merges them

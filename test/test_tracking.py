@@ -4,13 +4,13 @@ from __future__ import annotations
 import logging
 import math
 
+from ellipsoid_common.ellipse import wrap_angle_pi
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.tracking import shape_change_covariance, Tracker, wrap_half_pi
 import numpy as np
 import pytest
 
-from ellipsoid_perception.config import TrackerConfig
-from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.tracking import (Tracker, normalise_theta, shape_change_covariance,
-                                          wrap_half_pi)
 
 V_TRUE = np.array([5.0, 2.0])    # [m/s]
 OMEGA_TRUE = math.pi / 2         # [rad/s] CCW
@@ -19,14 +19,18 @@ BAR_LENGTH, BAR_WIDTH = 4.0, 0.4  # [m]
 
 
 def bar_ellipse(cx: float, cy: float, angle: float) -> Ellipse:
-    """The minimum-area ellipse of a BAR_LENGTH x BAR_WIDTH rectangle: its half-sides * sqrt 2."""
+    """Return the minimum-area ellipse of a BAR_LENGTH x BAR_WIDTH bar (half-sides * sqrt 2)."""
     return Ellipse(cx, cy, BAR_WIDTH / math.sqrt(2), BAR_LENGTH / math.sqrt(2),
-                   normalise_theta(angle))
+                   wrap_angle_pi(angle))
 
 
 def plus_shape_frames(n_frames: int, noise: float = 0.01, seed: int = 0):
-    """Yield ``(stamp, ellipses)`` of a rigid plus-shape (two crossing bars) moving at V_TRUE
-    and rotating at OMEGA_TRUE, with Gaussian noise on every ellipse parameter."""
+    """
+    Yield ``(stamp, ellipses)`` of a rigid plus-shape (two crossing bars).
+
+    It moves at V_TRUE and rotates at OMEGA_TRUE, with Gaussian noise on every ellipse
+    parameter.
+    """
     rng = np.random.RandomState(seed)
     centre0 = np.array([-5.0, -2.0])
     for k in range(n_frames):
@@ -51,7 +55,7 @@ def test_plus_shape_velocities_and_stable_ids():
         assert len(tracks) == 2
         assert [t.id for t in tracks] == sorted(t.id for t in tracks)
         # which track is the bar at phi (the first bar) in this frame
-        phi = normalise_theta(0.3 + OMEGA_TRUE * stamp)
+        phi = wrap_angle_pi(0.3 + OMEGA_TRUE * stamp)
         first = min(tracks, key=lambda t: abs(wrap_half_pi(t.theta - phi)))
         second = next(t for t in tracks if t is not first)
         ids_by_bar.append((first.id, second.id))
@@ -93,8 +97,12 @@ def test_far_ellipse_gets_a_new_id_instead_of_stealing_one():
 
 
 def test_prediction_keeps_a_fast_mover_inside_the_gate():
-    """At 15 m/s and 10 Hz the bar moves 1.5 m per frame; once its velocity is known the
-    prediction matches it even with a gate (0.8) smaller than the step."""
+    """
+    Check that the prediction keeps a fast mover inside the gate.
+
+    At 15 m/s and 10 Hz the bar moves 1.5 m per frame; once its velocity is known the
+    prediction matches it even with a gate (0.8) smaller than the step.
+    """
     tracker = Tracker(TrackerConfig(match_gate=0.8, initial_velocity_std=20.0))
     tracker.update([bar_ellipse(0.0, 0.0, 0.0)], 0.0)
     tracker.config.match_gate = 2.0      # first step: no velocity known yet
@@ -199,13 +207,17 @@ def test_wrap_half_pi_range():
     np.testing.assert_allclose(np.sin(angles - wrapped), 0.0, atol=1e-9)   # k * pi apart
     assert wrap_half_pi(math.pi / 2) == pytest.approx(math.pi / 2)
     assert wrap_half_pi(math.pi - 0.1) == pytest.approx(-0.1)
-    assert normalise_theta(-1e-20) < math.pi and normalise_theta(math.pi) == 0.0
+    assert wrap_angle_pi(-1e-20) < math.pi and wrap_angle_pi(math.pi) == 0.0
 
 
 def refit_bar_frames(n_frames: int, jump: float, dt: float = 0.05):
-    """Yield ``(stamp, [ellipse])`` of a bar moving at V_TRUE whose first fit reaches ``jump``
-    [m] farther at one end (a cold refit; the later warm fits agree): its major semi-axis is
-    ``jump / 2`` longer and its centre ``jump / 2`` off along the bar, the obstacle unmoved."""
+    """
+    Yield ``(stamp, [ellipse])`` of a bar moving at V_TRUE whose first fit is ``jump`` longer.
+
+    The first fit reaches ``jump`` [m] farther at one end (a cold refit; the later warm fits
+    agree): its major semi-axis is ``jump / 2`` longer and its centre ``jump / 2`` off along
+    the bar, the obstacle unmoved.
+    """
     angle = 1.2
     axis = np.array([math.cos(angle), math.sin(angle)])
     for k in range(n_frames):
