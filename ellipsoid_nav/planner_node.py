@@ -1,56 +1,41 @@
-"""``planner_node``: the ROS shell around :class:`ellipsoid_planner.mpc.MpcPlanner`.
+"""
+``planner_node``: the ROS wiring of :class:`ellipsoid_planner.mpc.MpcPlanner`.
 
 Subscriptions only store the latest odometry, ellipses and goal; a timer at ``control_rate_hz``
 (its own mutually exclusive callback group, so a slow solve never starves the subscriptions)
-plans and publishes ``/cmd_force`` (WrenchStamped, force in ``odom`` [N]) and ``/planner/path``.
-
-Safety rules (issue 4): no odometry yet, or odometry older than ``odom_timeout`` → zero force
-(the loop cannot be closed: a brake computed from a stale velocity would push forever); no goal
-or goal reached → brake (hold position); no ellipse message yet → brake too
-(``wait_for_ellipses``, default) or plan in free space; ellipses older than
-``ellipses_timeout`` → still used, extrapolated from their stamps, and logged; an empty
-ellipse message means free space.
-Non-finite odometry or goals are rejected and counted. ``t_now`` is ``self.get_clock().now()``
-(honours ``use_sim_time``); track stamps come from the messages.
+asks :func:`ellipsoid_planner.supervisor.supervise` what to do (zero force, brake or plan: the
+safety rules of issue 4 live there) and publishes ``/cmd_force`` (WrenchStamped, force in
+``odom`` [N]) and ``/planner/path``. Non-finite odometry or goals are rejected and counted.
+``t_now`` is ``self.get_clock().now()`` (honours ``use_sim_time``); track stamps come from the
+messages.
 """
 from __future__ import annotations
 
-import collections
-import threading
 from collections import Counter
-from dataclasses import dataclass
+import math
+import threading
+import time
 
-import numpy as np
-from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
-from nav_msgs.msg import Odometry, Path
 from diagnostic_msgs.msg import DiagnosticArray
-from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from std_msgs.msg import Float64MultiArray
-
 from ellipsoid_nav import qos
-from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
-from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
+from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
+from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
                                            pose_stamped_to_goal, seconds_to_stamp,
                                            trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
-from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
-
-
-@dataclass
-class _Inputs:
-    """The latest inputs, written by subscriptions and read by the timer (under a lock)."""
-
-    state: np.ndarray | None = None      # [px, py, vx, vy]
-    odom_received: float = 0.0           # node clock [s]
-    goal: np.ndarray | None = None       # [x, y]
-    tracks: tuple[Track, ...] = ()
-    ellipses_received: float | None = None   # node clock [s]; None = never
+from ellipsoid_planner.solve_stats import describe_solve, SolveStats
+from ellipsoid_planner.supervisor import Decision, LatestInputs, supervise
+from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
+from nav_msgs.msg import Odometry, Path
+import numpy as np
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
 
 class PlannerNode(Node):
@@ -63,11 +48,10 @@ class PlannerNode(Node):
                                           on_change=self._on_node_config)
         self.counters: Counter[str] = Counter()
         self._lock = threading.Lock()
-        self._inputs = _Inputs()
+        self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
         self._pending_config: PlannerConfig | None = None
-        self._solve_ms: list[float] = []
-        self._recent_solve_ms: collections.deque[float] = collections.deque(maxlen=200)
+        self._said: dict[str, float] = {}     # reason -> steady time it may be logged again
         ncfg = self.node_config
 
         self._force_pub = self.create_publisher(WrenchStamped, ncfg.cmd_force_topic,
@@ -91,7 +75,7 @@ class PlannerNode(Node):
                                                       qos.reliable(10))
         self.create_timer(1.0, self._publish_diagnostics,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
-        self._last_summary = self._now()
+        self.stats = SolveStats(self._now())
         self.get_logger().info(
             f'planner_node: N={self.config.horizon}, dt={self.config.dt} s, '
             f'{self.config.max_ellipses} ellipse slots, {ncfg.control_rate_hz} Hz, '
@@ -100,7 +84,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------ parameters
     def _on_config(self, config: PlannerConfig) -> None:
-        """A changed MPC parameter: rebuild the NLP on the next tick (never here)."""
+        """Schedule a changed MPC config: the NLP is rebuilt on the next tick (never here)."""
         if config != self.config:
             self._pending_config = config
 
@@ -121,8 +105,7 @@ class PlannerNode(Node):
                 throttle_duration_sec=2.0)
             return
         with self._lock:
-            self._inputs.state = state
-            self._inputs.odom_received = self._now()
+            self._inputs.set_odometry(state, self._now())
 
     def _on_goal(self, msg: PoseStamped) -> None:
         goal = pose_stamped_to_goal(msg)
@@ -150,8 +133,7 @@ class PlannerNode(Node):
                 throttle_duration_sec=2.0)
             return
         with self._lock:
-            self._inputs.tracks = tracks
-            self._inputs.ellipses_received = self._now()
+            self._inputs.set_ellipses(tracks, self._now())
 
     # ------------------------------------------------------------ timer: plan and publish
     def _on_timer(self) -> None:
@@ -159,42 +141,25 @@ class PlannerNode(Node):
             self._rebuild()
         now = self._now()
         with self._lock:
-            inputs = _Inputs(**vars(self._inputs))
-        ncfg = self.node_config
-        logger = self.get_logger()
-        if inputs.state is None:
-            logger.warning('no odometry yet: publishing zero force', throttle_duration_sec=5.0)
-            self._publish_force(np.zeros(2), now)
+            inputs = self._inputs.at(now)
+        command = supervise(self._planner, inputs, self.node_config)
+        self._say(command.decision)
+        if command.result is None:
+            self._publish_force(command.force, now)
+        else:
+            self._publish_result(command.result, now)
+            self._log_solve(command.result, now)
+
+    def _say(self, decision: Decision) -> None:
+        """Log a decision's message, throttled per reason (steady clock)."""
+        wall = time.monotonic()
+        if not decision.message or wall < self._said.get(decision.reason, -math.inf):
             return
-        if now - inputs.odom_received > ncfg.odom_timeout:
-            logger.warning(f'odometry is {now - inputs.odom_received:.2f} s old '
-                           f'(> {ncfg.odom_timeout} s): publishing zero force',
-                           throttle_duration_sec=5.0)
-            self._publish_force(np.zeros(2), now)
-            return
-        state, planner = inputs.state, self._planner
-        if inputs.goal is None:
-            logger.info('no goal yet: braking', throttle_duration_sec=10.0)
-            self._publish_force(planner.brake_command(state), now)
-            return
-        if self._goal_reached(state, inputs.goal):
-            logger.info('goal reached: holding position', throttle_duration_sec=10.0)
-            self._publish_force(planner.brake_command(state), now)
-            return
-        if inputs.ellipses_received is None and ncfg.wait_for_ellipses:
-            logger.info('no ellipse message yet: braking until perception speaks',
-                        throttle_duration_sec=5.0)
-            self._publish_force(planner.brake_command(state), now)
-            return
-        if inputs.ellipses_received is None:
-            logger.warning('no ellipse message yet: planning in free space',
-                           throttle_duration_sec=5.0)
-        elif now - inputs.ellipses_received > ncfg.ellipses_timeout:
-            logger.warning(f'ellipses are {now - inputs.ellipses_received:.2f} s old: '
-                           'planning with them extrapolated', throttle_duration_sec=5.0)
-        result = planner.solve(state, inputs.goal, inputs.tracks, now)
-        self._publish_result(result, now)
-        self._log_solve(result, now)
+        self._said[decision.reason] = wall + decision.throttle_s
+        if decision.warn:     # rclpy: one severity per call site
+            self.get_logger().warning(decision.message)
+        else:
+            self.get_logger().info(decision.message)
 
     def _build_once(self) -> None:
         self._build_timer.cancel()
@@ -210,11 +175,6 @@ class PlannerNode(Node):
         self.config = config
         self._planner = MpcPlanner(config)
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
-
-    def _goal_reached(self, state: np.ndarray, goal: np.ndarray) -> bool:
-        cfg = self.config
-        return (float(np.hypot(*(state[0:2] - goal))) < cfg.goal_tolerance
-                and float(np.hypot(*state[2:4])) < cfg.goal_speed_tolerance)
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:
         self._force_pub.publish(force_to_wrench_stamped(force, seconds_to_stamp(now),
@@ -232,28 +192,16 @@ class PlannerNode(Node):
             self._vel_pub.publish(twist)
 
     def _log_solve(self, result: MpcResult, now: float) -> None:
-        logger = self.get_logger()
-        self.counters['solves'] += 1
-        self._solve_ms.append(result.solve_ms)
-        self._recent_solve_ms.append(result.solve_ms)
-        if not result.ok:
-            self.counters['failures'] += 1
-            logger.warning(f'MPC {result.status}', throttle_duration_sec=2.0)
+        self.stats.add(result.solve_ms, result.ok)
+        self.counters['solves'], self.counters['failures'] = self.stats.solves, self.stats.failures
         if self.node_config.debug_solves:
-            logger.info(f'solve {result.status} {result.solve_ms:.1f} ms, {result.iterations} it, '
-                        f'{result.n_obstacles_used} ellipses, F=({result.force[0]:.2f}, '
-                        f'{result.force[1]:.2f}) N, max slack {result.max_slack:.3g}')
-        if now - self._last_summary >= self.node_config.log_period and self._solve_ms:
-            times = np.asarray(self._solve_ms)
-            logger.info(f'MPC {times.size} solves: median {np.median(times):.1f} ms, '
-                        f'p95 {np.percentile(times, 95):.1f} ms, '
-                        f'{self.counters["failures"]} failures in total')
-            self._solve_ms.clear()
-            self._last_summary = now
-
+            self.get_logger().info(describe_solve(result))
+        summary = self.stats.summary(now, self.node_config.log_period)
+        if summary is not None:
+            self.get_logger().info(summary)
 
     def _publish_diagnostics(self) -> None:
-        values = {**timing_values('solve', self._recent_solve_ms),
+        values = {**timing_values('solve', self.stats.recent_ms),
                   'solves': self.counters['solves'], 'failures': self.counters['failures'],
                   'rejected_odom': self.counters['rejected_odom'],
                   'rejected_goal': self.counters['rejected_goal'],
@@ -269,8 +217,7 @@ class PlannerNode(Node):
 
 
 def main(args=None):
-    """Run ``planner_node`` until shutdown on the executor ``executor_threads`` asks for
-    (default one thread; see :mod:`ellipsoid_nav.executors`)."""
+    """Run ``planner_node`` on the executor ``executor_threads`` asks for, until shutdown."""
     spin_node(PlannerNode, lambda node: node.node_config.executor_threads, args)
 
 

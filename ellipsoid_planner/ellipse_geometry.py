@@ -1,7 +1,10 @@
-"""Ellipse geometry the planner needs: the enlarged ellipse and exact point-ellipse distances.
+"""
+Ellipse geometry the planner needs: the enlarged ellipse and exact point-ellipse distances.
 
-An ellipse here is ``(cx, cy, a, b, theta)``: centre [m], semi-axis ``a`` along the direction
-``theta`` [rad] and ``b`` across it, ``a >= b`` (a Track's ``r2`` and ``r1``).
+The convention of :mod:`ellipsoid_common.ellipse` (and of a Track): ``(cx, cy, r1, r2, theta)``,
+centre [m], minor and major semi-axes ``r1 <= r2`` [m], ``theta`` the angle of the ``r2`` axis
+[rad]. The ellipse frame has its x axis along ``r2``. The quadratic form (``< 1`` inside) is
+:func:`ellipsoid_common.ellipse.ellipse_level`.
 """
 from __future__ import annotations
 
@@ -10,58 +13,53 @@ import numpy as np
 _BISECTION_STEPS = 48  # halves the root bracket 48 times: ~1e-14 of its length
 
 
-def ellipse_quadratic(points: np.ndarray, cx: float, cy: float, a: float, b: float,
-                      theta: float) -> np.ndarray:
-    """Return ``Δᵀ R(θ)ᵀ diag(1/a², 1/b²) R(θ) Δ`` for each point (< 1 inside, 1 on it).
-
-    :param points: (..., 2) positions [m].
-    """
-    local = to_local(points, cx, cy, theta)
-    return (local[..., 0] / a) ** 2 + (local[..., 1] / b) ** 2
-
-
 def to_local(points: np.ndarray, cx: float, cy: float, theta: float) -> np.ndarray:
-    """Express points in the ellipse frame: x along the ``a`` axis (``R(θ) Δ``)."""
+    """Express points in the ellipse frame: x along the ``r2`` axis (``R(θ) Δ``)."""
     delta = np.asarray(points, dtype=float) - np.array([cx, cy])
     c, s = np.cos(theta), np.sin(theta)
     return np.stack([c * delta[..., 0] + s * delta[..., 1],
                      -s * delta[..., 0] + c * delta[..., 1]], axis=-1)
 
 
-def enlarged_semi_axes(a: float, b: float, radius: float, method: str = 'minkowski'
+def enlarged_semi_axes(r1: float, r2: float, radius: float, method: str = 'minkowski'
                        ) -> tuple[float, float]:
-    """Return the semi-axes ``(alpha, beta)`` of an ellipse containing the ellipse grown by a disc.
+    """
+    Return the semi-axes ``(r1', r2')`` of an ellipse containing the ellipse grown by a disc.
 
-    ``'additive'`` is Brito et al. 2019: ``(a + r, b + r)``. It is exact for circles but does
-    NOT contain the grown ellipse when ``a >> b`` (a needle of length 2a grown by r is a stadium
-    whose corners ``(±a, ±r)`` lie outside ``(a + r, r)``).
+    The enlarged ellipse keeps the centre and ``theta``; ``r1'`` grows ``r1``, ``r2'`` grows
+    ``r2`` (so ``r1' <= r2'`` when ``r1 <= r2``).
+
+    ``'additive'`` is Brito et al. 2019: ``(r1 + r, r2 + r)``. It is exact for circles but does
+    NOT contain the grown ellipse when ``r2 >> r1`` (a needle of length 2 r2 grown by r is a
+    stadium whose corners ``(±r2, ±r)`` lie outside ``(r2 + r, r)``).
 
     ``'minkowski'`` uses the outer family of the Minkowski sum of two ellipses: comparing support
-    functions, ``h(u) = sqrt(a²u₁² + b²u₂²) + r`` and, by ``2xy <= t x² + y²/t``,
-    ``h(u)² <= (1 + 1/t)(a²u₁² + b²u₂²) + (1 + t) r²`` for every ``t > 0``, so
-    ``alpha² = (1 + 1/t) a² + (1 + t) r²``, ``beta² = (1 + 1/t) b² + (1 + t) r²`` contains it.
-    The ``t`` of smallest area is picked; for a circle it gives ``a + r`` exactly.
+    functions, ``h(u) = sqrt(r2²u₁² + r1²u₂²) + r`` and, by ``2xy <= t x² + y²/t``,
+    ``h(u)² <= (1 + 1/t)(r2²u₁² + r1²u₂²) + (1 + t) r²`` for every ``t > 0``, so
+    ``r2'² = (1 + 1/t) r2² + (1 + t) r²``, ``r1'² = (1 + 1/t) r1² + (1 + t) r²`` contains it.
+    The ``t`` of smallest area is picked; for a circle it gives ``r1 + r`` exactly.
 
-    :param a: major semi-axis [m].
-    :param b: minor semi-axis [m].
+    :param r1: minor semi-axis [m].
+    :param r2: major semi-axis [m].
     :param radius: disc radius (vehicle + margin) [m].
     :param method: ``'minkowski'`` or ``'additive'``.
     """
     if method == 'additive' or radius <= 0.0:
-        return a + max(radius, 0.0), b + max(radius, 0.0)
+        return r1 + max(radius, 0.0), r2 + max(radius, 0.0)
     if method != 'minkowski':
         raise ValueError(f'unknown enlargement {method!r}')
-    lo = max(min(a, b), 1e-9) / radius
-    hi = max(a, b, 1e-9) / radius
+    lo = max(min(r2, r1), 1e-9) / radius
+    hi = max(r2, r1, 1e-9) / radius
     t = np.concatenate([np.geomspace(lo / 4.0, hi * 4.0, 129), [np.sqrt(lo * hi), hi, lo]])
-    alpha2 = (1.0 + 1.0 / t) * a * a + (1.0 + t) * radius * radius
-    beta2 = (1.0 + 1.0 / t) * b * b + (1.0 + t) * radius * radius
-    best = int(np.argmin(alpha2 * beta2))
-    return float(np.sqrt(alpha2[best])), float(np.sqrt(beta2[best]))
+    major2 = (1.0 + 1.0 / t) * r2 * r2 + (1.0 + t) * radius * radius
+    minor2 = (1.0 + 1.0 / t) * r1 * r1 + (1.0 + t) * radius * radius
+    best = int(np.argmin(major2 * minor2))
+    return float(np.sqrt(minor2[best])), float(np.sqrt(major2[best]))
 
 
-def signed_distance_local(local: np.ndarray, a, b) -> np.ndarray:
-    """Return the exact signed distance of points to an axis-aligned ellipse (< 0 inside).
+def signed_distance_local(local: np.ndarray, r1, r2) -> np.ndarray:
+    """
+    Return the exact signed distance of points to an axis-aligned ellipse (< 0 inside).
 
     Eberly's method ("Distance from a point to an ellipse", 2013): by symmetry work in the
     first quadrant with ``e0 >= e1``; the closest boundary point is ``x_i = e_i² y_i / (t + e_i²)``
@@ -69,13 +67,13 @@ def signed_distance_local(local: np.ndarray, a, b) -> np.ndarray:
     found by vectorised bisection. Points on the major axis inside the evolute have the closed
     form ``x0 = e0² y0 / (e0² - e1²)``.
 
-    :param local: (..., 2) points in the ellipse frame [m].
-    :param a: semi-axis along local x [m] (scalar or broadcastable to ``local[..., 0]``).
-    :param b: semi-axis along local y [m].
+    :param local: (..., 2) points in the ellipse frame (x along ``r2``) [m].
+    :param r1: semi-axis along local y [m] (scalar or broadcastable to ``local[..., 0]``).
+    :param r2: semi-axis along local x [m] (either may be the larger: they are sorted here).
     """
     local = np.asarray(local, dtype=float)
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
+    a = np.asarray(r2, dtype=float)
+    b = np.asarray(r1, dtype=float)
     swap = b > a
     e0, e1 = np.where(swap, b, a), np.where(swap, a, b)
     y0 = np.abs(np.where(swap, local[..., 1], local[..., 0]))
@@ -88,7 +86,7 @@ def signed_distance_local(local: np.ndarray, a, b) -> np.ndarray:
 
 def _closest_first_quadrant(y0: np.ndarray, y1: np.ndarray, e0: np.ndarray, e1: np.ndarray
                             ) -> tuple[np.ndarray, np.ndarray]:
-    """Closest ellipse point to ``(y0, y1) >= 0`` for semi-axes ``e0 >= e1 > 0``."""
+    """Return the closest ellipse point to ``(y0, y1) >= 0`` for semi-axes ``e0 >= e1 > 0``."""
     y0, y1, e0, e1 = np.broadcast_arrays(y0, y1, e0, e1)
     z0, z1 = e0 * y0, e1 * y1
     sq0, sq1 = e0 * e0, e1 * e1
@@ -112,16 +110,16 @@ def _closest_first_quadrant(y0: np.ndarray, y1: np.ndarray, e0: np.ndarray, e1: 
     return np.where(on_axis, axis_x0, gx0), np.where(on_axis, axis_x1, gx1)
 
 
-def signed_distance(points: np.ndarray, cx: float, cy: float, a: float, b: float,
+def signed_distance(points: np.ndarray, cx: float, cy: float, r1: float, r2: float,
                     theta: float) -> np.ndarray:
     """Return the exact signed distance [m] of points to a rotated ellipse (< 0 inside)."""
-    return signed_distance_local(to_local(points, cx, cy, theta), a, b)
+    return signed_distance_local(to_local(points, cx, cy, theta), r1, r2)
 
 
-def boundary_points(cx: float, cy: float, a: float, b: float, theta: float,
+def boundary_points(cx: float, cy: float, r1: float, r2: float, theta: float,
                     count: int = 360) -> np.ndarray:
     """Return ``count`` points on the ellipse boundary, (count, 2) [m]."""
     phi = np.linspace(0.0, 2.0 * np.pi, count, endpoint=False)
     c, s = np.cos(theta), np.sin(theta)
-    local_x, local_y = a * np.cos(phi), b * np.sin(phi)
+    local_x, local_y = r2 * np.cos(phi), r1 * np.sin(phi)
     return np.stack([cx + c * local_x - s * local_y, cy + s * local_x + c * local_y], axis=-1)

@@ -1,4 +1,5 @@
-"""A coarse global guide for the MPC: which way round the ellipses, not how.
+"""
+A coarse global guide for the MPC: which way round the ellipses, not how.
 
 The paper's MPC looks 1 s ahead and tracks the goal directly, so an obstacle whose far side is
 farther from the goal than its near side (a wall across the way, the pocket of an L) is a local
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from ellipsoid_common.ellipse import ellipse_level
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
@@ -41,27 +43,23 @@ class GuideResult:
 
 
 def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
-    """Return the smallest ellipse quadratic form over ``ellipses`` per point (< 1: inside one).
+    """
+    Return the smallest ellipse quadratic form over ``ellipses`` per point (< 1: inside one).
 
     :param points: (n, 2) [m].
-    :param ellipses: (m, 5) rows ``(cx, cy, alpha, beta, theta)``, alpha along theta [m, rad].
+    :param ellipses: (m, 5) rows ``(cx, cy, r1, r2, theta)`` (minor, major, angle of r2)
+        [m, rad].
     """
     values = np.full(len(points), np.inf)
-    for cx, cy, alpha, beta, theta in ellipses:
-        q = _quadratic_form(points[:, 0] - cx, points[:, 1] - cy, alpha, beta, theta)
+    for cx, cy, r1, r2, theta in ellipses:
+        q = ellipse_level(points[:, 0], points[:, 1], cx, cy, r1, r2, theta)
         values = np.minimum(values, q)
     return values
 
 
-def _quadratic_form(dx: np.ndarray, dy: np.ndarray, alpha: float, beta: float, theta: float
-                    ) -> np.ndarray:
-    """Ellipse quadratic form of offsets ``(dx, dy)`` from its centre (< 1: inside)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return ((c * dx + s * dy) / alpha) ** 2 + ((-s * dx + c * dy) / beta) ** 2
-
-
 def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
-    """Return the ``(len(xs), len(ys))`` mask of grid cells whose centre is in no ellipse.
+    """
+    Return the ``(len(xs), len(ys))`` mask of grid cells whose centre is in no ellipse.
 
     The same test as ``ellipse_values(centres) >= 1``, but each ellipse is evaluated only on
     the cells of its axis-aligned bounding box (a cell outside it cannot be inside), which for
@@ -69,25 +67,25 @@ def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarr
 
     :param xs: cell centre x coordinates, increasing [m].
     :param ys: cell centre y coordinates, increasing [m].
-    :param ellipses: (m, 5) rows ``(cx, cy, alpha, beta, theta)`` [m, rad].
+    :param ellipses: (m, 5) rows ``(cx, cy, r1, r2, theta)`` [m, rad].
     """
     free = np.ones((len(xs), len(ys)), dtype=bool)
-    for cx, cy, alpha, beta, theta in ellipses:
+    for cx, cy, r1, r2, theta in ellipses:
         c, s = np.cos(theta), np.sin(theta)
-        half_x, half_y = np.hypot(alpha * c, beta * s), np.hypot(alpha * s, beta * c)   # [m]
+        half_x, half_y = np.hypot(r2 * c, r1 * s), np.hypot(r2 * s, r1 * c)   # [m]
         i0, i1 = np.searchsorted(xs, (cx - half_x, cx + half_x), side='left')
         j0, j1 = np.searchsorted(ys, (cy - half_y, cy + half_y), side='left')
         i1, j1 = min(i1 + 1, len(xs)), min(j1 + 1, len(ys))
         if i0 >= i1 or j0 >= j1:
             continue
-        q = _quadratic_form(xs[i0:i1, None] - cx, ys[None, j0:j1] - cy, alpha, beta, theta)
+        q = ellipse_level(xs[i0:i1, None], ys[None, j0:j1], cx, cy, r1, r2, theta)
         free[i0:i1, j0:j1] &= q >= 1.0
     return free
 
 
 def segment_is_free(start: np.ndarray, end: np.ndarray, ellipses: np.ndarray,
                     step: float) -> bool:
-    """True when no point of the segment, sampled every ``step`` [m], lies inside an ellipse."""
+    """Tell whether no point of the segment, sampled every ``step`` [m], lies inside an ellipse."""
     length = float(np.hypot(*(end - start)))
     n = max(2, int(np.ceil(length / step)) + 1)
     samples = start + np.linspace(0.0, 1.0, n)[:, None] * (end - start)
@@ -96,7 +94,8 @@ def segment_is_free(start: np.ndarray, end: np.ndarray, ellipses: np.ndarray,
 
 def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolution: float,
               padding: float, escape_radius: float) -> np.ndarray | None:
-    """Return the shortest 8-connected grid path (k, 2) [m] from near ``start`` to ``goal``.
+    """
+    Return the shortest 8-connected grid path (k, 2) [m] from near ``start`` to ``goal``.
 
     The grid spans the box around start, goal and the ellipses (plus two cells), but at most
     ``padding`` [m] beyond the start-goal box; a cell is blocked when its centre is inside an
@@ -142,8 +141,7 @@ def _cell(point: np.ndarray, low: np.ndarray, resolution: float, shape: np.ndarr
 
 
 def _span(step: int, n: int) -> tuple[slice, slice]:
-    """Return the slices of the cells and of their neighbours ``step`` cells on
-    (step in ±1, 0)."""
+    """Return the slices of the cells and of their neighbours ``step`` (in ±1, 0) cells on."""
     if step >= 0:
         return slice(0, n - step), slice(step, n)
     return slice(-step, n), slice(0, n + step)
@@ -182,11 +180,12 @@ def carrot(path: np.ndarray, lookahead: float) -> tuple[np.ndarray, float]:
 def guide_goal(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
                resolution: float, padding: float, lookahead: float,
                escape_radius: float) -> GuideResult:
-    """Return the goal the MPC should track from ``position`` (see the module docstring).
+    """
+    Return the goal the MPC should track from ``position`` (see the module docstring).
 
     :param position: vehicle position (2,) [m].
     :param goal: the true goal (2,) [m].
-    :param ellipses: (m, 5) enlarged ellipses ``(cx, cy, alpha, beta, theta)`` at the present.
+    :param ellipses: (m, 5) enlarged ellipses ``(cx, cy, r1, r2, theta)`` at the present.
     :param resolution: grid cell size [m].
     :param padding: grid margin around the start-goal box [m].
     :param lookahead: arc length of the carrot along the path [m].
@@ -211,7 +210,8 @@ def guide_goal(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
 
 
 def path_guess(path: np.ndarray, speed: float, times: np.ndarray) -> np.ndarray:
-    """Return (len(times), 4) states moving along ``path`` at ``speed`` [m/s], stopping at its end.
+    """
+    Return (len(times), 4) states moving along ``path`` at ``speed`` [m/s], stopping at its end.
 
     The MPC's cold start after a failure or a cut through an obstacle: a guess that already
     goes the guide's way round.

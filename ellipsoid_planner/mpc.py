@@ -1,4 +1,5 @@
-"""The paper's MPC (§V, eq. (mpc)): a point mass avoiding moving, rotating ellipses, via IPOPT.
+"""
+The paper's MPC (§V, eq. (mpc)): a point mass avoiding moving, rotating ellipses, via IPOPT.
 
 Built once (CasADi SX → ``nlpsol('ipopt')``) for ``max_ellipses`` obstacle slots; each solve
 only sets parameters, bounds and a warm start, so nothing is rebuilt while the loop runs.
@@ -6,7 +7,9 @@ only sets parameters, bounds and a warm start, so nothing is rebuilt while the l
 Decision variables, stage-major: states ``X`` (4 × N+1), forces ``U`` (2 × N), slacks ``S``
 (M × N, one per stage i = 1..N and slot j). Constraints ``g`` (4 + M) × N, stage-major: the
 dynamics ``X_{i+1} = A_d X_i + B_d U_i`` and the relaxed collision constraint of Brito et al.
-2019 ``c_ij + ψ s_ij >= 1`` with ``c_ij = Δᵀ R(θ_ij)ᵀ diag(1/α², 1/β²) R(θ_ij) Δ``. An unused
+2019 ``c_ij + ψ s_ij >= 1`` with ``c_ij`` the quadratic form of the enlarged ellipse
+(:func:`ellipsoid_common.ellipse.ellipse_level` on CasADi symbols; semi-axes ``r1' <= r2'``
+grown by vehicle radius + margin, :func:`enlarged_semi_axes`, angle ``θ_ij`` of ``r2'``). An unused
 slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
 fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``.
 
@@ -16,22 +19,23 @@ its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import math
 import time
-from dataclasses import dataclass, field
 from typing import Sequence
 
 import casadi as ca
-import numpy as np
-
+from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
 from ellipsoid_planner.guide import guide_goal, path_guess
+import numpy as np
 
 N_STATE = 4   # (px, py, vx, vy)
 N_INPUT = 2   # (Fx, Fy)
-SLOT_FIELDS = ('cx', 'cy', 'alpha', 'beta', 'theta', 'vx', 'vy', 'omega', 'active')
+# r1, r2: the enlarged semi-axes (minor, major); theta: angle of r2 (ellipsoid_common.ellipse)
+SLOT_FIELDS = ('cx', 'cy', 'r1', 'r2', 'theta', 'vx', 'vy', 'omega', 'active')
 N_SLOT = len(SLOT_FIELDS)
 _INACTIVE_VALUE = 2.0   # what an unused slot's constraint evaluates to (>= 1 always)
 _SUCCESS = ('Solve_Succeeded',)
@@ -41,7 +45,8 @@ _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
 # ------------------------------------------------------------------ the model
 def discrete_matrices(dt: float, mass: float, method: str = 'exact'
                       ) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(A_d, B_d)`` of the point mass ``ṗ = v, v̇ = F / m`` for a step ``dt``.
+    """
+    Return ``(A_d, B_d)`` of the point mass ``ṗ = v, v̇ = F / m`` for a step ``dt``.
 
     ``'exact'``: zero-order hold on F, ``p⁺ = p + v dt + F dt² / 2m``, ``v⁺ = v + F dt / m``
     (exact for a force held over the step, what the simulator applies).
@@ -66,7 +71,8 @@ def simulate_point_mass(state: np.ndarray, force: np.ndarray, dt: float, mass: f
 
 
 def brake_command(state: np.ndarray, dt: float, mass: float, u_max: float) -> np.ndarray:
-    """Return the force [N] that drives the velocity to zero in one step, within ``±u_max``.
+    """
+    Return the force [N] that drives the velocity to zero in one step, within ``±u_max``.
 
     ``clip(-m v / dt, ±u_max)`` per axis; a non-finite velocity component gives 0 there, so the
     result is always finite.
@@ -78,7 +84,8 @@ def brake_command(state: np.ndarray, dt: float, mass: float, u_max: float) -> np
 
 # ------------------------------------------------------------------ obstacles
 def extrapolate_track(track: Track, t_now: float, max_age: float) -> tuple[float, float, float]:
-    """Return the ellipse centre and angle ``(cx, cy, theta)`` at ``t_now`` [m, m, rad].
+    """
+    Return the ellipse centre and angle ``(cx, cy, theta)`` at ``t_now`` [m, m, rad].
 
     The age ``t_now - stamp`` is clipped to ``[0, max_age]`` so a badly stale estimate is not
     flung across the map.
@@ -128,7 +135,8 @@ class _Attempt:
 
 
 class MpcPlanner:
-    """Point-mass MPC with soft constraints for up to ``max_ellipses`` moving ellipses.
+    """
+    Point-mass MPC with soft constraints for up to ``max_ellipses`` moving ellipses.
 
     :param config: the planner configuration (validated here).
     :param solver_options: extra ``nlpsol`` options (e.g. ``{'ipopt.mu_init': 1e-3}``) for
@@ -196,7 +204,8 @@ class MpcPlanner:
         return nlp
 
     def _make_solver(self, nlp: dict[str, ca.SX], warm: bool) -> ca.Function:
-        """Return a silent, capped IPOPT solver; ``warm`` takes primal and dual start values.
+        """
+        Return a silent, capped IPOPT solver; ``warm`` takes primal and dual start values.
 
         Two solvers share the NLP: IPOPT's warm-start mode helps only when the duals are good,
         so a cold start (first solve, after a failure, a detour guess) uses default settings.
@@ -233,13 +242,9 @@ class MpcPlanner:
         """Return ``active c_ij + (1 - active) 2 + ψ s_ij`` for every slot at time ``t`` [s]."""
         rows = []
         for j in range(self.n_slots):
-            cx, cy, alpha, beta, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
-            dx = position[0] - (cx + vx * t)
-            dy = position[1] - (cy + vy * t)
-            angle = theta + omega * t
-            along = ca.cos(angle) * dx + ca.sin(angle) * dy
-            across = -ca.sin(angle) * dx + ca.cos(angle) * dy
-            c = (along / alpha) ** 2 + (across / beta) ** 2
+            cx, cy, r1, r2, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
+            c = ellipse_level(position[0], position[1], cx + vx * t, cy + vy * t, r1, r2,
+                              theta + omega * t, cos=ca.cos, sin=ca.sin)
             rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
                         + self.config.psi * slack[j])
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
@@ -266,22 +271,24 @@ class MpcPlanner:
         return brake_command(state, cfg.dt, cfg.mass, cfg.u_max)
 
     def enlarged_axes(self, r1: float, r2: float) -> tuple[float, float]:
-        """Return ``(alpha, beta)`` [m] the constraint uses for an ellipse with semi-axes r1 <= r2.
+        """
+        Return the enlarged ``(r1, r2)`` [m] the constraint uses for semi-axes ``r1 <= r2``.
 
-        ``alpha`` lies along the r2 axis; the ellipse is grown by vehicle radius + margin.
+        The ellipse is grown by vehicle radius + margin (:func:`enlarged_semi_axes`).
         """
         key = (float(r1), float(r2))
         if key not in self._enlarged_cache:
             if len(self._enlarged_cache) > 4096:
                 self._enlarged_cache.clear()
-            self._enlarged_cache[key] = enlarged_semi_axes(r2, r1, self._radius,
+            self._enlarged_cache[key] = enlarged_semi_axes(r1, r2, self._radius,
                                                            self.config.enlargement)
         return self._enlarged_cache[key]
 
     # ------------------------------------------------------------ obstacles → parameters
     def select_tracks(self, state: np.ndarray, tracks: Sequence[Track], t_now: float
                       ) -> list[tuple[Track, tuple[float, float, float]]]:
-        """Return the tracks to use, nearest surface first, with their pose at ``t_now``.
+        """
+        Return the tracks to use, nearest surface first, with their pose at ``t_now``.
 
         Tracks with non-finite values or farther than ``max_obstacle_range`` are dropped; when
         more remain than slots, the exact distance from the vehicle to each ellipse decides.
@@ -305,13 +312,14 @@ class MpcPlanner:
         c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
         local = np.stack([c * delta[:, 0] + s * delta[:, 1], -s * delta[:, 0] + c * delta[:, 1]],
                          axis=-1)
-        distance = signed_distance_local(local, r2, r1)
+        distance = signed_distance_local(local, r1, r2)
         order = np.argsort(distance, kind='stable')[:self.n_slots]
         return [candidates[k] for k in order]
 
     def _assign_slots(self, selected: list[tuple[Track, tuple[float, float, float]]]
                       ) -> tuple[list[int], list[bool]]:
-        """Give each selected track a slot, keeping a track's slot from the last solve.
+        """
+        Give each selected track a slot, keeping a track's slot from the last solve.
 
         Stable slots let the dual warm start of a slot belong to the same obstacle.
         :returns: slot index per selected track, and per slot whether its occupant is new.
@@ -335,14 +343,15 @@ class MpcPlanner:
         obs = np.zeros((self.n_slots, N_SLOT))
         obs[:, 2:4] = 1.0   # harmless semi-axes for unused slots
         for (track, (cx, cy, theta)), slot in zip(selected, slots):
-            alpha, beta = self.enlarged_axes(track.r1, track.r2)
-            obs[slot] = (cx, cy, alpha, beta, theta, track.vx, track.vy, track.omega, 1.0)
+            r1, r2 = self.enlarged_axes(track.r1, track.r2)
+            obs[slot] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega, 1.0)
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
     def _guided_goal(self, state: np.ndarray, goal: np.ndarray,
                      selected: list[tuple[Track, tuple[float, float, float]]]
                      ) -> tuple[np.ndarray, bool]:
-        """Return the goal the NLP tracks: ``goal``, or the guide's virtual goal.
+        """
+        Return the goal the NLP tracks: ``goal``, or the guide's virtual goal.
 
         See :mod:`ellipsoid_planner.guide`; the ellipses are the selected ones where they are
         now, grown by vehicle radius + safety margin + ``guide_margin``.
@@ -352,7 +361,7 @@ class MpcPlanner:
         if not cfg.guide or not selected:
             return goal, False
         radius = self._radius + cfg.guide_margin
-        ellipses = np.array([(cx, cy, *enlarged_semi_axes(track.r2, track.r1, radius,
+        ellipses = np.array([(cx, cy, *enlarged_semi_axes(track.r1, track.r2, radius,
                                                           cfg.enlargement), theta)
                              for track, (cx, cy, theta) in selected])
         guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
@@ -375,7 +384,8 @@ class MpcPlanner:
     # ------------------------------------------------------------ warm start
     def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
                        fresh: list[bool]) -> dict[str, np.ndarray]:
-        """Return the shifted previous solution (primal and dual), or a cold detour guess.
+        """
+        Return the shifted previous solution (primal and dual), or a cold detour guess.
 
         The cold guess (the straight line to the goal pushed out of obstacles, no duals) is
         used on the first solve and after a failure; the cold solver then runs.
@@ -404,7 +414,7 @@ class MpcPlanner:
                 'lam_g0': lam_g.ravel()}
 
     def _stalled(self, prev: dict[str, np.ndarray], state: np.ndarray, goal: np.ndarray) -> bool:
-        """True when the last plan makes almost no progress while far from the goal."""
+        """Tell whether the last plan makes almost no progress while far from the goal."""
         cfg = self.config
         plan = prev['x'][:self._n_x].reshape(self.horizon + 1, N_STATE)
         distance = float(np.hypot(*(goal - state[0:2])))
@@ -415,7 +425,8 @@ class MpcPlanner:
 
     def _sideways_reward(self, state: np.ndarray, goal: np.ndarray, t_now: float
                          ) -> np.ndarray:
-        """Return the ``side`` parameter: a linear reward on lateral position [1/m].
+        """
+        Return the ``side`` parameter: a linear reward on lateral position [1/m].
 
         Normally ``tie_break_weight`` to the right of the way to the goal (faded within 1 m of
         it), which only breaks exact symmetry. When the last plan stalled in front of an
@@ -447,7 +458,8 @@ class MpcPlanner:
 
     def _detour_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray
                       ) -> np.ndarray:
-        """Return a (N+1, 4) state guess: the straight line to the goal pushed out of obstacles.
+        """
+        Return a (N+1, 4) state guess: the straight line to the goal pushed out of obstacles.
 
         Each stage point inside a predicted enlarged ellipse is moved sideways (perpendicular to
         the way to the goal) to just outside it, on the nearer side, right on a tie.
@@ -465,17 +477,18 @@ class MpcPlanner:
         x[0] = state
         side = _right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
         for i in range(1, n + 1):
-            for cx, cy, alpha, beta, theta, vx, vy, omega, active in obs:
+            for cx, cy, r1, r2, theta, vx, vy, omega, active in obs:
                 if active < 0.5:
                     continue
                 x[i, 0:2] = _push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
-                                      1.1 * alpha, 1.1 * beta, theta + omega * times[i])
+                                      1.1 * r1, 1.1 * r2, theta + omega * times[i])
         return x
 
     # ------------------------------------------------------------ solve
     def solve(self, state: np.ndarray, goal: np.ndarray, tracks: Sequence[Track],
               t_now: float) -> MpcResult:
-        """Plan from ``state`` to ``goal`` around ``tracks``; return the first force and the plan.
+        """
+        Plan from ``state`` to ``goal`` around ``tracks``; return the first force and the plan.
 
         Never raises on bad numbers and never returns NaN: non-finite input, a solver failure or
         a timeout gives the brake command with ``ok=False`` and a status saying why. An
@@ -585,20 +598,24 @@ class MpcPlanner:
                          controls=controls)
 
 
-def _push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, alpha: float,
-              beta: float, theta: float) -> np.ndarray:
-    """Move ``point`` along ``±side`` to the boundary of an ellipse it lies inside.
+def _push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, r1: float,
+              r2: float, theta: float) -> np.ndarray:
+    """
+    Move ``point`` along ``±side`` to the boundary of an ellipse it lies inside.
 
-    Solves ``q(point + λ side) = 1``, a quadratic in λ, and takes the root of smaller size
-    (``+side`` on a tie); a point outside is returned unchanged.
+    Solves ``q(point + λ side) = 1``, a quadratic ``qa λ² + qb λ + qc = 0`` in λ, and takes the
+    root of smaller size (``+side`` on a tie); a point outside is returned unchanged. ``qa`` and
+    ``qc + 1`` are the ellipse's quadratic form (:func:`ellipse_level`) of ``side`` and of the
+    point; ``qb`` is its bilinear form of the two, which ``ellipse_level`` does not give, so it
+    is computed in the same frame (x along ``r2``).
     """
     c, s = np.cos(theta), np.sin(theta)
     dx, dy = point[0] - cx, point[1] - cy
     p_along, p_across = c * dx + s * dy, -s * dx + c * dy
     d_along, d_across = c * side[0] + s * side[1], -s * side[0] + c * side[1]
-    qa = (d_along / alpha) ** 2 + (d_across / beta) ** 2
-    qb = 2.0 * (p_along * d_along / alpha ** 2 + p_across * d_across / beta ** 2)
-    qc = (p_along / alpha) ** 2 + (p_across / beta) ** 2 - 1.0
+    qa = ellipse_level(side[0], side[1], 0.0, 0.0, r1, r2, theta)
+    qb = 2.0 * (p_along * d_along / r2 ** 2 + p_across * d_across / r1 ** 2)
+    qc = ellipse_level(point[0], point[1], cx, cy, r1, r2, theta) - 1.0
     if qc >= 0.0 or qa <= 0.0:
         return point
     root = np.sqrt(qb * qb - 4.0 * qa * qc)
@@ -608,7 +625,7 @@ def _push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, alpha: 
 
 
 def _right_of(direction: np.ndarray) -> np.ndarray:
-    """Unit vector 90° clockwise of ``direction`` (``[0, 0]`` when it has no length)."""
+    """Return the unit vector 90° clockwise of ``direction`` (``[0, 0]`` when it has no length)."""
     length = float(np.hypot(direction[0], direction[1]))
     if length < 1e-9:
         return np.zeros(2)

@@ -1,9 +1,14 @@
-"""The closed loop in one process: sim -> perception -> MPC -> sim, deterministic, no DDS.
+"""
+The closed loop in one process: sim -> perception -> MPC -> sim, deterministic, no DDS.
 
 The same core classes the ROS nodes wrap (``SimWorld``, ``EllipsoidPerception``, ``MpcPlanner``)
 are called in sequence once per control period, so a run is reproducible bit for bit and a
 benchmark measures the algorithms, not the middleware. Perception and planning are treated as
 instantaneous in simulated time (the sim waits for them); their wall-clock cost is recorded.
+The planner's safety rules are :func:`ellipsoid_planner.supervisor.supervise`, the sim's
+stepping and watchdog :class:`sim_world.episode.Episode`, as in the nodes. IPOPT's CPU-time cap
+makes a solve depend on the machine's speed; ``deterministic=True`` turns it off
+(:func:`deterministic_planner_config`) so only ``max_iter`` caps a solve.
 
 Velocity error (DESIGN §8) is measured per frame and per track: each estimated ellipse is matched
 to the true obstacle whose points it contains most (ties and empty ellipses: the obstacle nearest
@@ -13,15 +18,20 @@ of a rotating obstacle moves with that arm; ``omega_hat`` is compared with ``ome
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
+import time
 from typing import Any
 
-import numpy as np
-
-from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_common.track import Track
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.supervisor import PlannerInputs, supervise
+import numpy as np
+from sim_world.config import SimConfig
+from sim_world.episode import Episode
 from sim_world.geometry import polygon_area, signed_distance
+from sim_world.scenario import load_scenario
 
 VELOCITY_ERROR_COLUMNS: tuple[str, ...] = (
     'frame', 't', 'track_id', 'track_age', 'obstacle_id', 'err_v', 'err_omega',
@@ -29,6 +39,7 @@ VELOCITY_ERROR_COLUMNS: tuple[str, ...] = (
 TRAJECTORY_COLUMNS: tuple[str, ...] = ('t', 'px', 'py', 'vx', 'vy')
 FINAL_STATUSES: tuple[str, ...] = ('reached', 'collided', 'timeout')
 STAGE_NAMES: tuple[str, ...] = ('clustering', 'mvee', 'refinement', 'tracking', 'total')
+DETERMINISTIC_CPU_TIME_S = 1e3   # IPOPT CPU-time cap of a deterministic run: in effect none [s]
 
 
 @dataclass
@@ -75,11 +86,12 @@ class EpisodeResult:
 
     @property
     def reached(self) -> bool:
-        """True when the vehicle reached the goal without collision before the time limit."""
+        """Tell whether the vehicle reached the goal without collision before the time limit."""
         return self.status == 'reached'
 
     def frame_velocity_errors(self, how: str = 'mean') -> tuple[np.ndarray, np.ndarray]:
-        """Return per-frame ``(err_v [m/s], err_omega [rad/s])`` over the frame's tracks.
+        """
+        Return per-frame ``(err_v [m/s], err_omega [rad/s])`` over the frame's tracks.
 
         :param how: ``'mean'`` or ``'max'`` over the tracks seen in that frame; frames without
             a track give nan.
@@ -123,7 +135,8 @@ def _percentile(values: np.ndarray, q: float) -> float:
 # --------------------------------------------------------------------------------------------
 
 def assign_points_to_polygons(points: np.ndarray, polygons: list[np.ndarray]) -> np.ndarray:
-    """Return, per point, the index of the nearest polygon (0 distance inside it); -1 if none.
+    """
+    Return, per point, the index of the nearest polygon (0 distance inside it); -1 if none.
 
     :param points: (n, 2) [m].
     :param polygons: closed polygons, each (k, 2) [m].
@@ -155,7 +168,8 @@ class GroundTruthFrame:
 
 def ground_truth_frame(world: Any, t: float, points: np.ndarray,
                        point_ids: np.ndarray | None = None) -> GroundTruthFrame:
-    """Collect the truth the sim knows at time ``t`` and tell which obstacle each point is on.
+    """
+    Collect the truth the sim knows at time ``t`` and tell which obstacle each point is on.
 
     :param point_ids: the observation's true obstacle id per point, when the sim gives it;
         otherwise each point goes to the nearest true polygon.
@@ -176,7 +190,8 @@ def ground_truth_frame(world: Any, t: float, points: np.ndarray,
 
 def _world_polygons(world: Any, t: float, states: np.ndarray
                     ) -> tuple[list[np.ndarray], np.ndarray]:
-    """Return the world's polygons at ``t`` and, per polygon, the row of its obstacle.
+    """
+    Return the world's polygons at ``t`` and, per polygon, the row of its obstacle.
 
     ``SimWorld.polygons(t)`` may give plain arrays (one per obstacle, in state order) or
     ``(obstacle_id, polygon)`` pairs (several parts per obstacle); both are accepted.
@@ -284,11 +299,23 @@ def _record_frame_stats(stats: dict[str, Any], stages: dict[str, list[float]], f
             values.append(float('nan'))
 
 
+def deterministic_planner_config(config: PlannerConfig) -> PlannerConfig:
+    """
+    Return ``config`` with IPOPT's CPU-time cap in effect off; ``max_iter`` stays the cap.
+
+    A CPU-time cap ends a solve at a point that depends on the machine's speed (and load), so
+    a closed loop under it is not reproducible across machines; an iteration cap is.
+    """
+    return config_replace(config, max_cpu_time=DETERMINISTIC_CPU_TIME_S)
+
+
 def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None,
                 planner_config: Any = None, sim_config: Any = None, record_every: int = 0,
                 record_frames: tuple[int, ...] = (), measure_velocity: bool = True,
-                max_frames: int = 0, perception: Any = None) -> EpisodeResult:
-    """Run one closed-loop episode until the goal is reached, a collision or the time limit.
+                max_frames: int = 0, perception: Any = None,
+                deterministic: bool = False) -> EpisodeResult:
+    """
+    Run one closed-loop episode until the goal is reached, a collision or the time limit.
 
     :param scenario: a ``sim_world`` Scenario (or a name / path for ``load_scenario``).
     :param perception_config: perception configuration (method and knobs); default = ours.
@@ -301,22 +328,22 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     :param max_frames: stop after this many frames (0 = run to the scenario's end).
     :param perception: an object with ``update(points, stamp) -> list[Track]`` (and optional
         ``last_stats``) used instead of ``EllipsoidPerception(perception_config)`` (tests).
+    :param deterministic: plan with :func:`deterministic_planner_config` (no CPU-time cap), so
+        the run does not depend on the machine's speed.
     """
-    from ellipsoid_planner.config import PlannerConfig
-    from ellipsoid_planner.mpc import MpcPlanner
-    from sim_world.config import SimConfig
-    from sim_world.scenario import load_scenario
-    from sim_world.world import SimWorld
-
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
     perception_config = perception_config or PerceptionConfig()
     planner_config = planner_config or PlannerConfig()
-    world = SimWorld(scenario, sim_config or SimConfig())
+    if deterministic:
+        planner_config = deterministic_planner_config(planner_config)
+    episode = Episode(scenario, sim_config or SimConfig())
+    world = episode.world
     if perception is None:
         from ellipsoid_perception.pipeline import EllipsoidPerception
         perception = EllipsoidPerception(perception_config)
     planner = MpcPlanner(planner_config)
+    rules = PlannerNodeConfig()      # the node's safety rules; inputs here are always fresh
     goal = np.asarray(scenario.goal, dtype=float)[:2]
 
     wall_start = time.perf_counter()
@@ -336,7 +363,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     snapshots: list[Snapshot] = []
     notes: list[str] = []
 
-    observation = _initial_observation(world)
+    observation = episode.begin()
     total_true_area = _total_true_area(world)
     trajectory = [[observation.t, *np.asarray(observation.state, dtype=float)[:4]]]
     frame = 0
@@ -366,18 +393,22 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         if truth is not None:
             velocity_rows.extend(velocity_error_rows(frame, t_now, tracks, points, truth))
 
-        result = planner.solve(state, goal, tracks, t_now)
-        mpc_ms.append(float(result.solve_ms))
-        mpc_ok.append(bool(result.ok))
-        mpc_status.append(str(result.status))
-        mpc_n_obstacles.append(int(getattr(result, 'n_obstacles_used', len(tracks))))
-        mpc_max_slack.append(float(getattr(result, 'max_slack', float('nan'))))
+        command = supervise(planner, PlannerInputs(t_now, state, 0.0, goal, tuple(tracks), 0.0),
+                            rules)
+        result = command.result
+        mpc_ms.append(float(result.solve_ms) if result is not None else 0.0)
+        mpc_ok.append(bool(result.ok) if result is not None else True)
+        mpc_status.append(str(result.status) if result is not None
+                          else f'{command.decision.action}: {command.decision.reason}')
+        mpc_n_obstacles.append(int(getattr(result, 'n_obstacles_used', 0)))
+        mpc_max_slack.append(float(getattr(result, 'max_slack', 0.0)))
         clearance.append(float(getattr(observation, 'clearance_m', float('nan'))))
 
         if _wants_snapshot(frame, record_every, record_frames):
+            plan = result.trajectory if result is not None else state[None, :]
             snapshots.append(Snapshot(frame, t_now, state.copy(), points.copy(), tracks,
-                                      np.asarray(result.trajectory, dtype=float)))
-        observation = world.step(np.asarray(result.force, dtype=float)[:2])
+                                      np.asarray(plan, dtype=float)))
+        observation = episode.apply(np.asarray(command.force, dtype=float)[:2])
         trajectory.append([observation.t, *np.asarray(observation.state, dtype=float)[:4]])
         frame += 1
         if max_frames and frame >= max_frames:
@@ -404,8 +435,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         mpc_n_obstacles=np.asarray(mpc_n_obstacles),
         mpc_max_slack=np.asarray(mpc_max_slack), clearance=np.asarray(clearance),
         trajectory=np.asarray(trajectory),
-        velocity_errors=np.asarray(velocity_rows, dtype=float).reshape(-1,
-                                                                      len(VELOCITY_ERROR_COLUMNS)),
+        velocity_errors=np.asarray(velocity_rows, dtype=float).reshape(
+            -1, len(VELOCITY_ERROR_COLUMNS)),
         snapshots=snapshots, notes=notes)
 
 

@@ -1,23 +1,23 @@
-"""MPC solve-time benchmark: N = 20 with 0, 4 and 12 moving, rotating ellipses in a closed loop.
+"""
+MPC solve-time benchmark: N = 20 with 0, 4 and 12 moving, rotating ellipses in a closed loop.
 
-``python -m ellipsoid_tools.planner_bench`` prints median and p95 solve times [ms]. The vehicle shuttles
-between two goals 20 m apart through a field of ellipses that translate (bouncing inside a box)
-and rotate; the planner sees their true state every step (perception is not part of this
-measurement). Every number comes from ``time.perf_counter`` around ``MpcPlanner.solve``.
+``python -m ellipsoid_tools.planner_bench`` prints median and p95 solve times [ms]. The vehicle
+shuttles between two goals 20 m apart through a field of ellipses that translate (bouncing
+inside a box) and rotate; the planner sees their true state every step (perception is not part
+of this measurement). Every number comes from ``time.perf_counter`` around ``MpcPlanner.solve``.
 """
 from __future__ import annotations
 
 import argparse
-import platform
 from dataclasses import dataclass, replace
+import platform
 from typing import Sequence
-
-import numpy as np
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import signed_distance
 from ellipsoid_planner.mpc import MpcPlanner, simulate_point_mass
+import numpy as np
 
 GOALS = (np.array([0.0, 0.0]), np.array([20.0, 0.0]))   # [m]
 BOX = (np.array([3.0, -5.0]), np.array([17.0, 5.0]))     # obstacle centres stay inside [m]
@@ -89,7 +89,7 @@ def closed_loop(n_ellipses: int, steps: int = 400, seed: int = 1,
         _advance(field, config.dt)
         for ell in field:
             distance = float(signed_distance(state[None, :2], ell['c'][0], ell['c'][1],
-                                             ell['r2'], ell['r1'], ell['theta'])[0])
+                                             ell['r1'], ell['r2'], ell['theta'])[0])
             min_clearance = min(min_clearance, distance - config.vehicle_radius)
     warm = np.asarray(times[1:])   # the first solve is cold
     return BenchResult(n_ellipses=n_ellipses, steps=steps, median_ms=float(np.median(warm)),

@@ -1,15 +1,15 @@
 """The planner's global guide (ellipsoid_planner/guide.py): pure, no rclpy."""
-import numpy as np
-from numpy.testing import assert_allclose
-
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.guide import (carrot, ellipse_values, guide_goal, path_guess,
                                      segment_is_free)
 from ellipsoid_planner.mpc import MpcPlanner
+import numpy as np
+from numpy.testing import assert_allclose
 
 GRID = {'resolution': 0.1, 'padding': 4.0, 'lookahead': 1.0, 'escape_radius': 0.5}
-WALL = np.array([[0.0, 0.0, 2.0, 0.4, np.pi / 2]])   # 4 m tall, 0.8 m thick, across x = 0
+WALL = np.array([[0.0, 0.0, 0.4, 2.0, np.pi / 2]])   # 4 m tall, 0.8 m thick, across x = 0
+# rows (cx, cy, r1, r2, theta): minor, major, angle of the major axis (ellipsoid_common.ellipse)
 
 
 def test_free_straight_line_keeps_the_goal():

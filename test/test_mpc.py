@@ -2,16 +2,15 @@
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
-import pytest
-from numpy.testing import assert_allclose
-
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.ellipse_geometry import (boundary_points, enlarged_semi_axes,
                                                 signed_distance)
-from ellipsoid_planner.mpc import (MpcPlanner, brake_command, discrete_matrices,
-                                   extrapolate_track, simulate_point_mass)
+from ellipsoid_planner.mpc import (brake_command, discrete_matrices, extrapolate_track,
+                                   MpcPlanner, simulate_point_mass)
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
 
 CONFIG = PlannerConfig()
 DT = CONFIG.dt
@@ -27,13 +26,13 @@ def planner():
 
 
 def true_pose(obstacle: dict, t: float) -> tuple[float, float, float]:
-    """The TRUE obstacle pose at time ``t``: constant velocity and spin from t = 0."""
+    """Return the TRUE obstacle pose at time ``t``: constant velocity and spin from t = 0."""
     return (obstacle['cx'] + obstacle['vx'] * t, obstacle['cy'] + obstacle['vy'] * t,
             obstacle['theta'] + obstacle['omega'] * t)
 
 
 def as_track(obstacle: dict, t: float) -> Track:
-    """What perception would publish at ``t``: the true ellipse and motion."""
+    """Return what perception would publish at ``t``: the true ellipse and motion."""
     cx, cy, theta = true_pose(obstacle, t)
     return Track(id=obstacle.get('id', 0), stamp=t, cx=cx, cy=cy, r1=obstacle['r1'],
                  r2=obstacle['r2'], theta=theta % np.pi, vx=obstacle['vx'],
@@ -101,10 +100,10 @@ def test_brake_command_stops_or_saturates():
 def test_signed_distance_matches_dense_boundary_sampling():
     rng = np.random.default_rng(3)
     points = rng.uniform(-3.0, 3.0, size=(500, 2))
-    for a, b, theta in [(2.0, 0.3, 0.7), (1.0, 1.0, 0.0), (1.5, 0.05, 2.5)]:
-        dense = boundary_points(0.2, -0.1, a, b, theta, count=200_000)
+    for r1, r2, theta in [(0.3, 2.0, 0.7), (1.0, 1.0, 0.0), (0.05, 1.5, 2.5)]:
+        dense = boundary_points(0.2, -0.1, r1, r2, theta, count=200_000)
         nearest = np.min(np.linalg.norm(points[:, None, :] - dense[None, ::50], axis=2), axis=1)
-        exact = np.abs(signed_distance(points, 0.2, -0.1, a, b, theta))
+        exact = np.abs(signed_distance(points, 0.2, -0.1, r1, r2, theta))
         assert np.all(exact <= nearest + 1e-9)              # never farther than a sample
         assert np.max(nearest - exact) < 5e-3                # and close to the 4000-sample bound
 
@@ -120,25 +119,25 @@ def test_extrapolation_moves_a_late_ellipse_to_now():
 @pytest.mark.parametrize('r1,r2', [(0.5, 0.5), (0.3, 1.0), (0.05, 2.0), (0.1, 0.4)])
 def test_enlarged_ellipse_keeps_the_disc_off_the_true_ellipse(r1, r2):
     radius = RADIUS + CONFIG.safety_margin
-    alpha, beta = enlarged_semi_axes(r2, r1, radius, 'minkowski')
-    on_enlarged = boundary_points(0.0, 0.0, alpha, beta, 0.4, count=4000)
-    assert signed_distance(on_enlarged, 0.0, 0.0, r2, r1, 0.4).min() >= radius - 1e-6
+    big_r1, big_r2 = enlarged_semi_axes(r1, r2, radius, 'minkowski')
+    assert big_r1 <= big_r2       # the enlarged ellipse keeps the convention (minor, major)
+    on_enlarged = boundary_points(0.0, 0.0, big_r1, big_r2, 0.4, count=4000)
+    assert signed_distance(on_enlarged, 0.0, 0.0, r1, r2, 0.4).min() >= radius - 1e-6
     if r1 == r2:
-        assert_allclose((alpha, beta), (r2 + radius, r1 + radius), atol=1e-3)
+        assert_allclose((big_r1, big_r2), (r1 + radius, r2 + radius), atol=1e-3)
 
 
 def test_additive_enlargement_is_not_conservative_for_a_needle():
-    """Why 'minkowski' is the default: (r2 + r, r1 + r) lets the disc touch a thin bar."""
+    """Why 'minkowski' is the default: (r1 + r, r2 + r) lets the disc touch a thin bar."""
     radius = 0.3
-    alpha, beta = enlarged_semi_axes(2.0, 0.05, radius, 'additive')
-    on_enlarged = boundary_points(0.0, 0.0, alpha, beta, 0.0, count=4000)
-    assert signed_distance(on_enlarged, 0.0, 0.0, 2.0, 0.05, 0.0).min() < radius - 0.05
+    big_r1, big_r2 = enlarged_semi_axes(0.05, 2.0, radius, 'additive')
+    on_enlarged = boundary_points(0.0, 0.0, big_r1, big_r2, 0.0, count=4000)
+    assert signed_distance(on_enlarged, 0.0, 0.0, 0.05, 2.0, 0.0).min() < radius - 0.05
 
 
 def test_planner_uses_the_enlarged_ellipse(planner):
-    alpha, beta = planner.enlarged_axes(0.3, 1.0)
-    assert (alpha, beta) == enlarged_semi_axes(1.0, 0.3, RADIUS + CONFIG.safety_margin,
-                                               'minkowski')
+    assert planner.enlarged_axes(0.3, 1.0) == enlarged_semi_axes(
+        0.3, 1.0, RADIUS + CONFIG.safety_margin, 'minkowski')
     obstacle = {'cx': 3.0, 'cy': 0.0, 'r1': 0.3, 'r2': 1.0, 'theta': np.pi / 2, 'vx': 0.0,
                 'vy': 0.0, 'omega': 0.0}
     planner.reset()

@@ -1,0 +1,170 @@
+"""
+The planner's safety decisions: plan, brake or send zero force, and why.
+
+One place for the rules ``planner_node`` applies every control period and the in-process closed
+loop applies every frame (issue 4), in this order:
+
+1. no odometry yet, or odometry older than ``odom_timeout`` -> **zero** force (the loop cannot
+   be closed: a brake computed from a stale velocity would push forever);
+2. no goal -> **brake** (hold position);
+3. goal reached (within ``goal_tolerance`` and slower than ``goal_speed_tolerance``) -> brake;
+4. no ellipse message yet -> brake with ``wait_for_ellipses`` (never drive blind at start-up),
+   else plan in free space (with a warning);
+5. ellipses older than ``ellipses_timeout`` -> still plan, extrapolated from their stamps
+   (with a warning); an empty message means free space;
+6. otherwise plan; a solve that fails (IPOPT error, failure, non-finite result) already
+   returns the brake command, and :func:`supervise` reports it as ``solver_failed``.
+
+A new rule (freshness of ``/ellipses``, rejected rows, wrong frames) is one more test in
+:func:`decide`, returning a :class:`Decision` with its own reason.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+from typing import Protocol, Sequence
+
+from ellipsoid_common.track import Track
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+import numpy as np
+
+ZERO, BRAKE, PLAN = 'zero', 'brake', 'plan'   # the actions
+
+
+@dataclass(frozen=True)
+class PlannerInputs:
+    """
+    The latest inputs of one control period, with their ages.
+
+    Ages are on the caller's clock (the node's ``get_clock()``, honouring ``use_sim_time``);
+    ``now`` is on the clock of the track stamps.
+    """
+
+    now: float                              # the present [s]
+    state: np.ndarray | None                # [px, py, vx, vy] [m, m/s]; None = no odometry
+    odom_age: float = math.inf              # since the odometry arrived [s]
+    goal: np.ndarray | None = None          # [x, y] [m]; None = no goal
+    tracks: tuple[Track, ...] = ()          # the latest ellipses
+    ellipses_age: float | None = None       # since the last ellipse message [s]; None = never
+
+
+@dataclass
+class LatestInputs:
+    """
+    The latest inputs as they arrive (subscriptions store here), with when they arrived.
+
+    Times are on one clock (the node's, or sim time in a replay) [s].
+    """
+
+    state: np.ndarray | None = None           # [px, py, vx, vy]
+    odom_received: float = 0.0
+    goal: np.ndarray | None = None            # [x, y]
+    tracks: tuple[Track, ...] = ()
+    ellipses_received: float | None = None    # None = never
+
+    def set_odometry(self, state: np.ndarray, now: float) -> None:
+        """Store a (finite) vehicle state that arrived at ``now``."""
+        self.state, self.odom_received = state, now
+
+    def set_ellipses(self, tracks: Sequence[Track], now: float) -> None:
+        """Store an ellipse message (possibly empty: free space) that arrived at ``now``."""
+        self.tracks, self.ellipses_received = tuple(tracks), now
+
+    def at(self, now: float) -> PlannerInputs:
+        """Return the inputs with their ages at ``now``."""
+        return PlannerInputs(
+            now, self.state, now - self.odom_received if self.state is not None else math.inf,
+            self.goal, self.tracks,
+            None if self.ellipses_received is None else now - self.ellipses_received)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """
+    What to do this period and why.
+
+    ``reason`` is a short stable key (tests, counters); ``message`` the log line; ``warn`` its
+    level (warning or info); ``throttle_s`` how often a repeat of it is worth logging.
+    """
+
+    action: str                  # ZERO, BRAKE or PLAN
+    reason: str
+    message: str = ''
+    warn: bool = False
+    throttle_s: float = 5.0
+
+
+@dataclass
+class Command:
+    """The force to send [N] and how it came about (``result`` when the MPC ran)."""
+
+    force: np.ndarray
+    decision: Decision
+    result: object | None = None   # an ``MpcResult`` when the MPC was solved
+
+
+class Planner(Protocol):
+    """What :func:`supervise` needs of ``MpcPlanner``."""
+
+    config: PlannerConfig
+
+    def brake_command(self, state: np.ndarray) -> np.ndarray:
+        """Return the brake force [N]."""
+
+    def solve(self, state: np.ndarray, goal: np.ndarray, tracks: Sequence[Track],
+              t_now: float):
+        """Return an ``MpcResult``."""
+
+
+def goal_reached(state: np.ndarray, goal: np.ndarray, config: PlannerConfig) -> bool:
+    """Tell whether the vehicle is at the goal and (almost) at rest."""
+    return (float(np.hypot(*(state[0:2] - goal))) < config.goal_tolerance
+            and float(np.hypot(*state[2:4])) < config.goal_speed_tolerance)
+
+
+def decide(inputs: PlannerInputs, config: PlannerConfig, rules: PlannerNodeConfig
+           ) -> Decision:
+    """
+    Return the decision for ``inputs`` (the rules of the module docstring, in order).
+
+    :param config: the MPC config (goal tolerances).
+    :param rules: the node config (odometry and ellipse timeouts, ``wait_for_ellipses``).
+    """
+    if inputs.state is None:
+        return Decision(ZERO, 'no_odom', 'no odometry yet: publishing zero force', True)
+    if inputs.odom_age > rules.odom_timeout:
+        return Decision(ZERO, 'stale_odom', f'odometry is {inputs.odom_age:.2f} s old '
+                        f'(> {rules.odom_timeout} s): publishing zero force', True)
+    if inputs.goal is None:
+        return Decision(BRAKE, 'no_goal', 'no goal yet: braking', throttle_s=10.0)
+    if goal_reached(inputs.state, inputs.goal, config):
+        return Decision(BRAKE, 'goal_reached', 'goal reached: holding position',
+                        throttle_s=10.0)
+    if inputs.ellipses_age is None and rules.wait_for_ellipses:
+        return Decision(BRAKE, 'no_ellipses',
+                        'no ellipse message yet: braking until perception speaks')
+    if inputs.ellipses_age is None:
+        return Decision(PLAN, 'free_space', 'no ellipse message yet: planning in free space',
+                        True)
+    if inputs.ellipses_age > rules.ellipses_timeout:
+        return Decision(PLAN, 'stale_ellipses', f'ellipses are {inputs.ellipses_age:.2f} s '
+                        'old: planning with them extrapolated', True)
+    return Decision(PLAN, 'ok')
+
+
+def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig) -> Command:
+    """
+    Decide, then act: zero force, the brake, or the MPC's first force.
+
+    A solve that did not succeed gives the MPC's brake result with the decision
+    ``solver_failed`` (the result's ``status`` says why).
+    """
+    decision = decide(inputs, planner.config, rules)
+    if decision.action == ZERO:
+        return Command(np.zeros(2), decision)
+    if decision.action == BRAKE:
+        return Command(planner.brake_command(inputs.state), decision)
+    result = planner.solve(inputs.state, inputs.goal, inputs.tracks, inputs.now)
+    if not result.ok:
+        decision = Decision(BRAKE, 'solver_failed', f'MPC {result.status}', True, 2.0)
+    return Command(np.asarray(result.force, dtype=float), decision, result)

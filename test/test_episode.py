@@ -1,0 +1,160 @@
+"""The sim's episode machine (sim_world/episode.py): phases, watchdog, lockstep; no ROS."""
+from dataclasses import replace
+
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+from sim_world.config import SimConfig
+from sim_world.episode import (CLOCK, DELAY, DONE, Episode, FRAME, INFO, OUTCOME, REST,
+                               RUNNING, STARTED, WAITING, WARNING)
+from sim_world.scenario import ObstacleSpec, Scenario
+
+PERIOD = 0.05   # sensor_dt at rtf 1 [s]
+
+
+def scenario(time_limit_s: float = 8.0) -> Scenario:
+    """Return one box off the way from (0, 0) to (3, 0)."""
+    box = ObstacleSpec(id=1, kind='box', params={'length': 0.4, 'width': 0.4}, x=1.5, y=2.0,
+                       n_points=40)
+    return Scenario(name='one-box', obstacles=[box], start=(0.0, 0.0), goal=(3.0, 0.0),
+                    time_limit_s=time_limit_s, goal_tolerance_m=0.3, vehicle_radius_m=0.2,
+                    expected_ellipses=1, optimal_clusters=1)
+
+
+def kinds(outputs) -> list[str]:
+    """Return the kinds of a tick's outputs, in order."""
+    return [output.kind for output in outputs]
+
+
+def values(outputs, kind: str) -> list:
+    """Return the values of one kind of output, in order."""
+    return [output.value for output in outputs if output.kind == kind]
+
+
+def connected() -> bool:
+    """Stand for perception and planner being up."""
+    return True
+
+
+def disconnected() -> bool:
+    """Stand for no peers yet."""
+    return False
+
+
+def started(config: SimConfig) -> tuple[Episode, list]:
+    """Return an episode past its start (peers connected at once, no delay)."""
+    episode = Episode(scenario(), replace(config, start_delay_s=0.0), now=0.0)
+    episode.tick(0.0, connected)               # waiting -> delay
+    return episode, episode.tick(0.01, connected)   # delay -> running
+
+
+def test_it_waits_at_rest_for_the_peers_then_the_delay():
+    episode = Episode(scenario(), SimConfig(start_delay_s=0.5), now=0.0)
+    outputs = episode.tick(0.0, disconnected)
+    assert episode.phase == WAITING and kinds(outputs) == [CLOCK, REST]
+    assert values(outputs, CLOCK) == [0.0]
+    assert episode.tick(0.01, disconnected) == []      # at rest once per frame period
+    episode.tick(0.06, connected)
+    assert episode.phase == DELAY
+    assert FRAME not in kinds(episode.tick(0.3, connected)) and episode.phase == DELAY
+    outputs = episode.tick(0.6, connected)
+    assert episode.phase == RUNNING and episode.world.t == 0.0
+    assert kinds(outputs)[-4:] == [STARTED, INFO, CLOCK, FRAME]
+    assert values(outputs, FRAME)[0].t == 0.0 and values(outputs, STARTED) == ['one-box']
+
+
+def test_a_wait_timeout_starts_without_peers_and_says_so():
+    episode = Episode(scenario(), SimConfig(wait_timeout_s=1.0, start_delay_s=0.0), now=0.0)
+    episode.tick(0.5, disconnected)
+    assert episode.phase == WAITING
+    outputs = episode.tick(1.2, disconnected)
+    assert episode.phase == DELAY and any('starting anyway' in w for w in values(outputs,
+                                                                                 WARNING))
+
+
+def test_running_free_steps_every_tick_with_the_stored_force():
+    episode, _ = started(SimConfig())
+    episode.command(np.array([0.0, 4.0]), stamp_t=0.0, now=0.02)
+    assert episode.world.t == 0.0                     # storing a command never steps
+    outputs = episode.tick(0.03, connected)
+    frame = values(outputs, FRAME)[0]
+    assert frame.t == pytest.approx(PERIOD) and frame.state[3] > 0.0
+    assert values(outputs, CLOCK) == [frame.t]        # /clock goes with the frame
+
+
+def test_the_watchdog_zeroes_a_stale_command_and_warns_once_per_period():
+    episode, _ = started(SimConfig(command_timeout_s=0.1))
+    episode.command(np.array([5.0, 0.0]))
+    warnings = []
+    for k in range(6):                                # 0.3 s of sim time, 0.01 s of wall
+        warnings += values(episode.tick(0.02 + 0.001 * k, connected), WARNING)
+    assert episode.world.t == pytest.approx(0.3)
+    assert_allclose(episode.current_force(), [0.0, 0.0])
+    assert len(warnings) == 1 and 'zero force' in warnings[0]
+
+
+def test_lockstep_steps_only_once_perception_and_planner_answered():
+    config = SimConfig(lockstep=True, ready_topic='/ellipses', wait_for_subscribers=False)
+    episode, outputs = started(config)
+    assert values(outputs, FRAME)[0].t == 0.0
+    assert CLOCK not in kinds(outputs)                # /clock is held for perception
+    assert episode.tick(1.0, connected) == []         # no answer yet: nothing happens
+    episode.answer(0.0, now=1.1)
+    assert episode.gate.stage == 'perception'         # stored, not applied
+    outputs = episode.tick(1.2, connected)            # t = 0: no command is awaited
+    assert values(outputs, CLOCK) == [0.0] and values(outputs, FRAME)[0].t == pytest.approx(
+        PERIOD)
+    episode.answer(PERIOD, now=1.25)
+    assert values(episode.tick(1.3, connected), CLOCK) == [pytest.approx(PERIOD)]
+    assert FRAME not in kinds(episode.tick(1.35, connected))   # the planner has not answered
+    episode.command(np.array([1.0, 0.0]), stamp_t=PERIOD - 0.01, now=1.36)   # an old frame's
+    assert FRAME not in kinds(episode.tick(1.37, connected))
+    episode.command(np.array([1.0, 0.0]), stamp_t=PERIOD, now=1.38)
+    assert values(episode.tick(1.39, connected), FRAME)[0].t == pytest.approx(2 * PERIOD)
+    assert episode.gate.timeouts == 0
+
+
+def test_lockstep_gives_up_on_a_silent_stage_and_releases_the_clock():
+    config = SimConfig(lockstep=True, ready_topic='/ellipses', wait_for_subscribers=False,
+                       lockstep_timeout_s=0.5)
+    episode, _ = started(config)
+    assert episode.tick(0.3, connected) == []
+    outputs = episode.tick(0.6, connected)
+    assert any('lockstep: no perception answer' in w for w in values(outputs, WARNING))
+    assert values(outputs, CLOCK)[0] == 0.0 and values(outputs, FRAME)[0].t == pytest.approx(
+        PERIOD)
+    assert episode.gate.timeouts == 1
+
+
+def test_the_outcome_goes_out_once_and_the_run_exits_after_the_linger():
+    config = SimConfig(exit_on_outcome=True, exit_linger_s=1.0, start_delay_s=0.0)
+    episode = Episode(scenario(time_limit_s=0.2), config, now=0.0)
+    outcomes = []
+    now = 0.0
+    while episode.phase != DONE:
+        now += 0.01
+        outcomes += values(episode.tick(now, connected), OUTCOME)
+    assert len(outcomes) == 1 and outcomes[0]['status'] == 'timeout'
+    assert outcomes[0]['lockstep'] is False and 'wall_s' in outcomes[0]
+    assert episode.tick(now + 0.5, connected) == [] and not episode.finished
+    episode.tick(now + 1.1, connected)
+    assert episode.finished
+
+
+def test_without_stop_on_outcome_a_new_episode_starts():
+    config = SimConfig(stop_on_outcome=False, exit_linger_s=0.0, start_delay_s=0.0)
+    episode = Episode(scenario(time_limit_s=0.1), config, now=0.0)
+    now = 0.0
+    while episode.phase != DONE:
+        now += 0.01
+        episode.tick(now, connected)
+    outputs = episode.tick(now + 0.01, connected)
+    assert episode.phase == RUNNING and episode.world.t == 0.0
+    assert STARTED in kinds(outputs) and values(outputs, FRAME)[0].t == 0.0
+
+
+def test_the_in_process_loop_steps_through_the_watchdog():
+    episode = Episode(scenario(), SimConfig())
+    assert episode.begin().t == 0.0 and episode.phase == RUNNING
+    observation = episode.apply(np.array([2.0, 0.0]))
+    assert observation.t == pytest.approx(PERIOD) and observation.state[2] > 0.0

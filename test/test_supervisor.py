@@ -1,0 +1,131 @@
+"""The planner's safety decisions (ellipsoid_planner/supervisor.py): pure, no rclpy, no IPOPT."""
+from dataclasses import dataclass, field
+import math
+
+from ellipsoid_common.track import Track
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.supervisor import (BRAKE, decide, LatestInputs, PLAN, PlannerInputs,
+                                          supervise, ZERO)
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
+
+CONFIG = PlannerConfig()
+RULES = PlannerNodeConfig()          # odom_timeout 0.5 s, ellipses_timeout 0.5 s, wait
+MOVING = np.array([0.0, 0.0, 1.0, -0.5])
+GOAL = np.array([5.0, 0.0])
+WALL = (Track(id=1, stamp=0.0, cx=2.0, cy=0.0, r1=0.2, r2=1.0, theta=math.pi / 2),)
+
+
+def fresh(**changes) -> PlannerInputs:
+    """Return fresh, complete planner inputs (the plan case) with some fields changed."""
+    values = {'now': 10.0, 'state': MOVING, 'odom_age': 0.05, 'goal': GOAL, 'tracks': WALL,
+              'ellipses_age': 0.05}
+    values.update(changes)
+    return PlannerInputs(**values)
+
+
+@pytest.mark.parametrize('changes,action,reason', [
+    ({}, PLAN, 'ok'),
+    ({'state': None}, ZERO, 'no_odom'),
+    ({'odom_age': 0.51}, ZERO, 'stale_odom'),
+    ({'odom_age': 0.49}, PLAN, 'ok'),
+    ({'goal': None}, BRAKE, 'no_goal'),
+    ({'state': np.array([4.9, 0.05, 0.1, 0.1])}, BRAKE, 'goal_reached'),
+    ({'state': np.array([4.9, 0.05, 1.0, 0.0])}, PLAN, 'ok'),       # at the goal, too fast
+    ({'state': np.array([4.8, 0.0, 0.0, 0.0])}, PLAN, 'ok'),        # at rest, 0.2 m short
+    ({'ellipses_age': None}, BRAKE, 'no_ellipses'),
+    ({'ellipses_age': 0.7}, PLAN, 'stale_ellipses'),
+    ({'ellipses_age': 0.0, 'tracks': ()}, PLAN, 'ok'),             # empty message: free space
+    # The rules apply in order: no odometry outranks a missing goal and missing ellipses.
+    ({'state': None, 'goal': None, 'ellipses_age': None}, ZERO, 'no_odom'),
+    ({'odom_age': 2.0, 'goal': None}, ZERO, 'stale_odom'),
+    ({'goal': None, 'ellipses_age': None}, BRAKE, 'no_goal'),
+])
+def test_decisions_follow_the_rules_in_order(changes, action, reason):
+    decision = decide(fresh(**changes), CONFIG, RULES)
+    assert (decision.action, decision.reason) == (action, reason)
+
+
+def test_without_wait_for_ellipses_it_plans_in_free_space_and_warns():
+    rules = PlannerNodeConfig(wait_for_ellipses=False)
+    decision = decide(fresh(ellipses_age=None, tracks=()), CONFIG, rules)
+    assert (decision.action, decision.reason, decision.warn) == (PLAN, 'free_space', True)
+    assert 'free space' in decision.message
+
+
+def test_timeouts_come_from_the_rules():
+    rules = PlannerNodeConfig(odom_timeout=2.0, ellipses_timeout=0.1)
+    assert decide(fresh(odom_age=1.5), CONFIG, rules).reason == 'ok'
+    assert decide(fresh(ellipses_age=0.2), CONFIG, rules).reason == 'stale_ellipses'
+    assert '0.20 s' in decide(fresh(ellipses_age=0.2), CONFIG, rules).message
+
+
+@dataclass
+class FakeResult:
+    """The fields of ``MpcResult`` the supervisor reads."""
+
+    force: np.ndarray
+    ok: bool = True
+    status: str = 'ok'
+
+
+@dataclass
+class FakePlanner:
+    """Records the solves; brakes with a recognisable force."""
+
+    result: FakeResult = field(default_factory=lambda: FakeResult(np.array([3.0, -1.0])))
+    config: PlannerConfig = field(default_factory=PlannerConfig)
+    solves: list = field(default_factory=list)
+
+    def brake_command(self, state):
+        return -10.0 * np.asarray(state)[2:4]
+
+    def solve(self, state, goal, tracks, t_now):
+        self.solves.append((state, goal, tracks, t_now))
+        return self.result
+
+
+def test_zero_force_never_solves_nor_brakes():
+    planner = FakePlanner()
+    command = supervise(planner, fresh(odom_age=math.inf), RULES)
+    assert_allclose(command.force, [0.0, 0.0])
+    assert command.result is None and planner.solves == []
+
+
+def test_a_brake_decision_brakes_without_solving():
+    planner = FakePlanner()
+    command = supervise(planner, fresh(ellipses_age=None), RULES)
+    assert_allclose(command.force, [-10.0, 5.0])
+    assert command.decision.reason == 'no_ellipses' and planner.solves == []
+
+
+def test_a_plan_solves_with_the_inputs_and_sends_the_first_force():
+    planner = FakePlanner()
+    command = supervise(planner, fresh(), RULES)
+    assert_allclose(command.force, [3.0, -1.0])
+    assert command.result is planner.result and command.decision.reason == 'ok'
+    state, goal, tracks, t_now = planner.solves[0]
+    assert tracks == WALL and t_now == 10.0 and np.array_equal(goal, GOAL)
+
+
+def test_a_failed_solve_is_reported_as_a_brake_with_its_status():
+    planner = FakePlanner(FakeResult(np.array([-10.0, 5.0]), ok=False,
+                                     status='brake: solver failed (Infeasible_Problem_Detected)'))
+    command = supervise(planner, fresh(), RULES)
+    assert (command.decision.action, command.decision.reason) == (BRAKE, 'solver_failed')
+    assert 'Infeasible' in command.decision.message and command.decision.warn
+    assert_allclose(command.force, [-10.0, 5.0])
+    assert command.result is planner.result
+
+
+def test_latest_inputs_give_ages_on_their_clock():
+    latest = LatestInputs()
+    first = latest.at(3.0)
+    assert first.state is None and first.odom_age == math.inf and first.ellipses_age is None
+    latest.set_odometry(MOVING, 2.0)
+    latest.set_ellipses([], 2.5)
+    latest.goal = GOAL
+    now = latest.at(3.0)
+    assert (now.odom_age, now.ellipses_age, now.tracks) == (1.0, 0.5, ())
+    assert decide(now, CONFIG, RULES).reason == 'stale_odom'
