@@ -1,14 +1,13 @@
 """The in-process closed loop: ground-truth matching, velocity errors, and a short episode."""
 import math
 
+from ellipsoid_common.track import Track
+from ellipsoid_tools.closed_loop import (
+    assign_points_to_polygons, coverage_and_area, FINAL_STATUSES, GroundTruthFrame, match_track,
+    polygon_area, rigid_velocity_at, run_episode, TRAJECTORY_COLUMNS, VELOCITY_ERROR_COLUMNS,
+    velocity_error_rows)
 import numpy as np
 import pytest
-
-from ellipsoid_tools.closed_loop import (
-    FINAL_STATUSES, TRAJECTORY_COLUMNS, VELOCITY_ERROR_COLUMNS, GroundTruthFrame,
-    assign_points_to_polygons, coverage_and_area, match_track, polygon_area, rigid_velocity_at,
-    run_episode, velocity_error_rows)
-from ellipsoid_common.track import Track
 
 SQUARE = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
 FAR_SQUARE = SQUARE + np.array([5.0, 0.0])
@@ -118,11 +117,14 @@ def test_episode_results_are_well_formed(episode):
 
 
 def test_a_vehicle_near_its_goal_settles_instead_of_circling():
-    """Random-suite seed 1094 once circled its goal 0.6 m out until the time limit: the
-    interior-point solver leaves ~1e-6 multipliers on far, inactive collision constraints,
+    """
+    Settle at the goal: random-suite seed 1094 once circled it 0.6 m out until the time limit.
+
+    The interior-point solver leaves ~1e-6 multipliers on far, inactive collision constraints,
     which the stall test read as a blocking obstacle, so the sideways detour reward was
     renewed every solve. Only a real multiplier (stall_multiplier) is a block now. Perception
-    as in the run that circled (restarts at once), so the planner sees the same ellipses."""
+    as in the run that circled (restarts at once), so the planner sees the same ellipses.
+    """
     from ellipsoid_tools.paper import bench_planner_config, suite_scenario
     from ellipsoid_perception.config import PerceptionConfig
     perception = PerceptionConfig()
@@ -131,3 +133,21 @@ def test_a_vehicle_near_its_goal_settles_instead_of_circling():
                          measure_velocity=False)
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.0
+
+
+def test_deterministic_planner_config_lifts_only_the_cpu_cap():
+    from ellipsoid_planner.config import PlannerConfig
+    from ellipsoid_tools.closed_loop import deterministic_planner_config
+    config = PlannerConfig(max_iter=77)
+    det = deterministic_planner_config(config)
+    assert det.max_cpu_time >= 1e3 and det.max_iter == 77
+    assert config.max_cpu_time == PlannerConfig().max_cpu_time     # the input is not changed
+    assert det == PlannerConfig(max_iter=77, max_cpu_time=det.max_cpu_time)
+
+
+def test_a_deterministic_episode_repeats_bit_for_bit():
+    first = run_episode(_simple_scenario(), measure_velocity=False, max_frames=15,
+                        deterministic=True)
+    again = run_episode(_simple_scenario(), measure_velocity=False, max_frames=15,
+                        deterministic=True)
+    np.testing.assert_array_equal(first.trajectory, again.trajectory)

@@ -2,12 +2,14 @@
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
+from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.ellipse_geometry import (boundary_points, enlarged_semi_axes,
                                                 signed_distance)
 from ellipsoid_planner.mpc import (brake_command, discrete_matrices, extrapolate_track,
-                                   MpcPlanner, simulate_point_mass)
+                                   MpcPlanner, N_SLOT, simulate_point_mass)
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -256,3 +258,22 @@ def test_planner_yaml_holds_table_i_values():
     assert config.q_diag == [1.0] * 4 and config.p_diag == [0.1, 0.1]
     node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert node_config == PlannerNodeConfig()
+
+
+def test_the_collision_constraint_is_the_common_quadratic_form(planner):
+    """Slot columns are (cx, cy, r1, r2, theta, ...): minor, major, angle of the major axis."""
+    position = ca.SX.sym('p', 2)
+    obs = ca.SX.sym('obs', N_SLOT, planner.n_slots)
+    slack = ca.SX.sym('s', planner.n_slots)
+    t = 0.3   # [s] ahead: the ellipse has moved and turned
+    constraint = ca.Function('c', [position, obs, slack],
+                             [planner._collision(position, obs, slack, t)])
+    values = np.zeros((N_SLOT, planner.n_slots))
+    values[2:4, :] = 1.0
+    values[:, 0] = (1.0, 2.0, 0.4, 1.5, 0.3, 0.5, -0.2, 0.7, 1.0)
+    got = np.asarray(constraint([0.2, 2.5], values, np.zeros(planner.n_slots))).ravel()
+    expected = ellipse_level(0.2, 2.5, 1.0 + 0.5 * t, 2.0 - 0.2 * t, 0.4, 1.5, 0.3 + 0.7 * t)
+    assert got[0] == pytest.approx(expected, rel=1e-12)
+    assert got[0] != pytest.approx(ellipse_level(0.2, 2.5, 1.0 + 0.5 * t, 2.0 - 0.2 * t, 1.5,
+                                                 0.4, 0.3 + 0.7 * t))   # axes not swapped
+    assert_allclose(got[1:], 2.0)                                        # unused slots
