@@ -1,4 +1,5 @@
-"""Every planner parameter in one typed config (Table I of the paper plus what it leaves open).
+"""
+Every planner parameter in one typed config (Table I of the paper plus what it leaves open).
 
 ``PlannerConfig`` is the MPC core's config (no ROS); ``PlannerNodeConfig`` holds what only the
 ROS shell needs (topics, rates, timeouts). Both live in ``config/planner.yaml`` under
@@ -11,8 +12,8 @@ Choices the paper leaves open (DESIGN §7), fixed team-wide: dt = 0.05 s, vehicl
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
+import math
 from pathlib import Path
 
 from ellipsoid_common.config_io import describe, from_ros_params_yaml
@@ -72,8 +73,8 @@ class PlannerConfig:
                                          '(covers motion between MPC samples)')
     enlargement: str = describe(
         'minkowski', "Enlarged ellipse: 'minkowski' (smallest-area ellipse of a family that "
-        "contains the ellipse grown by the disc: never overlaps) or 'additive' (alpha = r2 + r, "
-        "beta = r1 + r as written in Brito 2019; not conservative for elongated ellipses)")
+        "contains the ellipse grown by the disc: never overlaps) or 'additive' (r1 + r, r2 + r "
+        'as written in Brito 2019; not conservative for elongated ellipses)')
     max_extrapolation: float = describe(
         1.0, 'Largest age of an ellipse estimate extrapolated to the present [s]')
     max_obstacle_range: float = describe(
@@ -95,7 +96,7 @@ class PlannerConfig:
         True, 'Global guide (ours, not in the paper): when the straight line to the goal crosses '
         'an enlarged ellipse, the MPC tracks a virtual goal in the direction of the shortest grid '
         'path round the ellipses, as far away as that path is long (ellipsoid_planner/guide.py); '
-        'false = the paper\'s MPC that tracks the goal directly')
+        "false = the paper's MPC that tracks the goal directly")
     guide_resolution: float = describe(0.1, 'Grid cell of the guide [m]')
     guide_padding: float = describe(
         4.0, 'The guide grid covers the ellipses, but at most this far beyond the vehicle-goal '
@@ -190,7 +191,7 @@ class PlannerNodeConfig:
         1, 'Executor threads (start-up only): 1 = SingleThreadedExecutor (a message arriving '
         'during a solve waits for it, ~10 ms, nothing is lost: reliable keep-last queues); > 1 = '
         'MultiThreadedExecutor, the solve timer in its own callback group so it can never delay '
-        'the subscriptions. rclpy\'s MultiThreadedExecutor spins while a mutually exclusive group '
+        "the subscriptions. rclpy's MultiThreadedExecutor spins while a mutually exclusive group "
         'is busy (ros2/rclpy#1223, #1452), which slowed the lockstep demo loop measurably')
     debug_solves: bool = describe(False, 'Log one line per solve')
 
@@ -204,8 +205,6 @@ class PlannerNodeConfig:
     def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerNodeConfig':
         """Load from the node's ROS params file, ignoring the MPC parameters."""
         return from_ros_params_yaml(cls, path, node_name, ignore=(PlannerConfig,))
-
-
 
 
 def config_replace(config: PlannerConfig, **changes) -> PlannerConfig:

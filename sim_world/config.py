@@ -1,4 +1,5 @@
-"""Every simulator parameter in one typed config: core (rates, sensing, vehicle) and node shell.
+"""
+Every simulator parameter in one typed config: core (rates, sensing, vehicle) and node shell.
 
 Loaded from ``config/sim_world.yaml`` with ``SimConfig.from_yaml(path)``; ``sim_world_node``
 declares each leaf as a ROS parameter (``lidar.beams`` …) with the description given here.

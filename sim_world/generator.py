@@ -1,4 +1,5 @@
-"""Seeded random scenarios: N static + M moving/rotating obstacles of mixed shapes.
+"""
+Seeded random scenarios: N static + M moving/rotating obstacles of mixed shapes.
 
 The statistics one hand-made map cannot give (DESIGN §7). Same seed and arguments, same scenario.
 Guarantees: obstacles do not overlap each other at t = 0, and the vehicle disc at the start and at
@@ -47,7 +48,7 @@ def _points_for(kind: str, params: dict, density: float) -> int:
 
 def _safe_for_vehicle(spec: ObstacleSpec, discs: list[tuple[float, float]], radius: float,
                       clearance_m: float) -> bool:
-    """True when ``spec`` keeps ``clearance_m`` from every disc over the first second."""
+    """Tell whether ``spec`` keeps ``clearance_m`` from every disc over the first second."""
     local = shape_polygon(spec.kind, spec.params)
     for t in SAFETY_TIMES_S:
         poly = geometry.transform(local, spec.x + spec.vx * t, spec.y + spec.vy * t,
@@ -64,7 +65,8 @@ def generate_scenario(seed: int, n_static: int = 4, n_moving: int = 2, difficult
                       max_omega_rps: float = math.pi / 2, vehicle_radius_m: float = 0.2,
                       clearance_m: float = 0.8, time_limit_s: float = 10.0,
                       max_attempts: int = 400) -> Scenario:
-    """Return a random scenario; the same arguments always give the same scenario.
+    """
+    Return a random scenario; the same arguments always give the same scenario.
 
     :param seed: seed of everything random here.
     :param n_static: static obstacles (corridor walls come on top of these).
@@ -114,8 +116,8 @@ def generate_scenario(seed: int, n_static: int = 4, n_moving: int = 2, difficult
                 speed = max_speed_mps * difficulty * float(rng.uniform(0.3, 1.0))
                 heading = float(rng.uniform(-math.pi, math.pi))
                 spec.vx, spec.vy = speed * math.cos(heading), speed * math.sin(heading)
-                spec.omega = max_omega_rps * float(rng.uniform(-1.0, 1.0)) * max(difficulty,
-                                                                                  0.2)
+                spec.omega = (max_omega_rps * float(rng.uniform(-1.0, 1.0))
+                              * max(difficulty, 0.2))
                 if spec.vx == 0.0 and spec.vy == 0.0 and spec.omega == 0.0:
                     spec.omega = 0.5 * max_omega_rps
             poly = geometry.transform(shape_polygon(kind, params), spec.x, spec.y, spec.theta)

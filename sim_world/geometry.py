@@ -1,4 +1,5 @@
-"""Exact 2D polygon geometry, vectorised with numpy: the ground truth the sim judges against.
+"""
+Exact 2D polygon geometry, vectorised with numpy: the ground truth the sim judges against.
 
 A polygon is an ``(k, 2)`` array of vertices [m] in order (either orientation), implicitly closed;
 it may be non-convex (plus-shapes, L-shapes) but must be simple. Nothing here knows about
@@ -43,7 +44,8 @@ def polygon_perimeter(polygon: np.ndarray) -> float:
 
 
 def points_in_polygon(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Return a bool (M,) mask: which ``points`` lie inside ``polygon`` (even-odd rule).
+    """
+    Return a bool (M,) mask: which ``points`` lie inside ``polygon`` (even-odd rule).
 
     Points exactly on the boundary may go either way; callers that care use
     :func:`signed_distance`, whose magnitude is 0 there.
@@ -79,7 +81,8 @@ def signed_distance(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
 
 def disc_clearance(center: Sequence[float], radius: float,
                    polygons: Sequence[np.ndarray]) -> float:
-    """Return the gap [m] between a disc and the nearest polygon; <= 0 means they overlap.
+    """
+    Return the gap [m] between a disc and the nearest polygon; <= 0 means they overlap.
 
     Exact: ``signed_distance(center) - radius`` is the distance between the disc's edge and the
     polygon when the centre is outside, and negative when the disc touches or enters it.
@@ -104,7 +107,8 @@ def polygons_to_segments(polygons: Sequence[np.ndarray]) -> tuple[np.ndarray, np
 
 def cast_rays(origin: Sequence[float], angles: np.ndarray, seg_a: np.ndarray,
               seg_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Return, per ray, the distance [m] to the first segment hit and that segment's index.
+    """
+    Return, per ray, the distance [m] to the first segment hit and that segment's index.
 
     Rays that hit nothing get distance ``inf`` and index ``-1``; both arrays are (B,).
 
@@ -152,7 +156,8 @@ def halton(n: int, base: int) -> np.ndarray:
 
 
 def sample_area(polygon: np.ndarray, n: int) -> np.ndarray:
-    """Return ``n`` points spread evenly over the polygon's area (Halton 2-3, rejection).
+    """
+    Return ``n`` points spread evenly over the polygon's area (Halton 2-3, rejection).
 
     Deterministic (no seed): the same shape always gets the same points, so scenario files need
     not store point lists.
@@ -191,7 +196,8 @@ def _cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def polygons_distance(p: np.ndarray, q: np.ndarray) -> float:
-    """Return the distance [m] between two polygons; 0 when they touch, cross or nest.
+    """
+    Return the distance [m] between two polygons; 0 when they touch, cross or nest.
 
     Disjoint polygons are nearest at a vertex of one and an edge of the other; crossing edges
     (two bars in an X have no vertex inside the other) are found with orientation tests.
@@ -211,7 +217,8 @@ def polygons_distance(p: np.ndarray, q: np.ndarray) -> float:
 
 def signed_distances_to_polygons(point: Sequence[float], polygons: Sequence[np.ndarray]
                                  ) -> np.ndarray:
-    """Return the (P,) signed distance [m] of one point to each polygon, in one vectorised pass.
+    """
+    Return the (P,) signed distance [m] of one point to each polygon, in one vectorised pass.
 
     Same values as :func:`signed_distance` per polygon; the edges of all polygons are stacked
     so a physics step costs a handful of numpy calls whatever the obstacle count.

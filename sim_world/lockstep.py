@@ -1,4 +1,5 @@
-"""When a synchronous (lockstep) simulation may take its next step.
+"""
+When a synchronous (lockstep) simulation may take its next step.
 
 Over DDS the closed loop is sim -> perception -> planner -> sim. Run free, a frame whose
 perception or solve is late in wall time is late in sim time too, so the outcome depends on the
@@ -25,7 +26,8 @@ PLANNER = 'planner'         # waiting for a command stamped >= t
 
 @dataclass
 class LockstepGate:
-    """The waiting state of one frame.
+    """
+    The waiting state of one frame.
 
     :param timeout_s: wall time a stage may take before the sim steps anyway [s].
     :param wait_for_perception: wait for a perception answer first (needs a ready topic);
@@ -41,7 +43,8 @@ class LockstepGate:
     waited_s: float = 0.0      # wall time spent waiting for answers, all frames [s]
 
     def frame_published(self, t: float, now: float) -> None:
-        """Frame ``t`` went out at wall time ``now``: start waiting for its answers.
+        """
+        Frame ``t`` went out at wall time ``now``: start waiting for its answers.
 
         At ``t = 0`` no command is awaited: the planner's control timer (period dt from sim
         time 0) first fires at ``t = dt``.
@@ -53,7 +56,8 @@ class LockstepGate:
             self.stage = PLANNER if t > 0.0 else IDLE
 
     def perception_answered(self, stamp_t: float | None, now: float) -> bool:
-        """Perception published an answer; ``stamp_t`` is its sim-time stamp if it has one.
+        """
+        Perception published an answer; ``stamp_t`` is its sim-time stamp if it has one.
 
         Returns True when this answer completes the perception stage: the caller then
         publishes ``/clock`` = ``frame_t``. Answers to older frames (late ones after a timeout)
@@ -67,7 +71,7 @@ class LockstepGate:
         return True
 
     def command_arrived(self, stamp_t: float, now: float) -> bool:
-        """A force command stamped ``stamp_t`` (sim time) arrived; True when it ends the wait."""
+        """Take a force command stamped ``stamp_t`` (sim time); True when it ends the wait."""
         if self.stage != PLANNER or stamp_t < self.frame_t - STAMP_TOLERANCE_S:
             return False
         self._advance(now)
@@ -75,11 +79,11 @@ class LockstepGate:
 
     @property
     def ready(self) -> bool:
-        """True when the frame is answered and the sim may step."""
+        """Tell whether the frame is answered and the sim may step."""
         return self.stage == IDLE
 
     def expired(self, now: float) -> bool:
-        """True when the current stage has waited longer than the timeout."""
+        """Tell whether the current stage has waited longer than the timeout."""
         return self.stage != IDLE and now - self.since > self.timeout_s
 
     def give_up(self, now: float) -> str:
@@ -105,7 +109,8 @@ class LockstepGate:
 
 
 def next_step_due(due: float, now: float, period_s: float, max_lag_s: float) -> float:
-    """Return when the step after one taken at wall time ``now`` is due (monotonic [s]).
+    """
+    Return when the step after one taken at wall time ``now`` is due (monotonic [s]).
 
     One frame per ``period_s`` from the previous due time, so late frames are made up by
     stepping the next ones as soon as they are answered; never more than ``max_lag_s`` behind

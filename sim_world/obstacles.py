@@ -1,4 +1,5 @@
-"""Rigid obstacle shapes and their constant-velocity motion.
+"""
+Rigid obstacle shapes and their constant-velocity motion.
 
 Each shape is a polygon in the obstacle's own frame, whose origin is the reference point the
 obstacle rotates about. Pose at time t: ``(x + vx t, y + vy t, theta + omega t)``. The points
@@ -120,7 +121,7 @@ class RigidObstacle:
 
     @property
     def is_static(self) -> bool:
-        """True when the obstacle neither moves nor turns."""
+        """Tell whether the obstacle neither moves nor turns."""
         return self.vx == 0.0 and self.vy == 0.0 and self.omega == 0.0
 
     def pose(self, t: float) -> tuple[float, float, float]:
@@ -128,11 +129,11 @@ class RigidObstacle:
         return (self.x + self.vx * t, self.y + self.vy * t, self.theta + self.omega * t)
 
     def polygon(self, t: float) -> np.ndarray:
-        """Return the polygon (k, 2) in the fixed frame at time ``t`` [s]."""
+        """Return the outline in the fixed frame at time ``t`` [s], shape (k, 2)."""
         return geometry.transform(self.local_polygon, *self.pose(t))
 
     def points(self, t: float) -> np.ndarray:
-        """Return the sampled points (n, 2) in the fixed frame at time ``t`` [s]."""
+        """Return the sampled points in the fixed frame at time ``t`` [s], shape (n, 2)."""
         return geometry.transform(self.local_points, *self.pose(t))
 
     def point_velocities(self, t: float) -> np.ndarray:
@@ -144,5 +145,5 @@ class RigidObstacle:
 
     @property
     def area(self) -> float:
-        """True area [m^2] of the shape (for the area-ratio metric, DESIGN §8)."""
+        """Return the true area [m^2] of the shape (for the area-ratio metric, DESIGN §8)."""
         return geometry.polygon_area(self.local_polygon)

@@ -1,4 +1,5 @@
-"""Scenario files: obstacles, start, goal and episode limits, loaded from and saved to YAML.
+"""
+Scenario files: obstacles, start, goal and episode limits, loaded from and saved to YAML.
 
 A scenario file (``config/scenarios/map-N.yaml``) looks like::
 
@@ -18,15 +19,14 @@ Angles and rates may be written as simple expressions of ``pi`` (``pi/2``, ``-pi
 """
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import asdict, dataclass, field
+import math
 from pathlib import Path
+import re
 from typing import Any, Mapping
 
-import yaml
-
 from sim_world.obstacles import ELLIPSES_PER_KIND, SAMPLING_MODES, shape_polygon
+import yaml
 
 PAPER_MAPS = ('map-1', 'map-2', 'map-3', 'map-4', 'map-5')
 SCENARIO_SUBDIR = Path('config') / 'scenarios'
@@ -52,7 +52,7 @@ def parse_number(value: Any, name: str = 'value') -> float:
 class ObstacleSpec:
     """One rigid obstacle: shape, pose at t = 0 and constant linear and angular velocity."""
 
-    id: int
+    id: int  # noqa: A003 (the scenario files' field name)
     kind: str                                  # see sim_world.obstacles
     params: dict[str, Any]                     # shape parameters [m]
     x: float = 0.0                             # reference point at t = 0 [m]
@@ -71,7 +71,7 @@ class ObstacleSpec:
 
     @property
     def is_static(self) -> bool:
-        """True when the obstacle neither moves nor turns."""
+        """Tell whether the obstacle neither moves nor turns."""
         return self.vx == 0.0 and self.vy == 0.0 and self.omega == 0.0
 
     def validate(self) -> None:
@@ -159,8 +159,12 @@ class Scenario:
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> 'Scenario':
-        """Build and validate from the YAML form; ``expected_ellipses`` defaults to the sum of
-        the shapes' counts and ``optimal_clusters`` to ``expected_ellipses``."""
+        """
+        Build and validate from the YAML form.
+
+        ``expected_ellipses`` defaults to the sum of the shapes' counts and
+        ``optimal_clusters`` to ``expected_ellipses``.
+        """
         obstacles = [ObstacleSpec.from_dict(item) for item in data.get('obstacles', []) or []]
         expected = int(data.get('expected_ellipses', 0)) or sum(
             spec.expected_ellipses for spec in obstacles)
@@ -195,8 +199,12 @@ def save_scenario(scenario: Scenario, path: str | Path) -> Path:
 
 
 def scenario_dirs() -> list[Path]:
-    """Return the directories searched for named scenarios: source tree first, then every
-    ``share/ellipsoid_nav/config/scenarios`` above this module or in ``AMENT_PREFIX_PATH``."""
+    """
+    Return the directories searched for named scenarios.
+
+    Source tree first, then every ``share/ellipsoid_nav/config/scenarios`` above this module
+    or in ``AMENT_PREFIX_PATH``.
+    """
     import os
 
     here = Path(__file__).resolve()
@@ -228,8 +236,11 @@ def resolve_scenario_path(name_or_path: str | Path) -> Path:
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:
-    """Load a scenario by name (``map-1`` … ``map-5``, or any file in the scenario dirs) or by
-    path to a YAML file."""
+    """
+    Load a scenario by name or by path to a YAML file.
+
+    A name is ``map-1`` … ``map-5`` or any file in the scenario dirs.
+    """
     with open(resolve_scenario_path(name_or_path), encoding='utf-8') as stream:
         data = yaml.safe_load(stream)
     if not isinstance(data, Mapping):

@@ -1,4 +1,5 @@
-"""What the vehicle perceives: every obstacle point (``map`` mode) or a 2D lidar (``lidar``).
+"""
+What the vehicle perceives: every obstacle point (``map`` mode) or a 2D lidar (``lidar``).
 
 ``map`` is the paper's setting: the whole point map each frame, optionally with Gaussian noise
 and dropout. ``lidar`` ray-casts beams from the vehicle against the true polygons, so nearer
@@ -20,7 +21,8 @@ FULL_CIRCLE = 2.0 * np.pi
 
 def map_points(points: np.ndarray, rng: np.random.Generator, noise_std_m: float = 0.0,
                dropout_prob: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
-    """Return ``(noisy_kept_points, kept_mask)`` for map mode.
+    """
+    Return ``(noisy_kept_points, kept_mask)`` for map mode.
 
     :param points: (M, 2) true points [m].
     :param rng: the world's seeded generator (noise and dropout are reproducible).
@@ -38,7 +40,8 @@ def map_points(points: np.ndarray, rng: np.random.Generator, noise_std_m: float 
 
 @dataclass
 class LidarScan:
-    """One sweep, shaped like ``sensor_msgs/LaserScan`` plus the returns as fixed-frame points.
+    """
+    One sweep, shaped like ``sensor_msgs/LaserScan`` plus the returns as fixed-frame points.
 
     ``ranges[i]`` is the range [m] of beam ``i`` at ``angle_min + i * angle_increment``, or
     ``inf`` when nothing was hit within ``[range_min, range_max]`` (REP 117).
@@ -55,7 +58,8 @@ class LidarScan:
 
 
 def beam_angles(config: LidarConfig) -> tuple[np.ndarray, float]:
-    """Return the (B,) beam angles [rad] and their increment for a lidar config.
+    """
+    Return the (B,) beam angles [rad] and their increment for a lidar config.
 
     A full circle spaces B beams by 2 pi / B from -pi (no duplicate beam at +pi); a partial
     field of view puts the first and last beam on its edges.
@@ -78,7 +82,8 @@ class Lidar:
 
     def scan(self, origin: Sequence[float], polygons: Sequence[tuple[int, np.ndarray]],
              rng: np.random.Generator) -> LidarScan:
-        """Cast every beam from ``origin`` [m] and return ranges and hit points.
+        """
+        Cast every beam from ``origin`` [m] and return ranges and hit points.
 
         :param polygons: ``(obstacle_id, polygon)`` pairs at the scan time.
         :param rng: seeded generator for range noise.

@@ -1,4 +1,5 @@
-"""``ellipsoid-nav show SCENARIO``: draw a scenario (true shapes, points, start, goal, motion).
+"""
+``ellipsoid-nav show SCENARIO``: draw a scenario (true shapes, points, start, goal, motion).
 
 :func:`draw_scenario` is reusable: demo, replay and benchmark pictures call it to draw the
 ground truth under their own ellipses and paths.
@@ -13,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from sim_world.obstacles import RigidObstacle
-from sim_world.scenario import Scenario, load_scenario
+from sim_world.scenario import load_scenario, Scenario
 
 SHAPE_COLOR = '0.45'
 POINT_COLOR = 'tab:blue'
@@ -34,7 +35,8 @@ def _draw_rotation(ax: Any, x: float, y: float, omega: float, radius: float) -> 
 def draw_scenario(ax: Any, scenario: Scenario, t: float = 0.0, *, points: bool = True,
                   motion: bool = True, ghost_dt: float = 0.5, labels: bool = True,
                   start_goal: bool = True) -> None:
-    """Draw the true obstacle polygons of ``scenario`` at time ``t`` [s] on a matplotlib axis.
+    """
+    Draw the true obstacle polygons of ``scenario`` at time ``t`` [s] on a matplotlib axis.
 
     :param points: also scatter the sampled obstacle points.
     :param motion: velocity arrows (length = 1 s of travel), rotation arcs and a dashed

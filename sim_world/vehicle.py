@@ -1,4 +1,5 @@
-"""The paper's point-mass vehicle (§V): state ``xi = [px, py, vx, vy]``, input ``u = [Fx, Fy]``.
+"""
+The paper's point-mass vehicle (§V): state ``xi = [px, py, vx, vy]``, input ``u = [Fx, Fy]``.
 
 ``xi_dot = A xi + B u`` with ``A = [[0, I], [0, 0]]`` and ``B = [[0], [I / m]]``.
 """
@@ -15,7 +16,8 @@ def saturate_force(force: np.ndarray, max_force: float) -> np.ndarray:
 
 
 def propagate(state: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
-    """Return the state after ``dt`` [s] of constant acceleration ``accel`` [m/s^2].
+    """
+    Return the state after ``dt`` [s] of constant acceleration ``accel`` [m/s^2].
 
     Exact for ``xi_dot = A xi + B u`` with ``u`` held constant (zero-order hold):
     ``p' = p + v dt + a dt^2 / 2``, ``v' = v + a dt``.
@@ -33,7 +35,8 @@ class PointMass:
     max_speed_mps: float = 20.0   # [m/s] per axis
 
     def step(self, state: np.ndarray, force: np.ndarray, dt: float) -> np.ndarray:
-        """Advance ``state`` by one physics step ``dt`` [s] under ``force`` [N] (saturated here).
+        """
+        Advance ``state`` by one physics step ``dt`` [s] under ``force`` [N] (saturated here).
 
         The velocity clip (Table I ``xi_max``) is applied after the exact step; as long as the
         speed stays inside the bound this is the analytic trajectory.

@@ -1,4 +1,5 @@
-"""The simulated world: moving rigid obstacles, the point-mass vehicle, sensing, the episode.
+"""
+The simulated world: moving rigid obstacles, the point-mass vehicle, sensing, the episode.
 
 ``SimWorld.step(force)`` holds the (saturated) force for one sensor period, integrates the
 vehicle exactly at the physics rate, checks the vehicle disc against the true polygons after
@@ -7,9 +8,9 @@ given scenario and seed, with no ROS, so benchmarks can run the closed loop in-p
 """
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
 import json
 import math
-from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -61,7 +62,7 @@ class Observation:
 
     @property
     def ranges(self) -> np.ndarray | None:
-        """The lidar ranges (B,) [m] (``inf`` = no return), or None in map mode."""
+        """Return the lidar ranges [m] (``inf`` = no return), shape (B,), or None in map mode."""
         return None if self.scan is None else self.scan.ranges
 
 
@@ -76,7 +77,8 @@ class SimWorld:
     """A scenario brought to life: obstacles move, the vehicle obeys forces, sensors sense."""
 
     def __init__(self, scenario: Scenario, config: SimConfig | None = None):
-        """Place the vehicle at rest at the scenario start, at t = 0.
+        """
+        Place the vehicle at rest at the scenario start, at t = 0.
 
         :param scenario: obstacles, start, goal and limits.
         :param config: rates, sensing and vehicle limits (defaults: the team's fixed values).
@@ -140,15 +142,19 @@ class SimWorld:
         return {obs.obstacle_id: obs.area for obs in self.obstacles}
 
     def clearance(self, position: np.ndarray | None = None, t: float | None = None) -> float:
-        """Return the gap [m] between the vehicle disc at ``position`` and the nearest true
-        polygon at ``t`` (defaults: now); <= 0 means collision."""
+        """
+        Return the gap [m] between the vehicle disc and the nearest true polygon.
+
+        At ``position`` and ``t`` (defaults: now); <= 0 means collision.
+        """
         pos = self.state[:2] if position is None else np.asarray(position, dtype=float)
         gaps = geometry.signed_distances_to_polygons(pos, [p for _, p in self.polygons(t)])
         return float(gaps.min()) - self.radius if gaps.size else math.inf
 
     # ------------------------------------------------------------------ stepping
     def step(self, force: np.ndarray, duration: float | None = None) -> Observation:
-        """Hold ``force`` [N] (saturated per axis) for one sensor period or ``duration`` [s].
+        """
+        Hold ``force`` [N] (saturated per axis) for one sensor period or ``duration`` [s].
 
         Integrates at the physics rate, judging collision, goal and timeout after every physics
         step; a finished episode is frozen (further steps change nothing).

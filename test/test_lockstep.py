@@ -1,7 +1,6 @@
 """The lockstep gate's bookkeeping: which answer releases the clock and the step, timeouts."""
 import pytest
-
-from sim_world.lockstep import IDLE, PERCEPTION, PLANNER, LockstepGate, next_step_due
+from sim_world.lockstep import IDLE, LockstepGate, next_step_due, PERCEPTION, PLANNER
 
 
 def test_frame_waits_for_perception_then_a_fresh_command():

@@ -1,4 +1,5 @@
-"""planner_node over Fast DDS, in process: a test node plays robot, perception and user.
+"""
+planner_node over Fast DDS, in process: a test node plays robot, perception and user.
 
 The executor spins in a background thread; the test publishes and waits on conditions with a
 timeout. Topic names carry the pid so parallel test runs that share a ROS domain cannot talk.
@@ -7,22 +8,21 @@ import os
 import threading
 import time
 
-import numpy as np
-import pytest
-import rclpy
-from geometry_msgs.msg import PoseStamped, WrenchStamped
-from nav_msgs.msg import Odometry, Path
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.parameter import Parameter
-from std_msgs.msg import Float64MultiArray, MultiArrayDimension
-
+from ellipsoid_common.track import Track
 from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, state_to_odometry,
                                            wrench_stamped_to_force)
-from ellipsoid_common.track import Track
-from ellipsoid_planner.mpc import simulate_point_mass
 from ellipsoid_nav.planner_node import PlannerNode
+from ellipsoid_planner.mpc import simulate_point_mass
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry, Path
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 TIMEOUT = 15.0   # [s] per condition; discovery takes 1-3 s
 PREFIX = f'/planner_test_{os.getpid()}'
@@ -33,7 +33,7 @@ TOPICS = {name: PREFIX + topic for name, topic in [
 
 @pytest.fixture
 def ros():
-    """A private context, the planner node, a peer node and an executor; torn down after."""
+    """Yield a private context, the planner node, a peer node and an executor; tear down."""
     context = rclpy.Context()
     rclpy.init(context=context)
     planner = peer = executor = None
@@ -59,7 +59,8 @@ def ros():
 
 
 def spin_until(executor, condition, timeout=TIMEOUT, step=None):
-    """Wait (the executor spins elsewhere) until ``condition()`` holds; False on timeout.
+    """
+    Wait (the executor spins elsewhere) until ``condition()`` holds; False on timeout.
 
     ``step()`` runs every 20 ms: the robot's odometry rate.
     """

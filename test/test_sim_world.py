@@ -7,7 +7,7 @@ import pytest
 
 from sim_world.config import LidarConfig, SimConfig
 from sim_world.geometry import rotation
-from sim_world.scenario import ObstacleSpec, Scenario, load_scenario
+from sim_world.scenario import load_scenario, ObstacleSpec, Scenario
 from sim_world.world import OBSTACLE_STATE_FIELDS, SimWorld
 
 

@@ -6,6 +6,9 @@ import subprocess
 import sys
 import time
 
+from ellipsoid_nav import qos
+from ellipsoid_nav.ellipse_array import decode_table
+from ellipsoid_nav.sensor_conversions import cloud_to_xy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -15,20 +18,17 @@ from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import LaserScan, PointCloud2
+from sim_world.world import OBSTACLE_STATE_FIELDS
 from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
-
-from ellipsoid_nav import qos
-from ellipsoid_nav.ellipse_array import decode_table
-from ellipsoid_nav.sensor_conversions import cloud_to_xy
-from sim_world.world import OBSTACLE_STATE_FIELDS
 
 TIMEOUT_S = 20.0
 
 
 def start_sim(*params: str) -> subprocess.Popen:
     script = Path(sys.executable).parent / 'sim_world_node'
-    command = [str(script)] if script.exists() else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node']
+    command = ([str(script)] if script.exists()
+               else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node'])
     args = ['--ros-args']
     for param in params:
         args += ['-p', param]
@@ -208,7 +208,7 @@ def test_lockstep_waits_for_perception_then_the_planner(probe):
         return -1.0 if c is None else round(c.sec + 1e-9 * c.nanosec, 6)
 
     def answer(t: float) -> None:
-        """What perception sends for frame t: one ellipse stamped t."""
+        """Send what perception would for frame t: one ellipse stamped t."""
         answer_pub.publish(encode_tracks([Track(id=1, stamp=t, cx=0.0, cy=0.0, r1=0.1, r2=0.2,
                                                 theta=0.0)]))
 
