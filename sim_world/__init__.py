@@ -1,8 +1,9 @@
 """
 A simulated 2D world: the paper's five maps, a random scenario generator, point-mass vehicle.
 
-ROS-free core (scenarios, rigid polygon obstacles, map/lidar sensing, vehicle, episode outcome);
-the ROS shell is ``ellipsoid_nav.sim_world_node``.
+ROS-free core (scenarios, rigid polygon obstacles, map/lidar sensing, vehicle, episode outcome,
+and in ``episode`` the episode's phases and lockstep); the ROS shell is
+``ellipsoid_nav.sim_world_node``.
 """
 
 from sim_world.config import LidarConfig, SimConfig
