@@ -81,7 +81,8 @@ def _simple_scenario():
 
 @pytest.fixture(scope='module')
 def episode():
-    return run_episode(_simple_scenario(), record_every=5)
+    # deterministic: IPOPT capped by iterations, not CPU time, so any machine runs this episode.
+    return run_episode(_simple_scenario(), record_every=5, deterministic=True)
 
 
 def test_a_short_episode_reaches_the_goal_around_a_box(episode):
@@ -130,7 +131,7 @@ def test_a_vehicle_near_its_goal_settles_instead_of_circling():
     perception = PerceptionConfig()
     perception.clustering.restart_point_iterations = 0
     result = run_episode(suite_scenario(1094), perception, bench_planner_config(),
-                         measure_velocity=False)
+                         measure_velocity=False, deterministic=True)
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.0
 
