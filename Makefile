@@ -2,6 +2,7 @@
 #   make demo [MAP=map-5]   closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
 #   make test               the whole pytest suite (what CI runs)
 #   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
+#                           (QUICK=1: a few minutes, -> build/paper-quick/results.md)
 #   make bench              perception and MPC speed, reference vs default
 #   make bags               regenerate the committed replay bags in bags/
 PYTHON ?= python3

@@ -1,4 +1,5 @@
-"""``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
+"""
+``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
 
 - ``paper``: Table II, the Map-2 motion-error figure, the compute-time figure and the random
   suite, written to a Markdown report (``ellipsoid_tools.paper``).
@@ -6,30 +7,31 @@
   frames, plus MPC solve times in the closed loop (``ellipsoid_tools.speed``).
 - ``mpc``: the planner's own micro benchmark (``ellipsoid_tools.planner_bench``).
 - ``perception``: the perception's own micro benchmark (``ellipsoid_tools.perception_bench``).
+
+``mpc`` and ``perception`` keep their own command lines: the arguments after the name go to the
+module's ``main(argv)``, imported only when it runs (the same registry idea as the CLI's).
 """
 from __future__ import annotations
 
 import argparse
 import importlib
 
+from ellipsoid_tools import paper, speed
+
+PAPER_HELP = 'Table II, Map-2 errors, compute time, random suite -> Markdown report + PNGs'
+SPEED_HELP = 'reference vs default perception on the same frames; MPC solve times in the loop'
+DELEGATES: tuple[tuple[str, str, str], ...] = (   # (name, module, one-line help)
+    ('mpc', 'ellipsoid_tools.planner_bench', 'MPC solve-time micro benchmark'),
+    ('perception', 'ellipsoid_tools.perception_bench', 'perception micro benchmark'),
+)
+
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the ``paper``, ``speed``, ``mpc`` and ``perception`` sub-subcommands."""
     subparsers = parser.add_subparsers(dest='bench', metavar='BENCH')
-
-    paper = subparsers.add_parser('paper', help='Table II, Map-2 errors, compute time, random '
-                                                'suite -> Markdown report + PNGs')
-    from ellipsoid_tools.paper import add_arguments as add_paper_arguments
-    add_paper_arguments(paper)
-
-    speed = subparsers.add_parser('speed', help='reference vs default perception on the same '
-                                                'frames; MPC solve times in the closed loop')
-    from ellipsoid_tools.speed import add_arguments as add_speed_arguments
-    add_speed_arguments(speed)
-
-    for name, module, help_text in (
-            ('mpc', 'ellipsoid_tools.planner_bench', 'MPC solve-time micro benchmark'),
-            ('perception', 'ellipsoid_tools.perception_bench', 'perception micro benchmark')):
+    paper.add_arguments(subparsers.add_parser('paper', help=PAPER_HELP, description=PAPER_HELP))
+    speed.add_arguments(subparsers.add_parser('speed', help=SPEED_HELP, description=SPEED_HELP))
+    for name, module, help_text in DELEGATES:
         sub = subparsers.add_parser(name, help=help_text, add_help=False,
                                     description=f'{help_text}; arguments go to {module}')
         sub.add_argument('rest', nargs=argparse.REMAINDER,
@@ -44,11 +46,9 @@ def run(args: argparse.Namespace) -> int:
         print('usage: ellipsoid-nav bench {paper,speed,mpc,perception} [...]')
         return 2
     if which == 'paper':
-        from ellipsoid_tools.paper import run as run_paper
-        return run_paper(args)
+        return paper.run(args)
     if which == 'speed':
-        from ellipsoid_tools.speed import run as run_speed
-        return run_speed(args)
+        return speed.run(args)
     module = importlib.import_module(args._delegate)
     rest = [arg for arg in args.rest if arg != '--']
     return int(module.main(rest) or 0)

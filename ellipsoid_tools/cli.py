@@ -1,7 +1,10 @@
-"""``ellipsoid-nav``: the user CLI (``demo``, ``replay``, ``bench``, ``show``, ``bags``).
+"""
+``ellipsoid-nav``: the user CLI (``demo``, ``replay``, ``bench``, ``show``, ``bags``).
 
-Each subcommand lives in its own module exposing ``add_arguments(parser)`` and ``run(args) -> int``;
-modules are imported only when their subcommand runs, so ``--help`` stays fast.
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
+``run(args) -> int``. :data:`SUBCOMMANDS` is the registry; only the module of the subcommand on
+the command line is imported (``importlib``), so ``ellipsoid-nav --help`` stays fast and a
+subcommand whose dependencies are missing does not break the others.
 """
 from __future__ import annotations
 
@@ -11,26 +14,46 @@ import sys
 
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    'demo': ('ellipsoid_tools.demo', 'closed-loop demo over Fast DDS: sim, perception, planner, '
-                                   'recorder; writes a bag and a PNG'),
-    'replay': ('ellipsoid_tools.replay', 'feed a recorded bag through perception (and planner), '
-                                       'write a bag of the outputs and a summary'),
-    'bench': ('ellipsoid_tools.bench', 'benchmarks: paper (Table II and figures), speed '
-                                     '(reference vs default), mpc, perception'),
+    'demo': ('ellipsoid_tools.demo',
+             'closed-loop demo over Fast DDS: sim, perception, planner, recorder; writes a bag '
+             'and a PNG'),
+    'replay': ('ellipsoid_tools.replay',
+               'feed a recorded bag through perception (and planner), write a bag of the '
+               'outputs and a summary'),
+    'bench': ('ellipsoid_tools.bench',
+              'benchmarks: paper (Table II and figures), speed (reference vs default), mpc, '
+              'perception'),
     'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
-    'bags': ('ellipsoid_tools.bag_tools', 'bag utilities: info, regenerate the committed bags'),
+    'bags': ('ellipsoid_tools.bag_tools',
+             'bag utilities: info, loop timing, regenerate the committed bags'),
 }
+EPILOG = 'Run "ellipsoid-nav COMMAND --help" for the options of one command.'
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """Return the top-level parser with one sub-parser per available subcommand."""
+def chosen_command(argv: list[str]) -> str | None:
+    """Return the subcommand named on the command line (its first positional), or None."""
+    for arg in argv:
+        if not arg.startswith('-'):
+            return arg if arg in SUBCOMMANDS else None
+    return None
+
+
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """
+    Return the top-level parser with one sub-parser per subcommand.
+
+    Only ``command``'s module is imported to add its options; the others show their one-line
+    help. A module that cannot be imported is reported when its subcommand runs.
+    """
     parser = argparse.ArgumentParser(
-        prog='ellipsoid-nav',
+        prog='ellipsoid-nav', epilog=EPILOG,
         description='Ellipse obstacle identification + MPC navigation (Kaymaz & Ure, ICRA 2023).')
     subparsers = parser.add_subparsers(dest='command', metavar='COMMAND')
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         sub = subparsers.add_parser(name, help=help_text, description=help_text)
         sub.set_defaults(_module=module_name)
+        if name != command:
+            continue
         try:
             module = importlib.import_module(module_name)
         except ImportError as error:
@@ -42,7 +65,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the chosen subcommand; return its exit code."""
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(chosen_command(argv))
     args = parser.parse_args(argv)
     if not getattr(args, 'command', None):
         parser.print_help()

@@ -1,4 +1,5 @@
-"""A PNG of one run: true shapes, points, estimated ellipses at a few instants, the trajectory.
+"""
+A PNG of one run: true shapes, points, estimated ellipses at a few instants, the trajectory.
 
 Input is a :class:`RunData` (what the run looked like at a few instants), built either from a
 recorded bag (:func:`load_run`, used by ``ellipsoid-nav demo``) or directly by
@@ -10,14 +11,17 @@ No rclpy import: bag reading goes through :mod:`ellipsoid_nav.bag`.
 """
 from __future__ import annotations
 
-import math
+import colorsys
 from dataclasses import dataclass, field
+import math
 from pathlib import Path
 from typing import Iterable, Sequence
 
-import numpy as np
-
 from ellipsoid_common.track import Track
+from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
+from ellipsoid_nav.sensor_conversions import cloud_to_xy, CloudRejected
+import numpy as np
 
 VEHICLE_RADIUS = 0.2      # [m] (fixed cross-team constant)
 VELOCITY_ARROW_S = 1.0    # arrow length = velocity * this [s]
@@ -86,10 +90,6 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
              cloud_topic: str = '/obstacles/points', ellipses_topic: str = '/ellipses',
              odom_topic: str = '/odom', max_points: int = 20000) -> RunData:
     """Read what a figure needs from a recorded bag (missing topics are simply left out)."""
-    from ellipsoid_nav.bag import open_bag
-    from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
-    from ellipsoid_nav.sensor_conversions import CloudRejected, cloud_to_xy
-
     reader = open_bag(bag_path)
     wanted = [cloud_topic, ellipses_topic, odom_topic, '/goal_pose', '/sim/ground_truth']
     available = [t for t in wanted if t in reader.topics]
@@ -141,8 +141,7 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
 # ----------------------------------------------------------------------------- drawing
 
 def _track_color(track_id: int) -> tuple[float, float, float]:
-    """A stable colour per id (golden-ratio hue walk, like the RViz markers)."""
-    import colorsys
+    """Return a stable colour per id (golden-ratio hue walk, like the RViz markers)."""
     hue = (track_id * 0.618033988749895) % 1.0
     return colorsys.hsv_to_rgb(hue, 0.75, 0.85)
 
@@ -168,7 +167,7 @@ def _extent(data: RunData, margin: float = 1.0) -> tuple[float, float, float, fl
 
 def draw_snapshot(ax, data: RunData, snap: Snapshot) -> None:
     """Draw one instant on a matplotlib axes."""
-    from matplotlib.patches import Circle, Ellipse as EllipsePatch, Polygon
+    from matplotlib.patches import Circle, Ellipse as EllipsePatch, Polygon   # heavy, optional
 
     for outline in snap.polygons:      # true shapes: filled below, outlined above the points
         ax.add_patch(Polygon(outline, closed=True, facecolor='0.8', edgecolor='none',
@@ -208,7 +207,7 @@ def draw_snapshot(ax, data: RunData, snap: Snapshot) -> None:
 
 def plot_run(data: RunData, png_path: str | Path, dpi: int = 110) -> Path:
     """Write the figure (one panel per snapshot) to ``png_path`` and return the path."""
-    import matplotlib
+    import matplotlib            # heavy (~1 s): imported only when a figure is drawn
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 

@@ -1,4 +1,5 @@
-"""``ellipsoid-nav bench speed`` (issue 7): reference vs default perception, side by side.
+"""
+``ellipsoid-nav bench speed`` (issue 7): reference vs default perception, side by side.
 
 Both configurations see exactly the same frames, in one process, interleaved frame by frame (the
 order alternates so neither always runs on a warm cache). The frames are those of a closed-loop
@@ -14,12 +15,20 @@ from __future__ import annotations
 import argparse
 import copy
 import dataclasses
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
+import time
 from typing import Any
 
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.pipeline import EllipsoidPerception
+from ellipsoid_tools.closed_loop import _initial_observation, coverage_and_area, run_episode
+from ellipsoid_tools.provenance import machine_description
 import numpy as np
+from sim_world.config import SimConfig
+from sim_world.geometry import polygon_area
+from sim_world.scenario import load_scenario
+from sim_world.world import SimWorld
 
 STAGES: tuple[str, ...] = ('clustering', 'mvee', 'refinement', 'tracking', 'total')
 DEFAULT_MAPS: tuple[str, ...] = ('map-1', 'map-5')
@@ -70,7 +79,6 @@ def record_closed_loop_frames(map_name: str, n_frames: int) -> tuple[FrameSequen
 
     :returns: the frames and the episode result (whose MPC times the MPC table uses).
     """
-    from ellipsoid_tools.closed_loop import run_episode
     result = run_episode(map_name, record_every=1, max_frames=n_frames)
     frames = FrameSequence(map_name, [s.t for s in result.snapshots],
                            [s.points for s in result.snapshots])
@@ -79,13 +87,9 @@ def record_closed_loop_frames(map_name: str, n_frames: int) -> tuple[FrameSequen
 
 
 def _true_area(scenario: Any) -> float:
-    from sim_world.config import SimConfig
-    from sim_world.scenario import load_scenario
-    from sim_world.world import SimWorld
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
     world = SimWorld(scenario, SimConfig())
-    from sim_world.geometry import polygon_area
     return float(sum(polygon_area(np.asarray(p)) for p in _plain_polygons(world.polygons(0.0))))
 
 
@@ -98,8 +102,6 @@ def _plain_polygons(raw: Any) -> list[np.ndarray]:
 
 def run_interleaved(frames: FrameSequence, configs: dict[str, Any]) -> dict[str, ConfigRun]:
     """Feed every frame to every configuration in turn; alternate the order per frame."""
-    from ellipsoid_tools.closed_loop import coverage_and_area
-    from ellipsoid_perception.pipeline import EllipsoidPerception
     pipelines = {label: EllipsoidPerception(cfg) for label, cfg in configs.items()}
     runs = {label: ConfigRun(label) for label in configs}
     labels = list(configs)
@@ -162,9 +164,6 @@ def resampled_frames(map_name: str, n_points: int, n_frames: int) -> FrameSequen
     The scenario's obstacles keep their shapes and motions; only the number of points sampled on
     each changes (in proportion to its share in the original map).
     """
-    from sim_world.config import SimConfig
-    from sim_world.scenario import load_scenario
-    from sim_world.world import SimWorld
     scenario = copy.deepcopy(load_scenario(map_name))
     specs = list(scenario.obstacles)
     total = sum(spec.n_points for spec in specs)
@@ -182,7 +181,6 @@ def resampled_frames(map_name: str, n_points: int, n_frames: int) -> FrameSequen
 
 
 def _first_observation(world: Any) -> Any:
-    from ellipsoid_tools.closed_loop import _initial_observation
     return _initial_observation(world)
 
 
@@ -198,8 +196,7 @@ def _split_counts(shares: list[int], n_points: int, total: int) -> list[int]:
 def growth_table(map_name: str, sizes: tuple[int, ...], n_frames: int,
                  with_reference_up_to: int) -> str:
     """Return the Markdown table of perception cost vs cloud size."""
-    from ellipsoid_perception.config import PerceptionConfig
-    lines = [f'Cost growth: {map_name}\'s shapes and motions resampled; median over {n_frames} '
+    lines = [f"Cost growth: {map_name}'s shapes and motions resampled; median over {n_frames} "
              'frames.', '',
              '| points | default total ms | ms per 1k points | clustering | mvee | refinement '
              '| tracking | ellipses | reference total ms |', '|' + '---|' * 9]
@@ -247,11 +244,13 @@ def mpc_table(result: Any) -> str:
 
 
 def mpc_section(map_name: str, n_ellipses: int = 12) -> list[str]:
-    """Return the MPC tables of the map's closed loop with the default perception and, when
-    that never gives the planner ``n_ellipses`` ellipses, with Hierarchical* clustering given
-    ``n_ellipses`` clusters (the same MPC, the same map; only the ellipse count differs)."""
-    from ellipsoid_tools.closed_loop import run_episode
-    from ellipsoid_perception.config import PerceptionConfig
+    """
+    Return the MPC tables of the map's closed loop with the default perception.
+
+    When that never gives the planner ``n_ellipses`` ellipses, also with Hierarchical*
+    clustering given ``n_ellipses`` clusters (the same MPC, the same map; only the ellipse count
+    differs).
+    """
     episode = run_episode(map_name, measure_velocity=False)
     parts = [mpc_table(episode), '']
     if not np.any(np.asarray(episode.mpc_n_obstacles) >= n_ellipses):
@@ -270,8 +269,6 @@ def speed_report(maps: tuple[str, ...] = DEFAULT_MAPS, n_frames: int = 30,
                  sizes: tuple[int, ...] = DEFAULT_SIZES, growth_frames: int = 10,
                  reference_up_to: int = 5000, mpc_map: str = 'map-5') -> str:
     """Run the whole speed benchmark and return it as Markdown."""
-    from ellipsoid_perception.config import PerceptionConfig
-    from ellipsoid_tools.paper import machine_description
     parts = ['## Speed: reference vs default perception (issue 7)', '',
              f'Machine: {machine_description()}. Reference = `PerceptionConfig.reference()` '
              '(scikit-learn VB-GMM cold every frame, cvxpy union SDP, Khachiyan on all points); '
@@ -291,19 +288,30 @@ def speed_report(maps: tuple[str, ...] = DEFAULT_MAPS, n_frames: int = 30,
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Options of ``ellipsoid-nav bench speed``."""
+    """Add the options of ``ellipsoid-nav bench speed``."""
+    parser.description = (
+        'Time the paper-faithful reference perception (PerceptionConfig.reference()) against '
+        'the default on the same closed-loop frames, interleaved in one process: per-stage '
+        'median ms, speed-up, coverage and ellipse area per map; the cost growth with the '
+        'cloud size; MPC solve times in a closed loop. Prints Markdown (--out also writes it).')
     parser.add_argument('--maps', nargs='*', default=list(DEFAULT_MAPS),
                         help='maps whose closed-loop frames both configurations replay '
-                             '(none: skip the comparison)')
-    parser.add_argument('--frames', type=int, default=30, help='frames per map')
+                             f'(none: skip the comparison; default {" ".join(DEFAULT_MAPS)})')
+    parser.add_argument('--frames', type=int, default=30,
+                        help='frames per map (default %(default)s)')
     parser.add_argument('--sizes', type=int, nargs='*', default=list(DEFAULT_SIZES),
-                        help='cloud sizes of the cost-growth table (none: skip it)')
-    parser.add_argument('--growth-frames', type=int, default=10, help='frames per size')
+                        help='cloud sizes [points] of the cost-growth table (none: skip it; '
+                             f'default {" ".join(map(str, DEFAULT_SIZES))})')
+    parser.add_argument('--growth-frames', type=int, default=10,
+                        help='frames per size (default %(default)s)')
     parser.add_argument('--reference-up-to', type=int, default=5000,
-                        help='also time the reference at sizes up to this many points')
+                        help='also time the reference at sizes up to this many points '
+                             '(default %(default)s)')
     parser.add_argument('--mpc-map', default='map-5',
-                        help="closed loop whose MPC solves are timed ('' to skip)")
-    parser.add_argument('--out', default='', help='also write the Markdown to this file')
+                        help="closed loop whose MPC solves are timed ('' to skip; default "
+                             '%(default)s)')
+    parser.add_argument('--out', default='',
+                        help='also write the Markdown to this file (default: print only)')
 
 
 def run(args: argparse.Namespace) -> int:

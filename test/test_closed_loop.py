@@ -123,7 +123,7 @@ def test_a_vehicle_near_its_goal_settles_instead_of_circling():
     which the stall test read as a blocking obstacle, so the sideways detour reward was
     renewed every solve. Only a real multiplier (stall_multiplier) is a block now. Perception
     as in the run that circled (restarts at once), so the planner sees the same ellipses."""
-    from ellipsoid_tools.paper import bench_planner_config, suite_scenario
+    from ellipsoid_tools.paper_tasks import bench_planner_config, suite_scenario
     from ellipsoid_perception.config import PerceptionConfig
     perception = PerceptionConfig()
     perception.clustering.restart_point_iterations = 0

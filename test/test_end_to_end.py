@@ -15,10 +15,9 @@ from __future__ import annotations
 import os
 import signal
 
-import pytest
-
 from ellipsoid_tools import process_graph
 from ellipsoid_tools.process_graph import format_param_value, node_command, ros_environment
+import pytest
 
 E2E_TIMEOUT_S = 90.0          # wall clock for the whole episode incl. start-up [s]
 # Map-3 is the choice (short: 9 m, two obstacles coming at 5 m/s); the variable lets a
@@ -80,9 +79,9 @@ def e2e_run(tmp_path_factory):
 
 
 def test_reaches_the_goal_over_dds(e2e_run):
-    from ellipsoid_tools.demo import format_report
-    options, result = e2e_run
-    report = format_report(result, options)
+    from ellipsoid_tools.demo_report import format_report
+    _, result = e2e_run
+    report = format_report(result)
     assert result.error == '', report
     assert result.status == 'reached', report
     assert result.outcome.get('collided', False) is False, report
@@ -92,6 +91,10 @@ def test_reaches_the_goal_over_dds(e2e_run):
     for name, code in result.exit_codes.items():
         assert code in (0, -signal.SIGINT), f'{name} exited with {code}\n{report}'
     assert result.perception_diag, 'no perception /diagnostics seen over DDS'
+    # The MPC times come from the planner's /diagnostics (recorded in the bag), not its log.
+    assert int(result.planner_diag.get('solves', '0')) > 10, report
+    assert float(result.planner_diag['solve_ms_median']) > 0.0, report
+    assert 'MPC (last /diagnostics): ' in report, report
 
 
 def test_the_recorded_bag_replays(e2e_run, tmp_path):

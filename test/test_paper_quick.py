@@ -1,19 +1,63 @@
-"""``ellipsoid-nav bench paper --quick`` writes a complete, well-formed report, not numbers."""
-import re
-from pathlib import Path
+"""
+``ellipsoid-nav bench paper --quick`` writes a complete, well-formed report to a scratch path.
 
-import pytest
+The quick run goes to ``build/paper-quick/results.md`` (no ``--out``), from the checkout's root
+as ``make paper QUICK=1`` runs it, and must leave the committed ``docs/results.md`` and its PNGs
+byte for byte as they were.
+"""
+import hashlib
+import os
+from pathlib import Path
+import re
+import subprocess
 
 from ellipsoid_tools import cli
+from ellipsoid_tools.paper import QUICK_OUT
+import pytest
 
 PNG_MAGIC = b'\x89PNG\r\n\x1a\n'
+ROOT = Path(__file__).resolve().parent.parent
+COMMITTED = sorted((ROOT / 'docs').glob('results*'))
+
+
+def _digests(paths: list[Path]) -> dict[str, str]:
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in paths}
 
 
 @pytest.fixture(scope='module')
-def report(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp('paper') / 'results.md'
-    assert cli.main(['bench', 'paper', '--quick', '--jobs', '2', '--out', str(out)]) == 0
-    return out
+def quick_run():
+    before = _digests(COMMITTED)
+    cwd = os.getcwd()
+    os.chdir(ROOT)
+    try:
+        assert cli.main(['bench', 'paper', '--quick', '--jobs', '2']) == 0
+    finally:
+        os.chdir(cwd)
+    return ROOT / QUICK_OUT, before
+
+
+@pytest.fixture(scope='module')
+def report(quick_run) -> Path:
+    return quick_run[0]
+
+
+def test_a_quick_run_leaves_the_committed_report_alone(quick_run):
+    path, before = quick_run
+    assert path.is_file() and path.resolve() != (ROOT / 'docs' / 'results.md').resolve()
+    assert 'docs/results.md' in [str(p.relative_to(ROOT)) for p in COMMITTED]
+    assert _digests(COMMITTED) == before
+    assert sorted((ROOT / 'docs').glob('results*')) == COMMITTED     # no new files in docs/
+
+
+def test_the_report_names_this_checkout_and_its_files(report):
+    text = report.read_text()
+    assert f'--quick --jobs 2 --out {QUICK_OUT}' in text
+    head = subprocess.run(['git', 'rev-parse', 'HEAD'], cwd=ROOT, capture_output=True,
+                          text=True).stdout.strip()
+    if head:
+        assert f'Git commit: `{head}' in text
+    for path, digest in re.findall(r'`(config/scenarios/[\w-]+\.yaml)` \(sha256 (\w+)\)', text):
+        assert hashlib.sha256((ROOT / path).read_bytes()).hexdigest().startswith(digest), path
 
 
 def test_the_report_has_every_section(report):

@@ -1,0 +1,198 @@
+"""
+What ``bench paper`` runs: closed-loop episodes as tasks, and the process pool that runs them.
+
+A :class:`PaperPlan` says which maps, methods and random seeds one run covers (the full run or
+``--quick``). A :class:`Task` is one scenario (a map, or a seeded random scenario) and one
+Table II method; a worker tunes the baseline's parameter on the scenario
+(:mod:`ellipsoid_tools.paper_tuning`), runs the episode in-process with
+:func:`ellipsoid_tools.closed_loop.run_episode` and returns a :class:`TaskResult` (never
+raises). :func:`run_tasks` spreads tasks over ``--jobs`` processes.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from dataclasses import dataclass, field
+import multiprocessing
+import sys
+import traceback
+from typing import Any
+
+from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_tools.closed_loop import run_episode
+from ellipsoid_tools.paper_tuning import method_config, METHODS, tune_baseline, TuningRow
+import numpy as np
+from sim_world.generator import generate_scenario, LAYOUTS
+from sim_world.scenario import load_scenario
+from tqdm import tqdm
+
+try:    # optional: without it BLAS may use every core in every worker
+    from threadpoolctl import threadpool_limits
+except ImportError:
+    threadpool_limits = None
+
+TABLE_MAPS: tuple[str, ...] = ('map-1', 'map-3', 'map-4', 'map-5')
+ALL_MAPS: tuple[str, ...] = ('map-1', 'map-2', 'map-3', 'map-4', 'map-5')
+# One frame of these costs 0.3 s (500 points) to 6 s (2000 points) here, so 100 closed loops of
+# each would take hours; the random suite runs them on a subset of arena scenarios.
+SLOW_METHODS: tuple[str, ...] = ('affinity', 'meanshift')
+RANDOM_SEED_BASE = 1000
+# IPOPT's CPU cap per solve in benchmark episodes [s]. The node's 0.04 s keeps the benchmark
+# faithful to what runs on the robot (a solve that is too slow brakes), at the price that a
+# loaded machine can change an episode. 0.5 s makes episodes load-independent but lets the
+# hopeless solves of bad baselines run 12x longer (the full run then takes hours, measured).
+BENCH_MAX_CPU_TIME_S = 0.04
+SUITE_DESCRIPTION = ('`sim_world.generator.generate_scenario(seed, n_static=3 + seed % 3, '
+                     'n_moving=1 + (seed // 3) % 3, difficulty=0.5, '
+                     'layout=corridor if seed % 4 == 3 else arena)`')
+
+
+@dataclass
+class PaperPlan:
+    """What one ``bench paper`` run covers (the full run or ``--quick``)."""
+
+    table_maps: tuple[str, ...]
+    methods: list[str]
+    random_seeds: list[int]
+    random_methods: list[str]
+    speed: bool
+    slow_seeds: list[int] = field(default_factory=list)   # seeds of SLOW_METHODS
+
+    def seeds_of(self, method: str) -> list[int]:
+        """Return the random-suite seeds a method runs on."""
+        return self.slow_seeds if method in SLOW_METHODS else self.random_seeds
+
+
+def plan_for(args: argparse.Namespace) -> PaperPlan:
+    """Return the full plan, or the quick one (2 maps × 2 methods + 3 random scenarios)."""
+    if args.quick:
+        return PaperPlan(('map-1', 'map-3'), ['vbgmm', 'dbscan'],
+                         [RANDOM_SEED_BASE + i for i in range(3)], ['vbgmm', 'dbscan'], False)
+    methods = [key for key, _, _ in METHODS]
+    if args.methods:
+        methods = [m for m in methods if m in args.methods]
+    seeds = [RANDOM_SEED_BASE + i for i in range(args.random)]
+    arena = [seed for seed in seeds if seed % 4 != 3]
+    return PaperPlan(TABLE_MAPS, methods, seeds, methods, not args.no_speed,
+                     slow_seeds=arena[:args.slow_subset])
+
+
+@dataclass
+class Task:
+    """One closed-loop episode to run: a scenario (map name or random seed) and a method."""
+
+    scenario: str               # map name, or 'random-<seed>'
+    method: str
+    seed: int = -1              # random scenario seed (-1: a map)
+    tune: bool = True           # tune the baseline's parameter on this scenario first
+    measure_velocity: bool = False
+
+
+@dataclass
+class TaskResult:
+    """A finished task: episode result (snapshots dropped) and the tuning it used."""
+
+    task: Task
+    episode: Any
+    params: dict[str, Any] = field(default_factory=dict)
+    tuning: list[TuningRow] = field(default_factory=list)
+    error: str = ''
+
+
+def suite_scenario(seed: int) -> Any:
+    """
+    Return the random-suite scenario of ``seed`` (see :data:`SUITE_DESCRIPTION`).
+
+    ``generate_scenario`` with a layout (arena / corridor), 3–5 static and 1–3 moving or
+    rotating obstacles that vary with the seed (difficulty 0.5, the generator's defaults
+    otherwise).
+    """
+    layout = LAYOUTS[1] if seed % 4 == 3 else LAYOUTS[0]
+    return generate_scenario(seed, n_static=3 + seed % 3, n_moving=1 + (seed // 3) % 3,
+                             difficulty=0.5, layout=layout)
+
+
+def scenario_for(task: Task) -> Any:
+    """Load the task's map, or generate its random scenario."""
+    if task.seed >= 0:
+        return suite_scenario(task.seed)
+    return load_scenario(task.scenario)
+
+
+def bench_planner_config() -> PlannerConfig:
+    """
+    Return the planner config of every benchmark episode.
+
+    The node's defaults (Table I) except the CPU cap, :data:`BENCH_MAX_CPU_TIME_S`.
+    """
+    return dataclasses.replace(PlannerConfig(), max_cpu_time=BENCH_MAX_CPU_TIME_S)
+
+
+def run_task(task: Task) -> TaskResult:
+    """Tune (baselines) and run one episode; never raises (the error is returned)."""
+    try:
+        scenario = scenario_for(task)
+        params, tuning = {}, []
+        if task.method != 'vbgmm' and task.tune:
+            params, tuning = tune_baseline(task.method, scenario)
+        config = method_config(task.method, scenario, params)
+        episode = run_episode(scenario, config, bench_planner_config(),
+                              measure_velocity=task.measure_velocity)
+        episode.snapshots = []
+        return TaskResult(task, episode, params, tuning)
+    except Exception as error:   # noqa: BLE001 - one broken episode must not stop the suite
+        return TaskResult(task, None, error=f'{type(error).__name__}: {error}\n'
+                                            f'{traceback.format_exc(limit=4)}')
+
+
+def limit_threads() -> None:
+    """Keep this process on one BLAS thread: the jobs, not BLAS, use the cores."""
+    if threadpool_limits is not None:
+        threadpool_limits(1)
+
+
+def run_tasks(tasks: list[Task], jobs: int, description: str) -> list[TaskResult]:
+    """Run tasks over ``jobs`` processes with a tqdm progress bar; keep the input order."""
+    results: list[TaskResult | None] = [None] * len(tasks)
+    if jobs <= 1:
+        limit_threads()
+        for index, task in enumerate(tqdm(tasks, desc=description, file=sys.stderr)):
+            results[index] = run_task(task)
+        return [r for r in results if r is not None]
+    context = multiprocessing.get_context('fork')
+    with context.Pool(jobs, initializer=limit_threads, maxtasksperchild=20) as pool:
+        indexed = pool.imap_unordered(_run_indexed, list(enumerate(tasks)))
+        for index, result in tqdm(indexed, total=len(tasks), desc=description,
+                                  file=sys.stderr):
+            results[index] = result
+    return [r for r in results if r is not None]
+
+
+def expected_cost(task: Task) -> float:
+    """Return the rough relative cost of a task (for ordering only: slowest first)."""
+    points = {'map-1': 520, 'map-3': 248, 'map-4': 908, 'map-5': 2418}.get(task.scenario, 600)
+    per_point = {'affinity': 50.0, 'meanshift': 10.0, 'spectral': 2.0}.get(task.method, 1.0)
+    return per_point * points * (points if task.method == 'affinity' else 1000)
+
+
+def _run_indexed(item: tuple[int, Task]) -> tuple[int, TaskResult]:
+    index, task = item
+    return index, run_task(task)
+
+
+class _NoObstacles:
+    """A perception that sees nothing: the free-space reference run."""
+
+    last_stats: dict[str, float] = {}
+
+    def update(self, points: np.ndarray, stamp: float) -> list:
+        """Return no tracks."""
+        return []
+
+
+def free_space_time(scenario: Any) -> float:
+    """Return the time [s] the MPC needs from start to goal with no obstacles (nan if never)."""
+    empty = dataclasses.replace(scenario, obstacles=[], name=f'{scenario.name}-empty')
+    episode = run_episode(empty, planner_config=bench_planner_config(),
+                          perception=_NoObstacles(), measure_velocity=False)
+    return episode.time_to_goal_s

@@ -1,0 +1,150 @@
+"""
+Measurements of a closed-loop run: the loop timing in its bag and the nodes' ``/diagnostics``.
+
+Both ``ellipsoid-nav demo`` (after a run) and ``ellipsoid-nav bags loop`` / ``bags regenerate``
+read them: :func:`loop_timing` pairs clouds, ``/ellipses`` answers and ``/cmd_force`` commands
+by stamp in a recorded bag; :func:`last_diagnostics` returns the last ``/diagnostics`` status of
+each node role (perception, planner) from a bag, and :func:`diagnostic_role` /
+:func:`status_values` read one live status the same way.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import json
+from pathlib import Path
+from typing import Any
+
+from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.ellipse_array import decode_tracks
+from ellipsoid_nav.nav_conversions import stamp_to_seconds
+import numpy as np
+
+
+def diagnostic_role(status_name: str) -> str:
+    """
+    Return the node role of a ``/diagnostics`` status: 'perception', 'planner' or ''.
+
+    Our nodes name their status ``'<node>: <role>'`` (:mod:`ellipsoid_nav.diagnostics`).
+    """
+    name = status_name.lower()
+    if 'perception' in name:
+        return 'perception'
+    if 'planner' in name or 'mpc' in name:
+        return 'planner'
+    return ''
+
+
+def status_values(status: Any) -> dict[str, str]:
+    """Return the key/value pairs of one ``diagnostic_msgs/DiagnosticStatus``."""
+    return {kv.key: kv.value for kv in status.values}
+
+
+def last_diagnostics(bag_dir: Path) -> dict[str, dict[str, str]]:
+    """Return the values of the last recorded ``/diagnostics`` status of each node role."""
+    last: dict[str, dict[str, str]] = {}
+    with open_bag(bag_dir) as bag:
+        if '/diagnostics' not in bag.topics:
+            return last
+        for _, _, msg in bag.deserialized(['/diagnostics']):
+            for status in msg.status:
+                role = diagnostic_role(status.name)
+                if role:
+                    last[role] = status_values(status)
+    return last
+
+
+@dataclass
+class LoopTiming:
+    """How fast a recorded closed loop ran, from the recorder's receive (log) times.
+
+    Latencies pair messages by stamp: a cloud, the ``/ellipses`` answer carrying its stamp and
+    (lockstep runs only, where the planner answers each frame) the first ``/cmd_force``
+    stamped at that time. Receive times are the recorder's, so each latency includes one DDS
+    hop more than the nodes see.
+    """
+
+    clouds: int                 # distinct cloud stamps after t = 0
+    unanswered: list[float]     # stamps [s] of clouds without an answer (but the last one)
+    rate_hz: float              # clouds per second of wall time (first to last cloud)
+    perception_ms: list[float] = field(default_factory=list)   # cloud -> its answer
+    planner_ms: list[float] = field(default_factory=list)      # answer -> command
+    loop_ms: list[float] = field(default_factory=list)         # cloud -> command
+    lockstep: bool = True       # False (free run): commands are not paired with clouds
+
+    def summary(self) -> str:
+        """One line: rate, answers, and the median / p95 / max of each latency."""
+        parts = [f'{self.clouds} clouds at {self.rate_hz:.1f} Hz (wall), '
+                 f'{len(self.unanswered)} unanswered']
+        if not self.lockstep:
+            parts.append('free run: commands are not paired with clouds')
+        for name, values in (('cloud -> /ellipses', self.perception_ms),
+                             ('/ellipses -> /cmd_force', self.planner_ms),
+                             ('cloud -> /cmd_force', self.loop_ms)):
+            if values:
+                parts.append(f'{name} median {np.median(values):.1f} p95 '
+                             f'{np.percentile(values, 95):.1f} max {max(values):.1f} ms')
+        return '; '.join(parts)
+
+
+def unanswered_clouds(bag_dir: Path) -> list[float]:
+    """
+    Return the stamps [s] of recorded clouds with no recorded ``/ellipses`` answer.
+
+    The last cloud is left out (see :func:`loop_timing`).
+    """
+    return loop_timing(bag_dir).unanswered
+
+
+def _outcome_says_lockstep(data: str) -> bool:
+    """Return the ``lockstep`` flag of a ``/sim/outcome`` JSON (true when it is missing)."""
+    try:
+        return bool(json.loads(data).get('lockstep', True))
+    except (ValueError, AttributeError):
+        return True
+
+
+def _stamp_key(seconds: float) -> float:
+    return round(seconds, 6)
+
+
+def loop_timing(bag_dir: Path) -> LoopTiming:
+    """Measure the loop rate and its per-stage latencies in a recorded run (see LoopTiming).
+
+    The held t = 0 frame (sent again while perception starts) is left out of the rate. An
+    answer carries its cloud's stamp in every row (an empty world has no rows and counts as
+    no answer); the last cloud is not counted as unanswered: the recorder can stop between a
+    cloud and its answer.
+    """
+    clouds: dict[float, int] = {}
+    answers: dict[float, int] = {}
+    commands: dict[float, int] = {}
+    lockstep = True
+    with open_bag(bag_dir) as bag:
+        for topic, log_ns, msg in bag.deserialized(['/obstacles/points', '/ellipses',
+                                                    '/cmd_force', '/sim/outcome']):
+            if topic == '/sim/outcome':
+                lockstep = _outcome_says_lockstep(msg.data)
+                continue
+            if topic == '/ellipses':
+                for stamp in {_stamp_key(track.stamp) for track in decode_tracks(msg)}:
+                    answers.setdefault(stamp, log_ns)
+                continue
+            book = clouds if topic == '/obstacles/points' else commands
+            book.setdefault(_stamp_key(stamp_to_seconds(msg.header.stamp)), log_ns)
+    running = sorted(stamp for stamp in clouds if stamp > 0.0)
+    span_s = (clouds[running[-1]] - clouds[running[0]]) * 1e-9 if len(running) > 1 else 0.0
+    unanswered = [stamp for stamp in sorted(clouds)[:-1] if stamp not in answers]
+    timing = LoopTiming(len(running), unanswered,
+                        (len(running) - 1) / span_s if span_s > 0.0 else 0.0,
+                        lockstep=lockstep)
+    if not lockstep:       # the planner ticks on its own: a command answers no one cloud
+        commands = {}
+    for stamp in running:
+        cloud, answer, command = clouds[stamp], answers.get(stamp), commands.get(stamp)
+        if answer is not None:
+            timing.perception_ms.append((answer - cloud) * 1e-6)
+        if answer is not None and command is not None:
+            timing.planner_ms.append((command - answer) * 1e-6)
+        if command is not None:
+            timing.loop_ms.append((command - cloud) * 1e-6)
+    return timing
