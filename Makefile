@@ -3,6 +3,7 @@
 #   make test               the whole pytest suite (what CI runs)
 #   make test-blas          the suite under other OpenBLAS kernels / thread counts (.ci/blas-matrix)
 #   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
+#                           (QUICK=1: a few minutes, -> build/paper-quick/results.md)
 #   make bench              perception and MPC speed, reference vs default
 #   make bags               regenerate the committed replay bags in bags/
 PYTHON ?= python3
