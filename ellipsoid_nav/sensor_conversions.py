@@ -1,27 +1,32 @@
-"""Sensor message adapters: PointCloud2 / LaserScan <-> (n, 2) numpy point arrays.
+"""
+Sensor message adapters: PointCloud2 / LaserScan <-> (n, 2) numpy point arrays.
 
 The perception core only sees ``float64`` (n, 2) arrays in the fixed frame; this module is the
 one place that knows the wire formats. Unlike ``sensor_msgs_py.point_cloud2`` it validates every
 cloud before touching its bytes (a malformed message from another robot stack must not crash
-the node or read garbage), honours ``row_step`` (clouds may pad their rows), never trusts
-``is_dense`` (non-finite points are always filtered) and never byteswaps the message's buffer in
-place (big-endian data is converted into a fresh array, so a message shared with other
-callbacks or a bag writer stays untouched).
+the node or read garbage), honours ``row_step`` (clouds may pad their rows) and never byteswaps
+the message's buffer in place (big-endian data is converted into a fresh array, so a message
+shared with other callbacks or a bag writer stays untouched).
+
+Decoding does not clean: a cloud's NaN/inf points (``is_dense`` is never trusted) and the
+``max_points`` cap are left to ``ellipsoid_perception.pipeline.clean_points``, the one place
+that does both, because every caller of the core (node, replay, closed loop, benchmarks) goes
+through it. A scan's invalid readings are dropped here: they are not points at all.
 
 No rclpy import: message types only, so replay tools and tests use it without a ROS graph.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+import math
 from typing import Sequence
 
-import numpy as np
 from builtin_interfaces.msg import Time
+from ellipsoid_nav.nav_conversions import quaternion_to_yaw, seconds_to_stamp
+from nav_msgs.msg import Odometry
+import numpy as np
 from sensor_msgs.msg import LaserScan, PointCloud2, PointField
 from std_msgs.msg import Header
-
-from ellipsoid_nav.nav_conversions import seconds_to_stamp
 
 # PointField datatype -> (numpy kind with no byte order, size [bytes]).
 _FIELD_TYPES: dict[int, tuple[str, int]] = {
@@ -43,7 +48,8 @@ def _stamp(stamp: Time | float) -> Time:
 
 
 class CloudRejected(ValueError):
-    """A sensor message that cannot be decoded safely; ``reason`` is a short stable key.
+    """
+    A sensor message that cannot be decoded safely; ``reason`` is a short stable key.
 
     :param reason: short machine-friendly key used for counters (``'point_step'``,
         ``'short_data'``, ...).
@@ -58,22 +64,17 @@ class CloudRejected(ValueError):
 
 @dataclass(frozen=True)
 class CloudStats:
-    """What decoding dropped from one message (for the node's diagnostics)."""
+    """What decoding a scan dropped (for the node's diagnostics)."""
 
-    n_input: int = 0      # points (or scan readings) in the message
-    n_nonfinite: int = 0  # dropped: NaN/inf coordinates (or invalid scan readings)
-    n_capped: int = 0     # dropped by the point cap (stride downsampling)
-
-    @property
-    def n_dropped(self) -> int:
-        """All points dropped by decoding."""
-        return self.n_nonfinite + self.n_capped
+    n_input: int = 0      # scan readings in the message
+    n_nonfinite: int = 0  # dropped: invalid readings (inf/NaN, 0, outside the range limits)
 
 
 # ----------------------------------------------------------------------------- PointCloud2
 
 def xy_to_cloud(points_xy: np.ndarray, frame_id: str, stamp: Time | float) -> PointCloud2:
-    """Pack (n, 2) points into a dense little-endian x, y, z float32 cloud with z = 0.
+    """
+    Pack (n, 2) points into a dense little-endian x, y, z float32 cloud with z = 0.
 
     :param points_xy: (n, 2) array of points [m].
     :param frame_id: the frame the points are expressed in.
@@ -136,7 +137,8 @@ def _validate_fields(fields: Sequence[PointField], point_step: int) -> dict[str,
 
 
 def _read_field(msg: PointCloud2, field: PointField) -> np.ndarray:
-    """Return one coordinate of every point as a fresh native float64 (height * width) array.
+    """
+    Return one coordinate of every point as a fresh native float64 (height * width) array.
 
     A strided view over ``data`` (row stride ``row_step``, point stride ``point_step``) reads
     padded rows correctly without a Python loop; ``astype`` copies, so a big-endian cloud is
@@ -149,37 +151,21 @@ def _read_field(msg: PointCloud2, field: PointField) -> np.ndarray:
     return view.astype(np.float64).reshape(-1)
 
 
-def stride_cap(points: np.ndarray, max_points: int) -> np.ndarray:
-    """Keep at most ``max_points`` rows by a fixed stride (deterministic, spread evenly)."""
-    if max_points < 1:
-        raise ValueError('max_points must be >= 1')
-    if points.shape[0] <= max_points:
-        return points
-    stride = -(-points.shape[0] // max_points)  # ceil division
-    return points[::stride]
+def cloud_to_xy(msg: PointCloud2) -> np.ndarray:
+    """
+    Validate a cloud, then return the x, y of every point as an (n, 2) float64 array.
 
-
-def cloud_to_xy(msg: PointCloud2, max_points: int) -> tuple[np.ndarray, CloudStats]:
-    """Validate a cloud, then decode its x, y: returns ``(points (n, 2) float64, CloudStats)``.
-
-    Non-finite points are always dropped (``is_dense`` is not trusted); more than
-    ``max_points`` are stride-downsampled. A zero-point cloud is valid (empty array).
+    Every point is returned, NaN/inf ones too (the core drops them, see the module
+    docstring). A zero-point cloud is valid (empty array).
 
     :param msg: any ``PointCloud2`` (organized or not, padded rows, either byte order).
-    :param max_points: cap on the returned points.
     :raises CloudRejected: when the layout or the fields make the cloud unreadable.
     """
     _validate_layout(msg)
     fields = _validate_fields(msg.fields, msg.point_step)
-    n_input = msg.width * msg.height
-    if n_input == 0:
-        return np.zeros((0, 2)), CloudStats()
-    xy = np.column_stack((_read_field(msg, fields['x']), _read_field(msg, fields['y'])))
-    finite = np.isfinite(xy).all(axis=1)
-    xy = xy[finite]
-    capped = stride_cap(xy, max_points)
-    return capped, CloudStats(n_input=n_input, n_nonfinite=int(n_input - finite.sum()),
-                              n_capped=int(xy.shape[0] - capped.shape[0]))
+    if msg.width * msg.height == 0:
+        return np.zeros((0, 2))
+    return np.column_stack((_read_field(msg, fields['x']), _read_field(msg, fields['y'])))
 
 
 # ----------------------------------------------------------------------------- LaserScan
@@ -203,7 +189,8 @@ def _validate_scan(msg: LaserScan, n_ranges: int) -> None:
 
 
 def scan_to_xy_with_stats(msg: LaserScan) -> tuple[np.ndarray, CloudStats]:
-    """Convert a scan to (n, 2) points in the scan's own frame, with what was dropped.
+    """
+    Convert a scan to (n, 2) points in the scan's own frame, with what was dropped.
 
     Readings that are inf/NaN, 0 or outside ``[range_min, range_max]`` are dropped (REP 117
     uses inf/NaN for "no return"); they count as ``n_nonfinite``.
@@ -222,7 +209,8 @@ def scan_to_xy_with_stats(msg: LaserScan) -> tuple[np.ndarray, CloudStats]:
 
 
 def scan_to_xy(msg: LaserScan) -> np.ndarray:
-    """Convert a scan to (n, 2) points [m] in the scan's own frame (invalid readings dropped).
+    """
+    Convert a scan to (n, 2) points [m] in the scan's own frame (invalid readings dropped).
 
     :raises CloudRejected: when the angle grid does not match the number of ranges.
     """
@@ -232,7 +220,8 @@ def scan_to_xy(msg: LaserScan) -> np.ndarray:
 def ranges_to_scan(ranges: Sequence[float] | np.ndarray, angle_min: float,
                    angle_increment: float, range_min: float, range_max: float,
                    frame_id: str, stamp: Time | float) -> LaserScan:
-    """Build a ``LaserScan`` from ranges [m] on the grid ``angle_min + i * angle_increment``.
+    """
+    Build a ``LaserScan`` from ranges [m] on the grid ``angle_min + i * angle_increment``.
 
     ``angle_max`` is the angle of the last reading, so :func:`scan_to_xy` accepts it. Use inf
     for "no return" (REP 117).
@@ -251,16 +240,19 @@ def ranges_to_scan(ranges: Sequence[float] | np.ndarray, angle_min: float,
     return msg
 
 
-# ----------------------------------------------------------------------------- frames
+# ----------------------------------------------------------------------------- odometry
 
-def transform_xy(points: np.ndarray, pose_xy_yaw: Sequence[float] | np.ndarray) -> np.ndarray:
-    """Move points from a body frame into the fixed frame: ``p_fixed = R(yaw) p + t``.
-
-    :param points: (n, 2) points [m] in the body (robot or sensor) frame.
-    :param pose_xy_yaw: the body pose ``(x [m], y [m], yaw [rad])`` in the fixed frame.
+def odometry_pose(msg: Odometry) -> tuple[float, float, float]:
     """
-    x, y, yaw = (float(v) for v in pose_xy_yaw)
-    c, s = math.cos(yaw), math.sin(yaw)
-    rotation = np.array([[c, -s], [s, c]])
-    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    return pts @ rotation.T + np.array([x, y])
+    Return ``(x [m], y [m], yaw [rad])`` of an odometry message, checked.
+
+    :raises CloudRejected: on a non-finite pose (``'odom_nonfinite'``) or a zero quaternion
+        (``'odom_quaternion'``), which a yaw alone could not reveal.
+    """
+    p, q = msg.pose.pose.position, msg.pose.pose.orientation
+    values = (p.x, p.y, q.x, q.y, q.z, q.w)
+    if not all(math.isfinite(v) for v in values):
+        raise CloudRejected('odom_nonfinite', 'odometry pose has NaN/inf')
+    if q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w < 1e-12:
+        raise CloudRejected('odom_quaternion', 'odometry orientation is a zero quaternion')
+    return float(p.x), float(p.y), quaternion_to_yaw(q)

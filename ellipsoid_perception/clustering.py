@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.special import betaln, digamma, gammaln
 
+from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_perception.config import ClusteringConfig
 
 _LOG = logging.getLogger(__name__)
@@ -208,18 +209,6 @@ def split_by_object(points: np.ndarray, labels: np.ndarray, n_components: int, s
                                 if k > 1 else 0)
         start += int(k)
     return out
-
-
-def strided_subsample(points: np.ndarray, max_points: int) -> np.ndarray:
-    """Return every k-th point so that at most ``max_points`` remain (all when 0 or fewer).
-
-    Strided, not random: the cloud's order is the sensor's (scan order, or per obstacle), so
-    every object keeps its share of points and the result is deterministic.
-    """
-    n = points.shape[0]
-    if max_points <= 0 or n <= max_points:
-        return points
-    return points[::-(-n // max_points)]
 
 
 def hard_responsibilities(labels: np.ndarray, n_components: int) -> np.ndarray:

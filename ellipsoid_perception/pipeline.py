@@ -1,4 +1,5 @@
-"""The one entry point of perception: points in, tracked ellipses with velocities out.
+"""
+The one entry point of perception: points in, tracked ellipses with velocities out.
 
 ``EllipsoidPerception(config).update(points_xy, stamp) -> list[Track]`` runs, per frame:
 input validation (finite rows, size cap) -> clustering (VB-GMM or a baseline) -> one covering
@@ -13,20 +14,20 @@ of a shortfall from solver tolerance, grown about its centre to cover them.
 """
 from __future__ import annotations
 
+from collections.abc import Iterator, Mapping
 import contextlib
+from dataclasses import dataclass, fields
 import logging
 import time
-from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, fields
 from typing import Any, Protocol
 
-import numpy as np
-
+from ellipsoid_common.sampling import strided_subsample
+from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
-from ellipsoid_perception.refinement import UnionCache, refine_groups
-from ellipsoid_common.track import Track
+from ellipsoid_perception.refinement import refine_groups, UnionCache
+import numpy as np
 
 _LOG = logging.getLogger(__name__)
 _COVER_MARGIN = 1e-12
@@ -54,7 +55,8 @@ class TrackerLike(Protocol):
 
 @dataclass
 class FrameStats(Mapping):
-    """What the last ``update``/``ellipses_only`` call did: stage times [ms] and counts.
+    """
+    What the last ``update``/``ellipses_only`` call did: stage times [ms] and counts.
 
     Also a read-only mapping (``dict(stats)``, ``stats['total_ms']``) so tools that log or
     aggregate stage times need not know the class.
@@ -95,11 +97,18 @@ class FrameStats(Mapping):
 
 
 def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, int, int]:
-    """Return the usable (n, 2) points, the count of non-finite rows and of capped rows.
+    """
+    Return the usable (n, 2) points, the count of non-finite rows and of capped rows.
+
+    This is the one place where non-finite rows are dropped and the ``max_points`` cap is
+    applied: every caller (the node, replay, the closed loop, benchmarks, tests) reaches the
+    core through :meth:`EllipsoidPerception.update` or :meth:`~EllipsoidPerception.ellipses_only`,
+    and the core must not trust its input anyway. The adapters only decode wire formats.
 
     Accepts (n, 2) or (n, >=2) arrays (x, y are the first two columns; z and the rest are
     ignored) and an empty array of any shape. Rows with a non-finite x or y are dropped; above
-    ``max_points`` rows are kept evenly strided (deterministic, spread over the whole cloud).
+    ``max_points`` rows are kept by :func:`ellipsoid_common.sampling.strided_subsample`
+    (deterministic, spread over the whole cloud).
 
     :raises ValueError: for arrays that are not (n, >=2).
     """
@@ -112,11 +121,8 @@ def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, in
     finite = np.all(np.isfinite(xy), axis=1)
     n_nonfinite = int(array.shape[0] - np.count_nonzero(finite))
     xy = xy[finite]
-    n_capped = 0
-    if xy.shape[0] > max_points:
-        n_capped = xy.shape[0] - max_points
-        xy = xy[(np.arange(max_points) * xy.shape[0]) // max_points]
-    return np.ascontiguousarray(xy), n_nonfinite, n_capped
+    capped = strided_subsample(xy, max_points)
+    return np.ascontiguousarray(capped), n_nonfinite, int(xy.shape[0] - capped.shape[0])
 
 
 def _grow_to_cover(ellipse: Ellipse, points: np.ndarray) -> tuple[Ellipse, bool]:
@@ -128,7 +134,8 @@ def _grow_to_cover(ellipse: Ellipse, points: np.ndarray) -> tuple[Ellipse, bool]
 
 
 class EllipsoidPerception:
-    """Points in, tracked ellipses out; holds the clusterer's and tracker's frame-to-frame state.
+    """
+    Points in, tracked ellipses out; holds the clusterer's and tracker's frame-to-frame state.
 
     :param config: every parameter; ``PerceptionConfig()`` (the paper's Table I + ours) if None.
     :param clusterer: a clusterer to use instead of ``make_clusterer(config.clustering)``.
@@ -153,6 +160,8 @@ class EllipsoidPerception:
         self._union_cache = (UnionCache(refinement.reuse_tolerance) if refinement.reuse_unions
                              else None)
         self.last_stats = FrameStats()
+        # The (n, 2) points the last frame used (after clean_points): what its ellipses cover.
+        self.last_points = np.empty((0, 2))
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
@@ -162,7 +171,8 @@ class EllipsoidPerception:
             self._union_cache.clear()
 
     def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
-        """Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
+        """
+        Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
 
         An empty (or all non-finite) cloud still ticks the tracker, so unseen tracks age out.
 
@@ -179,7 +189,8 @@ class EllipsoidPerception:
         return tracks
 
     def run_background(self) -> float:
-        """Do the last frame's deferred work now; return its wall time [ms].
+        """
+        Do the last frame's deferred work now; return its wall time [ms].
 
         That is a step of the VB-GMM's background restart (``restart_point_iterations``),
         which prepares a model for later frames and never changes the frame just returned.
@@ -202,7 +213,8 @@ class EllipsoidPerception:
         return self.last_stats.background_ms
 
     def ellipses_only(self, points_xy: np.ndarray) -> list[Ellipse]:
-        """Return the frame's ellipses (clustering + Khachiyan + refinement), no tracking.
+        """
+        Return the frame's ellipses (clustering + Khachiyan + refinement), no tracking.
 
         Uses (and warms) the same clusterer state as ``update``.
         """
@@ -213,7 +225,8 @@ class EllipsoidPerception:
         return ellipses
 
     def _limited_threads(self) -> contextlib.AbstractContextManager:
-        """Return a context capping BLAS/OpenMP threads at ``config.max_threads`` (0: no cap).
+        """
+        Return a context capping BLAS/OpenMP threads at ``config.max_threads`` (0: no cap).
 
         Every matrix of a frame is tiny (2x2 blocks, (n, K) with K <= 30), so library threads
         never help, and their spin-waiting on a shared 2-core machine slowed whole frames
@@ -236,6 +249,7 @@ class EllipsoidPerception:
         stats.n_points_in = int(np.asarray(points_xy).shape[0]) if np.ndim(points_xy) else 0
         points, stats.n_dropped_nonfinite, stats.n_dropped_cap = clean_points(
             points_xy, self.config.max_points)
+        self.last_points = points
         if points.shape[0] == 0:
             return []
 

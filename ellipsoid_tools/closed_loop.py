@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
 from ellipsoid_common.track import Track
 from sim_world.geometry import polygon_area, signed_distance
 
@@ -316,6 +317,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     if perception is None:
         from ellipsoid_perception.pipeline import EllipsoidPerception
         perception = EllipsoidPerception(perception_config)
+    front = PerceptionFrontEnd(perception)     # the sim's points are in the fixed frame
     planner = MpcPlanner(planner_config)
     goal = np.asarray(scenario.goal, dtype=float)[:2]
 
@@ -345,13 +347,10 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         state = np.asarray(observation.state, dtype=float)[:4]
         t_now = float(observation.t)
 
-        start = time.perf_counter()
-        tracks = list(perception.update(points, t_now))
-        elapsed_ms = (time.perf_counter() - start) * 1e3
-        background = getattr(perception, 'run_background', None)
-        if callable(background):     # as the node: after the answer (stage 'background')
-            background()
-        stats = dict(getattr(perception, 'last_stats', None) or {})
+        answer = front.process(t_now, front.fixed_frame, points)   # as the node and replay
+        if isinstance(answer, Rejection):
+            raise RuntimeError(f'perception rejected frame {frame}: {answer}') from answer.error
+        tracks, elapsed_ms, stats = answer.tracks, answer.compute_ms, answer.stats
         perception_ms.append(float(stats.get('total', stats.get('total_ms', elapsed_ms))))
         _record_frame_stats(stats, stages, frame)
         n_points.append(len(points))

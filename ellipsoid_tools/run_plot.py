@@ -18,6 +18,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from ellipsoid_common.track import Track
+from ellipsoid_nav.nav_conversions import stamp_to_seconds
 
 VEHICLE_RADIUS = 0.2      # [m] (fixed cross-team constant)
 VELOCITY_ARROW_S = 1.0    # arrow length = velocity * this [s]
@@ -61,10 +62,6 @@ def nearest_index(times: np.ndarray, t: float) -> int:
 
 # ----------------------------------------------------------------------------- from a bag
 
-def _stamp_s(stamp) -> float:
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
-
-
 def markers_to_polygons(msg) -> list[np.ndarray]:
     """Return the LINE_STRIP / LINE_LIST outlines of a ``/sim/ground_truth`` MarkerArray."""
     polygons = []
@@ -78,7 +75,7 @@ def markers_to_polygons(msg) -> list[np.ndarray]:
 def markers_stamp(msg) -> float | None:
     """Stamp [s] of the first marker of an array, None when empty."""
     for marker in msg.markers:
-        return _stamp_s(marker.header.stamp)
+        return stamp_to_seconds(marker.header.stamp)
     return None
 
 
@@ -89,6 +86,7 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
     from ellipsoid_nav.bag import open_bag
     from ellipsoid_nav.ellipse_array import TableFormatError, decode_tracks
     from ellipsoid_nav.sensor_conversions import CloudRejected, cloud_to_xy
+    from ellipsoid_perception.pipeline import clean_points
 
     reader = open_bag(bag_path)
     wanted = [cloud_topic, ellipses_topic, odom_topic, '/goal_pose', '/sim/ground_truth']
@@ -100,7 +98,7 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
     goal = None
     for topic, log_ns, msg in reader.deserialized(available):
         if topic == cloud_topic:
-            clouds.append((_stamp_s(msg.header.stamp), msg))
+            clouds.append((stamp_to_seconds(msg.header.stamp), msg))
         elif topic == ellipses_topic:
             try:
                 tracks = decode_tracks(msg)
@@ -110,7 +108,7 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
             frames.append((t, tracks))
         elif topic == odom_topic:
             p = msg.pose.pose.position
-            odom.append((_stamp_s(msg.header.stamp), p.x, p.y))
+            odom.append((stamp_to_seconds(msg.header.stamp), p.x, p.y))
         elif topic == '/goal_pose':
             goal = np.array([msg.pose.position.x, msg.pose.position.y])
         elif topic == '/sim/ground_truth':
@@ -127,7 +125,7 @@ def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
         if clouds:
             cloud = clouds[nearest_index(np.array([c[0] for c in clouds]), t)][1]
             try:
-                snap.points = cloud_to_xy(cloud, max_points)[0]
+                snap.points = clean_points(cloud_to_xy(cloud), max_points)[0]
             except CloudRejected:
                 pass
         if truth:

@@ -1,4 +1,5 @@
-"""perception_node in-process over DDS: good clouds in, ellipses out; bad input never stops it.
+"""
+perception_node in-process over DDS: good clouds in, ellipses out; bad input never stops it.
 
 One node under test and one tester node share a private rclpy ``Context`` and a
 ``MultiThreadedExecutor`` spun in a background thread; every wait is a condition loop with a
@@ -12,12 +13,17 @@ import threading
 import time
 from typing import Callable
 
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray
+from ellipsoid_nav import qos
+from ellipsoid_nav.ellipse_array import decode_table, decode_tracks
+from ellipsoid_nav.nav_conversions import seconds_to_stamp, stamp_to_seconds
+from ellipsoid_nav.perception_node import PerceptionNode
+from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
+from nav_msgs.msg import Odometry
 import numpy as np
 import pytest
 import rclpy
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray
-from nav_msgs.msg import Odometry
 from rclpy.context import Context
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
@@ -25,11 +31,6 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import LaserScan, PointCloud2, PointField
 from std_msgs.msg import Float64MultiArray
 from visualization_msgs.msg import Marker, MarkerArray
-
-from ellipsoid_nav import qos
-from ellipsoid_nav.ellipse_array import decode_table, decode_tracks
-from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
-from ellipsoid_nav.perception_node import PerceptionNode
 
 TIMEOUT = 8.0  # [s] per condition
 
@@ -61,10 +62,9 @@ class Clock:
     def __init__(self, start: float = 100.0) -> None:
         self.now = start
 
-    def next(self) -> Time:
+    def tick(self) -> Time:
         self.now += 0.05
-        nanoseconds = int(round(self.now * 1e9))
-        return Time(sec=nanoseconds // 10**9, nanosec=nanoseconds % 10**9)
+        return seconds_to_stamp(self.now)
 
 
 class Harness:
@@ -151,7 +151,7 @@ def publish_cloud_until(h: Harness, points: np.ndarray, condition: Callable[[], 
                         frame: str = 'odom') -> bool:
     """Publish ``points`` with fresh stamps until ``condition`` holds."""
     def publish() -> None:
-        h.cloud_pub.publish(xy_to_cloud(points, frame, h.clock.next()))
+        h.cloud_pub.publish(xy_to_cloud(points, frame, h.clock.tick()))
     return wait_for(condition, action=publish)
 
 
@@ -199,7 +199,7 @@ def test_two_bars_give_two_ellipses_and_markers(harness):
     assert {m.ns for m in array.markers[1:]} == {'ellipses', 'velocity', 'ids'}
     assert all(m.header.frame_id == 'odom' for m in array.markers)
     stamp = array.markers[1].header.stamp
-    assert stamp.sec + stamp.nanosec * 1e-9 > start[1]  # source cloud stamp, not wall time
+    assert stamp_to_seconds(stamp) > start[1]  # source cloud stamp, not wall time
 
 
 def test_empty_cloud_publishes_zero_rows(harness):
@@ -220,7 +220,7 @@ def test_robot_frame_cloud_moved_with_nearest_odometry(harness):
     pose_x, pose_y, yaw = 10.0, -2.0, math.pi / 2
 
     def publish() -> None:
-        stamp = h.clock.next()
+        stamp = h.clock.tick()
         odom = Odometry()
         odom.header.frame_id = 'odom'
         odom.child_frame_id = 'base_link'
@@ -297,29 +297,29 @@ def test_bad_input_rejected_counted_and_node_keeps_publishing(harness):
     cases: list[tuple[str, Callable[[], None]]] = []
     for name in CLOUD_CASES:
         cases.append((name, lambda name=name: h.cloud_pub.publish(
-            _cloud_case(name, h.clock.next()))))
-    cases.append(('angle_increment', lambda: h.scan_pub.publish(_scan(h.clock.next(), 0.0))))
-    cases.append(('angle_increment', lambda: h.scan_pub.publish(_scan(h.clock.next(), 0.005))))
+            _cloud_case(name, h.clock.tick()))))
+    cases.append(('angle_increment', lambda: h.scan_pub.publish(_scan(h.clock.tick(), 0.0))))
+    cases.append(('angle_increment', lambda: h.scan_pub.publish(_scan(h.clock.tick(), 0.005))))
     for name in ('odom_nonfinite', 'odom_quaternion', 'odom_frame'):
         cases.append((name, lambda name=name: h.odom_pub.publish(
-            _odom(h.clock.next(), name))))
+            _odom(h.clock.tick(), name))))
     # A cloud in the robot frame whose stamp is far from every odometry pose.
     cases.append(('stale_odometry', lambda: h.cloud_pub.publish(
         xy_to_cloud(two_bars(), 'base_link', Time(sec=5)))))
 
     for reason, publish in cases:
         if reason == 'stale_odometry':  # needs a pose in the buffer (not 'no_odometry')
-            received = node.odom_received
-            assert wait_for(lambda: node.odom_received > received,
-                            action=lambda: h.odom_pub.publish(_odom(h.clock.next(), 'good')))
-        before = node.rejected[reason]
-        assert wait_for(lambda: node.rejected[reason] > before, action=publish), reason
+            received = node.health.odom_received
+            assert wait_for(lambda: node.health.odom_received > received,
+                            action=lambda: h.odom_pub.publish(_odom(h.clock.tick(), 'good')))
+        before = node.health.rejected[reason]
+        assert wait_for(lambda: node.health.rejected[reason] > before, action=publish), reason
 
     # NaN points inside an otherwise good cloud are dropped, not rejected.
-    dropped_before = node.points_nonfinite
+    dropped_before = node.health.points_nonfinite
     points = two_bars()
     points[::10] = np.nan
-    assert publish_cloud_until(h, points, lambda: node.points_nonfinite > dropped_before)
+    assert publish_cloud_until(h, points, lambda: node.health.points_nonfinite > dropped_before)
 
     # Still alive: the next good cloud gives valid output again.
     start = mark(h)
@@ -342,11 +342,11 @@ def test_bad_input_rejected_counted_and_node_keeps_publishing(harness):
 
 def test_time_going_backwards_resets_tracker(harness):
     h = harness
-    frames = h.node.frames_processed
-    assert publish_cloud_until(h, two_bars(), lambda: h.node.frames_processed > frames)
-    resets = h.node.tracker_resets
+    frames = h.node.health.frames_processed
+    assert publish_cloud_until(h, two_bars(), lambda: h.node.health.frames_processed > frames)
+    resets = h.node.health.tracker_resets
     h.clock.now -= 50.0  # a bag loop
-    assert publish_cloud_until(h, two_bars(), lambda: h.node.tracker_resets > resets)
+    assert publish_cloud_until(h, two_bars(), lambda: h.node.health.tracker_resets > resets)
     start = mark(h)
     assert publish_cloud_until(
         h, two_bars(), lambda: len(tracks_since(h, start) or []) == 2)

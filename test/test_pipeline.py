@@ -165,10 +165,10 @@ def test_cap_downsamples_deterministically_and_counts():
     core = EllipsoidPerception(config)
     second = core.ellipses_only(cloud)
     assert first == second
-    assert core.last_stats.n_dropped_cap == 1418
+    assert core.last_stats.n_dropped_cap == 2418 - 806
     kept, _, capped = clean_points(cloud, 1000)
-    assert capped == 1418 and kept.shape == (1000, 2)
-    assert np.array_equal(kept[0], cloud[0])          # evenly strided from the start
+    assert capped == 2418 - 806 and kept.shape == (806, 2)   # every ceil(2418/1000) = 3rd
+    assert np.array_equal(kept, cloud[::3])           # evenly strided from the start
     assert_covers(second, kept)
 
 

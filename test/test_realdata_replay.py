@@ -1,4 +1,5 @@
-"""Real data: ``ellipsoid-nav replay`` of a Humble sqlite3 bag from a Neato person follower.
+"""
+Real data: ``ellipsoid-nav replay`` of a Humble sqlite3 bag from a Neato person follower.
 
 ``../shared/realdata/neato_person_follower`` holds 138 ``/projected_stable_scan`` clouds (already
 in ``odom``) and 138 ``/scan`` LaserScans (in ``base_laser_link``, mounted backwards: the bag's
@@ -16,10 +17,11 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
+from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.nav_conversions import stamp_to_seconds
+from ellipsoid_tools.replay import replay_bag, ReplayOptions
 import numpy as np
 import pytest
-
-from ellipsoid_tools.replay import ReplayOptions, replay_bag
 
 BAG = Path(__file__).resolve().parent.parent.parent / 'shared' / 'realdata' / \
     'neato_person_follower'
@@ -35,12 +37,11 @@ pytestmark = pytest.mark.skipif(not BAG.is_dir(), reason=f'{BAG} not present')
 
 
 def _robot_positions() -> np.ndarray:
-    from ellipsoid_nav.bag import open_bag
     rows = []
     with open_bag(BAG) as bag:
         for _, _, msg in bag.deserialized(['/odom']):
-            stamp = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-            rows.append((stamp, msg.pose.pose.position.x, msg.pose.pose.position.y))
+            rows.append((stamp_to_seconds(msg.header.stamp), msg.pose.pose.position.x,
+                         msg.pose.pose.position.y))
     return np.array(rows)
 
 

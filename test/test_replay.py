@@ -1,4 +1,5 @@
-"""Replaying the committed bags (``bags/map-2``, ``bags/map-5``) reproduces their ``/ellipses``.
+"""
+Replaying the committed bags (``bags/map-2``, ``bags/map-5``) reproduces their ``/ellipses``.
 
 The bags were recorded over DDS by ``ellipsoid-nav bags regenerate`` with the sim in lockstep,
 so ``perception_node`` answered every cloud (the bag's ``/ellipses`` and ``/diagnostics`` say
@@ -24,13 +25,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.ellipse_array import decode_tracks
+from ellipsoid_tools.bag_tools import loop_timing, unanswered_clouds
+from ellipsoid_tools.replay import replay_bag, ReplayOptions
 import numpy as np
 import pytest
-
-from ellipsoid_nav.bag import open_bag
-from ellipsoid_tools.bag_tools import loop_timing, unanswered_clouds
-from ellipsoid_nav.ellipse_array import decode_tracks
-from ellipsoid_tools.replay import ReplayOptions, replay_bag
 
 ROOT = Path(__file__).resolve().parent.parent
 BAGS = {name: ROOT / 'bags' / name for name in ('map-2', 'map-5')}
@@ -41,7 +41,7 @@ WARMUP_FRAMES = 5
 
 
 def _recorded(bag_dir: Path) -> tuple[list[tuple[float, list]], dict[str, str]]:
-    """Recorded non-empty /ellipses frames by stamp, and the last perception diagnostics."""
+    """Return the recorded non-empty /ellipses frames by stamp and the last diagnostics."""
     frames, diag = [], {}
     with open_bag(bag_dir) as bag:
         for topic, _, msg in bag.deserialized(['/ellipses', '/diagnostics']):
@@ -73,8 +73,11 @@ def test_committed_bags_are_small():
 
 
 def test_node_processed_every_recorded_cloud(replayed):
-    """Every recorded cloud has its recorded answer (the sim ran in lockstep), not just the
-    clouds up to the last once-a-second /diagnostics."""
+    """
+    Every recorded cloud has its recorded answer (the sim ran in lockstep).
+
+    Checked on every cloud, not just on those up to the last once-a-second /diagnostics.
+    """
     name, bag_dir, result = replayed
     _, diag = _recorded(bag_dir)
     assert diag, f'{name}: no perception /diagnostics in the bag'

@@ -3,14 +3,15 @@ from __future__ import annotations
 
 import math
 
+from ellipsoid_nav.nav_conversions import yaw_to_quaternion
+from ellipsoid_nav.sensor_conversions import (cloud_to_xy, CloudRejected, odometry_pose,
+                                              ranges_to_scan, scan_to_xy, scan_to_xy_with_stats,
+                                              xy_to_cloud)
+from nav_msgs.msg import Odometry
 import numpy as np
-import pytest
 from numpy.testing import assert_allclose
+import pytest
 from sensor_msgs.msg import PointCloud2, PointField
-
-from ellipsoid_nav.sensor_conversions import (CloudRejected, cloud_to_xy, ranges_to_scan,
-                                              scan_to_xy, scan_to_xy_with_stats,
-                                              transform_xy, xy_to_cloud)
 
 POINTS = np.array([[0.0, 0.0], [1.5, -2.25], [-3.0, 4.0], [10.0, 0.125]])
 
@@ -52,62 +53,57 @@ def test_round_trip_xy_to_cloud():
     assert (msg.header.stamp.sec, msg.header.stamp.nanosec) == (12, 500_000_000)
     assert msg.height == 1 and msg.width == 4 and msg.is_dense and not msg.is_bigendian
     assert [f.name for f in msg.fields] == ['x', 'y', 'z']
-    xy, stats = cloud_to_xy(msg, 100)
+    xy = cloud_to_xy(msg)
     assert xy.dtype == np.float64 and xy.shape == (4, 2)
     assert_allclose(xy, POINTS, atol=1e-6)
-    assert stats.n_nonfinite == 0 and stats.n_capped == 0
 
 
 def test_empty_cloud_is_valid():
-    xy, stats = cloud_to_xy(xy_to_cloud(np.zeros((0, 2)), 'odom', 0.0), 10)
+    xy = cloud_to_xy(xy_to_cloud(np.zeros((0, 2)), 'odom', 0.0))
     assert xy.shape == (0, 2)
-    assert stats.n_dropped == 0
 
 
 def test_padded_row_step_organized_cloud():
     msg = make_cloud(POINTS, pad_point=3, pad_row=5, height=2)
     assert msg.row_step > msg.width * msg.point_step
-    xy, _ = cloud_to_xy(msg, 100)
+    xy = cloud_to_xy(msg)
     assert_allclose(xy, POINTS, atol=1e-6)
 
 
 def test_float64_coordinates():
     points = POINTS + 1e-9  # survives only in float64
-    xy, _ = cloud_to_xy(make_cloud(points, dtype='<f8'), 100)
+    xy = cloud_to_xy(make_cloud(points, dtype='<f8'))
     assert_allclose(xy, points, rtol=0, atol=1e-12)
 
 
 def test_big_endian_decoded_and_message_unchanged():
     msg = make_cloud(POINTS, big_endian=True, pad_row=2, height=2)
     before = bytes(msg.data)
-    xy, _ = cloud_to_xy(msg, 100)
+    xy = cloud_to_xy(msg)
     assert_allclose(xy, POINTS, atol=1e-6)
     assert bytes(msg.data) == before
     # Read as little-endian the same bytes would be garbage: the flag really is honoured.
     msg.is_bigendian = False
-    wrong, _ = cloud_to_xy(msg, 100)
+    wrong = cloud_to_xy(msg)
     assert not np.allclose(wrong, POINTS, atol=1e-3)
 
 
-def test_nonfinite_points_dropped_even_if_dense_claimed():
+def test_nonfinite_points_are_left_to_the_core_even_if_dense_claimed():
+    """Decoding keeps every point; the core's clean_points is the one place that drops."""
     points = POINTS.copy()
     points[1, 0] = np.nan
     points[2, 1] = np.inf
     msg = make_cloud(points)
     assert msg.is_dense
-    xy, stats = cloud_to_xy(msg, 100)
-    assert_allclose(xy, POINTS[[0, 3]], atol=1e-6)
-    assert stats.n_nonfinite == 2
+    xy = cloud_to_xy(msg)
+    assert xy.shape == (4, 2)
+    assert np.isnan(xy[1, 0]) and np.isinf(xy[2, 1])
+    assert_allclose(xy[[0, 3]], POINTS[[0, 3]], atol=1e-6)
 
 
-def test_point_cap_is_deterministic_stride():
-    points = np.column_stack((np.arange(1000.0), np.zeros(1000)))
-    xy, stats = cloud_to_xy(xy_to_cloud(points, 'odom', 0.0), 300)
-    assert xy.shape[0] <= 300
-    assert stats.n_capped == 1000 - xy.shape[0]
-    assert_allclose(xy[:, 0], np.arange(0.0, 1000.0, 4.0))  # ceil(1000/300) = 4
-    again, _ = cloud_to_xy(xy_to_cloud(points, 'odom', 0.0), 300)
-    assert np.array_equal(xy, again)
+def test_large_cloud_is_not_capped_by_decoding():
+    points = np.column_stack((np.arange(30000.0), np.zeros(30000)))
+    assert_allclose(cloud_to_xy(xy_to_cloud(points, 'odom', 0.0))[:, 0], points[:, 0])
 
 
 def _mutate(name: str) -> PointCloud2:
@@ -146,7 +142,7 @@ def _mutate(name: str) -> PointCloud2:
 ])
 def test_invalid_clouds_rejected_with_reason(case, reason):
     with pytest.raises(CloudRejected) as info:
-        cloud_to_xy(_mutate(case), 100)
+        cloud_to_xy(_mutate(case))
     assert info.value.reason == reason
     assert isinstance(info.value, ValueError)
     assert str(info.value)
@@ -198,6 +194,21 @@ def test_scan_off_by_one_grid_accepted():
     assert scan_to_xy(msg).shape == (100, 2)
 
 
-def test_transform_xy_rotates_then_translates():
-    out = transform_xy(np.array([[1.0, 0.0], [0.0, 2.0]]), (10.0, -1.0, math.pi / 2))
-    assert_allclose(out, [[10.0, 0.0], [8.0, -1.0]], atol=1e-12)
+def _odometry(x: float, y: float, yaw: float) -> Odometry:
+    msg = Odometry()
+    msg.pose.pose.position.x, msg.pose.pose.position.y = x, y
+    msg.pose.pose.orientation = yaw_to_quaternion(yaw)
+    return msg
+
+
+def test_odometry_pose_and_its_rejections():
+    assert_allclose(odometry_pose(_odometry(1.5, -2.0, 0.7)), (1.5, -2.0, 0.7), atol=1e-12)
+    bad = _odometry(math.nan, 0.0, 0.0)
+    with pytest.raises(CloudRejected) as info:
+        odometry_pose(bad)
+    assert info.value.reason == 'odom_nonfinite'
+    zero = _odometry(0.0, 0.0, 0.0)
+    zero.pose.pose.orientation.w = 0.0
+    with pytest.raises(CloudRejected) as info:
+        odometry_pose(zero)
+    assert info.value.reason == 'odom_quaternion'

@@ -115,7 +115,7 @@ def test_node_publishes_cloud_and_odometry_and_a_force_moves_the_vehicle(probe):
         assert probe.spin_until(lambda: len(probe.msgs['/obstacles/points']) >= 3), \
             'no cloud received'
         cloud = probe.msgs['/obstacles/points'][-1]
-        points, _ = cloud_to_xy(cloud, 100000)
+        points = cloud_to_xy(cloud)
         assert cloud.header.frame_id == 'odom' and points.shape == (908, 2)
         stamps = [m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
                   for m in probe.msgs['/obstacles/points'][-3:]]

@@ -1,0 +1,153 @@
+"""
+What ``ellipsoid-nav replay`` reads from a bag: source messages, odometry, static transforms.
+
+One pass over the bag (:func:`load_inputs`) gives the source clouds or scans in log-time order,
+the odometry as a :class:`PoseTimeline` (poses for the front end's pose history, velocities for
+the MPC start state), the goal, the ground truth and the recorded ``/ellipses``.
+:func:`sensor_offsets` turns ``/tf_static`` into the front end's static sensor offsets.
+"""
+from __future__ import annotations
+
+from typing import Any, Iterable, Sequence
+
+from ellipsoid_common.track import Track
+from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
+from ellipsoid_nav.nav_conversions import pose_stamped_to_goal, quaternion_to_yaw, stamp_to_seconds
+from ellipsoid_perception.poses import compose, IDENTITY, Pose
+from ellipsoid_tools.replay_truth import TruthTimeline
+import numpy as np
+
+StaticTree = dict[str, tuple[str, Pose]]   # child frame -> (parent frame, pose in parent)
+
+
+class PoseTimeline:
+    """Odometry poses ``(x, y, yaw)`` by header stamp; :meth:`nearest` looks one up."""
+
+    def __init__(self) -> None:
+        self.stamps: list[float] = []
+        self.poses: list[tuple[float, float, float]] = []
+        self.velocities: list[tuple[float, float]] = []
+        self.child_frame = ''
+
+    def add(self, msg: Any) -> None:
+        """Store one ``nav_msgs/Odometry``."""
+        p = msg.pose.pose
+        self.stamps.append(stamp_to_seconds(msg.header.stamp))
+        self.poses.append((p.position.x, p.position.y, quaternion_to_yaw(p.orientation)))
+        self.velocities.append((msg.twist.twist.linear.x, msg.twist.twist.linear.y))
+        self.child_frame = self.child_frame or msg.child_frame_id
+
+    def __len__(self) -> int:
+        """Return the number of poses."""
+        return len(self.stamps)
+
+    def nearest(self, t: float) -> tuple[float, int] | None:
+        """Return ``(|dt| [s], index)`` of the pose nearest to ``t``, None when empty."""
+        if not self.stamps:
+            return None
+        index = int(np.argmin(np.abs(np.asarray(self.stamps) - t)))
+        return abs(self.stamps[index] - t), index
+
+
+def static_transforms(bag: Any) -> StaticTree:
+    """
+    Return ``child -> (parent, (x, y, yaw))`` from the bag's ``/tf_static`` (last one wins).
+
+    ``tf2_msgs`` is not installed for rclpy here, so the CDR is decoded with ``rosbags``'
+    Jazzy typestore; a bag without ``/tf_static`` (or without rosbags) gives ``{}``.
+    """
+    if '/tf_static' not in bag.topics:
+        return {}
+    try:
+        from rosbags.typesys import Stores, get_typestore   # optional dependency
+    except ImportError:
+        return {}
+    store = get_typestore(Stores.ROS2_JAZZY)
+    tree: StaticTree = {}
+    for message in bag.messages(['/tf_static']):
+        try:
+            decoded = store.deserialize_cdr(message.data, 'tf2_msgs/msg/TFMessage')
+        except Exception:  # noqa: BLE001 - a broken tf message only loses the offset
+            continue
+        for tf in decoded.transforms:
+            t, q = tf.transform.translation, tf.transform.rotation
+            tree[tf.child_frame_id] = (tf.header.frame_id, (t.x, t.y, quaternion_to_yaw(q)))
+    return tree
+
+
+def frame_in(tree: StaticTree, base: str, frame: str) -> Pose | None:
+    """Return the pose of ``frame`` in ``base`` by chaining static transforms (None: unrelated)."""
+    chain = []
+    current = frame
+    for _ in range(64):
+        if current == base:
+            pose = IDENTITY
+            for step in reversed(chain):
+                pose = compose(pose, step)
+            return pose
+        if current not in tree:
+            return None
+        parent, step = tree[current]
+        chain.append(step)
+        current = parent
+    return None
+
+
+def sensor_offsets(frames: Iterable[str], robot_frame: str, tree: StaticTree,
+                   sensor_pose: Sequence[float] | None) -> dict[str, Pose]:
+    """
+    Return each sensor frame's pose on the robot: ``sensor_pose``, else ``/tf_static``, else 0.
+
+    :param frames: the source messages' frame ids.
+    :param robot_frame: the odometry's ``child_frame_id`` ('' when unknown).
+    """
+    offsets = {}
+    for frame in set(frames):
+        offset = None
+        if sensor_pose is not None:
+            offset = tuple(sensor_pose)
+        elif robot_frame:
+            offset = frame_in(tree, robot_frame, frame)
+        offsets[frame] = offset or IDENTITY
+    return offsets
+
+
+def load_inputs(bag: Any, source: str, odom_topic: str) -> dict[str, Any]:
+    """Read the source messages, odometry, goal, truth and recorded ellipses in one pass."""
+    if source not in bag.topics:
+        raise SystemExit(f'replay: {bag.path} has no topic {source} '
+                         f'(topics: {", ".join(sorted(bag.topics))})')
+    wanted = [source, odom_topic, '/goal_pose', '/sim/obstacle_states', '/sim/ground_truth',
+              '/ellipses']
+    inputs: dict[str, Any] = {'source': [], 'odom': PoseTimeline(), 'goal': None,
+                              'truth': TruthTimeline(), 'recorded': [], 'odom_msgs': []}
+    for topic, log_ns, msg in bag.deserialized([t for t in wanted if t in bag.topics]):
+        if topic == source:
+            inputs['source'].append((log_ns, msg))
+        elif topic == odom_topic:
+            inputs['odom'].add(msg)
+            inputs['odom_msgs'].append(msg)
+        elif topic == '/goal_pose':
+            inputs['goal'] = pose_stamped_to_goal(msg)
+        elif topic == '/sim/obstacle_states':
+            inputs['truth'].add_states(msg, log_ns)
+        elif topic == '/sim/ground_truth':
+            inputs['truth'].add_outlines(msg)
+        elif topic == '/ellipses':
+            inputs['recorded'].append((log_ns, msg))
+    inputs['truth'].resolve_times([log_ns for log_ns, _ in inputs['source']],
+                                  [stamp_to_seconds(m.header.stamp) for _, m in inputs['source']])
+    return inputs
+
+
+def safe_decode(msg: Any) -> list[Track]:
+    """Return the tracks of a recorded ``/ellipses`` message ([] when it is malformed)."""
+    try:
+        return decode_tracks(msg)
+    except TableFormatError:
+        return []
+
+
+def recorded_stamps(recorded: list[tuple[int, Any]]) -> set[float]:
+    """Return the source stamps [s] that recorded ``/ellipses`` messages answer."""
+    return {track.stamp for _, msg in recorded for track in safe_decode(msg)}
