@@ -4,7 +4,7 @@ The cold start of the VB-GMM: its initial partition of the points.
 A cold fit starts from hard responsibilities: k-means labels of the whole cloud (sklearn's own
 start, here a fast seeded numpy k-means), or with ``init_by_object`` every object of a coarse
 fit split into about ``n_components / K`` pieces (:func:`split_by_object`). The coarse fit runs
-on a strided subsample (:func:`strided_subsample`).
+on a strided subsample (:func:`ellipsoid_common.sampling.strided_subsample`).
 """
 from __future__ import annotations
 
@@ -91,19 +91,6 @@ def split_by_object(points: np.ndarray, labels: np.ndarray, n_components: int, s
                                 if k > 1 else 0)
         start += int(k)
     return out
-
-
-def strided_subsample(points: np.ndarray, max_points: int) -> np.ndarray:
-    """
-    Return every k-th point so that at most ``max_points`` remain (all when 0 or fewer).
-
-    Strided, not random: the cloud's order is the sensor's (scan order, or per obstacle), so
-    every object keeps its share of points and the result is deterministic.
-    """
-    n = points.shape[0]
-    if max_points <= 0 or n <= max_points:
-        return points
-    return points[::-(-n // max_points)]
 
 
 def hard_responsibilities(labels: np.ndarray, n_components: int) -> np.ndarray:

@@ -21,12 +21,13 @@ from dataclasses import dataclass
 import logging
 from typing import Any
 
+from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_perception.clusterer_base import as_points, labels_from_fit
 from ellipsoid_perception.config import ClusteringConfig
 from ellipsoid_perception.vbgmm import (covariance_prior, FastVBGMM, FitResult,
                                         weight_concentration)
 from ellipsoid_perception.vbgmm_init import (hard_responsibilities, kmeans_labels,
-                                             split_by_object, strided_subsample)
+                                             split_by_object)
 from ellipsoid_perception.vbgmm_sklearn import fit_sklearn, sklearn_kmeans_labels
 import numpy as np
 

@@ -3,12 +3,12 @@ from __future__ import annotations
 
 import warnings
 
+from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_perception.clusterer_base import contiguous_labels, single_threaded
 from ellipsoid_perception.clustering import make_clusterer
 from ellipsoid_perception.config import CLUSTERING_METHODS, ClusteringConfig
 from ellipsoid_perception.vbgmm import covariance_prior, FastVBGMM
-from ellipsoid_perception.vbgmm_init import (hard_responsibilities, kmeans_labels,
-                                             strided_subsample)
+from ellipsoid_perception.vbgmm_init import hard_responsibilities, kmeans_labels
 from ellipsoid_perception.vbgmm_restarts import VBGMMClusterer
 from ellipsoid_tools.clustering_bench import bar_cloud
 import numpy as np
