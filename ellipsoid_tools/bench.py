@@ -10,8 +10,9 @@
 - ``clustering``: the VB-GMM backends, sklearn vs fast, cold vs warm
   (``ellipsoid_tools.clustering_bench``).
 
-``mpc``, ``perception`` and ``clustering`` keep their own command lines: the arguments after the name go to the
-module's ``main(argv)``, imported only when it runs (the same registry idea as the CLI's).
+``mpc``, ``perception`` and ``clustering`` keep their own command lines: the arguments after
+the name go to the module's ``main(argv)``, imported only when it runs (the same registry idea
+as the CLI's).
 """
 from __future__ import annotations
 

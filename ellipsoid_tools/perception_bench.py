@@ -1,4 +1,5 @@
-"""Perception speed and quality on synthetic frames: ``python -m ellipsoid_tools.perception_bench``.
+"""
+Perception speed and quality on synthetic frames: ``python -m ellipsoid_tools.perception_bench``.
 
 Prints median and p95 ms per frame (``EllipsoidPerception.update``, tracking included) on a
 520-point and a 2418-point cloud of rigid bars, plus-shapes and walls moving slowly over
@@ -10,14 +11,13 @@ for both solvers. ``run_benchmark`` and ``bench_union`` return the numbers for o
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 import platform
 import time
-from dataclasses import dataclass, field
-
-import numpy as np
 
 from ellipsoid_perception.config import PerceptionConfig
-from ellipsoid_perception.geometry import Ellipse, covered_mask
+from ellipsoid_perception.geometry import covered_mask, Ellipse
+import numpy as np
 
 RATE_HZ = 20.0   # sensor rate [Hz]
 
@@ -85,7 +85,8 @@ def _place(bar: Bar, body: np.ndarray, t: float) -> np.ndarray:
 
 def make_frames(n_points: int, n_frames: int = 20, seed: int = 0, noise: float = 0.01
                 ) -> list[np.ndarray]:
-    """Return ``n_frames`` clouds of ``n_points`` points [m] at 20 Hz, seeded.
+    """
+    Return ``n_frames`` clouds of ``n_points`` points [m] at 20 Hz, seeded.
 
     :param noise: per-frame Gaussian jitter std [m] (sensor noise).
     """
@@ -131,7 +132,8 @@ def _frame_quality(tracks: list, points: np.ndarray) -> tuple[float, float]:
 def run_benchmark(configs: dict[str, PerceptionConfig] | None = None,
                   sizes: tuple[int, ...] = (520, 2418), n_frames: int = 20, seed: int = 0,
                   warmup: int = 1) -> list[BenchRow]:
-    """Run every configuration on the same frames, interleaved; return one row per pair.
+    """
+    Run every configuration on the same frames, interleaved; return one row per pair.
 
     :param configs: ``{label: config}``; default and reference if None.
     :param warmup: frames run once before timing starts (imports, first-call caches).
@@ -204,7 +206,7 @@ def format_rows(rows: list[BenchRow]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     """Print the benchmark tables."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--frames', type=int, default=20, help='timed frames per cloud')
     parser.add_argument('--seed', type=int, default=0)
     parser.add_argument('--sizes', type=int, nargs='+', default=[520, 2418])

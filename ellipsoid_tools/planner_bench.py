@@ -120,7 +120,7 @@ def format_table(results: Sequence[BenchResult]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse arguments, run the benchmark, print the table."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=__doc__.strip().splitlines()[0])
     parser.add_argument('--steps', type=int, default=400, help='closed-loop steps per count')
     parser.add_argument('--seed', type=int, default=1, help='seed of the ellipse field')
     parser.add_argument('--counts', type=int, nargs='+', default=[0, 4, 12],

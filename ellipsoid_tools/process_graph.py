@@ -1,4 +1,5 @@
-"""Start and stop the demo's nodes as separate OS processes (``ellipsoid-nav demo``, e2e test).
+"""
+Start and stop the demo's nodes as separate OS processes (``ellipsoid-nav demo``, e2e test).
 
 What ``ros2 launch`` would do, for machines without ``launch``: each node is its console script
 from the same environment as this interpreter, started as
@@ -12,16 +13,16 @@ No rclpy import: this module only manages processes.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 import os
+from pathlib import Path
 import random
 import shutil
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import IO, Any, Mapping, Sequence
+from typing import Any, IO, Mapping, Sequence
 
 import yaml
 
@@ -41,7 +42,8 @@ DOMAIN_ID_RANGE = (1, 101)   # ROS_DOMAIN_ID values we pick from (0 is everybody
 
 
 def find_executable(name: str) -> str:
-    """Return the path of a console script, preferring this interpreter's ``bin/`` (the venv).
+    """
+    Return the path of a console script, preferring this interpreter's ``bin/`` (the venv).
 
     :raises FileNotFoundError: when neither the venv nor ``PATH`` has it.
     """
@@ -62,7 +64,8 @@ def pick_domain_id(rng: random.Random | None = None) -> int:
 
 def ros_environment(domain_id: int | None = None,
                     base: Mapping[str, str] | None = None) -> dict[str, str]:
-    """Return the environment for every process of the graph.
+    """
+    Return the environment for every process of the graph.
 
     ``ROS_AUTOMATIC_DISCOVERY_RANGE`` is forced to ``LOCALHOST`` (DESIGN §2). The domain is, in
     order: ``domain_id``, an already set ``ROS_DOMAIN_ID``, a random one.
@@ -79,7 +82,8 @@ def ros_environment(domain_id: int | None = None,
 
 
 def format_param_value(value: Any) -> str:
-    """Format a value for ``-p name:=value`` (ROS parses the text as YAML).
+    """
+    Format a value for ``-p name:=value`` (ROS parses the text as YAML).
 
     Strings that YAML would read as something else (``'1.0'``, ``'true'``) are quoted.
     """
@@ -102,7 +106,8 @@ def format_param_value(value: Any) -> str:
 def node_command(executable: str, params_file: str | Path | None = None,
                  parameters: Mapping[str, Any] | None = None, use_sim_time: bool = True,
                  node_name: str | None = None) -> list[str]:
-    """Return the argv that starts one node the way ``ros2 run`` would.
+    """
+    Return the argv that starts one node the way ``ros2 run`` would.
 
     :param executable: console script name (``perception_node``) or a path.
     :param params_file: YAML given with ``--params-file``; default ``config/<node>.yaml``.
@@ -137,12 +142,12 @@ class NodeProcess:
 
     @property
     def running(self) -> bool:
-        """True while the process has not exited."""
+        """Tell whether the process has not exited yet."""
         return self.process.poll() is None
 
     @property
     def returncode(self) -> int | None:
-        """The exit code, or None while running (negative = killed by that signal)."""
+        """Return the exit code, or None while running (negative = killed by that signal)."""
         return self.process.poll()
 
     def log_tail(self, n_lines: int = 20) -> str:
@@ -161,7 +166,8 @@ class NodeProcess:
 
 def start_node(name: str, argv: Sequence[str], env: Mapping[str, str],
                log_dir: str | Path | None = None, cwd: str | Path | None = None) -> NodeProcess:
-    """Start one node process in its own process group (so a terminal's Ctrl-C hits us first).
+    """
+    Start one node process in its own process group (so a terminal's Ctrl-C hits us first).
 
     :param log_dir: where ``<name>.log`` goes; None = inherit our stdout/stderr.
     """
@@ -199,7 +205,8 @@ def _signal_all(processes: Sequence[NodeProcess], sig: signal.Signals) -> None:
 
 def stop_processes(processes: Sequence[NodeProcess], grace_s: float = 5.0,
                    term_grace_s: float = 3.0) -> dict[str, int | None]:
-    """Stop nodes politely: SIGINT, then SIGTERM after ``grace_s``, then SIGKILL.
+    """
+    Stop nodes politely: SIGINT, then SIGTERM after ``grace_s``, then SIGKILL.
 
     Only the processes given are signalled (by pid), never anything found by name.
 
@@ -223,7 +230,8 @@ def stop_processes(processes: Sequence[NodeProcess], grace_s: float = 5.0,
 
 
 class ProcessGraph:
-    """A set of node processes sharing one ROS environment; a context manager that stops them.
+    """
+    A set of node processes sharing one ROS environment; a context manager that stops them.
 
     >>> with ProcessGraph(log_dir='/tmp/logs') as graph:      # doctest: +SKIP
     ...     graph.start('perception_node')
@@ -243,7 +251,8 @@ class ProcessGraph:
     def start(self, executable: str, parameters: Mapping[str, Any] | None = None,
               params_file: str | Path | None = None, name: str | None = None,
               use_sim_time: bool | None = None) -> NodeProcess:
-        """Start one node (console script) with its config file and overrides.
+        """
+        Start one node (console script) with its config file and overrides.
 
         :param use_sim_time: override the graph's setting for this node (the recorder runs on
             the wall clock).
@@ -256,7 +265,7 @@ class ProcessGraph:
         return proc
 
     def dead(self) -> list[NodeProcess]:
-        """Processes that exited already (a crash shows up here before the timeout)."""
+        """Return the processes that exited already (a crash shows up before the timeout)."""
         return [p for p in self.processes if not p.running]
 
     def stop(self) -> dict[str, int | None]:

@@ -1,4 +1,5 @@
-"""Our bags, read back by two readers we did not write (DESIGN §6).
+"""
+Our bags, read back by two readers we did not write (DESIGN §6).
 
 - ``mcap`` + ``mcap-ros2-support`` decode every message from the schema text alone (so the
   ``ros2msg`` definitions must be complete), as Foxglove does.
@@ -12,20 +13,19 @@ import array
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-import pytest
-import yaml
+from ellipsoid_nav.bag import BagWriter, make_qos_dict, type_description_hash
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
 from rosbags.rosbag2 import Reader
-from rosbags.typesys import Stores, get_typestore
+from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import PointCloud2, PointField
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from visualization_msgs.msg import Marker, MarkerArray
-
-from ellipsoid_nav.bag import BagWriter, make_qos_dict, type_description_hash
+import yaml
 
 T0 = 1_760_000_000_000_000_000  # [ns]
 TOPICS = {
@@ -40,7 +40,7 @@ TOPICS = {
 
 
 def sample_messages() -> list[tuple[str, Any, int]]:
-    """A few messages of each demo type with non-default values in nested fields."""
+    """Return a few messages of each demo type with non-default values in nested fields."""
     out: list[tuple[str, Any, int]] = []
     for i in range(4):
         t = T0 + 50_000_000 * i

@@ -1,4 +1,5 @@
-"""Our reader on bags other tools wrote: rosbag2's own MCAP test bags and a real Humble bag.
+"""
+Our reader on bags other tools wrote: rosbag2's own MCAP test bags and a real Humble bag.
 
 Data: ``../shared/realdata`` next to the repository (override with ``ELLIPSOID_NAV_REALDATA``);
 the tests skip when it is not there. Files are opened read-only.
@@ -8,11 +9,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import pytest
-from nav_msgs.msg import Odometry
-from sensor_msgs.msg import LaserScan, PointCloud2
-
 from ellipsoid_nav.bag import BagFormatError, open_bag
+from nav_msgs.msg import Odometry
+import pytest
+from sensor_msgs.msg import LaserScan, PointCloud2
 
 REALDATA = Path(os.environ.get('ELLIPSOID_NAV_REALDATA',
                                Path(__file__).resolve().parents[2] / 'shared' / 'realdata'))

@@ -1,4 +1,5 @@
-"""End to end: the four node processes over Fast DDS on Map-3, then the bag they wrote replays.
+"""
+End to end: the four node processes over Fast DDS on Map-3, then the bag they wrote replays.
 
 ``ellipsoid_tools.demo.run_demo`` starts ``sim_world_node``, ``perception_node``, ``planner_node``
 and ``bag_recorder`` as separate OS processes (loopback DDS, this run's ``ROS_DOMAIN_ID`` from

@@ -1,13 +1,12 @@
 """Ellipse forms, containment, boundary sampling and the OBB of two ellipses (no rclpy)."""
-import numpy as np
-import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from numpy.testing import assert_allclose
-
-from ellipsoid_perception.geometry import (Ellipse, covered_mask, max_level_on,
+from ellipsoid_perception.geometry import (covered_mask, Ellipse, max_level_on,
                                            oriented_bounding_box, volume_ratio,
                                            volume_ratio_matrix, wrap_angle_pi)
+from hypothesis import given, settings
+from hypothesis import strategies as st
+import numpy as np
+from numpy.testing import assert_allclose
+import pytest
 
 ellipses = st.builds(
     Ellipse.from_axes,
@@ -16,7 +15,7 @@ ellipses = st.builds(
 
 
 def assert_same_ellipse(a: Ellipse, b: Ellipse) -> None:
-    """Same set: same centre and shape matrix (theta is ambiguous for circles)."""
+    """Assert the same set: same centre and shape matrix (theta is ambiguous for circles)."""
     assert_allclose(a.center, b.center, atol=1e-9 * (1 + np.abs(a.center).max()))
     assert_allclose(a.shape_matrix(), b.shape_matrix(), rtol=1e-7,
                     atol=1e-9 * np.abs(a.shape_matrix()).max())

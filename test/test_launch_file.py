@@ -1,4 +1,5 @@
-"""``launch/demo.launch.py`` is consistent with the package (``launch`` is not installable here).
+"""
+``launch/demo.launch.py`` is consistent with the package (``launch`` is not installable here).
 
 The file is parsed with ``ast``, not run: every executable it names must be a console script of
 setup.py, every parameter file it names must exist in config/ (and load into the node's config
@@ -12,10 +13,9 @@ import dataclasses
 import importlib
 from pathlib import Path
 
-import pytest
-
 from ellipsoid_common import config_io
 from ellipsoid_tools.process_graph import NODE_PARAMS_FILES
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'demo.launch.py'

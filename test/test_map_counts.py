@@ -1,16 +1,16 @@
-"""The default perception pipeline finds the paper's ellipse counts on the five maps (DESIGN §7).
+"""
+The default perception pipeline finds the paper's ellipse counts on the five maps (DESIGN §7).
 
 Each map is run for a short frame sequence at the sensor rate (20 Hz) through the default
 pipeline (fast VB-GMM, warm-started); every frame must cover every point, and most frames must
 give the expected count (Map-1 6, Map-2 2, Map-3 4, Map-4 4, Map-5 12). Pure core: no rclpy.
 """
-import numpy as np
-import pytest
-
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import covered_mask
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from sim_world import SimWorld, load_scenario
+import numpy as np
+import pytest
+from sim_world import load_scenario, SimWorld
 from sim_world.scenario import PAPER_MAPS
 
 N_FRAMES = 12               # 0.6 s: a plus turns 54 deg, Map-2's plus travels 3.2 m
@@ -20,7 +20,7 @@ MIN_CORRECT_FRACTION = 0.8
 def _counts_and_coverage(name: str, config: PerceptionConfig | None = None,
                          n_frames: int = N_FRAMES, starts: list[str] | None = None
                          ) -> tuple[list[int], list[float], int]:
-    """Counts and coverage per frame; ``starts`` gets 'cold' / 'restarted' / 'warm' each."""
+    """Return counts and coverage per frame; ``starts`` gets 'cold' / 'restarted' / 'warm' each."""
     scenario = load_scenario(name)
     world = SimWorld(scenario)
     perception = EllipsoidPerception(config or PerceptionConfig())
@@ -55,8 +55,12 @@ def test_an_object_fit_on_a_subsample_finds_the_expected_count(name):
 
 
 def test_background_restarts_keep_the_expected_count():
-    """Map-5 with a restart every 10 frames: the restarts run beside the warm fit (none is
-    cold after frame 0) and the count stays right as on the default path."""
+    """
+    Keep Map-5's count with a restart every 10 frames.
+
+    The restarts run beside the warm fit (none is cold after frame 0) and the count stays
+    right as on the default path.
+    """
     config = PerceptionConfig()
     config.clustering.cold_restart_every = 10
     starts: list[str] = []

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import math
 
+from ellipsoid_common.track import Track
+from ellipsoid_nav.marker_conversions import id_color, polygons_to_markers, tracks_to_markers
 import numpy as np
 from numpy.testing import assert_allclose
 from visualization_msgs.msg import Marker
-
-from ellipsoid_nav.marker_conversions import id_color, polygons_to_markers, tracks_to_markers
-from ellipsoid_common.track import Track
 
 TRACKS = [
     Track(id=3, stamp=5.0, cx=1.0, cy=2.0, r1=0.5, r2=1.5, theta=0.7, vx=1.0, vy=-2.0),

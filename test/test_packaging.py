@@ -1,4 +1,5 @@
-"""The ROS side of the packaging: what `colcon build` installs is what `ros2 run` looks up.
+"""
+The ROS side of the packaging: what `colcon build` installs is what `ros2 run` looks up.
 
 Builds a copy of the package with colcon (colcon-core + colcon-ros + ament_package from PyPI)
 into a temporary workspace, then checks the ament index marker, the installed package.xml,
@@ -8,11 +9,11 @@ from __future__ import annotations
 
 import ast
 import os
+from pathlib import Path
 import shutil
 import subprocess
 import sys
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import pytest
 

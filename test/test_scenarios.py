@@ -3,12 +3,11 @@ import math
 
 import numpy as np
 import pytest
-
 from sim_world import geometry
 from sim_world.generator import generate_scenario
 from sim_world.obstacles import RigidObstacle
-from sim_world.scenario import (PAPER_MAPS, ObstacleSpec, Scenario, load_scenario,
-                                parse_number, resolve_scenario_path, save_scenario)
+from sim_world.scenario import (load_scenario, ObstacleSpec, PAPER_MAPS, parse_number,
+                                resolve_scenario_path, save_scenario, Scenario)
 from sim_world.world import SimWorld
 
 PAPER = {  # name: (points, obstacles, moving, ellipses, optimal clusters)

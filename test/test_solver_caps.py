@@ -9,12 +9,11 @@ machine can meet or miss: 1 us is exceeded by the first iteration anywhere.
 """
 from dataclasses import replace
 
-import numpy as np
-import pytest
-
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.mpc import brake_command, MpcPlanner
+import numpy as np
+import pytest
 
 STATE = np.array([0.0, 0.0, 3.0, -1.0])      # moving: a brake is visible in the force [m, m/s]
 GOAL = np.array([8.0, 0.0])                   # [m]
