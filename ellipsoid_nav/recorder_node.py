@@ -27,7 +27,7 @@ from pathlib import Path
 import sys
 import time
 
-from ellipsoid_common.config_io import describe
+from ellipsoid_common.config_io import describe, validate_fields
 from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
 from ellipsoid_nav.ros_params import declare_config
 import rclpy
@@ -50,28 +50,23 @@ class RecorderConfig:
     bag_path: str = describe('', 'output bag directory (must not exist or be empty); empty = '
                                  'rosbag2_YYYY_MM_DD-HH_MM_SS in the working directory')
     topics: list[str] = describe(DEMO_TOPICS, 'topics to record; each is subscribed once a '
-                                              'publisher appears')
+                                              'publisher appears', nonempty=True, prefix='/')
     flush_period_s: float = describe(1.0, 'write buffered data to disk at least this often, so '
-                                          'a killed recorder loses at most this much [s]')
-    discovery_period_s: float = describe(0.5, 'how often to look for wanted topics [s]')
-    write_period_s: float = describe(0.05, 'how often queued messages go into the bag [s]')
-    queue_depth: int = describe(100, 'keep-last depth of each recording subscription [messages]')
-    chunk_size_bytes: int = describe(262144, 'MCAP chunk size before compression [bytes]')
+                                          'a killed recorder loses at most this much [s]',
+                                          above=0.0)
+    discovery_period_s: float = describe(0.5, 'how often to look for wanted topics [s]', above=0.0)
+    write_period_s: float = describe(0.05, 'how often queued messages go into the bag [s]',
+                                     above=0.0)
+    queue_depth: int = describe(100, 'keep-last depth of each recording subscription [messages]',
+                                low=1)
+    chunk_size_bytes: int = describe(262144, 'MCAP chunk size before compression [bytes]', low=1)
     log_time_source: str = describe('system', "receive-time clock: 'system' (wall, rosbag2's "
                                               "default) or 'node' (node clock, sim time if "
-                                              'use_sim_time)')
+                                              'use_sim_time)', choices=LOG_TIME_SOURCES)
 
     def validate(self) -> None:
-        """Reject values the recorder cannot work with."""
-        if not self.topics or any(not t.startswith('/') for t in self.topics):
-            raise ValueError(f'topics must be absolute names, got {self.topics}')
-        for name in ('flush_period_s', 'discovery_period_s', 'write_period_s'):
-            if getattr(self, name) <= 0:
-                raise ValueError(f'{name} must be > 0 s')
-        if self.queue_depth < 1 or self.chunk_size_bytes < 1:
-            raise ValueError('queue_depth and chunk_size_bytes must be >= 1')
-        if self.log_time_source not in LOG_TIME_SOURCES:
-            raise ValueError(f'log_time_source must be one of {LOG_TIME_SOURCES}')
+        """Raise ``ValueError`` naming every field outside its rule."""
+        validate_fields(self)
 
 
 def default_bag_path(now: datetime | None = None) -> Path:

@@ -1,8 +1,9 @@
 """Declare a config dataclass as ROS parameters: defaults, descriptions, validation at set time."""
 from __future__ import annotations
 
+import array
 import dataclasses
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Iterable, TypeVar
 
 from ellipsoid_common import config_io
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
@@ -11,13 +12,28 @@ from rclpy.node import Node
 C = TypeVar('C')
 
 
+def plain_value(value: Any) -> Any:
+    """Return a parameter value as the config holds it: rclpy's array('d'/'q') as a list."""
+    if isinstance(value, (array.array, tuple)):
+        return list(value)
+    return value
+
+
+def descriptor(description: str, constraints: str) -> ParameterDescriptor:
+    """Return the descriptor of a config parameter: its description and its rule in words."""
+    return ParameterDescriptor(description=description, additional_constraints=constraints)
+
+
 def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | None = None) -> C:
     """
     Declare every leaf field of ``cls`` as a parameter and return the typed config.
 
-    Values from ``--params-file`` or ``-p`` override the dataclass defaults. A later
-    ``ros2 param set`` is checked by building the whole config again (``validate()`` included)
-    and is rejected with the reason when that fails; ``on_change`` gets the new config.
+    Values from ``--params-file`` or ``-p`` override the dataclass defaults; the config is
+    built and validated (every field's rule, then ``validate()``), so a bad start-up value
+    raises ``ValueError`` with the reason. A later ``set_parameters`` is checked the same way
+    on the whole candidate config and refused with the reason when that fails (the parameter
+    keeps its old value). Accepted changes are applied only after every callback of the node
+    accepted them (a post-set callback), and ``on_change`` then gets the new config.
 
     :param node: the node that owns the parameters.
     :param cls: a config dataclass built with :func:`ellipsoid_common.config_io.describe`.
@@ -25,26 +41,38 @@ def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | No
     """
     defaults = config_io.flatten(cls())
     texts = config_io.descriptions(cls)
+    rules = config_io.rules(cls)
     for name, default in defaults.items():
-        node.declare_parameter(name, default, ParameterDescriptor(description=texts[name]))
-    values = {name: node.get_parameter(name).value for name in defaults}
+        ftype, rule = rules[name]
+        node.declare_parameter(name, default, descriptor(texts[name], rule.text(ftype)))
+    values = {name: plain_value(node.get_parameter(name).value) for name in defaults}
     config = config_io.from_flat(cls, values)
 
+    def candidate(params: Iterable[Any]) -> dict[str, Any] | None:
+        """Return the flat values with the changes to this config, or None if none are."""
+        changes = {p.name: plain_value(p.value) for p in params if p.name in values}
+        return {**values, **changes} if changes else None
+
     def check(params: list[Any]) -> SetParametersResult:
-        candidate = dict(values)
-        for param in params:
-            if param.name in candidate:
-                candidate[param.name] = param.value
-        try:
-            new_config = config_io.from_flat(cls, candidate)
-        except (ValueError, TypeError) as error:
-            return SetParametersResult(successful=False, reason=str(error))
-        values.update(candidate)
-        if on_change is not None:
-            on_change(new_config)
+        flat = candidate(params)
+        if flat is not None:
+            try:
+                config_io.from_flat(cls, flat)
+            except (ValueError, TypeError) as error:
+                return SetParametersResult(successful=False, reason=str(error))
         return SetParametersResult(successful=True)
 
+    def apply(params: list[Any]) -> None:
+        flat = candidate(params)
+        if flat is None:
+            return
+        new_config = config_io.from_flat(cls, flat)
+        values.update(flat)
+        if on_change is not None:
+            on_change(new_config)
+
     node.add_on_set_parameters_callback(check)
+    node.add_post_set_parameters_callback(apply)
     return config
 
 

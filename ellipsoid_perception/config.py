@@ -10,32 +10,43 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ellipsoid_common.config_io import describe, from_ros_params_yaml
+from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')
+VBGMM_BACKENDS = ('fast', 'sklearn')
+VBGMM_INITS = ('fast_kmeans', 'sklearn_kmeans')
+LINKAGES = ('ward', 'complete', 'average', 'single')
+MVEE_VARIANTS = ('away-steps', 'plain')
+UNION_SOLVERS = ('clarabel', 'cvxpy')
+KALMAN_IMPLEMENTATIONS = ('batch', 'filterpy')
 
 
 @dataclass
 class ClusteringConfig:
     """Which clustering runs before Khachiyan, and its knobs."""
 
-    method: str = describe('vbgmm', 'Clustering method: ' + ', '.join(CLUSTERING_METHODS))
+    method: str = describe('vbgmm', 'Clustering method: ' + ', '.join(CLUSTERING_METHODS),
+                           choices=CLUSTERING_METHODS)
     vbgmm_backend: str = describe(
         'fast', "VB-GMM implementation: 'fast' (vectorised numpy, warm-started) or "
-        "'sklearn' (scikit-learn BayesianGaussianMixture, the paper-faithful reference)")
-    n_components_max: int = describe(30, 'Upper bound of VB-GMM components (Table I n_ell_max)')
+        "'sklearn' (scikit-learn BayesianGaussianMixture, the paper-faithful reference)",
+        choices=VBGMM_BACKENDS)
+    n_components_max: int = describe(30, 'Upper bound of VB-GMM components (Table I n_ell_max)',
+                                     low=1)
     weight_concentration_prior: float = describe(
-        0.0, 'Dirichlet-process concentration gamma; 0 = 1/n_components_max (sklearn default)')
+        0.0, 'Dirichlet-process concentration gamma; 0 = 1/n_components_max (sklearn default)',
+        low=0.0)
     covariance_prior_scale: float = describe(
         0.02, 'Isotropic covariance prior [m^2] of the Wishart; 0 = the cloud covariance '
-        '(sklearn default, which blurs obstacles much smaller than the map into one component)')
+        '(sklearn default, which blurs obstacles much smaller than the map into one component)',
+        low=0.0)
     mean_precision_prior: float = describe(
         0.03, 'Precision beta0 of the Gaussian prior on component means (sklearn '
         'mean_precision_prior, default 1). The Normal-Wishart prior adds '
         'beta0 N/(beta0 + N) (mean - cloud mean)(...)^T to a component scatter, so with 1 every '
         'component far from the map centre is inflated towards it (Map-5 pluses 6 m out became '
-        'one blob each); 0.03: measured to give the expected count on all five maps')
+        'one blob each); 0.03: measured to give the expected count on all five maps', above=0.0)
     init_by_object: bool = describe(
         True, 'Cold starts in two fits: a coarse fit (object_mean_precision_prior) finds the '
         'objects, k-means splits each into ~n_components_max/K pieces, and that partition '
@@ -43,26 +54,27 @@ class ClusteringConfig:
         'only one of the 30 centres, and the VB-GMM can only remove components')
     object_mean_precision_prior: float = describe(
         1.0, 'beta0 of the coarse object-finding fit of init_by_object (1 = sklearn default: '
-        'merges the pieces of each obstacle)')
+        'merges the pieces of each obstacle)', above=0.0)
     object_max_points: int = describe(
         0, 'If > 0, the coarse object-finding fit of init_by_object runs on an evenly strided '
         'subsample of at most this many points (every point is then labelled by one E-step of '
-        'that fit): objects are metres across, a few hundred points find them. 0 = all points')
-    max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit (each stage)')
+        'that fit): objects are metres across, a few hundred points find them. 0 = all points',
+        low=0)
+    max_iter: int = describe(100, 'Maximum VB-GMM iterations per cold fit (each stage)', low=1)
     tol: float = describe(1e-3, 'VB-GMM convergence tolerance: absolute change of the lower '
-                                'bound between iterations (as sklearn)')
+                                'bound between iterations (as sklearn)', low=0.0)
     tol_per_point: float = describe(
         2e-6, 'If > 0, the fast backend stops when the lower bound changes by less than this '
         'per point [nats], i.e. tol = tol_per_point * n points, instead of the absolute tol: '
         'the bound is a sum over points, so an absolute tol asks big clouds for ever finer '
         'relative precision (20k points ran into max_iter). 2e-6 = what tol 1e-3 is at '
-        "Map-1's 520 points. 0 = absolute tol (as sklearn, the reference)")
+        "Map-1's 520 points. 0 = absolute tol (as sklearn, the reference)", low=0.0)
     warm_start: bool = describe(True, 'Start each frame from the previous frame solution')
     cold_restart_every: int = describe(
         30, 'Cold restart after this many warm frames (0 = never); a safety net besides the '
         'restarts on a poor warm fit or a changed point count. A cold Map-5 frame costs '
         '~150-200 ms, 10x a warm one (60 frames per paper map: the expected count on as many '
-        'frames with 30 as with 10)')
+        'frames with 30 as with 10)', low=0)
     restart_point_iterations: int = describe(
         36000, 'If > 0, the periodic cold restart (cold_restart_every) runs in the background '
         'of the next frames instead of stalling one: each frame advances the cold fit by this '
@@ -72,46 +84,51 @@ class ClusteringConfig:
         "(+10 ms a frame for ~15 frames instead of one 150 ms frame), 69 at Map-1's 520, so a "
         'small cloud restarts within a frame or two. Deterministic: the same frames give the '
         'same labels in a node and in-process. 0 = the whole cold fit in one frame. Restarts on '
-        'a poor warm fit or a changed point count are always done at once')
+        'a poor warm fit or a changed point count are always done at once', low=0)
     min_component_weight: float = describe(
-        1e-3, 'Components with less weight are dropped as empty')
-    random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)')
+        1e-3, 'Components with less weight are dropped as empty', low=0.0, below=1.0)
+    random_state: int = describe(0, 'Seed of the clustering initialisation (deterministic)',
+                                 low=0, high=2**32 - 1)
     vbgmm_init: str = describe(
         'fast_kmeans', "Cold-start init of the fast VB-GMM: 'fast_kmeans' (seeded numpy "
-        "k-means++ + few Lloyd steps) or 'sklearn_kmeans' (sklearn KMeans, as the reference)")
-    vbgmm_init_kmeans_iter: int = describe(10, 'Lloyd iterations of the fast k-means init')
+        "k-means++ + few Lloyd steps) or 'sklearn_kmeans' (sklearn KMeans, as the reference)",
+        choices=VBGMM_INITS)
+    vbgmm_init_kmeans_iter: int = describe(10, 'Lloyd iterations of the fast k-means init', low=0)
     warm_max_point_change: float = describe(
-        0.2, 'Cold restart when the point count changes by more than this fraction')
+        0.2, 'Cold restart when the point count changes by more than this fraction', low=0.0)
     warm_lower_bound_margin: float = describe(
         0.5, 'Redo a warm frame cold when its lower bound per point is this much below the '
-        "previous frame's [nats/point]")
+        "previous frame's [nats/point]", low=0.0)
     n_clusters: int = describe(6, 'Cluster count for baselines that need one '
-                                  '(spectral, kmeans, hierarchical)')
-    dbscan_eps: float = describe(0.5, 'DBSCAN neighbourhood radius [m]')
-    dbscan_min_samples: int = describe(3, 'DBSCAN core-point neighbour count')
-    meanshift_bandwidth: float = describe(0.0, 'Mean-shift bandwidth [m]; 0 = estimated')
-    affinity_damping: float = describe(0.9, 'Affinity propagation damping in [0.5, 1)')
+                                  '(spectral, kmeans, hierarchical)', low=1)
+    dbscan_eps: float = describe(0.5, 'DBSCAN neighbourhood radius [m]', above=0.0)
+    dbscan_min_samples: int = describe(3, 'DBSCAN core-point neighbour count', low=1)
+    meanshift_bandwidth: float = describe(0.0, 'Mean-shift bandwidth [m]; 0 = estimated', low=0.0)
+    affinity_damping: float = describe(0.9, 'Affinity propagation damping in [0.5, 1)',
+                                       low=0.5, below=1.0)
     hierarchical_linkage: str = describe('ward', 'Hierarchical linkage: ward, complete, '
-                                                 'average, single')
+                                                 'average, single', choices=LINKAGES)
 
 
 @dataclass
 class MveeConfig:
     """Khachiyan minimum-volume enclosing ellipse per cluster."""
 
-    tolerance: float = describe(0.05, 'Khachiyan tolerance (Table I e_khachiyan)')
-    max_iter: int = describe(1000, 'Khachiyan iteration cap')
+    tolerance: float = describe(0.05, 'Khachiyan tolerance (Table I e_khachiyan)',
+                                above=0.0, below=1.0)
+    max_iter: int = describe(1000, 'Khachiyan iteration cap', low=1)
     on_hull: bool = describe(True, 'Run Khachiyan on the convex hull vertices only '
                                    '(same ellipse, fewer points)')
-    min_semi_axis: float = describe(0.05, 'Smallest semi-axis [m] for degenerate clusters')
+    min_semi_axis: float = describe(0.05, 'Smallest semi-axis [m] for degenerate clusters',
+                                    above=0.0)
     hull_directions: int = describe(
         32, 'With on_hull: hull vertices taken as the extreme points in this many directions '
-        '(0 = every vertex via Qhull)')
+        '(0 = every vertex via Qhull)', low=0)
     variant: str = describe(
         'away-steps', "Khachiyan variant: 'away-steps' (Wolfe-Atwood away steps, Todd & "
         'Yildirim 2007; stops when every lifted distance <= 3 (1 + tolerance), so the area is '
         "within (1 + tolerance)^1.5 of the optimum) or 'plain' (stops when the weight update "
-        "norm < tolerance, Moshtagh's rule, the reference)")
+        "norm < tolerance, Moshtagh's rule, the reference)", choices=MVEE_VARIANTS)
     vectorised: bool = describe(
         True, 'Fit all clusters of a frame in one vectorised pass (moments, hull, Khachiyan '
         'with rank-one updates of the inverse, cover); the same ellipses as the per-cluster '
@@ -125,12 +142,14 @@ class RefinementConfig:
 
     enabled: bool = describe(True, 'Run the refinement (ellipse merging)')
     merge_threshold: float = describe(0.6, 'Merge when the volume/OBB ratio is at least this '
-                                           '(Table I r_ell_threshold)')
+                                           '(Table I r_ell_threshold)', low=0.0)
     solver: str = describe('clarabel', "Union SDP solver: 'clarabel' (direct API, fast) or "
-                                       "'cvxpy' (cvxpy + Clarabel, reference)")
-    max_passes: int = describe(10, 'Refinement passes until the ellipse count stops changing')
+                                       "'cvxpy' (cvxpy + Clarabel, reference)",
+                                       choices=UNION_SOLVERS)
+    max_passes: int = describe(10, 'Refinement passes until the ellipse count stops changing',
+                               low=0)
     boundary_samples: int = describe(64, 'Boundary samples per ellipse for containment checks '
-                                         'and the Khachiyan fallback')
+                                         'and the Khachiyan fallback', low=3)
     pair_prefilter: bool = describe(
         True, 'Skip the OBB search for pairs whose cheap upper bound of the ratio (convex hull '
         'area from centres and shapes) is below the threshold: the same merges, fewer OBBs. '
@@ -146,7 +165,7 @@ class RefinementConfig:
         'ellipse fills pi/4 = 0.79 of it), and on crowded scenes the merges snowballed into one '
         'ellipse over the whole scene. 0.58: just below the least-filled merge Alg. 1 makes on '
         "the paper's five maps (0.589 over 40 frames each), so none of those changes; 0 = off "
-        '(Alg. 1 as the paper, the reference)')
+        '(Alg. 1 as the paper, the reference)', low=0.0, below=1.0)
     reuse_unions: bool = describe(
         True, "Reuse the previous frame's union of a pair that comes back congruent (same "
         'semi-axes and relative pose to reuse_tolerance: a rigid obstacle with the same '
@@ -155,40 +174,43 @@ class RefinementConfig:
         'reference)')
     reuse_tolerance: float = describe(
         1e-6, 'Relative agreement of shapes and relative pose for reuse_unions (a partition '
-        'that differs by one point changes them by ~1e-2)')
+        'that differs by one point changes them by ~1e-2)', above=0.0, below=1e-2)
 
 
 @dataclass
 class TrackerConfig:
     """Matching by feature vector [xc, yc, r1, r2, theta] and Kalman-filtered velocities."""
 
-    match_gate: float = describe(2.0, 'Largest feature distance accepted as the same obstacle')
-    max_missed_frames: int = describe(3, 'Drop a track after this many frames unseen')
+    match_gate: float = describe(2.0, 'Largest feature distance accepted as the same obstacle',
+                                 above=0.0)
+    max_missed_frames: int = describe(3, 'Drop a track after this many frames unseen', low=0)
     process_noise_accel: float = describe(1.0, 'Kalman process noise: linear accel std '
-                                               '[m/s^2]')
+                                               '[m/s^2]', low=0.0)
     process_noise_alpha: float = describe(1.0, 'Kalman process noise: angular accel std '
-                                               '[rad/s^2]')
-    measurement_noise_pos: float = describe(0.05, 'Centre measurement noise std [m]')
-    measurement_noise_theta: float = describe(0.05, 'Angle measurement noise std [rad]')
-    initial_velocity_std: float = describe(10.0, 'Velocity std of a new track [m/s]')
-    initial_omega_std: float = describe(5.0, 'Angular velocity std of a new track [rad/s]')
+                                               '[rad/s^2]', low=0.0)
+    measurement_noise_pos: float = describe(0.05, 'Centre measurement noise std [m]', above=0.0)
+    measurement_noise_theta: float = describe(0.05, 'Angle measurement noise std [rad]', above=0.0)
+    initial_velocity_std: float = describe(10.0, 'Velocity std of a new track [m/s]', low=0.0)
+    initial_omega_std: float = describe(5.0, 'Angular velocity std of a new track [rad/s]',
+                                        low=0.0)
     shape_change_noise: float = describe(
         1.0, 'Position variance added to a matched track before its update, per squared '
         'change of each semi-axis since its last measurement, along that axis [m^2/m^2]. A '
         'refitted ellipse that grows or shrinks by dr shifts its centre by up to about dr '
         'without the obstacle moving (a cold VB-GMM restart does this every '
         'cold_restart_every frames); the filter then takes the shift as a jump in position, '
-        'not as velocity. 0 = off (every centre shift is motion)')
+        'not as velocity. 0 = off (every centre shift is motion)', low=0.0)
     circular_tolerance: float = describe(
         0.1, 'Ellipses with (r2 - r1) / r2 below this have no meaningful angle: theta is '
-        'neither matched nor measured')
-    theta_weight: float = describe(1.0, 'Weight of the angle in the feature distance [m/rad]')
+        'neither matched nor measured', low=0.0, high=1.0)
+    theta_weight: float = describe(1.0, 'Weight of the angle in the feature distance [m/rad]',
+                                   low=0.0)
     publish_missed: bool = describe(False, 'Also output tracks coasting through missed frames '
                                            '(at their predicted pose)')
     kalman: str = describe(
         'batch', "Kalman filter implementation: 'batch' (the same predict/update equations as "
         "filterpy, Joseph form, on all tracks at once in numpy) or 'filterpy' (one filterpy "
-        'KalmanFilter per track, the reference)')
+        'KalmanFilter per track, the reference)', choices=KALMAN_IMPLEMENTATIONS)
 
 
 @dataclass
@@ -200,56 +222,15 @@ class PerceptionConfig:
     refinement: RefinementConfig = field(default_factory=RefinementConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     max_points: int = describe(20000, 'Cloud size cap; larger clouds are downsampled '
-                                      'deterministically')
+                                      'deterministically', low=1)
     max_threads: int = describe(
         1, "Threads BLAS and OpenMP may use while a frame is processed (0 = the libraries' "
         'own setting); the per-frame matrices are tiny, so extra threads only spin-wait and, '
-        'on a shared machine, slowed frames 5-20x (measured)')
+        'on a shared machine, slowed frames 5-20x (measured)', low=0)
 
     def validate(self) -> None:
-        """Raise ``ValueError`` on values no algorithm can use."""
-        if self.clustering.method not in CLUSTERING_METHODS:
-            raise ValueError(f'clustering.method must be one of {CLUSTERING_METHODS}')
-        if self.clustering.vbgmm_backend not in ('fast', 'sklearn'):
-            raise ValueError("clustering.vbgmm_backend must be 'fast' or 'sklearn'")
-        if self.clustering.n_components_max < 1 or self.clustering.n_clusters < 1:
-            raise ValueError('clustering.n_components_max and n_clusters must be >= 1')
-        if not (self.clustering.mean_precision_prior > 0.0
-                and self.clustering.object_mean_precision_prior > 0.0):
-            raise ValueError('clustering.mean_precision_prior and object_mean_precision_prior '
-                             'must be > 0')
-        if self.clustering.covariance_prior_scale < 0.0:
-            raise ValueError('clustering.covariance_prior_scale must be >= 0')
-        if (self.clustering.object_max_points < 0
-                or self.clustering.restart_point_iterations < 0):
-            raise ValueError('clustering.object_max_points and restart_point_iterations must '
-                             'be >= 0')
-        if self.clustering.max_iter < 1:
-            raise ValueError('clustering.max_iter must be >= 1')
-        if self.clustering.tol_per_point < 0.0:
-            raise ValueError('clustering.tol_per_point must be >= 0')
-        if not 0.0 < self.mvee.tolerance < 1.0:
-            raise ValueError('mvee.tolerance must be in (0, 1)')
-        if self.mvee.min_semi_axis <= 0.0:
-            raise ValueError('mvee.min_semi_axis must be > 0')
-        if self.mvee.hull_directions < 0 or self.mvee.max_iter < 1:
-            raise ValueError('mvee.hull_directions must be >= 0 and mvee.max_iter >= 1')
-        if self.mvee.variant not in ('away-steps', 'plain'):
-            raise ValueError("mvee.variant must be 'away-steps' or 'plain'")
-        if self.refinement.solver not in ('clarabel', 'cvxpy'):
-            raise ValueError("refinement.solver must be 'clarabel' or 'cvxpy'")
-        if not 0.0 <= self.refinement.union_fill_threshold < 1.0:
-            raise ValueError('refinement.union_fill_threshold must be in [0, 1)')
-        if not 0.0 < self.refinement.reuse_tolerance < 1e-2:
-            raise ValueError('refinement.reuse_tolerance must be in (0, 1e-2)')
-        if self.tracker.shape_change_noise < 0.0:
-            raise ValueError('tracker.shape_change_noise must be >= 0')
-        if self.tracker.kalman not in ('batch', 'filterpy'):
-            raise ValueError("tracker.kalman must be 'batch' or 'filterpy'")
-        if self.max_points < 1:
-            raise ValueError('max_points must be >= 1')
-        if self.max_threads < 0:
-            raise ValueError('max_threads must be >= 0')
+        """Raise ``ValueError`` naming every field outside its rule (finite, range, choices)."""
+        validate_fields(self)
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'
@@ -289,40 +270,38 @@ class PerceptionConfig:
 class PerceptionNodeConfig:
     """``perception_node``'s own settings (topics and frames are read once at start-up)."""
 
-    points_topic: str = describe('/obstacles/points', 'PointCloud2 input topic (start-up only)')
+    points_topic: str = describe('/obstacles/points', 'PointCloud2 input topic (start-up only)',
+                                 nonempty=True)
     scan_topic: str = describe('/scan', 'LaserScan input topic, used when use_scan is true '
-                                        '(start-up only)')
+                                        '(start-up only)', nonempty=True)
     odom_topic: str = describe('/odom', 'Odometry used to move robot-frame clouds into the '
-                                        'fixed frame (start-up only)')
-    ellipses_topic: str = describe('/ellipses', 'Output ellipse array topic (start-up only)')
+                                        'fixed frame (start-up only)', nonempty=True)
+    ellipses_topic: str = describe('/ellipses', 'Output ellipse array topic (start-up only)',
+                                   nonempty=True)
     markers_topic: str = describe('/ellipses/markers', 'Output MarkerArray topic '
-                                                       '(start-up only)')
+                                                       '(start-up only)', nonempty=True)
     fixed_frame: str = describe('odom', 'Fixed frame of the output; clouds in it are used as '
-                                        'they are')
+                                        'they are', nonempty=True)
     use_points: bool = describe(True, 'Subscribe to the PointCloud2 topic (start-up only)')
     use_scan: bool = describe(False, 'Subscribe to the LaserScan topic (start-up only)')
-    odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup')
-    odom_max_dt: float = describe(0.5, 'Largest |cloud stamp - odometry stamp| accepted [s]')
-    diagnostics_period: float = describe(1.0, 'Period of /diagnostics [s] (start-up only)')
+    odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup',
+                                       low=1)
+    odom_max_dt: float = describe(0.5, 'Largest |cloud stamp - odometry stamp| accepted [s]',
+                                  above=0.0)
+    diagnostics_period: float = describe(1.0, 'Period of /diagnostics [s] (start-up only)',
+                                         above=0.0)
     executor_threads: int = describe(
         1, 'Executor threads (start-up only): 1 = SingleThreadedExecutor (a cloud arriving '
         'during a frame waits for it, nothing is lost); > 1 = MultiThreadedExecutor with inputs '
         "and processing in separate callback groups. rclpy's MultiThreadedExecutor spins while "
         'a mutually exclusive group is busy (ros2/rclpy#1223, #1452): measured here it made every '
-        'perception stage ~2x slower and the lockstep demo loop 35 % slower')
+        'perception stage ~2x slower and the lockstep demo loop 35 % slower', low=1)
 
     def validate(self) -> None:
-        """Raise ``ValueError`` on unusable settings."""
-        if not self.fixed_frame:
-            raise ValueError('fixed_frame must not be empty')
-        if self.odom_buffer_length < 1:
-            raise ValueError('odom_buffer_length must be >= 1')
-        if self.odom_max_dt <= 0.0 or self.diagnostics_period <= 0.0:
-            raise ValueError('odom_max_dt and diagnostics_period must be > 0')
+        """Raise ``ValueError`` on a field outside its rule, or when no input is enabled."""
+        validate_fields(self)
         if not (self.use_points or self.use_scan):
             raise ValueError('at least one of use_points, use_scan must be true')
-        if self.executor_threads < 1:
-            raise ValueError('executor_threads must be >= 1')
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ellipsoid_common.config_io import describe, from_ros_params_yaml
+from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
 
 SENSING_MODES = ('map', 'lidar')
 
@@ -19,12 +19,13 @@ SENSING_MODES = ('map', 'lidar')
 class LidarConfig:
     """A 2D range sensor on the vehicle, ray-cast against the true polygons."""
 
-    beams: int = describe(360, 'Number of beams over the field of view')
+    beams: int = describe(360, 'Number of beams over the field of view', low=1)
     fov_rad: float = describe(6.283185307179586, 'Field of view [rad]; 2 pi = all around, '
-                                                 'centred on base_link +x')
-    max_range_m: float = describe(10.0, 'Returns farther than this are not reported [m]')
-    min_range_m: float = describe(0.05, 'Returns nearer than this are not reported [m]')
-    range_noise_std_m: float = describe(0.0, 'Gaussian range noise std [m]')
+                                                 'centred on base_link +x', above=0.0, high=6.2832)
+    max_range_m: float = describe(10.0, 'Returns farther than this are not reported [m]',
+                                  above=0.0)
+    min_range_m: float = describe(0.05, 'Returns nearer than this are not reported [m]', low=0.0)
+    range_noise_std_m: float = describe(0.0, 'Gaussian range noise std [m]', low=0.0)
 
 
 @dataclass
@@ -32,34 +33,39 @@ class SimConfig:
     """Simulator settings; defaults are the team's fixed choices (DESIGN §7)."""
 
     # --- scenario and episode
-    scenario: str = describe('map-5', 'Scenario name (map-1 .. map-5) or path to a YAML file')
-    physics_rate_hz: float = describe(200.0, 'Vehicle integration and collision-check rate [Hz]')
-    sensor_rate_hz: float = describe(20.0, 'Observation (cloud, odom) rate [Hz]')
+    scenario: str = describe('map-5', 'Scenario name (map-1 .. map-5) or path to a YAML file',
+                             nonempty=True)
+    physics_rate_hz: float = describe(200.0, 'Vehicle integration and collision-check rate [Hz]',
+                                      above=0.0)
+    sensor_rate_hz: float = describe(20.0, 'Observation (cloud, odom) rate [Hz]', above=0.0)
     # --- sensing
     sensing_mode: str = describe('map', "'map': every obstacle point each frame (the paper); "
-                                        "'lidar': ray-cast range sensor on the vehicle")
-    point_noise_std_m: float = describe(0.0, 'Gaussian noise std added to map-mode points [m]')
-    dropout_prob: float = describe(0.0, 'Probability that a map-mode point is dropped per frame')
+                                        "'lidar': ray-cast range sensor on the vehicle",
+                                        choices=SENSING_MODES)
+    point_noise_std_m: float = describe(0.0, 'Gaussian noise std added to map-mode points [m]',
+                                        low=0.0)
+    dropout_prob: float = describe(0.0, 'Probability that a map-mode point is dropped per frame',
+                                   low=0.0, below=1.0)
     lidar: LidarConfig = field(default_factory=LidarConfig)
-    seed: int = describe(0, 'Seed of sensor noise and dropout (deterministic runs)')
+    seed: int = describe(0, 'Seed of sensor noise and dropout (deterministic runs)', low=0)
     # --- vehicle (paper §V, Table I)
-    mass_kg: float = describe(1.0, 'Point-mass vehicle mass [kg]')
-    max_force_n: float = describe(20.0, 'Force saturation per axis [N]')
-    max_speed_mps: float = describe(20.0, 'Velocity clip per axis [m/s]')
+    mass_kg: float = describe(1.0, 'Point-mass vehicle mass [kg]', above=0.0)
+    max_force_n: float = describe(20.0, 'Force saturation per axis [N]', above=0.0)
+    max_speed_mps: float = describe(20.0, 'Velocity clip per axis [m/s]', above=0.0)
     # --- node shell (ignored by the core)
     command_timeout_s: float = describe(0.5, 'A /cmd_force older than this (sim time) counts '
-                                             'as zero force [s]')
+                                             'as zero force [s]', above=0.0)
     command_limit_n: float = describe(1000.0, 'Commands with a component beyond this are '
                                               'rejected as bad input [N] (in-range ones saturate '
-                                              'at max_force_n)')
+                                              'at max_force_n)', above=0.0)
     real_time_factor: float = describe(1.0, 'Sim seconds per wall second (timer runs at '
-                                            'sensor_rate_hz * real_time_factor)')
+                                            'sensor_rate_hz * real_time_factor)', above=0.0)
     publish_clock: bool = describe(False, 'Publish /clock with the sim time and stamp with it '
                                           '(run the other nodes with use_sim_time)')
     wait_for_subscribers: bool = describe(True, 'Hold the episode at t = 0 until the cloud has '
                                                 'a subscriber and /cmd_force a publisher')
     wait_timeout_s: float = describe(0.0, 'Start anyway after waiting this long [s] (0 = wait '
-                                          'forever)')
+                                          'forever)', low=0.0)
     ready_topic: str = describe(
         '', 'While holding t = 0, publish the t = 0 frame and wait for one message on this '
             'std_msgs/Float64MultiArray topic (e.g. /ellipses), so the cold first perception '
@@ -71,22 +77,26 @@ class SimConfig:
                'ellipses. Outcomes then do not depend on machine speed; real_time_factor '
                'becomes the top speed. Assumes the planner runs at sensor_rate_hz')
     lockstep_timeout_s: float = describe(2.0, 'In lockstep, wall time to wait for an answer '
-                                              'before stepping anyway (warned and counted) [s]')
+                                              'before stepping anyway (warned and counted) [s]',
+                                              above=0.0)
     lockstep_max_lag_s: float = describe(
         0.25, 'In lockstep, how far (wall time) the sim may fall behind its real-time schedule '
         'and still make it up by stepping as soon as the loop answers; beyond that the '
         'schedule restarts from now, so after a long stall the sim does not race. With a '
         'lag of a few frames real_time_factor is the mean speed whenever the loop answers in '
-        'less than a period on average; 0 = never catch up [s]')
+        'less than a period on average; 0 = never catch up [s]', low=0.0)
     start_delay_s: float = describe(0.5, 'Wall-time pause after the peers connect, before t '
-                                         'starts running [s]')
+                                         'starts running [s]', low=0.0)
     stop_on_outcome: bool = describe(True, 'Freeze the world when the episode ends')
     exit_on_outcome: bool = describe(False, 'Exit the process after publishing the outcome')
     exit_linger_s: float = describe(1.0, 'Keep spinning this long after the outcome before '
-                                         'exiting, so latched topics reach late readers [s]')
-    ground_truth_every: int = describe(1, 'Publish /sim/ground_truth every N frames')
-    fixed_frame: str = describe('odom', 'Fixed frame of clouds, odometry and markers')
-    vehicle_frame: str = describe('base_link', 'Vehicle frame (child of odometry, lidar frame)')
+                                         'exiting, so latched topics reach late readers [s]',
+                                         low=0.0)
+    ground_truth_every: int = describe(1, 'Publish /sim/ground_truth every N frames', low=1)
+    fixed_frame: str = describe('odom', 'Fixed frame of clouds, odometry and markers',
+                                nonempty=True)
+    vehicle_frame: str = describe('base_link', 'Vehicle frame (child of odometry, lidar frame)',
+                                  nonempty=True)
 
     @property
     def physics_dt(self) -> float:
@@ -99,37 +109,12 @@ class SimConfig:
         return 1.0 / self.sensor_rate_hz
 
     def validate(self) -> None:
-        """Raise ``ValueError`` on values the simulator cannot run with."""
-        if self.sensing_mode not in SENSING_MODES:
-            raise ValueError(f'sensing_mode must be one of {SENSING_MODES}')
-        if self.physics_rate_hz <= 0 or self.sensor_rate_hz <= 0:
-            raise ValueError('physics_rate_hz and sensor_rate_hz must be > 0')
+        """Raise ``ValueError`` on a field outside its rule, or on inconsistent fields."""
+        validate_fields(self)
         if self.physics_rate_hz < self.sensor_rate_hz:
             raise ValueError('physics_rate_hz must be >= sensor_rate_hz')
-        if not 0.0 <= self.dropout_prob < 1.0:
-            raise ValueError('dropout_prob must be in [0, 1)')
-        if self.point_noise_std_m < 0 or self.lidar.range_noise_std_m < 0:
-            raise ValueError('noise std must be >= 0')
-        if self.lidar.beams < 1 or not 0.0 < self.lidar.fov_rad <= 6.2832:
-            raise ValueError('lidar.beams must be >= 1 and lidar.fov_rad in (0, 2 pi]')
-        if not 0.0 <= self.lidar.min_range_m < self.lidar.max_range_m:
-            raise ValueError('lidar needs 0 <= min_range_m < max_range_m')
-        if self.mass_kg <= 0 or self.max_force_n <= 0 or self.max_speed_mps <= 0:
-            raise ValueError('mass_kg, max_force_n and max_speed_mps must be > 0')
-        if self.command_timeout_s <= 0 or self.command_limit_n <= 0:
-            raise ValueError('command_timeout_s and command_limit_n must be > 0')
-        if self.real_time_factor <= 0:
-            raise ValueError('real_time_factor must be > 0')
-        if self.wait_timeout_s < 0 or self.start_delay_s < 0 or self.exit_linger_s < 0:
-            raise ValueError('wait_timeout_s, start_delay_s and exit_linger_s must be >= 0')
-        if self.lockstep_timeout_s <= 0:
-            raise ValueError('lockstep_timeout_s must be > 0')
-        if self.lockstep_max_lag_s < 0:
-            raise ValueError('lockstep_max_lag_s must be >= 0')
-        if self.ground_truth_every < 1:
-            raise ValueError('ground_truth_every must be >= 1')
-        if not self.scenario:
-            raise ValueError('scenario must name a scenario or a file')
+        if not self.lidar.min_range_m < self.lidar.max_range_m:
+            raise ValueError('lidar needs min_range_m < max_range_m')
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'sim_world_node') -> 'SimConfig':
