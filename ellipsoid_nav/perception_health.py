@@ -23,7 +23,9 @@ class PerceptionHealth:
         self.frames_processed = self.clouds_received = self.odom_received = 0
         self.clouds_skipped = self.tracker_resets = 0
         self.points_nonfinite = 0   # dropped: NaN/inf points and invalid scan readings
-        self.points_capped = 0      # dropped by the core's max_points cap
+        self.points_capped = 0      # dropped by the max_points cap (scan adapter or core)
+        self.stamps_replaced = 0    # zero/repeated source stamps given the receive time
+        self.rows_dropped = 0       # track rows not published (non-finite or radii <= 0)
         self.rejected: collections.Counter[str] = collections.Counter()
         self._compute_ms: collections.deque[float] = collections.deque(maxlen=COMPUTE_WINDOW)
         self._last_stats: dict[str, float] = {}
@@ -35,12 +37,26 @@ class PerceptionHealth:
             self.rejected[reason] += 1
             return self.rejected[reason] == 1
 
-    def cloud(self, n_invalid: int, replaced: bool) -> None:
+    def cloud(self, n_invalid: int, replaced: bool, n_capped: int = 0) -> None:
         """Count a stored cloud or scan, its dropped readings, and whether it replaced one."""
         with self._lock:
             self.clouds_received += 1
             self.points_nonfinite += n_invalid
+            self.points_capped += n_capped
             self.clouds_skipped += int(replaced)
+
+    def stamp_replaced(self) -> bool:
+        """Count a frame processed at its receive time; return whether it is the first."""
+        with self._lock:
+            self.stamps_replaced += 1
+            return self.stamps_replaced == 1
+
+    def rows_dropped_nonfinite(self, n_rows: int) -> bool:
+        """Count track rows withheld from ``/ellipses``; return whether they are the first."""
+        with self._lock:
+            first = self.rows_dropped == 0
+            self.rows_dropped += n_rows
+            return first
 
     def odometry(self) -> None:
         """Count an accepted odometry message."""
@@ -70,6 +86,8 @@ class PerceptionHealth:
                 'tracker_resets': self.tracker_resets,
                 'points_nonfinite_dropped': self.points_nonfinite,
                 'points_capped': self.points_capped,
+                'stamps_replaced': self.stamps_replaced,
+                'rows_dropped_nonfinite': self.rows_dropped,
                 'tracks_last': self._last_n_tracks,
                 'rejected_total': sum(self.rejected.values()),
                 **timing_values('compute', self._compute_ms),

@@ -6,8 +6,11 @@ replay and the closed loop share. Sensor callbacks only validate, decode and sto
 cloud (a newer one replaces an unprocessed one and the skip is counted: no queue); odometry goes
 into the front end's pose history. A guard condition in its own callback group wakes the
 processing callback, which runs the front end and publishes ``/ellipses`` and
-``/ellipses/markers`` with the source cloud stamp (an empty world is N = 0 rows). Bad input
-never stops the node: it is counted per reason on ``/diagnostics`` and warned about, throttled.
+``/ellipses/markers`` with the source cloud stamp (an empty world is N = 0 rows); a zero or
+repeated stamp is replaced by the receive time (``frame_stamp``), so a sensor without stamps
+still gets answers. Bad input never stops the node: it is counted per reason on
+``/diagnostics`` and warned about, throttled; so are withheld non-finite rows. A scan is capped
+at ``max_points`` before its beams become points.
 Frames other than the fixed frame are the robot frame of ``/odom``: no sensor offset without tf2.
 """
 from __future__ import annotations
@@ -42,9 +45,10 @@ WARN_THROTTLE = 5.0   # [s] between repeated warnings of one kind
 
 
 class PendingCloud(NamedTuple):
-    """A decoded cloud waiting for the processing callback: stamp, frame, (n, 2) points [m]."""
+    """A decoded cloud waiting for processing: stamps, frame, (n, 2) points [m]."""
 
-    stamp: Time
+    stamp: Time        # the message's source stamp
+    received: Time     # node clock when it arrived (used for a zero or repeated stamp)
     frame_id: str
     points: np.ndarray
 
@@ -107,12 +111,15 @@ class PerceptionNode(Node):
 
     def _reject(self, kind: str, error: CloudRejected | Rejection) -> None:
         """Count a rejected message; warn at once for a new reason, throttled afterwards."""
+        self._warn(self.health.reject(error.reason), f'rejected {kind}: {error}')
+
+    def _warn(self, first: bool, text: str) -> None:
+        """Warn at once the first time (saying it is counted), throttled afterwards."""
         # Two call sites: rclpy keeps one logging context (throttle or not) per call site.
-        if self.health.reject(error.reason):
-            self.get_logger().warning(f'rejected {kind}: {error} (counted on /diagnostics)')
+        if first:
+            self.get_logger().warning(f'{text} (counted on /diagnostics)')
         else:
-            self.get_logger().warning(f'rejected {kind}: {error}',
-                                      throttle_duration_sec=WARN_THROTTLE)
+            self.get_logger().warning(text, throttle_duration_sec=WARN_THROTTLE)
 
     def _on_cloud(self, msg: PointCloud2) -> None:
         try:
@@ -124,18 +131,20 @@ class PerceptionNode(Node):
 
     def _on_scan(self, msg: LaserScan) -> None:
         try:
-            points, stats = scan_to_xy_with_stats(msg)
+            points, stats = scan_to_xy_with_stats(msg, self.config.max_points)
         except CloudRejected as error:
             self._reject('LaserScan', error)
             return
-        self._store(msg, points, stats.n_nonfinite)
+        self._store(msg, points, stats.n_nonfinite, stats.n_capped)
 
-    def _store(self, msg: PointCloud2 | LaserScan, points: np.ndarray, n_invalid: int) -> None:
+    def _store(self, msg: PointCloud2 | LaserScan, points: np.ndarray, n_invalid: int,
+               n_capped: int = 0) -> None:
         """Keep the latest decoded cloud (replacing an unprocessed one) and wake processing."""
+        received = self.get_clock().now().to_msg()
         with self._lock:
             replaced = self._pending is not None
-            self._pending = PendingCloud(msg.header.stamp, msg.header.frame_id, points)
-        self.health.cloud(n_invalid, replaced)
+            self._pending = PendingCloud(msg.header.stamp, received, msg.header.frame_id, points)
+        self.health.cloud(n_invalid, replaced, n_capped)
         self._wake.trigger()
 
     def _on_odom(self, msg: Odometry) -> None:
@@ -168,23 +177,31 @@ class PerceptionNode(Node):
         cloud = self._take_pending()
         if cloud is None:
             return
+        source_s = stamp_to_seconds(cloud.stamp)
+        stamp_s, why = self._front.frame_stamp(source_s, stamp_to_seconds(cloud.received))
+        stamp = cloud.received if why else cloud.stamp
+        if why:
+            self._warn(self.health.stamp_replaced(), f'cloud stamp {source_s:.9f} s ({why}): '
+                                                     f'processed at its receive time instead')
 
         def publish(tracks: list) -> None:
             self.ellipses_pub.publish(encode_tracks(tracks))
-            self.markers_pub.publish(tracks_to_markers(tracks, self.settings.fixed_frame,
-                                                       cloud.stamp))
+            self.markers_pub.publish(tracks_to_markers(tracks, self.settings.fixed_frame, stamp))
 
-        result = self._front.process(stamp_to_seconds(cloud.stamp), cloud.frame_id,
-                                     cloud.points, on_answer=publish)
+        result = self._front.process(stamp_s, cloud.frame_id, cloud.points, on_answer=publish)
         if isinstance(result, Rejection):
             self._reject('cloud', result)
             return
         self.health.frame(result)
+        if result.dropped_rows:
+            rows = ', '.join(f'track {i}: {why}' for i, why in result.dropped_rows)
+            self._warn(self.health.rows_dropped_nonfinite(len(result.dropped_rows)),
+                       f'not published ({rows}); perception reset, the obstacle returns '
+                       f'from its points next frame')
         if result.tracker_reset:
             self.get_logger().warning(
-                f'time went backwards ({result.backwards_from_s:.3f} -> '
-                f'{stamp_to_seconds(cloud.stamp):.3f} s): tracker reset',
-                throttle_duration_sec=WARN_THROTTLE)
+                f'stamps jumped back or changed clock ({result.jump_from_s:.3f} -> '
+                f'{stamp_s:.3f} s): tracker reset', throttle_duration_sec=WARN_THROTTLE)
 
     def diagnostics_values(self) -> dict[str, str]:
         """Return the health counters as strings (what ``/diagnostics`` carries)."""

@@ -11,7 +11,9 @@ shared with other callbacks or a bag writer stays untouched).
 Decoding does not clean: a cloud's NaN/inf points (``is_dense`` is never trusted) and the
 ``max_points`` cap are left to ``ellipsoid_perception.pipeline.clean_points``, the one place
 that does both, because every caller of the core (node, replay, closed loop, benchmarks) goes
-through it. A scan's invalid readings are dropped here: they are not points at all.
+through it. A scan's invalid readings are dropped here: they are not points at all. A scan may
+also be capped here, before its beams become points (``max_points``): the same strided rule on
+the same valid readings, so the core then receives exactly the points it would have kept.
 
 No rclpy import: message types only, so replay tools and tests use it without a ROS graph.
 """
@@ -22,6 +24,7 @@ import math
 from typing import Sequence
 
 from builtin_interfaces.msg import Time
+from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_nav.nav_conversions import quaternion_to_yaw, seconds_to_stamp
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -68,6 +71,7 @@ class CloudStats:
 
     n_input: int = 0      # scan readings in the message
     n_nonfinite: int = 0  # dropped: invalid readings (inf/NaN, 0, outside the range limits)
+    n_capped: int = 0     # valid readings dropped by the max_points cap
 
 
 # ----------------------------------------------------------------------------- PointCloud2
@@ -188,33 +192,40 @@ def _validate_scan(msg: LaserScan, n_ranges: int) -> None:
                                             f'{msg.range_max}')
 
 
-def scan_to_xy_with_stats(msg: LaserScan) -> tuple[np.ndarray, CloudStats]:
+def scan_to_xy_with_stats(msg: LaserScan, max_points: int = 0
+                          ) -> tuple[np.ndarray, CloudStats]:
     """
     Convert a scan to (n, 2) points in the scan's own frame, with what was dropped.
 
     Readings that are inf/NaN, 0 or outside ``[range_min, range_max]`` are dropped (REP 117
-    uses inf/NaN for "no return"); they count as ``n_nonfinite``.
+    uses inf/NaN for "no return"); they count as ``n_nonfinite``. With ``max_points`` > 0 the
+    valid readings are then capped by :func:`~ellipsoid_common.sampling.strided_subsample`
+    (the rule ``clean_points`` applies to clouds) before any trigonometry, so the cost of a
+    100 000-beam scan is that of the points kept; they count as ``n_capped``.
 
     :raises CloudRejected: when the angle grid does not match the number of ranges.
     """
     ranges = np.asarray(msg.ranges, dtype=np.float64)
     _validate_scan(msg, ranges.size)
-    angles = msg.angle_min + msg.angle_increment * np.arange(ranges.size)
     with np.errstate(invalid='ignore'):
         valid = (np.isfinite(ranges) & (ranges > 0.0)
                  & (ranges >= msg.range_min) & (ranges <= msg.range_max))
-    r, a = ranges[valid], angles[valid]
+    indices = np.flatnonzero(valid)
+    kept = strided_subsample(indices, max_points)
+    r, a = ranges[kept], msg.angle_min + msg.angle_increment * kept
     xy = np.column_stack((r * np.cos(a), r * np.sin(a)))
-    return xy, CloudStats(n_input=int(ranges.size), n_nonfinite=int(ranges.size - valid.sum()))
+    return xy, CloudStats(n_input=int(ranges.size), n_nonfinite=int(ranges.size - indices.size),
+                          n_capped=int(indices.size - kept.size))
 
 
-def scan_to_xy(msg: LaserScan) -> np.ndarray:
+def scan_to_xy(msg: LaserScan, max_points: int = 0) -> np.ndarray:
     """
     Convert a scan to (n, 2) points [m] in the scan's own frame (invalid readings dropped).
 
+    :param max_points: cap on the points (0: none), as :func:`scan_to_xy_with_stats`.
     :raises CloudRejected: when the angle grid does not match the number of ranges.
     """
-    return scan_to_xy_with_stats(msg)[0]
+    return scan_to_xy_with_stats(msg, max_points)[0]
 
 
 def ranges_to_scan(ranges: Sequence[float] | np.ndarray, angle_min: float,

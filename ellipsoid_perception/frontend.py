@@ -8,11 +8,21 @@ Perception's per-frame front end: one policy for the node, replay and the closed
    odometry pose nearest in time to the frame's stamp, which must be within ``max_pose_age_s``
    (a frame without a frame id cannot be placed and is rejected);
 2. applies the stamp rules: a stamp equal to the last frame's is rejected (the same frame
-   twice would give a zero time step), a stamp before it resets the core (a bag loop);
+   twice would give a zero time step), a stamp before it resets the core (a bag loop), and so
+   does a switch between source stamps and receive times (below: a time step across two
+   clocks means nothing); a non-finite stamp is rejected;
 3. runs the core's ``update`` (a core error rejects the frame and resets the core, so one bad
-   frame never stops a node), hands the tracks to the caller's ``on_answer`` (publish them),
+   frame never stops a node), drops every track row that is not publishable (non-finite, or
+   radii not > 0, see :func:`row_problem`; the core is then reset so the obstacle comes back
+   next frame from its points), hands the rest to the caller's ``on_answer`` (publish them),
    and only then runs the core's deferred background step, which never changes this frame's
    answer (DESIGN §5).
+
+A live sensor's stamps are checked first by :meth:`PerceptionFrontEnd.frame_stamp`, which the
+node calls with the receive time: a stamp of zero, or the same as the previous frame's, is a
+sensor without proper stamps and is replaced by the receive time, so it still gets answers.
+Replay and the closed loop do not call it (their stamps are the recorded or simulated ones).
+Every freshness test is written ``not (age <= limit)``, so a NaN age or limit means stale.
 
 It returns a :class:`FrameResult` or a :class:`Rejection` whose ``reason`` is a short stable
 key the caller counts. Pure Python: no rclpy, no message types.
@@ -20,10 +30,11 @@ key the caller counts. Pure Python: no rclpy, no message types.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+import math
 import time
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
-from ellipsoid_common.track import Track
+from ellipsoid_common.track import Track, TRACK_FIELDS
 from ellipsoid_perception.poses import compose, IDENTITY, Pose, PoseHistory, transform_xy
 import numpy as np
 
@@ -60,16 +71,17 @@ class Rejection:
 class FrameResult:
     """What one accepted frame gave."""
 
-    tracks: list[Track]
+    tracks: list[Track]                 # the publishable tracks (what on_answer was given)
     points: np.ndarray                  # (n, 2) [m] fixed-frame points the core used
     compute_ms: float                   # wall time of the core's update [ms]
     stats: dict[str, float] = field(default_factory=dict)  # core's last_stats, after background
-    backwards_from_s: float | None = None   # the previous stamp when time went backwards
+    jump_from_s: float | None = None    # the previous stamp when a jump reset the core
+    dropped_rows: list[tuple[int, str]] = field(default_factory=list)  # (track id, why)
 
     @property
     def tracker_reset(self) -> bool:
-        """Whether time went backwards and the core was reset before this frame."""
-        return self.backwards_from_s is not None
+        """Whether the core was reset before this frame (time went back, or changed clock)."""
+        return self.jump_from_s is not None
 
 
 class PerceptionFrontEnd:
@@ -94,11 +106,16 @@ class PerceptionFrontEnd:
         self.sensor_offsets: dict[str, Pose] = {
             frame: tuple(float(v) for v in pose) for frame, pose in (sensor_offsets or {}).items()}
         self._last_stamp_s: float | None = None
+        self._last_source_s: float | None = None   # the last live frame's own stamp
+        self._receive_time = False         # the next frame's stamp is a receive time
+        self._last_receive_time: bool | None = None   # ... and the last accepted frame's
 
     def replace_core(self, core: CoreLike) -> None:
         """Use a new core from the next frame on (a config change); the stamp rules restart."""
         self.core = core
         self._last_stamp_s = None
+        self._last_source_s = None
+        self._last_receive_time = None
 
     # ------------------------------------------------------------------ odometry
     def add_pose(self, stamp_s: float, frame_id: str, pose: Sequence[float]
@@ -110,9 +127,11 @@ class PerceptionFrontEnd:
         the quaternion); the frame is checked here, where the fixed frame is known.
 
         :return: a :class:`Rejection` (``'odom_frame'``) for a pose in another frame (an empty
-            frame id is taken to be the fixed frame), else whether the history was cleared
-            (time went backwards).
+            frame id is taken to be the fixed frame) or ``'odom_stamp'`` for a non-finite
+            stamp, else whether the history was cleared (time went backwards).
         """
+        if not math.isfinite(stamp_s):
+            return Rejection('odom_stamp', f'odometry stamp is {stamp_s}')
         if frame_id and frame_id != self.fixed_frame:
             return Rejection('odom_frame', f'odometry in {frame_id!r}, fixed frame is '
                                            f'{self.fixed_frame!r}')
@@ -128,30 +147,57 @@ class PerceptionFrontEnd:
         if found is None:
             return Rejection('no_odometry', f'cloud in {frame_id!r} and no odometry yet')
         dt, robot = found
-        if dt > self.max_pose_age_s:
+        if not dt <= self.max_pose_age_s:   # NaN (age or limit) is stale, never fresh
             return Rejection('stale_odometry', f'nearest odometry is {dt:.3f} s from the '
                                                f'cloud stamp')
         sensor = compose(robot, self.sensor_offsets.get(frame_id, IDENTITY))
         return transform_xy(points, sensor)
 
     # ------------------------------------------------------------------ frames
+    def frame_stamp(self, stamp_s: float, receive_s: float) -> tuple[float, str]:
+        """
+        Return the stamp [s] to process a live frame with, and why it was replaced ('' if not).
+
+        A zero stamp (``'zero_stamp'``) or one equal to the previous frame's source stamp
+        (``'repeated_stamp'``, zero or not: a sensor that does not stamp, or stamps with a
+        frozen clock, and which would otherwise be rejected frame after frame) is replaced by
+        ``receive_s``, the caller's clock when the frame arrived. The replaced stamp then goes
+        through the ordinary rules of :meth:`process`: only a receive time equal to the last
+        one (the node clock stopped too) is rejected as a duplicate, and a switch between the
+        two clocks resets the core (the sensor's clock need not be the node's: a Kalman step
+        across them could span years).
+        """
+        previous, self._last_source_s = self._last_source_s, stamp_s
+        why = ''
+        if stamp_s == 0.0:
+            why = 'zero_stamp'
+        elif previous is not None and stamp_s == previous:
+            why = 'repeated_stamp'
+        self._receive_time = bool(why)
+        return (receive_s, why) if why else (stamp_s, '')
+
     def process(self, stamp_s: float, frame_id: str, points: np.ndarray,
                 on_answer: Callable[[list[Track]], None] | None = None
                 ) -> FrameResult | Rejection:
         """
         Run one frame through the steps of the module docstring.
 
-        :param stamp_s: the frame's source stamp [s] (velocities use stamps, never arrival).
+        :param stamp_s: the frame's source stamp [s], or what :meth:`frame_stamp` made of it
+            (velocities use stamps; arrival time only for a sensor without stamps).
         :param frame_id: the frame ``points`` are in.
         :param points: (n, 2) points [m]; non-finite rows and the size cap are the core's.
-        :param on_answer: called with the tracks before the background step (publish here).
+        :param on_answer: called with the publishable tracks before the background step
+            (publish here).
         """
+        receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
+        if not math.isfinite(stamp_s):
+            return Rejection('stamp_nonfinite', f'frame stamp is {stamp_s}')
         placed = self.place(stamp_s, frame_id, points)
         if isinstance(placed, Rejection):
             return placed
-        backwards_from = self._check_stamp(stamp_s)
-        if isinstance(backwards_from, Rejection):
-            return backwards_from
+        jump_from = self._check_stamp(stamp_s, receive_time)
+        if isinstance(jump_from, Rejection):
+            return jump_from
         core = self.core
         started = time.perf_counter()
         try:
@@ -161,25 +207,64 @@ class PerceptionFrontEnd:
             return Rejection('core_error', f'{type(error).__name__}: {error}', error)
         compute_ms = (time.perf_counter() - started) * 1e3
         used = getattr(core, 'last_points', None)
+        tracks, dropped = publishable(tracks)
         if on_answer is not None:
             on_answer(tracks)
         background = getattr(core, 'run_background', None)
-        if callable(background):
+        if dropped:
+            core.reset()    # a bad row's state is not trusted: the obstacle restarts from points
+        elif callable(background):
             background()
         stats = _numbers(getattr(core, 'last_stats', None))
         return FrameResult(tracks=tracks, points=placed if used is None else used,
-                           compute_ms=compute_ms, stats=stats, backwards_from_s=backwards_from)
+                           compute_ms=compute_ms, stats=stats, jump_from_s=jump_from,
+                           dropped_rows=dropped)
 
-    def _check_stamp(self, stamp_s: float) -> Rejection | float | None:
+    def _check_stamp(self, stamp_s: float, receive_time: bool) -> Rejection | float | None:
         """Apply the stamp rules; return a rejection, the previous stamp (reset) or None."""
         last = self._last_stamp_s
         if last is not None and stamp_s == last:
             return Rejection('duplicate_stamp', 'same stamp as last frame')
-        self._last_stamp_s = stamp_s
-        if last is not None and stamp_s < last:
+        switched = self._last_receive_time not in (None, receive_time)
+        self._last_stamp_s, self._last_receive_time = stamp_s, receive_time
+        if last is not None and (stamp_s < last or switched):
             self.core.reset()
             return last
         return None
+
+
+def row_problem(track: Track) -> str:
+    """
+    Return why ``track`` must not be published as an ``/ellipses`` row ('' when it may be).
+
+    Every value must be finite (centre, radii, angle, velocities, variances, stamp), the radii
+    > 0 and the variances >= 0: a consumer cannot keep clear of a NaN or a zero-size ellipse,
+    and the planner would drop such a row, so the obstacle would vanish without a word.
+    """
+    for name in TRACK_FIELDS:
+        value = float(getattr(track, name))
+        if not math.isfinite(value):
+            return f'{name} = {value}'
+    for name in ('r1', 'r2'):
+        if not getattr(track, name) > 0.0:
+            return f'{name} = {getattr(track, name)} (must be > 0)'
+    for name in ('var_vx', 'var_vy', 'var_omega'):
+        if not getattr(track, name) >= 0.0:
+            return f'{name} = {getattr(track, name)} (must be >= 0)'
+    return ''
+
+
+def publishable(tracks: Sequence[Track]) -> tuple[list[Track], list[tuple[int, str]]]:
+    """Split ``tracks`` into the publishable ones and ``(id, reason)`` of the others."""
+    good: list[Track] = []
+    dropped: list[tuple[int, str]] = []
+    for track in tracks:
+        problem = row_problem(track)
+        if problem:
+            dropped.append((track.id, problem))
+        else:
+            good.append(track)
+    return good, dropped
 
 
 def _numbers(stats: Any) -> dict[str, float]:

@@ -1,12 +1,14 @@
 """The per-frame front end: pose history, stamp rules, update then answer then background."""
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 
 from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
-from ellipsoid_perception.frontend import FrameResult, PerceptionFrontEnd, Rejection
+from ellipsoid_perception.frontend import (FrameResult, PerceptionFrontEnd, Rejection,
+                                           row_problem)
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_perception.poses import compose, PoseHistory, transform_xy
 import numpy as np
@@ -110,7 +112,7 @@ def test_duplicate_stamp_rejected_and_backwards_stamp_resets():
     assert isinstance(duplicate, Rejection) and duplicate.reason == 'duplicate_stamp'
     assert core.names() == ['update', 'background']           # the duplicate never ran
     back = front.process(2.0, 'odom', POINTS)
-    assert back.tracker_reset and back.backwards_from_s == 5.0
+    assert back.tracker_reset and back.jump_from_s == 5.0
     assert core.names()[2:] == ['reset', 'update', 'background']
     assert not front.process(3.0, 'odom', POINTS).tracker_reset
 
@@ -156,3 +158,57 @@ def test_result_points_are_the_cores_cleaned_points(n_points):
     assert result.stats['n_dropped_nonfinite'] == len(points) - len(finite)
     assert result.stats['n_dropped_cap'] == len(finite) - len(result.points)
     assert (len(result.points) < len(finite)) == (len(finite) > 100)
+
+
+class BadRowCore(RecordingCore):
+    """A core whose tracks include rows nobody can keep clear of."""
+
+    def update(self, points: np.ndarray, stamp: float) -> list[Track]:
+        good = super().update(points, stamp)[0]
+        return [good, replace(good, id=2, cx=math.nan), replace(good, id=3, r1=0.0),
+                replace(good, id=4, var_vx=-1.0), replace(good, id=5, vy=math.inf)]
+
+
+def test_unpublishable_rows_are_dropped_reported_and_the_core_reset():
+    core = BadRowCore()
+    front = PerceptionFrontEnd(core)
+    answered: list[list[Track]] = []
+    result = front.process(1.0, 'odom', POINTS, on_answer=answered.append)
+    assert [t.id for t in answered[0]] == [1] and result.tracks == answered[0]
+    assert [i for i, _ in result.dropped_rows] == [2, 3, 4, 5]
+    reasons = dict(result.dropped_rows)
+    assert reasons[2] == 'cx = nan' and 'must be > 0' in reasons[3]
+    assert 'var_vx' in reasons[4] and reasons[5] == 'vy = inf'
+    assert core.names() == ['update', 'reset']      # reset instead of the background step
+    assert row_problem(answered[0][0]) == ''
+
+
+def test_zero_and_repeated_stamps_take_the_receive_time():
+    front = PerceptionFrontEnd(RecordingCore())
+    assert front.frame_stamp(0.0, 10.0) == (10.0, 'zero_stamp')
+    assert isinstance(front.process(10.0, 'odom', POINTS), FrameResult)
+    assert front.frame_stamp(0.0, 10.1) == (10.1, 'zero_stamp')
+    assert isinstance(front.process(10.1, 'odom', POINTS), FrameResult)
+    assert front.frame_stamp(7.0, 10.2) == (7.0, '')           # a real stamp is kept...
+    assert front.process(7.0, 'odom', POINTS).tracker_reset     # ...and is earlier: reset
+    assert front.frame_stamp(7.0, 10.3) == (10.3, 'repeated_stamp')
+    switched = front.process(10.3, 'odom', POINTS)        # sensor clock -> receive time
+    assert switched.tracker_reset and switched.jump_from_s == 7.0
+    assert front.frame_stamp(7.0, 10.4) == (10.4, 'repeated_stamp')
+    assert not front.process(10.4, 'odom', POINTS).tracker_reset
+    # The node clock stopped too: no time step to use, a duplicate as in replay.
+    assert front.frame_stamp(7.0, 10.4) == (10.4, 'repeated_stamp')
+    assert front.process(10.4, 'odom', POINTS).reason == 'duplicate_stamp'
+    assert front.frame_stamp(10.45, 10.5) == (10.45, '')   # stamped again: the sensor's clock
+    assert front.process(10.45, 'odom', POINTS).tracker_reset
+
+
+def test_nan_never_means_fresh():
+    front = PerceptionFrontEnd(RecordingCore(), max_pose_age_s=math.nan)
+    assert front.add_pose(1.0, 'odom', (0.0, 0.0, 0.0)) is False
+    assert front.place(1.0, 'base_link', POINTS).reason == 'stale_odometry'
+    front.max_pose_age_s = 0.5
+    assert isinstance(front.place(1.0, 'base_link', POINTS), np.ndarray)
+    assert front.place(math.nan, 'base_link', POINTS).reason == 'stale_odometry'
+    assert front.add_pose(math.nan, 'odom', (0.0, 0.0, 0.0)).reason == 'odom_stamp'
+    assert front.process(math.nan, 'odom', POINTS).reason == 'stamp_nonfinite'

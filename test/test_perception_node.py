@@ -15,6 +15,7 @@ from typing import Callable
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
+from ellipsoid_common.track import Track
 from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import decode_table, decode_tracks
 from ellipsoid_nav.nav_conversions import seconds_to_stamp, stamp_to_seconds
@@ -364,3 +365,106 @@ def test_parameters_validated_and_method_change_recreates_core(harness):
     assert publish_cloud_until(
         h, two_bars(), lambda: len(tracks_since(h, start) or []) == 2)
     assert node.config.clustering.method == 'dbscan'
+
+
+# ---------------------------------------------------------------- a node driven by direct calls
+
+class FakePublisher:
+    """Keeps what the node publishes (the node under direct calls is never spun)."""
+
+    def __init__(self) -> None:
+        self.messages: list = []
+
+    def publish(self, msg) -> None:
+        self.messages.append(msg)
+
+
+class NanCore:
+    """A stand-in core whose second track has a NaN centre."""
+
+    def __init__(self, config=None) -> None:
+        self.resets = 0
+
+    def update(self, points: np.ndarray, stamp: float) -> list[Track]:
+        good = Track(id=1, stamp=stamp, cx=1.0, cy=0.0, r1=0.5, r2=1.0, theta=0.0)
+        return [good, Track(id=2, stamp=stamp, cx=math.nan, cy=0.0, r1=0.5, r2=1.0, theta=0.0)]
+
+    def reset(self) -> None:
+        self.resets += 1
+
+
+@pytest.fixture
+def direct():
+    """Return ``make(core_factory, **parameters)``: a node whose callbacks the test calls."""
+    made: list[tuple[Context, PerceptionNode]] = []
+
+    def make(core_factory=None, **parameters) -> PerceptionNode:
+        context = Context()
+        rclpy.init(context=context)
+        overrides = [Parameter(k, value=v) for k, v in {'use_scan': True, **parameters}.items()]
+        node = PerceptionNode(core_factory, context=context, parameter_overrides=overrides)
+        node.ellipses_pub, node.markers_pub = FakePublisher(), FakePublisher()
+        made.append((context, node))
+        return node
+
+    yield make
+    for context, node in made:
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+
+
+def test_zero_and_repeated_stamps_are_answered_at_the_receive_time(direct):
+    node = direct()
+    stamps = []
+    for stamp in (Time(), Time(), Time(sec=7), Time(sec=7), Time(sec=7)):
+        before = stamp_to_seconds(node.get_clock().now().to_msg())
+        node._on_cloud(xy_to_cloud(two_bars(), 'odom', stamp))
+        node._process()
+        tracks = decode_tracks(node.ellipses_pub.messages[-1])
+        assert len(tracks) == 2 and len(node.ellipses_pub.messages) == len(stamps) + 1
+        stamps.append(tracks[0].stamp)
+        marker = node.markers_pub.messages[-1].markers[1]
+        assert stamp_to_seconds(marker.header.stamp) == pytest.approx(tracks[0].stamp, abs=1e-6)
+        if stamp.sec == 0 or len(stamps) > 3:      # replaced: the receive time
+            assert before <= tracks[0].stamp <= before + 5.0
+    assert stamps[2] == 7.0                         # the first stamp 7 is a real stamp
+    assert node.health.stamps_replaced == 4 and node.health.frames_processed == 5
+    assert node.health.tracker_resets == 2         # receive time -> stamp 7 -> receive time
+    assert node.diagnostics_values()['stamps_replaced'] == '4'
+    assert sum(node.health.rejected.values()) == 0
+
+
+def test_a_nonfinite_row_is_never_published(direct):
+    cores: list[NanCore] = []
+    node = direct(lambda config: cores.append(NanCore(config)) or cores[-1])
+    for _ in range(2):
+        node._on_cloud(xy_to_cloud(two_bars(), 'odom', harness_clock_stamp()))
+        node._process()
+    for msg in node.ellipses_pub.messages:
+        fields, rows = decode_table(msg)
+        assert rows.shape[0] == 1 and np.isfinite(rows).all()
+    assert cores[-1].resets == 2                    # the track restarts from its points
+    assert node.diagnostics_values()['rows_dropped_nonfinite'] == '2'
+
+
+def test_a_100000_beam_scan_is_capped_before_its_beams_become_points(direct):
+    node = direct(max_points=2000)
+    ranges = np.full(100_000, 5.0)
+    ranges[30_000:70_000] = math.inf
+    msg = ranges_to_scan(ranges, -math.pi, 2 * math.pi / 100_000, 0.1, 10.0, 'odom',
+                         Time(sec=3))
+    started = time.perf_counter()
+    node._on_scan(msg)
+    decode_s = time.perf_counter() - started
+    assert node._pending.points.shape == (2000, 2) and decode_s < 0.25
+    node._process()
+    assert node.health.frames_processed == 1
+    assert node.health.points_capped == 60_000 - 2000
+    assert node.health.points_nonfinite == 40_000
+    assert decode_tracks(node.ellipses_pub.messages[-1])
+    assert float(node.diagnostics_values()['last_frame.n_points_in']) == 2000
+
+
+def harness_clock_stamp(clock=Clock(200.0)) -> Time:
+    """Return the next of a private monotonic sequence of stamps (no harness needed)."""
+    return clock.tick()

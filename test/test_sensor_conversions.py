@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import math
+import time
 
 from ellipsoid_nav.nav_conversions import yaw_to_quaternion
 from ellipsoid_nav.sensor_conversions import (cloud_to_xy, CloudRejected, odometry_pose,
                                               ranges_to_scan, scan_to_xy, scan_to_xy_with_stats,
                                               xy_to_cloud)
+from ellipsoid_perception.pipeline import clean_points
 from nav_msgs.msg import Odometry
 import numpy as np
 from numpy.testing import assert_allclose
@@ -186,6 +188,27 @@ def test_bad_scans_rejected(mutation):
     with pytest.raises(CloudRejected) as info:
         scan_to_xy(msg)
     assert info.value.reason == expected
+
+
+def test_large_scan_capped_before_its_beams_become_points():
+    """A 100 000-beam scan: the cap of clean_points, applied to the readings, and cheap."""
+    n = 100_000
+    rng = np.random.default_rng(5)
+    ranges = 2.0 + rng.random(n)
+    ranges[::9] = math.inf                              # some beams without a return
+    msg = make_scan(ranges, angle_min=-math.pi, increment=2 * math.pi / n)
+    elapsed = []
+    for _ in range(5):
+        started = time.perf_counter()
+        xy, stats = scan_to_xy_with_stats(msg, 2000)
+        elapsed.append(time.perf_counter() - started)
+    full, full_stats = scan_to_xy_with_stats(msg)
+    assert xy.shape[0] <= 2000 and full.shape[0] == n - stats.n_nonfinite
+    assert_allclose(xy, clean_points(full, 2000)[0], rtol=0, atol=0)   # the very same points
+    assert stats.n_capped == full.shape[0] - xy.shape[0] and full_stats.n_capped == 0
+    assert stats.n_nonfinite == full_stats.n_nonfinite == len(range(0, n, 9))
+    assert scan_to_xy(msg, 2000).shape == xy.shape
+    assert min(elapsed) < 0.05, f'{min(elapsed) * 1e3:.1f} ms to decode 100 000 beams'
 
 
 def test_scan_off_by_one_grid_accepted():
