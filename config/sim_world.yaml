@@ -23,7 +23,8 @@ sim_world_node:
     mass_kg: 1.0
     max_force_n: 20.0
     max_speed_mps: 20.0
-    command_timeout_s: 0.5          # sim seconds without /cmd_force -> zero force
+    command_timeout_s: 0.5          # sim seconds without /cmd_force -> command_timeout_action
+    command_timeout_action: brake   # brake: stop with <= max_force_n per axis | coast: zero force
     command_limit_n: 1000.0         # |component| beyond this -> rejected (in-range saturates)
     real_time_factor: 1.0
     publish_clock: false

@@ -13,6 +13,7 @@ from pathlib import Path
 from ellipsoid_common.config_io import describe, from_ros_params_yaml
 
 SENSING_MODES = ('map', 'lidar')
+COMMAND_TIMEOUT_ACTIONS = ('brake', 'coast')
 
 
 @dataclass
@@ -48,7 +49,11 @@ class SimConfig:
     max_speed_mps: float = describe(20.0, 'Velocity clip per axis [m/s]')
     # --- node shell (ignored by the core)
     command_timeout_s: float = describe(0.5, 'A /cmd_force older than this (sim time) counts '
-                                             'as zero force [s]')
+                                             'as lost: command_timeout_action then [s]')
+    command_timeout_action: str = describe(
+        'brake', "On a command timeout: 'brake' decelerates to a stop with at most "
+                 "max_force_n per axis (a real base); 'coast' applies zero force (the point "
+                 'mass keeps its speed)')
     command_limit_n: float = describe(1000.0, 'Commands with a component beyond this are '
                                               'rejected as bad input [N] (in-range ones saturate '
                                               'at max_force_n)')

@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from sim_world.config import SimConfig
+from sim_world.config import COMMAND_TIMEOUT_ACTIONS, SimConfig
 from sim_world.lockstep import LockstepGate, next_step_due, PERCEPTION
 from sim_world.scenario import Scenario
 from sim_world.world import Observation, SimWorld
@@ -57,15 +57,21 @@ class Episode:
     :param scenario: the scenario (a new ``SimWorld`` is built per episode).
     :param config: the sim configuration (rates, waiting, lockstep, watchdog).
     :param now: monotonic wall time of construction [s] (the waiting phase starts then).
+    :raises ValueError: for an unknown ``command_timeout_action``.
     """
 
     def __init__(self, scenario: Scenario, config: SimConfig, now: float = 0.0) -> None:
         self.scenario = scenario
+        if config.command_timeout_action not in COMMAND_TIMEOUT_ACTIONS:
+            raise ValueError(f'command_timeout_action must be one of {COMMAND_TIMEOUT_ACTIONS}, '
+                             f'got {config.command_timeout_action!r}')
         self.config = config
         self.world = SimWorld(scenario, config)
         self.phase = WAITING
         self.finished = False            # the run should exit (exit_on_outcome)
         self.period_s = config.sensor_dt / config.real_time_factor   # wall per frame [s]
+        # sim time one world step holds a force: whole physics steps, as SimWorld.step rounds
+        self._step_s = max(1, round(config.sensor_dt / config.physics_dt)) * config.physics_dt
         self.gate = (LockstepGate(config.lockstep_timeout_s,
                                   wait_for_perception=bool(config.ready_topic))
                      if config.lockstep else None)
@@ -112,14 +118,25 @@ class Episode:
                 and self.phase == RUNNING)
 
     def current_force(self, now: float = 0.0, out: list[Output] | None = None) -> np.ndarray:
-        """Return the latest command, or zero when none is fresher than the timeout (watchdog)."""
+        """
+        Return the latest command, or the timeout action's force when it is stale (watchdog).
+
+        Stale: older than ``command_timeout_s`` of sim time. ``'brake'`` then stops the vehicle
+        as a real base does (:meth:`sim_world.vehicle.PointMass.brake_force`, recomputed every
+        frame); ``'coast'`` applies zero force. Before the first command the vehicle is at
+        rest and gets zero force either way.
+        """
         if self._command is None:
             return np.zeros(2)
         force, received_t = self._command
         if self.world.t - received_t > self.config.command_timeout_s:
+            braking = self.config.command_timeout_action == 'brake'
             if out is not None:
                 self._warn(out, 'watchdog', now, f'no /cmd_force for '
-                           f'{self.world.t - received_t:.2f} s (sim): zero force')
+                           f'{self.world.t - received_t:.2f} s (sim): '
+                           + ('braking to a stop' if braking else 'zero force (coasting)'))
+            if braking:
+                return self.world.vehicle.brake_force(self.world.state, self._step_s)
             return np.zeros(2)
         return force
 

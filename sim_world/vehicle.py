@@ -34,6 +34,19 @@ class PointMass:
     max_force_n: float = 20.0     # [N] per axis
     max_speed_mps: float = 20.0   # [m/s] per axis
 
+    def brake_force(self, state: np.ndarray, period_s: float) -> np.ndarray:
+        """
+        Return the force [N] that brings ``state``'s velocity to rest, held for ``period_s``.
+
+        A real base on a command timeout: each axis decelerates with at most ``max_force_n``
+        and, once it can stop within the period, with exactly the force that ends the period at
+        rest (never into reverse). Recomputed every period, the vehicle stops within
+        ``|v| m / max_force_n`` rounded up to a period, and within ``v^2 / (2 max_force_n / m)``
+        plus at most ``max_force_n / m * period_s^2 / 8`` per axis.
+        """
+        velocity = np.asarray(state, dtype=float)[2:4]
+        return saturate_force(-velocity * self.mass_kg / period_s, self.max_force_n)
+
     def step(self, state: np.ndarray, force: np.ndarray, dt: float) -> np.ndarray:
         """
         Advance ``state`` by one physics step ``dt`` [s] under ``force`` [N] (saturated here).

@@ -1,5 +1,6 @@
 """The sim's episode machine (sim_world/episode.py): phases, watchdog, lockstep; no ROS."""
 from dataclasses import replace
+import math
 
 import numpy as np
 from numpy.testing import assert_allclose
@@ -83,7 +84,7 @@ def test_running_free_steps_every_tick_with_the_stored_force():
 
 
 def test_the_watchdog_zeroes_a_stale_command_and_warns_once_per_period():
-    episode, _ = started(SimConfig(command_timeout_s=0.1))
+    episode, _ = started(SimConfig(command_timeout_s=0.1, command_timeout_action='coast'))
     episode.command(np.array([5.0, 0.0]))
     warnings = []
     for k in range(6):                                # 0.3 s of sim time, 0.01 s of wall
@@ -158,3 +159,91 @@ def test_the_in_process_loop_steps_through_the_watchdog():
     assert episode.begin().t == 0.0 and episode.phase == RUNNING
     observation = episode.apply(np.array([2.0, 0.0]))
     assert observation.t == pytest.approx(PERIOD) and observation.state[2] > 0.0
+
+
+def open_field() -> Scenario:
+    """Return a scenario with its only obstacle and its goal far away (nothing ends a run)."""
+    box = ObstacleSpec(id=1, kind='box', params={'length': 0.4, 'width': 0.4}, x=-50.0,
+                       y=-50.0, n_points=10)
+    return Scenario(name='open-field', obstacles=[box], start=(0.0, 0.0), goal=(90.0, 90.0),
+                    time_limit_s=60.0, goal_tolerance_m=0.3, vehicle_radius_m=0.2,
+                    expected_ellipses=1, optimal_clusters=1)
+
+
+def run_then_lose_commands(action: str, velocity: tuple[float, float],
+                           frames_after: int = 40) -> tuple[list[float], np.ndarray]:
+    """
+    Cruise at ``velocity`` [m/s] on commands, then stop commanding; return the lost run.
+
+    The vehicle is put at cruise speed (fresh zero-force commands hold it), then the planner
+    "dies". Returned: the sim times [s] and states of every frame from the watchdog's first
+    stale frame (its state is the one the timeout action starts from) on.
+    """
+    config = SimConfig(command_timeout_s=0.1, command_timeout_action=action, start_delay_s=0.0)
+    episode = Episode(open_field(), config, now=0.0)
+    episode.tick(0.0, connected)
+    episode.tick(0.01, connected)
+    assert episode.phase == RUNNING
+    episode.world.state[2:] = velocity
+    now, last_command_t = 0.02, 0.0
+    for _ in range(3):
+        episode.command(np.zeros(2))
+        last_command_t = episode.world.t
+        episode.tick(now, connected)
+        now += PERIOD
+    times, states = [], []
+    while len(times) < frames_after:
+        if times or episode.world.t - last_command_t > config.command_timeout_s:
+            times.append(episode.world.t)
+            states.append(episode.world.state.copy())
+        episode.tick(now, connected)
+        now += PERIOD
+    assert episode.phase == RUNNING and times[0] - last_command_t <= 0.1 + PERIOD + 1e-9
+    return times, np.array(states)
+
+
+@pytest.mark.parametrize('velocity', [(5.0, 0.0), (3.3, -2.1)], ids=['5 m/s', 'diagonal'])
+def test_on_a_command_timeout_the_base_brakes_to_a_stop_within_u_max(velocity):
+    config = SimConfig()
+    a_max = config.max_force_n / config.mass_kg               # [m/s^2] per axis
+    times, states = run_then_lose_commands('brake', velocity)
+    t0 = times[0]
+    assert_allclose(states[0, 2:], velocity)                  # cruising until then
+    speeds = np.abs(states[:, 2:])
+    assert np.all(np.diff(speeds, axis=0) <= 1e-12)           # never speeds up or reverses
+    steps = np.abs(np.diff(states[:, 2:], axis=0))            # |dv| per frame, per axis
+    assert np.all(steps <= a_max * PERIOD + 1e-9)             # at most u_max per axis
+    for axis in (0, 1):
+        v = abs(velocity[axis])
+        stopped = [t for t, s in zip(times, speeds[:, axis]) if s < 1e-9]
+        # Stopped within v m / u_max, rounded up to the frame the brake is computed in
+        assert stopped and stopped[0] - t0 <= math.ceil(v / (a_max * PERIOD) - 1e-9) * PERIOD \
+            + 1e-9
+        assert stopped[0] - t0 <= v / a_max + PERIOD
+        travel = abs(states[-1, axis] - states[0, axis])
+        assert travel <= v * v / (2 * a_max) + a_max * PERIOD ** 2 / 8 + 1e-9
+    assert np.all(speeds[-1] < 1e-9)                          # and stays at rest
+
+
+def test_at_5_m_s_the_brake_takes_exactly_v_over_a_max():
+    times, states = run_then_lose_commands('brake', (5.0, 0.0))
+    stopped = next(t for t, s in zip(times, states) if abs(s[2]) < 1e-9)
+    assert stopped - times[0] == pytest.approx(5.0 / 20.0)
+    assert states[-1, 0] - states[0, 0] == pytest.approx(5.0 ** 2 / (2 * 20.0))
+
+
+def test_coast_keeps_the_speed_after_a_command_timeout():
+    times, states = run_then_lose_commands('coast', (5.0, 0.0))
+    assert_allclose(states[:, 2:], np.tile([5.0, 0.0], (len(times), 1)), atol=1e-12)
+    assert states[-1, 0] - states[0, 0] == pytest.approx(5.0 * (times[-1] - times[0]))
+
+
+def test_the_brake_warning_says_so_and_unknown_actions_are_refused():
+    episode, _ = started(SimConfig(command_timeout_s=0.1))
+    episode.command(np.array([5.0, 0.0]))
+    warnings = []
+    for k in range(6):
+        warnings += values(episode.tick(0.02 + 0.001 * k, connected), WARNING)
+    assert len(warnings) == 1 and 'braking to a stop' in warnings[0]
+    with pytest.raises(ValueError, match='command_timeout_action'):
+        Episode(scenario(), SimConfig(command_timeout_action='drift'))

@@ -148,11 +148,13 @@ def test_node_publishes_cloud_and_odometry_and_a_force_moves_the_vehicle(probe):
         assert moving.twist.twist.linear.y > 0.0
         assert abs(moving.pose.pose.position.x + 4.5) < 1e-9
 
-        # watchdog: without commands the force drops to zero and the vehicle coasts
-        probe.spin_until(lambda: False, timeout_s=0.8)
-        v1 = probe.last_odom().twist.twist.linear.y
+        # watchdog: without commands the base brakes to a stop (command_timeout_action: brake)
+        v0 = moving.twist.twist.linear.y
+        assert probe.spin_until(lambda: abs(probe.last_odom().twist.twist.linear.y) < 1e-9,
+                                timeout_s=0.3 + v0 / 20.0 + 1.0), 'the base did not stop'
+        stopped_y = probe.last_odom().pose.pose.position.y
         probe.spin_until(lambda: False, timeout_s=0.3)
-        assert probe.last_odom().twist.twist.linear.y == pytest.approx(v1, abs=1e-12)
+        assert probe.last_odom().pose.pose.position.y == pytest.approx(stopped_y, abs=1e-9)
 
         # drive into the upper wall: the episode ends as 'collided' and the process exits
         assert probe.spin_until(lambda: probe.msgs['/sim/outcome'],
