@@ -5,7 +5,9 @@
 start/end, message count, one line per topic) for a bag directory, a bare ``.mcap`` or a
 Humble/Iron ``.db3``; ``--qos`` adds each topic's offered QoS. ``bags loop BAG`` measures how
 fast a recorded closed loop ran: clouds per wall second and the cloud -> ``/ellipses`` ->
-``/cmd_force`` latencies (:mod:`ellipsoid_tools.run_measurements`). ``bags regenerate``
+``/cmd_force`` latencies (:mod:`ellipsoid_tools.run_measurements`). ``bags reindex BAG``
+rebuilds ``metadata.yaml`` (and completes torn ``.mcap`` files) of a bag whose recorder was
+killed, like ``ros2 bag reindex`` (:mod:`ellipsoid_nav.bag.reindex`). ``bags regenerate``
 re-records ``bags/map-2`` and ``bags/map-5`` with short demo runs (:mod:`ellipsoid_tools.demo`).
 """
 from __future__ import annotations
@@ -17,6 +19,7 @@ import shutil
 import sys
 
 from ellipsoid_nav.bag import BagFormatError, open_bag
+from ellipsoid_nav.bag.reindex import reindex
 from ellipsoid_tools.demo import DemoOptions, run_demo
 from ellipsoid_tools.demo_report import format_report
 from ellipsoid_tools.run_measurements import loop_timing, unanswered_clouds
@@ -46,7 +49,8 @@ def _bag_size(path: Path) -> int:
 
 
 def format_info(path: Path, show_qos: bool = False) -> str:
-    """Return the ``ros2 bag info``-style description of a bag.
+    """
+    Return the ``ros2 bag info``-style description of a bag.
 
     :param path: bag directory, ``.mcap`` or ``.db3``.
     :param show_qos: add one line of offered QoS per topic.
@@ -85,6 +89,25 @@ def format_info(path: Path, show_qos: bool = False) -> str:
         if not bag.topics:
             lines.append(label)
     return '\n'.join(lines)
+
+
+def reindex_bag(bag_dir: Path) -> int:
+    """
+    Rebuild the metadata of a bag directory, print the report; return the exit code.
+
+    1 (with the reason on stderr) for a path that is not a directory, holds no ``.mcap``, holds
+    a file that is not a rosbag2 MCAP, or cannot be read or written.
+    """
+    if not bag_dir.is_dir():
+        print(f'ellipsoid-nav bags reindex: {bag_dir} is not a bag directory', file=sys.stderr)
+        return 1
+    try:
+        report = reindex(bag_dir)
+    except (BagFormatError, OSError) as error:
+        print(f'ellipsoid-nav bags reindex: cannot reindex: {error}', file=sys.stderr)
+        return 1
+    print(report.summary())
+    return 0
 
 
 # ----------------------------------------------------------------------------- regenerate
@@ -158,7 +181,7 @@ def regenerate(out_dir: Path, maps: list[str], attempts: int = 3) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``info``, ``loop`` and ``regenerate`` sub-subcommands."""
+    """Add the ``info``, ``loop``, ``reindex`` and ``regenerate`` sub-subcommands."""
     sub = parser.add_subparsers(dest='bags_command', metavar='ACTION')
     info_help = 'print topics, types, counts and duration of a bag (like ros2 bag info)'
     info = sub.add_parser('info', help=info_help, description=info_help)
@@ -168,6 +191,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                  '/ellipses, /cmd_force, paired by stamp)')
     loop = sub.add_parser('loop', help=loop_help, description=loop_help)
     loop.add_argument('bag', type=Path, help='bag directory, .mcap or .db3')
+    reindex_help = ('rebuild metadata.yaml of a bag whose recorder was killed (and complete '
+                    'its torn .mcap files), like ros2 bag reindex')
+    reindex_parser = sub.add_parser('reindex', help=reindex_help, description=reindex_help)
+    reindex_parser.add_argument('bag', type=Path, help='bag directory holding .mcap files')
     regenerate_help = ('re-record the committed replay bags with short lockstep demo runs '
                        f'over DDS ({", ".join(REGENERATE_TOPICS)})')
     regenerate = sub.add_parser('regenerate', help='re-record the committed bags in bags/',
@@ -195,7 +222,10 @@ def run(args: argparse.Namespace) -> int:
             print(f'ellipsoid-nav bags loop: {error}', file=sys.stderr)
             return 1
         return 0
+    if command == 'reindex':
+        return reindex_bag(args.bag)
     if command == 'regenerate':
         return regenerate(args.out, args.maps)
-    print('usage: ellipsoid-nav bags {info BAG, loop BAG, regenerate}', file=sys.stderr)
+    print('usage: ellipsoid-nav bags {info BAG, loop BAG, reindex BAG, regenerate}',
+          file=sys.stderr)
     return 2

@@ -25,7 +25,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
               'perception'),
     'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
     'bags': ('ellipsoid_tools.bag_tools',
-             'bag utilities: info, loop timing, regenerate the committed bags'),
+             'bag utilities: info, loop timing, reindex a killed recording, regenerate the '
+             'committed bags'),
 }
 EPILOG = 'Run "ellipsoid-nav COMMAND --help" for the options of one command.'
 

@@ -5,6 +5,7 @@ A writer process is killed with SIGKILL after it flushed some chunks: its bag ha
 ``metadata.yaml`` and its MCAP no footer. Before reindexing, rosbags refuses the directory
 and mcap's default reader yields no message (it raises at the torn tail): checked, so the
 test shows what it repairs. After it, both read every flushed message, in order, QoS kept.
+``ellipsoid-nav bags reindex BAG`` does the same from the command line.
 """
 from __future__ import annotations
 
@@ -128,3 +129,40 @@ def test_reindex_of_a_complete_bag_rebuilds_the_metadata_its_writer_wrote(tmp_pa
 def test_a_directory_without_mcap_is_refused(tmp_path: Path):
     with pytest.raises(ValueError, match='no .mcap file'):
         reindex(tmp_path)
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    """Run ``ellipsoid-nav`` as a user would (the console script, else ``-m``)."""
+    script = Path(sys.executable).parent / 'ellipsoid-nav'
+    program = ([str(script)] if script.exists()
+               else [sys.executable, '-m', 'ellipsoid_tools.cli'])
+    return subprocess.run(program + list(args), capture_output=True, text=True, timeout=120)
+
+
+def test_the_cli_reindexes_a_killed_bag_for_rosbags(killed_bag):
+    bag_dir, flushed = killed_bag
+    result = run_cli('bags', 'reindex', str(bag_dir))
+    assert result.returncode == 0, result.stderr
+    assert 'metadata.yaml rebuilt from 1 file(s), rewrote killed_0.mcap (no footer)' \
+        in result.stdout
+    with Reader(bag_dir) as reader:
+        counts = {c.topic: c.msgcount for c in reader.connections}
+        total = reader.message_count
+    assert total == sum(counts.values()) and counts['/count'] >= flushed
+    assert f'{total} messages on 2 topics' in result.stdout
+    assert sum(_mcap_counts(bag_dir / 'killed_0.mcap').values()) == total
+
+
+@pytest.mark.parametrize('make', ['missing', 'empty', 'not mcap'])
+def test_the_cli_refuses_what_it_cannot_reindex(tmp_path: Path, make: str):
+    bag_dir = tmp_path / 'bag'
+    if make != 'missing':
+        bag_dir.mkdir()
+    if make == 'not mcap':
+        (bag_dir / 'bag_0.mcap').write_bytes(b'not an mcap file')
+    result = run_cli('bags', 'reindex', str(bag_dir))
+    assert result.returncode == 1 and result.stdout == ''
+    reason = {'missing': 'is not a bag directory', 'empty': 'no .mcap file to reindex',
+              'not mcap': 'not an MCAP file'}[make]
+    assert result.stderr.startswith('ellipsoid-nav bags reindex: ') and reason in result.stderr
+    assert 'Traceback' not in result.stderr
