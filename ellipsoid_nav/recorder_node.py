@@ -17,21 +17,30 @@
   ``flush_period_s`` so a killed recorder leaves readable data. SIGINT and SIGTERM (rclpy's
   signal handlers shut the context down) end the spin; ``destroy_node`` closes the bag and
   writes ``metadata.yaml``.
+- A full disk (a write, flush or close failing with ENOSPC, EFBIG or EDQUOT) stops the
+  recording: the bag is closed with what the file holds (the writer cuts a torn tail off),
+  ``metadata.yaml`` is written from the file (:func:`ellipsoid_nav.bag.reindex.reindex`, into
+  space the writer reserved; the ``.mcap`` is completed too when there is room for a copy), one
+  error says so and the process exits with code 1.
 """
 from __future__ import annotations
 
 import dataclasses
 from datetime import datetime
 from functools import partial
+import os
 from pathlib import Path
+import shutil
 import sys
 import time
 
 from ellipsoid_common.config_io import describe
-from ellipsoid_nav.bag import BagWriter, message_class, qos_profile_to_dict
+from ellipsoid_nav.bag import BagFormatError, BagWriter, message_class, qos_profile_to_dict
+from ellipsoid_nav.bag.reindex import reindex
+from ellipsoid_nav.bag.writer import BagDiskFullError
 from ellipsoid_nav.ros_params import declare_config
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
@@ -41,6 +50,9 @@ DEMO_TOPICS = [
     '/clock', '/diagnostics',
 ]
 LOG_TIME_SOURCES = ('system', 'node')
+# Disk space held back while recording, freed for metadata.yaml when the disk fills [bytes]
+# (the demo's 13 topics need ~10 KiB).
+METADATA_RESERVE_BYTES = 64 * 1024
 
 
 @dataclasses.dataclass
@@ -100,11 +112,13 @@ class BagRecorder(Node):
         self.bag_path = Path(self.config.bag_path) if self.config.bag_path \
             else default_bag_path()
         self._writer = BagWriter(self.bag_path, chunk_size=self.config.chunk_size_bytes,
-                                 flush_every_s=self.config.flush_period_s)
+                                 flush_every_s=self.config.flush_period_s,
+                                 reserve_bytes=METADATA_RESERVE_BYTES)
         self._pending: list[tuple[str, bytes, int]] = []
         self._recorded: dict[str, object] = {}
         self._unusable: set[str] = set()
         self.rejected = 0
+        self.disk_full: BagDiskFullError | None = None   # set: recording stopped, exit 1
         self.create_timer(self.config.discovery_period_s, self._discover)
         self.create_timer(self.config.write_period_s, self._write_pending)
         self.create_timer(self.config.flush_period_s, self._flush)
@@ -118,10 +132,31 @@ class BagRecorder(Node):
         return time.time_ns()
 
     def _on_message(self, topic: str, data: bytes) -> None:
-        self._pending.append((topic, data, self._receive_time_ns()))
+        if self.disk_full is None:
+            self._pending.append((topic, data, self._receive_time_ns()))
+
+    @property
+    def stopped(self) -> bool:
+        """Tell whether recording stopped on a full disk (the bag is closed then)."""
+        return self.disk_full is not None
+
+    def _stop_on_full_disk(self, error: BagDiskFullError) -> None:
+        """Keep the first full-disk error, drop the queue and close the bag (logs the error)."""
+        if self.disk_full is None:
+            self.disk_full = error
+            self._pending.clear()
+        self.close_bag()
 
     def _discover(self) -> None:
         """Subscribe to each wanted topic that now has a publisher."""
+        try:
+            self._subscribe_new_topics()
+        except BagDiskFullError as error:    # registering a channel writes to the file
+            self._stop_on_full_disk(error)
+
+    def _subscribe_new_topics(self) -> None:
+        if self.stopped:
+            return
         graph = dict(self.get_topic_names_and_types())
         for topic in self.config.topics:
             if topic in self._recorded or topic in self._unusable or topic not in graph:
@@ -149,6 +184,12 @@ class BagRecorder(Node):
 
     def _write_pending(self) -> None:
         """Move queued messages into the bag (the writer flushes every flush_period_s)."""
+        try:
+            self._write_queue()
+        except BagDiskFullError as error:
+            self._stop_on_full_disk(error)
+
+    def _write_queue(self) -> None:
         pending, self._pending = self._pending, []
         for topic, data, log_time_ns in pending:
             try:
@@ -160,19 +201,66 @@ class BagRecorder(Node):
                                           throttle_duration_sec=5.0)
 
     def _flush(self) -> None:
-        if not self._writer.closed:
+        if self._writer.closed:
+            return
+        try:
             self._writer.flush()
+        except BagDiskFullError as error:
+            self._stop_on_full_disk(error)
 
     def close_bag(self) -> None:
         """Write what is queued, finish the MCAP and write ``metadata.yaml`` (idempotent)."""
         if self._writer.closed:
             return
-        self._write_pending()
+        if self.disk_full is None:
+            try:
+                self._write_queue()
+            except BagDiskFullError as error:
+                self.disk_full = error
         count = self._writer.message_count
-        self._writer.close()
+        try:
+            self._writer.close()
+        except BagDiskFullError as error:
+            self.disk_full = self.disk_full or error
         # After a signal the context is gone: log without the /rosout publisher.
-        rclpy.logging.get_logger(self.get_name()).info(
-            f'closed {self.bag_path}: {count} messages on {len(self._recorded)} topics')
+        logger = rclpy.logging.get_logger(self.get_name())
+        if self.disk_full is None:
+            logger.info(f'closed {self.bag_path}: {count} messages on '
+                        f'{len(self._recorded)} topics')
+        else:
+            logger.error(self._close_full_bag())
+
+    def _close_full_bag(self) -> str:
+        """Write ``metadata.yaml`` of a bag closed on a full disk; return the one error line."""
+        cause = os.strerror(self.disk_full.errno)    # e.g. 'No space left on device'
+        try:
+            count, note = self._metadata_from_file()
+        except (BagFormatError, OSError) as error:
+            return (f'disk full: recording stopped after {self._writer.message_count} '
+                    f'messages, bag at {self.bag_path} closed without metadata.yaml ({cause}; '
+                    f'{error}; run "ellipsoid-nav bags reindex {self.bag_path}" once there '
+                    'is room)')
+        return (f'disk full: recording stopped after {count} messages, bag at '
+                f'{self.bag_path} closed ({cause}; {note})')
+
+    def _metadata_from_file(self) -> tuple[int, str]:
+        """
+        Rebuild ``metadata.yaml`` from the file; complete the ``.mcap`` too if there is room.
+
+        Completing rewrites the file into a copy (which may not fit: then only the metadata).
+        Returns the messages the bag holds and a note on the ``.mcap``.
+        """
+        size = sum(path.stat().st_size for path in self.bag_path.glob('*.mcap'))
+        if shutil.disk_usage(self.bag_path).free > 2 * size + METADATA_RESERVE_BYTES:
+            try:
+                return reindex(self.bag_path).message_count, 'metadata.yaml written'
+            except OSError:
+                pass             # no room for the copy after all (EFBIG, quota)
+        report = reindex(self.bag_path, repair=False)
+        return report.message_count, (
+            'metadata.yaml written; the .mcap has no summary: ellipsoid_nav reads it, '
+            f'for other readers run "ellipsoid-nav bags reindex {self.bag_path}" once there '
+            'is room')
 
     def destroy_node(self) -> None:
         """Close the bag first, so a shutdown by signal still leaves a complete bag."""
@@ -182,24 +270,29 @@ class BagRecorder(Node):
 
 def main(args: list[str] | None = None) -> int:
     """
-    Run the recorder until SIGINT/SIGTERM; the bag is closed in ``finally``.
+    Run the recorder until SIGINT/SIGTERM or a full disk; the bag is closed in ``finally``.
 
-    Returns 1 (no traceback) when the parameters are invalid or the bag directory is taken.
+    Returns 1 (no traceback) when the parameters are invalid, the bag directory is taken or
+    cannot be written, or the disk filled up (the bag is closed with what it holds).
     """
     rclpy.init(args=args)
     node = None
     exit_code = 0
     try:
         node = BagRecorder()
-        rclpy.spin(node)
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        while rclpy.ok() and not node.stopped:
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except (FileExistsError, ValueError) as error:
+    except (FileExistsError, ValueError, OSError) as error:
         rclpy.logging.get_logger('bag_recorder').fatal(f'cannot record: {error}')
         exit_code = 1
     finally:
         if node is not None:
             node.destroy_node()
+            exit_code = 1 if node.stopped else exit_code
         rclpy.try_shutdown()
     return exit_code
 

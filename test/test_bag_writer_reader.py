@@ -1,29 +1,34 @@
-"""The bag library on its own: write -> close -> reopen -> same messages, same stamps.
+"""
+The bag library on its own: write -> close -> reopen -> same messages, same stamps.
 
 Also: the schema text rosbag2 would write, failure paths of the writer, bags whose writer was
-killed (a real SIGKILLed process, and files cut at arbitrary bytes), and several files merged.
+killed (a real SIGKILLed process, and files cut at arbitrary bytes), a full disk (a stream that
+fails with ENOSPC as the kernel does), and several files merged.
 No ROS graph: messages are serialized with ``rclpy.serialization`` only.
 """
 from __future__ import annotations
 
+import errno
+import io
 import os
+from pathlib import Path
 import shutil
 import signal
 import subprocess
 import sys
-from pathlib import Path
-
-import pytest
-from geometry_msgs.msg import PoseStamped, WrenchStamped
-from nav_msgs.msg import Odometry
-from rclpy.serialization import deserialize_message, serialize_message
-from sensor_msgs.msg import PointCloud2, PointField
-from std_msgs.msg import Float64MultiArray, Int32
 
 from ellipsoid_nav.bag import (BagFormatError, BagWriter, make_qos_dict, message_definition,
                                open_bag, type_description_hash)
-from ellipsoid_tools import cli
 from ellipsoid_nav.bag.metadata import read_metadata
+from ellipsoid_nav.bag.reindex import reindex
+from ellipsoid_nav.bag.writer import BagDiskFullError, RESERVE_FILE
+from ellipsoid_tools import cli
+from geometry_msgs.msg import PoseStamped, WrenchStamped
+from nav_msgs.msg import Odometry
+import pytest
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import PointCloud2, PointField
+from std_msgs.msg import Float64MultiArray, Int32, String
 
 T0 = 1_700_000_000_000_000_000  # [ns]
 
@@ -196,7 +201,7 @@ def test_file_cut_anywhere_keeps_a_prefix_of_complete_chunks(tmp_path: Path) -> 
     assert previous >= 80
 
 
-KILLED_WRITER = '''
+KILLED_WRITER = """
 import sys, time
 from pathlib import Path
 from rclpy.serialization import deserialize_message, serialize_message
@@ -212,7 +217,7 @@ while True:
         writer.flush()
         print(i, flush=True)
     time.sleep(0.0005)
-'''
+"""
 
 
 def test_sigkilled_writer_leaves_readable_messages(tmp_path: Path) -> None:
@@ -261,3 +266,84 @@ def test_bags_info_command(bag_dir: Path, capsys: pytest.CaptureFixture[str]) ->
     assert 'Topic: /odom | Type: nav_msgs/msg/Odometry | Count: 5 | Serialization Format: cdr' \
         in out
     assert cli.main(['bags', 'info', str(bag_dir / 'missing')]) == 1
+
+
+class QuotaFile(io.FileIO):
+    """A file on a disk with ``room`` bytes left: writes what fits, then fails like the kernel."""
+
+    def __init__(self, path: Path, room: int) -> None:
+        super().__init__(path, 'wb')
+        self.room = room
+
+    def write(self, data) -> int:
+        """Write what fits; raise ENOSPC once nothing does."""
+        if self.room <= 0 and len(data) > 0:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        written = super().write(bytes(data[:self.room]))
+        self.room -= written
+        return written
+
+
+class WriterOnAFullDisk(BagWriter):
+    """A ``BagWriter`` whose MCAP stream has only ``room`` bytes of disk."""
+
+    def __init__(self, bag_dir: Path, room: int, **options) -> None:
+        self.room = room
+        super().__init__(bag_dir, **options)
+
+    def _open_stream(self, path: Path) -> io.BufferedWriter:
+        return io.BufferedWriter(QuotaFile(path, self.room))
+
+
+def payload(i: int) -> bytes:
+    """Return a 500-character std_msgs/String that carries its index."""
+    return serialize_message(String(data=f'{i:06d}' + 'x' * 494))
+
+
+def test_a_full_disk_stops_the_writer_which_closes_what_the_file_holds(tmp_path: Path) -> None:
+    bag = tmp_path / 'full'
+    writer = WriterOnAFullDisk(bag, room=40_000, chunk_size=4096, flush_every_s=None,
+                               compression='none', reserve_bytes=8192)
+    writer.add_topic('/s', 'std_msgs/msg/String')
+    assert (bag / RESERVE_FILE).stat().st_size == 8192
+    written = 0
+    with pytest.raises(BagDiskFullError) as failure:
+        for written in range(1000):
+            writer.write('/s', payload(written), T0 + written)
+    assert failure.value.errno == errno.ENOSPC and writer.disk_full is not None
+    assert 40 < written < 100
+    with pytest.raises(BagDiskFullError, match='can only be closed'):
+        writer.write('/s', payload(written), T0 + written)     # no write into a torn file
+    with pytest.raises(BagDiskFullError, match='without metadata.yaml'):
+        writer.close()
+    assert writer.closed and not (bag / 'metadata.yaml').exists()
+    assert not (bag / RESERVE_FILE).exists()                    # its room is for the metadata
+    assert writer.mcap_path.stat().st_size <= 40_000
+    writer.close()                                              # closed: nothing more to do
+    report = reindex(bag, repair=False)
+    assert 0 < report.message_count < written
+    with open_bag(bag) as reread:
+        values = [m.data for _, _, m in reread.deserialized()]
+    assert values == [f'{i:06d}' + 'x' * 494 for i in range(report.message_count)]
+
+
+def test_a_disk_that_fills_while_closing_still_leaves_a_bag_to_reindex(tmp_path: Path) -> None:
+    bag = tmp_path / 'closing'
+    with pytest.raises(BagDiskFullError, match='without metadata.yaml'):
+        with WriterOnAFullDisk(bag, room=300) as writer:
+            writer.add_topic('/s', 'std_msgs/msg/String')
+            for i in range(3):                                  # all still in memory
+                writer.write('/s', payload(i), T0 + i)
+    # 300 bytes reached the disk, but the only complete record is the header: cut back to it
+    assert writer.closed and 0 < writer.mcap_path.stat().st_size < 300
+    assert reindex(bag, repair=False).message_count == 0
+    assert read_metadata(bag)['message_count'] == 0
+
+
+def test_the_reserve_is_freed_when_a_bag_closes(tmp_path: Path) -> None:
+    with BagWriter(tmp_path / 'reserved', reserve_bytes=4096) as writer:
+        writer.add_topic('/i', 'std_msgs/msg/Int32')
+        writer.write('/i', serialize_message(Int32(data=1)), T0)
+        assert (tmp_path / 'reserved' / RESERVE_FILE).exists()
+    assert sorted(p.name for p in (tmp_path / 'reserved').iterdir()) == [
+        'metadata.yaml', 'reserved_0.mcap']
