@@ -32,6 +32,7 @@ planner_node:
     guide: true                   # blocked straight line -> virtual goal along a grid path
     guide_resolution: 0.1         # [m] grid cell
     guide_padding: 4.0            # [m] grid covers the ellipses, at most this beyond the box
+    guide_window: 20.0            # [m] half-size of the window round the vehicle (far goals)
     guide_lookahead: 1.0          # [m] carrot arc length along the path
     guide_margin: 0.1             # [m] extra ellipse growth on the grid
     guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
@@ -59,10 +60,13 @@ planner_node:
     path_topic: /planner/path
     cmd_vel_topic: /cmd_vel
     publish_cmd_vel: false
-    frame_id: odom
+    frame_id: odom                # odometry and goals in another frame are rejected
+    base_frame: base_link         # expected odometry child_frame_id
     control_rate_hz: 20.0         # [Hz]
     odom_timeout: 0.5             # [s]
-    ellipses_timeout: 0.5         # [s]
+    ellipses_timeout: 0.3         # [s] older /ellipses -> brake until fresh ones arrive
+    max_input_ellipses: 100       # rows per /ellipses message used, nearest first
+    unknown_velocity_margin: 0.5  # [m] growth of an ellipse with a non-finite velocity
     wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)
     twist_in_child_frame: false
     log_period: 5.0               # [s]

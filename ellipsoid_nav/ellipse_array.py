@@ -81,13 +81,15 @@ def decode_tracks(msg: Float64MultiArray) -> list[Track]:
     """
     Decode an ``/ellipses`` message into tracks; rows with non-finite values are skipped.
 
+    For the tools (replay, plots), which show what perception said. The planner does not drop
+    rows: it classifies them (:func:`ellipsoid_planner.input_guard.classify_rows`: refuse the
+    message, or keep a row as static with a margin) so that no obstacle vanishes.
+
     :raises TableFormatError: when the layout is wrong or a required field is missing.
     """
     fields, rows = decode_table(msg, REQUIRED_TRACK_FIELDS)
     known = [i for i, name in enumerate(fields) if name in TRACK_FIELDS]
-    tracks = []
-    for row in rows:
-        if not np.all(np.isfinite(row[known])):
-            continue
-        tracks.append(track_from_columns({fields[i]: float(row[i]) for i in known}))
-    return tracks
+    finite = np.all(np.isfinite(rows[:, known]), axis=1)     # one test on the whole table
+    names = [fields[i] for i in known]
+    return [track_from_columns(dict(zip(names, values)))
+            for values in rows[np.ix_(finite, known)].tolist()]

@@ -5,30 +5,34 @@ Subscriptions only store the latest odometry, ellipses and goal; a timer at ``co
 (its own mutually exclusive callback group, so a slow solve never starves the subscriptions)
 asks :func:`ellipsoid_planner.supervisor.supervise` what to do (zero force, brake or plan: the
 safety rules of issue 4 live there) and publishes ``/cmd_force`` (WrenchStamped, force in
-``odom`` [N]) and ``/planner/path``. Non-finite odometry or goals are rejected and counted.
+``odom`` [N]) and ``/planner/path``. Every message passes
+:class:`ellipsoid_planner.input_guard.InputGuard` first: odometry or goals in a wrong frame or
+not finite, and ellipse messages with an unusable row, are refused, counted and logged (issue
+12); at most ``max_input_ellipses`` ellipses per message are decoded, nearest first. The
+counters and the last decision are on ``/diagnostics``.
 ``t_now`` is ``self.get_clock().now()`` (honours ``use_sim_time``); track stamps come from the
 messages.
 """
 from __future__ import annotations
 
-from collections import Counter
-import math
 import threading
-import time
+from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
+from ellipsoid_common.track import REQUIRED_TRACK_FIELDS
 from ellipsoid_nav import qos
 from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
-from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
+from ellipsoid_nav.ellipse_array import decode_table, TableFormatError
 from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
                                            pose_stamped_to_goal, seconds_to_stamp,
                                            trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.input_guard import InputGuard, LogLine
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
-from ellipsoid_planner.supervisor import Decision, LatestInputs, supervise
+from ellipsoid_planner.supervisor import LatestInputs, supervise
 from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 import numpy as np
@@ -46,12 +50,12 @@ class PlannerNode(Node):
         self.config = declare_config(self, PlannerConfig, on_change=self._on_config)
         self.node_config = declare_config(self, PlannerNodeConfig,
                                           on_change=self._on_node_config)
-        self.counters: Counter[str] = Counter()
+        self.guard = InputGuard(self.node_config)
+        self.counters = self.guard.counters     # the input counters (tests read them)
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
         self._pending_config: PlannerConfig | None = None
-        self._said: dict[str, float] = {}     # reason -> steady time it may be logged again
         ncfg = self.node_config
 
         self._force_pub = self.create_publisher(WrenchStamped, ncfg.cmd_force_topic,
@@ -89,51 +93,49 @@ class PlannerNode(Node):
             self._pending_config = config
 
     def _on_node_config(self, config: PlannerNodeConfig) -> None:
-        """Timeouts and logging apply at once; topics and the rate need a restart."""
-        self.node_config = config
+        """Timeouts, frames and logging apply at once; topics and the rate need a restart."""
+        self.node_config = self.guard.rules = config
 
     # ------------------------------------------------------------ subscriptions: store only
     def _now(self) -> float:
         return self.get_clock().now().nanoseconds * 1e-9
 
+    def _emit(self, logs: Sequence[LogLine]) -> None:
+        """Log the guard's lines (already throttled there, on the steady clock)."""
+        for line in logs:
+            if line.warn:     # rclpy: one severity per call site
+                self.get_logger().warning(line.text)
+            else:
+                self.get_logger().info(line.text)
+
     def _on_odom(self, msg: Odometry) -> None:
         _, state = odometry_to_state(msg, self.node_config.twist_in_child_frame)
-        if not np.all(np.isfinite(state)):
-            self.counters['rejected_odom'] += 1
-            self.get_logger().warning(
-                f'rejected non-finite odometry ({self.counters["rejected_odom"]} so far)',
-                throttle_duration_sec=2.0)
-            return
-        with self._lock:
-            self._inputs.set_odometry(state, self._now())
+        verdict = self.guard.odometry(msg.header.frame_id, msg.child_frame_id, state)
+        self._emit(verdict.logs)
+        if verdict.value is not None:
+            with self._lock:
+                self._inputs.set_odometry(verdict.value, self._now())
 
     def _on_goal(self, msg: PoseStamped) -> None:
-        goal = pose_stamped_to_goal(msg)
-        if not np.all(np.isfinite(goal)):
-            self.counters['rejected_goal'] += 1
-            self.get_logger().warning(
-                f'rejected non-finite goal ({self.counters["rejected_goal"]} so far)',
-                throttle_duration_sec=2.0)
-            return
-        if msg.header.frame_id and msg.header.frame_id != self.node_config.frame_id:
-            self.get_logger().warning(
-                f'goal frame {msg.header.frame_id!r} is not {self.node_config.frame_id!r}; '
-                'used as if it were (no tf here)', throttle_duration_sec=5.0)
-        with self._lock:
-            self._inputs.goal = goal
-        self.get_logger().info(f'new goal ({goal[0]:.2f}, {goal[1]:.2f})')
+        verdict = self.guard.goal(msg.header.frame_id, pose_stamped_to_goal(msg))
+        self._emit(verdict.logs)
+        if verdict.value is not None:
+            with self._lock:
+                self._inputs.goal = verdict.value
 
     def _on_ellipses(self, msg: Float64MultiArray) -> None:
         try:
-            tracks = tuple(decode_tracks(msg))
+            fields, rows = decode_table(msg, REQUIRED_TRACK_FIELDS)
         except TableFormatError as error:
-            self.counters['bad_ellipses'] += 1
-            self.get_logger().warning(
-                f'rejected ellipse message: {error} ({self.counters["bad_ellipses"]} so far)',
-                throttle_duration_sec=2.0)
+            self._emit(self.guard.layout_error(error).logs)
             return
         with self._lock:
-            self._inputs.set_ellipses(tracks, self._now())
+            state = self._inputs.state
+        verdict = self.guard.ellipses(fields, rows, np.zeros(2) if state is None else state[0:2])
+        self._emit(verdict.logs)
+        if verdict.value is not None:
+            with self._lock:
+                self._inputs.set_ellipses(verdict.value, self._now())
 
     # ------------------------------------------------------------ timer: plan and publish
     def _on_timer(self) -> None:
@@ -143,23 +145,14 @@ class PlannerNode(Node):
         with self._lock:
             inputs = self._inputs.at(now)
         command = supervise(self._planner, inputs, self.node_config)
-        self._say(command.decision)
+        decision = command.decision
+        self._emit(self.guard.period(decision.reason, decision.message, decision.warn,
+                                     decision.throttle_s))
         if command.result is None:
             self._publish_force(command.force, now)
         else:
             self._publish_result(command.result, now)
             self._log_solve(command.result, now)
-
-    def _say(self, decision: Decision) -> None:
-        """Log a decision's message, throttled per reason (steady clock)."""
-        wall = time.monotonic()
-        if not decision.message or wall < self._said.get(decision.reason, -math.inf):
-            return
-        self._said[decision.reason] = wall + decision.throttle_s
-        if decision.warn:     # rclpy: one severity per call site
-            self.get_logger().warning(decision.message)
-        else:
-            self.get_logger().info(decision.message)
 
     def _build_once(self) -> None:
         self._build_timer.cancel()
@@ -202,15 +195,11 @@ class PlannerNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = {**timing_values('solve', self.stats.recent_ms),
-                  'solves': self.counters['solves'], 'failures': self.counters['failures'],
-                  'rejected_odom': self.counters['rejected_odom'],
-                  'rejected_goal': self.counters['rejected_goal'],
-                  'bad_ellipses': self.counters['bad_ellipses'],
-                  'solver_ready': self._planner is not None}
+                  'solves': self.stats.solves, 'failures': self.stats.failures,
+                  **self.guard.diagnostics(), 'solver_ready': self._planner is not None}
         message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
-                   f'{values["failures"]} failures')
-        warn = bool(self.counters['failures'] or self.counters['rejected_odom']
-                    or self.counters['bad_ellipses'])
+                   f'{values["failures"]} failures, decision {values["decision"] or "-"}')
+        warn = bool(self.stats.failures or self.guard.refused_any)
         self._diagnostics_pub.publish(diagnostic_array(
             f'{self.get_name()}: planner', message, values, warn,
             self.get_clock().now().to_msg()))

@@ -101,6 +101,11 @@ class PlannerConfig:
     guide_padding: float = describe(
         4.0, 'The guide grid covers the ellipses, but at most this far beyond the vehicle-goal '
         'box [m]')
+    guide_window: float = describe(
+        20.0, 'Half-size of the square window round the vehicle the guide and the MPC look at '
+        '[m]: a goal outside it is approached through the point where the line to it leaves '
+        'the window, so the grid (at most window + guide_padding from the vehicle) and the '
+        'tracking cost stay bounded whatever the goal distance')
     guide_lookahead: float = describe(
         1.0, 'Arc length along the guide path of the point the virtual goal is aimed at [m]')
     guide_margin: float = describe(
@@ -138,7 +143,7 @@ class PlannerConfig:
                      'u_max', 'v_max',
                      'max_cpu_time', 'tol', 'acceptable_tol',
                      'goal_tolerance', 'max_obstacle_range', 'guide_resolution',
-                     'guide_lookahead', 'guide_escape_radius'):
+                     'guide_lookahead', 'guide_escape_radius', 'guide_window'):
             _positive(name, getattr(self, name))
         for name in ('slack_weight', 'vehicle_radius', 'safety_margin', 'max_extrapolation',
                      'goal_speed_tolerance', 'terminal_weight', 'tie_break_weight',
@@ -175,11 +180,21 @@ class PlannerNodeConfig:
     path_topic: str = describe('/planner/path', 'Predicted trajectory output (nav_msgs/Path)')
     cmd_vel_topic: str = describe('/cmd_vel', 'Optional next-step velocity output (Twist)')
     publish_cmd_vel: bool = describe(False, 'Also publish the next-step velocity on cmd_vel_topic')
-    frame_id: str = describe('odom', 'Fixed frame of commands and paths')
+    frame_id: str = describe('odom', 'Fixed frame of commands and paths; odometry and goals in '
+                                     'another frame are rejected (no tf here)')
+    base_frame: str = describe('base_link', 'Expected child_frame_id of the odometry (the '
+                                            'robot); other odometry is rejected')
     control_rate_hz: float = describe(20.0, 'Rate of the MPC solve timer [Hz]')
     odom_timeout: float = describe(0.5, 'Odometry older than this stops the planner (brake) [s]')
     ellipses_timeout: float = describe(
-        0.5, 'Ellipses older than this are still used (extrapolated) but logged as stale [s]')
+        0.3, 'Ellipses received longer ago than this brake the vehicle until fresh ones arrive '
+        '(a few perception frames) [s]')
+    max_input_ellipses: int = describe(
+        100, 'Rows of an /ellipses message turned into obstacles, nearest to the vehicle first '
+        '(bounded cost per message); the rest are counted as ellipses_capped')
+    unknown_velocity_margin: float = describe(
+        0.5, 'An ellipse whose velocity is not finite is kept as static with both semi-axes '
+        'grown by this [m]')
     wait_for_ellipses: bool = describe(
         True, 'Brake until the first ellipse message arrives (never drive blind at start-up); '
               'false = plan in free space until perception speaks')
@@ -196,10 +211,14 @@ class PlannerNodeConfig:
     debug_solves: bool = describe(False, 'Log one line per solve')
 
     def validate(self) -> None:
-        """Raise ``ValueError`` on non-positive rates or timeouts."""
+        """Raise ``ValueError`` on non-positive rates or timeouts, or empty frames."""
         for name in ('control_rate_hz', 'odom_timeout', 'ellipses_timeout', 'log_period',
-                     'executor_threads'):
+                     'executor_threads', 'max_input_ellipses'):
             _positive(name, getattr(self, name))
+        _non_negative('unknown_velocity_margin', self.unknown_velocity_margin)
+        for name in ('frame_id', 'base_frame'):
+            if not getattr(self, name):
+                raise ValueError(f'{name} must not be empty')
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerNodeConfig':

@@ -17,10 +17,17 @@ keeps the true remaining distance, the Q = I tracking cost pulls as hard as it w
 obstacles (no slowing down). The path also gives the MPC a cold start that goes the right way
 round (:func:`path_guess`), used when a warm solve fails or cuts through an ellipse.
 Moving ellipses enter the grid where they are now; the MPC still predicts their motion.
+
+The guide looks only at a square *window* of half-size ``window`` round the vehicle: a goal
+outside it is replaced by :func:`window_goal`, the point where the line to the goal leaves the
+window, so the grid spans at most ``window + padding`` from the vehicle and the straight-line
+test at most the window's diagonal, whatever the goal distance (a goal 1e9 m away once sized a
+grid that did not fit in memory).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+import math
 
 from ellipsoid_common.ellipse import ellipse_level
 import numpy as np
@@ -40,6 +47,26 @@ class GuideResult:
     engaged: bool             # False: the straight line was free (goal unchanged)
     path: np.ndarray          # (k, 2) the grid path from near the vehicle to the goal [m]
     path_length: float        # [m] (straight-line distance when not engaged)
+
+
+def window_goal(position: np.ndarray, goal: np.ndarray, window: float) -> np.ndarray:
+    """
+    Return ``goal``, or where the segment to it leaves the square window round ``position``.
+
+    The window is ``position ± window`` [m] per axis; a goal inside it (or on its edge) is
+    returned unchanged, so nearby goals behave exactly as without a window.
+
+    :param position: vehicle position (2,) [m].
+    :param goal: the goal (2,) [m].
+    :param window: half-size of the window [m], > 0; ``inf`` = no window.
+    """
+    position = np.asarray(position, dtype=float)
+    goal = np.asarray(goal, dtype=float)
+    offset = goal - position
+    reach = float(np.max(np.abs(offset)))      # Chebyshev distance [m]
+    if reach <= window:
+        return goal
+    return position + offset * (window / reach)
 
 
 def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
@@ -179,20 +206,22 @@ def carrot(path: np.ndarray, lookahead: float) -> tuple[np.ndarray, float]:
 
 def guide_goal(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
                resolution: float, padding: float, lookahead: float,
-               escape_radius: float) -> GuideResult:
+               escape_radius: float, window: float = math.inf) -> GuideResult:
     """
     Return the goal the MPC should track from ``position`` (see the module docstring).
 
     :param position: vehicle position (2,) [m].
-    :param goal: the true goal (2,) [m].
+    :param goal: the true goal (2,) [m]; one outside the window is replaced by
+        :func:`window_goal`.
     :param ellipses: (m, 5) enlarged ellipses ``(cx, cy, r1, r2, theta)`` at the present.
     :param resolution: grid cell size [m].
     :param padding: grid margin around the start-goal box [m].
     :param lookahead: arc length of the carrot along the path [m].
     :param escape_radius: how far from the vehicle the path may start [m].
+    :param window: half-size of the square window round the vehicle the guide looks at [m].
     """
     position = np.asarray(position, dtype=float)
-    goal = np.asarray(goal, dtype=float)
+    goal = window_goal(position, goal, window)
     distance = float(np.hypot(*(goal - position)))
     straight = GuideResult(goal, False, np.vstack([position, goal]), distance)
     ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)

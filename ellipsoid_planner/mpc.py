@@ -29,7 +29,7 @@ from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
-from ellipsoid_planner.guide import guide_goal, path_guess
+from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 import numpy as np
 
 N_STATE = 4   # (px, py, vx, vy)
@@ -366,7 +366,7 @@ class MpcPlanner:
                              for track, (cx, cy, theta) in selected])
         guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
                             padding=cfg.guide_padding, lookahead=cfg.guide_lookahead,
-                            escape_radius=cfg.guide_escape_radius)
+                            escape_radius=cfg.guide_escape_radius, window=cfg.guide_window)
         if guided.engaged:
             self._guide_path = guided.path
         return np.asarray(guided.goal, dtype=float), guided.engaged
@@ -495,7 +495,9 @@ class MpcPlanner:
         IPOPT result that is only 'acceptable' is used when all its values are finite.
 
         :param state: ``[px, py, vx, vy]`` [m, m/s] in the fixed frame.
-        :param goal: ``[x, y]`` [m].
+        :param goal: ``[x, y]`` [m]; a goal outside the ``guide_window`` round the vehicle is
+            tracked through the window's edge (:func:`window_goal`), so a far goal neither
+            swamps the collision slacks nor sizes the guide's grid.
         :param tracks: ellipses with motion estimates; each is extrapolated from its stamp.
         :param t_now: the present [s], on the same clock as the track stamps.
         """
@@ -508,6 +510,9 @@ class MpcPlanner:
             return self._brake(state, start, 'brake: non-finite or malformed goal')
         if not math.isfinite(t_now):
             return self._brake(state, start, 'brake: non-finite time')
+        goal = window_goal(state[0:2], goal, self.config.guide_window)
+        if not np.all(np.isfinite(goal)):
+            return self._brake(state, start, 'brake: goal out of range')
         selected = self.select_tracks(state, tracks, t_now)
         goal, engaged = self._guided_goal(state, goal, selected)
         self._side = self._sideways_reward(state, goal, t_now)

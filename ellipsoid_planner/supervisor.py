@@ -10,13 +10,16 @@ loop applies every frame (issue 4), in this order:
 3. goal reached (within ``goal_tolerance`` and slower than ``goal_speed_tolerance``) -> brake;
 4. no ellipse message yet -> brake with ``wait_for_ellipses`` (never drive blind at start-up),
    else plan in free space (with a warning);
-5. ellipses older than ``ellipses_timeout`` -> still plan, extrapolated from their stamps
-   (with a warning); an empty message means free space;
+5. the last ellipse message received longer than ``ellipses_timeout`` ago -> **brake**
+   (``stale_ellipses``, a warning): perception is silent or every message since was refused
+   (:mod:`ellipsoid_planner.input_guard`), so the obstacles may have moved anywhere; planning
+   resumes by itself with the next good message. An empty message means free space;
 6. otherwise plan; a solve that fails (IPOPT error, failure, non-finite result) already
    returns the brake command, and :func:`supervise` reports it as ``solver_failed``.
 
-A new rule (freshness of ``/ellipses``, rejected rows, wrong frames) is one more test in
-:func:`decide`, returning a :class:`Decision` with its own reason.
+Inputs in the wrong frame or with unusable rows never reach :class:`LatestInputs`
+(:mod:`ellipsoid_planner.input_guard` refuses them), so they end in rules 1 and 5. A new rule is
+one more test in :func:`decide`, returning a :class:`Decision` with its own reason.
 """
 from __future__ import annotations
 
@@ -147,8 +150,9 @@ def decide(inputs: PlannerInputs, config: PlannerConfig, rules: PlannerNodeConfi
         return Decision(PLAN, 'free_space', 'no ellipse message yet: planning in free space',
                         True)
     if inputs.ellipses_age > rules.ellipses_timeout:
-        return Decision(PLAN, 'stale_ellipses', f'ellipses are {inputs.ellipses_age:.2f} s '
-                        'old: planning with them extrapolated', True)
+        return Decision(BRAKE, 'stale_ellipses', f'last ellipse message {inputs.ellipses_age:.2f}'
+                        f' s ago (> {rules.ellipses_timeout} s): braking until perception speaks',
+                        True, 2.0)
     return Decision(PLAN, 'ok')
 
 

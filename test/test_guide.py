@@ -1,11 +1,14 @@
 """The planner's global guide (ellipsoid_planner/guide.py): pure, no rclpy."""
+import time
+
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.guide import (carrot, ellipse_values, guide_goal, path_guess,
-                                     segment_is_free)
+                                     segment_is_free, window_goal)
 from ellipsoid_planner.mpc import MpcPlanner
 import numpy as np
 from numpy.testing import assert_allclose
+import pytest
 
 GRID = {'resolution': 0.1, 'padding': 4.0, 'lookahead': 1.0, 'escape_radius': 0.5}
 WALL = np.array([[0.0, 0.0, 0.4, 2.0, np.pi / 2]])   # 4 m tall, 0.8 m thick, across x = 0
@@ -59,3 +62,27 @@ def test_mpc_tracks_the_virtual_goal_behind_a_wall():
     plain = unguided.solve(np.array([-3.0, 0.05, 0.0, 0.0]), np.array([3.0, 0.0]), [wall], 0.0)
     assert not plain.guide_engaged
     assert_allclose(plain.goal_used, [3.0, 0.0])
+
+
+def test_window_goal_keeps_near_goals_and_clips_far_ones_on_the_edge():
+    position = np.array([1.0, 2.0])
+    assert_allclose(window_goal(position, np.array([21.0, -18.0]), 20.0), [21.0, -18.0])
+    assert_allclose(window_goal(position, np.array([1.0 + 4e9, 2.0 + 1e9]), 20.0),
+                    [21.0, 7.0])
+    assert_allclose(window_goal(position, np.array([1.0, -1e9]), 20.0), [1.0, -18.0])
+
+
+@pytest.mark.parametrize('distance', [1e4, 1e9])
+def test_a_far_goal_keeps_the_grid_in_the_window(distance):
+    """Once a MemoryError (1e9 m) and multi-second solves (1e4 m): now a bounded grid."""
+    start, goal = np.array([-3.0, 0.2]), np.array([distance, 0.0])
+    begin = time.perf_counter()
+    result = guide_goal(start, goal, WALL, window=20.0, **GRID)
+    elapsed = time.perf_counter() - begin
+    assert result.engaged and np.all(np.isfinite(result.goal))
+    assert np.all(np.abs(result.path - start) <= 20.0 + GRID['padding'] + 1e-9)
+    edge = start + (goal - start) * 20.0 / (distance + 3.0)  # the window's edge toward the goal
+    assert_allclose(result.path[-1], edge)
+    direction = (result.goal - start) / np.hypot(*(result.goal - start))
+    assert abs(direction[1]) > 0.3                          # round the wall, toward the goal
+    assert elapsed < 2.0, elapsed

@@ -277,3 +277,48 @@ def test_the_collision_constraint_is_the_common_quadratic_form(planner):
     assert got[0] != pytest.approx(ellipse_level(0.2, 2.5, 1.0 + 0.5 * t, 2.0 - 0.2 * t, 1.5,
                                                  0.4, 0.3 + 0.7 * t))   # axes not swapped
     assert_allclose(got[1:], 2.0)                                        # unused slots
+
+
+# ------------------------------------------------------------------ far goals (issue 12)
+@pytest.mark.parametrize('goal', [(1e4, 0.0), (1e9, 0.0), (1e9, 1e9), (-3e8, 1e9)])
+def test_a_far_goal_is_approached_through_the_window(planner, goal):
+    """A goal 1e4 / 1e9 m away: bounded solve time, finite force, heading to the goal."""
+    goal = np.array(goal)
+    direction = goal / np.hypot(*goal)
+    # an ellipse 5 m ahead, just off the line to the goal: the guide runs
+    ahead = 5.0 * direction + 0.3 * np.array([-direction[1], direction[0]])
+    obstacle = {'cx': ahead[0], 'cy': ahead[1], 'r1': 0.5, 'r2': 0.8, 'theta': 0.0, 'vx': 0.0,
+                'vy': 0.0, 'omega': 0.0}
+    planner.reset()
+    state = np.zeros(4)
+    worst_ms = 0.0
+    for step in range(40):                      # 2 s of closed loop
+        result = planner.solve(state, goal, [as_track(obstacle, step * DT)], step * DT)
+        worst_ms = max(worst_ms, result.solve_ms)
+        assert result.ok and np.all(np.isfinite(result.force)), result.status
+        assert np.max(np.abs(result.goal_used - state[:2])) <= 2.0 * CONFIG.guide_window
+        state = simulate_point_mass(state, result.force, DT)
+        assert clearance(state[:2], obstacle, (step + 1) * DT) > 0.0
+    assert float(np.dot(state[:2], direction)) > 5.0     # it went toward the goal
+    assert worst_ms < 1000.0, worst_ms                   # no multi-second gaps
+
+
+def test_a_goal_inside_the_window_is_tracked_unchanged(planner):
+    planner.reset()
+    goal = np.array([CONFIG.guide_window, -3.0])         # on the window's edge
+    result = planner.solve(np.zeros(4), goal, [], 0.0)
+    assert result.ok and not result.guide_engaged
+    assert_allclose(result.goal_used, goal)
+    far = planner.solve(np.zeros(4), np.array([100.0, 0.0]), [], 0.0)
+    assert_allclose(far.goal_used, [CONFIG.guide_window, 0.0])
+
+
+def test_config_rejects_ill_posed_safety_values():
+    for bad in ({'guide_window': 0.0}, {'guide_window': float('nan')}):
+        with pytest.raises(ValueError, match='guide_window'):
+            replace(CONFIG, **bad).validate()
+    for bad in ({'max_input_ellipses': 0}, {'unknown_velocity_margin': -0.1},
+                {'unknown_velocity_margin': float('nan')}, {'ellipses_timeout': 0.0},
+                {'base_frame': ''}, {'frame_id': ''}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            PlannerNodeConfig(**bad).validate()

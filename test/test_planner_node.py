@@ -8,6 +8,7 @@ import os
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from ellipsoid_common.track import Track
 from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
@@ -165,6 +166,156 @@ def test_brakes_until_the_first_ellipse_message(ros):
     assert planner.counters['solves'] == 0            # braked, never solved blind
     ellipse_pub.publish(encode_tracks([]))             # perception speaks: an empty world
     assert spin_until(executor, lambda: planner.counters['solves'] > 0, step=step)
+
+
+class Robot:
+    """The peer's publishers: a robot holding 1 m/s towards +x, perception and a user."""
+
+    def __init__(self, peer):
+        self.peer = peer
+        self.odom_pub = peer.create_publisher(Odometry, TOPICS['odom_topic'], qos.reliable(10))
+        self.ellipse_pub = peer.create_publisher(Float64MultiArray, TOPICS['ellipses_topic'],
+                                                 qos.reliable(5))
+        self.goal_pub = peer.create_publisher(PoseStamped, TOPICS['goal_topic'], qos.latched())
+        self.forces = record_forces(peer)
+        self.odom_frames = ('odom', 'base_link')
+        self.ellipses = None          # the message perception sends every step (None: silent)
+
+    def now(self) -> float:
+        return self.peer.get_clock().now().nanoseconds * 1e-9
+
+    def step(self):
+        """Publish odometry (and the ellipse message, if any): one 20 ms round."""
+        self.odom_pub.publish(state_to_odometry([0.0, 0.0, 1.0, 0.0], self.now(),
+                                                *self.odom_frames))
+        if self.ellipses is not None:
+            self.ellipse_pub.publish(self.ellipses)
+
+    def connect(self, executor, goal_frame='odom'):
+        """Wait for the planner's subscriptions, then send the goal (5, 0) in ``goal_frame``."""
+        assert spin_until(executor, lambda: self.ellipse_pub.get_subscription_count() > 0
+                          and self.goal_pub.get_subscription_count() > 0
+                          and self.odom_pub.get_subscription_count() > 0, step=self.step)
+        self.goal_pub.publish(goal_to_pose_stamped((5.0, 0.0), self.now(), goal_frame))
+
+    def braking(self) -> bool:
+        """Tell whether the last force brakes the 1 m/s motion."""
+        return bool(self.forces) and self.forces[-1][0] < -1e-3
+
+
+def wall_ahead(stamp: float, **changes) -> Float64MultiArray:
+    """Return an /ellipses message: an r = 0.5 m ellipse dead ahead, with some values changed."""
+    values = {'id': 1, 'stamp': stamp, 'cx': 2.5, 'cy': 0.0, 'r1': 0.5, 'r2': 0.5, 'theta': 0.0}
+    values.update(changes)
+    return encode_tracks([Track(**values)])
+
+
+def test_stale_ellipses_brake_and_planning_resumes_by_itself(ros):
+    """Perception goes silent: brake within ellipses_timeout, plan again when it returns."""
+    planner, peer, executor = ros
+    robot = Robot(peer)
+    robot.ellipses = wall_ahead(robot.now())
+    robot.connect(executor)
+    assert spin_until(executor, lambda: planner.counters['solves'] > 3, step=robot.step)
+    robot.ellipses = None                                     # perception crashed
+    assert spin_until(executor, lambda: planner.guard.decision == 'stale_ellipses'
+                      and robot.braking(), step=robot.step)
+    assert planner.counters['stale_ellipses'] >= 1
+    solves = planner.counters['solves']
+    assert spin_until(executor, lambda: planner.counters['stale_ellipses'] >= 5,
+                      step=robot.step)
+    assert planner.counters['solves'] == solves               # never planned blind
+    robot.ellipses = wall_ahead(robot.now())                  # perception is back
+    assert spin_until(executor, lambda: planner.counters['solves'] > solves + 3
+                      and planner.guard.decision == 'ok', step=robot.step)
+
+
+def test_an_unusable_row_refuses_the_message_and_it_ages_out(ros):
+    """A NaN radius dead ahead is not dropped: the message is refused, the robot brakes."""
+    planner, peer, executor = ros
+    robot = Robot(peer)
+    robot.ellipses = wall_ahead(robot.now())
+    robot.connect(executor)
+    assert spin_until(executor, lambda: planner.counters['solves'] > 3, step=robot.step)
+    robot.ellipses = wall_ahead(robot.now(), r1=float('nan'))
+    assert spin_until(executor, lambda: planner.guard.decision == 'stale_ellipses'
+                      and robot.braking(), step=robot.step)
+    assert planner.counters['rejected_ellipse_messages'] >= 1
+    assert planner.counters['rows_unusable_shape'] >= 1
+    robot.ellipses = wall_ahead(robot.now(), vx=float('nan'))   # kept as static, grown
+    assert spin_until(executor, lambda: planner.guard.decision == 'ok'
+                      and planner.counters['rows_unusable_velocity'] >= 3, step=robot.step)
+
+
+@pytest.mark.parametrize('frames', [('map', 'base_link'), ('odom', 'robot_2/base_link')])
+def test_odometry_in_another_frame_is_refused_and_the_robot_stays_safe(ros, frames):
+    planner, peer, executor = ros
+    robot = Robot(peer)
+    robot.odom_frames = frames
+    robot.ellipses = wall_ahead(robot.now())
+    robot.connect(executor)
+    assert spin_until(executor, lambda: planner.counters['rejected_odom_frame'] >= 10
+                      and len(robot.forces) >= 5, step=robot.step)
+    assert all(np.array_equal(f, [0.0, 0.0]) for f in robot.forces)     # no odometry: zero
+    assert planner.counters['solves'] == 0 and planner.guard.decision == 'no_odom'
+
+
+def test_a_goal_in_another_frame_is_refused(ros):
+    planner, peer, executor = ros
+    robot = Robot(peer)
+    robot.ellipses = wall_ahead(robot.now())
+    robot.connect(executor, goal_frame='map')
+    assert spin_until(executor, lambda: planner.counters['rejected_goal_frame'] >= 1
+                      and planner.guard.decision == 'no_goal' and robot.braking(),
+                      step=robot.step)
+    assert planner.counters['solves'] == 0
+
+
+def test_ten_thousand_ellipses_at_20_hz_keep_the_force_rate(ros):
+    """Once 2.6 Hz with 0.48 s gaps (163 ms decoding alone); the nearest 100 rows are used."""
+    planner, peer, executor = ros
+    robot = Robot(peer)
+    rng = np.random.default_rng(1)
+    robot.ellipses = encode_tracks([
+        Track(id=k, stamp=robot.now(), cx=float(x), cy=float(y), r1=0.2, r2=0.3, theta=0.0)
+        for k, (x, y) in enumerate(rng.uniform([3.0, -50.0], [50.0, 50.0], (10_000, 2)))])
+    sent = {'last': 0.0}
+
+    def step():      # odometry every 20 ms, the big message every 50 ms (20 Hz)
+        ellipses, robot.ellipses = robot.ellipses, None
+        robot.step()
+        robot.ellipses = ellipses
+        if time.monotonic() - sent['last'] >= 0.05:
+            robot.ellipse_pub.publish(ellipses)
+            sent['last'] = time.monotonic()
+
+    robot.connect(executor)
+    assert spin_until(executor, lambda: planner.counters['solves'] > 3, step=step)
+    arrivals = []
+    robot.peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
+                                   lambda m: arrivals.append(time.monotonic()), qos.reliable(10))
+    assert spin_until(executor, lambda: len(arrivals) > 0, step=step)
+    start = time.monotonic()
+    spin_until(executor, lambda: time.monotonic() - start > 3.0, timeout=5.0, step=step)
+    arrivals = np.array(arrivals)
+    rate = (len(arrivals) - 1) / (arrivals[-1] - arrivals[0])
+    assert rate > 14.0 and np.max(np.diff(arrivals)) < 0.3, (rate, np.max(np.diff(arrivals)))
+    assert planner.counters['ellipses_capped'] >= 9_900
+    assert planner.guard.decision == 'ok'
+
+
+def test_diagnostics_carry_the_safety_counters_and_the_decision(ros):
+    planner, peer, executor = ros
+    statuses = []
+    peer.create_subscription(DiagnosticArray, '/diagnostics',
+                             lambda m: statuses.extend(m.status), qos.reliable(10))
+    assert spin_until(executor, lambda: any('planner' in s.name for s in statuses))
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    for key in ('stale_ellipses', 'rejected_ellipse_messages', 'rows_unusable_shape',
+                'rows_unusable_velocity', 'ellipses_capped', 'rejected_odom_frame',
+                'rejected_goal_frame', 'decision', 'solves', 'solve_ms_median'):
+        assert key in values, values
+    assert values['decision'] == 'no_odom'
 
 
 def test_invalid_horizon_is_rejected_at_set_time(ros):

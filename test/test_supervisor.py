@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 import pytest
 
 CONFIG = PlannerConfig()
-RULES = PlannerNodeConfig()          # odom_timeout 0.5 s, ellipses_timeout 0.5 s, wait
+RULES = PlannerNodeConfig()          # odom_timeout 0.5 s, ellipses_timeout 0.3 s, wait
 MOVING = np.array([0.0, 0.0, 1.0, -0.5])
 GOAL = np.array([5.0, 0.0])
 WALL = (Track(id=1, stamp=0.0, cx=2.0, cy=0.0, r1=0.2, r2=1.0, theta=math.pi / 2),)
@@ -35,7 +35,8 @@ def fresh(**changes) -> PlannerInputs:
     ({'state': np.array([4.9, 0.05, 1.0, 0.0])}, PLAN, 'ok'),       # at the goal, too fast
     ({'state': np.array([4.8, 0.0, 0.0, 0.0])}, PLAN, 'ok'),        # at rest, 0.2 m short
     ({'ellipses_age': None}, BRAKE, 'no_ellipses'),
-    ({'ellipses_age': 0.7}, PLAN, 'stale_ellipses'),
+    ({'ellipses_age': 0.31}, BRAKE, 'stale_ellipses'),       # perception silent: brake
+    ({'ellipses_age': 0.29}, PLAN, 'ok'),
     ({'ellipses_age': 0.0, 'tracks': ()}, PLAN, 'ok'),             # empty message: free space
     # The rules apply in order: no odometry outranks a missing goal and missing ellipses.
     ({'state': None, 'goal': None, 'ellipses_age': None}, ZERO, 'no_odom'),
@@ -129,3 +130,26 @@ def test_latest_inputs_give_ages_on_their_clock():
     now = latest.at(3.0)
     assert (now.odom_age, now.ellipses_age, now.tracks) == (1.0, 0.5, ())
     assert decide(now, CONFIG, RULES).reason == 'stale_odom'
+
+
+def test_stale_ellipses_brake_without_solving_and_say_so():
+    planner = FakePlanner()
+    command = supervise(planner, fresh(ellipses_age=1.0), RULES)
+    assert (command.decision.action, command.decision.reason) == (BRAKE, 'stale_ellipses')
+    assert command.decision.warn and '1.00 s' in command.decision.message
+    assert_allclose(command.force, [-10.0, 5.0])
+    assert planner.solves == []
+
+
+def test_planning_resumes_by_itself_when_ellipses_return():
+    latest = LatestInputs()
+    latest.goal = GOAL
+    latest.set_ellipses(WALL, 0.0)
+    reasons = []
+    for now in (0.1, 0.2, 0.4, 0.6):          # perception goes silent after t = 0
+        latest.set_odometry(MOVING, now)
+        reasons.append(decide(latest.at(now), CONFIG, RULES).reason)
+    latest.set_ellipses(WALL, 0.65)            # ... and speaks again
+    latest.set_odometry(MOVING, 0.7)
+    reasons.append(decide(latest.at(0.7), CONFIG, RULES).reason)
+    assert reasons == ['ok', 'ok', 'stale_ellipses', 'stale_ellipses', 'ok']
