@@ -100,6 +100,11 @@ class PlannerConfig:
     guide_padding: float = describe(
         4.0, 'The guide grid covers the ellipses, but at most this far beyond the vehicle-goal '
         'box [m]', low=0.0)
+    guide_window: float = describe(
+        20.0, 'Half-size of the square window round the vehicle the guide and the MPC look at '
+        '[m]: a goal outside it is approached through the point where the line to it leaves '
+        'the window, so the grid (at most window + guide_padding from the vehicle) and the '
+        'tracking cost stay bounded whatever the goal distance', above=0.0)
     guide_lookahead: float = describe(
         1.0, 'Arc length along the guide path of the point the virtual goal is aimed at [m]',
         above=0.0)
@@ -152,13 +157,22 @@ class PlannerNodeConfig:
     cmd_vel_topic: str = describe('/cmd_vel', 'Optional next-step velocity output (Twist)',
                                   nonempty=True)
     publish_cmd_vel: bool = describe(False, 'Also publish the next-step velocity on cmd_vel_topic')
-    frame_id: str = describe('odom', 'Fixed frame of commands and paths', nonempty=True)
+    frame_id: str = describe('odom', 'Fixed frame of commands and paths; odometry and goals in '
+                                     'another frame are rejected (no tf here)', nonempty=True)
+    base_frame: str = describe('base_link', 'Expected child_frame_id of the odometry (the '
+                                            'robot); other odometry is rejected', nonempty=True)
     control_rate_hz: float = describe(20.0, 'Rate of the MPC solve timer [Hz]', above=0.0)
-    odom_timeout: float = describe(0.5, 'Odometry older than this stops the planner (brake) [s]',
-                                   above=0.0)
+    odom_timeout: float = describe(0.5, 'Odometry older than this stops the planner (zero '
+                                        'force) [s]', above=0.0)
     ellipses_timeout: float = describe(
-        0.5, 'Ellipses older than this are still used (extrapolated) but logged as stale [s]',
-        above=0.0)
+        0.3, 'Ellipses received longer ago than this brake the vehicle until fresh ones arrive '
+        '(a few perception frames) [s]', above=0.0)
+    max_input_ellipses: int = describe(
+        100, 'Rows of an /ellipses message turned into obstacles, nearest to the vehicle first '
+        '(bounded cost per message); the rest are counted as ellipses_capped', low=1)
+    unknown_velocity_margin: float = describe(
+        0.5, 'An ellipse whose velocity is not finite is kept as static with both semi-axes '
+        'grown by this [m]', low=0.0)
     wait_for_ellipses: bool = describe(
         True, 'Brake until the first ellipse message arrives (never drive blind at start-up); '
               'false = plan in free space until perception speaks')
