@@ -1,4 +1,5 @@
-"""Pure adapters between ROS navigation messages and the numpy values the cores use.
+"""
+Pure adapters between ROS navigation messages and the numpy values the cores use.
 
 No rclpy: message classes only, so the cores' tests and tools can use these too. Units SI,
 fixed frame ``odom`` unless told otherwise. Stamps are ``builtin_interfaces/Time`` in messages
@@ -9,10 +10,10 @@ from __future__ import annotations
 import math
 from typing import Sequence
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import PoseStamped, Quaternion, WrenchStamped
 from nav_msgs.msg import Odometry, Path
+import numpy as np
 
 StampLike = float | Time
 
@@ -45,7 +46,8 @@ def quaternion_to_yaw(q: Quaternion) -> float:
 
 def odometry_to_state(msg: Odometry, twist_in_child_frame: bool = False
                       ) -> tuple[float, np.ndarray]:
-    """Return ``(stamp [s], [px, py, vx, vy])`` of an odometry message.
+    """
+    Return ``(stamp [s], [px, py, vx, vy])`` of an odometry message.
 
     REP 105 puts the twist in ``child_frame_id`` (the robot frame); our simulator publishes it
     in the fixed frame, which is the default here. With ``twist_in_child_frame`` the linear
@@ -112,7 +114,8 @@ def wrench_stamped_to_force(msg: WrenchStamped) -> np.ndarray:
 
 def trajectory_to_path(trajectory: np.ndarray, frame: str, stamp: StampLike,
                        dt: float) -> Path:
-    """Return a ``nav_msgs/Path`` of predicted states ``(N+1, 4)``.
+    """
+    Return a ``nav_msgs/Path`` of predicted states ``(N+1, 4)``.
 
     Pose i is stamped ``stamp + i dt`` and faces along its velocity (yaw 0 at rest).
     """

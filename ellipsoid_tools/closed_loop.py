@@ -215,7 +215,8 @@ def _world_polygons(world: Any, t: float, states: np.ndarray
 
 
 def match_track(track: Track, points: np.ndarray, truth: GroundTruthFrame) -> int:
-    """Return the row in ``truth.states`` of the obstacle this track covers (-1 if no truth).
+    """
+    Return the row in ``truth.states`` of the obstacle this track covers (-1 if no truth).
 
     The obstacle with most of its points inside the ellipse wins; an ellipse that contains no
     points goes to the obstacle with the nearest polygon to its centre.

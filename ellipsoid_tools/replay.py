@@ -58,12 +58,14 @@ class ReplayOptions:
     quiet: bool = False
 
 
-def _make_planner(options: ReplayOptions) -> Any:
-    from ellipsoid_planner.config import PlannerConfig
+def _make_planner(options: ReplayOptions) -> tuple[Any, Any]:
+    """Return the MPC and the node's safety rules, both from ``options.planner_config``."""
+    from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
     from ellipsoid_planner.mpc import MpcPlanner
-    config = PlannerConfig.from_yaml(options.planner_config) \
-        if Path(options.planner_config).exists() else PlannerConfig()
-    return MpcPlanner(config)
+    path = Path(options.planner_config)
+    config = PlannerConfig.from_yaml(path) if path.exists() else PlannerConfig()
+    rules = PlannerNodeConfig.from_yaml(path) if path.exists() else PlannerNodeConfig()
+    return MpcPlanner(config), rules
 
 
 def _front_end(options: ReplayOptions, inputs: dict[str, Any], tree: dict[str, Any],
@@ -164,19 +166,29 @@ def replay_bag(options: ReplayOptions) -> ReplayResult:
     return result
 
 
-def _plan(planner: Any, inputs: dict[str, Any], stamp: float, tracks: list[Track],
-          result: ReplayResult) -> np.ndarray | None:
-    """One MPC solve from the odometry nearest to ``stamp``; None without odometry or goal."""
+def _plan(planner: tuple[Any, Any], inputs: dict[str, Any], stamp: float,
+          tracks: list[Track], result: ReplayResult) -> np.ndarray | None:
+    """
+    Return the command of ``planner_node``'s decision tree for this frame; None without odometry.
+
+    The same :func:`ellipsoid_planner.supervisor.supervise` as the node: odometry farther than
+    ``odom_timeout`` from the frame's stamp gives zero force, no goal or the goal reached the
+    brake, a failed solve the brake; the frame's ellipses are fresh by construction.
+    """
+    from ellipsoid_planner.supervisor import PlannerInputs, supervise
+    mpc, rules = planner
     odom: PoseTimeline = inputs['odom']
     found = odom.nearest(stamp)
-    if found is None or inputs['goal'] is None:
+    if found is None:
         return None
-    _, index = found
+    odom_age, index = found
     x, y, _ = odom.poses[index]
     vx, vy = odom.velocities[index]
-    solved = planner.solve(np.array([x, y, vx, vy]), inputs['goal'], tracks, stamp)
-    result.mpc_ms.append(float(solved.solve_ms))
-    return solved.force
+    command = supervise(mpc, PlannerInputs(stamp, np.array([x, y, vx, vy]), odom_age,
+                                           inputs['goal'], tuple(tracks), 0.0), rules)
+    if command.result is not None:
+        result.mpc_ms.append(float(command.result.solve_ms))
+    return command.force
 
 
 # ----------------------------------------------------------------------------- CLI

@@ -55,7 +55,8 @@ def last_diagnostics(bag_dir: Path) -> dict[str, dict[str, str]]:
 
 @dataclass
 class LoopTiming:
-    """How fast a recorded closed loop ran, from the recorder's receive (log) times.
+    """
+    How fast a recorded closed loop ran, from the recorder's receive (log) times.
 
     Latencies pair messages by stamp: a cloud, the ``/ellipses`` answer carrying its stamp and
     (lockstep runs only, where the planner answers each frame) the first ``/cmd_force``
@@ -108,7 +109,8 @@ def _stamp_key(seconds: float) -> float:
 
 
 def loop_timing(bag_dir: Path) -> LoopTiming:
-    """Measure the loop rate and its per-stage latencies in a recorded run (see LoopTiming).
+    """
+    Measure the loop rate and its per-stage latencies in a recorded run (see LoopTiming).
 
     The held t = 0 frame (sent again while perception starts) is left out of the rate. An
     answer carries its cloud's stamp in every row (an empty world has no rows and counts as

@@ -75,7 +75,8 @@ def stage_times(stats: dict[str, Any], wall_ms: float) -> dict[str, float]:
 
 
 def record_closed_loop_frames(map_name: str, n_frames: int) -> tuple[FrameSequence, Any]:
-    """Run the default closed loop on a map and keep its first ``n_frames`` clouds.
+    """
+    Run the default closed loop on a map and keep its first ``n_frames`` clouds.
 
     :returns: the frames and the episode result (whose MPC times the MPC table uses).
     """
@@ -159,7 +160,8 @@ def _ratio_text(area: list[float], true_area: np.ndarray) -> str:
 
 
 def resampled_frames(map_name: str, n_points: int, n_frames: int) -> FrameSequence:
-    """Return ``n_frames`` clouds of ``map_name``'s moving shapes sampled with ``n_points``.
+    """
+    Return ``n_frames`` clouds of ``map_name``'s moving shapes sampled with ``n_points``.
 
     The scenario's obstacles keep their shapes and motions; only the number of points sampled on
     each changes (in proportion to its share in the original map).

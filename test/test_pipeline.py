@@ -1,12 +1,11 @@
 """The perception entry point: coverage, merging, input validation, stats (no rclpy)."""
+from ellipsoid_common.track import Track
+from ellipsoid_perception.config import CLUSTERING_METHODS, PerceptionConfig
+from ellipsoid_perception.geometry import covered_mask, Ellipse
+from ellipsoid_perception.pipeline import clean_points, EllipsoidPerception, FrameStats
+from ellipsoid_tools.perception_bench import make_frames
 import numpy as np
 import pytest
-
-from ellipsoid_tools.perception_bench import make_frames
-from ellipsoid_perception.config import CLUSTERING_METHODS, PerceptionConfig
-from ellipsoid_perception.geometry import Ellipse, covered_mask
-from ellipsoid_perception.pipeline import EllipsoidPerception, FrameStats, clean_points
-from ellipsoid_common.track import Track
 
 
 class SplitAtX:
@@ -206,6 +205,7 @@ def test_stats_are_a_mapping_and_reset_reaches_both_parts():
 
 def test_failing_clusterer_degrades_to_one_cluster():
     class Broken:
+
         def fit_predict(self, points):
             raise RuntimeError('boom')
 
