@@ -1,4 +1,5 @@
-"""``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
+"""
+``ellipsoid-nav bench``: the benchmarks, one sub-subcommand each.
 
 - ``paper``: Table II, the Map-2 motion-error figure, the compute-time figure and the random
   suite, written to a Markdown report (``ellipsoid_tools.paper``).
@@ -6,6 +7,8 @@
   frames, plus MPC solve times in the closed loop (``ellipsoid_tools.speed``).
 - ``mpc``: the planner's own micro benchmark (``ellipsoid_tools.planner_bench``).
 - ``perception``: the perception's own micro benchmark (``ellipsoid_tools.perception_bench``).
+- ``tracking``: tracking against ground truth, ours vs the classic tracker
+  (``ellipsoid_tools.tracking_bench``).
 """
 from __future__ import annotations
 
@@ -14,7 +17,7 @@ import importlib
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``paper``, ``speed``, ``mpc`` and ``perception`` sub-subcommands."""
+    """Add the ``paper``, ``speed``, ``mpc``, ``perception`` and ``tracking`` sub-subcommands."""
     subparsers = parser.add_subparsers(dest='bench', metavar='BENCH')
 
     paper = subparsers.add_parser('paper', help='Table II, Map-2 errors, compute time, random '
@@ -26,6 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                 'frames; MPC solve times in the closed loop')
     from ellipsoid_tools.speed import add_arguments as add_speed_arguments
     add_speed_arguments(speed)
+
+    tracking = subparsers.add_parser('tracking', help='tracking vs ground truth (sim lidar, '
+                                                      'real bag): ours vs the classic tracker')
+    from ellipsoid_tools.tracking_bench import add_arguments as add_tracking_arguments
+    add_tracking_arguments(tracking)
 
     for name, module, help_text in (
             ('mpc', 'ellipsoid_tools.planner_bench', 'MPC solve-time micro benchmark'),
@@ -41,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the chosen benchmark; return its exit code."""
     which = getattr(args, 'bench', None)
     if which is None:
-        print('usage: ellipsoid-nav bench {paper,speed,mpc,perception} [...]')
+        print('usage: ellipsoid-nav bench {paper,speed,mpc,perception,tracking} [...]')
         return 2
     if which == 'paper':
         from ellipsoid_tools.paper import run as run_paper
@@ -49,6 +57,9 @@ def run(args: argparse.Namespace) -> int:
     if which == 'speed':
         from ellipsoid_tools.speed import run as run_speed
         return run_speed(args)
+    if which == 'tracking':
+        from ellipsoid_tools.tracking_bench import run as run_tracking
+        return run_tracking(args)
     module = importlib.import_module(args._delegate)
     rest = [arg for arg in args.rest if arg != '--']
     return int(module.main(rest) or 0)

@@ -1,0 +1,171 @@
+"""
+The frames the tracking benchmark feeds every method: sim lidar with truth, and a real bag.
+
+Sim: each scenario is driven once by our MPC on map sensing (the paper's setting: every
+obstacle point, default perception), at 20 Hz; that vehicle path is then the lidar's path for
+every method and both lidar rates, so all trackers see the very same scans (same poses, same
+noise seed) and differ only in what they make of them. The lidar is ray-cast from the path at
+each frame stamp against the true polygons at that time, and every return knows the obstacle it
+hit (``sim_world.sensing.LidarScan.point_obstacle_ids``).
+
+Real bag: ``/projected_stable_scan`` clouds are already in ``odom``; ``/scan`` LaserScans are in
+``base_laser_link`` and go to ``odom`` with the odometry pose nearest by stamp composed with the
+``/tf_static`` offset of the laser on the robot (as ``ellipsoid-nav replay`` does).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+import math
+from pathlib import Path
+from typing import Any
+
+from ellipsoid_nav.bag import open_bag
+from ellipsoid_nav.sensor_conversions import cloud_to_xy, scan_to_xy, transform_xy
+from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.pipeline import EllipsoidPerception
+from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.mpc import MpcPlanner
+import numpy as np
+from sim_world.config import LidarConfig, SimConfig
+from sim_world.obstacles import ELLIPSES_PER_KIND
+from sim_world.scenario import Scenario
+from sim_world.sensing import Lidar
+from sim_world.world import SimWorld
+
+MAX_CLOUD_POINTS = 100000
+FINAL = ('reached', 'collided', 'timeout')
+
+
+@dataclass
+class TruthObject:
+    """One true object: static or not, how many ellipse parts it has, whether ids count."""
+
+    obj_id: int
+    static: bool
+    parts: int = 1
+    identity: bool = True        # id switches / IDF1 are counted for it
+
+
+@dataclass
+class TruthFrame:
+    """One frame as every method sees it, with the truth the metrics need."""
+
+    stamp: float                 # [s]
+    points: np.ndarray           # (n, 2) in the fixed frame [m]
+    owner: np.ndarray            # (n,) object id of each point; -1 = unlabelled (ignored)
+    states: dict[int, np.ndarray] = field(default_factory=dict)  # id -> (id,x,y,θ,vx,vy,ω)
+    robot: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (x, y, yaw) [m, rad]
+
+
+@dataclass
+class Sequence:
+    """Frames of one source plus its objects; ``info`` says where they came from."""
+
+    name: str
+    frames: list[TruthFrame]
+    objects: dict[int, TruthObject]
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------- sim
+
+def drive_reference(scenario: Scenario, perception_config: PerceptionConfig,
+                    rate_hz: float = 20.0) -> tuple[np.ndarray, str]:
+    """Drive the scenario with our MPC on map sensing; return ((k, 3) t, x, y path, status)."""
+    world = SimWorld(scenario, SimConfig(sensing_mode='map', sensor_rate_hz=rate_hz))
+    perception = EllipsoidPerception(perception_config)
+    planner = MpcPlanner(PlannerConfig())
+    goal = np.asarray(scenario.goal, dtype=float)[:2]
+    observation = world.observe()
+    path = [(observation.t, *observation.state[:2])]
+    while observation.outcome is None:
+        tracks = perception.update(observation.points, observation.t)
+        result = planner.solve(observation.state[:4], goal, tracks, observation.t)
+        observation = world.step(np.asarray(result.force, dtype=float)[:2])
+        path.append((observation.t, *observation.state[:2]))
+    return np.asarray(path), str(observation.outcome.status)
+
+
+def lidar_sequence(scenario: Scenario, path: np.ndarray, rate_hz: float, seed: int = 0,
+                   beams: int = 360, noise_m: float = 0.01) -> Sequence:
+    """Ray-cast the lidar from ``path`` (t, x, y) at ``rate_hz`` and keep the truth per frame."""
+    world = SimWorld(scenario, SimConfig(sensing_mode='lidar'))
+    lidar = Lidar(LidarConfig(beams=beams, range_noise_std_m=noise_m))
+    rng = np.random.default_rng(seed)
+    frames = []
+    for stamp in np.arange(0.0, path[-1, 0] + 1e-9, 1.0 / rate_hz):
+        origin = [np.interp(stamp, path[:, 0], path[:, 1]),
+                  np.interp(stamp, path[:, 0], path[:, 2])]
+        scan = lidar.scan(origin, world.polygons(float(stamp)), rng)
+        states = {int(row[0]): row for row in world.obstacle_states(float(stamp))}
+        frames.append(TruthFrame(float(stamp), scan.points, scan.point_obstacle_ids.astype(int),
+                                 states, np.array([*origin, 0.0])))
+    objects = {spec.id: TruthObject(spec.id, spec.is_static, ELLIPSES_PER_KIND[spec.kind])
+               for spec in scenario.obstacles}
+    return Sequence(f'{scenario.name}@{rate_hz:g}Hz', frames, objects,
+                    {'rate_hz': rate_hz, 'beams': beams, 'noise_m': noise_m})
+
+
+# ------------------------------------------------------------------------------- real bag
+
+def _stamp(header: Any) -> float:
+    return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
+
+
+def _yaw(q: Any) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+def _compose(a: np.ndarray, b: tuple[float, float, float]) -> np.ndarray:
+    c, s = math.cos(a[2]), math.sin(a[2])
+    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
+
+
+def laser_offset(bag: Any, base: str, laser: str) -> tuple[float, float, float]:
+    """Return the pose (x, y, yaw) of ``laser`` in ``base`` from ``/tf_static`` (0 if absent)."""
+    if '/tf_static' not in bag.topics:
+        return 0.0, 0.0, 0.0
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    tree: dict[str, tuple[str, tuple[float, float, float]]] = {}
+    for message in bag.messages(['/tf_static']):
+        for tf in store.deserialize_cdr(message.data, 'tf2_msgs/msg/TFMessage').transforms:
+            t, q = tf.transform.translation, tf.transform.rotation
+            tree[tf.child_frame_id] = (tf.header.frame_id, (t.x, t.y, _yaw(q)))
+    pose, frame = np.zeros(3), laser
+    while frame != base and frame in tree:
+        parent, offset = tree[frame]
+        pose = _compose(np.array(offset), tuple(pose))
+        frame = parent
+    return tuple(pose) if frame == base else (0.0, 0.0, 0.0)
+
+
+def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
+               ) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """Return ``(stamp [s], points (n, 2) in odom [m], robot pose (x, y, yaw))`` per message."""
+    raw, odom_t, odom_pose, child = [], [], [], ''
+    with open_bag(bag_dir) as bag:
+        for name, _, msg in bag.deserialized([topic, odom_topic]):
+            if name == odom_topic:
+                p = msg.pose.pose
+                odom_t.append(_stamp(msg.header))
+                odom_pose.append((p.position.x, p.position.y, _yaw(p.orientation)))
+                child = child or msg.child_frame_id
+            else:
+                raw.append(msg)
+        offsets: dict[str, tuple[float, float, float]] = {}
+        for msg in raw:
+            frame = msg.header.frame_id
+            if frame != 'odom' and frame not in offsets:
+                offsets[frame] = laser_offset(bag, child, frame)
+    times, poses = np.asarray(odom_t), np.asarray(odom_pose)
+    frames = []
+    for msg in raw:
+        stamp = _stamp(msg.header)
+        robot = poses[int(np.argmin(np.abs(times - stamp)))]
+        if msg.header.frame_id == 'odom':
+            points = cloud_to_xy(msg, MAX_CLOUD_POINTS)[0]
+        else:
+            points = transform_xy(scan_to_xy(msg), _compose(robot, offsets[msg.header.frame_id]))
+        frames.append((stamp, np.asarray(points, dtype=float).reshape(-1, 2), robot))
+    return frames
