@@ -151,7 +151,8 @@ def real_task(source: str) -> list[dict[str, Any]]:
         metrics = evaluate(sequence, outputs, ms)
         rows.append({'source': f'real bag, {source}', 'scenario': 'neato_person_follower',
                      'method': method, 'drive': 'bag', 'metrics': metrics,
-                     'timeline': timeline_rows(sequence, outputs)})
+                     'timeline': timeline_rows(sequence, outputs),
+                     'person_speed': person_speed_rows(sequence)})
     return rows
 
 
@@ -165,6 +166,13 @@ def timeline_rows(sequence: Sequence, outputs: list) -> list[tuple[float, int, f
             rows.append((frame.stamp - t0, track.id, float(np.hypot(track.vx, track.vy)),
                          -2 if obj is None else obj))
     return rows
+
+
+def person_speed_rows(sequence: Sequence) -> list[tuple[float, float]]:
+    """Return ``(t [s], labelled person speed [m/s])`` per frame (nan without a label)."""
+    t0 = sequence.frames[0].stamp
+    return [(f.stamp - t0, float(np.hypot(*f.states[PERSON_ID][4:6]))
+             if PERSON_ID in f.states else float('nan')) for f in sequence.frames]
 
 
 # ------------------------------------------------------------------------------- report
@@ -196,18 +204,20 @@ def _f(value: float, digits: int = 2) -> str:
 
 TABLE_HEADER = ('| source | method | ids / part | switches / part / 100 fr | IDF1 | v RMSE '
                 '[m/s] | ω RMSE [rad/s] | static speed median / p90 [m/s] | static "moving" '
-                'share | false tracks / fr | coverage | ms / fr median / p95 |')
+                'share | false tracks / fr | extra tracks / fr | coverage | ms / fr median / '
+                'p95 |')
 
 
 def format_table(table: list[dict[str, Any]]) -> str:
     """Return the main Markdown table."""
-    lines = [TABLE_HEADER, '|' + '---|' * 12]
+    lines = [TABLE_HEADER, '|' + '---|' * 13]
     for r in table:
         lines.append(
             f"| {r['source']} | {METHOD_LABELS[r['method']]} | {_f(r['ids_per_part'])} | "
             f"{_f(r['switches_per_part_100f'])} | {_f(r['idf1'])} | {_f(r['v_rmse'])} | "
             f"{_f(r['omega_rmse'])} | {_f(r['static_median'])} / {_f(r['static_p90'])} | "
             f"{_f(100 * r['static_moving_share'], 0)} % | {_f(r['false_per_frame'])} | "
+            f"{_f(r['extra_per_frame'])} | "
             f"{_f(100 * r['coverage'], 1)} % | {_f(r['ms_median'], 1)} / {_f(r['ms_p95'], 1)} |")
     return '\n'.join(lines)
 
@@ -253,8 +263,8 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
             options: argparse.Namespace, wall_s: float) -> str:
     """Return the Markdown section of the report (without the markers)."""
     maps = ', '.join(options.maps) if options.maps else 'none'
-    drives = {r['source']: f"{r['reached']}/{r['scenarios']}" for r in table
-              if r['method'] == METHODS[0] and 'sim' in r['source']}
+    drives = {r['source'].split(',')[0]: f"{r['reached']} of {r['scenarios']}" for r in table
+              if r['method'] == METHODS[0] and r['source'].startswith('sim')}
     parts = [
         '## Tracking benchmark (ground truth): ours vs the classic tracker', '',
         f'`{command}` — commit {git_commit()}, {machine()}, '
@@ -265,19 +275,25 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
         'The lidar rides on one path per scenario, driven once by our MPC on map sensing '
         '(every obstacle point, config/perception.yaml), so all methods see the same scans; '
         'reference drives that reached the goal: '
-        + ', '.join(f'{k} {v}' for k, v in drives.items()) + '. '
+        + ', '.join(f'{k} {v}' for k, v in drives.items()) + ' (a drive that ends early '
+        'ends its sequence). '
         'Real bag: `neato_person_follower`, person labels `data/labels/'
         'neato_person_follower_person.csv` (see its README), person = points within '
         f'{PERSON_RADIUS_M} m of the label, static structure = points farther than '
         f'{STATIC_BEYOND_M} m, true person velocity = LSQ slope of the labels over ±0.4 s.', '',
         'Definitions (ellipsoid_tools/tracking_metrics.py): a track belongs, per frame, to the '
         'object owning most labelled points inside its ellipse, and is false with no point '
-        'inside. An object with k ellipse parts (plus, L: 2) counts as k truth units; '
+        'inside; *extra tracks* are tracks on an object beyond its part count (a wall cut '
+        'into pieces). An object with k ellipse parts (plus, L: 2) counts as k truth units; '
         '*ids / part* = distinct ids it ever got / parts (1 ideal); *switches* = new ids after '
         'its first seen frame; IDF1 with ids assigned one-to-one to parts. Velocity and static '
         'speeds use tracks aged ≥ 5 frames; v against the rigid velocity at the ellipse centre; '
         '"moving" = faster than 0.3 m/s. Coverage = share of the frame\'s points inside some '
-        'ellipse. ms = wall time of `update` on this machine (shared, other jobs running).', '',
+        'ellipse. ms = wall time of `update` on this machine (shared, other jobs running; the '
+        'VB-GMM background step runs after it, untimed, as in the node). The timeline figure '
+        '(real bag): each dot is one track in one frame, at its id (top) and its speed '
+        '(bottom), coloured by what it covers; the green line is the labelled person speed.',
+        '',
         format_table(table), '']
     if real_rows:
         parts += ['Real bag, the person:', '', format_person_table(real_rows), '']
@@ -317,9 +333,12 @@ def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
             sel = data[:, 3] == obj
             ax_id.scatter(data[sel, 0], data[sel, 1], s=6, color=color, label=name)
             ax_v.scatter(data[sel, 0], data[sel, 2], s=6, color=color, label=name)
+        truth = np.array(row['person_speed']).reshape(-1, 2)
+        ax_v.plot(truth[:, 0], truth[:, 1], color='tab:green', lw=1.2,
+                  label='person speed from the labels')
         ax_v.axhline(0.3, color='k', ls='--', lw=0.8, label='0.3 m/s ("moving")')
         ax_id.set(ylabel='track id', title=f"{row['source']}: {METHOD_LABELS[row['method']]}")
-        ax_v.set(ylabel='speed [m/s]', ylim=(0, 2.5))
+        ax_v.set(ylabel='speed [m/s] (cut at 2.5)', ylim=(0, 2.5))
         ax_id.grid(True)
         ax_v.grid(True)
     for col in range(len(sources)):
@@ -328,7 +347,7 @@ def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
     axes[1, 0].legend(loc='upper left', fontsize=8)
     fig.suptitle('Real bag neato_person_follower: track ids and speeds (odom frame), colour = '
                  'what the track covers (person label CSV)')
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
     fig.savefig(path, dpi=80)
     plt.close(fig)
 

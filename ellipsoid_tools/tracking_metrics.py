@@ -15,6 +15,8 @@ unlabelled is neither. An object is *seen* in a frame when it has ``MIN_SEEN_POI
   velocity at the ellipse centre (``closed_loop.rigid_velocity_at``) and of omega.
 - static structure (static objects, aged >= ``MIN_AGE``): speed median / p90 and the share of
   track-frames faster than ``MOVING_MPS``; also static tracks "moving" per frame.
+- per frame: false tracks (no point inside), extra tracks (matched to an object beyond its
+  part count: a wall cut into pieces), coverage (share of the points inside some ellipse).
 """
 from __future__ import annotations
 
@@ -163,10 +165,20 @@ def _idf1_counts(units: list[tuple[int, int]], matches: list[list[tuple[int, int
     return idtp, truth_total + hyp_total
 
 
+def _extra_tracks(pairs: list[tuple[int, int]], sequence: Sequence, frame: Any) -> int:
+    """Return the tracks on identity objects beyond their part count (over-segmentation)."""
+    per_object: dict[int, int] = defaultdict(int)
+    for _, obj_id in pairs:
+        per_object[obj_id] += 1
+    return sum(max(0, n - sequence.objects[obj_id].parts) for obj_id, n in per_object.items()
+               if obj_id in sequence.objects and sequence.objects[obj_id].identity)
+
+
 def evaluate(sequence: Sequence, outputs: list[list[Track]], ms: list[float]) -> dict[str, Any]:
     """Return every metric of one method on one sequence (see the module docstring)."""
     matches: list[list[tuple[int, int]]] = []
-    err_v, err_w, static_speed, coverage, false_tracks, static_moving = [], [], [], [], [], []
+    err_v, err_w, static_speed, coverage, static_moving = [], [], [], [], []
+    false_tracks, extra_tracks = [], []
     for frame, tracks in zip(sequence.frames, outputs):
         matched, inside = match_tracks(tracks, frame.points, frame.owner)
         pairs, moving_here = [], 0
@@ -189,6 +201,7 @@ def evaluate(sequence: Sequence, outputs: list[list[Track]], ms: list[float]) ->
                 err_w.append(float(track.omega - state[6]))
         matches.append(pairs)
         false_tracks.append(sum(m == -1 for m in matched))
+        extra_tracks.append(_extra_tracks(pairs, sequence, frame))
         static_moving.append(moving_here)
         coverage.append(float(inside.any(axis=0).mean()) if len(frame.points) else 1.0)
     result = identity_metrics(sequence, matches)
@@ -201,10 +214,12 @@ def evaluate(sequence: Sequence, outputs: list[list[Track]], ms: list[float]) ->
         'static_moving_per_frame': float(np.mean(static_moving)) if static_moving else 0.0,
         'static_samples': len(static_speed),
         'false_per_frame': float(np.mean(false_tracks)) if false_tracks else 0.0,
+        'extra_per_frame': float(np.mean(extra_tracks)) if extra_tracks else 0.0,
         'coverage': float(np.mean(coverage)) if coverage else float('nan'),
         'ms_median': _percentile(ms, 50), 'ms_p95': _percentile(ms, 95),
         'raw': {'err_v': err_v, 'err_w': err_w, 'static_speed': static_speed,
                 'static_moving': static_moving, 'false_tracks': false_tracks,
+                'extra_tracks': extra_tracks,
                 'coverage': coverage, 'ms': list(map(float, ms))}})
     return result
 
@@ -228,5 +243,6 @@ def pool(results: list[dict[str, Any]]) -> dict[str, Any]:
             else float('nan'),
             'static_moving_per_frame': float(np.mean(raw['static_moving'])),
             'false_per_frame': float(np.mean(raw['false_tracks'])),
+            'extra_per_frame': float(np.mean(raw['extra_tracks'])),
             'coverage': float(np.mean(raw['coverage'])),
             'ms_median': _percentile(raw['ms'], 50), 'ms_p95': _percentile(raw['ms'], 95)}
