@@ -2,7 +2,8 @@
 The frames the tracking benchmark feeds every method: sim lidar with truth, and a real bag.
 
 Sim: each scenario is driven once by our MPC on map sensing (the paper's setting: every
-obstacle point, default perception), at 20 Hz; that vehicle path is then the lidar's path for
+obstacle point, default perception; IPOPT's CPU cap raised so the path does not depend on the
+machine's load), at 20 Hz; that vehicle path is then the lidar's path for
 every method and both lidar rates, so all trackers see the very same scans (same poses, same
 noise seed) and differ only in what they make of them. The lidar is ray-cast from the path at
 each frame stamp against the true polygons at that time, and every return knows the obstacle it
@@ -14,6 +15,7 @@ Real bag: ``/projected_stable_scan`` clouds are already in ``odom``; ``/scan`` L
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 from pathlib import Path
@@ -33,7 +35,9 @@ from sim_world.sensing import Lidar
 from sim_world.world import SimWorld
 
 MAX_CLOUD_POINTS = 100000
-FINAL = ('reached', 'collided', 'timeout')
+# IPOPT CPU cap of the reference drive [s]: far above a solve's need, so the path does not
+# depend on how loaded the machine is (the node's 0.04 s would brake on a slow frame).
+DRIVE_MAX_CPU_TIME_S = 1.0
 
 
 @dataclass
@@ -71,10 +75,15 @@ class Sequence:
 
 def drive_reference(scenario: Scenario, perception_config: PerceptionConfig,
                     rate_hz: float = 20.0) -> tuple[np.ndarray, str]:
-    """Drive the scenario with our MPC on map sensing; return ((k, 3) t, x, y path, status)."""
+    """
+    Drive the scenario with our MPC on map sensing; return ((k, 3) t, x, y path, status).
+
+    The planner is the default one but for the CPU cap (``DRIVE_MAX_CPU_TIME_S``), so the
+    path, and with it every lidar frame, is the same on any machine and load.
+    """
     world = SimWorld(scenario, SimConfig(sensing_mode='map', sensor_rate_hz=rate_hz))
     perception = EllipsoidPerception(perception_config)
-    planner = MpcPlanner(PlannerConfig())
+    planner = MpcPlanner(dataclasses.replace(PlannerConfig(), max_cpu_time=DRIVE_MAX_CPU_TIME_S))
     goal = np.asarray(scenario.goal, dtype=float)[:2]
     observation = world.observe()
     path = [(observation.t, *observation.state[:2])]
