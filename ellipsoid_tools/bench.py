@@ -35,7 +35,7 @@ DELEGATES: tuple[tuple[str, str, str], ...] = (   # (name, module, one-line help
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """Add the ``paper``, ``speed``, ``tracking``, ``mpc``, ``perception``, ``clustering`` sub-commands."""
+    """Add the sub-commands: paper, speed, tracking, mpc, perception, clustering."""
     subparsers = parser.add_subparsers(dest='bench', metavar='BENCH')
     paper.add_arguments(subparsers.add_parser('paper', help=PAPER_HELP, description=PAPER_HELP))
     speed.add_arguments(subparsers.add_parser('speed', help=SPEED_HELP, description=SPEED_HELP))

@@ -21,8 +21,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
                'feed a recorded bag through perception (and planner), write a bag of the '
                'outputs and a summary'),
     'bench': ('ellipsoid_tools.bench',
-              'benchmarks: paper (Table II and figures), speed (reference vs default), mpc, '
-              'perception'),
+              'benchmarks: paper (Table II and figures), speed (reference vs default), '
+              'tracking (vs ground truth and the classic tracker), mpc, perception, clustering'),
     'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
     'bags': ('ellipsoid_tools.bag_tools',
              'bag utilities: info, loop timing, reindex a killed recording, regenerate the '

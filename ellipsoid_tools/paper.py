@@ -28,6 +28,7 @@ import sys
 import time
 from typing import Any
 
+from ellipsoid_tools import report_sections
 from ellipsoid_tools.closed_loop import run_episode
 from ellipsoid_tools.paper_figures import plot_compute_time, plot_motion_errors, plot_trajectories
 from ellipsoid_tools.paper_report import render_report
@@ -113,7 +114,7 @@ def run_paper(args: argparse.Namespace) -> Path:
     speed_text = speed_section() if plan.speed else ''
     text = render_report(args, plan, ours, free_space, table_results, random_results, speed_text,
                          figures, time.perf_counter() - started, commit)
-    out.write_text(text)
+    out.write_text(report_sections.keep_sections(out, text))   # bench tracking's section stays
     return out
 
 

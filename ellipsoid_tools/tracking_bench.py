@@ -35,7 +35,7 @@ from typing import Any
 from ellipsoid_perception.classic_tracker import ClassicTracker
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from ellipsoid_tools import tracking_labels
+from ellipsoid_tools import report_sections, tracking_labels
 from ellipsoid_tools.tracking_metrics import evaluate, match_tracks, pool
 from ellipsoid_tools.tracking_sources import (bag_frames, drive_reference, lidar_sequence,
                                               Sequence, TruthFrame, TruthObject)
@@ -56,7 +56,7 @@ REAL_SOURCES = {'cloud': '/projected_stable_scan', 'scan': '/scan'}
 PERSON_RADIUS_M = 0.4
 STATIC_BEYOND_M = 0.7
 PERSON_ID, STATIC_ID = 1, 0
-MARK_BEGIN, MARK_END = '<!-- bench tracking: begin -->', '<!-- bench tracking: end -->'
+MARK_BEGIN, MARK_END = report_sections.TRACKING
 SUITE_RECIPE = ('generate_scenario(seed, n_static=3 + seed % 3, n_moving=1 + (seed // 3) % 3, '
                 'difficulty=0.5, layout=corridor if seed % 4 == 3 else arena)')
 
@@ -303,18 +303,6 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
     return '\n'.join(parts)
 
 
-def write_section(path: Path, text: str) -> None:
-    """Replace the text between the markers in ``path`` (append the markers when missing)."""
-    old = path.read_text(encoding='utf-8') if path.exists() else ''
-    if MARK_BEGIN in old and MARK_END in old:
-        head, rest = old.split(MARK_BEGIN, 1)
-        tail = rest.split(MARK_END, 1)[1]
-    else:
-        head, tail = old.rstrip('\n') + ('\n\n' if old.strip() else ''), '\n'
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(f'{head}{MARK_BEGIN}\n{text}\n{MARK_END}{tail}', encoding='utf-8')
-
-
 def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
     """Save track ids and speeds over time per method and source (the real bag)."""
     import matplotlib
@@ -428,7 +416,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     command = 'ellipsoid-nav bench tracking ' + ' '.join(argv)
     text = section(command.strip(), table, real_rows, png, args,
                    time.perf_counter() - started)
-    write_section(out, text)
+    report_sections.write_section(out, report_sections.TRACKING, text)
     print(format_table(table))
     if real_rows:
         print(format_person_table(real_rows))

@@ -17,16 +17,18 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-import math
 from pathlib import Path
 from typing import Any
 
 from ellipsoid_nav.bag import open_bag
-from ellipsoid_nav.sensor_conversions import cloud_to_xy, scan_to_xy, transform_xy
+from ellipsoid_nav.nav_conversions import stamp_to_seconds
+from ellipsoid_nav.sensor_conversions import cloud_to_xy, odometry_pose, scan_to_xy
 from ellipsoid_perception.config import PerceptionConfig
-from ellipsoid_perception.pipeline import EllipsoidPerception
+from ellipsoid_perception.pipeline import clean_points, EllipsoidPerception
+from ellipsoid_perception.poses import compose, transform_xy
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_tools.replay_inputs import frame_in, static_transforms
 import numpy as np
 from sim_world.config import LidarConfig, SimConfig
 from sim_world.obstacles import ELLIPSES_PER_KIND
@@ -117,38 +119,6 @@ def lidar_sequence(scenario: Scenario, path: np.ndarray, rate_hz: float, seed: i
 
 # ------------------------------------------------------------------------------- real bag
 
-def _stamp(header: Any) -> float:
-    return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
-
-
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
-def _compose(a: np.ndarray, b: tuple[float, float, float]) -> np.ndarray:
-    c, s = math.cos(a[2]), math.sin(a[2])
-    return np.array([a[0] + c * b[0] - s * b[1], a[1] + s * b[0] + c * b[1], a[2] + b[2]])
-
-
-def laser_offset(bag: Any, base: str, laser: str) -> tuple[float, float, float]:
-    """Return the pose (x, y, yaw) of ``laser`` in ``base`` from ``/tf_static`` (0 if absent)."""
-    if '/tf_static' not in bag.topics:
-        return 0.0, 0.0, 0.0
-    from rosbags.typesys import Stores, get_typestore
-    store = get_typestore(Stores.ROS2_JAZZY)
-    tree: dict[str, tuple[str, tuple[float, float, float]]] = {}
-    for message in bag.messages(['/tf_static']):
-        for tf in store.deserialize_cdr(message.data, 'tf2_msgs/msg/TFMessage').transforms:
-            t, q = tf.transform.translation, tf.transform.rotation
-            tree[tf.child_frame_id] = (tf.header.frame_id, (t.x, t.y, _yaw(q)))
-    pose, frame = np.zeros(3), laser
-    while frame != base and frame in tree:
-        parent, offset = tree[frame]
-        pose = _compose(np.array(offset), tuple(pose))
-        frame = parent
-    return tuple(pose) if frame == base else (0.0, 0.0, 0.0)
-
-
 def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
                ) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """Return ``(stamp [s], points (n, 2) in odom [m], robot pose (x, y, yaw))`` per message."""
@@ -156,25 +126,22 @@ def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
     with open_bag(bag_dir) as bag:
         for name, _, msg in bag.deserialized([topic, odom_topic]):
             if name == odom_topic:
-                p = msg.pose.pose
-                odom_t.append(_stamp(msg.header))
-                odom_pose.append((p.position.x, p.position.y, _yaw(p.orientation)))
+                odom_t.append(stamp_to_seconds(msg.header.stamp))
+                odom_pose.append(odometry_pose(msg))
                 child = child or msg.child_frame_id
             else:
                 raw.append(msg)
-        offsets: dict[str, tuple[float, float, float]] = {}
-        for msg in raw:
-            frame = msg.header.frame_id
-            if frame != 'odom' and frame not in offsets:
-                offsets[frame] = laser_offset(bag, child, frame)
+        tree = static_transforms(bag)
+        offsets = {frame: frame_in(tree, child, frame) or (0.0, 0.0, 0.0)
+                   for frame in {msg.header.frame_id for msg in raw} - {'odom'}}
     times, poses = np.asarray(odom_t), np.asarray(odom_pose)
     frames = []
     for msg in raw:
-        stamp = _stamp(msg.header)
+        stamp = stamp_to_seconds(msg.header.stamp)
         robot = poses[int(np.argmin(np.abs(times - stamp)))]
         if msg.header.frame_id == 'odom':
-            points = cloud_to_xy(msg, MAX_CLOUD_POINTS)[0]
+            points = clean_points(cloud_to_xy(msg), MAX_CLOUD_POINTS)[0]
         else:
-            points = transform_xy(scan_to_xy(msg), _compose(robot, offsets[msg.header.frame_id]))
+            points = transform_xy(scan_to_xy(msg), compose(robot, offsets[msg.header.frame_id]))
         frames.append((stamp, np.asarray(points, dtype=float).reshape(-1, 2), robot))
     return frames

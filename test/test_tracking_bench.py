@@ -1,6 +1,6 @@
 """Tracking metrics on hand-made sequences with known answers, and a quick benchmark run."""
 from ellipsoid_common.track import Track
-from ellipsoid_tools import tracking_bench, tracking_labels
+from ellipsoid_tools import report_sections, tracking_bench, tracking_labels
 from ellipsoid_tools.tracking_metrics import evaluate, pool
 from ellipsoid_tools.tracking_sources import bag_frames, Sequence, TruthFrame, TruthObject
 import numpy as np
@@ -80,8 +80,8 @@ def test_a_plus_has_two_parts_and_two_arm_tracks_are_not_fragmentation():
 def test_section_replaces_only_between_the_markers(tmp_path):
     path = tmp_path / 'results.md'
     path.write_text('# Results\n\nbefore\n', encoding='utf-8')
-    tracking_bench.write_section(path, 'first')
-    tracking_bench.write_section(path, 'second')
+    report_sections.write_section(path, report_sections.TRACKING, 'first')
+    report_sections.write_section(path, report_sections.TRACKING, 'second')
     text = path.read_text(encoding='utf-8')
     assert text.startswith('# Results\n\nbefore\n')
     assert text.count(tracking_bench.MARK_BEGIN) == 1 and 'second' in text
@@ -119,3 +119,11 @@ def test_committed_labels_are_reproduced_by_the_documented_rule():
             assert np.allclose(a, b, atol=1e-3)
     speeds = tracking_labels.label_speeds(committed)
     assert np.nanmax(speeds) < 2.0      # a walking person, no jump to another object
+
+
+def test_a_paper_report_keeps_the_tracking_section(tmp_path):
+    path = tmp_path / 'results.md'
+    report_sections.write_section(path, report_sections.TRACKING, 'tracking table')
+    kept = report_sections.keep_sections(path, '# Results\n\nnew paper tables\n')
+    assert kept.startswith('# Results') and 'new paper tables' in kept
+    assert report_sections.section_of(kept, report_sections.TRACKING) == 'tracking table'
