@@ -20,7 +20,7 @@ from typing import Any, Callable, NamedTuple
 
 from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
-from ellipsoid_nav import qos
+from ellipsoid_nav import prediction_cloud, qos
 from ellipsoid_nav.diagnostics import diagnostic_array
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.executors import spin_node
@@ -79,6 +79,7 @@ class PerceptionNode(Node):
         self.ellipses_pub = self.create_publisher(Float64MultiArray, s.ellipses_topic,
                                                   qos.reliable(5))
         self.markers_pub = self.create_publisher(MarkerArray, s.markers_topic, qos.reliable(5))
+        self.predicted = prediction_cloud.PredictedCloudPublisher(self)   # Nav2 costmap input
         self.diagnostics_pub = self.create_publisher(DiagnosticArray, '/diagnostics',
                                                      qos.reliable(10))
         self._wake = self.create_guard_condition(self._process, MutuallyExclusiveCallbackGroup())
@@ -187,6 +188,7 @@ class PerceptionNode(Node):
         def publish(tracks: list) -> None:
             self.ellipses_pub.publish(encode_tracks(tracks))
             self.markers_pub.publish(tracks_to_markers(tracks, self.settings.fixed_frame, stamp))
+            self.predicted.publish(tracks, stamp, self.settings.fixed_frame)
 
         result = self._front.process(stamp_s, cloud.frame_id, cloud.points, on_answer=publish)
         if isinstance(result, Rejection):

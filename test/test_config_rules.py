@@ -17,12 +17,14 @@ from ellipsoid_common import config_io
 from ellipsoid_common.config_io import Rule
 from ellipsoid_nav.recorder_node import RecorderConfig
 from ellipsoid_perception.config import PerceptionConfig, PerceptionNodeConfig
+from ellipsoid_perception.prediction import PredictionConfig
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 import pytest
 from sim_world.config import SimConfig
 
 CONFIGS = (PerceptionConfig, PerceptionNodeConfig, PlannerConfig, PlannerNodeConfig, SimConfig,
            RecorderConfig)
+CONFIGS += (PredictionConfig,)     # perception_node's predicted-obstacle cloud
 # String fields where any value (the empty one included) means something.
 FREE_STRINGS = {(RecorderConfig, 'bag_path'), (SimConfig, 'ready_topic')}
 FIELDS = [(cls, name, ftype, rule) for cls in CONFIGS
