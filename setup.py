@@ -15,6 +15,8 @@ setup(
         ('share/' + PACKAGE_NAME + '/config', glob('config/*.yaml')),
         ('share/' + PACKAGE_NAME + '/config/scenarios', glob('config/scenarios/*.yaml')),
         ('share/' + PACKAGE_NAME + '/launch', glob('launch/*.launch.py')),
+        ('share/' + PACKAGE_NAME + '/rviz', glob('rviz/*.rviz')),
+        ('share/' + PACKAGE_NAME + '/foxglove', glob('foxglove/*.json')),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -1,62 +1,130 @@
 """
-Closed-loop demo for a real Jazzy install: ``ros2 launch ellipsoid_nav demo.launch.py``.
+The ellipsoid_nav graph on a real Jazzy install: ``ros2 launch ellipsoid_nav demo.launch.py``.
 
-Starts the same four processes as ``ellipsoid-nav demo`` (sim world, perception, planner, bag
-recorder) with the installed parameter files. Arguments: ``scenario:=map-3``,
-``use_sim_time:=true``, ``lockstep:=false``, ``record:=false``,
-``bag_path:=/tmp/ellipsoid_nav_demo``.
+By default the closed-loop demo: the same four processes as ``ellipsoid-nav demo`` (sim world,
+perception, planner, bag recorder) with the installed parameter files. Arguments:
+
+* demo: ``scenario:=map-3``, ``sensing_mode:=lidar``, ``lockstep:=true``, ``record:=true``,
+  ``bag_path:=...``, ``use_sim_time:=true`` (every node on the sim's ``/clock``).
+* a real robot: ``sim:=false`` (no sim node; set ``use_sim_time:=false`` too unless a bag or
+  a simulator publishes ``/clock``), ``use_scan:=true`` (LaserScan input instead of
+  PointCloud2), topic remaps ``cloud_topic:=``, ``scan_topic:=``, ``odom_topic:=``,
+  ``cmd_vel_topic:=``, ``cmd_force_topic:=``, ``base_type:=unicycle`` (differential drive:
+  ``/cmd_vel`` carries (v, omega); ``holonomic`` = the paper's point mass),
+  ``publish_cmd_vel:=true`` (holonomic base driven by ``/cmd_vel``), and the laser's static
+  pose when tf2 is not used: ``sensor_frames:="['laser']" sensor_poses:="[0.1, 0.0, 0.0]"``.
+* views: ``rviz:=true`` starts rviz2 with the installed ``rviz/ellipsoid_nav.rviz``; the
+  Foxglove layout is ``share/ellipsoid_nav/foxglove/ellipsoid_nav.json``.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
+from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration
+from launch.substitutions import LaunchConfiguration, NotSubstitution
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
+import yaml
 
 PACKAGE = 'ellipsoid_nav'
+# (topic the nodes use, launch argument that renames it): applied to every node as remappings.
+REMAPPED_TOPICS = (('/obstacles/points', 'cloud_topic'), ('/scan', 'scan_topic'),
+                   ('/odom', 'odom_topic'), ('/cmd_vel', 'cmd_vel_topic'),
+                   ('/cmd_force', 'cmd_force_topic'))
+
+
+def _share(*parts: str) -> str:
+    return os.path.join(get_package_share_directory(PACKAGE), *parts)
 
 
 def _params_file(name: str) -> str:
-    return os.path.join(get_package_share_directory(PACKAGE), 'config', name)
+    return _share('config', name)
 
 
-def generate_launch_description() -> LaunchDescription:
-    """Declare the demo's arguments and its four nodes."""
-    scenario = LaunchConfiguration('scenario')
+def _as_bool(name: str) -> ParameterValue:
+    return ParameterValue(LaunchConfiguration(name), value_type=bool)
+
+
+def _arguments() -> list[DeclareLaunchArgument]:
+    """Declare every launch argument with its default and what it does."""
+    specs = [
+        ('scenario', 'map-5', 'Scenario name (map-1 ... map-5) or a YAML path (sim only)'),
+        ('use_sim_time', 'true', 'Run every node on /clock (the sim publishes it)'),
+        ('lockstep', 'true', 'The sim steps only once perception and planner answered the '
+                             'frame (synchronous loop, same outcome on any machine); false = '
+                             'free run on its timer'),
+        ('record', 'true', 'Record the demo topics to a rosbag2 MCAP bag'),
+        ('bag_path', 'ellipsoid_nav_demo_bag', 'Output bag directory'),
+        ('sensing_mode', 'map', "Sim sensing: 'map' (every obstacle point) or 'lidar' (also "
+                                "publishes /scan, for use_scan:=true)"),
+        ('sim', 'true', 'Start the sim world node; false = a real robot (or a bag) provides '
+                        'the sensor and odometry topics and takes the commands'),
+        ('rviz', 'false', 'Start rviz2 with the installed rviz/ellipsoid_nav.rviz'),
+        ('use_scan', 'false', 'Perception subscribes to the LaserScan topic instead of the '
+                              'PointCloud2 one'),
+        ('base_type', 'holonomic', "'holonomic' (point mass, /cmd_force) or 'unicycle' "
+                                   '(differential drive, (v, omega) on cmd_vel)'),
+        ('publish_cmd_vel', 'false', 'Holonomic base: also publish vx, vy on cmd_vel'),
+        ('sensor_frames', '[]', "Sensor frames known without tf2, YAML list, e.g. ['laser']"),
+        ('sensor_poses', '[]', 'Their static poses in base_link, flat x, y, yaw per frame, '
+                               'e.g. [0.1, 0.0, 0.0]'),
+    ]
+    specs += [(argument, topic, f'Topic the nodes use for {topic} (remapping)')
+              for topic, argument in REMAPPED_TOPICS]
+    return [DeclareLaunchArgument(name, default_value=default, description=text)
+            for name, default, text in specs]
+
+
+def _sensor_params(context) -> list[dict]:
+    """Return the sensor-pose parameters when given (ROS parameters cannot be empty lists)."""
+    frames = yaml.safe_load(LaunchConfiguration('sensor_frames').perform(context)) or []
+    poses = yaml.safe_load(LaunchConfiguration('sensor_poses').perform(context)) or []
+    if not frames:
+        return []
+    return [{'sensor_frames': [str(f) for f in frames],
+             'sensor_poses': [float(p) for p in poses]}]
+
+
+def _nodes(context) -> list[Node]:
+    """Return the graph's nodes (evaluated at launch time for the optional sensor poses)."""
     use_sim_time = LaunchConfiguration('use_sim_time')
     sim_time = {'use_sim_time': ParameterValue(use_sim_time, value_type=bool)}
-    return LaunchDescription([
-        DeclareLaunchArgument('scenario', default_value='map-5',
-                              description='Scenario name (map-1 ... map-5) or a YAML path'),
-        DeclareLaunchArgument('use_sim_time', default_value='true',
-                              description='Run every node on the /clock the sim publishes'),
-        DeclareLaunchArgument('lockstep', default_value='true',
-                              description='The sim steps only once perception and planner '
-                                          'answered the frame (synchronous loop, same outcome '
-                                          'on any machine); false = free run on its timer'),
-        DeclareLaunchArgument('record', default_value='true',
-                              description='Record the demo topics to a rosbag2 MCAP bag'),
-        DeclareLaunchArgument('bag_path', default_value='ellipsoid_nav_demo_bag',
-                              description='Output bag directory'),
+    remappings = [(topic, LaunchConfiguration(argument)) for topic, argument in REMAPPED_TOPICS]
+    base = {'base_type': LaunchConfiguration('base_type')}
+    inputs = {'use_scan': _as_bool('use_scan'),
+              'use_points': ParameterValue(NotSubstitution(LaunchConfiguration('use_scan')),
+                                           value_type=bool)}
+    return [
         Node(package=PACKAGE, executable='sim_world_node', name='sim_world_node',
-             output='screen',
+             output='screen', condition=IfCondition(LaunchConfiguration('sim')),
+             remappings=remappings,
              parameters=[_params_file('sim_world.yaml'),
-                         {'scenario': scenario,
+                         {'scenario': LaunchConfiguration('scenario'),
                           'publish_clock': ParameterValue(use_sim_time, value_type=bool),
-                          'lockstep': ParameterValue(LaunchConfiguration('lockstep'),
-                                                     value_type=bool)},
-                         sim_time]),
+                          'lockstep': _as_bool('lockstep'),
+                          'sensing_mode': LaunchConfiguration('sensing_mode')},
+                         base, sim_time]),
         Node(package=PACKAGE, executable='perception_node', name='perception_node',
-             output='screen', parameters=[_params_file('perception.yaml'), sim_time]),
+             output='screen', remappings=remappings,
+             parameters=[_params_file('perception.yaml'), inputs, sim_time,
+                         *_sensor_params(context)]),
         Node(package=PACKAGE, executable='planner_node', name='planner_node',
-             output='screen', parameters=[_params_file('planner.yaml'), sim_time]),
+             output='screen', remappings=remappings,
+             parameters=[_params_file('planner.yaml'),
+                         {'publish_cmd_vel': _as_bool('publish_cmd_vel')}, base, sim_time]),
         Node(package=PACKAGE, executable='bag_recorder', name='bag_recorder',
              output='screen', condition=IfCondition(LaunchConfiguration('record')),
              # Wall clock on purpose: its discovery timer must tick while the sim holds
              # /clock at 0 waiting for its peers (log times are wall time, like rosbag2).
              parameters=[_params_file('bag_recorder.yaml'),
                          {'bag_path': LaunchConfiguration('bag_path')}]),
-    ])
+        Node(package='rviz2', executable='rviz2', name='rviz2', output='screen',
+             condition=IfCondition(LaunchConfiguration('rviz')),
+             arguments=['-d', _share('rviz', 'ellipsoid_nav.rviz')], parameters=[sim_time]),
+    ]
+
+
+def generate_launch_description() -> LaunchDescription:
+    """Declare the arguments and the nodes."""
+    return LaunchDescription([*_arguments(), OpaqueFunction(function=_nodes)])

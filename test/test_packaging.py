@@ -105,3 +105,6 @@ def test_colcon_build_produces_the_layout_ros2_run_uses(tmp_path):
         assert (prefix / 'share/ellipsoid_nav/config/scenarios' / scenario.name).is_file()
     for launch_file in (ROOT / 'launch').glob('*.launch.py'):
         assert (prefix / 'share/ellipsoid_nav/launch' / launch_file.name).is_file()
+    # The ready views (issue 14): the launch file's rviz:=true and Foxglove users find them.
+    for view in ('rviz/ellipsoid_nav.rviz', 'foxglove/ellipsoid_nav.json'):
+        assert (prefix / 'share/ellipsoid_nav' / view).is_file(), f'{view} not installed'
