@@ -1,5 +1,5 @@
 """
-``ellipsoid-nav``: the user CLI (``demo``, ``replay``, ``bench``, ``show``, ``bags``).
+``ellipsoid-nav``: the user CLI (``demo``, ``replay``, ``bench``, ``show``, ``gif``, ``bags``).
 
 Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
 ``run(args) -> int``. :data:`SUBCOMMANDS` is the registry; only the module of the subcommand on
@@ -24,6 +24,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
               'benchmarks: paper (Table II and figures), speed (reference vs default), mpc, '
               'perception'),
     'show': ('sim_world.show', 'draw a scenario (shapes, points, start, goal, motion) to a PNG'),
+    'gif': ('ellipsoid_tools.gif',
+            'an animated GIF of a recorded run (points, ellipses, predicted path, vehicle)'),
     'bags': ('ellipsoid_tools.bag_tools',
              'bag utilities: info, loop timing, reindex a killed recording, regenerate the '
              'committed bags'),

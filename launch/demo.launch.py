@@ -57,7 +57,7 @@ def _arguments() -> list[DeclareLaunchArgument]:
         ('record', 'true', 'Record the demo topics to a rosbag2 MCAP bag'),
         ('bag_path', 'ellipsoid_nav_demo_bag', 'Output bag directory'),
         ('sensing_mode', 'map', "Sim sensing: 'map' (every obstacle point) or 'lidar' (also "
-                                "publishes /scan, for use_scan:=true)"),
+                                'publishes /scan, for use_scan:=true)'),
         ('sim', 'true', 'Start the sim world node; false = a real robot (or a bag) provides '
                         'the sensor and odometry topics and takes the commands'),
         ('rviz', 'false', 'Start rviz2 with the installed rviz/ellipsoid_nav.rviz'),

@@ -151,10 +151,9 @@ def test_launch_file_parses_and_names_four_nodes():
 def test_launch_arguments_are_declared():
     """Every argument read (by name, through ``_as_bool`` or the remap table) is declared."""
     tree = ast.parse(LAUNCH_FILE.read_text())
-    used = set()
+    used, readers = set(), ('LaunchConfiguration', '_as_bool')
     for call in ast.walk(tree):
-        if isinstance(call, ast.Call) and _call_name(call) in ('LaunchConfiguration',
-                                                                '_as_bool'):
+        if isinstance(call, ast.Call) and _call_name(call) in readers:
             if isinstance(call.args[0], ast.Constant):
                 used.add(call.args[0].value)
     namespace: dict = {}
@@ -193,7 +192,8 @@ def test_parameter_names_exist_in_node_configs(node):
     classes = _config_classes(module_name)
     assert classes, f'{module_name} uses no config dataclass'
     known = _known_params(classes)
-    assert node['params'] <= known | PENDING_PARAMS, f'unknown parameters: {node["params"] - known}'
+    unknown = node['params'] - known - PENDING_PARAMS
+    assert not unknown, f'unknown parameters: {unknown}'
     # Every name in the YAML file is a parameter of the node, too (no stale keys).
     for name in node['files']:
         path = ROOT / 'config' / name
@@ -285,4 +285,3 @@ def test_rviz_starts_only_when_asked_with_the_installed_config():
     arguments = ast.unparse(rviz[0]['keywords']['arguments'])
     assert "'-d'" in arguments and "_share('rviz', 'ellipsoid_nav.rviz')" in arguments
     assert (ROOT / 'rviz' / 'ellipsoid_nav.rviz').is_file()
-
