@@ -29,6 +29,7 @@ import pytest
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
 from scipy.spatial import cKDTree
 from sensor_msgs.msg import PointCloud2, PointField
 from sim_world.geometry import points_in_polygon
@@ -203,6 +204,11 @@ def test_perception_node_publishes_the_predicted_cloud_in_the_fixed_frame():
         points = cloud_to_xy(msg)
         distance, _ = cKDTree(points).query(bars)
         assert distance.max() <= PredictionConfig().prediction_spacing_m
+        # Its parameters are the node's, checked by their rules and applied when accepted.
+        refused = node.set_parameters([Parameter('prediction_spacing_m', value=math.nan)])
+        assert not refused[0].successful and 'prediction_spacing_m' in refused[0].reason
+        assert node.set_parameters([Parameter('prediction_horizon_s', value=0.5)])[0].successful
+        assert node.predicted.config.prediction_horizon_s == 0.5
     finally:
         executor.shutdown(timeout_sec=5.0)
         spinner.join(timeout=5.0)
