@@ -52,3 +52,10 @@ perception_node:
     odom_max_dt: 0.5              # [s] largest cloud-odometry stamp gap accepted
     diagnostics_period: 1.0       # [s]
     executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded
+    # Frames (README "Frames"): clouds not in fixed_frame are placed with tf2 where tf2_ros is
+    # importable (frame_source auto), else with odometry plus static sensor poses; any other
+    # frame is rejected as unknown_frame. A laser 0.1 m ahead of base_link, without tf2:
+    #   sensor_frames: [laser]
+    #   sensor_poses: [0.1, 0.0, 0.0]     # x [m], y [m], yaw [rad] in base_frame
+    base_frame: base_link
+    frame_source: auto

@@ -18,8 +18,10 @@ COMPUTE_WINDOW = 100  # frames in the compute-time median
 class PerceptionHealth:
     """Counts messages, rejections and frames; :meth:`values` is the ``/diagnostics`` table."""
 
-    def __init__(self) -> None:
+    def __init__(self, frame_source: str = 'odometry') -> None:
+        """Start every counter at zero; ``frame_source`` says how frames are placed."""
         self._lock = threading.Lock()
+        self.frame_source = frame_source   # 'tf' or 'odometry' (tf_lookup)
         self.frames_processed = self.clouds_received = self.odom_received = 0
         self.clouds_skipped = self.tracker_resets = 0
         self.points_nonfinite = 0   # dropped: NaN/inf points and invalid scan readings
@@ -92,8 +94,17 @@ class PerceptionHealth:
                 'rejected_total': sum(self.rejected.values()),
                 **timing_values('compute', self._compute_ms),
                 'method': method,
+                'frame_source': self.frame_source,
             }
             values.update({f'rejected.{k}': v for k, v in sorted(self.rejected.items())})
             values.update({(f'stage.{k}' if k.endswith('_ms') else f'last_frame.{k}'):
                            round(v, 3) for k, v in sorted(self._last_stats.items())})
         return {k: str(v) for k, v in values.items()}
+
+    @staticmethod
+    def summary(values: dict[str, str]) -> tuple[str, bool]:
+        """Return the one-line ``/diagnostics`` message of :meth:`values` and whether to warn."""
+        rejected = int(values['rejected_total'])
+        message = (f'{values["frames_processed"]} frames, {values["compute_ms_median"]} '
+                   f'ms median, {values["clouds_skipped"]} skipped, {rejected} rejected')
+        return message, rejected > 0

@@ -11,7 +11,9 @@ repeated stamp is replaced by the receive time (``frame_stamp``), so a sensor wi
 still gets answers. Bad input never stops the node: it is counted per reason on
 ``/diagnostics`` and warned about, throttled; so are withheld non-finite rows. A scan is capped
 at ``max_points`` before its beams become points.
-Frames other than the fixed frame are the robot frame of ``/odom``: no sensor offset without tf2.
+A cloud not in the fixed frame is moved into it with its frame's pose at the cloud stamp
+(``tf_lookup``: a tf2 Buffer where tf2_ros is importable, else odometry plus the static
+``sensor_frames`` / ``sensor_poses``); a frame neither knows is rejected as ``unknown_frame``.
 """
 from __future__ import annotations
 
@@ -30,6 +32,7 @@ from ellipsoid_nav.perception_health import PerceptionHealth
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import (cloud_to_xy, CloudRejected, odometry_pose,
                                               scan_to_xy_with_stats)
+from ellipsoid_nav.tf_lookup import configure_front, make_lookup
 from ellipsoid_perception.config import PerceptionConfig, PerceptionNodeConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
 from ellipsoid_perception.pipeline import EllipsoidPerception
@@ -57,11 +60,12 @@ class PerceptionNode(Node):
     """Subscribes clouds/scans and odometry, publishes ellipses, markers and diagnostics."""
 
     def __init__(self, core_factory: Callable[[PerceptionConfig], Any] | None = None,
-                 **kwargs: Any) -> None:
+                 tf_buffer: Any = None, **kwargs: Any) -> None:
         """
         Create the node; ``kwargs`` go to :class:`rclpy.node.Node`.
 
         :param core_factory: builds the core from a config (default ``EllipsoidPerception``).
+        :param tf_buffer: a tf2 Buffer for frames (tests: a stand-in); None: ``frame_source``.
         """
         super().__init__('perception_node', **kwargs)
         self._core_factory = core_factory or EllipsoidPerception
@@ -69,11 +73,12 @@ class PerceptionNode(Node):
         self.settings = declare_config(self, PerceptionNodeConfig, self._on_settings_change)
         self.config = declare_config(self, PerceptionConfig, self._on_config_change)
         s = self.settings
-        self._front = PerceptionFrontEnd(self._core_factory(self.config), s.fixed_frame,
-                                         s.odom_max_dt, s.odom_buffer_length)
+        self._front = configure_front(PerceptionFrontEnd(
+            self._core_factory(self.config), history_length=s.odom_buffer_length), s)
+        self._resolve, frames = make_lookup(self, s, self._front, tf_buffer)
         self._new_config: PerceptionConfig | None = None
         self._pending: PendingCloud | None = None
-        self.health = PerceptionHealth()
+        self.health = PerceptionHealth(frames)
 
         inputs = MutuallyExclusiveCallbackGroup()
         self.ellipses_pub = self.create_publisher(Float64MultiArray, s.ellipses_topic,
@@ -93,8 +98,8 @@ class PerceptionNode(Node):
         self.create_timer(s.diagnostics_period, self._publish_diagnostics, callback_group=inputs)
         self.get_logger().info(
             f'perception_node: method {self.config.clustering.method}, fixed frame '
-            f'{s.fixed_frame}, inputs {s.points_topic if s.use_points else "-"} / '
-            f'{s.scan_topic if s.use_scan else "-"}')
+            f'{s.fixed_frame} (frames by {frames}), inputs {s.points_topic * s.use_points or "-"}'
+            f' / {s.scan_topic * s.use_scan or "-"}')
 
     def _on_config_change(self, config: PerceptionConfig) -> None:
         """Re-create the core before the next frame on any perception change (tracks restart)."""
@@ -104,10 +109,8 @@ class PerceptionNode(Node):
     def _on_settings_change(self, settings: PerceptionNodeConfig) -> None:
         with self._lock:
             self.settings = settings
-            front = getattr(self, '_front', None)   # None while parameters are declared
-            if front is not None:
-                front.fixed_frame = settings.fixed_frame
-                front.max_pose_age_s = settings.odom_max_dt
+            if getattr(self, '_front', None) is not None:   # None while declaring parameters
+                configure_front(self._front, settings)
 
     def _reject(self, kind: str, error: CloudRejected | Rejection) -> None:
         """Count a rejected message; warn at once for a new reason, throttled afterwards."""
@@ -154,7 +157,7 @@ class PerceptionNode(Node):
             self._reject('Odometry', error)
             return
         added = self._front.add_pose(stamp_to_seconds(msg.header.stamp), msg.header.frame_id,
-                                     pose)
+                                     pose, msg.child_frame_id)
         if isinstance(added, Rejection):
             self._reject('Odometry', added)
             return
@@ -188,7 +191,8 @@ class PerceptionNode(Node):
             self.ellipses_pub.publish(encode_tracks(tracks))
             self.markers_pub.publish(tracks_to_markers(tracks, self.settings.fixed_frame, stamp))
 
-        result = self._front.process(stamp_s, cloud.frame_id, cloud.points, on_answer=publish)
+        result = self._front.process(stamp_s, cloud.frame_id, cloud.points, on_answer=publish,
+                                     resolve=self._resolve)
         if isinstance(result, Rejection):
             self._reject('cloud', result)
             return
@@ -211,11 +215,9 @@ class PerceptionNode(Node):
 
     def _publish_diagnostics(self) -> None:
         values = self.diagnostics_values()
-        rejected = int(values['rejected_total'])
-        message = (f'{values["frames_processed"]} frames, {values["compute_ms_median"]} '
-                   f'ms median, {values["clouds_skipped"]} skipped, {rejected} rejected')
+        message, warn = PerceptionHealth.summary(values)
         self.diagnostics_pub.publish(diagnostic_array(
-            f'{self.get_name()}: perception', message, values, warn=rejected > 0,
+            f'{self.get_name()}: perception', message, values, warn=warn,
             stamp=self.get_clock().now().to_msg()))
 
 

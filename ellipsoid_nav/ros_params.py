@@ -3,13 +3,19 @@ from __future__ import annotations
 
 import array
 import dataclasses
+import typing
 from typing import Any, Callable, Iterable, TypeVar
 
 from ellipsoid_common import config_io
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import ParameterUninitializedException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 
 C = TypeVar('C')
+# The parameter type of an empty list default, by item type (rclpy cannot infer it from []).
+ARRAY_TYPES = {bool: Parameter.Type.BOOL_ARRAY, int: Parameter.Type.INTEGER_ARRAY,
+               float: Parameter.Type.DOUBLE_ARRAY, str: Parameter.Type.STRING_ARRAY}
 
 
 def plain_value(value: Any) -> Any:
@@ -22,6 +28,25 @@ def plain_value(value: Any) -> Any:
 def descriptor(description: str, constraints: str) -> ParameterDescriptor:
     """Return the descriptor of a config parameter: its description and its rule in words."""
     return ParameterDescriptor(description=description, additional_constraints=constraints)
+
+
+def declare_parameter(node: Node, name: str, default: Any, ftype: Any,
+                      description: ParameterDescriptor) -> None:
+    """
+    Declare one parameter with its default.
+
+    An empty list is declared by its item type: from ``[]`` rclpy infers a byte array and then
+    refuses every string or number list given for it.
+    """
+    if not (isinstance(default, list) and not default):
+        node.declare_parameter(name, default, description)
+        return
+    kind = ARRAY_TYPES[typing.get_args(ftype)[0]]
+    node.declare_parameter(name, kind, description)
+    try:
+        node.get_parameter(name)
+    except ParameterUninitializedException:   # no override given: the default, typed
+        node.set_parameters([Parameter(name, kind, [])])
 
 
 def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | None = None) -> C:
@@ -44,7 +69,7 @@ def declare_config(node: Node, cls: type[C], on_change: Callable[[C], None] | No
     rules = config_io.rules(cls)
     for name, default in defaults.items():
         ftype, rule = rules[name]
-        node.declare_parameter(name, default, descriptor(texts[name], rule.text(ftype)))
+        declare_parameter(node, name, default, ftype, descriptor(texts[name], rule.text(ftype)))
     values = {name: plain_value(node.get_parameter(name).value) for name in defaults}
     config = config_io.from_flat(cls, values)
 

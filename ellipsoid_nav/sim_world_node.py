@@ -1,8 +1,9 @@
 """
 ``sim_world_node``: the ROS wiring of :class:`sim_world.episode.Episode`.
 
-Publishes ``/obstacles/points`` (PointCloud2, sensor-data QoS), ``/scan`` (lidar mode),
-``/odom`` (``odom`` -> ``base_link``), ``/sim/ground_truth`` (MarkerArray),
+Publishes ``/obstacles/points`` (PointCloud2, sensor-data QoS, in ``odom`` or the sensor frame),
+``/scan`` (lidar mode), ``/odom`` (``odom`` -> ``base_link``; also on ``/tf`` where tf2_ros is
+importable, the sensor frame on ``/tf_static``), ``/sim/ground_truth`` (MarkerArray),
 ``/sim/obstacle_states`` (self-describing table), ``/goal_pose`` (latched), ``/clock``
 (``publish_clock``) and the outcome on ``/sim/outcome`` (latched JSON). Subscriptions
 (``/cmd_force``, the ready topic) only store into the episode; a steady timer at
@@ -26,6 +27,7 @@ from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, seconds_to_stam
                                            state_to_odometry, wrench_stamped_to_force)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
+from ellipsoid_nav.tf_broadcast import SimFrames
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
@@ -43,9 +45,7 @@ from sim_world.world import Observation, OBSTACLE_STATE_FIELDS
 from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
-# Lockstep: timer checks per frame period (answers come any time; stored ones are applied on
-# the next check).
-LOCKSTEP_CHECKS_PER_FRAME = 10
+LOCKSTEP_CHECKS_PER_FRAME = 10   # lockstep: timer checks per frame (answers apply at the next)
 
 
 # ----------------------------------------------------------------------------- messages
@@ -70,8 +70,7 @@ def check_force(msg: WrenchStamped, limit_n: float, frames: tuple[str, ...]
     """
     Return ``(force [N], '')`` for a usable command or ``(None, reason)``.
 
-    ``base_link`` is parallel to ``odom`` (the point mass never turns), so a force in either
-    frame (or with no frame) is the same vector.
+    ``base_link`` is parallel to ``odom`` (the point mass never turns): one vector in ``frames``.
     """
     force = wrench_stamped_to_force(msg)
     if not np.all(np.isfinite(force)):
@@ -93,8 +92,7 @@ class SimWorldNode(Node):
         self.config: SimConfig = declare_config(self, SimConfig, self._on_config_change)
         self.scenario = load_scenario(self.config.scenario)
         self.episode = Episode(self.scenario, self.config, time.monotonic())
-        self.rejected_commands = 0
-        self.frames_published = 0
+        self.rejected_commands = self.frames_published = 0
         # Stamps are epoch + sim t; in wall-clock mode the epoch is reset when t starts.
         self._epoch_s = 0.0 if self.config.publish_clock else time.time()
 
@@ -109,6 +107,7 @@ class SimWorldNode(Node):
         self.outcome_pub = self.create_publisher(String, '/sim/outcome', qos.latched())
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', qos.reliable(1))
                           if self.config.publish_clock else None)
+        self.frames = SimFrames(self, self.config)   # /tf, /tf_static where tf2_ros is there
         self.create_subscription(WrenchStamped, '/cmd_force', self._on_force, qos.reliable(10))
         if self.config.ready_topic:
             self.create_subscription(Float64MultiArray, self.config.ready_topic,
@@ -185,12 +184,13 @@ class SimWorldNode(Node):
         frame = self.config.fixed_frame
         self.odom_pub.publish(state_to_odometry(obs.state, stamp, frame,
                                                 self.config.vehicle_frame))
-        self.cloud_pub.publish(xy_to_cloud(obs.points, frame, stamp))
+        self.frames.publish(obs.state, stamp)
+        self.cloud_pub.publish(xy_to_cloud(obs.cloud_points, self.config.cloud_frame_id, stamp))
         if self.scan_pub is not None and obs.scan is not None:
             scan = obs.scan
             self.scan_pub.publish(ranges_to_scan(scan.ranges, scan.angle_min,
                                                  scan.angle_increment, scan.range_min,
-                                                 scan.range_max, self.config.vehicle_frame,
+                                                 scan.range_max, self.config.sensor_frame,
                                                  stamp))
         self.states_pub.publish(encode_table('obstacles', OBSTACLE_STATE_FIELDS,
                                              self.episode.world.obstacle_states(obs.t)))

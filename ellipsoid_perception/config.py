@@ -20,6 +20,9 @@ LINKAGES = ('ward', 'complete', 'average', 'single')
 MVEE_VARIANTS = ('away-steps', 'plain')
 UNION_SOLVERS = ('clarabel', 'cvxpy')
 KALMAN_IMPLEMENTATIONS = ('batch', 'filterpy')
+# Where perception_node gets a cloud frame's pose: 'auto' = tf2 when tf2_ros is importable.
+FRAME_SOURCES = ('auto', 'tf', 'odometry')
+SENSOR_POSE_LIMIT = 100.0   # [m or rad] largest |x|, |y|, |yaw| of a static sensor pose
 
 
 @dataclass
@@ -282,6 +285,26 @@ class PerceptionNodeConfig:
                                                        '(start-up only)', nonempty=True)
     fixed_frame: str = describe('odom', 'Fixed frame of the output; clouds in it are used as '
                                         'they are', nonempty=True)
+    base_frame: str = describe('base_link', "The robot frame: odometry's child frame; clouds in "
+                                            'it are placed with the odometry pose',
+                               nonempty=True)
+    sensor_frames: list[str] = describe(
+        [], 'Sensor frames on the robot known without tf2 (odometry path), each with a static '
+            'pose in sensor_poses; any other frame than these, base_frame and fixed_frame is '
+            'rejected as unknown_frame')
+    sensor_poses: list[float] = describe(
+        [], 'Static poses of sensor_frames in base_frame, flat: x [m], y [m], yaw [rad] per '
+            'frame (a laser 0.1 m ahead: [0.1, 0.0, 0.0])',
+        low=-SENSOR_POSE_LIMIT, high=SENSOR_POSE_LIMIT)
+    frame_source: str = describe(
+        'auto', "Where a cloud frame's pose at the cloud stamp comes from (start-up only): "
+                "'tf' = a tf2_ros Buffer (fixed_frame <- cloud frame), 'odometry' = odometry "
+                "plus sensor_poses, 'auto' = tf when tf2_ros is importable",
+        choices=FRAME_SOURCES)
+    tf_timeout_s: float = describe(
+        0.0, 'How long a tf2 lookup may wait for the transform at the cloud stamp [s]; > 0 '
+             'needs executor_threads > 1 (the listener is served by the same executor)',
+        low=0.0, high=1.0)
     use_points: bool = describe(True, 'Subscribe to the PointCloud2 topic (start-up only)')
     use_scan: bool = describe(False, 'Subscribe to the LaserScan topic (start-up only)')
     odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup',
@@ -302,6 +325,26 @@ class PerceptionNodeConfig:
         validate_fields(self)
         if not (self.use_points or self.use_scan):
             raise ValueError('at least one of use_points, use_scan must be true')
+        self._validate_frames()
+
+    def _validate_frames(self) -> None:
+        """Raise ``ValueError`` unless the sensor frames are distinct, named, and posed."""
+        frames = self.sensor_frames
+        if len(self.sensor_poses) != 3 * len(frames):
+            raise ValueError(f'sensor_poses needs 3 values (x, y, yaw) per sensor frame: '
+                             f'{len(frames)} frames, {len(self.sensor_poses)} values')
+        if '' in frames or len(set(frames)) != len(frames):
+            raise ValueError(f'sensor_frames must be distinct non-empty names: {frames}')
+        clash = {self.fixed_frame, self.base_frame} & set(frames)
+        if clash or self.fixed_frame == self.base_frame:
+            raise ValueError(f'fixed_frame, base_frame and sensor_frames must differ '
+                             f'({self.fixed_frame!r}, {self.base_frame!r}, {frames})')
+
+    def static_poses(self) -> dict[str, tuple[float, float, float]]:
+        """Return sensor frame -> its static pose ``(x, y, yaw)`` in ``base_frame``."""
+        p = [float(v) for v in self.sensor_poses]
+        return {frame: (p[3 * i], p[3 * i + 1], p[3 * i + 2])
+                for i, frame in enumerate(self.sensor_frames)}
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'perception_node'

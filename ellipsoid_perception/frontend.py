@@ -3,10 +3,13 @@ Perception's per-frame front end: one policy for the node, replay and the closed
 
 :class:`PerceptionFrontEnd` takes one frame (stamp, frame id, points in that frame) and
 
-1. moves the points into the fixed frame: a frame other than the fixed frame is a sensor on
-   the robot; its points go through the static sensor offset (zero unless given) and the
-   odometry pose nearest in time to the frame's stamp, which must be within ``max_pose_age_s``
-   (a frame without a frame id cannot be placed and is rejected);
+1. moves the points into the fixed frame with the pose of their frame at the frame's stamp:
+   either from the caller's resolver (the node's tf2 lookup) or, by default, the odometry path
+   (:meth:`PerceptionFrontEnd.frame_pose`): the robot frame (``base_frame``, the odometry
+   child frame) or a sensor frame with a static pose on it (``sensor_offsets``), composed with
+   the odometry pose nearest in time, which must be within ``max_pose_age_s``. Any other frame
+   is rejected as ``'unknown_frame'``, never guessed (DESIGN §5); so is a frame without a frame
+   id (``'frame_id'``);
 2. applies the stamp rules: a stamp equal to the last frame's is rejected (the same frame
    twice would give a zero time step), a stamp before it resets the core (a bag loop), and so
    does a switch between source stamps and receive times (below: a time step across two
@@ -67,6 +70,10 @@ class Rejection:
         return f'{self.reason}: {self.detail}' if self.detail else self.reason
 
 
+# (stamp [s], frame id) -> that frame's pose in the fixed frame then, or why it is not known.
+FrameResolver = Callable[[float, str], 'Pose | Rejection']
+
+
 @dataclass
 class FrameResult:
     """What one accepted frame gave."""
@@ -92,23 +99,36 @@ class PerceptionFrontEnd:
     :param fixed_frame: frame of the output; points in it are used as they are.
     :param max_pose_age_s: largest |frame stamp - pose stamp| [s] of the pose used.
     :param history_length: poses kept (None: all, for replay, which loads a whole bag).
-    :param sensor_offsets: sensor frame -> its pose on the robot (the odometry child frame);
-        frames not listed are taken to be the robot frame itself.
+    :param sensor_offsets: sensor frame -> its static pose ``(x, y, yaw)`` on the robot (in
+        ``base_frame``); frames neither listed nor ``base_frame`` nor the fixed frame are
+        unknown.
+    :param base_frame: the robot frame: the odometry's child frame.
     """
 
     def __init__(self, core: CoreLike, fixed_frame: str = 'odom', max_pose_age_s: float = 0.5,
                  history_length: int | None = None,
-                 sensor_offsets: Mapping[str, Sequence[float]] | None = None) -> None:
+                 sensor_offsets: Mapping[str, Sequence[float]] | None = None,
+                 base_frame: str = 'base_link') -> None:
         self.core = core
         self.fixed_frame = fixed_frame
         self.max_pose_age_s = max_pose_age_s
         self.poses = PoseHistory(history_length)
-        self.sensor_offsets: dict[str, Pose] = {
-            frame: tuple(float(v) for v in pose) for frame, pose in (sensor_offsets or {}).items()}
+        self.base_frame = base_frame
+        self.sensor_offsets: dict[str, Pose] = {}
+        self.set_sensor_offsets(sensor_offsets)
         self._last_stamp_s: float | None = None
         self._last_source_s: float | None = None   # the last live frame's own stamp
         self._receive_time = False         # the next frame's stamp is a receive time
         self._last_receive_time: bool | None = None   # ... and the last accepted frame's
+
+    def set_sensor_offsets(self, offsets: Mapping[str, Sequence[float]] | None) -> None:
+        """Replace the static sensor poses on the robot (frame -> ``(x, y, yaw)``)."""
+        self.sensor_offsets = {frame: (float(x), float(y), float(yaw))
+                               for frame, (x, y, yaw) in (offsets or {}).items()}
+
+    def known_frames(self) -> list[str]:
+        """Return the frames the odometry path can place: fixed, robot and sensor frames."""
+        return [self.fixed_frame, self.base_frame, *sorted(self.sensor_offsets)]
 
     def replace_core(self, core: CoreLike) -> None:
         """Use a new core from the next frame on (a config change); the stamp rules restart."""
@@ -118,31 +138,44 @@ class PerceptionFrontEnd:
         self._last_receive_time = None
 
     # ------------------------------------------------------------------ odometry
-    def add_pose(self, stamp_s: float, frame_id: str, pose: Sequence[float]
-                 ) -> Rejection | bool:
+    def add_pose(self, stamp_s: float, frame_id: str, pose: Sequence[float],
+                 child_frame: str = '') -> Rejection | bool:
         """
         Store the robot's pose ``(x, y, yaw)`` in ``frame_id`` at ``stamp_s`` [s].
 
         The values are the adapter's to check (``sensor_conversions.odometry_pose``: it sees
-        the quaternion); the frame is checked here, where the fixed frame is known.
+        the quaternion); the frames are checked here, where the fixed and robot frames are
+        known.
 
+        :param child_frame: the odometry's ``child_frame_id`` ('' = not given: the robot frame).
         :return: a :class:`Rejection` (``'odom_frame'``) for a pose in another frame (an empty
-            frame id is taken to be the fixed frame) or ``'odom_stamp'`` for a non-finite
-            stamp, else whether the history was cleared (time went backwards).
+            frame id is taken to be the fixed frame), ``'odom_child_frame'`` for the pose of
+            another body than ``base_frame``, or ``'odom_stamp'`` for a non-finite stamp, else
+            whether the history was cleared (time went backwards).
         """
         if not math.isfinite(stamp_s):
             return Rejection('odom_stamp', f'odometry stamp is {stamp_s}')
         if frame_id and frame_id != self.fixed_frame:
             return Rejection('odom_frame', f'odometry in {frame_id!r}, fixed frame is '
                                            f'{self.fixed_frame!r}')
+        if child_frame and child_frame != self.base_frame:
+            return Rejection('odom_child_frame', f'odometry of {child_frame!r}, base frame is '
+                                                 f'{self.base_frame!r}')
         return self.poses.add(stamp_s, pose)
 
-    def place(self, stamp_s: float, frame_id: str, points: np.ndarray) -> np.ndarray | Rejection:
-        """Return ``points`` (given in ``frame_id``) in the fixed frame, or why they cannot be."""
-        if not frame_id:
-            return Rejection('frame_id', 'empty header.frame_id')
+    def frame_pose(self, stamp_s: float, frame_id: str) -> Pose | Rejection:
+        """
+        Return the pose of ``frame_id`` in the fixed frame at ``stamp_s`` (the odometry path).
+
+        The robot frame is the odometry pose nearest in time; a sensor frame is that pose
+        composed with the sensor's static offset. Any other frame is ``'unknown_frame'``.
+        """
         if frame_id == self.fixed_frame:
-            return points
+            return IDENTITY
+        offset = IDENTITY if frame_id == self.base_frame else self.sensor_offsets.get(frame_id)
+        if offset is None:
+            return Rejection('unknown_frame', f'cloud in {frame_id!r}, known frames: '
+                                              f'{", ".join(self.known_frames())}')
         found = self.poses.nearest(stamp_s)
         if found is None:
             return Rejection('no_odometry', f'cloud in {frame_id!r} and no odometry yet')
@@ -150,8 +183,25 @@ class PerceptionFrontEnd:
         if not dt <= self.max_pose_age_s:   # NaN (age or limit) is stale, never fresh
             return Rejection('stale_odometry', f'nearest odometry is {dt:.3f} s from the '
                                                f'cloud stamp')
-        sensor = compose(robot, self.sensor_offsets.get(frame_id, IDENTITY))
-        return transform_xy(points, sensor)
+        return compose(robot, offset)
+
+    def place(self, stamp_s: float, frame_id: str, points: np.ndarray,
+              resolve: FrameResolver | None = None) -> np.ndarray | Rejection:
+        """
+        Return ``points`` (given in ``frame_id``) in the fixed frame, or why they cannot be.
+
+        :param resolve: ``resolve(stamp_s, frame_id)`` returns the pose of ``frame_id`` in the
+            fixed frame at ``stamp_s`` or why it is not known (the node's tf2 lookup); called
+            only for a named frame other than the fixed one. None: :meth:`frame_pose`.
+        """
+        if not frame_id:
+            return Rejection('frame_id', 'empty header.frame_id')
+        if frame_id == self.fixed_frame:
+            return points
+        pose = (resolve or self.frame_pose)(stamp_s, frame_id)
+        if isinstance(pose, Rejection):
+            return pose
+        return transform_xy(points, pose)
 
     # ------------------------------------------------------------------ frames
     def frame_stamp(self, stamp_s: float, receive_s: float) -> tuple[float, str]:
@@ -177,8 +227,8 @@ class PerceptionFrontEnd:
         return (receive_s, why) if why else (stamp_s, '')
 
     def process(self, stamp_s: float, frame_id: str, points: np.ndarray,
-                on_answer: Callable[[list[Track]], None] | None = None
-                ) -> FrameResult | Rejection:
+                on_answer: Callable[[list[Track]], None] | None = None,
+                resolve: FrameResolver | None = None) -> FrameResult | Rejection:
         """
         Run one frame through the steps of the module docstring.
 
@@ -188,11 +238,12 @@ class PerceptionFrontEnd:
         :param points: (n, 2) points [m]; non-finite rows and the size cap are the core's.
         :param on_answer: called with the publishable tracks before the background step
             (publish here).
+        :param resolve: see :meth:`place` (None: the odometry path).
         """
         receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
         if not math.isfinite(stamp_s):
             return Rejection('stamp_nonfinite', f'frame stamp is {stamp_s}')
-        placed = self.place(stamp_s, frame_id, points)
+        placed = self.place(stamp_s, frame_id, points, resolve)
         if isinstance(placed, Rejection):
             return placed
         jump_from = self._check_stamp(stamp_s, receive_time)

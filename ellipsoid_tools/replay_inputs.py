@@ -4,11 +4,12 @@ What ``ellipsoid-nav replay`` reads from a bag: source messages, odometry, stati
 One pass over the bag (:func:`load_inputs`) gives the source clouds or scans in log-time order,
 the odometry as a :class:`PoseTimeline` (poses for the front end's pose history, velocities for
 the MPC start state), the goal, the ground truth and the recorded ``/ellipses``.
-:func:`sensor_offsets` turns ``/tf_static`` into the front end's static sensor offsets.
+:func:`sensor_offsets` turns ``/tf_static`` (and the node's ``sensor_frames`` / ``sensor_poses``)
+into the front end's static sensor poses: the same ones ``perception_node`` uses without tf2.
 """
 from __future__ import annotations
 
-from typing import Any, Iterable, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 from ellipsoid_common.track import Track
 from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
@@ -94,12 +95,18 @@ def frame_in(tree: StaticTree, base: str, frame: str) -> Pose | None:
 
 
 def sensor_offsets(frames: Iterable[str], robot_frame: str, tree: StaticTree,
-                   sensor_pose: Sequence[float] | None) -> dict[str, Pose]:
+                   sensor_pose: Sequence[float] | None,
+                   configured: Mapping[str, Pose] | None = None) -> dict[str, Pose]:
     """
-    Return each sensor frame's pose on the robot: ``sensor_pose``, else ``/tf_static``, else 0.
+    Return the sensor frames' poses on the robot: ``sensor_pose``, ``/tf_static``, config.
+
+    Each frame's pose is ``sensor_pose``, else chained from ``/tf_static``, else ``configured``.
+    A frame none of them places is left out, so the front end rejects its messages as
+    ``'unknown_frame'`` (never guessed to be the robot frame).
 
     :param frames: the source messages' frame ids.
     :param robot_frame: the odometry's ``child_frame_id`` ('' when unknown).
+    :param configured: the node's static poses (``PerceptionNodeConfig.static_poses()``).
     """
     offsets = {}
     for frame in set(frames):
@@ -108,7 +115,10 @@ def sensor_offsets(frames: Iterable[str], robot_frame: str, tree: StaticTree,
             offset = tuple(sensor_pose)
         elif robot_frame:
             offset = frame_in(tree, robot_frame, frame)
-        offsets[frame] = offset or IDENTITY
+        if offset is None:
+            offset = (configured or {}).get(frame)
+        if offset is not None:
+            offsets[frame] = offset
     return offsets
 
 

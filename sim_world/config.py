@@ -14,6 +14,8 @@ from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_
 
 SENSING_MODES = ('map', 'lidar')
 COMMAND_TIMEOUT_ACTIONS = ('brake', 'coast')
+CLOUD_FRAMES = ('fixed', 'sensor')
+SENSOR_OFFSET_LIMIT_M = 5.0   # largest |sensor_offset_x_m|: a sensor on the vehicle
 
 
 @dataclass
@@ -22,7 +24,8 @@ class LidarConfig:
 
     beams: int = describe(360, 'Number of beams over the field of view', low=1)
     fov_rad: float = describe(6.283185307179586, 'Field of view [rad]; 2 pi = all around, '
-                                                 'centred on base_link +x', above=0.0, high=6.2832)
+                                                 'centred on the sensor frame +x', above=0.0,
+                                                 high=6.2832)
     max_range_m: float = describe(10.0, 'Returns farther than this are not reported [m]',
                                   above=0.0)
     min_range_m: float = describe(0.05, 'Returns nearer than this are not reported [m]', low=0.0)
@@ -101,8 +104,19 @@ class SimConfig:
     ground_truth_every: int = describe(1, 'Publish /sim/ground_truth every N frames', low=1)
     fixed_frame: str = describe('odom', 'Fixed frame of clouds, odometry and markers',
                                 nonempty=True)
-    vehicle_frame: str = describe('base_link', 'Vehicle frame (child of odometry, lidar frame)',
+    vehicle_frame: str = describe('base_link', 'Vehicle frame (child of odometry)',
                                   nonempty=True)
+    sensor_frame: str = describe(
+        'base_link', "Frame of /scan (and of the cloud with cloud_frame 'sensor'): the sensor "
+                     'on the vehicle, sensor_offset_x_m ahead of vehicle_frame; equal to '
+                     'vehicle_frame = the sensor at the vehicle origin', nonempty=True)
+    sensor_offset_x_m: float = describe(
+        0.0, 'Sensor origin ahead of the vehicle origin along its +x [m]; lidar beams start '
+             'there (needs a sensor_frame of its own)',
+        low=-SENSOR_OFFSET_LIMIT_M, high=SENSOR_OFFSET_LIMIT_M)
+    cloud_frame: str = describe(
+        'fixed', "Frame of /obstacles/points: 'fixed' = fixed_frame (the paper's point map), "
+                 "'sensor' = sensor_frame (as a robot's sensor gives it)", choices=CLOUD_FRAMES)
 
     @property
     def physics_dt(self) -> float:
@@ -121,6 +135,16 @@ class SimConfig:
             raise ValueError('physics_rate_hz must be >= sensor_rate_hz')
         if not self.lidar.min_range_m < self.lidar.max_range_m:
             raise ValueError('lidar needs min_range_m < max_range_m')
+        if self.sensor_frame == self.fixed_frame:
+            raise ValueError('sensor_frame must be on the vehicle, not the fixed_frame')
+        if self.sensor_frame == self.vehicle_frame and self.sensor_offset_x_m != 0.0:
+            raise ValueError('sensor_offset_x_m != 0 needs a sensor_frame other than '
+                             'vehicle_frame')
+
+    @property
+    def cloud_frame_id(self) -> str:
+        """Return the frame id of the published cloud (``cloud_frame`` resolved)."""
+        return self.sensor_frame if self.cloud_frame == 'sensor' else self.fixed_frame
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'sim_world_node') -> 'SimConfig':

@@ -2,9 +2,10 @@
 What the vehicle perceives: every obstacle point (``map`` mode) or a 2D lidar (``lidar``).
 
 ``map`` is the paper's setting: the whole point map each frame, optionally with Gaussian noise
-and dropout. ``lidar`` ray-casts beams from the vehicle against the true polygons, so nearer
-obstacles hide farther ones and the unknown-environment case is real. Angles of the lidar are in
-``base_link``, which has the orientation of ``odom`` (the point mass has no heading).
+and dropout. ``lidar`` ray-casts beams from the sensor (``sensor_offset_x_m`` ahead of the
+vehicle, see ``SimWorld.sensor_pose``) against the true polygons, so nearer obstacles hide
+farther ones and the unknown-environment case is real. Angles of the lidar are in its sensor
+frame, which has the orientation of ``odom`` (the point mass has no heading).
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ class LidarScan:
     """
 
     ranges: np.ndarray          # (B,) [m]
-    angle_min: float            # [rad] in base_link
+    angle_min: float            # [rad] in the sensor frame
     angle_max: float            # [rad]
     angle_increment: float      # [rad]
     range_min: float            # [m]
@@ -74,7 +75,7 @@ def beam_angles(config: LidarConfig) -> tuple[np.ndarray, float]:
 
 
 class Lidar:
-    """A 2D range sensor: beams from the vehicle position against the obstacle polygons."""
+    """A 2D range sensor: beams from the sensor position against the obstacle polygons."""
 
     def __init__(self, config: LidarConfig):
         self.config = config

@@ -59,6 +59,19 @@ class Observation:
     clearance_m: float                # current disc-to-polygon gap [m]
     scan: LidarScan | None = None     # lidar mode: ranges and angles
     outcome: EpisodeOutcome | None = None
+    sensor_pose: tuple[float, float, float] = (0.0, 0.0, 0.0)   # sensor frame in fixed frame
+    cloud_in_sensor: bool = False     # cloud_points in the sensor frame (cloud_frame 'sensor')
+
+    @property
+    def cloud_points(self) -> np.ndarray:
+        """Return the points as the cloud carries them: fixed frame, or the sensor frame."""
+        if not self.cloud_in_sensor:
+            return self.points
+        x, y, yaw = self.sensor_pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        rotation_to_sensor = np.array([[c, s], [-s, c]])   # R(yaw)^T
+        relative = np.asarray(self.points, dtype=float).reshape(-1, 2) - (x, y)
+        return relative @ rotation_to_sensor.T
 
     @property
     def ranges(self) -> np.ndarray | None:
@@ -200,11 +213,24 @@ class SimWorld:
         return status is not None
 
     # ------------------------------------------------------------------ sensing
+    def sensor_pose(self) -> tuple[float, float, float]:
+        """
+        Return the sensor frame's pose ``(x [m], y [m], yaw [rad])`` in the fixed frame.
+
+        ``sensor_offset_x_m`` ahead of the vehicle along its heading; the point mass keeps the
+        fixed frame's heading (yaw 0), so ahead is +x of the fixed frame.
+        """
+        yaw = 0.0
+        x = float(self.state[0]) + self.config.sensor_offset_x_m * math.cos(yaw)
+        y = float(self.state[1]) + self.config.sensor_offset_x_m * math.sin(yaw)
+        return x, y, yaw
+
     def observe(self) -> Observation:
         """Return the observation at the current time (draws sensor noise from the seed)."""
         scan = None
-        if self.config.sensing_mode == 'lidar':
-            scan = self.lidar.scan(self.state[:2], self.polygons(), self.rng)
+        sensor = self.sensor_pose()
+        if self.config.sensing_mode == 'lidar':   # beams start at the sensor, not the vehicle
+            scan = self.lidar.scan(sensor[:2], self.polygons(), self.rng)
             points, ids = scan.points, scan.point_obstacle_ids
         else:
             points, keep = map_points(self.obstacle_points(), self.rng,
@@ -212,4 +238,5 @@ class SimWorld:
             ids = self.point_ids[keep]
         return Observation(t=self.t, state=self.state.copy(), points=points,
                            point_obstacle_ids=ids, clearance_m=self.clearance(), scan=scan,
-                           outcome=self.outcome)
+                           outcome=self.outcome, sensor_pose=sensor,
+                           cloud_in_sensor=self.config.cloud_frame == 'sensor')

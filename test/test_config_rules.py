@@ -24,7 +24,9 @@ from sim_world.config import SimConfig
 CONFIGS = (PerceptionConfig, PerceptionNodeConfig, PlannerConfig, PlannerNodeConfig, SimConfig,
            RecorderConfig)
 # String fields where any value (the empty one included) means something.
-FREE_STRINGS = {(RecorderConfig, 'bag_path'), (SimConfig, 'ready_topic')}
+# sensor_frames: its items' names are checked by PerceptionNodeConfig.validate (distinct, named).
+FREE_STRINGS = {(RecorderConfig, 'bag_path'), (SimConfig, 'ready_topic'),
+                (PerceptionNodeConfig, 'sensor_frames')}
 FIELDS = [(cls, name, ftype, rule) for cls in CONFIGS
           for name, (ftype, rule) in config_io.rules(cls).items()]
 IDS = [f'{cls.__name__}.{name}' for cls, name, _, _ in FIELDS]

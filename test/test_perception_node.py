@@ -71,13 +71,15 @@ class Clock:
 class Harness:
     """The node under test, a tester node, and what the tester received."""
 
-    def __init__(self) -> None:
+    def __init__(self, overrides: tuple[Parameter, ...] | list[Parameter] = (),
+                 **node_kwargs) -> None:
         self.context = Context()
         rclpy.init(context=self.context)
         self.node = PerceptionNode(context=self.context, parameter_overrides=[
             Parameter('use_scan', value=True),
             Parameter('diagnostics_period', value=0.5),
-        ])
+            *overrides,
+        ], **node_kwargs)
         self.tester = Node('perception_tester', context=self.context)
         self.cloud_pub = self.tester.create_publisher(PointCloud2, '/obstacles/points',
                                                       qos.sensor_data())
