@@ -1,5 +1,7 @@
 # ellipsoid_nav developer entry points. Each target builds .venv first if it is missing or stale.
-#   make demo [MAP=map-5]   closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
+#   make demo [MAP=map-5] [BASE=unicycle]
+#                           closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
+#                           (BASE=unicycle: a differential-drive base on /cmd_vel)
 #   make test               the whole pytest suite (what CI runs)
 #   make test-blas          the suite under other OpenBLAS kernels / thread counts (.ci/blas-matrix)
 #   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
@@ -11,6 +13,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 MAP ?= map-5
+BASE ?= holonomic
 PYTEST_ARGS ?=
 
 SHELL := /bin/bash
@@ -34,7 +37,7 @@ $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py packag
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/ellipsoid-nav demo --map $(MAP)
+	$(VENV)/bin/ellipsoid-nav demo --map $(MAP) --base $(BASE)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)

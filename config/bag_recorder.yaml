@@ -14,6 +14,7 @@ bag_recorder:
       - /ellipses/markers
       - /goal_pose
       - /cmd_force
+      - /cmd_vel
       - /planner/path
       - /sim/ground_truth
       - /sim/obstacle_states

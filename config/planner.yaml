@@ -59,7 +59,11 @@ planner_node:
     cmd_force_topic: /cmd_force
     path_topic: /planner/path
     cmd_vel_topic: /cmd_vel
-    publish_cmd_vel: false
+    publish_cmd_vel: false        # holonomic: also the next-step (vx, vy) on cmd_vel_topic
+    base_type: holonomic          # or unicycle: (v, omega) on cmd_vel_topic, point l ahead planned
+    unicycle_lookahead_m: 0.1     # [m] l; the MPC avoids obstacles with vehicle_radius + l
+    unicycle_max_speed_mps: 3.0   # [m/s] |v| of the commands (the base's limit)
+    unicycle_max_yaw_rate_rps: 6.0  # [rad/s] |omega| of the commands (the base's limit)
     frame_id: odom                # odometry and goals in another frame are rejected
     base_frame: base_link         # expected odometry child_frame_id
     control_rate_hz: 20.0         # [Hz]

@@ -23,6 +23,11 @@ sim_world_node:
     mass_kg: 1.0
     max_force_n: 20.0
     max_speed_mps: 20.0
+    base_type: holonomic            # holonomic: point mass on /cmd_force | unicycle: /cmd_vel
+    unicycle_max_speed_mps: 3.0     # [m/s] |v| (reverse allowed)
+    unicycle_max_yaw_rate_rps: 6.0  # [rad/s] |omega|
+    unicycle_max_accel_mps2: 10.0   # [m/s^2] |dv/dt|
+    unicycle_max_yaw_accel_rps2: 40.0  # [rad/s^2] |domega/dt|
     command_timeout_s: 0.5          # sim seconds without /cmd_force -> command_timeout_action
     command_timeout_action: brake   # brake: stop with <= max_force_n per axis | coast: zero force
     command_limit_n: 1000.0         # |component| beyond this -> rejected (in-range saturates)

@@ -9,9 +9,9 @@ safety rules of issue 4 live there) and publishes ``/cmd_force`` (WrenchStamped,
 :class:`ellipsoid_planner.input_guard.InputGuard` first: odometry or goals in a wrong frame or
 not finite, and ellipse messages with an unusable row, are refused, counted and logged (issue
 12); at most ``max_input_ellipses`` ellipses per message are decoded, nearest first. The
-counters and the last decision are on ``/diagnostics``.
-``t_now`` is ``self.get_clock().now()`` (honours ``use_sim_time``); track stamps come from the
-messages.
+counters and the last decision are on ``/diagnostics``. ``base_type: unicycle``: the MPC plans
+a point ahead of the axle and ``cmd_vel_topic`` carries ``(v, omega)`` (:mod:`ellipsoid_planner.
+unicycle`). ``t_now`` is ``get_clock().now()`` (``use_sim_time``); track stamps: the messages.
 """
 from __future__ import annotations
 
@@ -25,15 +25,17 @@ from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import decode_table, TableFormatError
 from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
-                                           pose_stamped_to_goal, seconds_to_stamp,
-                                           trajectory_to_path)
+                                           pose_stamped_to_goal, quaternion_to_yaw,
+                                           seconds_to_stamp, trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard, LogLine
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
 from ellipsoid_planner.supervisor import LatestInputs, supervise
-from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
+from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
+                                        twist_command)
+from geometry_msgs.msg import PoseStamped, Twist, Vector3, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 import numpy as np
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
@@ -56,13 +58,14 @@ class PlannerNode(Node):
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
         self._pending_config: PlannerConfig | None = None
+        self._heading = 0.0      # yaw of the latest odometry [rad]
         ncfg = self.node_config
 
         self._force_pub = self.create_publisher(WrenchStamped, ncfg.cmd_force_topic,
                                                 qos.reliable(10))
         self._path_pub = self.create_publisher(Path, ncfg.path_topic, qos.reliable(1))
         self._vel_pub = (self.create_publisher(Twist, ncfg.cmd_vel_topic, qos.reliable(10))
-                         if ncfg.publish_cmd_vel else None)
+                         if ncfg.publish_cmd_vel or is_unicycle(ncfg) else None)
         self.create_subscription(Odometry, ncfg.odom_topic, self._on_odom, qos.reliable(10))
         self.create_subscription(Float64MultiArray, ncfg.ellipses_topic, self._on_ellipses,
                                  qos.reliable(5))
@@ -110,11 +113,14 @@ class PlannerNode(Node):
 
     def _on_odom(self, msg: Odometry) -> None:
         _, state = odometry_to_state(msg, self.node_config.twist_in_child_frame)
+        heading = quaternion_to_yaw(msg.pose.pose.orientation)
+        state = planned_state(state, heading, msg.twist.twist.angular.z, self.node_config)
         verdict = self.guard.odometry(msg.header.frame_id, msg.child_frame_id, state)
         self._emit(verdict.logs)
         if verdict.value is not None:
             with self._lock:
                 self._inputs.set_odometry(verdict.value, self._now())
+                self._heading = heading
 
     def _on_goal(self, msg: PoseStamped) -> None:
         verdict = self.guard.goal(msg.header.frame_id, pose_stamped_to_goal(msg))
@@ -143,8 +149,11 @@ class PlannerNode(Node):
             self._rebuild()
         now = self._now()
         with self._lock:
-            inputs = self._inputs.at(now)
+            inputs, heading = self._inputs.at(now), self._heading
         command = supervise(self._planner, inputs, self.node_config)
+        if is_unicycle(self.node_config):
+            v, omega = twist_command(command, heading, self.node_config)
+            self._publish_twist(v, omega=omega)
         decision = command.decision
         self._emit(self.guard.period(decision.reason, decision.message, decision.warn,
                                      decision.throttle_s))
@@ -166,7 +175,7 @@ class PlannerNode(Node):
         config = self._pending_config or self.config
         self._pending_config = None
         self.config = config
-        self._planner = MpcPlanner(config)
+        self._planner = MpcPlanner(point_planner_config(config, self.node_config))
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:
@@ -178,11 +187,13 @@ class PlannerNode(Node):
         stamp = seconds_to_stamp(now)
         self._path_pub.publish(trajectory_to_path(result.trajectory, self.node_config.frame_id,
                                                   stamp, self.config.dt))
-        if self._vel_pub is not None:
-            twist = Twist()
-            twist.linear.x = float(result.trajectory[1, 2])
-            twist.linear.y = float(result.trajectory[1, 3])
-            self._vel_pub.publish(twist)
+        if self._vel_pub is not None and not is_unicycle(self.node_config):
+            self._publish_twist(*result.trajectory[1, 2:4])
+
+    def _publish_twist(self, vx: float, vy: float = 0.0, omega: float = 0.0) -> None:
+        """Publish a unicycle's ``(v, omega)`` (base frame) or a holonomic ``(vx, vy)``."""
+        self._vel_pub.publish(Twist(linear=Vector3(x=float(vx), y=float(vy)),
+                                    angular=Vector3(z=float(omega))))
 
     def _log_solve(self, result: MpcResult, now: float) -> None:
         self.stats.add(result.solve_ms, result.ok)

@@ -2,12 +2,14 @@
 ``sim_world_node``: the ROS wiring of :class:`sim_world.episode.Episode`.
 
 Publishes ``/obstacles/points`` (PointCloud2, sensor-data QoS), ``/scan`` (lidar mode),
-``/odom`` (``odom`` -> ``base_link``), ``/sim/ground_truth`` (MarkerArray),
-``/sim/obstacle_states`` (self-describing table), ``/goal_pose`` (latched), ``/clock``
-(``publish_clock``) and the outcome on ``/sim/outcome`` (latched JSON). Subscriptions
-(``/cmd_force``, the ready topic) only store into the episode; a steady timer at
-``sensor_rate_hz * real_time_factor`` (more often in lockstep) ticks it and publishes what the
-tick returns. Phases, watchdog and lockstep live in the episode (:mod:`sim_world.episode`).
+``/odom`` (``odom`` -> ``base_link``; a unicycle's heading and turn rate too),
+``/sim/ground_truth`` (MarkerArray), ``/sim/obstacle_states`` (self-describing table),
+``/goal_pose`` (latched), ``/clock`` (``publish_clock``) and the outcome on ``/sim/outcome``
+(latched JSON). Subscriptions (``/cmd_force``, or ``/cmd_vel`` for ``base_type: unicycle``;
+the ready topic) only store into the episode (message checks:
+:mod:`ellipsoid_nav.sim_commands`); a steady timer at ``sensor_rate_hz * real_time_factor``
+(more often in lockstep) ticks it and publishes what the tick returns. Phases, watchdog and
+lockstep live in the episode (:mod:`sim_world.episode`).
 
 Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
 ``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
@@ -20,15 +22,14 @@ import time
 
 from builtin_interfaces.msg import Time
 from ellipsoid_nav import qos
-from ellipsoid_nav.ellipse_array import decode_table, encode_table, TableFormatError
+from ellipsoid_nav.ellipse_array import encode_table
 from ellipsoid_nav.marker_conversions import polygons_to_markers
-from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, seconds_to_stamp,
-                                           state_to_odometry, wrench_stamped_to_force)
+from ellipsoid_nav.nav_conversions import goal_to_pose_stamped, seconds_to_stamp
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import ranges_to_scan, xy_to_cloud
-from geometry_msgs.msg import PoseStamped, WrenchStamped
+from ellipsoid_nav.sim_commands import answer_stamp, check_force, check_twist, vehicle_odometry
+from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
 from nav_msgs.msg import Odometry
-import numpy as np
 import rclpy
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -46,41 +47,6 @@ from visualization_msgs.msg import MarkerArray
 # Lockstep: timer checks per frame period (answers come any time; stored ones are applied on
 # the next check).
 LOCKSTEP_CHECKS_PER_FRAME = 10
-
-
-# ----------------------------------------------------------------------------- messages
-
-def answer_stamp(msg: Float64MultiArray) -> float | None:
-    """
-    Return the newest ``stamp`` of a self-describing table (an ``/ellipses`` answer), if any.
-
-    An empty world is an answer with no rows and hence no stamp: ``None``.
-    """
-    try:
-        fields, rows = decode_table(msg)
-    except TableFormatError:
-        return None
-    if 'stamp' not in fields or len(rows) == 0:
-        return None
-    return float(np.max(np.asarray(rows, dtype=float)[:, list(fields).index('stamp')]))
-
-
-def check_force(msg: WrenchStamped, limit_n: float, frames: tuple[str, ...]
-                ) -> tuple[np.ndarray | None, str]:
-    """
-    Return ``(force [N], '')`` for a usable command or ``(None, reason)``.
-
-    ``base_link`` is parallel to ``odom`` (the point mass never turns), so a force in either
-    frame (or with no frame) is the same vector.
-    """
-    force = wrench_stamped_to_force(msg)
-    if not np.all(np.isfinite(force)):
-        return None, f'non-finite force {force.tolist()}'
-    if np.any(np.abs(force) > limit_n):
-        return None, f'force {force.tolist()} beyond command_limit_n = {limit_n} N'
-    if msg.header.frame_id not in frames:
-        return None, f'frame {msg.header.frame_id!r} is not one of {frames}'
-    return force, ''
 
 
 # ----------------------------------------------------------------------------- node
@@ -109,7 +75,13 @@ class SimWorldNode(Node):
         self.outcome_pub = self.create_publisher(String, '/sim/outcome', qos.latched())
         self.clock_pub = (self.create_publisher(ClockMsg, '/clock', qos.reliable(1))
                           if self.config.publish_clock else None)
-        self.create_subscription(WrenchStamped, '/cmd_force', self._on_force, qos.reliable(10))
+        self.unicycle = self.config.base_type == 'unicycle'
+        self.command_topic = '/cmd_vel' if self.unicycle else '/cmd_force'
+        if self.unicycle:
+            self.create_subscription(Twist, '/cmd_vel', self._on_twist, qos.reliable(10))
+        else:
+            self.create_subscription(WrenchStamped, '/cmd_force', self._on_force,
+                                     qos.reliable(10))
         if self.config.ready_topic:
             self.create_subscription(Float64MultiArray, self.config.ready_topic,
                                      self._on_ready_message, qos.reliable(5))
@@ -129,14 +101,26 @@ class SimWorldNode(Node):
         """Store a valid force command with its stamp; reject bad ones."""
         frames = ('', self.config.fixed_frame, self.config.vehicle_frame)
         force, reason = check_force(msg, self.config.command_limit_n, frames)
-        if force is None:
-            self.rejected_commands += 1
-            self.get_logger().warning(f'rejected /cmd_force ({self.rejected_commands} so far): '
-                                      f'{reason}', throttle_duration_sec=WARN_PERIOD_S)
-            return
         stamp = msg.header.stamp
-        self.episode.command(force, stamp.sec + stamp.nanosec * 1e-9 - self._epoch_s,
-                             time.monotonic())
+        self._store_command(force, reason, stamp.sec + stamp.nanosec * 1e-9 - self._epoch_s)
+
+    def _on_twist(self, msg: Twist) -> None:
+        """
+        Store a valid ``(v, omega)`` command; reject bad ones.
+
+        A Twist has no stamp: lockstep takes it as the answer to the frame being waited for
+        (the planner's tick for the frame before was awaited before this frame went out).
+        """
+        command, reason = check_twist(msg)
+        self._store_command(command, reason, self.episode.world.t)
+
+    def _store_command(self, command, reason: str, stamp_t: float) -> None:
+        if command is None:
+            self.rejected_commands += 1
+            self.get_logger().warning(f'rejected {self.command_topic} ({self.rejected_commands} '
+                                      f'so far): {reason}', throttle_duration_sec=WARN_PERIOD_S)
+            return
+        self.episode.command(command, stamp_t, time.monotonic())
 
     def _on_ready_message(self, msg: Float64MultiArray) -> None:
         """Store that perception answered a frame (lockstep releases /clock on the timer)."""
@@ -145,9 +129,9 @@ class SimWorldNode(Node):
 
     # ------------------------------------------------------------------ timer: publish
     def _connected(self) -> bool:
-        """Tell whether the cloud has a subscriber and ``/cmd_force`` a publisher."""
+        """Tell whether the cloud has a subscriber and the command topic a publisher."""
         return (self.cloud_pub.get_subscription_count() > 0
-                and self.count_publishers('/cmd_force') > 0)
+                and self.count_publishers(self.command_topic) > 0)
 
     def _on_timer(self) -> None:
         for output in self.episode.tick(time.monotonic(), self._connected):
@@ -159,9 +143,10 @@ class SimWorldNode(Node):
         if kind == CLOCK and self.clock_pub is not None:
             self.clock_pub.publish(ClockMsg(clock=seconds_to_stamp(value)))
         elif kind == REST:
-            self.odom_pub.publish(state_to_odometry(value, self._stamp_now(),
-                                                    self.config.fixed_frame,
-                                                    self.config.vehicle_frame))
+            world = self.episode.world
+            self.odom_pub.publish(vehicle_odometry(value, self._stamp_now(),
+                                                   self.config.fixed_frame,
+                                                   self.config.vehicle_frame, world.heading))
         elif kind == FRAME:
             self._publish_observation(value)
         elif kind == STARTED:
@@ -183,8 +168,8 @@ class SimWorldNode(Node):
     def _publish_observation(self, obs: Observation) -> None:
         stamp = seconds_to_stamp(self._epoch_s + obs.t)
         frame = self.config.fixed_frame
-        self.odom_pub.publish(state_to_odometry(obs.state, stamp, frame,
-                                                self.config.vehicle_frame))
+        self.odom_pub.publish(vehicle_odometry(obs.state, stamp, frame, self.config.vehicle_frame,
+                                               obs.heading, obs.yaw_rate))
         self.cloud_pub.publish(xy_to_cloud(obs.points, frame, stamp))
         if self.scan_pub is not None and obs.scan is not None:
             scan = obs.scan

@@ -21,6 +21,7 @@ DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')
 ENLARGEMENTS = ('minkowski', 'additive')
 HESSIAN_APPROXIMATIONS = ('exact', 'limited-memory')
+BASE_TYPES = ('holonomic', 'unicycle')
 
 
 @dataclass
@@ -154,9 +155,24 @@ class PlannerNodeConfig:
                                     nonempty=True)
     path_topic: str = describe('/planner/path', 'Predicted trajectory output (nav_msgs/Path)',
                                nonempty=True)
-    cmd_vel_topic: str = describe('/cmd_vel', 'Optional next-step velocity output (Twist)',
+    cmd_vel_topic: str = describe('/cmd_vel', 'Velocity output (Twist): the unicycle command, '
+                                  'or the next-step velocity with publish_cmd_vel',
                                   nonempty=True)
-    publish_cmd_vel: bool = describe(False, 'Also publish the next-step velocity on cmd_vel_topic')
+    publish_cmd_vel: bool = describe(False, 'Holonomic base: also publish the next-step velocity '
+                                            '(vx, vy in frame_id) on cmd_vel_topic')
+    base_type: str = describe(
+        'holonomic', "'holonomic': the paper's point mass, /cmd_force (and cmd_vel with "
+        "publish_cmd_vel); 'unicycle': a differential-drive base, cmd_vel_topic carries "
+        '(linear.x = v, angular.z = omega) in the base frame, by feedback linearisation of the '
+        'point unicycle_lookahead_m ahead of the axle (ellipsoid_planner/unicycle.py); '
+        "odometry is the axle's pose and twist", choices=BASE_TYPES)
+    unicycle_lookahead_m: float = describe(
+        0.1, 'Unicycle: distance l of the planned point ahead of the axle [m]; the MPC avoids '
+        'obstacles with vehicle_radius + l. Small l: tight tracking, sharp turns', above=0.0)
+    unicycle_max_speed_mps: float = describe(3.0, 'Unicycle |v| limit of the commands [m/s]',
+                                             above=0.0)
+    unicycle_max_yaw_rate_rps: float = describe(6.0, 'Unicycle |omega| limit of the commands '
+                                                     '[rad/s]', above=0.0)
     frame_id: str = describe('odom', 'Fixed frame of commands and paths; odometry and goals in '
                                      'another frame are rejected (no tf here)', nonempty=True)
     base_frame: str = describe('base_link', 'Expected child_frame_id of the odometry (the '

@@ -8,7 +8,9 @@ instantaneous in simulated time (the sim waits for them); their wall-clock cost 
 The planner's safety rules are :func:`ellipsoid_planner.supervisor.supervise`, the sim's
 stepping and watchdog :class:`sim_world.episode.Episode`, as in the nodes. IPOPT's CPU-time cap
 makes a solve depend on the machine's speed; ``deterministic=True`` turns it off
-(:func:`deterministic_planner_config`) so only ``max_iter`` caps a solve.
+(:func:`deterministic_planner_config`) so only ``max_iter`` caps a solve. With a unicycle base
+(``SimConfig.base_type``) the MPC plans the point ahead of the axle and its command goes to the
+sim as ``(v, omega)`` (:mod:`ellipsoid_planner.unicycle`), as ``planner_node`` does.
 
 Velocity error (DESIGN §8) is measured per frame and per track: each estimated ellipse is matched
 to the true obstacle whose points it contains most (ties and empty ellipses: the obstacle nearest
@@ -28,6 +30,8 @@ from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
 from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner
 from ellipsoid_planner.supervisor import PlannerInputs, supervise
+from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
+                                        twist_command)
 import numpy as np
 from sim_world.config import SimConfig
 from sim_world.episode import Episode
@@ -311,11 +315,33 @@ def deterministic_planner_config(config: PlannerConfig) -> PlannerConfig:
     return config_replace(config, max_cpu_time=DETERMINISTIC_CPU_TIME_S)
 
 
+def unicycle_rules(sim_config: SimConfig) -> PlannerNodeConfig:
+    """Return the planner node config of a unicycle base with the sim's speed limits."""
+    rules = PlannerNodeConfig(base_type='unicycle',
+                              unicycle_max_speed_mps=sim_config.unicycle_max_speed_mps,
+                              unicycle_max_yaw_rate_rps=sim_config.unicycle_max_yaw_rate_rps)
+    rules.validate()
+    return rules
+
+
+def _planner_rules(sim_config: SimConfig, node_config: PlannerNodeConfig | None
+                   ) -> PlannerNodeConfig:
+    """Return the node config of the loop; its base type must be the sim's."""
+    if node_config is None:
+        return unicycle_rules(sim_config) if sim_config.base_type == 'unicycle' \
+            else PlannerNodeConfig()
+    if node_config.base_type != sim_config.base_type:
+        raise ValueError(f'planner base_type {node_config.base_type!r} does not drive the '
+                         f'sim base_type {sim_config.base_type!r}')
+    return node_config
+
+
 def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None,
                 planner_config: Any = None, sim_config: Any = None, record_every: int = 0,
                 record_frames: tuple[int, ...] = (), measure_velocity: bool = True,
                 max_frames: int = 0, perception: Any = None,
-                deterministic: bool = False) -> EpisodeResult:
+                deterministic: bool = False,
+                node_config: PlannerNodeConfig | None = None) -> EpisodeResult:
     """
     Run one closed-loop episode until the goal is reached, a collision or the time limit.
 
@@ -332,6 +358,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         ``last_stats``) used instead of ``EllipsoidPerception(perception_config)`` (tests).
     :param deterministic: plan with :func:`deterministic_planner_config` (no CPU-time cap), so
         the run does not depend on the machine's speed.
+    :param node_config: the planner node's rules (timeouts, base type and unicycle settings);
+        default: the node's defaults, or :func:`unicycle_rules` for a unicycle sim.
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
@@ -339,14 +367,16 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     planner_config = planner_config or PlannerConfig()
     if deterministic:
         planner_config = deterministic_planner_config(planner_config)
-    episode = Episode(scenario, sim_config or SimConfig())
+    sim_config = sim_config or SimConfig()
+    rules = _planner_rules(sim_config, node_config)  # inputs here are always fresh
+    unicycle = is_unicycle(rules)
+    episode = Episode(scenario, sim_config)
     world = episode.world
     if perception is None:
         from ellipsoid_perception.pipeline import EllipsoidPerception
         perception = EllipsoidPerception(perception_config)
     front = PerceptionFrontEnd(perception)     # the sim's points are in the fixed frame
-    planner = MpcPlanner(planner_config)
-    rules = PlannerNodeConfig()      # the node's safety rules; inputs here are always fresh
+    planner = MpcPlanner(point_planner_config(planner_config, rules))
     goal = np.asarray(scenario.goal, dtype=float)[:2]
 
     wall_start = time.perf_counter()
@@ -393,8 +423,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         if truth is not None:
             velocity_rows.extend(velocity_error_rows(frame, t_now, tracks, points, truth))
 
-        command = supervise(planner, PlannerInputs(t_now, state, 0.0, goal, tuple(tracks), 0.0),
-                            rules)
+        plan_state = planned_state(state, observation.heading, observation.yaw_rate, rules)
+        command = supervise(planner, PlannerInputs(t_now, plan_state, 0.0, goal, tuple(tracks),
+                                                   0.0), rules)
         result = command.result
         mpc_ms.append(float(result.solve_ms) if result is not None else 0.0)
         mpc_ok.append(bool(result.ok) if result is not None else True)
@@ -408,7 +439,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
             plan = result.trajectory if result is not None else state[None, :]
             snapshots.append(Snapshot(frame, t_now, state.copy(), points.copy(), tracks,
                                       np.asarray(plan, dtype=float)))
-        observation = episode.apply(np.asarray(command.force, dtype=float)[:2])
+        sent = (twist_command(command, observation.heading, rules) if unicycle
+                else np.asarray(command.force, dtype=float)[:2])
+        observation = episode.apply(sent)
         trajectory.append([observation.t, *np.asarray(observation.state, dtype=float)[:4]])
         frame += 1
         if max_frames and frame >= max_frames:

@@ -19,6 +19,10 @@ separate processes (:mod:`ellipsoid_tools.process_graph`: the console scripts wi
    subscription when nothing was recorded), and a PNG of the run is drawn from the bag
    (:mod:`ellipsoid_tools.run_plot`).
 
+``--base unicycle`` runs the sim's differential-drive base and the planner's feedback
+linearisation (``base_type: unicycle`` for both): the planner publishes ``/cmd_vel``
+``(v, omega)`` and the sim drives on it (:mod:`ellipsoid_planner.unicycle`).
+
 The recorder runs on the wall clock (``use_sim_time:=false``): its discovery timer must tick
 while the sim holds ``/clock`` at zero, and rosbag2's log times are wall-clock receive times.
 """
@@ -39,6 +43,7 @@ from ellipsoid_tools.demo_watcher import DemoWatcher
 from ellipsoid_tools.process_graph import ProcessGraph, REPO_ROOT, ros_environment
 from ellipsoid_tools.run_measurements import last_diagnostics, loop_timing
 from ellipsoid_tools.run_plot import plot_bag
+from sim_world.config import BASE_TYPES
 
 FINAL_STATUSES = ('reached', 'collided', 'timeout')
 # Topics a bag must be subscribed to before the episode may start (the rest join when they
@@ -60,6 +65,7 @@ class DemoOptions:
     bag_name: str = ''                    # '' = demo_<map>_<timestamp>
     record: bool = True
     lidar: bool = False
+    base_type: str = 'holonomic'          # 'holonomic' (the point mass) or 'unicycle'
     timeout_s: float = 180.0              # wall-clock limit of the whole demo [s]
     startup_timeout_s: float = 60.0       # recorder subscribed + planner up within this [s]
     real_time_factor: float = DEMO_REAL_TIME_FACTOR   # 0 = the value in config/sim_world.yaml
@@ -93,10 +99,17 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
                               'lockstep': options.lockstep}
     if options.lidar:
         params['sensing_mode'] = 'lidar'
+    if options.base_type != 'holonomic':
+        params['base_type'] = options.base_type
     if options.real_time_factor > 0:
         params['real_time_factor'] = options.real_time_factor
     params.update(options.sim_overrides)
     return params
+
+
+def _planner_parameters(options: DemoOptions) -> dict[str, Any]:
+    """Return the planner node's overrides: the base type (the sim's)."""
+    return {} if options.base_type == 'holonomic' else {'base_type': options.base_type}
 
 
 def _wait_recorder(watcher: DemoWatcher, graph: ProcessGraph, topics: tuple[str, ...],
@@ -141,8 +154,8 @@ def run_demo(options: DemoOptions) -> DemoResult:
     watcher = DemoWatcher()
     graph = ProcessGraph(domain_id=int(env['ROS_DOMAIN_ID']), log_dir=log_dir,
                          grace_s=options.grace_s)
-    _log(options, f'demo: {options.scenario}, ROS_DOMAIN_ID={graph.domain_id}, node logs in '
-                  f'{log_dir}')
+    _log(options, f'demo: {options.scenario}, {options.base_type} base, '
+                  f'ROS_DOMAIN_ID={graph.domain_id}, node logs in {log_dir}')
     try:
         result.bag_path = bag_path if options.record else None
         _start_graph(watcher, graph, options, bag_path)
@@ -187,7 +200,7 @@ def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions
         if not _wait_recorder(watcher, graph, gate, options.startup_timeout_s):
             _log(options, 'demo: warning: the recorder did not subscribe in time; the bag '
                           'may miss the first frames')
-    graph.start('planner_node')
+    graph.start('planner_node', parameters=_planner_parameters(options))
     if options.record and (not options.record_topics or '/cmd_force' in options.record_topics):
         _warn_if_late(watcher, options, '/cmd_force')
 
@@ -248,6 +261,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--timeout-s', type=float, default=180.0,
                         help='wall-clock limit of the whole demo [s] (default %(default)s)')
     parser.add_argument('--no-record', action='store_true', help='do not start the recorder')
+    parser.add_argument('--base', default='holonomic', choices=BASE_TYPES, dest='base_type',
+                        help="vehicle base: 'holonomic' (the paper's point mass, /cmd_force) or "
+                             "'unicycle' (a differential drive on /cmd_vel; default "
+                             '%(default)s)')
     parser.add_argument('--lidar', action='store_true',
                         help="the sim's ray-cast lidar instead of the map's points")
     parser.add_argument('--real-time-factor', type=float, default=DEMO_REAL_TIME_FACTOR,
@@ -264,6 +281,7 @@ def run(args: argparse.Namespace) -> int:
     """Run ``ellipsoid-nav demo``; exit code 0 when the vehicle reached the goal."""
     options = DemoOptions(scenario=args.scenario, out_dir=Path(args.out),
                           bag_name=args.bag_name, record=not args.no_record, lidar=args.lidar,
+                          base_type=args.base_type,
                           timeout_s=args.timeout_s, real_time_factor=args.real_time_factor,
                           lockstep=not args.free_run, png=not args.no_png)
     result = run_demo(options)

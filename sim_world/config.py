@@ -14,6 +14,7 @@ from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_
 
 SENSING_MODES = ('map', 'lidar')
 COMMAND_TIMEOUT_ACTIONS = ('brake', 'coast')
+BASE_TYPES = ('holonomic', 'unicycle')
 
 
 @dataclass
@@ -53,14 +54,27 @@ class SimConfig:
     mass_kg: float = describe(1.0, 'Point-mass vehicle mass [kg]', above=0.0)
     max_force_n: float = describe(20.0, 'Force saturation per axis [N]', above=0.0)
     max_speed_mps: float = describe(20.0, 'Velocity clip per axis [m/s]', above=0.0)
-    # --- node shell (ignored by the core)
-    command_timeout_s: float = describe(0.5, 'A /cmd_force older than this (sim time) counts '
-                                             'as lost: command_timeout_action then [s]',
+    base_type: str = describe(
+        'holonomic', "'holonomic': the paper's point mass driven by /cmd_force; 'unicycle': a "
+        'differential-drive base driven by /cmd_vel (v, omega), its axle at the vehicle disc '
+        'centre, starting at rest facing the goal', choices=BASE_TYPES)
+    unicycle_max_speed_mps: float = describe(3.0, 'Unicycle |v| limit (reverse allowed) [m/s]',
                                              above=0.0)
+    unicycle_max_yaw_rate_rps: float = describe(6.0, 'Unicycle |omega| limit [rad/s]',
+                                                above=0.0)
+    unicycle_max_accel_mps2: float = describe(10.0, 'Unicycle |dv/dt| limit [m/s^2]',
+                                              above=0.0)
+    unicycle_max_yaw_accel_rps2: float = describe(40.0, 'Unicycle |domega/dt| limit [rad/s^2]',
+                                                  above=0.0)
+    # --- node shell (ignored by the core)
+    command_timeout_s: float = describe(0.5, 'A /cmd_force (/cmd_vel) older than this (sim '
+                                             'time) counts as lost: command_timeout_action '
+                                             'then [s]', above=0.0)
     command_timeout_action: str = describe(
         'brake', "On a command timeout: 'brake' decelerates to a stop with at most "
-                 "max_force_n per axis (a real base); 'coast' applies zero force (the point "
-                 'mass keeps its speed)', choices=COMMAND_TIMEOUT_ACTIONS)
+                 'max_force_n per axis (a real base; a unicycle: v = omega = 0 at its '
+                 "acceleration limits); 'coast' applies zero force (the point mass keeps its "
+                 'speed; a unicycle keeps its v and omega)', choices=COMMAND_TIMEOUT_ACTIONS)
     command_limit_n: float = describe(1000.0, 'Commands with a component beyond this are '
                                               'rejected as bad input [N] (in-range ones saturate '
                                               'at max_force_n)', above=0.0)

@@ -123,8 +123,10 @@ class Episode:
 
         Stale: older than ``command_timeout_s`` of sim time. ``'brake'`` then stops the vehicle
         as a real base does (:meth:`sim_world.vehicle.PointMass.brake_force`, recomputed every
-        frame); ``'coast'`` applies zero force. Before the first command the vehicle is at
-        rest and gets zero force either way.
+        frame; a unicycle is commanded ``v = omega = 0``); ``'coast'`` applies zero force (a
+        unicycle keeps its ``v, omega``). Before the first command the vehicle is at rest and
+        gets a zero command either way. A command is a force [N] or, for a unicycle base,
+        ``[v, omega]``.
         """
         if self._command is None:
             return np.zeros(2)
@@ -132,12 +134,14 @@ class Episode:
         if self.world.t - received_t > self.config.command_timeout_s:
             braking = self.config.command_timeout_action == 'brake'
             if out is not None:
-                self._warn(out, 'watchdog', now, f'no /cmd_force for '
-                           f'{self.world.t - received_t:.2f} s (sim): '
-                           + ('braking to a stop' if braking else 'zero force (coasting)'))
+                unicycle = self.world.base_state is not None
+                coasting = 'coasting (v, omega held)' if unicycle else 'zero force (coasting)'
+                self._warn(out, 'watchdog', now, f'no {"/cmd_vel" if unicycle else "/cmd_force"}'
+                           f' for {self.world.t - received_t:.2f} s (sim): '
+                           + ('braking to a stop' if braking else coasting))
             if braking:
-                return self.world.vehicle.brake_force(self.world.state, self._step_s)
-            return np.zeros(2)
+                return self.world.brake_command(self._step_s)
+            return self.world.coast_command()
         return force
 
     # ------------------------------------------------------------------ in-process use

@@ -81,24 +81,25 @@ class Lidar:
         self.angles, self.increment = beam_angles(config)
 
     def scan(self, origin: Sequence[float], polygons: Sequence[tuple[int, np.ndarray]],
-             rng: np.random.Generator) -> LidarScan:
+             rng: np.random.Generator, heading: float = 0.0) -> LidarScan:
         """
         Cast every beam from ``origin`` [m] and return ranges and hit points.
 
         :param polygons: ``(obstacle_id, polygon)`` pairs at the scan time.
         :param rng: seeded generator for range noise.
+        :param heading: vehicle yaw [rad]: beam angles are relative to it (base_link).
         """
         shapes = [poly for _, poly in polygons]
         seg_a, seg_b = geometry.polygons_to_segments(shapes)
         owner = np.concatenate([np.full(poly.shape[0], oid) for oid, poly in polygons]
                                ) if polygons else np.zeros(0, dtype=int)
-        ranges, segment = geometry.cast_rays(origin, self.angles, seg_a, seg_b)
+        ranges, segment = geometry.cast_rays(origin, self.angles + heading, seg_a, seg_b)
         if self.config.range_noise_std_m > 0.0:
             finite = np.isfinite(ranges)
             ranges[finite] += rng.normal(0.0, self.config.range_noise_std_m, finite.sum())
         valid = (ranges >= self.config.min_range_m) & (ranges <= self.config.max_range_m)
         ranges = np.where(valid, ranges, np.inf)
-        angles = self.angles[valid]
+        angles = self.angles[valid] + heading
         points = np.asarray(origin, dtype=float) + ranges[valid, None] * np.stack(
             [np.cos(angles), np.sin(angles)], axis=1)
         return LidarScan(ranges=ranges, angle_min=float(self.angles[0]),

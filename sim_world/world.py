@@ -1,8 +1,9 @@
 """
-The simulated world: moving rigid obstacles, the point-mass vehicle, sensing, the episode.
+The simulated world: moving rigid obstacles, the vehicle, sensing, the episode.
 
-``SimWorld.step(force)`` holds the (saturated) force for one sensor period, integrates the
-vehicle exactly at the physics rate, checks the vehicle disc against the true polygons after
+``SimWorld.step(command)`` holds the command for one sensor period: a (saturated) force [N]
+for the point mass, ``(v, omega)`` for a unicycle base (``SimConfig.base_type``). It integrates
+the vehicle exactly at the physics rate, checks the vehicle disc against the true polygons after
 every physics step and returns what the sensor sees at the end of the period. Deterministic for a
 given scenario and seed, with no ROS, so benchmarks can run the closed loop in-process.
 """
@@ -19,7 +20,7 @@ from sim_world.config import SimConfig
 from sim_world.obstacles import RigidObstacle
 from sim_world.scenario import Scenario
 from sim_world.sensing import Lidar, LidarScan, map_points
-from sim_world.vehicle import PointMass
+from sim_world.vehicle import PointMass, Unicycle
 
 OBSTACLE_STATE_FIELDS = ('id', 'x', 'y', 'theta', 'vx', 'vy', 'omega')
 OUTCOME_STATUSES = ('reached', 'collided', 'timeout')
@@ -59,6 +60,8 @@ class Observation:
     clearance_m: float                # current disc-to-polygon gap [m]
     scan: LidarScan | None = None     # lidar mode: ranges and angles
     outcome: EpisodeOutcome | None = None
+    heading: float = 0.0              # vehicle yaw [rad] (0: the point mass never turns)
+    yaw_rate: float = 0.0             # vehicle turn rate [rad/s]
 
     @property
     def ranges(self) -> np.ndarray | None:
@@ -74,7 +77,7 @@ class _EpisodeStats:
 
 
 class SimWorld:
-    """A scenario brought to life: obstacles move, the vehicle obeys forces, sensors sense."""
+    """A scenario brought to life: obstacles move, the vehicle obeys commands, sensors sense."""
 
     def __init__(self, scenario: Scenario, config: SimConfig | None = None):
         """
@@ -87,13 +90,15 @@ class SimWorld:
         self.config = config if config is not None else SimConfig()
         self.config.validate()
         self.obstacles = [RigidObstacle.from_spec(spec) for spec in scenario.obstacles]
-        self.vehicle = PointMass(self.config.mass_kg, self.config.max_force_n,
-                                 self.config.max_speed_mps)
+        self.vehicle = make_vehicle(self.config)
         self.lidar = Lidar(self.config.lidar)
         self.rng = np.random.default_rng(self.config.seed)
         self.radius = scenario.vehicle_radius_m
         self.goal = np.asarray(scenario.goal, dtype=float)
         self.state = np.array([scenario.start[0], scenario.start[1], 0.0, 0.0])
+        # a unicycle's own state [x, y, theta, v, omega]: at rest, facing the goal
+        self.base_state = (np.array([*self.state[:2], _heading_to(self.state[:2], self.goal),
+                                     0.0, 0.0]) if isinstance(self.vehicle, Unicycle) else None)
         self.point_ids = np.concatenate(
             [np.full(obs.local_points.shape[0], obs.obstacle_id) for obs in self.obstacles]
         ).astype(int) if self.obstacles else np.zeros(0, dtype=int)
@@ -151,28 +156,60 @@ class SimWorld:
         gaps = geometry.signed_distances_to_polygons(pos, [p for _, p in self.polygons(t)])
         return float(gaps.min()) - self.radius if gaps.size else math.inf
 
-    # ------------------------------------------------------------------ stepping
-    def step(self, force: np.ndarray, duration: float | None = None) -> Observation:
-        """
-        Hold ``force`` [N] (saturated per axis) for one sensor period or ``duration`` [s].
+    @property
+    def heading(self) -> float:
+        """Vehicle yaw [rad]; always 0 for the point mass (it never turns)."""
+        return 0.0 if self.base_state is None else float(self.base_state[2])
 
-        Integrates at the physics rate, judging collision, goal and timeout after every physics
-        step; a finished episode is frozen (further steps change nothing).
+    @property
+    def yaw_rate(self) -> float:
+        """Vehicle turn rate [rad/s]; always 0 for the point mass."""
+        return 0.0 if self.base_state is None else float(self.base_state[4])
+
+    def brake_command(self, period_s: float) -> np.ndarray:
+        """Return the command of a base that lost its commands and brakes (held ``period_s``)."""
+        return self.vehicle.brake_command(self._vehicle_state(), period_s)
+
+    def coast_command(self) -> np.ndarray:
+        """Return the command of a base that lost its commands and coasts."""
+        return self.vehicle.coast_command(self._vehicle_state())
+
+    def _vehicle_state(self) -> np.ndarray:
+        return self.state if self.base_state is None else self.base_state
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, command: np.ndarray, duration: float | None = None) -> Observation:
+        """
+        Hold ``command`` for one sensor period or ``duration`` [s].
+
+        The command is a force [N] (saturated per axis) for the point mass, ``[v [m/s],
+        omega [rad/s]]`` (clipped to the limits) for a unicycle. Integrates at the physics
+        rate, judging collision, goal and timeout after every physics step; a finished episode
+        is frozen (further steps change nothing).
         """
         if self.outcome is None:
             period = self.config.sensor_dt if duration is None else float(duration)
             n_steps = max(1, int(round(period / self.config.physics_dt)))
-            force = np.asarray(force, dtype=float).reshape(2)
-            if not np.all(np.isfinite(force)):
-                raise ValueError(f'force must be finite, got {force}')
+            command = np.asarray(command, dtype=float).reshape(2)
+            if not np.all(np.isfinite(command)):
+                raise ValueError(f'command must be finite, got {command}')
             for _ in range(n_steps):
                 before = self.state[:2].copy()
-                self.state = self.vehicle.step(self.state, force, self.config.physics_dt)
+                self._advance(command)
                 self._physics_steps += 1
                 self._stats.path_length_m += float(np.linalg.norm(self.state[:2] - before))
                 if self._judge():
                     break
         return self.observe()
+
+    def _advance(self, command: np.ndarray) -> None:
+        """Integrate the vehicle over one physics step."""
+        dt = self.config.physics_dt
+        if self.base_state is None:
+            self.state = self.vehicle.step(self.state, command, dt)
+        else:
+            self.base_state = self.vehicle.step(self.base_state, command, dt)
+            self.state = Unicycle.odometry_state(self.base_state)
 
     def _judge(self) -> bool:
         """Update clearance stats and end the episode on collision, goal or timeout."""
@@ -204,7 +241,7 @@ class SimWorld:
         """Return the observation at the current time (draws sensor noise from the seed)."""
         scan = None
         if self.config.sensing_mode == 'lidar':
-            scan = self.lidar.scan(self.state[:2], self.polygons(), self.rng)
+            scan = self.lidar.scan(self.state[:2], self.polygons(), self.rng, self.heading)
             points, ids = scan.points, scan.point_obstacle_ids
         else:
             points, keep = map_points(self.obstacle_points(), self.rng,
@@ -212,4 +249,18 @@ class SimWorld:
             ids = self.point_ids[keep]
         return Observation(t=self.t, state=self.state.copy(), points=points,
                            point_obstacle_ids=ids, clearance_m=self.clearance(), scan=scan,
-                           outcome=self.outcome)
+                           outcome=self.outcome, heading=self.heading, yaw_rate=self.yaw_rate)
+
+
+def make_vehicle(config: SimConfig) -> PointMass | Unicycle:
+    """Return the vehicle model ``config.base_type`` names, with its limits."""
+    if config.base_type == 'unicycle':
+        return Unicycle(config.unicycle_max_speed_mps, config.unicycle_max_yaw_rate_rps,
+                        config.unicycle_max_accel_mps2, config.unicycle_max_yaw_accel_rps2)
+    return PointMass(config.mass_kg, config.max_force_n, config.max_speed_mps)
+
+
+def _heading_to(start: np.ndarray, goal: np.ndarray) -> float:
+    """Return the yaw [rad] from ``start`` towards ``goal`` (0 when they coincide)."""
+    dx, dy = (np.asarray(goal, dtype=float)[:2] - np.asarray(start, dtype=float)[:2])
+    return math.atan2(dy, dx) if dx or dy else 0.0
