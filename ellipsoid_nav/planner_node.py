@@ -60,6 +60,7 @@ class PlannerNode(Node):
         self._pending_config: PlannerConfig | None = None
         self._heading = 0.0      # yaw of the latest odometry [rad]
         ncfg = self.node_config
+        self.base = ncfg        # base_type and unicycle_* as at start-up (a restart changes them)
 
         self._force_pub = self.create_publisher(WrenchStamped, ncfg.cmd_force_topic,
                                                 qos.reliable(10))
@@ -96,7 +97,7 @@ class PlannerNode(Node):
             self._pending_config = config
 
     def _on_node_config(self, config: PlannerNodeConfig) -> None:
-        """Timeouts, frames and logging apply at once; topics and the rate need a restart."""
+        """Timeouts, frames and logging apply at once; topics, rate and base need a restart."""
         self.node_config = self.guard.rules = config
 
     # ------------------------------------------------------------ subscriptions: store only
@@ -114,7 +115,7 @@ class PlannerNode(Node):
     def _on_odom(self, msg: Odometry) -> None:
         _, state = odometry_to_state(msg, self.node_config.twist_in_child_frame)
         heading = quaternion_to_yaw(msg.pose.pose.orientation)
-        state = planned_state(state, heading, msg.twist.twist.angular.z, self.node_config)
+        state = planned_state(state, heading, msg.twist.twist.angular.z, self.base)
         verdict = self.guard.odometry(msg.header.frame_id, msg.child_frame_id, state)
         self._emit(verdict.logs)
         if verdict.value is not None:
@@ -151,9 +152,8 @@ class PlannerNode(Node):
         with self._lock:
             inputs, heading = self._inputs.at(now), self._heading
         command = supervise(self._planner, inputs, self.node_config)
-        if is_unicycle(self.node_config):
-            v, omega = twist_command(command, heading, self.node_config)
-            self._publish_twist(v, omega=omega)
+        if is_unicycle(self.base):
+            self._publish_twist(*twist_command(command, heading, self.base))
         decision = command.decision
         self._emit(self.guard.period(decision.reason, decision.message, decision.warn,
                                      decision.throttle_s))
@@ -175,7 +175,7 @@ class PlannerNode(Node):
         config = self._pending_config or self.config
         self._pending_config = None
         self.config = config
-        self._planner = MpcPlanner(point_planner_config(config, self.node_config))
+        self._planner = MpcPlanner(point_planner_config(config, self.base))
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:
@@ -187,10 +187,10 @@ class PlannerNode(Node):
         stamp = seconds_to_stamp(now)
         self._path_pub.publish(trajectory_to_path(result.trajectory, self.node_config.frame_id,
                                                   stamp, self.config.dt))
-        if self._vel_pub is not None and not is_unicycle(self.node_config):
-            self._publish_twist(*result.trajectory[1, 2:4])
+        if self._vel_pub is not None and not is_unicycle(self.base):
+            self._publish_twist(result.trajectory[1, 2], vy=result.trajectory[1, 3])
 
-    def _publish_twist(self, vx: float, vy: float = 0.0, omega: float = 0.0) -> None:
+    def _publish_twist(self, vx: float, omega: float = 0.0, vy: float = 0.0) -> None:
         """Publish a unicycle's ``(v, omega)`` (base frame) or a holonomic ``(vx, vy)``."""
         self._vel_pub.publish(Twist(linear=Vector3(x=float(vx), y=float(vy)),
                                     angular=Vector3(z=float(omega))))

@@ -165,10 +165,13 @@ class PlannerNodeConfig:
         "publish_cmd_vel); 'unicycle': a differential-drive base, cmd_vel_topic carries "
         '(linear.x = v, angular.z = omega) in the base frame, by feedback linearisation of the '
         'point unicycle_lookahead_m ahead of the axle (ellipsoid_planner/unicycle.py); '
-        "odometry is the axle's pose and twist", choices=BASE_TYPES)
+        "odometry is the axle's pose and twist. Start-up only, with the unicycle_* settings",
+        choices=BASE_TYPES)
     unicycle_lookahead_m: float = describe(
         0.1, 'Unicycle: distance l of the planned point ahead of the axle [m]; the MPC avoids '
-        'obstacles with vehicle_radius + l. Small l: tight tracking, sharp turns', above=0.0)
+        'obstacles with vehicle_radius + l, and the axle stops up to goal_tolerance + l from '
+        'the goal (keep that inside the goal area: 0.25 m < 0.3 m in the sim). Small l: tight '
+        'tracking, sharp turns', above=0.0)
     unicycle_max_speed_mps: float = describe(3.0, 'Unicycle |v| limit of the commands [m/s]',
                                              above=0.0)
     unicycle_max_yaw_rate_rps: float = describe(6.0, 'Unicycle |omega| limit of the commands '
