@@ -54,9 +54,9 @@ class SimFrames:
                 config.vehicle_frame, config.sensor_frame, (config.sensor_offset_x_m, 0.0, 0.0),
                 Time()))
 
-    def publish(self, state: Sequence[float], stamp: Time) -> None:
-        """Send ``fixed_frame -> vehicle_frame`` for the vehicle state ``[px, py, ...]``."""
-        if self.dynamic is not None:   # the point mass keeps the fixed frame's heading
+    def publish(self, state: Sequence[float], heading: float, stamp: Time) -> None:
+        """Send ``fixed_frame -> vehicle_frame`` for the state ``[px, py, ...]`` and heading."""
+        if self.dynamic is not None:   # the point mass keeps the fixed frame's heading (0)
             self.dynamic.sendTransform(transform_stamped(
                 self.config.fixed_frame, self.config.vehicle_frame,
-                (state[0], state[1], 0.0), stamp))
+                (state[0], state[1], heading), stamp))

@@ -400,7 +400,7 @@ def test_sim_sends_its_vehicle_and_sensor_frames_to_tf_broadcasters():
     (laser,) = static.sent
     assert (laser.header.frame_id, laser.child_frame_id) == ('base_link', 'laser')
     assert laser.transform.translation.x == pytest.approx(0.1)
-    frames.publish(np.array([1.5, -2.0, 0.3, 0.0]), seconds_to_stamp(12.5))
+    frames.publish(np.array([1.5, -2.0, 0.3, 0.0]), 0.0, seconds_to_stamp(12.5))
     (odom,) = dynamic.sent
     assert (odom.header.frame_id, odom.child_frame_id) == ('odom', 'base_link')
     assert (odom.transform.translation.x, odom.transform.translation.y) == (1.5, -2.0)

@@ -24,11 +24,6 @@ ROOT = Path(__file__).resolve().parent.parent
 LAUNCH_FILE = ROOT / 'launch' / 'demo.launch.py'
 PACKAGE = 'ellipsoid_nav'
 ROS_BUILTIN_PARAMS = {'use_sim_time'}
-# Parameters of issue 14 that other branches add to the node configs (planner and sim
-# ``base_type``, perception ``sensor_frames`` / ``sensor_poses``); the launch file passes them
-# through by these names. Empty this set once they are merged: then they are checked like
-# every other name.
-PENDING_PARAMS = {'base_type', 'sensor_frames', 'sensor_poses'}
 REAL_ROBOT_ARGUMENTS = {'sim', 'use_sim_time', 'use_scan', 'base_type', 'cloud_topic',
                         'scan_topic', 'odom_topic', 'cmd_vel_topic', 'cmd_force_topic', 'rviz',
                         'sensor_frames', 'sensor_poses', 'publish_cmd_vel'}
@@ -192,7 +187,7 @@ def test_parameter_names_exist_in_node_configs(node):
     classes = _config_classes(module_name)
     assert classes, f'{module_name} uses no config dataclass'
     known = _known_params(classes)
-    unknown = node['params'] - known - PENDING_PARAMS
+    unknown = node['params'] - known
     assert not unknown, f'unknown parameters: {unknown}'
     # Every name in the YAML file is a parameter of the node, too (no stale keys).
     for name in node['files']:
