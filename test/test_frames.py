@@ -411,7 +411,7 @@ def test_sim_sends_its_vehicle_and_sensor_frames_to_tf_broadcasters():
     static.sent.clear()
     SimFrames(None, SimConfig(), (dynamic, static))
     assert static.sent == []                 # the sensor at base_link: no static transform
-    assert SimFrames(None, SimConfig(), (None, None)).publish([0.0, 0.0], Time()) is None
+    assert SimFrames(None, SimConfig(), (None, None)).publish([0.0, 0.0], 0.0, Time()) is None
 
 
 # ---------------------------------------------------------------- a laser bag replays
