@@ -15,7 +15,7 @@ import typing
 
 from ellipsoid_common import config_io
 from ellipsoid_common.config_io import Rule
-from ellipsoid_nav.recorder_node import RecorderConfig
+from ellipsoid_nav.bag.recording import RecorderConfig
 from ellipsoid_perception.config import PerceptionConfig, PerceptionNodeConfig
 from ellipsoid_perception.prediction import PredictionConfig
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig

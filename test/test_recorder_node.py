@@ -28,7 +28,8 @@ from ellipsoid_common.config_io import from_ros_params_yaml
 from ellipsoid_nav import qos
 from ellipsoid_nav.bag import BagFormatError, open_bag
 from ellipsoid_nav.bag.metadata import read_metadata
-from ellipsoid_nav.recorder_node import adapted_qos, DEMO_TOPICS, RecorderConfig
+from ellipsoid_nav.bag.recording import DEMO_TOPICS, RecorderConfig
+from ellipsoid_nav.recorder_node import adapted_qos
 from geometry_msgs.msg import PoseStamped
 import pytest
 import rclpy
