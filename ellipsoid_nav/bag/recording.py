@@ -33,8 +33,8 @@ from ellipsoid_nav.bag.writer import BagDiskFullError, BagWriter
 
 DEMO_TOPICS = [
     '/obstacles/points', '/scan', '/odom', '/ellipses', '/ellipses/markers', '/goal_pose',
-    '/cmd_force', '/planner/path', '/sim/ground_truth', '/sim/obstacle_states', '/sim/outcome',
-    '/clock', '/diagnostics',
+    '/cmd_force', '/cmd_vel', '/planner/path', '/sim/ground_truth', '/sim/obstacle_states',
+    '/sim/outcome', '/clock', '/diagnostics',
 ]
 LOG_TIME_SOURCES = ('system', 'node')
 # Disk space held back while recording, freed for metadata.yaml when the disk fills [bytes]
