@@ -7,7 +7,12 @@
 # extent changes frame to frame, which reads as wall motion (measured on
 # ../shared/realdata/neato_person_follower: mean wall speed up to 0.41 m/s vs <= 0.09 m/s
 # here). So this file goes back to scikit-learn's default priors and k-means init.
-# Everything else (Table I values, tracker) is as in config/perception.yaml.
+# Even so the visible part of a wall slides with the robot, and its ellipse centre with it, so
+# the tracker measures motion from each track's POINTS (tracker.motion_source: points,
+# ellipsoid_perception/registration.py) and matches by point overlap: static structure speed
+# p90 went from 0.2-2.5 m/s to <= 0.05 m/s in sim lidar (maps 1, 4, 5; 20 and 5 Hz) and to
+# 0.10 / 0.16 m/s on the Neato cloud / scan paths; the same file for all of them.
+# Everything else (Table I values) is as in config/perception.yaml.
 perception_node:
   ros__parameters:
     clustering:
@@ -27,6 +32,11 @@ perception_node:
       match_gate: 2.0
       max_missed_frames: 3
       shape_change_noise: 1.0       # [m^2/m^2] centre shift a refit's semi-axis change explains
+      motion_source: points         # motion from the track's points, not the sliding centre
+      registration_gate_m: 0.2      # [m] > beam spacing at ~5 m (1 deg: 0.09 m) + noise
+      registration_min_inliers: 0.3
+      static_preference: 0.7
+      overlap_min_share: 0.3
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
     use_points: false

@@ -20,6 +20,7 @@ LINKAGES = ('ward', 'complete', 'average', 'single')
 MVEE_VARIANTS = ('away-steps', 'plain')
 UNION_SOLVERS = ('clarabel', 'cvxpy')
 KALMAN_IMPLEMENTATIONS = ('batch', 'filterpy')
+MOTION_SOURCES = ('centre', 'points')
 
 
 @dataclass
@@ -211,6 +212,35 @@ class TrackerConfig:
         'batch', "Kalman filter implementation: 'batch' (the same predict/update equations as "
         "filterpy, Joseph form, on all tracks at once in numpy) or 'filterpy' (one filterpy "
         'KalmanFilter per track, the reference)', choices=KALMAN_IMPLEMENTATIONS)
+    motion_source: str = describe(
+        'centre', "What the Kalman filter measures: 'centre' (the paper: the ellipse centre, "
+        "right when every point of an obstacle is seen) or 'points' (a laser: the track's "
+        "last points registered onto this frame's, so the visible part of a wall sliding "
+        'with the robot is not read as motion; ellipsoid_perception/registration.py)',
+        choices=MOTION_SOURCES)
+    registration_gate_m: float = describe(
+        0.2, "motion_source 'points': points farther than this from any point of the other "
+        'frame are left out of the registration (the ends of a sliding view) [m]; above the '
+        'beam spacing at the ranges that matter plus range noise', above=0.0, high=5.0)
+    registration_iterations: int = describe(
+        8, "motion_source 'points': ICP iterations per start", low=1, high=100)
+    registration_min_inliers: float = describe(
+        0.3, "motion_source 'points': share of the last points that must pair for the motion "
+             'to be measured; below, the track coasts this frame (position re-anchored to the '
+             'new ellipse, velocity predicted)', low=0.0, high=1.0)
+    static_preference: float = describe(
+        0.7, "motion_source 'points': a moving registration must cost less than this times "
+             'the zero-motion one to win (along a wall motion is unobservable: stay static)',
+        above=0.0, high=1.0)
+    overlap_min_share: float = describe(
+        0.3, "motion_source 'points': a measurement with at least this share of its points "
+             "within registration_gate_m of a track's last points (moved by its prediction) "
+             'matches it at cost (1 - share) x min(feature distance, match_gate), whatever its '
+             "change of size or centre (a laser's clusters of one surface change shape)",
+        above=0.0, high=1.0)
+    registration_rotation: bool = describe(
+        True, "motion_source 'points': also register the rotation (gives omega); False: "
+              'translation only (omega from the ellipse angle)')
 
 
 @dataclass

@@ -47,7 +47,12 @@ class TrackerLike(Protocol):
     """What the pipeline needs of a tracker (``tracking.Tracker`` is one)."""
 
     def update(self, ellipses: list[Ellipse], stamp: float) -> list[Track]:
-        """Match the frame's ellipses to tracks; return the current tracks."""
+        """
+        Match the frame's ellipses to tracks; return the current tracks.
+
+        A tracker whose config has ``motion_source == 'points'`` is also given, as a third
+        argument, the (n, 2) points each ellipse covers.
+        """
 
     def reset(self) -> None:
         """Drop every track."""
@@ -162,6 +167,10 @@ class EllipsoidPerception:
         self.last_stats = FrameStats()
         # The (n, 2) points the last frame used (after clean_points): what its ellipses cover.
         self.last_points = np.empty((0, 2))
+        # The points each of the last frame's ellipses covers, when the tracker measures motion
+        # from points (TrackerConfig.motion_source 'points'); None otherwise.
+        self._point_sets: list[np.ndarray] | None = None
+        self._want_point_sets = getattr(self.config.tracker, 'motion_source', '') == 'points'
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
@@ -183,7 +192,10 @@ class EllipsoidPerception:
         with self._limited_threads():
             ellipses = self._ellipses(points_xy)
             tick = time.perf_counter()
-            tracks = self._tracker.update(ellipses, float(stamp))
+            if self._point_sets is not None:
+                tracks = self._tracker.update(ellipses, float(stamp), self._point_sets)
+            else:
+                tracks = self._tracker.update(ellipses, float(stamp))
         self.last_stats.tracking_ms = (time.perf_counter() - tick) * 1e3
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return tracks
@@ -250,6 +262,7 @@ class EllipsoidPerception:
         points, stats.n_dropped_nonfinite, stats.n_dropped_cap = clean_points(
             points_xy, self.config.max_points)
         self.last_points = points
+        self._point_sets = [] if self._want_point_sets else None
         if points.shape[0] == 0:
             return []
 
@@ -282,6 +295,8 @@ class EllipsoidPerception:
                     ellipse, points[np.concatenate([members[k] for k in group])])
                 stats.n_cover_fixes += int(grown)
             ellipses.append(ellipse)
+            if self._point_sets is not None:
+                self._point_sets.append(points[np.concatenate([members[k] for k in group])])
         stats.n_merges = refined.n_merges
         stats.n_ellipses = len(ellipses)
         stats.refinement_ms = (time.perf_counter() - tick) * 1e3

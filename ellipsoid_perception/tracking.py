@@ -18,6 +18,14 @@ update the track's position covariance is widened along those axes
 not into the velocity.
 ``theta`` is kept unwrapped inside the filter: an ellipse is symmetric, so each measured angle
 (in [0, pi)) is taken modulo pi to the value nearest the prediction.
+
+With ``motion_source='points'`` (a laser, ``config/perception_lidar.yaml``) the filter measures
+where the track's last points went instead of where the new ellipse's centre is: the last
+centre carried by the rigid motion that registers the last points onto this frame's
+(:mod:`ellipsoid_perception.registration`), so a wall whose visible part slides with the robot
+measures zero motion. After the update the filter's pose is moved by what the view changed
+(the new centre minus the carried one), which goes into the position, never into the velocity.
+When too few points pair the track coasts (velocity predicted, pose re-anchored).
 """
 from __future__ import annotations
 
@@ -29,9 +37,11 @@ from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.registration import best_motion, RigidMotion
 from filterpy.kalman import KalmanFilter
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
 
 _LOG = logging.getLogger(__name__)
 
@@ -193,6 +203,8 @@ class _TrackState:
     age: int = 1              # frames matched
     missed: int = 0           # consecutive frames unmatched
     seen_now: bool = True     # matched in the latest frame
+    points: np.ndarray | None = None   # (n, 2) last measured points [m] (motion_source points)
+    measured_stamp: float = 0.0        # stamp of the last measurement [s]
 
     def predicted_features(self) -> np.ndarray:
         """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
@@ -216,6 +228,7 @@ class Tracker:
     _next_id: int = field(default=0, init=False)
     _last_output: list[Track] = field(default_factory=list, init=False)
     resets: int = field(default=0, init=False)   # times time went backwards
+    _now: float = field(default=0.0, init=False)  # stamp of the frame being processed [s]
 
     def __post_init__(self) -> None:
         if self.config.kalman not in ('batch', 'filterpy'):
@@ -228,12 +241,15 @@ class Tracker:
         self._last_output = []
 
     # ---- the frame step --------------------------------------------------------------------
-    def update(self, ellipses: list[Ellipse], stamp: float) -> list[Track]:
+    def update(self, ellipses: list[Ellipse], stamp: float,
+               point_sets: list[np.ndarray] | None = None) -> list[Track]:
         """
         Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
 
         :param ellipses: this frame's ellipses (any ``r1``/``r2`` order, any ``theta``).
         :param stamp: source stamp [s]; only differences matter.
+        :param point_sets: the (n, 2) points each ellipse covers [m]; used (and needed) by
+            ``motion_source='points'``, ignored otherwise.
         """
         stamp = float(stamp)
         if self._stamp is not None:
@@ -249,19 +265,23 @@ class Tracker:
             else:
                 self._predict(dt)
         measurements = [canonical(e) for e in ellipses]
-        pairs = self._match(measurements)
+        if self.config.motion_source != 'points' or point_sets is None:
+            point_sets = [None] * len(measurements)
+        self._now = stamp
+        pairs = self._match(measurements, point_sets)
         matched_tracks = {t for t, _ in pairs}
         matched_meas = {m for _, m in pairs}
         for track in self._tracks:
             track.seen_now = False
-        self._correct_all([(self._tracks[t], measurements[m]) for t, m in pairs])
+        self._correct_all([(self._tracks[t], measurements[m], point_sets[m])
+                           for t, m in pairs])
         for index, track in enumerate(self._tracks):
             if index not in matched_tracks:
                 track.missed += 1
         self._tracks = [t for t in self._tracks if t.missed <= self.config.max_missed_frames]
         for m, meas in enumerate(measurements):
             if m not in matched_meas:
-                self._start(meas)
+                self._start(meas, point_sets[m])
         self._stamp = stamp
         self._last_output = self._output(stamp)
         return list(self._last_output)
@@ -292,14 +312,53 @@ class Tracker:
             d.append(self.config.theta_weight * float(wrap_half_pi(theta - pred[4])))
         return math.sqrt(sum(v * v for v in d))
 
-    def _match(self, measurements: list[tuple]) -> list[tuple[int, int]]:
+    def _match(self, measurements: list[tuple], point_sets: list[np.ndarray | None] | None = None
+               ) -> list[tuple[int, int]]:
         """One-to-one assignment of minimum total distance, pairs beyond the gate refused."""
         if not self._tracks or not measurements:
             return []
         cost = self._cost_matrix(measurements)
+        if point_sets is not None and any(p is not None for p in point_sets):
+            overlap = self._point_overlap(point_sets)
+            shared = overlap >= self.config.overlap_min_share
+            cost = np.where(shared, (1.0 - overlap) * np.minimum(cost, self.config.match_gate),
+                            cost)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
         return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+
+    def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
+        """
+        Share of each measurement's points near each track's last points, (T, M) in [0, 1].
+
+        The last points are moved by the track's predicted displacement first; "near" is
+        within ``registration_gate_m``. A laser's ellipse of the same surface may change its
+        size and centre a lot from frame to frame (the clustering splits a wall differently,
+        the visible part grows), but its points lie where the track's were: such a pair is
+        matched however far apart the feature vectors are.
+        """
+        gate = self.config.registration_gate_m
+        sizes = [0 if p is None else p.shape[0] for p in point_sets]
+        overlap = np.zeros((len(self._tracks), len(point_sets)))
+        if not any(sizes):
+            return overlap
+        every = np.vstack([p for p in point_sets if p is not None and p.shape[0]])
+        owner = np.repeat(np.arange(len(point_sets)), sizes)
+        counts = np.bincount(owner, minlength=len(point_sets)).astype(float)
+        for row, track in enumerate(self._tracks):
+            if track.points is None or track.points.shape[0] == 0:
+                continue
+            dt = self._now - track.measured_stamp
+            moved = track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
+            lo, hi = moved.min(axis=0) - gate, moved.max(axis=0) + gate
+            near_box = np.all((every >= lo) & (every <= hi), axis=1)
+            if not np.any(near_box):
+                continue
+            distance, _ = cKDTree(moved).query(every[near_box], distance_upper_bound=gate)
+            hits = np.bincount(owner[near_box][np.isfinite(distance)],
+                               minlength=len(point_sets))
+            overlap[row] = hits / np.maximum(counts, 1.0)
+        return overlap
 
     def _cost_matrix(self, measurements: list[tuple]) -> np.ndarray:
         """
@@ -328,20 +387,89 @@ class Tracker:
             theta_var = _UNMEASURED_VAR
         return np.diag([pos_var, pos_var, theta_var])
 
-    def _correct_all(self, matches: list[tuple[_TrackState, tuple]]) -> None:
+    def _correct_all(self, matches: list[tuple[_TrackState, tuple, np.ndarray | None]]
+                     ) -> None:
         """Correct every matched track with its measurement (batched when configured)."""
         if not matches:
             return
-        self._add_shape_change_noise(matches)
+        by_points = [(t, m, p) for t, m, p in matches if p is not None and t.points is not None]
+        if by_points:
+            self._correct_by_points(by_points)
+            done = {id(t) for t, _, _ in by_points}
+            matches = [(t, m, p) for t, m, p in matches if id(t) not in done]
+            if not matches:
+                return
+        pairs = [(t, m) for t, m, _ in matches]
+        self._add_shape_change_noise(pairs)
         if self.config.kalman == 'filterpy':
-            for track, meas in matches:
+            for (track, meas), (_, _, points) in zip(pairs, matches):
                 self._correct(track, meas)
+                track.points = points
             return
-        z = np.array([self._unwrapped_measurement(track, meas) for track, meas in matches])
-        r = np.array([self._measurement_noise(meas[2], meas[3]) for _, meas in matches])
-        update_batch([track.kf for track, _ in matches], z, r)
-        for track, meas in matches:
+        z = np.array([self._unwrapped_measurement(track, meas) for track, meas in pairs])
+        r = np.array([self._measurement_noise(meas[2], meas[3]) for _, meas in pairs])
+        update_batch([track.kf for track, _ in pairs], z, r)
+        for track, meas, points in matches:
             self._record(track, meas)
+            track.points = points
+
+    def _correct_by_points(self, matches: list[tuple[_TrackState, tuple, np.ndarray]]) -> None:
+        """
+        Measure each track's pose as its last pose carried by its points' registered motion.
+
+        See the module docstring: ``z`` is the last filtered pose moved by the registration,
+        the update turns the residual into velocity, and the filter's pose is then shifted by
+        the view's change (new centre minus carried centre). A track whose registration pairs
+        too few points coasts: ``z`` is its prediction (measuring the centre instead was
+        measured to bring the phantom motion back on the Neato scan path: p90 0.16 -> 0.46 m/s).
+        """
+        cfg = self.config
+        zs, rs, shifts = [], [], []
+        for track, meas, points in matches:
+            centre = self._unwrapped_measurement(track, meas)
+            dt = self._now - track.measured_stamp
+            x = track.kf.x
+            last = np.array([x[0] - x[3] * dt, x[1] - x[4] * dt, x[2] - x[5] * dt])
+            motion = self._registered_motion(track, meas, points, last, dt)
+            if motion.ok and motion.inlier_share >= cfg.registration_min_inliers:
+                carried = motion.apply(last[:2])
+                z = np.array([carried[0], carried[1], last[2] + motion.dtheta])
+                if not cfg.registration_rotation:
+                    z[2] = centre[2]
+            else:
+                z = np.array(x[:3], dtype=float)
+            zs.append(z)
+            rs.append(self._measurement_noise(meas[2], meas[3]))
+            shifts.append(centre - z)
+        if cfg.kalman == 'filterpy':
+            for (track, _, _), z, r in zip(matches, zs, rs):
+                track.kf.update(z, R=r)
+        else:
+            update_batch([track.kf for track, _, _ in matches], np.array(zs), np.array(rs))
+        for (track, meas, points), shift in zip(matches, shifts):
+            track.kf.x[:3] = track.kf.x[:3] + shift
+            self._record(track, meas)
+            track.points = points
+
+    def _registered_motion(self, track: _TrackState, meas: tuple, points: np.ndarray,
+                           last: np.ndarray, dt: float) -> RigidMotion:
+        """Register the track's last points onto ``points`` (starts: zero, prediction, centre)."""
+        cfg = self.config
+        if track.points.shape[0] == 0 or points.shape[0] == 0:
+            return RigidMotion()
+        x = track.kf.x
+        angle = float(x[5] * dt)
+        c, s = math.cos(angle), math.sin(angle)
+        # Rotation about the last centre plus the predicted translation.
+        px = last[0] + x[3] * dt - (c * last[0] - s * last[1])
+        py = last[1] + x[4] * dt - (s * last[0] + c * last[1])
+        predicted = RigidMotion(float(px), float(py), angle)
+        shift = points.mean(axis=0) - track.points.mean(axis=0)
+        by_centroid = RigidMotion(float(shift[0]), float(shift[1]))
+        return best_motion(track.points, points, [predicted, by_centroid],
+                           cfg.registration_gate_m, cfg.registration_iterations,
+                           cfg.static_preference, cfg.registration_rotation,
+                           pivot=last[:2])
 
     def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
         """
@@ -370,8 +498,7 @@ class Tracker:
                         R=self._measurement_noise(meas[2], meas[3]))
         self._record(track, meas)
 
-    @staticmethod
-    def _record(track: _TrackState, meas: tuple) -> None:
+    def _record(self, track: _TrackState, meas: tuple) -> None:
         """Keep the measured shape and mark the track seen."""
         _, _, r1, r2, _ = meas
         track.r1, track.r2 = r1, r2
@@ -379,11 +506,13 @@ class Tracker:
         track.age += 1
         track.missed = 0
         track.seen_now = True
+        track.measured_stamp = self._now
 
-    def _start(self, meas: tuple) -> None:
+    def _start(self, meas: tuple, points: np.ndarray | None = None) -> None:
         cx, cy, r1, r2, theta = meas
         self._tracks.append(_TrackState(self._next_id, new_filter(cx, cy, theta, self.config),
-                                        r1, r2, meas))
+                                        r1, r2, meas, points=points,
+                                        measured_stamp=self._now))
         self._next_id += 1
 
     def _output(self, stamp: float) -> list[Track]:

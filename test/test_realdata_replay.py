@@ -11,6 +11,9 @@ Static walls: the tracks seen in at least 25 frames that stay farther than 1.5 m
 single-frame speeds are noisy; what must hold is that they do not drift: the mean of the
 velocity estimates over the track's life (after 3 frames of filter warm-up) is below 0.15 m/s,
 and the median speed below 0.6 m/s (measured: |mean v| 0.01-0.09 m/s, median 0.05-0.51 m/s).
+Issue 16 asks more of a real laser: over every track aged >= 5 frames farther than 1.5 m from
+the robot, the speed p90 <= 0.3 m/s and <= 0.2 such objects per frame above 0.3 m/s, on both
+paths with the same file (``tracker.motion_source: points`` is what makes this hold).
 """
 from __future__ import annotations
 
@@ -32,6 +35,9 @@ WALL_MIN_DISTANCE_M = 1.5
 WALL_MEAN_V_BOUND = 0.15     # [m/s]
 WALL_MEDIAN_SPEED_BOUND = 0.6   # [m/s]
 WARMUP = 3                   # frames of a new track before its velocity counts
+STATIC_P90_BOUND = 0.3       # [m/s] issue 16: static structure speed p90 (measured 0.11 / 0.16)
+MOVING_SPEED = 0.3           # [m/s] a static object above this is reported "moving"
+MOVING_PER_FRAME_BOUND = 0.2  # issue 16: "moving" static objects per frame (measured 0.03 / 0.04)
 
 pytestmark = pytest.mark.skipif(not BAG.is_dir(), reason=f'{BAG} not present')
 
@@ -106,3 +112,32 @@ def test_static_walls_report_near_zero_speed(replayed):
         assert mean_v < WALL_MEAN_V_BOUND, f'{kind} track {track_id}: mean v {mean_v:.3f}'
         assert median_speed < WALL_MEDIAN_SPEED_BOUND, \
             f'{kind} track {track_id}: median speed {median_speed:.3f}'
+
+
+def _far_speeds(result) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the speeds [m/s] of tracks aged >= 5 frames more than 1.5 m from the robot.
+
+    And, per frame, how many of them report more than 0.3 m/s. The followed person stays
+    within about 1 m of the robot, so everything farther is static structure.
+    """
+    robot = _robot_positions()
+    speeds, moving = [], []
+    for frame in result.frames:
+        pose = robot[np.argmin(np.abs(robot[:, 0] - frame.stamp)), 1:]
+        far = [float(np.hypot(t.vx, t.vy)) for t in frame.tracks
+               if t.age >= 5 and np.hypot(*(pose - (t.cx, t.cy))) > WALL_MIN_DISTANCE_M]
+        speeds.extend(far)
+        moving.append(sum(s > MOVING_SPEED for s in far))
+    return np.array(speeds), np.array(moving)
+
+
+def test_static_structure_speed_p90(replayed):
+    """Issue 16 targets on the real bag, one config for both paths: p90s, not means."""
+    kind, result = replayed
+    speeds, moving = _far_speeds(result)
+    assert speeds.size > 200, kind
+    p90 = float(np.percentile(speeds, 90))
+    assert p90 <= STATIC_P90_BOUND, f'{kind}: static structure speed p90 {p90:.3f} m/s'
+    per_frame = float(np.mean(moving))
+    assert per_frame <= MOVING_PER_FRAME_BOUND, f'{kind}: {per_frame:.3f} "moving" per frame'
