@@ -10,8 +10,9 @@
 # Even so the visible part of a wall slides with the robot, and its ellipse centre with it, so
 # the tracker measures motion from each track's POINTS (tracker.motion_source: points,
 # ellipsoid_perception/registration.py) and matches by point overlap: static structure speed
-# p90 went from 0.2-2.5 m/s to <= 0.05 m/s in sim lidar (maps 1, 4, 5; 20 and 5 Hz) and to
-# 0.10 / 0.16 m/s on the Neato cloud / scan paths; the same file for all of them.
+# p90 went from 0.2-6.8 m/s to <= 0.06 m/s in sim lidar (maps 1, 4, 5; 20 and 5 Hz) and to
+# 0.11 / 0.16 m/s on the Neato cloud / scan paths; the same file for all of them
+# (docs/design.md §9 has the numbers and what is not solved).
 # Everything else (Table I values) is as in config/perception.yaml.
 perception_node:
   ros__parameters:
