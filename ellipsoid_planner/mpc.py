@@ -189,7 +189,7 @@ class MpcPlanner:
         for i in range(n):
             error = x[:, i + 1] - x_goal
             weight = cfg.terminal_weight if i == n - 1 else 1.0
-            cost += weight * ca.mtimes([error.T, q, error]) + ca.mtimes([u[:, i].T, p, u[:, i]])
+            cost += weight * self._state_cost(error, q) + ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
             constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
@@ -202,6 +202,22 @@ class MpcPlanner:
                'p': ca.vertcat(goal, side, ca.vec(obs)),
                'f': cost, 'g': ca.vertcat(*constraints)}
         return nlp
+
+    def _state_cost(self, error: ca.SX, q: ca.DM) -> ca.SX:
+        """
+        Return one stage's cost of the state error ``x - (goal, 0, 0)``.
+
+        ``'quadratic'``: ``e' Q e`` (the paper). ``'distance'``: the position part is
+        ``sqrt(e_p' Q_p e_p + eps^2)``, a smoothed distance whose pull does not grow with the
+        distance, so a far goal neither outweighs the collision slacks nor makes the NLP stiff;
+        summed over the horizon it is least for the plan that closes in fastest (a time-to-go
+        cost). The velocity part stays quadratic.
+        """
+        if self.config.position_cost == 'quadratic':
+            return ca.mtimes([error.T, q, error])
+        eps = self.config.distance_smoothing
+        position = ca.sqrt(ca.mtimes([error[0:2].T, q[0:2, 0:2], error[0:2]]) + eps * eps)
+        return position + ca.mtimes([error[2:4].T, q[2:4, 2:4], error[2:4]])
 
     def _make_solver(self, nlp: dict[str, ca.SX], warm: bool) -> ca.Function:
         """
@@ -257,6 +273,10 @@ class MpcPlanner:
         s_ub = np.full(self._n_s, np.inf if cfg.allow_slack else 0.0)
         lbx = np.concatenate([x_lb, u_lb, s_lb])
         ubx = np.concatenate([-x_lb, -u_lb, s_ub])
+        # The terminal set: the plan must end (nearly) at rest, so it never outruns the horizon.
+        last = slice(N_STATE * self.horizon + 2, N_STATE * (self.horizon + 1))
+        lbx[last] = np.maximum(lbx[last], -cfg.terminal_speed)
+        ubx[last] = np.minimum(ubx[last], cfg.terminal_speed)
         return lbx, ubx
 
     # ------------------------------------------------------------ state

@@ -32,9 +32,10 @@ from ellipsoid_tools.closed_loop import run_episode
 from ellipsoid_tools.paper_figures import plot_compute_time, plot_motion_errors, plot_trajectories
 from ellipsoid_tools.paper_report import render_report
 from ellipsoid_tools.paper_tables import motion_error_lines, seed_line
-from ellipsoid_tools.paper_tasks import (ALL_MAPS, bench_planner_config, expected_cost,
-                                         free_space_time, limit_threads, PaperPlan, plan_for,
-                                         run_task, run_tasks, Task, TaskResult)
+from ellipsoid_tools.paper_tasks import (ALL_MAPS, bench_planner_config, DEFAULT_PROFILE,
+                                         expected_cost, free_space_time, limit_threads,
+                                         PaperPlan, plan_for, PROFILES, run_task, run_tasks,
+                                         Task, TaskResult)
 from ellipsoid_tools.paper_tuning import method_config, METHODS
 from ellipsoid_tools.provenance import git_commit
 from ellipsoid_tools.speed import speed_report
@@ -50,27 +51,57 @@ def report_path(args: argparse.Namespace) -> Path:
     return Path(args.out or (QUICK_OUT if args.quick else FULL_OUT))
 
 
-def run_ours(plan: PaperPlan) -> dict[str, Any]:
-    """Run *ours* on every map of the plan and Map-2, sequentially in this process (timed)."""
+def run_ours(plan: PaperPlan, profile: str = DEFAULT_PROFILE) -> dict[str, Any]:
+    """
+    Run *ours* with a planner profile, sequentially in this process (timed).
+
+    The default profile runs every map of the plan and Map-2 (figures, motion errors); another
+    profile only the Table II maps, for the side-by-side table.
+    """
     limit_threads()
-    own_maps = tuple(m for m in ALL_MAPS if m in plan.table_maps or m == 'map-2')
+    own_maps = tuple(m for m in ALL_MAPS if m in plan.table_maps
+                     or (m == 'map-2' and profile == DEFAULT_PROFILE))
     ours: dict[str, Any] = {}
-    for name in tqdm(own_maps, desc='ours, timed', file=sys.stderr):
+    for name in tqdm(own_maps, desc=f'ours ({profile}), timed', file=sys.stderr):
         scenario = load_scenario(name)
         ours[name] = run_episode(scenario, method_config('vbgmm', scenario),
-                                 bench_planner_config(), record_every=10,
-                                 measure_velocity=True)
+                                 bench_planner_config(profile), record_every=10,
+                                 measure_velocity=profile == DEFAULT_PROFILE)
     return ours
+
+
+def run_profiles(plan: PaperPlan, ours: dict[str, Any]
+                 ) -> tuple[dict[str, dict[str, Any]], dict[str, dict[str, float]]]:
+    """
+    Return *ours* per profile and the free-space time per profile and map.
+
+    ``ours`` is the default profile's run (reused); every other profile of
+    :data:`~ellipsoid_tools.paper_tasks.PROFILES` runs the Table II maps here.
+    """
+    by_profile = {profile: ours if profile == DEFAULT_PROFILE else run_ours(plan, profile)
+                  for profile in PROFILES}
+    free_space = {profile: {name: free_space_time(load_scenario(name), profile)
+                            for name in plan.table_maps} for profile in PROFILES}
+    return by_profile, free_space
 
 
 def run_baselines_and_suite(plan: PaperPlan, jobs: int
                             ) -> tuple[dict[tuple[str, str], TaskResult], list[TaskResult]]:
-    """Run the Table II baselines and the random suite over ``jobs`` processes."""
+    """
+    Run the Table II baselines and the random suite over ``jobs`` processes.
+
+    Every method runs the suite with the default planner profile; *ours* (vbgmm) also with
+    each other profile (their results carry ``task.profile``).
+    """
     # Slowest first, so the workers finish together.
     table_tasks = sorted((Task(m, method) for m in plan.table_maps for method in plan.methods
                           if method != 'vbgmm'), key=expected_cost, reverse=True)
     random_tasks = [Task(f'random-{seed}', method, seed=seed) for method in plan.random_methods
                     for seed in plan.seeds_of(method)]
+    if 'vbgmm' in plan.random_methods:
+        random_tasks += [Task(f'random-{seed}', 'vbgmm', seed=seed, profile=profile)
+                         for profile in PROFILES if profile != DEFAULT_PROFILE
+                         for seed in plan.seeds_of('vbgmm')]
     random_tasks.sort(key=expected_cost, reverse=True)
     finished = run_tasks(table_tasks + random_tasks, jobs, 'baselines + random suite')
     table_results = {(r.task.scenario, r.task.method): r for r in finished if r.task.seed < 0}
@@ -105,14 +136,14 @@ def run_paper(args: argparse.Namespace) -> Path:
     args.out = str(out)       # the report names the path it was written to
     out.parent.mkdir(parents=True, exist_ok=True)
     ours = run_ours(plan)
-    free_space = {name: free_space_time(load_scenario(name)) for name in plan.table_maps}
+    by_profile, free_space = run_profiles(plan, ours)
     table_results, random_results = run_baselines_and_suite(plan, args.jobs)
     for m in plan.table_maps:
         table_results[(m, 'vbgmm')] = TaskResult(Task(m, 'vbgmm'), ours[m])
     figures = write_figures(plan, ours, out)
     speed_text = speed_section() if plan.speed else ''
-    text = render_report(args, plan, ours, free_space, table_results, random_results, speed_text,
-                         figures, time.perf_counter() - started, commit)
+    text = render_report(args, plan, by_profile, free_space, table_results, random_results,
+                         speed_text, figures, time.perf_counter() - started, commit)
     out.write_text(text)
     return out
 

@@ -13,26 +13,40 @@ import datetime
 from typing import Any
 
 from ellipsoid_tools.paper_tables import (compute_lines, diagnose, fmt, motion_error_lines,
-                                          PAPER_TABLE, random_failure_lines, random_lines,
-                                          table_two, tuning_section)
-from ellipsoid_tools.paper_tasks import (BENCH_MAX_CPU_TIME_S, PaperPlan, SLOW_METHODS,
-                                         SUITE_DESCRIPTION, TABLE_MAPS, TaskResult)
+                                          PAPER_TABLE, profile_table, random_failure_lines,
+                                          random_lines, ratio_lines, table_two, tuning_section)
+from ellipsoid_tools.paper_tasks import (BENCH_MAX_CPU_TIME_S, DEFAULT_PROFILE, PaperPlan,
+                                         PROFILES, SLOW_METHODS, SUITE_DESCRIPTION, TABLE_MAPS,
+                                         TaskResult)
 from ellipsoid_tools.paper_tuning import EPS_FACTORS, LABELS
 from ellipsoid_tools.provenance import machine_description, scenario_files
 from sim_world.scenario import load_scenario
 
 
-def render_report(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any],
-                  free_space: dict[str, float], table_results: dict[tuple[str, str], TaskResult],
+def render_report(args: argparse.Namespace, plan: PaperPlan, by_profile: dict[str, dict[str, Any]],
+                  free_space: dict[str, dict[str, float]],
+                  table_results: dict[tuple[str, str], TaskResult],
                   random_results: list[TaskResult], speed_text: str, figures: dict[str, str],
                   elapsed_s: float, commit: str) -> str:
-    """Return the Markdown report; ``commit`` is ``git_commit()`` when the run started."""
+    """
+    Return the Markdown report; ``commit`` is ``git_commit()`` when the run started.
+
+    ``by_profile`` and ``free_space`` are keyed by planner profile, then map; every section but
+    the side-by-side profile table and the suite's ratio table shows the default profile.
+    """
+    ours = by_profile[DEFAULT_PROFILE]
+    default_random = [r for r in random_results if r.task.profile == DEFAULT_PROFILE]
     lines = _header_lines(args, plan, ours, elapsed_s, commit)
-    lines += _table_two_lines(plan, ours, free_space, table_results, random_results)
+    lines += _table_two_lines(plan, ours, free_space[DEFAULT_PROFILE], table_results,
+                              random_results)
+    lines += _profile_lines(plan, by_profile, free_space)
     lines += _tuning_lines(plan, table_results)
     lines += _motion_lines(ours['map-2'], figures)
     lines += _compute_section(ours, figures)
-    lines += _random_section(args, plan, random_results)
+    lines += _random_section(args, plan, default_random)
+    lines += ['', '### Planner profiles on the random suite (ours)', '',
+              "Time to goal / bang-bang bound of each scenario's start-goal move, over the "
+              'episodes that reached the goal.', '', *ratio_lines(random_results)]
     lines.append('')
     if speed_text:
         lines += [speed_text, '']
@@ -58,7 +72,8 @@ def _header_lines(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any
             '200 Hz physics, 20 Hz map-mode clouds (every obstacle point, as the paper), '
             'perception and MPC (N = 20, dt = 0.05 s) once per frame, treated as instantaneous '
             'in simulated time; vehicle disc radius 0.2 m. Planner: `config/planner.yaml` '
-            f'values, IPOPT CPU cap {BENCH_MAX_CPU_TIME_S} s per solve as in the node (a '
+            'values (the default profile; the paper profile is `config/planner_paper.yaml`), '
+            f'IPOPT CPU cap {BENCH_MAX_CPU_TIME_S} s per solve as in the node (a '
             'slower solve brakes, so a loaded machine can change an episode).', '']
 
 
@@ -88,6 +103,18 @@ def _table_two_lines(plan: PaperPlan, ours: dict[str, Any], free_space: dict[str
                   for r in errors[:20]]
         lines.append('')
     return lines
+
+
+def _profile_lines(plan: PaperPlan, by_profile: dict[str, dict[str, Any]],
+                   free_space: dict[str, dict[str, float]]) -> list[str]:
+    """Return the side-by-side Table II of the planner profiles, against the bang-bang bound."""
+    files = ', '.join(f'{p} `config/{f}`' for p, f in PROFILES.items())
+    return ['## Table II by planner profile (ours) — time to goal vs the physical limit', '',
+            f'Profiles: {files}. Bound = the rest-to-rest bang-bang time of the start-goal move '
+            'with |F| <= 20 N and |v| <= 20 m/s per axis (`ellipsoid_planner/limits.py`): the '
+            'slower axis sets it, so a diagonal move is bounded by its longer leg. "Reached" '
+            "means within the scenario's goal tolerance at any speed, so a ratio can be below "
+            '1.', '', *profile_table(by_profile, free_space, plan.table_maps), '']
 
 
 def _tuning_lines(plan: PaperPlan, table_results: dict[tuple[str, str], TaskResult]
@@ -182,11 +209,12 @@ def _difference_note(ours: dict[str, Any], free_space: dict[str, float],
     return ("**Why the times differ from the paper's.** " + '; '.join(parts) + '. The paper '
             'gives no map coordinates, start/goal positions, dt or vehicle radius, so our maps '
             'are reconstructions from the figure captions (same point counts, shapes and '
-            'motions; distances chosen by us, see the comments in `config/scenarios/`). Most of '
-            "our time is the Table I MPC's own approach to the goal (the free-space time "
-            'above: Q = I also weighs velocity, so the vehicle slows down long before the '
-            'goal), which depends on the start-goal distance we chose; the obstacles add the '
-            'rest. Our dt is 0.05 s (200 Hz physics), the vehicle is a 0.2 m disc plus the '
+            'motions; distances chosen by us, see the comments in `config/scenarios/`). The times '
+            'here are the default (fast) profile, which closes on the physical limit (next '
+            "table); the paper profile's are mostly its own approach to the goal (Q = I also "
+            'weighs velocity, so the vehicle slows down long before the goal), which depends on '
+            'the start-goal distance we chose. Our dt is 0.05 s (200 Hz physics), the vehicle '
+            'is a 0.2 m disc plus the '
             'planner\'s safety margin, and "reached" means within the scenario\'s goal '
             'tolerance. Times are comparable between methods within a column, not with the '
             "paper's numbers.")

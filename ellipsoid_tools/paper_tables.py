@@ -9,7 +9,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from ellipsoid_tools.paper_tasks import TABLE_MAPS, TaskResult
+from ellipsoid_planner.limits import bang_bang_time
+from ellipsoid_tools.paper_tasks import (PROFILE_LABELS, PROFILES, scenario_for, TABLE_MAPS, Task,
+                                         TaskResult, time_ratio)
 from ellipsoid_tools.paper_tuning import LABELS
 import numpy as np
 
@@ -160,6 +162,62 @@ def random_lines(results: list[TaskResult], methods: list[str]) -> list[str]:
         rate = 100.0 * len(reached) / n if n else float('nan')
         lines.append(f'| {LABELS[method]} | {n} | {fmt(rate, 0)} % | {collided} | {timeout} | '
                      f'{errors} | {fmt(ttg)} | {fmt(clearance)} | {fmt(ms, 1)} |')
+    return lines
+
+
+def profile_table(by_profile: dict[str, dict[str, Any]],
+                  free_space: dict[str, dict[str, float]], maps: tuple[str, ...]) -> list[str]:
+    """
+    Return Table II of *ours* for every planner profile side by side, against the bound.
+
+    Per map: the start-goal distance, the bang-bang bound
+    (:func:`ellipsoid_planner.limits.bang_bang_time`), then per profile the time to goal with
+    its ratio to the bound and the same start and goal with no obstacles, then the paper's time.
+    """
+    head = '| Map | start-goal [m] | bound [s] | ' + ' | '.join(
+        f'{PROFILE_LABELS[p]} [s] (ratio) | {PROFILE_LABELS[p]} free space [s] (ratio)'
+        for p in PROFILES) + " | paper's Table II [s] |"
+    lines = [head, '|' + '---|' * (4 + 2 * len(PROFILES))]
+    for m in maps:
+        scenario = scenario_for(Task(m, 'vbgmm'))
+        bound = bang_bang_time(scenario.start, scenario.goal)
+        distance = float(np.hypot(*(np.asarray(scenario.goal) - np.asarray(scenario.start))))
+        cells = []
+        for profile in PROFILES:
+            episode = by_profile.get(profile, {}).get(m)
+            free = free_space.get(profile, {}).get(m, float('nan'))
+            cells.append(f'{cell_text(episode)} ({fmt(time_ratio(episode, scenario))})')
+            cells.append(f'{fmt(free)} ({fmt(free / bound)})')
+        lines.append(f'| {m} | {distance:.1f} | {bound:.2f} | ' + ' | '.join(cells)
+                     + f" | {PAPER_TABLE['vbgmm'][TABLE_MAPS.index(m)]} |")
+    return lines
+
+
+def ratio_lines(results: list[TaskResult]) -> list[str]:
+    """
+    Return the random suite of *ours* per planner profile: outcomes and time / bound ratios.
+
+    The ratio is time to goal / the bang-bang bound of the scenario's start-goal move, over the
+    episodes that reached the goal (p10 / median / p90 / max).
+    """
+    lines = ['| Profile | scenarios | success | collided | timeout | ratio p10 | ratio median | '
+             'ratio p90 | ratio max | median min clearance [m] |',
+             '|---|---|---|---|---|---|---|---|---|---|']
+    for profile in PROFILES:
+        mine = [r for r in results if r.task.method == 'vbgmm' and r.task.profile == profile]
+        episodes = [r.episode for r in mine if r.episode is not None]
+        ratios = np.array([time_ratio(r.episode, scenario_for(r.task)) for r in mine])
+        ratios = ratios[np.isfinite(ratios)]
+        n = len(mine)
+        rate = 100.0 * len(ratios) / n if n else float('nan')
+        quantiles = (np.percentile(ratios, [10, 50, 90, 100]) if ratios.size
+                     else [float('nan')] * 4)
+        lines.append(
+            f'| {PROFILE_LABELS[profile]} | {n} | {fmt(rate, 0)} % | '
+            f"{sum(e.status == 'collided' for e in episodes)} | "
+            f"{sum(e.status == 'timeout' for e in episodes)} | "
+            + ' | '.join(fmt(q) for q in quantiles)
+            + f' | {fmt(finite_median([e.min_clearance_m for e in episodes]))} |')
     return lines
 
 

@@ -14,11 +14,13 @@ import argparse
 import dataclasses
 from dataclasses import dataclass, field
 import multiprocessing
+from pathlib import Path
 import sys
 import traceback
 from typing import Any
 
 from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.limits import bang_bang_time
 from ellipsoid_tools.closed_loop import run_episode
 from ellipsoid_tools.paper_tuning import method_config, METHODS, tune_baseline, TuningRow
 import numpy as np
@@ -42,6 +44,12 @@ RANDOM_SEED_BASE = 1000
 # loaded machine can change an episode. 0.5 s makes episodes load-independent but lets the
 # hopeless solves of bad baselines run 12x longer (the full run then takes hours, measured).
 BENCH_MAX_CPU_TIME_S = 0.04
+CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
+# The planner profiles every report compares: the default (fast, the nodes' planner.yaml) and
+# the paper's Table I (no guide), each one parameter file.
+PROFILES: dict[str, str] = {'fast': 'planner.yaml', 'paper': 'planner_paper.yaml'}
+PROFILE_LABELS: dict[str, str] = {'fast': 'fast (default)', 'paper': 'paper (Table I)'}
+DEFAULT_PROFILE = 'fast'
 SUITE_DESCRIPTION = ('`sim_world.generator.generate_scenario(seed, n_static=3 + seed % 3, '
                      'n_moving=1 + (seed // 3) % 3, difficulty=0.5, '
                      'layout=corridor if seed % 4 == 3 else arena)`')
@@ -86,6 +94,7 @@ class Task:
     seed: int = -1              # random scenario seed (-1: a map)
     tune: bool = True           # tune the baseline's parameter on this scenario first
     measure_velocity: bool = False
+    profile: str = DEFAULT_PROFILE   # planner profile, a key of PROFILES
 
 
 @dataclass
@@ -119,13 +128,22 @@ def scenario_for(task: Task) -> Any:
     return load_scenario(task.scenario)
 
 
-def bench_planner_config() -> PlannerConfig:
+def bench_planner_config(profile: str = DEFAULT_PROFILE) -> PlannerConfig:
     """
-    Return the planner config of every benchmark episode.
+    Return the planner config of every benchmark episode of ``profile``.
 
-    The node's defaults (Table I) except the CPU cap, :data:`BENCH_MAX_CPU_TIME_S`.
+    The profile's parameter file (:data:`PROFILES`) except the CPU cap,
+    :data:`BENCH_MAX_CPU_TIME_S`.
     """
-    return dataclasses.replace(PlannerConfig(), max_cpu_time=BENCH_MAX_CPU_TIME_S)
+    config = PlannerConfig.from_yaml(CONFIG_DIR / PROFILES[profile])
+    return dataclasses.replace(config, max_cpu_time=BENCH_MAX_CPU_TIME_S)
+
+
+def time_ratio(episode: Any, scenario: Any) -> float:
+    """Return time to goal / the bang-bang bound of the scenario's start-goal move (nan: none)."""
+    if episode is None or not episode.reached:
+        return float('nan')
+    return episode.time_to_goal_s / bang_bang_time(scenario.start, scenario.goal)
 
 
 def run_task(task: Task) -> TaskResult:
@@ -136,7 +154,7 @@ def run_task(task: Task) -> TaskResult:
         if task.method != 'vbgmm' and task.tune:
             params, tuning = tune_baseline(task.method, scenario)
         config = method_config(task.method, scenario, params)
-        episode = run_episode(scenario, config, bench_planner_config(),
+        episode = run_episode(scenario, config, bench_planner_config(task.profile),
                               measure_velocity=task.measure_velocity)
         episode.snapshots = []
         return TaskResult(task, episode, params, tuning)
@@ -190,9 +208,9 @@ class _NoObstacles:
         return []
 
 
-def free_space_time(scenario: Any) -> float:
+def free_space_time(scenario: Any, profile: str = DEFAULT_PROFILE) -> float:
     """Return the time [s] the MPC needs from start to goal with no obstacles (nan if never)."""
     empty = dataclasses.replace(scenario, obstacles=[], name=f'{scenario.name}-empty')
-    episode = run_episode(empty, planner_config=bench_planner_config(),
+    episode = run_episode(empty, planner_config=bench_planner_config(profile),
                           perception=_NoObstacles(), measure_velocity=False)
     return episode.time_to_goal_s

@@ -14,17 +14,26 @@ import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
+REPO = Path(__file__).resolve().parents[1]
 CONFIG = PlannerConfig()
 DT = CONFIG.dt
 RADIUS = CONFIG.vehicle_radius
 SUBSTEPS = 10   # collision checks between control steps
-REPO = Path(__file__).resolve().parents[1]
+
+
+PAPER = PlannerConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml')
 
 
 @pytest.fixture(scope='module')
 def planner():
     """One planner built once for the whole module (as the node does); reset per test."""
     return MpcPlanner(CONFIG)
+
+
+@pytest.fixture(scope='module')
+def paper_planner():
+    """Return the paper profile's planner (config/planner_paper.yaml), built once."""
+    return MpcPlanner(PAPER)
 
 
 def true_pose(obstacle: dict, t: float) -> tuple[float, float, float]:
@@ -173,12 +182,15 @@ def test_static_ellipse_on_the_line_is_avoided(planner):
     assert first_arrival(states, goal) > 0
 
 
-def test_moving_ellipse_crossing_the_path_is_avoided(planner):
+@pytest.mark.parametrize('profile', ['default', 'paper'])
+def test_moving_ellipse_crossing_the_path_is_avoided(planner, paper_planner, profile):
+    planner = planner if profile == 'default' else paper_planner
     goal = (10.0, 0.0)
-    crossing = {'cx': 4.0, 'cy': -6.0, 'r1': 0.5, 'r2': 0.8, 'theta': 0.0, 'vx': 0.0,
-                'vy': 5.0, 'omega': 0.0}
-    # Honest setup: the obstacle-free run would be hit by it.
-    free, _, free_clearance = closed_loop(planner, goal, [], steps=120)
+    # Honest setup: timed so that the obstacle-free run of this profile would be hit by it.
+    free, _, _ = closed_loop(planner, goal, [], steps=120)
+    crossing_time = DT * int(np.argmax(free[:, 0] >= 4.0))
+    crossing = {'cx': 4.0, 'cy': -5.0 * crossing_time, 'r1': 0.5, 'r2': 0.8, 'theta': 0.0,
+                'vx': 0.0, 'vy': 5.0, 'omega': 0.0}
     hit = min(clearance(free[k, :2], crossing, k * DT) for k in range(len(free)))
     assert hit < 0.0
     states, _, min_clearance = closed_loop(planner, goal, [crossing], steps=300)
@@ -250,14 +262,26 @@ def test_config_rejects_ill_posed_values():
         PlannerNodeConfig(control_rate_hz=0.0).validate()
 
 
-def test_planner_yaml_holds_table_i_values():
+def test_planner_yaml_is_the_default_profile_and_the_paper_file_holds_table_i():
     config = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert config == PlannerConfig()
-    assert (config.horizon, config.psi, config.u_max, config.v_max, config.mass) == (
-        20, 0.15, 20.0, 20.0, 1.0)
-    assert config.q_diag == [1.0] * 4 and config.p_diag == [0.1, 0.1]
+    assert (config.position_cost, config.terminal_speed, config.guide) == ('distance', 0.0, True)
     node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert node_config == PlannerNodeConfig()
+    for profile in (config, PAPER):
+        assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
+            20, 0.15, 20.0, 20.0, 1.0)
+    assert PAPER.q_diag == [1.0] * 4 and PAPER.p_diag == [0.1, 0.1]
+    assert (PAPER.position_cost, PAPER.guide) == ('quadratic', False)
+    assert PAPER.terminal_speed > PAPER.v_max     # no terminal constraint
+    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml') == node_config
+
+
+def test_the_default_plan_ends_at_rest(planner):
+    planner.reset()
+    result = planner.solve(np.array([0.0, 0.0, 8.0, -3.0]), np.array([10.0, 0.0]), [], 0.0)
+    assert result.ok
+    assert_allclose(result.trajectory[-1, 2:], 0.0, atol=1e-6)
 
 
 def test_the_collision_constraint_is_the_common_quadratic_form(planner):
