@@ -11,7 +11,9 @@ dynamics ``X_{i+1} = A_d X_i + B_d U_i`` and the relaxed collision constraint of
 (:func:`ellipsoid_common.ellipse.ellipse_level` on CasADi symbols; semi-axes ``r1' <= r2'``
 grown by vehicle radius + margin, :func:`enlarged_semi_axes`, angle ``θ_ij`` of ``r2'``). An unused
 slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
-fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``.
+fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``, the
+terminal set (``terminal_speed``; 0: the plan ends at rest) through those of ``X_N``'s velocity.
+Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
 its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
@@ -28,6 +30,7 @@ import casadi as ca
 from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.costs import state_cost
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 import numpy as np
@@ -189,7 +192,8 @@ class MpcPlanner:
         for i in range(n):
             error = x[:, i + 1] - x_goal
             weight = cfg.terminal_weight if i == n - 1 else 1.0
-            cost += weight * self._state_cost(error, q) + ca.mtimes([u[:, i].T, p, u[:, i]])
+            cost += weight * state_cost(error, q, cfg.position_cost, cfg.distance_smoothing)
+            cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
             constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
@@ -202,22 +206,6 @@ class MpcPlanner:
                'p': ca.vertcat(goal, side, ca.vec(obs)),
                'f': cost, 'g': ca.vertcat(*constraints)}
         return nlp
-
-    def _state_cost(self, error: ca.SX, q: ca.DM) -> ca.SX:
-        """
-        Return one stage's cost of the state error ``x - (goal, 0, 0)``.
-
-        ``'quadratic'``: ``e' Q e`` (the paper). ``'distance'``: the position part is
-        ``sqrt(e_p' Q_p e_p + eps^2)``, a smoothed distance whose pull does not grow with the
-        distance, so a far goal neither outweighs the collision slacks nor makes the NLP stiff;
-        summed over the horizon it is least for the plan that closes in fastest (a time-to-go
-        cost). The velocity part stays quadratic.
-        """
-        if self.config.position_cost == 'quadratic':
-            return ca.mtimes([error.T, q, error])
-        eps = self.config.distance_smoothing
-        position = ca.sqrt(ca.mtimes([error[0:2].T, q[0:2, 0:2], error[0:2]]) + eps * eps)
-        return position + ca.mtimes([error[2:4].T, q[2:4, 2:4], error[2:4]])
 
     def _make_solver(self, nlp: dict[str, ca.SX], warm: bool) -> ca.Function:
         """
