@@ -11,7 +11,9 @@ dynamics ``X_{i+1} = A_d X_i + B_d U_i`` and the relaxed collision constraint of
 (:func:`ellipsoid_common.ellipse.ellipse_level` on CasADi symbols; semi-axes ``r1' <= r2'``
 grown by vehicle radius + margin, :func:`enlarged_semi_axes`, angle ``θ_ij`` of ``r2'``). An unused
 slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
-fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``.
+fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``, the
+terminal set (``terminal_speed``; 0: the plan ends at rest) through those of ``X_N``'s velocity.
+Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
 its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
@@ -28,6 +30,7 @@ import casadi as ca
 from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.costs import state_cost
 from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 import numpy as np
@@ -189,7 +192,8 @@ class MpcPlanner:
         for i in range(n):
             error = x[:, i + 1] - x_goal
             weight = cfg.terminal_weight if i == n - 1 else 1.0
-            cost += weight * ca.mtimes([error.T, q, error]) + ca.mtimes([u[:, i].T, p, u[:, i]])
+            cost += weight * state_cost(error, q, cfg.position_cost, cfg.distance_smoothing)
+            cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
             constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
@@ -257,6 +261,10 @@ class MpcPlanner:
         s_ub = np.full(self._n_s, np.inf if cfg.allow_slack else 0.0)
         lbx = np.concatenate([x_lb, u_lb, s_lb])
         ubx = np.concatenate([-x_lb, -u_lb, s_ub])
+        # The terminal set: the plan must end (nearly) at rest, so it never outruns the horizon.
+        last = slice(N_STATE * self.horizon + 2, N_STATE * (self.horizon + 1))
+        lbx[last] = np.maximum(lbx[last], -cfg.terminal_speed)
+        ubx[last] = np.minimum(ubx[last], cfg.terminal_speed)
         return lbx, ubx
 
     # ------------------------------------------------------------ state
