@@ -52,10 +52,12 @@ planner_node:
     # --- goal ---
     goal_tolerance: 0.15          # [m]
     goal_speed_tolerance: 0.3     # [m/s]
+    path_lookahead: 2.0           # [m] carrot along a followed path (path_topic_in)
     # --- node only ---
     odom_topic: /odom
     ellipses_topic: /ellipses
     goal_topic: /goal_pose
+    path_topic_in: /plan          # nav_msgs/Path (Nav2's planner); a path and a goal: newer wins
     cmd_force_topic: /cmd_force
     path_topic: /planner/path
     cmd_vel_topic: /cmd_vel
@@ -65,6 +67,7 @@ planner_node:
     control_rate_hz: 20.0         # [Hz]
     odom_timeout: 0.5             # [s]
     ellipses_timeout: 0.3         # [s] older /ellipses -> brake until fresh ones arrive
+    path_timeout: 30.0            # [s] older path -> brake (0 = never stale)
     max_input_ellipses: 100       # rows per /ellipses message used, nearest first
     unknown_velocity_margin: 0.5  # [m] growth of an ellipse with a non-finite velocity
     wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)

@@ -84,6 +84,12 @@ def pose_stamped_to_goal(msg: PoseStamped) -> np.ndarray:
     return np.array([msg.pose.position.x, msg.pose.position.y], dtype=float)
 
 
+def path_to_points(msg: Path) -> np.ndarray:
+    """Return the positions ``(n, 2)`` [m] of a ``nav_msgs/Path`` (orientations ignored)."""
+    return np.array([[pose.pose.position.x, pose.pose.position.y] for pose in msg.poses],
+                    dtype=float).reshape(-1, 2)
+
+
 def goal_to_pose_stamped(goal: Sequence[float], stamp: StampLike, frame_id: str = 'odom',
                          yaw: float = 0.0) -> PoseStamped:
     """Return a ``PoseStamped`` goal at ``[x, y]`` [m]."""

@@ -1,7 +1,7 @@
 """
 ``planner_node``: the ROS wiring of :class:`ellipsoid_planner.mpc.MpcPlanner`.
 
-Subscriptions only store the latest odometry, ellipses and goal; a timer at ``control_rate_hz``
+Subscriptions only store the latest odometry, ellipses, goal, path; a timer at ``control_rate_hz``
 (its own mutually exclusive callback group, so a slow solve never starves the subscriptions)
 asks :func:`ellipsoid_planner.supervisor.supervise` what to do (zero force, brake or plan: the
 safety rules of issue 4 live there) and publishes ``/cmd_force`` (WrenchStamped, force in
@@ -25,8 +25,8 @@ from ellipsoid_nav.diagnostics import diagnostic_array, timing_values
 from ellipsoid_nav.ellipse_array import decode_table, TableFormatError
 from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
-                                           pose_stamped_to_goal, seconds_to_stamp,
-                                           trajectory_to_path)
+                                           path_to_points, pose_stamped_to_goal,
+                                           seconds_to_stamp, trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard, LogLine
@@ -67,6 +67,8 @@ class PlannerNode(Node):
         self.create_subscription(Float64MultiArray, ncfg.ellipses_topic, self._on_ellipses,
                                  qos.reliable(5))
         self.create_subscription(PoseStamped, ncfg.goal_topic, self._on_goal, qos.latched())
+        # volatile: matches Nav2's /plan (reliable, volatile, depth 1) and latched publishers
+        self.create_subscription(Path, ncfg.path_topic_in, self._on_path, qos.reliable(1))
         solve_group = MutuallyExclusiveCallbackGroup()
         self._timer = self.create_timer(1.0 / ncfg.control_rate_hz, self._on_timer,
                                         callback_group=solve_group)
@@ -121,7 +123,14 @@ class PlannerNode(Node):
         self._emit(verdict.logs)
         if verdict.value is not None:
             with self._lock:
-                self._inputs.goal = verdict.value
+                self._inputs.set_goal(verdict.value)
+
+    def _on_path(self, msg: Path) -> None:
+        verdict = self.guard.path(msg.header.frame_id, path_to_points(msg))
+        self._emit(verdict.logs)
+        if verdict.value is not None:
+            with self._lock:
+                self._inputs.set_path(verdict.value, self._now())
 
     def _on_ellipses(self, msg: Float64MultiArray) -> None:
         try:

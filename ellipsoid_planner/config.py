@@ -131,6 +131,11 @@ class PlannerConfig:
     goal_tolerance: float = describe(0.15, 'Goal reached when the position is this close [m]',
                                      above=0.0)
     goal_speed_tolerance: float = describe(0.3, 'and the speed below this [m/s]', low=0.0)
+    # --- global path (issue 14) ---
+    path_lookahead: float = describe(
+        2.0, 'When following a path (path_topic_in), the MPC is solved toward the point this '
+        'far along the path beyond the point nearest to the vehicle (the carrot) [m]',
+        above=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (the problem is ill-posed)."""
@@ -150,6 +155,9 @@ class PlannerNodeConfig:
     ellipses_topic: str = describe('/ellipses', 'Ellipse array input (DESIGN §3)', nonempty=True)
     goal_topic: str = describe('/goal_pose', 'Goal input (geometry_msgs/PoseStamped)',
                                nonempty=True)
+    path_topic_in: str = describe(
+        '/plan', "Global path input (nav_msgs/Path, Nav2's planner topic), followed through a "
+        'carrot path_lookahead ahead; a path and a goal: the newer wins', nonempty=True)
     cmd_force_topic: str = describe('/cmd_force', 'Force command output (WrenchStamped) [N]',
                                     nonempty=True)
     path_topic: str = describe('/planner/path', 'Predicted trajectory output (nav_msgs/Path)',
@@ -167,6 +175,9 @@ class PlannerNodeConfig:
     ellipses_timeout: float = describe(
         0.3, 'Ellipses received longer ago than this brake the vehicle until fresh ones arrive '
         '(a few perception frames) [s]', above=0.0)
+    path_timeout: float = describe(
+        30.0, 'A path received longer ago than this brakes the vehicle until a new path or goal '
+        'arrives [s]; 0 = a path never goes stale', low=0.0)
     max_input_ellipses: int = describe(
         100, 'Rows of an /ellipses message turned into obstacles, nearest to the vehicle first '
         '(bounded cost per message); the rest are counted as ellipses_capped', low=1)

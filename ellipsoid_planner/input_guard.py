@@ -4,10 +4,12 @@ The planner's input checks: what of an odometry, goal or ellipse message it may 
 ``planner_node`` hands every message here before storing it (issue 12); nothing here knows ROS,
 so the rules are tested without it. The rules:
 
-- **frames** (no tf here): odometry must be ``frame_id -> base_frame`` and a goal in
-  ``frame_id``; anything else is refused and counted (``rejected_odom_frame``,
-  ``rejected_goal_frame``). Without accepted odometry the supervisor's no/stale odometry rule
-  sends zero force.
+- **frames** (no tf here): odometry must be ``frame_id -> base_frame`` and a goal or a path
+  in ``frame_id``; anything else is refused and counted (``rejected_odom_frame``,
+  ``rejected_goal_frame``, ``rejected_path_frame``). Without accepted odometry the
+  supervisor's no/stale odometry rule sends zero force.
+- **paths**: every point finite (else ``rejected_path``); an empty path is accepted and
+  clears the path and the goal (the supervisor brakes, ``no_goal``).
 - **ellipse rows, so no obstacle is made to vanish**: a row whose shape is unusable (non-finite
   ``id``, ``stamp``, centre or ``theta``; non-finite, zero or negative radii) makes the WHOLE
   message refused (``rejected_ellipse_messages``, ``rows_unusable_shape`` += its bad rows): the
@@ -40,9 +42,11 @@ VELOCITY_FIELDS = ('vx', 'vy', 'omega')
 # The planner's /diagnostics counters (cumulative), in the order they are published.
 COUNTERS = ('stale_ellipses', 'rejected_ellipse_messages', 'rows_unusable_shape',
             'rows_unusable_velocity', 'ellipses_capped', 'rejected_odom_frame',
-            'rejected_goal_frame', 'rejected_odom', 'rejected_goal', 'bad_ellipses')
-COUNTED_DECISIONS = ('stale_ellipses',)   # decisions counted once per control period
+            'rejected_goal_frame', 'rejected_odom', 'rejected_goal', 'bad_ellipses',
+            'rejected_path_frame', 'rejected_path', 'stale_path')
+COUNTED_DECISIONS = ('stale_ellipses', 'stale_path')   # decisions counted once per control period
 LOG_PERIOD = 2.0   # [s] between repeats of one kind of refusal in the log
+PATH_LOG_PERIOD = 10.0   # [s] between 'new path' lines (a global planner replans at ~1 Hz)
 
 
 @dataclass(frozen=True)
@@ -150,6 +154,13 @@ def goal_frame_problem(frame_id: str, rules: PlannerNodeConfig) -> str:
     return f'goal frame {frame_id!r} is not {rules.frame_id!r} (no tf here)'
 
 
+def path_frame_problem(frame_id: str, rules: PlannerNodeConfig) -> str:
+    """Return why a path in ``frame_id`` is unusable ('' when it is in the fixed frame)."""
+    if frame_id == rules.frame_id:
+        return ''
+    return f'path frame {frame_id!r} is not {rules.frame_id!r} (no tf here)'
+
+
 class Throttle:
     """
     Say whether a line of some kind may be logged now: the first at once, then one per period.
@@ -210,6 +221,28 @@ class InputGuard:
         if not np.all(np.isfinite(goal)):
             return Verdict(None, self._refuse('rejected_goal', 'rejected non-finite goal'))
         return Verdict(goal, (LogLine(f'new goal ({goal[0]:.2f}, {goal[1]:.2f})', False),))
+
+    def path(self, frame_id: str, points: np.ndarray) -> Verdict:
+        """
+        Return the points (n, 2) to store, or ``None`` for a path in a wrong frame or not finite.
+
+        An empty path is returned as it is: storing it clears the path and the goal.
+        """
+        problem = path_frame_problem(frame_id, self.rules)
+        if problem:
+            return Verdict(None, self._refuse('rejected_path_frame', f'rejected {problem}'))
+        points = np.asarray(points, dtype=float).reshape(-1, 2)
+        if not np.all(np.isfinite(points)):
+            bad = int(np.sum(~np.all(np.isfinite(points), axis=1)))
+            return Verdict(None, self._refuse(
+                'rejected_path', f'rejected path: {bad} of {len(points)} poses not finite'))
+        if len(points) == 0:
+            return Verdict(points, (LogLine('empty path: path and goal cleared, braking'),))
+        if not self._throttle.ready('new_path', PATH_LOG_PERIOD):
+            return Verdict(points)
+        end = points[-1]
+        return Verdict(points, (LogLine(f'new path: {len(points)} poses to ({end[0]:.2f}, '
+                                        f'{end[1]:.2f})', False),))
 
     def layout_error(self, error: Exception) -> Verdict:
         """Refuse an ellipse message whose table layout is wrong (``TableFormatError``)."""

@@ -27,6 +27,7 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
 from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.reference_path import ReferencePath
 from ellipsoid_planner.supervisor import PlannerInputs, supervise
 import numpy as np
 from sim_world.config import SimConfig
@@ -315,7 +316,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
                 planner_config: Any = None, sim_config: Any = None, record_every: int = 0,
                 record_frames: tuple[int, ...] = (), measure_velocity: bool = True,
                 max_frames: int = 0, perception: Any = None,
-                deterministic: bool = False) -> EpisodeResult:
+                deterministic: bool = False, path: np.ndarray | None = None) -> EpisodeResult:
     """
     Run one closed-loop episode until the goal is reached, a collision or the time limit.
 
@@ -332,6 +333,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         ``last_stats``) used instead of ``EllipsoidPerception(perception_config)`` (tests).
     :param deterministic: plan with :func:`deterministic_planner_config` (no CPU-time cap), so
         the run does not depend on the machine's speed.
+    :param path: a global path (n, 2) [m] the planner follows instead of tracking the goal
+        (:class:`ReferencePath`, as a ``nav_msgs/Path`` in the node); the sim still ends the
+        episode at the scenario's goal, so give a path that ends there.
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
@@ -348,6 +352,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     planner = MpcPlanner(planner_config)
     rules = PlannerNodeConfig()      # the node's safety rules; inputs here are always fresh
     goal = np.asarray(scenario.goal, dtype=float)[:2]
+    reference = ReferencePath(path) if path is not None else None
 
     wall_start = time.perf_counter()
     perception_ms: list[float] = []
@@ -393,8 +398,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         if truth is not None:
             velocity_rows.extend(velocity_error_rows(frame, t_now, tracks, points, truth))
 
-        command = supervise(planner, PlannerInputs(t_now, state, 0.0, goal, tuple(tracks), 0.0),
-                            rules)
+        command = supervise(planner, PlannerInputs(t_now, state, 0.0, goal, tuple(tracks), 0.0,
+                                                   reference), rules)
         result = command.result
         mpc_ms.append(float(result.solve_ms) if result is not None else 0.0)
         mpc_ok.append(bool(result.ok) if result is not None else True)
