@@ -29,6 +29,7 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
 from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.reference_path import ReferencePath
 from ellipsoid_planner.supervisor import PlannerInputs, supervise
 from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
                                         twist_command)
@@ -341,7 +342,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
                 record_frames: tuple[int, ...] = (), measure_velocity: bool = True,
                 max_frames: int = 0, perception: Any = None,
                 deterministic: bool = False,
-                node_config: PlannerNodeConfig | None = None) -> EpisodeResult:
+                node_config: PlannerNodeConfig | None = None,
+                path: np.ndarray | None = None) -> EpisodeResult:
     """
     Run one closed-loop episode until the goal is reached, a collision or the time limit.
 
@@ -360,6 +362,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         the run does not depend on the machine's speed.
     :param node_config: the planner node's rules (timeouts, base type and unicycle settings);
         default: the node's defaults, or :func:`unicycle_rules` for a unicycle sim.
+    :param path: a global path (n, 2) [m] the planner follows instead of tracking the goal
+        (:class:`ReferencePath`, as a ``nav_msgs/Path`` in the node); the sim still ends the
+        episode at the scenario's goal, so give a path that ends there.
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
@@ -378,6 +383,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     front = PerceptionFrontEnd(perception)     # the sim's points are in the fixed frame
     planner = MpcPlanner(point_planner_config(planner_config, rules))
     goal = np.asarray(scenario.goal, dtype=float)[:2]
+    reference = ReferencePath(path) if path is not None else None
 
     wall_start = time.perf_counter()
     perception_ms: list[float] = []
@@ -425,7 +431,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
 
         plan_state = planned_state(state, observation.heading, observation.yaw_rate, rules)
         command = supervise(planner, PlannerInputs(t_now, plan_state, 0.0, goal, tuple(tracks),
-                                                   0.0), rules)
+                                                   0.0, reference), rules)
         result = command.result
         mpc_ms.append(float(result.solve_ms) if result is not None else 0.0)
         mpc_ok.append(bool(result.ok) if result is not None else True)
