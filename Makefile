@@ -1,7 +1,9 @@
 # ellipsoid_nav developer entry points. Each target builds .venv first if it is missing or stale.
-#   make demo [MAP=map-5] [BASE=unicycle]
+#   make demo [MAP=map-5] [BASE=unicycle] [SENSING=map|lidar] [LASER_OFFSET=0.1]
 #                           closed-loop demo over Fast DDS: 4 processes, a bag under bags/, a PNG
-#                           (BASE=unicycle: a differential-drive base on /cmd_vel)
+#                           (BASE=unicycle: a differential-drive base on /cmd_vel, by default with
+#                           lidar sensing from a laser frame 0.1 m ahead of base_link;
+#                           SENSING= / LASER_OFFSET= override, LASER_OFFSET=0: no laser frame)
 #   make test               the whole pytest suite (what CI runs)
 #   make test-blas          the suite under other OpenBLAS kernels / thread counts (.ci/blas-matrix)
 #   make paper [QUICK=1]    the paper's Table II, motion-error and compute-time figures -> docs/results.md
@@ -14,6 +16,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 MAP ?= map-5
 BASE ?= holonomic
+SENSING ?=
+LASER_OFFSET ?=
 PYTEST_ARGS ?=
 
 SHELL := /bin/bash
@@ -37,7 +41,8 @@ $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py packag
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/ellipsoid-nav demo --map $(MAP) --base $(BASE)
+	$(VENV)/bin/ellipsoid-nav demo --map $(MAP) --base $(BASE) \
+		$(if $(SENSING),--sensing $(SENSING),) $(if $(LASER_OFFSET),--laser-offset $(LASER_OFFSET),)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)

@@ -21,7 +21,12 @@ separate processes (:mod:`ellipsoid_tools.process_graph`: the console scripts wi
 
 ``--base unicycle`` runs the sim's differential-drive base and the planner's feedback
 linearisation (``base_type: unicycle`` for both): the planner publishes ``/cmd_vel``
-``(v, omega)`` and the sim drives on it (:mod:`ellipsoid_planner.unicycle`).
+``(v, omega)`` and the sim drives on it (:mod:`ellipsoid_planner.unicycle`). The unicycle also
+senses like a robot by default: the sim's lidar, from a ``laser`` frame 0.1 m ahead of
+``base_link``, the cloud in that frame (``--sensing map`` / ``--laser-offset 0`` undo it; the
+holonomic base keeps the paper's map points in the fixed frame). The perception parameters the
+run used are written into the bag directory, so ``ellipsoid-nav replay`` places the laser the
+same way (:mod:`ellipsoid_tools.demo_frames`).
 
 The recorder runs on the wall clock (``use_sim_time:=false``): its discovery timer must tick
 while the sim holds ``/clock`` at zero, and rosbag2's log times are wall-clock receive times.
@@ -38,9 +43,13 @@ import tempfile
 import time
 from typing import Any
 
+from ellipsoid_tools.demo_frames import (perception_frame_parameters, resolve_sensing,
+                                         ROBOT_FRAME, sim_frame_parameters,
+                                         write_perception_params)
 from ellipsoid_tools.demo_report import DemoResult, format_report
 from ellipsoid_tools.demo_watcher import DemoWatcher
-from ellipsoid_tools.process_graph import ProcessGraph, REPO_ROOT, ros_environment
+from ellipsoid_tools.process_graph import (CONFIG_DIR, NODE_PARAMS_FILES, ProcessGraph,
+                                           REPO_ROOT, ros_environment)
 from ellipsoid_tools.run_measurements import last_diagnostics, loop_timing
 from ellipsoid_tools.run_plot import plot_bag
 from sim_world.config import BASE_TYPES
@@ -66,6 +75,7 @@ class DemoOptions:
     record: bool = True
     lidar: bool = False
     base_type: str = 'holonomic'          # 'holonomic' (the point mass) or 'unicycle'
+    laser_offset_m: float = 0.0           # > 0: a 'laser' frame this far ahead of base_link [m]
     timeout_s: float = 180.0              # wall-clock limit of the whole demo [s]
     startup_timeout_s: float = 60.0       # recorder subscribed + planner up within this [s]
     real_time_factor: float = DEMO_REAL_TIME_FACTOR   # 0 = the value in config/sim_world.yaml
@@ -101,10 +111,16 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
         params['sensing_mode'] = 'lidar'
     if options.base_type != 'holonomic':
         params['base_type'] = options.base_type
+    params.update(sim_frame_parameters(options.laser_offset_m))
     if options.real_time_factor > 0:
         params['real_time_factor'] = options.real_time_factor
     params.update(options.sim_overrides)
     return params
+
+
+def _perception_parameters(options: DemoOptions) -> dict[str, Any]:
+    """Return the perception node's overrides: where the laser frame sits on the robot."""
+    return perception_frame_parameters(options.laser_offset_m)
 
 
 def _planner_parameters(options: DemoOptions) -> dict[str, Any]:
@@ -154,8 +170,8 @@ def run_demo(options: DemoOptions) -> DemoResult:
     watcher = DemoWatcher()
     graph = ProcessGraph(domain_id=int(env['ROS_DOMAIN_ID']), log_dir=log_dir,
                          grace_s=options.grace_s)
-    _log(options, f'demo: {options.scenario}, {options.base_type} base, '
-                  f'ROS_DOMAIN_ID={graph.domain_id}, node logs in {log_dir}')
+    _log(options, f'demo: {options.scenario}, {options.base_type} base, {_sensing_text(options)}'
+                  f', ROS_DOMAIN_ID={graph.domain_id}, node logs in {log_dir}')
     try:
         result.bag_path = bag_path if options.record else None
         _start_graph(watcher, graph, options, bag_path)
@@ -177,10 +193,20 @@ def run_demo(options: DemoOptions) -> DemoResult:
             tail = proc.log_tail(12)
             if tail:
                 _log(options, f'--- {proc.name} (exit {proc.returncode}) ---\n{tail}')
-    if options.record and bag_path.exists():
+    if options.record and bag_path.is_dir():
+        write_perception_params(bag_path, CONFIG_DIR / NODE_PARAMS_FILES['perception_node'],
+                                _perception_parameters(options))
         _read_bag(result, options, bag_path)
     result.wall_s = time.monotonic() - started
     return result
+
+
+def _sensing_text(options: DemoOptions) -> str:
+    """Return 'lidar sensing, laser 0.10 m ahead of base_link' (what the log line says)."""
+    sensing = 'lidar' if options.lidar else 'map'
+    if options.laser_offset_m == 0.0:
+        return f'{sensing} sensing'
+    return f'{sensing} sensing, laser {options.laser_offset_m:.2f} m ahead of {ROBOT_FRAME}'
 
 
 def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions,
@@ -192,7 +218,7 @@ def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions
         if options.record_topics:
             recorder_params['topics'] = list(options.record_topics)
         graph.start('bag_recorder', parameters=recorder_params, use_sim_time=False)
-    graph.start('perception_node')
+    graph.start('perception_node', parameters=_perception_parameters(options))
     graph.start('sim_world_node', parameters=_sim_parameters(options))
     if options.record:
         gate = tuple(t for t in GATE_TOPICS
@@ -264,9 +290,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--base', default='holonomic', choices=BASE_TYPES, dest='base_type',
                         help="vehicle base: 'holonomic' (the paper's point mass, /cmd_force) or "
                              "'unicycle' (a differential drive on /cmd_vel; default "
-                             '%(default)s)')
-    parser.add_argument('--lidar', action='store_true',
-                        help="the sim's ray-cast lidar instead of the map's points")
+                             '%(default)s). unicycle implies --sensing lidar --laser-offset '
+                             '0.1 unless those are given')
+    parser.add_argument('--sensing', choices=('map', 'lidar'), default=None,
+                        help="'map': every obstacle point (the paper), 'lidar': the sim's "
+                             'ray-cast lidar (default: lidar for the unicycle, map for the '
+                             'holonomic base)')
+    parser.add_argument('--lidar', action='store_const', const='lidar', dest='sensing',
+                        help='same as --sensing lidar')
+    parser.add_argument('--laser-offset', type=float, default=None, dest='laser_offset_m',
+                        metavar='M',
+                        help="put the sensor in a 'laser' frame M metres ahead of base_link, "
+                             'the cloud in that frame; perception gets the frame as '
+                             'sensor_frames/sensor_poses (default: 0.1 for the unicycle, 0 = '
+                             'no laser frame for the holonomic base)')
     parser.add_argument('--real-time-factor', type=float, default=DEMO_REAL_TIME_FACTOR,
                         help='sim seconds per wall second (default %(default)s; 0 = the value '
                              'in config/sim_world.yaml)')
@@ -277,14 +314,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--no-png', action='store_true', help='do not draw the figure')
 
 
+def options_from_args(args: argparse.Namespace) -> DemoOptions:
+    """Build :class:`DemoOptions` from the flags (sensing and laser: the base's defaults)."""
+    lidar, laser_offset_m = resolve_sensing(args.base_type, args.sensing, args.laser_offset_m)
+    return DemoOptions(scenario=args.scenario, out_dir=Path(args.out), bag_name=args.bag_name,
+                       record=not args.no_record, lidar=lidar, base_type=args.base_type,
+                       laser_offset_m=laser_offset_m, timeout_s=args.timeout_s,
+                       real_time_factor=args.real_time_factor, lockstep=not args.free_run,
+                       png=not args.no_png)
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``ellipsoid-nav demo``; exit code 0 when the vehicle reached the goal."""
-    options = DemoOptions(scenario=args.scenario, out_dir=Path(args.out),
-                          bag_name=args.bag_name, record=not args.no_record, lidar=args.lidar,
-                          base_type=args.base_type,
-                          timeout_s=args.timeout_s, real_time_factor=args.real_time_factor,
-                          lockstep=not args.free_run, png=not args.no_png)
-    result = run_demo(options)
+    result = run_demo(options_from_args(args))
     print(format_report(result))
     return 0 if result.reached else 1
 

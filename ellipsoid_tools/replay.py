@@ -7,8 +7,10 @@ PerceptionFrontEnd`: pose history, stamp rules, update, background step) one aft
 in log-time order, each with its own header stamp, so the same bag and config always give the
 same ellipses. Points not in the fixed frame are moved into it with the odometry pose nearest
 in time (by header stamp; replay knows the whole bag's odometry beforehand) and the sensor's
-offset on the robot from ``--sensor-pose``, else the bag's ``/tf_static``, else the config's
-``sensor_frames`` / ``sensor_poses``; a frame none of them places is rejected and counted as
+offset on the robot from ``--sensor-pose``, else the bag's ``/tf_static``, else the
+``sensor_frames`` / ``sensor_poses`` of the perception params recorded in the bag directory
+(``ellipsoid-nav demo`` writes them there), else those of ``--config``; a frame none of them
+places is rejected and counted as
 ``unknown_frame`` (as ``perception_node`` does). With ``--planner``
 the MPC runs after every frame from the nearest odometry towards ``/goal_pose``.
 
@@ -78,12 +80,12 @@ def _front_end(options: ReplayOptions, inputs: dict[str, Any], tree: dict[str, A
     from ellipsoid_perception.config import PerceptionConfig, PerceptionNodeConfig
     from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
     from ellipsoid_perception.pipeline import EllipsoidPerception
-    from ellipsoid_tools.replay_inputs import sensor_offsets
+    from ellipsoid_tools.replay_inputs import recorded_sensor_poses, sensor_offsets
 
     node = PerceptionNodeConfig.from_yaml(options.config)   # its sensor_frames / sensor_poses
+    configured = {**node.static_poses(), **recorded_sensor_poses(options.bag)}
     offsets = sensor_offsets((m.header.frame_id for _, m in inputs['source']),
-                             inputs['odom'].child_frame, tree, options.sensor_pose,
-                             node.static_poses())
+                             inputs['odom'].child_frame, tree, options.sensor_pose, configured)
     front = PerceptionFrontEnd(EllipsoidPerception(PerceptionConfig.from_yaml(options.config)),
                                options.fixed_frame, options.odom_max_dt, None, offsets,
                                inputs['odom'].child_frame or node.base_frame)
@@ -211,8 +213,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--fixed-frame', default='odom', help='fixed frame (default odom)')
     parser.add_argument('--sensor-pose', default='',
                         help='x,y,yaw of the sensor in the odometry child frame [m, rad]; '
-                             'default: from the bag /tf_static, else the config sensor_poses '
-                             '(a frame none places is rejected: unknown_frame)')
+                             'default: from the bag /tf_static, else the sensor_poses recorded in '
+                             'the bag directory (perception_params.yaml, written by the demo), '
+                             'else those of --config (a frame none places is rejected: '
+                             'unknown_frame)')
     parser.add_argument('--config', default=str(DEFAULT_CONFIG), help='perception YAML')
     parser.add_argument('--planner', action='store_true',
                         help='also run the MPC after every frame (writes /cmd_force)')

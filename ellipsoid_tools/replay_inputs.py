@@ -6,15 +6,20 @@ the odometry as a :class:`PoseTimeline` (poses for the front end's pose history,
 the MPC start state), the goal, the ground truth and the recorded ``/ellipses``.
 :func:`sensor_offsets` turns ``/tf_static`` (and the node's ``sensor_frames`` / ``sensor_poses``)
 into the front end's static sensor poses: the same ones ``perception_node`` uses without tf2.
+:func:`recorded_sensor_poses` reads those the recording's perception used from the params file
+``ellipsoid-nav demo`` writes into its bag directory (no tf2 here, so no ``/tf_static``).
 """
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from ellipsoid_common.track import Track
 from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
 from ellipsoid_nav.nav_conversions import pose_stamped_to_goal, quaternion_to_yaw, stamp_to_seconds
+from ellipsoid_perception.config import PerceptionNodeConfig
 from ellipsoid_perception.poses import compose, IDENTITY, Pose
+from ellipsoid_tools.demo_frames import recorded_params_file
 from ellipsoid_tools.replay_truth import TruthTimeline
 import numpy as np
 
@@ -120,6 +125,18 @@ def sensor_offsets(frames: Iterable[str], robot_frame: str, tree: StaticTree,
         if offset is not None:
             offsets[frame] = offset
     return offsets
+
+
+def recorded_sensor_poses(bag: str | Path) -> dict[str, Pose]:
+    """
+    Return the sensor poses the recording's perception used (its ``sensor_frames/_poses``).
+
+    Read from the perception params file in the bag directory
+    (:data:`ellipsoid_tools.demo_frames.RECORDED_PERCEPTION_PARAMS`); ``{}`` when the bag has
+    none (a bare file, a bag from elsewhere, the committed bags).
+    """
+    path = recorded_params_file(bag)
+    return {} if path is None else PerceptionNodeConfig.from_yaml(path).static_poses()
 
 
 def load_inputs(bag: Any, source: str, odom_topic: str) -> dict[str, Any]:
