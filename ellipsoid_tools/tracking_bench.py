@@ -23,10 +23,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import multiprocessing
-import os
 from pathlib import Path
-import platform
-import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +33,7 @@ from ellipsoid_perception.classic_tracker import ClassicTracker
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_tools import report_sections, tracking_labels
+from ellipsoid_tools.provenance import git_commit, machine_description
 from ellipsoid_tools.tracking_metrics import evaluate, match_tracks, pool
 from ellipsoid_tools.tracking_sources import (bag_frames, drive_reference, lidar_sequence,
                                               Sequence, TruthFrame, TruthObject)
@@ -236,29 +234,6 @@ def format_person_table(rows: list[dict[str, Any]]) -> str:
     return '\n'.join(lines)
 
 
-def machine() -> str:
-    """Return the host, CPU model and core count."""
-    model = platform.processor() or 'cpu'
-    try:
-        for line in Path('/proc/cpuinfo').read_text().splitlines():
-            if line.startswith('model name'):
-                model = line.split(':', 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return (f'{platform.node()}, {model}, {os.cpu_count()} cores, '
-            f'Python {platform.python_version()}')
-
-
-def git_commit() -> str:
-    """Return the short commit of the checkout (``+dirty`` with local changes)."""
-    def git(*args: str) -> str:
-        return subprocess.run(['git', *args], cwd=ROOT, capture_output=True, text=True,
-                              check=False).stdout.strip()
-    commit = git('rev-parse', '--short', 'HEAD') or 'unknown'
-    return commit + ('+dirty' if git('status', '--porcelain', '--untracked-files=no') else '')
-
-
 def section(command: str, table: list[dict], real_rows: list[dict], png: Path | None,
             options: argparse.Namespace, wall_s: float) -> str:
     """Return the Markdown section of the report (without the markers)."""
@@ -267,7 +242,7 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
               if r['method'] == METHODS[0] and r['source'].startswith('sim')}
     parts = [
         '## Tracking benchmark (ground truth): ours vs the classic tracker', '',
-        f'`{command}` — commit {git_commit()}, {machine()}, '
+        f'`{command}` — commit {git_commit()}, {machine_description()}, '
         f'{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, '
         f'{wall_s / 60:.1f} min.', '',
         f'Sim: lidar 360 beams, range noise 0.01 m, at 20 and 5 Hz, on {maps} and '

@@ -16,12 +16,16 @@ from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.tracking import Tracker
+from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_tools.closed_loop import run_episode
 import numpy as np
 import pytest
 from sim_world.config import SimConfig
 
 LIDAR_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'perception_lidar.yaml'
+# The paper's (slow) planner profile: the vehicle drives for ~6 s past the static walls, so the
+# p90 is taken over hundreds of static track-frames (the fast default reaches Map-4 in ~1.4 s).
+PAPER_PLANNER = LIDAR_CONFIG.with_name('planner_paper.yaml')
 GATE_M = 0.2
 STATIC_P90_BOUND = 0.2      # [m/s] issue 16 target for sim lidar
 WARMUP_FRAMES = 5
@@ -103,8 +107,9 @@ def test_centre_mode_ignores_point_sets():
 @pytest.mark.parametrize('scenario', ['map-1', 'map-4'])
 def test_lidar_static_structure_speed_p90(scenario):
     config = PerceptionConfig.from_yaml(LIDAR_CONFIG)
-    result = run_episode(scenario, config, sim_config=SimConfig(sensing_mode='lidar'),
-                         deterministic=True, max_frames=80)
+    result = run_episode(scenario, config, PlannerConfig.from_yaml(PAPER_PLANNER),
+                         sim_config=SimConfig(sensing_mode='lidar'), deterministic=True,
+                         max_frames=80)
     rows = result.velocity_errors
     rows = rows[rows[:, 3] >= WARMUP_FRAMES]
     static = (np.hypot(rows[:, 7], rows[:, 8]) == 0.0) & (rows[:, 9] == 0.0)
