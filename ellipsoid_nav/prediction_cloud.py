@@ -1,5 +1,5 @@
 """
-The predicted-obstacle cloud of ``perception_node``: Nav2's costmap input (DESIGN §5).
+The predicted-obstacle cloud of ``perception_node``: Nav2's costmap input (DESIGN §4).
 
 Declares the :class:`ellipsoid_perception.prediction.PredictionConfig` parameters on the node,
 creates the ``PointCloud2`` publisher and, per answered frame, publishes the points filling the

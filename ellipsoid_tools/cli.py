@@ -70,7 +70,12 @@ def main(argv: list[str] | None = None) -> int:
     """Parse the command line and run the chosen subcommand; return its exit code."""
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(chosen_command(argv))
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown and getattr(args, '_delegate', None) is None:
+        parser.error(f'unrecognized arguments: {" ".join(unknown)}')
+    if getattr(args, '_delegate', None) is not None:
+        # A delegating benchmark (bench mpc/perception/clustering) owns every word after its name.
+        args.rest = argv[argv.index(args.bench) + 1:]
     if not getattr(args, 'command', None):
         parser.print_help()
         return 2

@@ -38,7 +38,7 @@ DEMO_TOPICS = [
 ]
 LOG_TIME_SOURCES = ('system', 'node')
 # Disk space held back while recording, freed for metadata.yaml when the disk fills [bytes]
-# (the demo's 13 topics need ~10 KiB).
+# (the demo's 14 topics need ~10 KiB).
 METADATA_RESERVE_BYTES = 64 * 1024
 
 LogLine = tuple[str, str]   # (level: 'info' or 'error', text)
