@@ -1,7 +1,7 @@
-# planner_node parameters, the default (fast) profile of issue 13 (ellipsoid_planner/config.py
-# documents every one; `ros2 param describe` shows the same text). Table I of Kaymaz & Ure 2023
-# where the paper gives a value and the profile does not change it; the paper's own profile is
-# config/planner_paper.yaml. dt and the vehicle radius are the team-wide choices of DESIGN §7.
+# planner_node parameters, the default profile (ellipsoid_planner/config.py documents every one;
+# `ros2 param describe` shows the same text): Table I of Kaymaz & Ure 2023 plus our guide round
+# the ellipses. config/planner_fast.yaml is the fast profile of issue 13 (opt-in),
+# config/planner_paper.yaml the paper's own MPC (Table I, no guide). dt and the vehicle radius are the team-wide choices of DESIGN §7.
 planner_node:
   ros__parameters:
     # --- MPC model and horizon ---
@@ -10,12 +10,12 @@ planner_node:
     mass: 1.0                     # [kg] (Table I)
     discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
     # --- costs ---
-    q_diag: [10.0, 10.0, 0.0, 0.0]  # position only (Table I eye(4) also weighs velocity: crawls)
-    p_diag: [0.01, 0.01]          # (Table I diag(.1, .1))
-    position_cost: distance       # sqrt(e' Q e + eps^2): a bounded pull, time-to-go like
+    q_diag: [1.0, 1.0, 1.0, 1.0]  # Q = eye(4) (Table I); the fast profile: config/planner_fast.yaml
+    p_diag: [0.1, 0.1]            # P = diag(.1, .1) (Table I)
+    position_cost: quadratic      # e' Q e, as eq. (mpc)
     distance_smoothing: 0.5       # [m] eps: quadratic near the goal
     terminal_weight: 1.0          # 1 = no separate terminal cost
-    terminal_speed: 0.0           # [m/s] the plan ends at rest: speed never outruns the horizon
+    terminal_speed: 1000.0        # [m/s] above v_max = no terminal constraint, as in the paper
     slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
                                   # obstacles (python -m ellipsoid_tools.planner_bench), hence 100
     tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry

@@ -1,10 +1,12 @@
 """
 Every planner parameter in one typed config (Table I of the paper plus what it leaves open).
 
-Two profiles, each one parameter file: the defaults here = ``config/planner.yaml`` (the fast
-profile of issue 13: a smoothed-distance, time-to-go position cost, no velocity weight, a plan
-that must end at rest inside the horizon, and the guide), and ``config/planner_paper.yaml``
-(Table I: ``Q = I``, quadratic tracking, no terminal constraint, no guide).
+Three profiles, each one parameter file: the defaults here = ``config/planner.yaml`` (Table I
+with our guide round the ellipses), ``config/planner_fast.yaml`` (the fast profile of issue 13:
+a smoothed-distance, time-to-go position cost, no velocity weight, a plan that must end at rest
+inside the horizon, and the guide; opt-in until it is as safe as the default on the random
+suite) and ``config/planner_paper.yaml`` (Table I: ``Q = I``, quadratic tracking, no terminal
+constraint, no guide).
 
 ``PlannerConfig`` is the MPC core's config (no ROS); ``PlannerNodeConfig`` holds what only the
 ROS shell needs (topics, rates, timeouts). Both live in ``config/planner.yaml`` under
@@ -44,24 +46,25 @@ class PlannerConfig:
         choices=DISCRETISATIONS)
     # --- costs (Table I) ---
     q_diag: list[float] = describe(
-        [10.0, 10.0, 0.0, 0.0], 'Tracking weight Q diagonal on (px, py, vx, vy). Default (fast '
-        "profile): position only, with the 'distance' cost; Table I: eye(4), which also weighs "
-        'velocity, so the vehicle crawls (config/planner_paper.yaml)', length=4, low=0.0)
-    p_diag: list[float] = describe([0.01, 0.01], 'Control weight P diagonal on (Fx, Fy) '
-                                                 '[1/N^2] (Table I diag(.1, .1))',
+        [1.0, 1.0, 1.0, 1.0], 'Tracking weight Q diagonal on (px, py, vx, vy) (Table I eye(4), '
+        'which also weighs velocity, so the vehicle slows long before the goal; the fast '
+        "profile, config/planner_fast.yaml: position only with the 'distance' cost)",
+        length=4, low=0.0)
+    p_diag: list[float] = describe([0.1, 0.1], 'Control weight P diagonal on (Fx, Fy) '
+                                               '[1/N^2] (Table I diag(.1, .1); fast profile 0.01)',
                                    length=2, low=0.0)
     terminal_weight: float = describe(
         1.0, 'Multiplier of Q on the last stage (1 = the paper: no separate terminal cost)',
         low=0.0)
     position_cost: str = describe(
-        'distance', "Stage cost of the position error: 'quadratic' e'Qe (the paper) or "
+        'quadratic', "Stage cost of the position error: 'quadratic' e'Qe (the paper) or "
         "'distance' sqrt(e'Qe + eps^2), a smoothed distance (time-to-go) whose pull is bounded",
         choices=POSITION_COSTS)
     distance_smoothing: float = describe(
         0.5, "eps of the 'distance' position cost [m]: quadratic within about eps of the goal",
         above=0.0)
     terminal_speed: float = describe(
-        0.0, 'Bound on each velocity component of the last planned state [m/s]: 0 makes the '
+        1000.0, 'Bound on each velocity component of the last planned state [m/s]: 0 makes the '
         'plan end at rest (a terminal set from which the vehicle can always stop inside the '
         "horizon's view); a value above v_max is no terminal constraint (the paper)", low=0.0)
     slack_weight: float = describe(

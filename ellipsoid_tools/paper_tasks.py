@@ -45,11 +45,13 @@ RANDOM_SEED_BASE = 1000
 # hopeless solves of bad baselines run 12x longer (the full run then takes hours, measured).
 BENCH_MAX_CPU_TIME_S = 0.04
 CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
-# The planner profiles every report compares: the default (fast, the nodes' planner.yaml) and
-# the paper's Table I (no guide), each one parameter file.
-PROFILES: dict[str, str] = {'fast': 'planner.yaml', 'paper': 'planner_paper.yaml'}
-PROFILE_LABELS: dict[str, str] = {'fast': 'fast (default)', 'paper': 'paper (Table I)'}
-DEFAULT_PROFILE = 'fast'
+# The planner profiles every report compares, each one parameter file: the default (the nodes'
+# planner.yaml: Table I + our guide), the fast profile of issue 13 and the paper's Table I MPC.
+PROFILES: dict[str, str] = {'default': 'planner.yaml', 'fast': 'planner_fast.yaml',
+                            'paper': 'planner_paper.yaml'}
+PROFILE_LABELS: dict[str, str] = {'default': 'default (Table I + guide)',
+                                  'fast': 'fast (issue 13)', 'paper': 'paper (Table I)'}
+DEFAULT_PROFILE = 'default'
 SUITE_DESCRIPTION = ('`sim_world.generator.generate_scenario(seed, n_static=3 + seed % 3, '
                      'n_moving=1 + (seed // 3) % 3, difficulty=0.5, '
                      'layout=corridor if seed % 4 == 3 else arena)`')

@@ -1,6 +1,7 @@
-"""The default (fast) planner profile against the physical limit (issue 13), deterministic."""
+"""The fast planner profile (config/planner_fast.yaml) against the physical limit (issue 13)."""
 import dataclasses
 import math
+from pathlib import Path
 
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.limits import bang_bang_time
@@ -12,6 +13,8 @@ from sim_world.scenario import load_scenario
 
 FREE_SPACE_RATIO = 1.3   # issue 13 targets: time to goal / bang-bang bound
 MAP_RATIO = 1.5
+FAST = PlannerConfig.from_yaml(Path(__file__).resolve().parents[1] / 'config'
+                               / 'planner_fast.yaml')
 
 
 def test_bang_bang_time_per_axis_and_along_the_diagonal():
@@ -27,7 +30,7 @@ def test_bang_bang_time_per_axis_and_along_the_diagonal():
 def test_free_space_is_within_the_target_of_the_bound(goal):
     scenario = dataclasses.replace(load_scenario('map-5'), obstacles=[], start=(0.0, 0.0),
                                    goal=goal, name='free')
-    episode = run_episode(scenario, planner_config=PlannerConfig(), perception=_NoObstacles(),
+    episode = run_episode(scenario, planner_config=FAST, perception=_NoObstacles(),
                           measure_velocity=False, deterministic=True)
     assert episode.reached
     assert time_ratio(episode, scenario) <= FREE_SPACE_RATIO
@@ -35,7 +38,7 @@ def test_free_space_is_within_the_target_of_the_bound(goal):
 
 def test_map_3_is_within_the_target_of_the_bound_and_keeps_the_margin():
     scenario = load_scenario('map-3')
-    config = PlannerConfig()
+    config = FAST
     episode = run_episode(scenario, planner_config=config, measure_velocity=False,
                           deterministic=True)
     assert episode.reached, episode.status

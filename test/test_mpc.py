@@ -22,6 +22,7 @@ SUBSTEPS = 10   # collision checks between control steps
 
 
 PAPER = PlannerConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml')
+FAST = PlannerConfig.from_yaml(REPO / 'config' / 'planner_fast.yaml')
 
 
 @pytest.fixture(scope='module')
@@ -265,10 +266,14 @@ def test_config_rejects_ill_posed_values():
 def test_planner_yaml_is_the_default_profile_and_the_paper_file_holds_table_i():
     config = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert config == PlannerConfig()
-    assert (config.position_cost, config.terminal_speed, config.guide) == ('distance', 0.0, True)
+    assert (config.q_diag, config.p_diag, config.position_cost, config.guide) == (
+        [1.0] * 4, [0.1, 0.1], 'quadratic', True)
+    assert (FAST.position_cost, FAST.terminal_speed, FAST.guide) == ('distance', 0.0, True)
+    assert FAST.q_diag == [10.0, 10.0, 0.0, 0.0] and FAST.p_diag == [0.01, 0.01]
     node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert node_config == PlannerNodeConfig()
-    for profile in (config, PAPER):
+    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_fast.yaml') == node_config
+    for profile in (config, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
             20, 0.15, 20.0, 20.0, 1.0)
     assert PAPER.q_diag == [1.0] * 4 and PAPER.p_diag == [0.1, 0.1]
@@ -277,8 +282,8 @@ def test_planner_yaml_is_the_default_profile_and_the_paper_file_holds_table_i():
     assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml') == node_config
 
 
-def test_the_default_plan_ends_at_rest(planner):
-    planner.reset()
+def test_the_fast_profile_plan_ends_at_rest():
+    planner = MpcPlanner(FAST)
     result = planner.solve(np.array([0.0, 0.0, 8.0, -3.0]), np.array([10.0, 0.0]), [], 0.0)
     assert result.ok
     assert_allclose(result.trajectory[-1, 2:], 0.0, atol=1e-6)

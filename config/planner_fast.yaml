@@ -1,0 +1,87 @@
+# planner_node parameters, the fast profile of issue 13 (opt-in: pass this file instead of
+# config/planner.yaml). ellipsoid_planner/config.py documents every parameter. A smoothed-distance
+# (time-to-go) position cost with no velocity weight and a plan that must end at rest inside the
+# horizon: 1.05-1.72x the bang-bang bound on the maps (docs/results_profiles.md), but it collided
+# on random-suite seed 1012 where the default did not, so it is not the default yet. The paper's
+# own profile is config/planner_paper.yaml. dt and the vehicle radius are the team-wide choices of DESIGN §7.
+planner_node:
+  ros__parameters:
+    # --- MPC model and horizon ---
+    dt: 0.05                      # [s] MPC step = control period (ours; the paper gives none)
+    horizon: 20                   # N (Table I)
+    mass: 1.0                     # [kg] (Table I)
+    discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
+    # --- costs ---
+    q_diag: [10.0, 10.0, 0.0, 0.0]  # position only (Table I eye(4) also weighs velocity: crawls)
+    p_diag: [0.01, 0.01]          # (Table I diag(.1, .1))
+    position_cost: distance       # sqrt(e' Q e + eps^2): a bounded pull, time-to-go like
+    distance_smoothing: 0.5       # [m] eps: quadratic near the goal
+    terminal_weight: 1.0          # 1 = no separate terminal cost
+    terminal_speed: 0.0           # [m/s] the plan ends at rest: speed never outruns the horizon
+    slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
+                                  # obstacles (python -m ellipsoid_tools.planner_bench), hence 100
+    tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry
+    slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
+    psi: 0.15                     # relaxed-constraint sensitivity (Table I)
+    allow_slack: true
+    # --- bounds (Table I) ---
+    u_max: 20.0                   # [N] per axis
+    v_max: 20.0                   # [m/s] per axis
+    # --- obstacles ---
+    max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
+    vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
+    safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
+    enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)
+    max_extrapolation: 1.0        # [s]
+    max_obstacle_range: 50.0      # [m]
+    # --- global guide (ours; guide: false = the paper's MPC, which tracks the goal directly) ---
+    guide: true                   # blocked straight line -> virtual goal along a grid path
+    guide_resolution: 0.1         # [m] grid cell
+    guide_padding: 4.0            # [m] grid covers the ellipses, at most this beyond the box
+    guide_window: 20.0            # [m] half-size of the window round the vehicle (far goals)
+    guide_lookahead: 1.0          # [m] carrot arc length along the path
+    guide_margin: 0.1             # [m] extra ellipse growth on the grid
+    guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
+    guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
+    # --- IPOPT and warm start ---
+    stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
+    stall_multiplier: 0.001       # a collision multiplier above this = the plan is blocked
+    detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
+    detour_hold: 1.0              # [s]
+    guess_speed: 3.0              # [m/s] straight-line detour guess
+    max_iter: 100
+    max_cpu_time: 0.04            # [s]
+    tol: 0.0001
+    acceptable_tol: 0.01
+    warm_start: true
+    hessian_approximation: exact
+    # --- goal ---
+    goal_tolerance: 0.15          # [m]
+    goal_speed_tolerance: 0.3     # [m/s]
+    path_lookahead: 2.0           # [m] carrot along a followed path (path_topic_in)
+    # --- node only ---
+    odom_topic: /odom
+    ellipses_topic: /ellipses
+    goal_topic: /goal_pose
+    path_topic_in: /plan          # nav_msgs/Path (Nav2's planner); a path and a goal: newer wins
+    cmd_force_topic: /cmd_force
+    path_topic: /planner/path
+    cmd_vel_topic: /cmd_vel
+    publish_cmd_vel: false        # holonomic: also the next-step (vx, vy) on cmd_vel_topic
+    base_type: holonomic          # or unicycle: (v, omega) on cmd_vel_topic, point l ahead planned
+    unicycle_lookahead_m: 0.1     # [m] l; the MPC avoids obstacles with vehicle_radius + l
+    unicycle_max_speed_mps: 3.0   # [m/s] |v| of the commands (the base's limit)
+    unicycle_max_yaw_rate_rps: 6.0  # [rad/s] |omega| of the commands (the base's limit)
+    frame_id: odom                # odometry and goals in another frame are rejected
+    base_frame: base_link         # expected odometry child_frame_id
+    control_rate_hz: 20.0         # [Hz]
+    odom_timeout: 0.5             # [s]
+    ellipses_timeout: 0.3         # [s] older /ellipses -> brake until fresh ones arrive
+    path_timeout: 30.0            # [s] older path -> brake (0 = never stale)
+    max_input_ellipses: 100       # rows per /ellipses message used, nearest first
+    unknown_velocity_margin: 0.5  # [m] growth of an ellipse with a non-finite velocity
+    wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)
+    twist_in_child_frame: false
+    log_period: 5.0               # [s]
+    executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded
+    debug_solves: false
