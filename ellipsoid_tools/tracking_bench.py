@@ -235,14 +235,14 @@ def format_person_table(rows: list[dict[str, Any]]) -> str:
 
 
 def section(command: str, table: list[dict], real_rows: list[dict], png: Path | None,
-            options: argparse.Namespace, wall_s: float) -> str:
-    """Return the Markdown section of the report (without the markers)."""
+            options: argparse.Namespace, wall_s: float, commit: str) -> str:
+    """Return the Markdown section of the report (without the markers); ``commit`` as run."""
     maps = ', '.join(options.maps) if options.maps else 'none'
     drives = {r['source'].split(',')[0]: f"{r['reached']} of {r['scenarios']}" for r in table
               if r['method'] == METHODS[0] and r['source'].startswith('sim')}
     parts = [
         '## Tracking benchmark (ground truth): ours vs the classic tracker', '',
-        f'`{command}` — commit {git_commit()}, {machine_description()}, '
+        f'`{command}` — commit {commit}, {machine_description()}, '
         f'{datetime.datetime.now(datetime.timezone.utc):%Y-%m-%d %H:%M} UTC, '
         f'{wall_s / 60:.1f} min.', '',
         f'Sim: lidar 360 beams, range noise 0.01 m, at 20 and 5 Hz, on {maps} and '
@@ -365,6 +365,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
     if argv is None:
         argv = sys.argv[sys.argv.index('tracking') + 1:] if 'tracking' in sys.argv else []
     started = time.perf_counter()
+    commit = git_commit()   # before the run writes its own PNG into the tree
     tasks: list[tuple[str, Any]] = [('real', s) for s in REAL_SOURCES
                                     if not args.no_real and BAG.is_dir()]
     tasks += [('sim', (name, 0)) for name in args.maps]
@@ -390,7 +391,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         plot_timeline(real_rows, png)
     command = 'ellipsoid-nav bench tracking ' + ' '.join(argv)
     text = section(command.strip(), table, real_rows, png, args,
-                   time.perf_counter() - started)
+                   time.perf_counter() - started, commit)
     report_sections.write_section(out, report_sections.TRACKING, text)
     print(format_table(table))
     if real_rows:
