@@ -9,9 +9,7 @@ test shows what it repairs. After it, both read every flushed message, in order,
 """
 from __future__ import annotations
 
-import os
 from pathlib import Path
-import signal
 import subprocess
 import sys
 
@@ -19,6 +17,7 @@ from ellipsoid_nav.bag import BagWriter, make_qos_dict, open_bag
 from ellipsoid_nav.bag import metadata as md
 from ellipsoid_nav.bag.mcap_file import has_footer
 from ellipsoid_nav.bag.reindex import reindex
+from killed_writer import sigkilled_bag
 from mcap.reader import make_reader
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -26,46 +25,13 @@ from rosbags.rosbag2 import Reader
 from std_msgs.msg import Int32
 
 T0 = 1_000_000_000   # [ns]
-KILLED_WRITER = """
-import sys, time
-from pathlib import Path
-from rclpy.serialization import serialize_message
-from std_msgs.msg import Int32
-from ellipsoid_nav.bag import BagWriter, make_qos_dict
-writer = BagWriter(Path(sys.argv[1]), flush_every_s=None)
-writer.add_topic('/count', 'std_msgs/msg/Int32', [make_qos_dict('best_effort', depth=5)])
-writer.add_topic('/other', 'std_msgs/msg/Int32')
-i = 0
-while True:
-    writer.write('/count', serialize_message(Int32(data=i)), 1_000_000_000 + 1000 * i)
-    if i % 10 == 0:
-        writer.write('/other', serialize_message(Int32(data=-i)), 1_000_000_000 + 1000 * i + 1)
-    i += 1
-    if i % 25 == 0:
-        writer.flush()
-        print(i, flush=True)
-    time.sleep(0.0005)
-"""
 
 
 @pytest.fixture()
 def killed_bag(tmp_path: Path) -> tuple[Path, int]:
     """Return a bag whose writer was SIGKILLed and how many /count messages it had flushed."""
     bag_dir = tmp_path / 'killed'
-    child = subprocess.Popen([sys.executable, '-c', KILLED_WRITER, str(bag_dir)],
-                             stdout=subprocess.PIPE, text=True)
-    flushed = 0
-    try:
-        while flushed < 200:
-            line = child.stdout.readline()
-            assert line, 'writer process died early'
-            flushed = int(line)
-    finally:
-        os.kill(child.pid, signal.SIGKILL)
-        child.wait(timeout=10)
-        child.stdout.close()
-    assert child.returncode == -signal.SIGKILL
-    return bag_dir, flushed
+    return bag_dir, sigkilled_bag(bag_dir, 200, other_topic=True)
 
 
 def _mcap_counts(path: Path) -> dict[str, int]:

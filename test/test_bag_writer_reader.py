@@ -13,9 +13,6 @@ import io
 import os
 from pathlib import Path
 import shutil
-import signal
-import subprocess
-import sys
 
 from ellipsoid_nav.bag import (BagFormatError, BagWriter, make_qos_dict, message_definition,
                                open_bag, type_description_hash)
@@ -24,6 +21,7 @@ from ellipsoid_nav.bag.reindex import reindex
 from ellipsoid_nav.bag.writer import BagDiskFullError, RESERVE_FILE
 from ellipsoid_tools import cli
 from geometry_msgs.msg import PoseStamped, WrenchStamped
+from killed_writer import sigkilled_bag
 from nav_msgs.msg import Odometry
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
@@ -201,40 +199,9 @@ def test_file_cut_anywhere_keeps_a_prefix_of_complete_chunks(tmp_path: Path) -> 
     assert previous >= 80
 
 
-KILLED_WRITER = """
-import sys, time
-from pathlib import Path
-from rclpy.serialization import deserialize_message, serialize_message
-from std_msgs.msg import Int32
-from ellipsoid_nav.bag import BagWriter
-writer = BagWriter(Path(sys.argv[1]), flush_every_s=None)
-writer.add_topic('/count', 'std_msgs/msg/Int32')
-i = 0
-while True:
-    writer.write('/count', serialize_message(Int32(data=i)), 1_000_000_000 + 1000 * i)
-    i += 1
-    if i % 25 == 0:
-        writer.flush()
-        print(i, flush=True)
-    time.sleep(0.0005)
-"""
-
-
 def test_sigkilled_writer_leaves_readable_messages(tmp_path: Path) -> None:
     bag_dir = tmp_path / 'killed'
-    child = subprocess.Popen([sys.executable, '-c', KILLED_WRITER, str(bag_dir)],
-                             stdout=subprocess.PIPE, text=True)
-    flushed = 0
-    try:
-        while flushed < 300:
-            line = child.stdout.readline()
-            assert line, 'writer process died early'
-            flushed = int(line)
-    finally:
-        os.kill(child.pid, signal.SIGKILL)
-        child.wait(timeout=10)
-        child.stdout.close()
-    assert child.returncode == -signal.SIGKILL
+    flushed = sigkilled_bag(bag_dir, 300)
     assert not (bag_dir / 'metadata.yaml').exists()
     counts = read_counts(bag_dir)
     assert len(counts) >= flushed
