@@ -9,8 +9,6 @@ No ROS graph: messages are serialized with ``rclpy.serialization`` only.
 from __future__ import annotations
 
 import errno
-import io
-import os
 from pathlib import Path
 import shutil
 
@@ -20,6 +18,7 @@ from ellipsoid_nav.bag.metadata import read_metadata
 from ellipsoid_nav.bag.reindex import reindex
 from ellipsoid_nav.bag.writer import BagDiskFullError, RESERVE_FILE
 from ellipsoid_tools import cli
+from full_disk import WriterOnAFullDisk
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from killed_writer import sigkilled_bag
 from nav_msgs.msg import Odometry
@@ -233,33 +232,6 @@ def test_bags_info_command(bag_dir: Path, capsys: pytest.CaptureFixture[str]) ->
     assert 'Topic: /odom | Type: nav_msgs/msg/Odometry | Count: 5 | Serialization Format: cdr' \
         in out
     assert cli.main(['bags', 'info', str(bag_dir / 'missing')]) == 1
-
-
-class QuotaFile(io.FileIO):
-    """A file on a disk with ``room`` bytes left: writes what fits, then fails like the kernel."""
-
-    def __init__(self, path: Path, room: int) -> None:
-        super().__init__(path, 'wb')
-        self.room = room
-
-    def write(self, data) -> int:
-        """Write what fits; raise ENOSPC once nothing does."""
-        if self.room <= 0 and len(data) > 0:
-            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-        written = super().write(bytes(data[:self.room]))
-        self.room -= written
-        return written
-
-
-class WriterOnAFullDisk(BagWriter):
-    """A ``BagWriter`` whose MCAP stream has only ``room`` bytes of disk."""
-
-    def __init__(self, bag_dir: Path, room: int, **options) -> None:
-        self.room = room
-        super().__init__(bag_dir, **options)
-
-    def _open_stream(self, path: Path) -> io.BufferedWriter:
-        return io.BufferedWriter(QuotaFile(path, self.room))
 
 
 def payload(i: int) -> bytes:

@@ -9,7 +9,6 @@ from __future__ import annotations
 from collections import namedtuple
 import errno
 from functools import partial
-import io
 import os
 from pathlib import Path
 import struct
@@ -18,7 +17,7 @@ from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.bag import recording as recording_module
 from ellipsoid_nav.bag.metadata import read_metadata
 from ellipsoid_nav.bag.recording import LogLine, RecorderConfig, Recording
-from ellipsoid_nav.bag.writer import BagWriter
+from full_disk import WriterOnAFullDisk
 import pytest
 
 T0 = 1_700_000_000_000_000_000  # [ns]
@@ -30,33 +29,6 @@ def cdr_string(text: str) -> bytes:
     """Return a std_msgs/String as CDR (little-endian header, length with the NUL, text)."""
     raw = text.encode()
     return b'\x00\x01\x00\x00' + struct.pack('<I', len(raw) + 1) + raw + b'\x00'
-
-
-class QuotaFile(io.FileIO):
-    """A file on a disk with ``room`` bytes left: writes what fits, then fails like the kernel."""
-
-    def __init__(self, path: Path, room: int) -> None:
-        super().__init__(path, 'wb')
-        self.room = room
-
-    def write(self, data) -> int:
-        """Write what fits; raise ENOSPC once nothing does."""
-        if self.room <= 0 and len(data) > 0:
-            raise OSError(errno.ENOSPC, ENOSPC_TEXT)
-        written = super().write(bytes(data[:self.room]))
-        self.room -= written
-        return written
-
-
-class WriterOnAFullDisk(BagWriter):
-    """A ``BagWriter`` whose MCAP stream has only ``room`` bytes of disk."""
-
-    def __init__(self, bag_dir: Path, room: int, **options) -> None:
-        self.room = room
-        super().__init__(bag_dir, **options)
-
-    def _open_stream(self, path: Path) -> io.BufferedWriter:
-        return io.BufferedWriter(QuotaFile(path, self.room))
 
 
 def small_config() -> RecorderConfig:
