@@ -5,7 +5,6 @@ The executor spins in a background thread; the test publishes and waits on condi
 timeout. Topic names carry the pid so parallel test runs that share a ROS domain cannot talk.
 """
 import os
-import threading
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -18,10 +17,10 @@ from ellipsoid_nav.planner_node import PlannerNode
 from ellipsoid_planner.mpc import simulate_point_mass
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
+from node_harness import spinning
 import numpy as np
 import pytest
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -34,29 +33,13 @@ TOPICS = {name: PREFIX + topic for name, topic in [
 
 @pytest.fixture
 def ros():
-    """Yield a private context, the planner node, a peer node and an executor; tear down."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    planner = peer = executor = None
-    try:
-        planner = PlannerNode(context=context, parameter_overrides=[
+    """Yield the planner node, a peer node and the spinning executor; tear down."""
+    def make_planner(context):
+        return PlannerNode(context=context, parameter_overrides=[
             Parameter('max_ellipses', Parameter.Type.INTEGER, 4)] + [
             Parameter(name, Parameter.Type.STRING, topic) for name, topic in TOPICS.items()])
-        peer = rclpy.create_node('planner_test_peer', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(planner)
-        executor.add_node(peer)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+    with spinning(make_planner, 'planner_test_peer') as (planner, peer, executor):
         yield planner, peer, executor
-    finally:
-        if executor is not None:
-            executor.shutdown()
-            spinner.join(timeout=5.0)
-        for node in (planner, peer):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def spin_until(executor, condition, timeout=TIMEOUT, step=None):

@@ -1,20 +1,18 @@
 """planner_node's global path input over Fast DDS, in process: refused frame, followed, cleared."""
 import os
-import threading
 import time
 
 from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
-from ellipsoid_nav.nav_conversions import (path_to_points, state_to_odometry,
-                                           trajectory_to_path, wrench_stamped_to_force)
+from ellipsoid_nav.nav_conversions import (path_to_points, state_to_odometry, trajectory_to_path,
+                                           wrench_stamped_to_force)
 from ellipsoid_nav.planner_node import PlannerNode
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry, Path
+from node_harness import spinning
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
-import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
 
@@ -29,29 +27,13 @@ L_PATH = np.array([[0.0, 0.0], [3.0, 0.0], [3.0, 3.0]])
 
 @pytest.fixture
 def ros():
-    """Yield the planner node, a peer node and a spinning executor; tear down."""
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    planner = peer = executor = None
-    try:
-        planner = PlannerNode(context=context, parameter_overrides=[
+    """Yield the planner node and a peer node, spinning; tear down."""
+    def make_planner(context):
+        return PlannerNode(context=context, parameter_overrides=[
             Parameter('max_ellipses', Parameter.Type.INTEGER, 2)] + [
             Parameter(name, Parameter.Type.STRING, topic) for name, topic in TOPICS.items()])
-        peer = rclpy.create_node('planner_path_test_peer', context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(planner)
-        executor.add_node(peer)
-        spinner = threading.Thread(target=executor.spin, daemon=True)
-        spinner.start()
+    with spinning(make_planner, 'planner_path_test_peer') as (planner, peer, executor):
         yield planner, peer
-    finally:
-        if executor is not None:
-            executor.shutdown()
-            spinner.join(timeout=5.0)
-        for node in (planner, peer):
-            if node is not None:
-                node.destroy_node()
-        rclpy.try_shutdown(context=context)
 
 
 def wait_for(condition, step, timeout=TIMEOUT) -> bool:
