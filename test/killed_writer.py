@@ -1,4 +1,4 @@
-"""A real SIGKILLed bag writer for the bag tests: a child process killed mid-recording."""
+"""Bag test helpers: a real SIGKILLed writer process, counting a bag still being written."""
 from __future__ import annotations
 
 import os
@@ -6,6 +6,8 @@ from pathlib import Path
 import signal
 import subprocess
 import sys
+
+from ellipsoid_nav.bag import BagFormatError, open_bag
 
 # The child writes /count (0, 1, 2, ... best effort, depth 5) and, with a second argument, /other
 # every 10th message; it flushes every 25 messages and prints how many it has flushed.
@@ -49,3 +51,14 @@ def sigkilled_bag(bag_dir: Path, min_flushed: int, other_topic: bool = False) ->
         child.stdout.close()
     assert child.returncode == -signal.SIGKILL
     return flushed
+
+
+def count_in_open_bag(bag_dir: Path, topic: str) -> int:
+    """Count messages of ``topic`` in a bag still being written (no footer, maybe no file)."""
+    if not any(bag_dir.glob('*.mcap')):
+        return 0
+    try:
+        with open_bag(bag_dir) as bag:
+            return bag.topics[topic].message_count if topic in bag.topics else 0
+    except (BagFormatError, OSError):
+        return 0

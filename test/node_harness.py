@@ -1,7 +1,10 @@
-"""One node under test and a peer node in a private rclpy context, spun in a thread."""
+"""Nodes under test: one in a private rclpy context spun in a thread, or a node process."""
 from __future__ import annotations
 
 from contextlib import contextmanager
+from pathlib import Path
+import subprocess
+import sys
 import threading
 from typing import Any, Callable, Iterator
 
@@ -33,3 +36,15 @@ def spinning(make_node: Callable[[Any], Any], peer_name: str) -> Iterator[tuple[
             if each is not None:
                 each.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def start_sim(*params: str) -> subprocess.Popen:
+    """Start ``sim_world_node`` as a process with ``-p`` parameters (``name:=value``)."""
+    script = Path(sys.executable).parent / 'sim_world_node'
+    command = ([str(script)] if script.exists()
+               else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node'])
+    args = ['--ros-args']
+    for param in params:
+        args += ['-p', param]
+    return subprocess.Popen(command + args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)

@@ -19,9 +19,10 @@ import subprocess
 import sys
 
 from ellipsoid_nav import qos
-from ellipsoid_nav.bag import BagFormatError, open_bag
+from ellipsoid_nav.bag import open_bag
 from ellipsoid_tools.process_graph import node_command, start_node, stop_processes
 from fault_graph import Peer, start_graph, STARTUP_TIMEOUT_S, wait_for
+from killed_writer import count_in_open_bag
 from mcap.reader import make_reader
 import pytest
 from rosbags.rosbag2 import Reader
@@ -30,17 +31,6 @@ from std_msgs.msg import String, UInt8MultiArray
 N_MESSAGES = 50
 FULL_DISK = '320k'          # tmpfs size: a few chunks of the blobs below
 BLOB_BYTES = 20_000         # random (incompressible) payload per message [bytes]
-
-
-def count_in_open_bag(bag_dir: Path, topic: str) -> int:
-    """Count messages of ``topic`` in a bag still being written (no footer, maybe no file)."""
-    if not any(bag_dir.glob('*.mcap')):
-        return 0
-    try:
-        with open_bag(bag_dir) as bag:
-            return bag.topics[topic].message_count if topic in bag.topics else 0
-    except (BagFormatError, OSError):
-        return 0
 
 
 def mcap_count(bag_dir: Path) -> int:

@@ -26,11 +26,12 @@ from typing import Callable
 
 from ellipsoid_common.config_io import from_ros_params_yaml
 from ellipsoid_nav import qos
-from ellipsoid_nav.bag import BagFormatError, open_bag
+from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.bag.metadata import read_metadata
 from ellipsoid_nav.bag.recording import DEMO_TOPICS, RecorderConfig
 from ellipsoid_nav.recorder_node import adapted_qos
 from geometry_msgs.msg import PoseStamped
+from killed_writer import count_in_open_bag
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -51,17 +52,6 @@ def wait_for(condition: Callable[[], bool], timeout_s: float, spin: Callable[[],
             return True
         spin()
     return condition()
-
-
-def count_in_open_bag(bag_dir: Path, topic: str) -> int:
-    """Count messages of ``topic`` in a bag still being written (no footer, maybe no file)."""
-    if not any(bag_dir.glob('*.mcap')):
-        return 0
-    try:
-        with open_bag(bag_dir) as bag:
-            return bag.topics[topic].message_count if topic in bag.topics else 0
-    except (BagFormatError, OSError):
-        return 0
 
 
 @pytest.fixture

@@ -1,9 +1,7 @@
 """sim_world_node as a REAL process: clouds and odometry over DDS, force moves the vehicle."""
 import json
 import math
-from pathlib import Path
 import subprocess
-import sys
 import time
 
 from ellipsoid_nav import qos
@@ -11,6 +9,7 @@ from ellipsoid_nav.ellipse_array import decode_table
 from ellipsoid_nav.sensor_conversions import cloud_to_xy
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from node_harness import start_sim
 import numpy as np
 import pytest
 import rclpy
@@ -23,17 +22,6 @@ from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
 TIMEOUT_S = 20.0
-
-
-def start_sim(*params: str) -> subprocess.Popen:
-    script = Path(sys.executable).parent / 'sim_world_node'
-    command = ([str(script)] if script.exists()
-               else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node'])
-    args = ['--ros-args']
-    for param in params:
-        args += ['-p', param]
-    return subprocess.Popen(command + args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
 
 
 def stop(process: subprocess.Popen) -> str:

@@ -6,9 +6,6 @@ test_planner_node.py); topic names of the planner test carry the pid.
 """
 import math
 import os
-from pathlib import Path
-import subprocess
-import sys
 import threading
 import time
 
@@ -20,6 +17,7 @@ from ellipsoid_nav.planner_node import PlannerNode
 from ellipsoid_nav.sim_commands import check_twist, vehicle_odometry
 from geometry_msgs.msg import PoseStamped, Twist, WrenchStamped
 from nav_msgs.msg import Odometry
+from node_harness import start_sim
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -42,17 +40,6 @@ def test_a_twist_is_checked_and_the_odometry_carries_heading_and_turn_rate():
     odom = vehicle_odometry([1.0, 2.0, 0.0, 0.5], 3.0, 'odom', 'base_link', math.pi / 2, 0.7)
     assert quaternion_to_yaw(odom.pose.pose.orientation) == pytest.approx(math.pi / 2)
     assert odom.twist.twist.angular.z == 0.7 and odom.twist.twist.linear.y == 0.5
-
-
-def _start_sim(*params: str) -> subprocess.Popen:
-    script = Path(sys.executable).parent / 'sim_world_node'
-    command = ([str(script)] if script.exists()
-               else [sys.executable, '-m', 'ellipsoid_nav.sim_world_node'])
-    args = ['--ros-args']
-    for param in params:
-        args += ['-p', param]
-    return subprocess.Popen(command + args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
 
 
 def _spin_until(executor, condition, process=None, every=None, timeout_s=TIMEOUT_S) -> bool:
@@ -88,8 +75,8 @@ def test_the_sim_node_turns_and_drives_a_unicycle_on_cmd_vel():
         msg.linear.x, msg.angular.z = float(v), float(omega)
         twist_pub.publish(msg)
 
-    sim = _start_sim('scenario:=map-4', 'base_type:=unicycle', 'wait_for_subscribers:=true',
-                     "ready_topic:=''", 'start_delay_s:=0.0', 'command_timeout_s:=0.3')
+    sim = start_sim('scenario:=map-4', 'base_type:=unicycle', 'wait_for_subscribers:=true',
+                    "ready_topic:=''", 'start_delay_s:=0.0', 'command_timeout_s:=0.3')
     try:
         assert _spin_until(executor, lambda: len(odoms) >= 3, sim), 'no odometry'
         start = odoms[-1]
