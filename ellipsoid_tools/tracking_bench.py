@@ -66,11 +66,26 @@ def suite_scenario(seed: int) -> Any:
                              difficulty=0.5, layout=layout)
 
 
+def method_label(method: str) -> str:
+    """Return the report label of a method key or of a candidate config file path."""
+    return METHOD_LABELS.get(method, f'ours, {Path(method).name} (candidate)')
+
+
+def method_rank(method: str) -> int:
+    """Return the row order of a method: the built-in methods first, candidates after."""
+    return METHODS.index(method) if method in METHODS else len(METHODS)
+
+
 def make_tracker(method: str) -> Any:
-    """Return a fresh tracker with ``update(points, stamp) -> list[Track]``."""
+    """
+    Return a fresh tracker with ``update(points, stamp) -> list[Track]``.
+
+    ``method`` is a key of :data:`METHODS` or the path of a perception YAML (a candidate
+    configuration, ``--config``), so a change is measured against the shipped ones in one run.
+    """
     if method == 'classic':
         return ClassicTracker()
-    return EllipsoidPerception(PerceptionConfig.from_yaml(CONFIGS[method]))
+    return EllipsoidPerception(PerceptionConfig.from_yaml(CONFIGS.get(method, method)))
 
 
 def run_method(method: str, sequence: Sequence) -> tuple[list, list[float]]:
@@ -91,15 +106,15 @@ def _slim(metrics: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in metrics.items() if k not in ('main_id_share', 'longest_run')}
 
 
-def sim_task(task: tuple[str, int]) -> list[dict[str, Any]]:
-    """Run every method on one scenario at every rate; return one row per (rate, method)."""
-    kind, seed = task
+def sim_task(task: tuple[str, int, tuple[str, ...]]) -> list[dict[str, Any]]:
+    """Run the methods on one scenario at every rate; return one row per (rate, method)."""
+    kind, seed, methods = task
     scenario = load_scenario(kind) if kind != 'random' else suite_scenario(seed)
     path, status = drive_reference(scenario, PerceptionConfig.from_yaml(CONFIGS['ours']))
     rows = []
     for rate in RATES_HZ:
         sequence = lidar_sequence(scenario, path, rate, seed=seed)
-        for method in METHODS:
+        for method in methods:
             outputs, ms = run_method(method, sequence)
             group = 'maps' if kind != 'random' else 'random'
             rows.append({'source': f'sim {group}, {rate:g} Hz', 'scenario': scenario.name,
@@ -139,12 +154,12 @@ def label_velocity(labels: list, stamp: float, half_window_s: float = 0.4
     return float(slope[0]), float(slope[1])
 
 
-def real_task(source: str) -> list[dict[str, Any]]:
-    """Run every method on one real-bag source; keep the tracks for the timeline figure."""
+def real_task(source: str, methods: tuple[str, ...] = METHODS) -> list[dict[str, Any]]:
+    """Run the methods on one real-bag source; keep the tracks for the timeline figure."""
     labels = tracking_labels.read_labels(LABELS)
     sequence = real_sequence(source, labels)
     rows = []
-    for method in METHODS:
+    for method in methods:
         outputs, ms = run_method(method, sequence)
         metrics = evaluate(sequence, outputs, ms)
         rows.append({'source': f'real bag, {source}', 'scenario': 'neato_person_follower',
@@ -193,7 +208,7 @@ def _order(item: tuple[tuple[str, str], list]) -> tuple[int, float, int]:
     source, method = item[0]
     kind = 0 if 'maps' in source else 1 if 'random' in source else 2
     rate = -float(source.split(', ')[1].split()[0]) if kind < 2 else 0.0
-    return kind, rate if kind < 2 else float(source.endswith('scan')), METHODS.index(method)
+    return kind, rate if kind < 2 else float(source.endswith('scan')), method_rank(method)
 
 
 def _f(value: float, digits: int = 2) -> str:
@@ -211,7 +226,7 @@ def format_table(table: list[dict[str, Any]]) -> str:
     lines = [TABLE_HEADER, '|' + '---|' * 13]
     for r in table:
         lines.append(
-            f"| {r['source']} | {METHOD_LABELS[r['method']]} | {_f(r['ids_per_part'])} | "
+            f"| {r['source']} | {method_label(r['method'])} | {_f(r['ids_per_part'])} | "
             f"{_f(r['switches_per_part_100f'])} | {_f(r['idf1'])} | {_f(r['v_rmse'])} | "
             f"{_f(r['omega_rmse'])} | {_f(r['static_median'])} / {_f(r['static_p90'])} | "
             f"{_f(100 * r['static_moving_share'], 0)} % | {_f(r['false_per_frame'])} | "
@@ -228,7 +243,7 @@ def format_person_table(rows: list[dict[str, Any]]) -> str:
         m = row['metrics']
         seen = m['seen_frames'].get(PERSON_ID, 0)
         lines.append(
-            f"| {row['source']} | {METHOD_LABELS[row['method']]} | {m['counts']['distinct']} | "
+            f"| {row['source']} | {method_label(row['method'])} | {m['counts']['distinct']} | "
             f"{seen} | {_f(100 * m['main_id_share'].get(PERSON_ID, 0.0), 0)} % | "
             f"{m['longest_run'].get(PERSON_ID, 0)} | {_f(m['static_moving_per_frame'])} |")
     return '\n'.join(lines)
@@ -239,7 +254,7 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
     """Return the Markdown section of the report (without the markers); ``commit`` as run."""
     maps = ', '.join(options.maps) if options.maps else 'none'
     drives = {r['source'].split(',')[0]: f"{r['reached']} of {r['scenarios']}" for r in table
-              if r['method'] == METHODS[0] and r['source'].startswith('sim')}
+              if r['source'].startswith('sim')}
     parts = [
         '## Tracking benchmark (ground truth): ours vs the classic tracker', '',
         f'`{command}` — commit {commit}, {machine_description()}, '
@@ -284,13 +299,14 @@ def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
     sources = sorted({r['source'] for r in real_rows})
-    fig, axes = plt.subplots(2 * len(METHODS), len(sources), figsize=(7 * len(sources), 16),
+    methods = sorted({r['method'] for r in real_rows}, key=method_rank)
+    fig, axes = plt.subplots(2 * len(methods), len(sources), figsize=(7 * len(sources), 16),
                              sharex=True, squeeze=False)
     styles = {PERSON_ID: ('tab:red', 'person'), STATIC_ID: ('tab:blue', 'static structure'),
               -1: ('k', 'false (no point inside)'), -2: ('0.7', 'unlabelled points only')}
     for row in real_rows:
         col = sources.index(row['source'])
-        base = 2 * METHODS.index(row['method'])
+        base = 2 * methods.index(row['method'])
         data = np.array(row['timeline']).reshape(-1, 4)
         ax_id, ax_v = axes[base, col], axes[base + 1, col]
         for obj, (color, name) in styles.items():
@@ -301,7 +317,7 @@ def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
         ax_v.plot(truth[:, 0], truth[:, 1], color='tab:green', lw=1.2,
                   label='person speed from the labels')
         ax_v.axhline(0.3, color='k', ls='--', lw=0.8, label='0.3 m/s ("moving")')
-        ax_id.set(ylabel='track id', title=f"{row['source']}: {METHOD_LABELS[row['method']]}")
+        ax_id.set(ylabel='track id', title=f"{row['source']}: {method_label(row['method'])}")
         ax_v.set(ylabel='speed [m/s] (cut at 2.5)', ylim=(0, 2.5))
         ax_id.grid(True)
         ax_v.grid(True)
@@ -327,6 +343,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--maps', nargs='*', default=None,
                         help='paper maps (default all five, --quick map-1)')
     parser.add_argument('--no-real', action='store_true', help='skip the real bag')
+    parser.add_argument('--methods', nargs='*', choices=METHODS, default=None,
+                        help=f'built-in methods to run (default all: {", ".join(METHODS)})')
+    parser.add_argument('--config', nargs='*', default=[], metavar='YAML',
+                        help='also run ours with these perception YAML files (candidates, '
+                             'one row each, measured in the same run as the shipped ones)')
     parser.add_argument('--jobs', type=int, default=1, help='worker processes')
     parser.add_argument('--out', default='', help='Markdown file to write the section into '
                                                   '(default docs/results.md)')
@@ -349,8 +370,8 @@ def _defaults(args: argparse.Namespace) -> argparse.Namespace:
 
 
 def _run_task(task: tuple[str, Any]) -> list[dict[str, Any]]:
-    kind, value = task
-    return real_task(value) if kind == 'real' else sim_task(value)
+    kind, value, methods = task
+    return real_task(value, methods) if kind == 'real' else sim_task((*value, methods))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -366,10 +387,12 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
         argv = sys.argv[sys.argv.index('tracking') + 1:] if 'tracking' in sys.argv else []
     started = time.perf_counter()
     commit = git_commit()   # before the run writes its own PNG into the tree
-    tasks: list[tuple[str, Any]] = [('real', s) for s in REAL_SOURCES
-                                    if not args.no_real and BAG.is_dir()]
-    tasks += [('sim', (name, 0)) for name in args.maps]
-    tasks += [('sim', ('random', seed)) for seed in range(args.random)]
+    methods = tuple(args.methods if args.methods is not None else METHODS)
+    methods += tuple(str(Path(c).resolve()) for c in args.config)
+    tasks: list[tuple[str, Any, tuple[str, ...]]] = [
+        ('real', s, methods) for s in REAL_SOURCES if not args.no_real and BAG.is_dir()]
+    tasks += [('sim', (name, 0), methods) for name in args.maps]
+    tasks += [('sim', ('random', seed), methods) for seed in range(args.random)]
     rows: list[dict[str, Any]] = []
     if args.jobs > 1:
         with multiprocessing.get_context('fork').Pool(args.jobs) as workers:
@@ -382,7 +405,7 @@ def run(args: argparse.Namespace, argv: list[str] | None = None) -> int:
             print(f'[{done}/{len(tasks)}] {rows[-1]["scenario"]}', file=sys.stderr)
     table = aggregate(rows)
     real_rows = sorted([r for r in rows if 'timeline' in r],
-                       key=lambda r: (r['source'], METHODS.index(r['method'])))
+                       key=lambda r: (r['source'], method_rank(r['method'])))
     out = Path(args.out) if args.out else (
         Path(tempfile.gettempdir()) / 'bench_tracking_quick.md' if args.quick
         else ROOT / 'docs' / 'results.md')

@@ -127,3 +127,17 @@ def test_a_paper_report_keeps_the_tracking_section(tmp_path):
     kept = report_sections.keep_sections(path, '# Results\n\nnew paper tables\n')
     assert kept.startswith('# Results') and 'new paper tables' in kept
     assert report_sections.section_of(kept, report_sections.TRACKING) == 'tracking table'
+
+
+def test_a_candidate_config_runs_beside_the_chosen_methods(tmp_path):
+    out = tmp_path / 'report.md'
+    candidate = tmp_path / 'candidate.yaml'
+    candidate.write_text((tracking_bench.CONFIGS['ours-lidar']).read_text(encoding='utf-8'),
+                         encoding='utf-8')
+    argv = ['--quick', '--random', '0', '--no-real', '--methods', 'classic',
+            '--config', str(candidate), '--out', str(out)]
+    assert tracking_bench.main(argv) == 0
+    text = out.read_text(encoding='utf-8')
+    assert 'ours, candidate.yaml (candidate)' in text
+    assert tracking_bench.METHOD_LABELS['classic'] in text
+    assert tracking_bench.METHOD_LABELS['ours-lidar'] not in text
