@@ -5,8 +5,8 @@ One GIF frame per picked instant of the bag (evenly spread over the run): the se
 the true outlines (``/sim/ground_truth``), the tracked ellipses with 1 s velocity arrows, the
 MPC's predicted path (``/planner/path`` nearest in time), the vehicle disc and its trajectory
 so far, in the bag's fixed frame (axes in metres, legend, sim time in the title). The drawing of
-one instant is :func:`ellipsoid_tools.run_plot.draw_snapshot` (the demo's PNG), so the two
-pictures agree; matplotlib's Pillow writer makes the GIF. No rclpy import: the bag is read
+one instant is :func:`ellipsoid_tools.world_plot.draw_world` (the demo's and the replay's PNG),
+so the pictures agree; matplotlib's Pillow writer makes the GIF. No rclpy import: the bag is read
 through :mod:`ellipsoid_nav.bag`.
 """
 from __future__ import annotations
@@ -16,7 +16,8 @@ from pathlib import Path
 
 from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.nav_conversions import stamp_to_seconds
-from ellipsoid_tools.run_plot import draw_snapshot, load_run, nearest_index, RunData
+from ellipsoid_tools.run_plot import load_run, nearest_index, path_to_xy, PATH_TOPIC, RunData
+from ellipsoid_tools.world_plot import draw_world, legend_handles, panel_title
 import numpy as np
 
 DEFAULT_FRAMES = 40
@@ -24,7 +25,6 @@ DEFAULT_FPS = 8.0           # [frames/s] of the GIF
 DEFAULT_WIDTH_IN = 7.0      # [in] figure width
 DEFAULT_DPI = 90
 LEGEND_IN = 0.5             # [in] below the axes for the legend
-PATH_TOPIC = '/planner/path'
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -52,22 +52,19 @@ def load_paths(bag_path: str | Path, topic: str = PATH_TOPIC
     if topic in reader.topics:
         for _, _, msg in reader.deserialized([topic]):
             stamps.append(stamp_to_seconds(msg.header.stamp))
-            paths.append(np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses],
-                                  dtype=float).reshape(-1, 2))
+            paths.append(path_to_xy(msg))
             frame_id = frame_id or msg.header.frame_id
     return stamps, paths, frame_id
 
 
-def _legend_handles() -> list:
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
-    return [Line2D([], [], marker='.', linestyle='none', color='0.35', label='sensed points'),
-            Patch(facecolor='0.8', edgecolor='black', label='true obstacle'),
-            Patch(facecolor=(0.85, 0.3, 0.2, 0.2), edgecolor=(0.85, 0.3, 0.2),
-                  label='tracked ellipse (arrow: 1 s of motion)'),
-            Line2D([], [], color='darkorange', linestyle='--', label='MPC predicted path'),
-            Line2D([], [], color='tab:blue', marker='o', label='vehicle, trajectory'),
-            Line2D([], [], color='tab:red', marker='*', linestyle='none', label='goal')]
+def _attach_paths(data: RunData, paths: tuple[list[float], list[np.ndarray]]) -> None:
+    """Give each snapshot without a plan the MPC path nearest in time from ``paths``."""
+    stamps, lines = np.asarray(paths[0], dtype=float), paths[1]
+    if not stamps.size:
+        return
+    for snap in data.snapshots:
+        if not snap.plan.size:
+            snap.plan = lines[nearest_index(stamps, snap.t)]
 
 
 def view_extent(data: RunData, margin: float = 1.5) -> tuple[float, float, float, float]:
@@ -97,31 +94,23 @@ def write_gif(data: RunData, paths: tuple[list[float], list[np.ndarray]], output
     from matplotlib.animation import PillowWriter
     import matplotlib.pyplot as plt
 
+    data.frame_id = frame_id
+    _attach_paths(data, paths)
     x0, x1, y0, y1 = view_extent(data)
     height = DEFAULT_WIDTH_IN * 0.88 * (y1 - y0) / max(x1 - x0, 1e-9) + LEGEND_IN + 1.0
     fig, ax = plt.subplots(figsize=(DEFAULT_WIDTH_IN, height))
-    stamps, lines = np.asarray(paths[0], dtype=float), paths[1]
-    t0 = data.snapshots[0].t if data.snapshots else 0.0
     output.parent.mkdir(parents=True, exist_ok=True)
-    fig.legend(handles=_legend_handles(), loc='lower center', fontsize=7, ncol=3,
+    fig.legend(handles=legend_handles(data), loc='lower center', fontsize=7, ncol=3,
                frameon=False)
     fig.subplots_adjust(left=0.1, right=0.98, top=0.92, bottom=LEGEND_IN / height + 0.08)
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, str(output), dpi):
         for snap in data.snapshots:
             ax.clear()
-            draw_snapshot(ax, data, snap)
-            if stamps.size:
-                path = lines[nearest_index(stamps, snap.t)]
-                if path.size:
-                    ax.plot(path[:, 0], path[:, 1], '--', color='darkorange', linewidth=1.6,
-                            zorder=7)
+            draw_world(ax, data, snap)
             ax.set_xlim(x0, x1)
             ax.set_ylim(y0, y1)
-            ax.set_xlabel(f'x [m] ({frame_id})')
-            ax.set_ylabel(f'y [m] ({frame_id})')
-            ax.set_title(f'{data.title}: t = {snap.t - t0:.2f} s, {len(snap.tracks)} ellipses',
-                         fontsize=10)
+            ax.set_title(f'{data.title}: {panel_title(data, snap)}', fontsize=10)
             writer.grab_frame()
     plt.close(fig)
     return output

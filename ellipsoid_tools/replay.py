@@ -162,21 +162,25 @@ def replay_bag(options: ReplayOptions) -> ReplayResult:
             if output is not None:
                 output.write_frame(log_ns, frame.tracks, options.fixed_frame, msg.header)
             if planner is not None:
-                force = _plan(planner, inputs, frame.stamp, frame.tracks, result)
+                force, frame.plan = _plan(planner, inputs, frame.stamp, frame.tracks, result)
                 if force is not None and output is not None:
                     output.write_force(log_ns, force, options.fixed_frame, msg.header)
     finally:
         if output is not None:
             result.out_bag = output.close()
     if options.png:
-        result.png = str(write_png(result, inputs, options.bag, options.png))
+        png, timeline = write_png(result, inputs, options.config, options.png,
+                                  options.fixed_frame)
+        result.png, result.timeline_png = str(png), str(timeline)
     return result
 
 
 def _plan(planner: tuple[Any, Any], inputs: dict[str, Any], stamp: float,
-          tracks: list[Track], result: ReplayResult) -> np.ndarray | None:
+          tracks: list[Track], result: ReplayResult) -> tuple[np.ndarray | None, np.ndarray]:
     """
-    Return the command of ``planner_node``'s decision tree for this frame; None without odometry.
+    Return the command of ``planner_node``'s decision tree and the MPC's (n, 2) path [m].
+
+    The command is None without odometry; the path is empty when no solve ran.
 
     The same :func:`ellipsoid_planner.supervisor.supervise` as the node: odometry farther than
     ``odom_timeout`` from the frame's stamp gives zero force, no goal or the goal reached the
@@ -186,16 +190,18 @@ def _plan(planner: tuple[Any, Any], inputs: dict[str, Any], stamp: float,
     mpc, rules = planner
     odom: PoseTimeline = inputs['odom']
     found = odom.nearest(stamp)
+    no_path = np.zeros((0, 2))
     if found is None:
-        return None
+        return None, no_path
     odom_age, index = found
     x, y, _ = odom.poses[index]
     vx, vy = odom.velocities[index]
     command = supervise(mpc, PlannerInputs(stamp, np.array([x, y, vx, vy]), odom_age,
                                            inputs['goal'], tuple(tracks), 0.0), rules)
-    if command.result is not None:
-        result.mpc_ms.append(float(command.result.solve_ms))
-    return command.force
+    if command.result is None:
+        return command.force, no_path
+    result.mpc_ms.append(float(command.result.solve_ms))
+    return command.force, np.asarray(command.result.trajectory, dtype=float)[:, :2]
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -222,7 +228,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='also run the MPC after every frame (writes /cmd_force)')
     parser.add_argument('--planner-config', default=str(DEFAULT_PLANNER_CONFIG))
     parser.add_argument('--out', default='', help='output bag directory (replaced if present)')
-    parser.add_argument('--png', default='', help='write a figure of the replay here')
+    parser.add_argument('--png', default='',
+                        help='write a figure of the replay here (snapshots where something '
+                             'happens) and its track timeline beside it (<name>_timeline.png)')
     parser.add_argument('--max-frames', type=int, default=0, help='stop after N frames')
     parser.add_argument('--follow-recorded', action='store_true',
                         help="feed only the clouds the recording's perception answered (its "

@@ -1,10 +1,11 @@
 """
-What ``ellipsoid-nav replay`` produces: per-frame records, the summary, the output bag, a PNG.
+What ``ellipsoid-nav replay`` produces: per-frame records, the summary, the output bag, PNGs.
 
 :class:`ReplayResult` holds every replayed frame and gives the printed summary (frames,
 ellipses per frame, ms per frame, coverage, velocity error against ground truth);
 :class:`OutputBag` writes ``/ellipses``, ``/ellipses/markers`` (and ``/cmd_force``) at the
-input messages' log times; :func:`write_png` draws the replay with ``run_plot``.
+input messages' log times; :func:`write_png` draws the replay's snapshots and its track
+timeline with ``run_plot``.
 """
 from __future__ import annotations
 
@@ -56,6 +57,7 @@ class FrameRecord:
     compute_ms: float
     coverage: float
     points: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))
+    plan: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 2)))  # MPC [m]
 
 
 @dataclass
@@ -71,6 +73,7 @@ class ReplayResult:
     mpc_ms: list[float] = field(default_factory=list)
     out_bag: str = ''
     png: str = ''
+    timeline_png: str = ''
     recorded_counts: list[int] = field(default_factory=list)
 
     def skip(self, reason: str) -> None:
@@ -117,6 +120,7 @@ class ReplayResult:
             out['out_bag'] = self.out_bag
         if self.png:
             out['png'] = self.png
+            out['timeline_png'] = self.timeline_png
         return out
 
 
@@ -145,7 +149,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     if 'out_bag' in summary:
         lines.append(f"  wrote {summary['out_bag']}")
     if 'png' in summary:
-        lines.append(f"  figure {summary['png']}")
+        lines.append(f"  figure {summary['png']}, timeline {summary['timeline_png']}")
     return '\n'.join(lines)
 
 
@@ -178,18 +182,36 @@ class OutputBag:
         return str(self.writer.close())
 
 
-def write_png(result: ReplayResult, inputs: dict[str, Any], bag: str, png: str) -> Path:
-    """Draw a few replayed frames, the outlines and the odometry trajectory to ``png``."""
-    from ellipsoid_tools.run_plot import RunData, plot_run, snapshots_from_frames  # matplotlib
-    snapshots = snapshots_from_frames((f.stamp, f.points, f.tracks) for f in result.frames)
-    truth = inputs['truth']
-    for snap in snapshots:
-        if truth.outlines:
-            j = int(np.argmin(np.abs(np.asarray(truth.outline_times) - snap.t)))
-            snap.polygons = truth.outlines[j][0]
-    odom = inputs['odom']
-    trajectory = np.array([(t, p[0], p[1]) for t, p in sorted(zip(odom.stamps, odom.poses))]) \
-        if len(odom) else np.zeros((0, 3))
-    title = f'replay of {Path(bag).name} ({result.source_topic}, {len(result.frames)} frames)'
-    data = RunData(snapshots=snapshots, trajectory=trajectory, goal=inputs['goal'], title=title)
-    return plot_run(data, png)
+def figure_title(result: ReplayResult, config: str) -> str:
+    """Return the figures' title: the bag, the source topic and frame count, the config file."""
+    return (f'replay of {Path(result.bag).name}: {result.source_topic} '
+            f'({len(result.frames)} frames), config {Path(config).name}')
+
+
+def write_png(result: ReplayResult, inputs: dict[str, Any], config: str, png: str,
+              fixed_frame: str = 'odom') -> tuple[Path, Path]:
+    """
+    Draw the replay: snapshots where something happens, and the track timeline beside them.
+
+    Both figures come from :func:`ellipsoid_tools.run_plot.write_run_figures` (the demo's
+    too); return the snapshot PNG and the timeline PNG.
+    """
+    from ellipsoid_tools.run_plot import RunData, Snapshot, write_run_figures  # matplotlib
+    truth, odom = inputs['truth'], inputs['odom']
+    trajectory = np.array(sorted((t, *p) for t, p in zip(odom.stamps, odom.poses))) \
+        if len(odom) else np.zeros((0, 4))
+    frames = result.frames
+
+    def outlines_at(t: float) -> list[np.ndarray]:
+        return truth.outlines[int(np.argmin(np.abs(np.asarray(truth.outline_times) - t)))][0]
+
+    def snapshot_at(index: int) -> Snapshot:
+        frame = frames[index]
+        return Snapshot(t=frame.stamp, points=frame.points, tracks=list(frame.tracks),
+                        polygons=outlines_at(frame.stamp) if truth.outlines else [],
+                        plan=frame.plan)
+
+    data = RunData(snapshots=[], trajectory=trajectory, goal=inputs['goal'],
+                   title=figure_title(result, config), frame_id=fixed_frame)
+    return write_run_figures([(f.stamp, f.tracks) for f in frames], snapshot_at, data, png,
+                             outlines_at if truth.outlines else None)

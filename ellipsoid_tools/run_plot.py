@@ -1,54 +1,42 @@
 """
-A PNG of one run: true shapes, points, estimated ellipses at a few instants, the trajectory.
+The pictures of one recorded run: the snapshot PNG (:mod:`world_plot`) and its timeline.
 
-Input is a :class:`RunData` (what the run looked like at a few instants), built either from a
-recorded bag (:func:`load_run`, used by ``ellipsoid-nav demo``) or directly by
-``ellipsoid-nav replay`` from its own outputs. Each panel is one instant: the true obstacle
-outlines (``/sim/ground_truth``), the sensed points, the tracked ellipses with id and velocity
-arrow (1 s of motion), the vehicle disc and the trajectory so far over the whole trajectory.
+:func:`read_recording` reads what the pictures need from a bag in one pass (``/ellipses``,
+the clouds, ``/odom`` with heading, ``/goal_pose``, ``/sim/ground_truth``, ``/planner/path``);
+:func:`write_run_figures` is shared with ``ellipsoid-nav replay``: it picks the instants where
+something happens (:func:`snapshot_choice.choose_snapshots`: minimum clearance, new ids, the
+fastest track, the largest velocity jump), draws them with :func:`world_plot.plot_world` and
+writes the track timeline (:mod:`timeline_plot`) next to the PNG. :func:`load_run` with evenly
+spaced instants is what ``ellipsoid-nav gif`` animates.
 
 No rclpy import: bag reading goes through :mod:`ellipsoid_nav.bag`.
 """
 from __future__ import annotations
 
-import colorsys
-from dataclasses import dataclass, field
-import math
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Any, Callable, Sequence
 
 from ellipsoid_common.track import Track
 from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.ellipse_array import decode_tracks, TableFormatError
-from ellipsoid_nav.nav_conversions import stamp_to_seconds
+from ellipsoid_nav.nav_conversions import quaternion_to_yaw, stamp_to_seconds
 from ellipsoid_nav.sensor_conversions import cloud_to_xy, CloudRejected
 from ellipsoid_perception.pipeline import clean_points
+from ellipsoid_perception.poses import compose, IDENTITY, Pose, transform_xy
+from ellipsoid_tools.replay_inputs import recorded_sensor_poses
+from ellipsoid_tools.snapshot_choice import choose_snapshots, DEFAULT_PANELS, FrameFacts
+from ellipsoid_tools.timeline_plot import plot_timeline, timeline_path, timeline_rows
+from ellipsoid_tools.world_plot import (plot_world, pose_at, RunData, Snapshot,
+                                        VEHICLE_RADIUS, VELOCITY_ARROW_S)
 import numpy as np
 
-VEHICLE_RADIUS = 0.2      # [m] (fixed cross-team constant)
-VELOCITY_ARROW_S = 1.0    # arrow length = velocity * this [s]
-DEFAULT_INSTANTS = 4
+__all__ = ['RunData', 'Snapshot', 'VEHICLE_RADIUS', 'VELOCITY_ARROW_S', 'load_run', 'plot_bag',
+           'read_recording', 'write_run_figures']
 
-
-@dataclass
-class Snapshot:
-    """What the run looked like at one instant ``t`` [s]."""
-
-    t: float
-    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))   # (n, 2) [m]
-    tracks: list[Track] = field(default_factory=list)
-    polygons: list[np.ndarray] = field(default_factory=list)               # true outlines [m]
-
-
-@dataclass
-class RunData:
-    """Everything one figure shows; times on the run's own clock (sim time or bag stamps)."""
-
-    snapshots: list[Snapshot]
-    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))  # (n, 3) t, x, y
-    goal: np.ndarray | None = None                                           # (2,) [m]
-    title: str = ''
-    vehicle_radius: float = VEHICLE_RADIUS
+DEFAULT_INSTANTS = DEFAULT_PANELS
+PATH_TOPIC = '/planner/path'
+MAX_POINTS = 20000
 
 
 def pick_instants(times: Sequence[float], n_instants: int = DEFAULT_INSTANTS) -> list[int]:
@@ -64,8 +52,6 @@ def nearest_index(times: np.ndarray, t: float) -> int:
     """Index of the time in ``times`` closest to ``t`` (``times`` need not be sorted)."""
     return int(np.argmin(np.abs(np.asarray(times, dtype=float) - t)))
 
-
-# ----------------------------------------------------------------------------- from a bag
 
 def markers_to_polygons(msg) -> list[np.ndarray]:
     """Return the LINE_STRIP / LINE_LIST outlines of a ``/sim/ground_truth`` MarkerArray."""
@@ -84,166 +70,175 @@ def markers_stamp(msg) -> float | None:
     return None
 
 
-def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
-             cloud_topic: str = '/obstacles/points', ellipses_topic: str = '/ellipses',
-             odom_topic: str = '/odom', max_points: int = 20000) -> RunData:
-    """Read what a figure needs from a recorded bag (missing topics are simply left out)."""
+def path_to_xy(msg) -> np.ndarray:
+    """Return the (n, 2) positions [m] of a ``nav_msgs/Path``."""
+    return np.array([[p.pose.position.x, p.pose.position.y] for p in msg.poses],
+                    dtype=float).reshape(-1, 2)
+
+
+@dataclass
+class Recording:
+    """What a recorded run holds for its pictures, each stream by stamp [s]."""
+
+    name: str
+    frames: list[tuple[float, list[Track]]] = field(default_factory=list)   # /ellipses
+    clouds: list[tuple[float, Any]] = field(default_factory=list)           # undecoded clouds
+    truth: list[tuple[float, list[np.ndarray]]] = field(default_factory=list)
+    odom: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, yaw
+    paths: list[tuple[float, np.ndarray]] = field(default_factory=list)      # MPC paths
+    goal: np.ndarray | None = None
+    frame_id: str = ''           # the fixed frame (odometry's header frame)
+    robot_frame: str = ''        # odometry's child frame
+    sensor_poses: dict[str, Pose] = field(default_factory=dict)   # recorded by the demo
+
+    def trajectory(self) -> np.ndarray:
+        """Return the (n, 4) odometry ``t, x, y, yaw`` sorted by time."""
+        return np.array(sorted(self.odom)) if self.odom else np.zeros((0, 4))
+
+    def nearest(self, stream: list[tuple[float, Any]], t: float) -> Any:
+        """Return the item of ``stream`` nearest in time to ``t``, None for an empty stream."""
+        if not stream:
+            return None
+        return stream[nearest_index(np.array([s[0] for s in stream]), t)][1]
+
+
+def _add_message(rec: Recording, topic: str, log_ns: int, msg: Any, topics: dict[str, str]
+                 ) -> None:
+    """File one bag message into ``rec`` by its topic's role."""
+    role = topics.get(topic)
+    if role == 'cloud':
+        rec.clouds.append((stamp_to_seconds(msg.header.stamp), msg))
+    elif role == 'ellipses':
+        try:
+            tracks = decode_tracks(msg)
+        except TableFormatError:
+            return
+        rec.frames.append((tracks[0].stamp if tracks else log_ns * 1e-9, tracks))
+    elif role == 'odom':
+        p = msg.pose.pose
+        rec.odom.append((stamp_to_seconds(msg.header.stamp), p.position.x, p.position.y,
+                         quaternion_to_yaw(p.orientation)))
+        rec.frame_id = rec.frame_id or msg.header.frame_id
+        rec.robot_frame = rec.robot_frame or msg.child_frame_id
+    elif role == 'goal':
+        rec.goal = np.array([msg.pose.position.x, msg.pose.position.y])
+    elif role == 'truth':
+        stamp, polygons = markers_stamp(msg), markers_to_polygons(msg)
+        if stamp is not None and polygons:
+            rec.truth.append((stamp, polygons))
+    elif role == 'path':
+        rec.paths.append((stamp_to_seconds(msg.header.stamp), path_to_xy(msg)))
+
+
+def read_recording(bag_path: str | Path, cloud_topic: str = '/obstacles/points',
+                   ellipses_topic: str = '/ellipses', odom_topic: str = '/odom') -> Recording:
+    """Read what the pictures need from a recorded bag (missing topics are left out)."""
     reader = open_bag(bag_path)
-    wanted = [cloud_topic, ellipses_topic, odom_topic, '/goal_pose', '/sim/ground_truth']
-    available = [t for t in wanted if t in reader.topics]
-    clouds: list[tuple[float, object]] = []
-    frames: list[tuple[float, list[Track]]] = []
-    truth: list[tuple[float, list[np.ndarray]]] = []
-    odom: list[tuple[float, float, float]] = []
-    goal = None
-    for topic, log_ns, msg in reader.deserialized(available):
-        if topic == cloud_topic:
-            clouds.append((stamp_to_seconds(msg.header.stamp), msg))
-        elif topic == ellipses_topic:
-            try:
-                tracks = decode_tracks(msg)
-            except TableFormatError:
-                continue
-            t = tracks[0].stamp if tracks else log_ns * 1e-9
-            frames.append((t, tracks))
-        elif topic == odom_topic:
-            p = msg.pose.pose.position
-            odom.append((stamp_to_seconds(msg.header.stamp), p.x, p.y))
-        elif topic == '/goal_pose':
-            goal = np.array([msg.pose.position.x, msg.pose.position.y])
-        elif topic == '/sim/ground_truth':
-            stamp = markers_stamp(msg)
-            polygons = markers_to_polygons(msg)
-            if stamp is not None and polygons:
-                truth.append((stamp, polygons))
-    # Empty frames carry no stamp: give them the stamp of the cloud received just before.
-    times = [t for t, _ in frames] if frames else [t for t, _ in clouds]
-    snapshots = []
-    for index in pick_instants(times, n_instants):
-        t = times[index]
-        snap = Snapshot(t=t, tracks=frames[index][1] if frames else [])
-        if clouds:
-            cloud = clouds[nearest_index(np.array([c[0] for c in clouds]), t)][1]
-            try:
-                snap.points = clean_points(cloud_to_xy(cloud), max_points)[0]
-            except CloudRejected:
-                pass
-        if truth:
-            snap.polygons = truth[nearest_index(np.array([g[0] for g in truth]), t)][1]
-        snapshots.append(snap)
-    trajectory = np.array(sorted(odom)) if odom else np.zeros((0, 3))
-    return RunData(snapshots=snapshots, trajectory=trajectory, goal=goal,
-                   title=Path(bag_path).name)
+    topics = {cloud_topic: 'cloud', ellipses_topic: 'ellipses', odom_topic: 'odom',
+              '/goal_pose': 'goal', '/sim/ground_truth': 'truth', PATH_TOPIC: 'path'}
+    rec = Recording(name=Path(bag_path).name, sensor_poses=recorded_sensor_poses(bag_path))
+    for topic, log_ns, msg in reader.deserialized([t for t in topics if t in reader.topics]):
+        _add_message(rec, topic, log_ns, msg, topics)
+    if not rec.frames:      # no /ellipses: the clouds' instants, without ellipses
+        rec.frames = [(t, []) for t, _ in rec.clouds]
+    rec.frame_id = rec.frame_id or (rec.clouds[0][1].header.frame_id if rec.clouds else '')
+    return rec
 
 
-# ----------------------------------------------------------------------------- drawing
+def cloud_in_fixed_frame(rec: Recording, cloud: Any, t: float) -> np.ndarray:
+    """
+    Return the cloud's points [m] in the fixed frame, (0, 2) when its frame cannot be placed.
 
-def _track_color(track_id: int) -> tuple[float, float, float]:
-    """Return a stable colour per id (golden-ratio hue walk, like the RViz markers)."""
-    hue = (track_id * 0.618033988749895) % 1.0
-    return colorsys.hsv_to_rgb(hue, 0.75, 0.85)
-
-
-def _extent(data: RunData, margin: float = 1.0) -> tuple[float, float, float, float]:
-    chunks = [s.points for s in data.snapshots if s.points.size]
-    chunks += [p for s in data.snapshots for p in s.polygons]
-    if data.trajectory.size:
-        chunks.append(data.trajectory[:, 1:3])
-    if data.goal is not None:
-        chunks.append(np.asarray(data.goal).reshape(1, 2))
-    for snap in data.snapshots:
-        for tr in snap.tracks:   # the ellipse's own axis-aligned bounding box
-            c, s = math.cos(tr.theta), math.sin(tr.theta)
-            half = np.array([math.hypot(tr.r2 * c, tr.r1 * s), math.hypot(tr.r2 * s, tr.r1 * c)])
-            chunks.append(np.array([[tr.cx, tr.cy] - half, [tr.cx, tr.cy] + half]))
-    if not chunks:
-        return -1.0, 1.0, -1.0, 1.0
-    xy = np.vstack(chunks)
-    lo, hi = xy.min(axis=0) - margin, xy.max(axis=0) + margin
-    return float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])
+    A cloud in the robot frame or in a recorded sensor frame (the demo's ``laser``) is moved
+    with the odometry pose at ``t``, so the points lie where the ellipses are.
+    """
+    xy = cloud_to_xy(cloud)
+    frame = cloud.header.frame_id
+    if frame == rec.frame_id or not frame:
+        return xy
+    offset = IDENTITY if frame == rec.robot_frame else rec.sensor_poses.get(frame)
+    pose = pose_at(rec.trajectory(), t)
+    if offset is None or pose is None:
+        return np.zeros((0, 2))
+    return transform_xy(xy, compose(tuple(pose[1:4]), offset))
 
 
-def draw_snapshot(ax, data: RunData, snap: Snapshot) -> None:
-    """Draw one instant on a matplotlib axes."""
-    from matplotlib.patches import Circle, Ellipse as EllipsePatch, Polygon   # heavy, optional
-
-    for outline in snap.polygons:      # true shapes: filled below, outlined above the points
-        ax.add_patch(Polygon(outline, closed=True, facecolor='0.8', edgecolor='none',
-                             zorder=1))
-        ax.add_patch(Polygon(outline, closed=True, fill=False, edgecolor='black',
-                             linewidth=1.1, zorder=4))
-    if snap.points.size:
-        ax.plot(snap.points[:, 0], snap.points[:, 1], '.', color='0.35', markersize=1.5,
-                zorder=2)
-    for tr in snap.tracks:
-        color = _track_color(tr.id)
-        ax.add_patch(EllipsePatch((tr.cx, tr.cy), 2 * tr.r2, 2 * tr.r1,
-                                  angle=math.degrees(tr.theta), facecolor=(*color, 0.2),
-                                  edgecolor=color, linewidth=1.6, zorder=3))
-        speed = math.hypot(tr.vx, tr.vy)
-        if speed > 1e-3:
-            ax.arrow(tr.cx, tr.cy, tr.vx * VELOCITY_ARROW_S, tr.vy * VELOCITY_ARROW_S,
-                     color=color, width=0.02, head_width=0.15, length_includes_head=True,
-                     zorder=4)
-        ax.text(tr.cx, tr.cy, f'{tr.id}', fontsize=7, ha='center', va='center', zorder=5)
-    traj = data.trajectory
-    if traj.size:
-        ax.plot(traj[:, 1], traj[:, 2], '-', color='tab:blue', alpha=0.25, linewidth=1.0)
-        done = traj[traj[:, 0] <= snap.t + 1e-6]
-        if done.size:
-            ax.plot(done[:, 1], done[:, 2], '-', color='tab:blue', linewidth=1.5)
-            ax.add_patch(Circle((done[-1, 1], done[-1, 2]), data.vehicle_radius,
-                                facecolor='tab:blue', edgecolor='navy', zorder=6))
-        ax.plot(traj[0, 1], traj[0, 2], 'o', color='tab:green', markersize=5, zorder=6)
-    if data.goal is not None:
-        ax.plot(data.goal[0], data.goal[1], '*', color='tab:red', markersize=12, zorder=6)
-    t0 = data.snapshots[0].t if data.snapshots else 0.0
-    ax.set_title(f't = {snap.t - t0:.2f} s, {len(snap.tracks)} ellipses', fontsize=9)
-    ax.set_aspect('equal')
-    ax.grid(True, linewidth=0.3)
+def snapshot_of(rec: Recording, index: int, max_points: int = MAX_POINTS) -> Snapshot:
+    """Return frame ``index`` of ``rec``: its tracks, the nearest cloud, outlines and path."""
+    t, tracks = rec.frames[index]
+    snap = Snapshot(t=t, tracks=list(tracks), polygons=rec.nearest(rec.truth, t) or [])
+    cloud = rec.nearest(rec.clouds, t)
+    if cloud is not None:
+        try:
+            snap.points = clean_points(cloud_in_fixed_frame(rec, cloud, t), max_points)[0]
+        except CloudRejected:
+            pass
+    plan = rec.nearest(rec.paths, t)
+    if plan is not None:
+        snap.plan = plan
+    return snap
 
 
-def plot_run(data: RunData, png_path: str | Path, dpi: int = 110) -> Path:
-    """Write the figure (one panel per snapshot) to ``png_path`` and return the path."""
-    import matplotlib            # heavy (~1 s): imported only when a figure is drawn
-    matplotlib.use('Agg')
-    import matplotlib.pyplot as plt
-
-    n = max(len(data.snapshots), 1)
-    x0, x1, y0, y1 = _extent(data)
-    aspect = (y1 - y0) / max(x1 - x0, 1e-9)      # panel height / width
-    n_cols = 2 if n > 1 and aspect > 0.45 else 1  # wide maps: one panel per row
-    n_rows = int(math.ceil(n / n_cols))
-    panel_w = 5.5 if n_cols == 2 else 9.0        # [in]
-    fig, axes = plt.subplots(n_rows, n_cols, squeeze=False,
-                             figsize=(panel_w * n_cols, (panel_w * aspect + 0.7) * n_rows + 0.5))
-    for k, ax in enumerate(axes.ravel()):
-        if k >= len(data.snapshots):
-            ax.axis('off')
-            continue
-        draw_snapshot(ax, data, data.snapshots[k])
-        ax.set_xlim(x0, x1)
-        ax.set_ylim(y0, y1)
-    fig.suptitle(data.title or 'run', fontsize=11)
-    fig.tight_layout()
-    png_path = Path(png_path)
-    png_path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(png_path, dpi=dpi)
-    plt.close(fig)
-    return png_path
+def base_data(rec: Recording, title: str = '') -> RunData:
+    """Return the figure's run data without snapshots (trajectory, goal, frame, title)."""
+    return RunData(snapshots=[], trajectory=rec.trajectory(), goal=rec.goal,
+                   title=title or rec.name, frame_id=rec.frame_id or 'odom',
+                   t0=rec.frames[0][0] if rec.frames else None)
 
 
-def plot_bag(bag_path: str | Path, png_path: str | Path,
-             n_instants: int = DEFAULT_INSTANTS, **kwargs) -> Path:
-    """Read a bag and write its run figure (what ``ellipsoid-nav demo`` leaves next to a bag)."""
-    data = load_run(bag_path, n_instants=n_instants, **kwargs)
-    return plot_run(data, png_path)
+def load_run(bag_path: str | Path, n_instants: int = DEFAULT_INSTANTS, **topics: str
+             ) -> RunData:
+    """Read a bag and return ``n_instants`` evenly spaced snapshots (the GIF's frames)."""
+    rec = read_recording(bag_path, **topics)
+    data = base_data(rec)
+    data.snapshots = [snapshot_of(rec, k)
+                      for k in pick_instants([t for t, _ in rec.frames], n_instants)]
+    return data
 
 
-def snapshots_from_frames(frames: Iterable[tuple[float, np.ndarray, list[Track]]],
-                          n_instants: int = DEFAULT_INSTANTS) -> list[Snapshot]:
-    """Pick ``n_instants`` of ``(t, points, tracks)`` frames as snapshots (for replay)."""
-    frames = list(frames)
-    picks = pick_instants([f[0] for f in frames], n_instants)
-    return [Snapshot(t=frames[i][0], points=frames[i][1], tracks=list(frames[i][2]))
-            for i in picks]
+def robot_xy(trajectory: np.ndarray, t: float) -> np.ndarray | None:
+    """Return the robot position [m] at ``t`` (last pose at or before it), None without poses."""
+    pose = pose_at(trajectory, t)
+    return None if pose is None else pose[1:3]
+
+
+def write_run_figures(frames: Sequence[tuple[float, Sequence[Track]]],
+                      snapshot_at: Callable[[int], Snapshot], data: RunData,
+                      png_path: str | Path,
+                      outlines_at: Callable[[float], list[np.ndarray]] | None = None,
+                      n_panels: int = DEFAULT_PANELS) -> tuple[Path, Path]:
+    """
+    Write the snapshot PNG and its timeline ``<png>_timeline.png``; return both paths.
+
+    :param frames: every frame of the run, ``(t [s], tracks)`` in time order.
+    :param snapshot_at: frame index -> its :class:`Snapshot` (points are decoded only for
+        the chosen frames).
+    :param data: trajectory, goal, frame id and title; its snapshots are replaced.
+    :param outlines_at: time -> the true outlines, for the clearance (None: to the ellipses).
+    """
+    facts = [FrameFacts(t, list(tracks), robot_xy(data.trajectory, t),
+                        outlines_at(t) if outlines_at else []) for t, tracks in frames]
+    picks = choose_snapshots(facts, data.vehicle_radius, n_panels)
+    data.snapshots = [replace(snapshot_at(p.index), caption=p.caption) for p in picks]
+    if data.t0 is None and frames:
+        data.t0 = frames[0][0]
+    png = plot_world(data, png_path)
+    timeline = plot_timeline(timeline_rows(frames), timeline_path(png),
+                             f'{data.title}\ntrack ids and speeds over time',
+                             marks=[s.t for s in data.snapshots], t0=data.t0)
+    return png, timeline
+
+
+def plot_bag(bag_path: str | Path, png_path: str | Path, n_instants: int = DEFAULT_INSTANTS,
+             title: str = '', **topics: str) -> Path:
+    """
+    Draw a recorded run (what ``ellipsoid-nav demo`` leaves next to its bag); return the PNG.
+
+    The timeline goes next to it (:func:`timeline_plot.timeline_path`).
+    """
+    rec = read_recording(bag_path, **topics)
+    truth = rec.truth
+    png, _ = write_run_figures(rec.frames, lambda k: snapshot_of(rec, k),
+                               base_data(rec, title), png_path,
+                               (lambda t: rec.nearest(truth, t)) if truth else None, n_instants)
+    return png
