@@ -17,7 +17,8 @@ separate processes (:mod:`ellipsoid_tools.process_graph`: the console scripts wi
    outcome is printed (:mod:`ellipsoid_tools.demo_report`) with the perception and MPC compute
    times from the nodes' last ``/diagnostics`` (read from the bag, or from the watcher's
    subscription when nothing was recorded), and a PNG of the run is drawn from the bag
-   (:mod:`ellipsoid_tools.run_plot`).
+   (:mod:`ellipsoid_tools.run_plot`: snapshots where something happens, and the track
+   timeline ``<bag>_timeline.png`` beside it).
 
 ``--base unicycle`` runs the sim's differential-drive base and the planner's feedback
 linearisation (``base_type: unicycle`` for both): the planner publishes ``/cmd_vel``
@@ -201,6 +202,13 @@ def run_demo(options: DemoOptions) -> DemoResult:
     return result
 
 
+def _figure_title(options: DemoOptions, bag_path: Path) -> str:
+    """Return the demo figures' title: the bag, the map, base and sensing, the config files."""
+    return (f'demo {bag_path.name}: {options.scenario}, {options.base_type} base, '
+            f'{_sensing_text(options)}\nconfig {NODE_PARAMS_FILES["perception_node"]}, '
+            f'{NODE_PARAMS_FILES["planner_node"]}')
+
+
 def _sensing_text(options: DemoOptions) -> str:
     """Return 'lidar sensing, laser 0.10 m ahead of base_link' (what the log line says)."""
     sensing = 'lidar' if options.lidar else 'map'
@@ -247,7 +255,8 @@ def _read_bag(result: DemoResult, options: DemoOptions, bag_path: Path) -> None:
         _log(options, f'demo: could not read the bag: {type(error).__name__}: {error}')
     if options.png:
         try:
-            result.png_path = plot_bag(bag_path, bag_path.with_suffix('.png'))
+            result.png_path = plot_bag(bag_path, bag_path.with_suffix('.png'),
+                                       title=_figure_title(options, bag_path))
         except Exception as error:  # noqa: BLE001 - a figure must not hide the outcome
             _log(options, f'demo: could not draw the figure: {type(error).__name__}: {error}')
 

@@ -13,6 +13,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from ellipsoid_tools.timeline_plot import timeline_path
+
 
 @dataclass
 class DemoResult:
@@ -129,7 +131,9 @@ def format_report(result: DemoResult) -> str:
     if result.bag_path is not None:
         lines.append(f'  bag: {result.bag_path}')
     if result.png_path is not None:
-        lines.append(f'  figure: {result.png_path}')
+        timeline = timeline_path(result.png_path)
+        lines.append(f'  figure: {result.png_path}'
+                     + (f', track timeline: {timeline}' if timeline.is_file() else ''))
     lines.append(f'  node exit codes: {result.exit_codes}; wall {result.wall_s:.1f} s; '
                  f'logs {result.log_dir}')
     return '\n'.join(lines)

@@ -294,40 +294,60 @@ def section(command: str, table: list[dict], real_rows: list[dict], png: Path | 
 
 
 def plot_timeline(real_rows: list[dict[str, Any]], path: Path) -> None:
-    """Save track ids and speeds over time per method and source (the real bag)."""
+    """
+    Save track ids and speeds over time per method (rows) and source (columns), the real bag.
+
+    Each dot is one track in one frame, coloured by what it covers (the person label CSV):
+    one person under one id is one red horizontal line in an id panel; static structure
+    should lie flat near 0 in a speed panel, under the dashed "moving" threshold. One legend
+    for all panels, at the top.
+    """
     import matplotlib
     matplotlib.use('Agg')
+    from matplotlib.lines import Line2D
     import matplotlib.pyplot as plt
+
+    from ellipsoid_tools.tracking_metrics import MOVING_MPS
     sources = sorted({r['source'] for r in real_rows})
     methods = sorted({r['method'] for r in real_rows}, key=method_rank)
-    fig, axes = plt.subplots(2 * len(methods), len(sources), figsize=(7 * len(sources), 16),
+    speed_cut = 2.5     # [m/s] top of the speed panels (faster dots drawn at the top)
+    fig, axes = plt.subplots(2 * len(methods), len(sources),
+                             figsize=(7 * len(sources), 2.6 * 2 * len(methods) + 1.6),
                              sharex=True, squeeze=False)
-    styles = {PERSON_ID: ('tab:red', 'person'), STATIC_ID: ('tab:blue', 'static structure'),
-              -1: ('k', 'false (no point inside)'), -2: ('0.7', 'unlabelled points only')}
+    styles = {PERSON_ID: ('tab:red', 'covers the person'),
+              STATIC_ID: ('tab:blue', 'covers static structure'),
+              -1: ('k', 'false track (no point inside)'),
+              -2: ('0.7', 'covers unlabelled points only')}
     for row in real_rows:
         col = sources.index(row['source'])
         base = 2 * methods.index(row['method'])
         data = np.array(row['timeline']).reshape(-1, 4)
         ax_id, ax_v = axes[base, col], axes[base + 1, col]
-        for obj, (color, name) in styles.items():
+        for obj, (color, _) in styles.items():
             sel = data[:, 3] == obj
-            ax_id.scatter(data[sel, 0], data[sel, 1], s=6, color=color, label=name)
-            ax_v.scatter(data[sel, 0], data[sel, 2], s=6, color=color, label=name)
+            ax_id.scatter(data[sel, 0], data[sel, 1], s=6, color=color)
+            ax_v.scatter(data[sel, 0], np.minimum(data[sel, 2], speed_cut), s=6, color=color)
         truth = np.array(row['person_speed']).reshape(-1, 2)
-        ax_v.plot(truth[:, 0], truth[:, 1], color='tab:green', lw=1.2,
-                  label='person speed from the labels')
-        ax_v.axhline(0.3, color='k', ls='--', lw=0.8, label='0.3 m/s ("moving")')
-        ax_id.set(ylabel='track id', title=f"{row['source']}: {method_label(row['method'])}")
-        ax_v.set(ylabel='speed [m/s] (cut at 2.5)', ylim=(0, 2.5))
-        ax_id.grid(True)
-        ax_v.grid(True)
+        ax_v.plot(truth[:, 0], truth[:, 1], color='tab:green', lw=1.2)
+        ax_v.axhline(MOVING_MPS, color='k', ls='--', lw=0.8)
+        ax_id.set_title(f"{row['source']}: {method_label(row['method'])}", fontsize=10)
+        ax_id.set_ylabel('track id')
+        ax_v.set(ylabel='speed |v| [m/s]', ylim=(0, speed_cut * 1.02))
+        ax_id.grid(True, linewidth=0.3)
+        ax_v.grid(True, linewidth=0.3)
     for col in range(len(sources)):
-        axes[-1, col].set_xlabel('time since first frame [s]')
-    axes[0, 0].legend(loc='upper left', fontsize=8)
-    axes[1, 0].legend(loc='upper left', fontsize=8)
-    fig.suptitle('Real bag neato_person_follower: track ids and speeds (odom frame), colour = '
-                 'what the track covers (person label CSV)')
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 0.97))
+        axes[-1, col].set_xlabel('time since the first frame [s]')
+    handles = [Line2D([], [], marker='o', linestyle='none', color=color, label=name)
+               for color, name in styles.values()]
+    handles += [Line2D([], [], color='tab:green', label='person speed from the labels'),
+                Line2D([], [], color='k', ls='--', label=f'{MOVING_MPS:g} m/s: "moving"')]
+    fig.suptitle('Real bag neato_person_follower, odom frame: each dot = one track in one frame, '
+                 f'at its id and its speed (cut at {speed_cut:g} m/s); colour = what it covers',
+                 fontsize=11)
+    top = 1.0 - 1.0 / fig.get_figheight()          # [figure fraction] under the title
+    fig.legend(handles=handles, loc='upper center', ncol=3, fontsize=9, frameon=False,
+               bbox_to_anchor=(0.5, top + 0.35 / fig.get_figheight()))
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, top - 0.3 / fig.get_figheight()))
     fig.savefig(path, dpi=80)
     plt.close(fig)
 
