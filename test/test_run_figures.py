@@ -13,8 +13,8 @@ import math
 from pathlib import Path
 
 from ellipsoid_common.track import Track
-from ellipsoid_tools.replay import replay_bag, ReplayOptions
 from ellipsoid_nav.sensor_conversions import xy_to_cloud
+from ellipsoid_tools.replay import replay_bag, ReplayOptions
 from ellipsoid_tools.run_plot import cloud_in_fixed_frame, plot_bag, Recording, robot_xy
 from ellipsoid_tools.snapshot_choice import (choose_snapshots, frame_clearance, FrameFacts,
                                              SETTLE_FRAMES)
