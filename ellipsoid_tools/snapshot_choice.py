@@ -7,7 +7,7 @@ robot position), the frame of the **minimum clearance** (robot disc to the true 
 the bag has them, else to the tracked ellipses), the frame where the most **new track ids
 appear** (a lost or fragmented track), the frame of the **fastest track** and the frame of the
 **largest velocity jump** of one id between two consecutive frames (phantom motion; both from
-a track's third frame on); frames
+a track's fifth frame on and from 0.3 m/s, below which it is filter noise); frames
 that coincide share one panel with both reasons. Free panels go to the start, the end and
 then evenly spaced frames. Data only (no matplotlib): the replay and the demo figures and the
 tests use the same choice.
@@ -23,9 +23,13 @@ import numpy as np
 from sim_world.geometry import disc_clearance
 
 ELLIPSE_VERTICES = 72        # polygon of an ellipse for the clearance (5 deg steps)
-# A track's first velocities are its filter starting from rest: speeds and jumps count once
-# the id has been seen this many frames.
-SETTLE_FRAMES = 3
+# A track's first velocities are its filter converging from rest: speeds and jumps count
+# once the id has been seen this many frames (the velocity errors of replay and bench
+# tracking also start at a track's 5th frame).
+SETTLE_FRAMES = 5
+# [m/s] a slower track or a smaller velocity change of one id between two frames is filter
+# noise, not an event (bench tracking's "moving" threshold, tracking_metrics.MOVING_MPS)
+EVENT_MPS = 0.3
 DEFAULT_PANELS = 4
 
 
@@ -124,11 +128,11 @@ def settled_tracks(frames: Sequence[FrameFacts]
 
 
 def fastest_pick(frames: Sequence[FrameFacts]) -> Pick | None:
-    """Return the frame of the fastest settled track, None when none moves."""
+    """Return the frame of the fastest settled track, None when none reaches :data:`EVENT_MPS`."""
     best: tuple[float, int, int] | None = None
     for k, tr, _ in settled_tracks(frames):
         speed = math.hypot(tr.vx, tr.vy)
-        if speed > 0.0 and (best is None or speed > best[0]):
+        if speed >= EVENT_MPS and (best is None or speed > best[0]):
             best = (speed, k, tr.id)
     if best is None:
         return None
@@ -137,14 +141,18 @@ def fastest_pick(frames: Sequence[FrameFacts]) -> Pick | None:
 
 
 def velocity_jump_pick(frames: Sequence[FrameFacts]) -> Pick | None:
-    """Return the frame of a settled id's largest velocity change since its previous frame."""
+    """
+    Return the frame of a settled id's largest velocity change since its previous frame.
+
+    None when no change reaches :data:`EVENT_MPS`.
+    """
     best: tuple[float, int, int, float] | None = None    # |dv|, frame, id, dt
     for k, tr, previous in settled_tracks(frames):
         if previous is None:
             continue
         t_prev, vx, vy = previous
         jump = math.hypot(tr.vx - vx, tr.vy - vy)
-        if jump > 0.0 and (best is None or jump > best[0]):
+        if jump >= EVENT_MPS and (best is None or jump > best[0]):
             best = (jump, k, tr.id, frames[k].t - t_prev)
     if best is None:
         return None

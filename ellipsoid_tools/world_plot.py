@@ -54,6 +54,12 @@ class RunData:
     frame_id: str = 'odom'       # the fixed frame every position is in (named on the axes)
     t0: float | None = None      # [s] time shown as 0 (None: the first snapshot)
 
+    def has_heading(self) -> bool:
+        """Return True when the trajectory's yaw says something (it varies: not a point mass)."""
+        traj = self.trajectory
+        return traj.ndim == 2 and traj.shape[1] >= 4 and len(traj) > 0 \
+            and bool(np.ptp(traj[:, 3]) > 1e-6)
+
     def start_time(self) -> float:
         """Return the time [s] printed as t = 0."""
         if self.t0 is not None:
@@ -82,10 +88,12 @@ def ellipse_box(track: Track) -> np.ndarray:
 
 
 def extent(data: RunData, margin: float = 1.0) -> tuple[float, float, float, float]:
-    """Return ``(x0, x1, y0, y1)`` [m] holding every point, outline, ellipse, pose and goal."""
+    """Return ``(x0, x1, y0, y1)`` [m] holding the points, outlines, ellipses, arrows, poses."""
     chunks = [s.points for s in data.snapshots if s.points.size]
     chunks += [p for s in data.snapshots for p in s.polygons]
     chunks += [ellipse_box(tr) for s in data.snapshots for tr in s.tracks]
+    chunks += [np.array([[tr.cx + tr.vx * VELOCITY_ARROW_S, tr.cy + tr.vy * VELOCITY_ARROW_S]])
+               for s in data.snapshots for tr in s.tracks]      # the arrow tips
     if data.trajectory.size:
         chunks.append(data.trajectory[:, 1:3])
     if data.goal is not None:
@@ -151,7 +159,7 @@ def _draw_robot(ax, data: RunData, t: float) -> None:
     pose = pose_at(traj, t)
     ax.add_patch(Circle((pose[1], pose[2]), data.vehicle_radius, facecolor=ROBOT_COLOR,
                         edgecolor='navy', zorder=6))
-    if traj.shape[1] >= 4 and np.isfinite(pose[3]):
+    if data.has_heading():
         tick = HEADING_TICK * data.vehicle_radius
         ax.plot([pose[1], pose[1] + tick * math.cos(pose[3])],
                 [pose[2], pose[2] + tick * math.sin(pose[3])], '-', color='navy',
@@ -164,7 +172,7 @@ def draw_world(ax, data: RunData, snap: Snapshot, letter: str = '') -> None:
     _draw_outlines(ax, snap.polygons)
     if snap.points.size:
         ax.plot(snap.points[:, 0], snap.points[:, 1], '.', color=POINTS_COLOR,
-                markersize=1.5, zorder=2)
+                markersize=2.0, zorder=2)
     _draw_tracks(ax, snap.tracks)
     _draw_robot(ax, data, snap.t)
     if snap.plan.size:
@@ -196,7 +204,7 @@ def legend_handles(data: RunData) -> list:
     handles.append(Line2D([], [], color=color, marker='>', markersize=5,
                           label=f'velocity: arrow = {VELOCITY_ARROW_S:g} s of motion'))
     if data.trajectory.size:
-        heading = ', tick = heading' if data.trajectory.shape[1] >= 4 else ''
+        heading = ', tick = heading' if data.has_heading() else ''
         handles.append(Line2D([], [], color=ROBOT_COLOR, marker='o',
                               label=f'robot ({data.vehicle_radius:g} m disc{heading}), '
                                     'path so far'))
@@ -226,9 +234,9 @@ def plot_world(data: RunData, png_path: str | Path, dpi: int = 100) -> Path:
     x0, x1, y0, y1 = extent(data)
     aspect = (y1 - y0) / max(x1 - x0, 1e-9)      # panel height / width
     n_rows, n_cols, panel_w = _grid(max(len(data.snapshots), 1), aspect)
-    legend_in = 0.9                               # [in] under the panels
+    legend_in = 0.7                               # [in] under the panels
     fig, axes = plt.subplots(n_rows, n_cols, squeeze=False, figsize=(
-        panel_w * n_cols, (panel_w * aspect + 1.1) * n_rows + 0.6 + legend_in))
+        panel_w * n_cols, (panel_w * aspect + 0.9) * n_rows + 0.5 + legend_in))
     for k, ax in enumerate(axes.ravel()):
         if k >= len(data.snapshots):
             ax.axis('off')

@@ -77,12 +77,17 @@ def test_new_ids_fastest_track_and_velocity_jump_each_get_their_frame():
 
 
 def test_a_track_starting_from_rest_is_not_a_velocity_event():
-    speeds = [0.0, 1.0, 1.0, 1.0, 1.2, 1.0]       # [m/s] from rest, then a 0.2 m/s step
+    # [m/s] from rest, then a 0.5 m/s step at the 7th frame, and a 0.1 m/s wobble (noise)
+    speeds = [0.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.5, 1.5, 1.4, 1.5]
     frames = [FrameFacts(0.1 * k, [_track(1, 0.0, vx=v)]) for k, v in enumerate(speeds)]
     picks = {p.index: p.caption for p in choose_snapshots(frames, RADIUS, n_panels=2)}
     assert SETTLE_FRAMES >= 2          # the 0 -> 1 m/s step at the id's 2nd frame is ignored
-    assert 'largest velocity jump: id 1, 0.20 m/s' in picks[4]
+    assert 'largest velocity jump: id 1, 0.50 m/s' in picks[6]
     assert 1 not in picks
+    wobble = [FrameFacts(0.1 * k, [_track(1, 0.0, vx=1.0 + 0.1 * (k % 2))]) for k in range(9)]
+    assert all('jump' not in p.caption for p in choose_snapshots(wobble, RADIUS))
+    creeping = [FrameFacts(0.1 * k, [_track(1, 0.0, vx=0.2)]) for k in range(9)]
+    assert all('fastest' not in p.caption for p in choose_snapshots(creeping, RADIUS))
 
 
 def test_fewer_panels_than_events_keeps_the_first_kinds():
