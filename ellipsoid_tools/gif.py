@@ -24,7 +24,7 @@ DEFAULT_FRAMES = 40
 DEFAULT_FPS = 8.0           # [frames/s] of the GIF
 DEFAULT_WIDTH_IN = 7.0      # [in] figure width
 DEFAULT_DPI = 90
-LEGEND_IN = 0.5             # [in] below the axes for the legend
+LEGEND_IN = 0.7             # [in] below the axes for the legend (three rows)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
