@@ -53,19 +53,24 @@ def speed_axis_top(speeds: np.ndarray) -> float:
 
 
 def _draw_tracks(ax_id, ax_v, rows: np.ndarray, t0: float, top: float) -> None:
-    """Draw every id as lines (unbroken while seen) with a dot per frame."""
+    """Draw every id as lines (unbroken while seen) with a dot per frame (few artists)."""
+    from matplotlib.collections import LineCollection
     gap_s = GAP_FRAMES * frame_period(rows)
+    id_lines, speed_lines, line_colors = [], [], []
     for track_id in np.unique(rows[:, 1]):
         mine = rows[rows[:, 1] == track_id]
         mine = mine[np.argsort(mine[:, 0])]
-        color = track_color(int(track_id))
-        t = mine[:, 0] - t0
-        speed = np.minimum(mine[:, 2], top)
+        t, speed = mine[:, 0] - t0, np.minimum(mine[:, 2], top)
         for run in _runs(mine[:, 0], gap_s):
-            ax_id.plot(t[run], mine[run, 1], '-', color=color, linewidth=2.0)
-            ax_v.plot(t[run], speed[run], '-', color=color, linewidth=0.8, alpha=0.8)
-        ax_id.plot(t, mine[:, 1], '.', color=color, markersize=3)
-        ax_v.plot(t, speed, '.', color=color, markersize=3)
+            id_lines.append(np.column_stack([t[run], mine[run, 1]]))
+            speed_lines.append(np.column_stack([t[run], speed[run]]))
+            line_colors.append(track_color(int(track_id)))
+    ax_id.add_collection(LineCollection(id_lines, colors=line_colors, linewidths=3.0))
+    ax_v.add_collection(LineCollection(speed_lines, colors=line_colors, linewidths=0.8,
+                                       alpha=0.8))
+    dot_colors = [track_color(int(i)) for i in rows[:, 1]]
+    ax_id.scatter(rows[:, 0] - t0, rows[:, 1], c=dot_colors, s=4)
+    ax_v.scatter(rows[:, 0] - t0, np.minimum(rows[:, 2], top), c=dot_colors, s=5)
 
 
 def _mark_snapshots(axes, marks: Sequence[float], t0: float) -> None:
@@ -122,7 +127,7 @@ def plot_timeline(rows: np.ndarray, png_path: str | Path, title: str,
         ax_v.text(0.0, 1.01, f'speeds above {top:.1f} m/s drawn at the top',
                   transform=ax_v.transAxes, fontsize=7, va='bottom')
     fig.suptitle(title, fontsize=10)
-    fig.tight_layout(rect=(0.0, 0.08, 1.0, 1.0))
+    fig.subplots_adjust(left=0.08, right=0.98, top=0.86, bottom=0.17, hspace=0.25)
     png_path = Path(png_path)
     png_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(png_path, dpi=dpi)
