@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ellipsoid_common.track import Track
 from ellipsoid_nav.sensor_conversions import xy_to_cloud
+from ellipsoid_tools.demo_report import DemoResult, format_report
 from ellipsoid_tools.replay import replay_bag, ReplayOptions
 from ellipsoid_tools.run_plot import cloud_in_fixed_frame, plot_bag, Recording, robot_xy
 from ellipsoid_tools.snapshot_choice import (choose_snapshots, frame_clearance, FrameFacts,
@@ -166,3 +167,11 @@ def test_the_demo_figure_of_a_committed_bag_has_its_timeline(tmp_path):
     png = plot_bag(ROOT / 'bags' / 'map-5', tmp_path / 'map5.png', title='map-5')
     assert png.read_bytes()[:8] == PNG_MAGIC
     assert timeline_path(png).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_the_demo_report_names_the_timeline_beside_the_figure(tmp_path):
+    png = tmp_path / 'demo.png'
+    result = DemoResult(status='reached', png_path=png)
+    assert 'track timeline' not in format_report(result)      # no timeline file: not named
+    timeline_path(png).write_bytes(PNG_MAGIC)
+    assert f'track timeline: {timeline_path(png)}' in format_report(result)
