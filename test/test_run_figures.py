@@ -175,3 +175,14 @@ def test_the_demo_report_names_the_timeline_beside_the_figure(tmp_path):
     assert 'track timeline' not in format_report(result)      # no timeline file: not named
     timeline_path(png).write_bytes(PNG_MAGIC)
     assert f'track timeline: {timeline_path(png)}' in format_report(result)
+
+
+def test_replay_with_the_planner_keeps_each_frames_mpc_path_for_the_figure():
+    result = replay_bag(ReplayOptions(bag=str(ROOT / 'bags' / 'map-2'), planner=True,
+                                      max_frames=4, quiet=True))
+    solved = [f for f in result.frames if f.plan.size]
+    assert len(solved) == len(result.mpc_ms) >= 3
+    for frame in solved:
+        assert frame.plan.shape[1] == 2 and len(frame.plan) > 2
+        assert np.all(np.isfinite(frame.plan))
+        assert frame.plan[0] == pytest.approx([0.0, -5.0], abs=0.3)   # starts at the robot
