@@ -25,6 +25,24 @@ perception_node:
       init_by_object: false         # plain k-means initialisation (scikit-learn's default)
       cold_restart_every: 10        # a laser's point set changes: restart more often
       restart_point_iterations: 0   # ... and at once, not in the background
+    # Range-adaptive segments first (ellipsoid_perception/segmentation.py): the VB-GMM and the
+    # merges never cover two objects across a gap the beams show is empty (a person next to a
+    # wall stays apart; without it the cloud-covariance prior above let 1.5-2.5 m ellipses take
+    # the Neato's person together with nearby structure in ~1 frame of 10).
+    segmentation:
+      enabled: true
+      beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
+      max_incidence_deg: 65.0       # gap = range x beam spacing x 2.4 (+ noise): 0.21 m at 4 m,
+                                    # so a person 0.25 m before a wall at 4 m is apart
+      grazing_incidence_deg: 85.0   # a wall seen edge-on up to 85 deg (11 beam spacings) stays
+      spacing_growth: 1.5           # whole where both ends are that sparse (gaps grow x1.2/beam)
+      range_noise_m: 0.01           # 1 cm range noise (the Neato's spec; the sim lidar's)
+      min_gap_m: 0.0
+      min_points_to_cluster: 6      # fewer returns: one ellipse, nothing for a mixture to split
+      single_extent_m: 1.0          # a person, a chair, a post: one ellipse, not pieces that
+                                    # change every frame and break its track
+      part_gap_m: 0.4               # such pieces closer than a stride are one object (two legs)
+      merge_across_segments: false  # merges stay within a segment too
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:

@@ -27,7 +27,7 @@ from ellipsoid_nav.diagnostics import diagnostic_array
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.marker_conversions import tracks_to_markers
-from ellipsoid_nav.nav_conversions import stamp_to_seconds
+from ellipsoid_nav.nav_conversions import seconds_to_stamp, stamp_to_seconds
 from ellipsoid_nav.perception_health import PerceptionHealth
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_nav.sensor_conversions import (cloud_to_xy, CloudRejected, odometry_pose,
@@ -54,6 +54,7 @@ class PendingCloud(NamedTuple):
     received: Time     # node clock when it arrived (used for a zero or repeated stamp)
     frame_id: str
     points: np.ndarray
+    time_offset_s: float = 0.0   # added to the stamp (scan_time_offset_s for a LaserScan)
 
 
 class PerceptionNode(Node):
@@ -131,7 +132,7 @@ class PerceptionNode(Node):
         except CloudRejected as error:
             self._reject('PointCloud2', error)
             return
-        self._store(msg, points, 0)
+        self._store(msg, points, 0, time_offset_s=0.0)
 
     def _on_scan(self, msg: LaserScan) -> None:
         try:
@@ -139,15 +140,17 @@ class PerceptionNode(Node):
         except CloudRejected as error:
             self._reject('LaserScan', error)
             return
-        self._store(msg, points, stats.n_nonfinite, stats.n_capped)
+        self._store(msg, points, stats.n_nonfinite, stats.n_capped,
+                    time_offset_s=self.settings.scan_time_offset_s)
 
     def _store(self, msg: PointCloud2 | LaserScan, points: np.ndarray, n_invalid: int,
-               n_capped: int = 0) -> None:
+               n_capped: int = 0, time_offset_s: float = 0.0) -> None:
         """Keep the latest decoded cloud (replacing an unprocessed one) and wake processing."""
         received = self.get_clock().now().to_msg()
         with self._lock:
             replaced = self._pending is not None
-            self._pending = PendingCloud(msg.header.stamp, received, msg.header.frame_id, points)
+            self._pending = PendingCloud(msg.header.stamp, received, msg.header.frame_id, points,
+                                         time_offset_s)
         self.health.cloud(n_invalid, replaced, n_capped)
         self._wake.trigger()
 
@@ -182,8 +185,10 @@ class PerceptionNode(Node):
         if cloud is None:
             return
         source_s = stamp_to_seconds(cloud.stamp)
-        stamp_s, why = self._front.frame_stamp(source_s, stamp_to_seconds(cloud.received))
-        stamp = cloud.received if why else cloud.stamp
+        stamp_s, why = self._front.frame_stamp(source_s, stamp_to_seconds(cloud.received),
+                                               cloud.time_offset_s)
+        stamp = (cloud.received if why else cloud.stamp if cloud.time_offset_s == 0.0
+                 else seconds_to_stamp(stamp_s))     # the outputs carry the corrected stamp
         if why:
             self._warn(self.health.stamp_replaced(), f'cloud stamp {source_s:.9f} s ({why}): '
                                                      f'processed at its receive time instead')

@@ -24,6 +24,7 @@ KALMAN_IMPLEMENTATIONS = ('batch', 'filterpy')
 FRAME_SOURCES = ('auto', 'tf', 'odometry')
 SENSOR_POSE_LIMIT = 100.0   # [m or rad] largest |x|, |y|, |yaw| of a static sensor pose
 MOTION_SOURCES = ('centre', 'points')
+SCAN_TIME_OFFSET_LIMIT_S = 1.0   # [s] largest |scan_time_offset_s|: a scan is not older than this
 
 
 @dataclass
@@ -112,6 +113,66 @@ class ClusteringConfig:
                                        low=0.5, below=1.0)
     hierarchical_linkage: str = describe('ward', 'Hierarchical linkage: ward, complete, '
                                                  'average, single', choices=LINKAGES)
+
+
+@dataclass
+class SegmentationConfig:
+    """
+    Range-adaptive segments before clustering (ellipsoid_perception/segmentation.py).
+
+    Points closer than the gap a laser leaves between neighbouring returns of one surface at
+    that range are one segment; the clustering and the ellipses then never span two segments.
+    """
+
+    enabled: bool = describe(
+        False, 'Split the points into range-adaptive connected segments first and cluster each '
+        'on its own, so no ellipse bridges a gap wider than the beam spacing at that range '
+        '(a person next to a wall). Needs the sensor position (the front end passes it); '
+        'frames without one are not segmented. False = one clustering of all points (the '
+        'paper, map sensing)')
+    beam_spacing_deg: float = describe(
+        0.0, 'Angle between neighbouring beams [deg]; 0 = estimated per frame as the median '
+        'step between the sorted bearings of its points (returns of one surface come from '
+        'neighbouring beams)', low=0.0, high=45.0)
+    max_incidence_deg: float = describe(
+        65.0, 'Steepest incidence [deg] (beam to surface normal) at which a surface is still '
+        'one segment: its returns are range x beam spacing / cos(incidence) apart. Steeper '
+        'views of a surface fall into pieces (which the refinement may merge again)',
+        low=0.0, below=90.0)
+    grazing_incidence_deg: float = describe(
+        0.0, 'Up to this incidence [deg] a wider gap is still bridged where the points on both '
+        'sides are as sparse as it (spacing_growth): the returns of a surface seen at a grazing '
+        'angle, whose spacing grows steadily along it. A dense object never links across a '
+        'gap wider than its own spacing this way, so a person in front of a wall stays apart. '
+        '0 = off (only max_incidence_deg)', low=0.0, below=90.0)
+    spacing_growth: float = describe(
+        1.5, 'With grazing_incidence_deg: a gap is bridged when it is at most this times the '
+        'nearest-neighbour spacing of both its ends (plus noise). Along one surface neighbouring '
+        'gaps differ by 1 + beam spacing x tan(incidence), 1.2 at 85 deg and 1 degree beams',
+        low=1.0, high=10.0)
+    range_noise_m: float = describe(
+        0.01, 'Range noise std of the laser [m]; a gap may be 3 sqrt(2) times this wider',
+        low=0.0, high=1.0)
+    min_gap_m: float = describe(
+        0.0, 'Gaps up to this [m] are always bridged, whatever the range', low=0.0, high=5.0)
+    min_points_to_cluster: int = describe(
+        6, 'Segments with fewer points are one cluster (one ellipse) without the mixture: a '
+        '2-D Gaussian mixture has nothing to split in a handful of returns', low=1)
+    single_extent_m: float = describe(
+        1.0, 'Segments no longer than this [m] (bounding-box diagonal) are one ellipse without '
+        'the mixture: a person, a chair, a post; one ellipse over a piece this size hides '
+        'little free space, and a mixture cutting it into pieces that change frame to frame '
+        'only breaks its track. Longer segments (walls, corners) are split by the VB-GMM',
+        low=0.0)
+    part_gap_m: float = describe(
+        0.0, 'Segments no longer than single_extent_m that are this close [m] are one segment: '
+        'the parts of one small object, like the two legs of a walking person at a laser\'s '
+        'height (apart by up to a stride). A longer segment (a wall) never joins a neighbour '
+        'beyond the beam-spacing gap, so a person next to a wall stays apart. 0 = off',
+        low=0.0, high=5.0)
+    merge_across_segments: bool = describe(
+        False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
+        'merges only within a segment, so no merged ellipse bridges a gap either')
 
 
 @dataclass
@@ -251,6 +312,7 @@ class PerceptionConfig:
     """Everything ``EllipsoidPerception`` needs; defaults are the paper's Table I."""
 
     clustering: ClusteringConfig = field(default_factory=ClusteringConfig)
+    segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     mvee: MveeConfig = field(default_factory=MveeConfig)
     refinement: RefinementConfig = field(default_factory=RefinementConfig)
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
@@ -335,6 +397,12 @@ class PerceptionNodeConfig:
         0.0, 'How long a tf2 lookup may wait for the transform at the cloud stamp [s]; > 0 '
              'needs executor_threads > 1 (the listener is served by the same executor)',
         low=0.0, high=1.0)
+    scan_time_offset_s: float = describe(
+        0.0, 'Added to every LaserScan header stamp [s] before the pose lookup and the tracker: '
+             'when the scan was really taken. Negative for a driver that stamps a scan late '
+             '(at its arrival, after a whole revolution): the Neato /scan is -0.2 (docs/design.md '
+             '"Sensor time offset" says how it was measured). Clouds are used as stamped',
+        low=-SCAN_TIME_OFFSET_LIMIT_S, high=SCAN_TIME_OFFSET_LIMIT_S)
     use_points: bool = describe(True, 'Subscribe to the PointCloud2 topic (start-up only)')
     use_scan: bool = describe(False, 'Subscribe to the LaserScan topic (start-up only)')
     odom_buffer_length: int = describe(200, 'Odometry poses kept for the nearest-in-time lookup',

@@ -194,19 +194,36 @@ class PerceptionFrontEnd:
             fixed frame at ``stamp_s`` or why it is not known (the node's tf2 lookup); called
             only for a named frame other than the fixed one. None: :meth:`frame_pose`.
         """
+        placed = self._place(stamp_s, frame_id, points, resolve)
+        return placed if isinstance(placed, Rejection) else placed[0]
+
+    def _place(self, stamp_s: float, frame_id: str, points: np.ndarray,
+               resolve: FrameResolver | None) -> tuple[np.ndarray, np.ndarray | None] | Rejection:
+        """
+        Return :meth:`place`'s points and where the sensor was in the fixed frame (None: unknown).
+
+        The sensor position is the origin of ``frame_id`` at ``stamp_s``; for points already in
+        the fixed frame it is the robot's (odometry nearest in time, if fresh): what the
+        range-adaptive segmentation measures ranges from.
+        """
         if not frame_id:
             return Rejection('frame_id', 'empty header.frame_id')
         if frame_id == self.fixed_frame:
-            return points
+            robot = self.frame_pose(stamp_s, self.base_frame)
+            return points, None if isinstance(robot, Rejection) else np.asarray(robot[:2])
         pose = (resolve or self.frame_pose)(stamp_s, frame_id)
         if isinstance(pose, Rejection):
             return pose
-        return transform_xy(points, pose)
+        return transform_xy(points, pose), np.asarray(pose[:2], dtype=float)
 
     # ------------------------------------------------------------------ frames
-    def frame_stamp(self, stamp_s: float, receive_s: float) -> tuple[float, str]:
+    def frame_stamp(self, stamp_s: float, receive_s: float, time_offset_s: float = 0.0
+                    ) -> tuple[float, str]:
         """
         Return the stamp [s] to process a live frame with, and why it was replaced ('' if not).
+
+        A kept stamp is :func:`sensor_stamp` (``stamp_s`` + ``time_offset_s``, the sensor's
+        configured time offset); a replaced one is the receive time as it is.
 
         A zero stamp (``'zero_stamp'``) or one equal to the previous frame's source stamp
         (``'repeated_stamp'``, zero or not: a sensor that does not stamp, or stamps with a
@@ -224,11 +241,12 @@ class PerceptionFrontEnd:
         elif previous is not None and stamp_s == previous:
             why = 'repeated_stamp'
         self._receive_time = bool(why)
-        return (receive_s, why) if why else (stamp_s, '')
+        return (receive_s, why) if why else (sensor_stamp(stamp_s, time_offset_s), '')
 
     def process(self, stamp_s: float, frame_id: str, points: np.ndarray,
                 on_answer: Callable[[list[Track]], None] | None = None,
-                resolve: FrameResolver | None = None) -> FrameResult | Rejection:
+                resolve: FrameResolver | None = None,
+                sensor_xy: np.ndarray | None = None) -> FrameResult | Rejection:
         """
         Run one frame through the steps of the module docstring.
 
@@ -239,20 +257,27 @@ class PerceptionFrontEnd:
         :param on_answer: called with the publishable tracks before the background step
             (publish here).
         :param resolve: see :meth:`place` (None: the odometry path).
+        :param sensor_xy: the sensor position [m] in the fixed frame, for a caller that knows
+            it (the sim); None: the origin of the frame's pose (:meth:`_place`). Given to a
+            core whose ``uses_sensor_xy`` is true (range-adaptive segmentation).
         """
         receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
         if not math.isfinite(stamp_s):
             return Rejection('stamp_nonfinite', f'frame stamp is {stamp_s}')
-        placed = self.place(stamp_s, frame_id, points, resolve)
-        if isinstance(placed, Rejection):
-            return placed
+        found = self._place(stamp_s, frame_id, points, resolve)
+        if isinstance(found, Rejection):
+            return found
+        placed, origin = found
+        origin = origin if sensor_xy is None else np.asarray(sensor_xy, dtype=float)
+        core = self.core
+        extra = ({'sensor_xy': origin} if origin is not None
+                 and getattr(core, 'uses_sensor_xy', False) else {})
         jump_from = self._check_stamp(stamp_s, receive_time)
         if isinstance(jump_from, Rejection):
             return jump_from
-        core = self.core
         started = time.perf_counter()
         try:
-            tracks = list(core.update(placed, stamp_s))
+            tracks = list(core.update(placed, stamp_s, **extra))
         except Exception as error:  # noqa: BLE001 - a bad frame must not stop the caller
             core.reset()
             return Rejection('core_error', f'{type(error).__name__}: {error}', error)
@@ -282,6 +307,19 @@ class PerceptionFrontEnd:
             self.core.reset()
             return last
         return None
+
+
+def sensor_stamp(stamp_s: float, time_offset_s: float) -> float:
+    """
+    Return when a sensor measured [s]: its header stamp plus its configured time offset.
+
+    A driver that stamps a scan when it arrives (after the revolution and the serial link) is
+    late by a constant; the offset (``scan_time_offset_s``, negative for late stamps) corrects
+    the stamp before the pose lookup places the points and before the tracker takes time
+    steps from it. The node (:meth:`PerceptionFrontEnd.frame_stamp`), ``ellipsoid-nav replay``
+    and the tracking benchmark's bag source all go through here.
+    """
+    return float(stamp_s) + float(time_offset_s)
 
 
 def row_problem(track: Track) -> str:

@@ -2,7 +2,9 @@
 The one entry point of perception: points in, tracked ellipses with velocities out.
 
 ``EllipsoidPerception(config).update(points_xy, stamp) -> list[Track]`` runs, per frame:
-input validation (finite rows, size cap) -> clustering (VB-GMM or a baseline) -> one covering
+input validation (finite rows, size cap) -> with ``segmentation.enabled`` and the sensor position
+given, range-adaptive segments (:mod:`ellipsoid_perception.segmentation`; each is clustered and
+refined on its own) -> clustering (VB-GMM or a baseline) -> one covering
 Khachiyan ellipse per cluster -> refinement (Alg. 1) -> tracking (matching and Kalman-filtered
 velocities). ``ellipses_only(points)`` stops before tracking (benchmarks, tests, the paper's
 tables).
@@ -26,7 +28,8 @@ from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
-from ellipsoid_perception.refinement import refine_groups, UnionCache
+from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
+from ellipsoid_perception.segmentation import segment_labels, single_segments, split_labels
 import numpy as np
 
 _LOG = logging.getLogger(__name__)
@@ -75,6 +78,7 @@ class FrameStats(Mapping):
     n_points_in: int = 0            # rows given
     n_dropped_nonfinite: int = 0    # rows dropped for a NaN/inf x or y
     n_dropped_cap: int = 0          # rows dropped by the max_points downsampling
+    n_segments: int = 0             # range-adaptive segments (0: not segmented)
     n_clusters: int = 0
     n_ellipses: int = 0             # after refinement
     n_merges: int = 0
@@ -179,7 +183,13 @@ class EllipsoidPerception:
         if self._union_cache is not None:
             self._union_cache.clear()
 
-    def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
+    @property
+    def uses_sensor_xy(self) -> bool:
+        """Whether ``update``/``ellipses_only`` use the sensor position (segmentation on)."""
+        return bool(self.config.segmentation.enabled)
+
+    def update(self, points_xy: np.ndarray, stamp: float,
+               sensor_xy: np.ndarray | None = None) -> list[Track]:
         """
         Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
 
@@ -187,10 +197,12 @@ class EllipsoidPerception:
 
         :param points_xy: (n, 2) or (n, >=2) points [m] in the fixed frame.
         :param stamp: the cloud's stamp [s] (velocities use stamps, never arrival time).
+        :param sensor_xy: the sensor position [m] in the fixed frame at ``stamp``, for the
+            range-adaptive segmentation; None = unknown (the frame is not segmented).
         """
         started = time.perf_counter()
         with self._limited_threads():
-            ellipses = self._ellipses(points_xy)
+            ellipses = self._ellipses(points_xy, sensor_xy)
             tick = time.perf_counter()
             if self._point_sets is not None:
                 tracks = self._tracker.update(ellipses, float(stamp), self._point_sets)
@@ -224,15 +236,16 @@ class EllipsoidPerception:
         self.last_stats.background_ms = (time.perf_counter() - started) * 1e3
         return self.last_stats.background_ms
 
-    def ellipses_only(self, points_xy: np.ndarray) -> list[Ellipse]:
+    def ellipses_only(self, points_xy: np.ndarray,
+                      sensor_xy: np.ndarray | None = None) -> list[Ellipse]:
         """
         Return the frame's ellipses (clustering + Khachiyan + refinement), no tracking.
 
-        Uses (and warms) the same clusterer state as ``update``.
+        Uses (and warms) the same clusterer state as ``update``; ``sensor_xy`` as there.
         """
         started = time.perf_counter()
         with self._limited_threads():
-            ellipses = self._ellipses(points_xy)
+            ellipses = self._ellipses(points_xy, sensor_xy)
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return ellipses
 
@@ -254,7 +267,7 @@ class EllipsoidPerception:
         return self._thread_pools.limit(limits=int(self.config.max_threads))
 
     # ------------------------------------------------------------------ stages
-    def _ellipses(self, points_xy: np.ndarray) -> list[Ellipse]:
+    def _ellipses(self, points_xy: np.ndarray, sensor_xy: np.ndarray | None) -> list[Ellipse]:
         """Validate, cluster, fit and refine; fill ``last_stats`` (all but tracking/total)."""
         stats = FrameStats()
         self.last_stats = stats
@@ -267,7 +280,8 @@ class EllipsoidPerception:
             return []
 
         tick = time.perf_counter()
-        labels = self._cluster(points)
+        labels, segment_of = self._segmented_labels(points, sensor_xy)
+        stats.n_segments = 0 if segment_of is None else int(segment_of.max()) + 1
         order = np.argsort(labels, kind='stable')
         bounds = np.flatnonzero(np.diff(labels[order])) + 1
         members = np.split(order, bounds)
@@ -284,7 +298,7 @@ class EllipsoidPerception:
         tick = time.perf_counter()
         cache = self._union_cache
         hits_before = cache.hits if cache is not None else 0
-        refined = refine_groups(cluster_ellipses, self.config.refinement, cache)
+        refined = self._refine(cluster_ellipses, segment_of)
         if cache is not None:
             stats.n_unions_reused = cache.hits - hits_before
             cache.next_frame()
@@ -301,6 +315,51 @@ class EllipsoidPerception:
         stats.n_ellipses = len(ellipses)
         stats.refinement_ms = (time.perf_counter() - tick) * 1e3
         return ellipses
+
+    def _segmented_labels(self, points: np.ndarray, sensor_xy: np.ndarray | None
+                          ) -> tuple[np.ndarray, np.ndarray | None]:
+        """
+        Return contiguous cluster labels and the segment of each cluster (None: unsegmented).
+
+        With segmentation, the clusterer sees only the points of the segments too big for one
+        ellipse (:func:`~ellipsoid_perception.segmentation.single_segments`; one fit, so its
+        warm start carries over frames), its labels are split where they span segments, and
+        every other segment is one cluster.
+        """
+        config = self.config.segmentation
+        if not config.enabled or sensor_xy is None:
+            return self._cluster(points), None
+        segments = segment_labels(points, np.asarray(sensor_xy, dtype=float), config)
+        labels = np.zeros_like(segments)
+        mixture = ~single_segments(points, segments, config)
+        if mixture.any():
+            labels[mixture] = self._cluster(points[mixture])
+        labels = split_labels(segments, labels)
+        segment_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
+        segment_of[labels] = segments
+        return labels, segment_of
+
+    def _refine(self, ellipses: list[Ellipse], segment_of: np.ndarray | None
+                ) -> RefinementResult:
+        """
+        Run the refinement over all ellipses, or within each segment (``segment_of`` given).
+
+        Within segments unless ``segmentation.merge_across_segments``: a merged ellipse would
+        otherwise bridge the gap the segmentation kept open. The groups index ``ellipses``.
+        """
+        config, cache = self.config.refinement, self._union_cache
+        if segment_of is None or self.config.segmentation.merge_across_segments:
+            return refine_groups(ellipses, config, cache)
+        result = RefinementResult([], [])
+        for segment in np.unique(segment_of):
+            index = np.flatnonzero(segment_of == segment)
+            part = refine_groups([ellipses[k] for k in index], config, cache)
+            result.ellipses.extend(part.ellipses)
+            result.groups.extend([int(index[k]) for k in group] for group in part.groups)
+            result.n_merges += part.n_merges
+            result.n_passes = max(result.n_passes, part.n_passes)
+            result.n_rejected += part.n_rejected
+        return result
 
     def _cluster(self, points: np.ndarray) -> np.ndarray:
         """Return contiguous labels 0..K-1; one cluster if the clusterer fails or misbehaves."""

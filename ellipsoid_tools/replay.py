@@ -54,6 +54,8 @@ class ReplayOptions:
     png: str = ''
     sensor_pose: tuple[float, float, float] | None = None   # sensor in the odom child frame
     odom_max_dt: float = 0.5                   # [s] largest stamp gap to the pose used
+    # [s] added to each scan's stamp (scan_time_offset_s); None = the value in --config
+    scan_time_offset_s: float | None = None
     max_frames: int = 0                        # 0 = all
     # Feed only the clouds the recording's perception answered (a recorded /ellipses row with
     # that stamp), so a live run that skipped clouds (latest-only) is reproduced exactly.
@@ -100,15 +102,32 @@ def _front_end(options: ReplayOptions, inputs: dict[str, Any], tree: dict[str, A
     return front
 
 
-def _replay_frame(front: PerceptionFrontEnd, log_ns: int, msg: Any, is_scan: bool,
+def scan_time_offset(options: ReplayOptions) -> float:
+    """Return the offset [s] added to scan stamps: the option, else the config's node value."""
+    from ellipsoid_perception.config import PerceptionNodeConfig
+    if options.scan_time_offset_s is not None:
+        node = PerceptionNodeConfig(scan_time_offset_s=float(options.scan_time_offset_s))
+        node.validate()
+        return node.scan_time_offset_s
+    return PerceptionNodeConfig.from_yaml(options.config).scan_time_offset_s
+
+
+def _replay_frame(front: PerceptionFrontEnd, log_ns: int, msg: Any, time_offset_s: float | None,
                   result: ReplayResult) -> FrameRecord | None:
-    """Decode one source message and run it through the front end; None when skipped."""
+    """
+    Decode one source message and run it through the front end; None when skipped.
+
+    :param time_offset_s: a scan's time offset [s] (its stamp is corrected); None: a cloud.
+    """
     from ellipsoid_nav.nav_conversions import stamp_to_seconds
     from ellipsoid_nav.sensor_conversions import CloudRejected, cloud_to_xy, scan_to_xy
-    from ellipsoid_perception.frontend import Rejection
+    from ellipsoid_perception.frontend import Rejection, sensor_stamp
     from ellipsoid_tools.replay_output import covered_share, FrameRecord
 
+    is_scan = time_offset_s is not None
     stamp = stamp_to_seconds(msg.header.stamp)
+    if is_scan:
+        stamp = sensor_stamp(stamp, time_offset_s)
     try:
         points = scan_to_xy(msg) if is_scan else cloud_to_xy(msg)
     except CloudRejected as error:
@@ -143,6 +162,7 @@ def replay_bag(options: ReplayOptions) -> ReplayResult:
     planner = _make_planner(options) if options.planner else None
     output = OutputBag(options.out, bool(planner), options.overwrite) if options.out else None
     answered = recorded_stamps(inputs['recorded']) if options.follow_recorded else None
+    time_offset = scan_time_offset(options) if options.scan_topic else None
     try:
         for log_ns, msg in inputs['source']:
             if options.max_frames and len(result.frames) >= options.max_frames:
@@ -151,7 +171,7 @@ def replay_bag(options: ReplayOptions) -> ReplayResult:
             if answered is not None and stamp_to_seconds(msg.header.stamp) not in answered:
                 result.skip('not_in_recording')
                 continue
-            frame = _replay_frame(front, log_ns, msg, bool(options.scan_topic), result)
+            frame = _replay_frame(front, log_ns, msg, time_offset, result)
             if frame is None:
                 continue
             result.frames.append(frame)
@@ -218,6 +238,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'else those of --config (a frame none places is rejected: '
                              'unknown_frame)')
     parser.add_argument('--config', default=str(DEFAULT_CONFIG), help='perception YAML')
+    parser.add_argument('--scan-time-offset', type=float, default=None, metavar='S',
+                        help='seconds added to each scan stamp before the pose lookup and the '
+                             'tracker (negative: the stamps are late; the Neato /scan: -0.2); '
+                             'default: scan_time_offset_s of --config')
     parser.add_argument('--planner', action='store_true',
                         help='also run the MPC after every frame (writes /cmd_force)')
     parser.add_argument('--planner-config', default=str(DEFAULT_PLANNER_CONFIG))
@@ -243,6 +267,7 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
                          config=args.config, planner=args.planner,
                          planner_config=args.planner_config, out=args.out, png=args.png,
                          sensor_pose=sensor_pose, max_frames=args.max_frames,
+                         scan_time_offset_s=args.scan_time_offset,
                          follow_recorded=args.follow_recorded)
 
 

@@ -36,7 +36,8 @@ from ellipsoid_tools import report_sections, tracking_labels
 from ellipsoid_tools.provenance import git_commit, machine_description
 from ellipsoid_tools.tracking_metrics import evaluate, match_tracks, pool
 from ellipsoid_tools.tracking_sources import (bag_frames, drive_reference, lidar_sequence,
-                                              Sequence, TruthFrame, TruthObject)
+                                              NEATO_SCAN_TIME_OFFSET_S, Sequence, TruthFrame,
+                                              TruthObject)
 import numpy as np
 from sim_world.generator import generate_scenario, LAYOUTS
 from sim_world.scenario import load_scenario, PAPER_MAPS
@@ -91,10 +92,14 @@ def make_tracker(method: str) -> Any:
 def run_method(method: str, sequence: Sequence) -> tuple[list, list[float]]:
     """Feed the sequence to a fresh tracker; return its tracks and wall time [ms] per frame."""
     tracker = make_tracker(method)
+    # The sensor position for the range-adaptive segmentation (a node's front end has it from
+    # the pose it places the frame with); the laser rides on the robot.
+    with_sensor = getattr(tracker, 'uses_sensor_xy', False)
     outputs, ms = [], []
     for frame in sequence.frames:
+        extra = {'sensor_xy': frame.robot[:2]} if with_sensor else {}
         start = time.perf_counter()
-        outputs.append(list(tracker.update(frame.points, frame.stamp)))
+        outputs.append(list(tracker.update(frame.points, frame.stamp, **extra)))
         ms.append((time.perf_counter() - start) * 1e3)
         background = getattr(tracker, 'run_background', None)
         if callable(background):        # as the node does, after the answer (not timed)
@@ -126,7 +131,8 @@ def sim_task(task: tuple[str, int, tuple[str, ...]]) -> list[dict[str, Any]]:
 def real_sequence(source: str, labels: list) -> Sequence:
     """Build the labelled real-bag sequence of ``source`` ('cloud' or 'scan')."""
     frames = []
-    for stamp, points, robot in bag_frames(BAG, REAL_SOURCES[source]):
+    offset = NEATO_SCAN_TIME_OFFSET_S if source == 'scan' else 0.0
+    for stamp, points, robot in bag_frames(BAG, REAL_SOURCES[source], scan_time_offset_s=offset):
         label = tracking_labels.label_at(labels, stamp)
         owner = np.full(len(points), -1, dtype=int)
         states = {}

@@ -11,7 +11,9 @@ hit (``sim_world.sensing.LidarScan.point_obstacle_ids``).
 
 Real bag: ``/projected_stable_scan`` clouds are already in ``odom``; ``/scan`` LaserScans are in
 ``base_laser_link`` and go to ``odom`` with the odometry pose nearest by stamp composed with the
-``/tf_static`` offset of the laser on the robot (as ``ellipsoid-nav replay`` does).
+``/tf_static`` offset of the laser on the robot (as ``ellipsoid-nav replay`` does), their stamps
+first corrected by the Neato's scan time offset (:data:`NEATO_SCAN_TIME_OFFSET_S`, as
+``scan_time_offset_s`` does in the node and replay).
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.nav_conversions import stamp_to_seconds
 from ellipsoid_nav.sensor_conversions import cloud_to_xy, odometry_pose, scan_to_xy
 from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.frontend import sensor_stamp
 from ellipsoid_perception.pipeline import clean_points, EllipsoidPerception
 from ellipsoid_perception.poses import compose, transform_xy
 from ellipsoid_planner.config import PlannerConfig
@@ -37,6 +40,10 @@ from sim_world.sensing import Lidar
 from sim_world.world import SimWorld
 
 MAX_CLOUD_POINTS = 100000
+# [s] added to the Neato's /scan stamps: its driver stamps a scan at arrival, 0.2 s after it
+# was taken; its own /projected_stable_scan (the same scans) is stamped 0.2 s earlier, and the
+# scan placed at stamp - 0.2 s lands on that cloud (docs/design.md "Sensor time offset").
+NEATO_SCAN_TIME_OFFSET_S = -0.2
 # IPOPT CPU cap of the reference drive [s]: far above a solve's need, so the path does not
 # depend on how loaded the machine is (the node's 0.04 s would brake on a slow frame).
 DRIVE_MAX_CPU_TIME_S = 1.0
@@ -119,9 +126,14 @@ def lidar_sequence(scenario: Scenario, path: np.ndarray, rate_hz: float, seed: i
 
 # ------------------------------------------------------------------------------- real bag
 
-def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
-               ) -> list[tuple[float, np.ndarray, np.ndarray]]:
-    """Return ``(stamp [s], points (n, 2) in odom [m], robot pose (x, y, yaw))`` per message."""
+def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom',
+               scan_time_offset_s: float = 0.0) -> list[tuple[float, np.ndarray, np.ndarray]]:
+    """
+    Return ``(stamp [s], points (n, 2) in odom [m], robot pose (x, y, yaw))`` per message.
+
+    :param scan_time_offset_s: added to LaserScan stamps (:func:`sensor_stamp`) before the pose
+        lookup; the returned stamp is the corrected one. Clouds keep their stamps.
+    """
     raw, odom_t, odom_pose, child = [], [], [], ''
     with open_bag(bag_dir) as bag:
         for name, _, msg in bag.deserialized([topic, odom_topic]):
@@ -138,6 +150,8 @@ def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
     frames = []
     for msg in raw:
         stamp = stamp_to_seconds(msg.header.stamp)
+        if hasattr(msg, 'ranges'):          # a LaserScan
+            stamp = sensor_stamp(stamp, scan_time_offset_s)
         robot = poses[int(np.argmin(np.abs(times - stamp)))]
         if msg.header.frame_id == 'odom':
             points = clean_points(cloud_to_xy(msg), MAX_CLOUD_POINTS)[0]

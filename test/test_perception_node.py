@@ -470,3 +470,19 @@ def test_a_100000_beam_scan_is_capped_before_its_beams_become_points(direct):
 def harness_clock_stamp(clock=Clock(200.0)) -> Time:
     """Return the next of a private monotonic sequence of stamps (no harness needed)."""
     return clock.tick()
+
+
+def test_a_scan_time_offset_moves_scan_stamps_but_not_cloud_stamps(direct):
+    node = direct(scan_time_offset_s=-0.2)
+    scan = ranges_to_scan(np.full(360, 3.0), -math.pi, math.radians(1.0), 0.1, 10.0, 'odom',
+                          Time(sec=7))
+    node._on_scan(scan)
+    node._process()
+    tracks = decode_tracks(node.ellipses_pub.messages[-1])
+    assert tracks and all(t.stamp == pytest.approx(6.8) for t in tracks)
+    marker_stamps = [stamp_to_seconds(m.header.stamp)
+                     for m in node.markers_pub.messages[-1].markers]
+    assert marker_stamps and marker_stamps == pytest.approx([6.8] * len(marker_stamps))
+    node._on_cloud(xy_to_cloud(two_bars(), 'odom', Time(sec=8)))
+    node._process()
+    assert all(t.stamp == 8.0 for t in decode_tracks(node.ellipses_pub.messages[-1]))

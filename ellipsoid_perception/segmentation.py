@@ -1,0 +1,166 @@
+"""
+Range-adaptive segmentation of a laser's points: never bridge a gap wider than the beams allow.
+
+A 2D laser samples a surface at range r once per beam, so neighbouring returns of one surface
+are about ``r * dphi / cos(incidence)`` apart (``dphi`` the angle between beams), plus range
+noise. A wider gap is empty space: a person 0.25 m in front of a wall at 4 m (1 degree beams:
+0.07 m spacing) is a separate object, however a mixture model would like to cover both.
+
+:func:`segment_labels` links every two points closer than the gap allowed at the range of the
+nearer one (a k-d tree radius query, so it needs no beam order and works for clouds as well as
+scans) and returns the connected components. The pipeline then clusters and fits each segment
+on its own (:func:`split_labels`): the VB-GMM never puts one component across two segments, and
+a segment too small for a mixture is one ellipse directly.
+
+The ranges are measured from the sensor position, which the caller passes (the front end knows
+it from the pose it places the frame with); without it there is no segmentation.
+"""
+from __future__ import annotations
+
+from ellipsoid_perception.config import SegmentationConfig
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+# Noise on a gap between two returns: each end has range noise sigma, the gap 3 sigma * sqrt(2).
+_NOISE_SIGMAS = 3.0 * np.sqrt(2.0)
+_SMALLEST_SPACING_RAD = np.radians(0.01)   # floor of an estimated beam spacing
+
+
+def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
+                     config: SegmentationConfig) -> float:
+    """
+    Return the angle between beams [rad]: the configured one, or estimated from the frame.
+
+    The estimate (``beam_spacing_deg`` 0) is the median step between the sorted bearings of
+    the points seen from the sensor: returns of one surface come from neighbouring beams, so
+    most steps are one beam spacing; missing returns (sky, glass) only make a few larger.
+    """
+    if config.beam_spacing_deg > 0.0:
+        return float(np.radians(config.beam_spacing_deg))
+    if points.shape[0] < 3:
+        return _SMALLEST_SPACING_RAD
+    offsets = points - sensor_xy
+    bearings = np.sort(np.arctan2(offsets[:, 1], offsets[:, 0]))
+    steps = np.diff(bearings)
+    steps = steps[steps > 0.0]
+    if steps.size == 0:
+        return _SMALLEST_SPACING_RAD
+    return max(float(np.median(steps)), _SMALLEST_SPACING_RAD)
+
+
+def allowed_gaps(ranges_m: np.ndarray, spacing_rad: float, config: SegmentationConfig
+                 ) -> np.ndarray:
+    """
+    Return the widest gap [m] bridged at each range: beam spacing, incidence and noise.
+
+    ``max(min_gap_m, r * spacing / cos(max_incidence)) + 3 sqrt(2) range_noise_m``.
+    """
+    per_beam = ranges_m * spacing_rad / np.cos(np.radians(config.max_incidence_deg))
+    return np.maximum(per_beam, config.min_gap_m) + _NOISE_SIGMAS * config.range_noise_m
+
+
+def segment_labels(points: np.ndarray, sensor_xy: np.ndarray,
+                   config: SegmentationConfig) -> np.ndarray:
+    """
+    Return one segment label per point, contiguous ``0..S-1``.
+
+    Two points are linked when they are at most the gap allowed at the range of the nearer
+    one apart (:func:`allowed_gaps`); segments are the connected components of those links.
+    Then, with ``part_gap_m`` > 0, segments no longer than ``single_extent_m`` that come
+    within ``part_gap_m`` of each other are joined (the legs of one person); a longer segment
+    joins nothing this way.
+
+    :param points: ``(n, 2)`` finite points [m] in the fixed frame.
+    :param sensor_xy: ``(2,)`` sensor position [m] in the same frame.
+    """
+    n = points.shape[0]
+    if n < 2:
+        return np.zeros(n, dtype=np.int64)
+    sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
+    ranges = np.linalg.norm(points - sensor_xy, axis=1)
+    spacing_rad = beam_spacing_rad(points, sensor_xy, config)
+    gaps = allowed_gaps(ranges, spacing_rad, config)
+    grazing = _grazing_gaps(ranges, spacing_rad, config)
+    radius = max(float(gaps.max()), float(grazing.max()), config.part_gap_m)
+    tree = cKDTree(points)
+    pairs = tree.query_pairs(radius, output_type='ndarray').reshape(-1, 2)
+    lengths = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1)
+    beam_links = lengths <= np.minimum(gaps[pairs[:, 0]], gaps[pairs[:, 1]])
+    if config.grazing_incidence_deg > 0.0:
+        beam_links |= _sparse_links(tree, pairs, lengths, grazing, config)
+    segments = _components(n, pairs[beam_links])
+    if config.part_gap_m <= 0.0:
+        return segments
+    small = segment_extents(points, segments)[segments] <= config.single_extent_m
+    part_links = (lengths <= config.part_gap_m) & small[pairs[:, 0]] & small[pairs[:, 1]]
+    return _components(n, pairs[beam_links | part_links])
+
+
+def _grazing_gaps(ranges_m: np.ndarray, spacing_rad: float, config: SegmentationConfig
+                  ) -> np.ndarray:
+    """Return the widest gap [m] a surface at ``grazing_incidence_deg`` leaves (0: off)."""
+    if config.grazing_incidence_deg <= 0.0:
+        return np.zeros_like(ranges_m)
+    per_beam = ranges_m * spacing_rad / np.cos(np.radians(config.grazing_incidence_deg))
+    return per_beam + _NOISE_SIGMAS * config.range_noise_m
+
+
+def _sparse_links(tree: cKDTree, pairs: np.ndarray, lengths: np.ndarray, grazing: np.ndarray,
+                  config: SegmentationConfig) -> np.ndarray:
+    """
+    Return which pairs link a grazing surface: no longer than the sparser spacing allows.
+
+    A pair is linked when it is at most ``spacing_growth`` times the nearest-neighbour
+    spacing of BOTH ends (plus noise) and within the grazing gap at the nearer range: both
+    ends are as sparse as the gap, as the returns along a grazing surface are.
+    """
+    spacing = tree.query(tree.data, k=2)[0][:, 1]
+    sparse = np.minimum(spacing[pairs[:, 0]], spacing[pairs[:, 1]])
+    noise = _NOISE_SIGMAS * config.range_noise_m
+    return ((lengths <= config.spacing_growth * sparse + noise)
+            & (lengths <= np.minimum(grazing[pairs[:, 0]], grazing[pairs[:, 1]])))
+
+
+def _components(n: int, pairs: np.ndarray) -> np.ndarray:
+    """Return the connected component of each of ``n`` nodes linked by ``pairs`` ((m, 2))."""
+    links = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    return connected_components(links, directed=False)[1].astype(np.int64)
+
+
+def segment_extents(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Return each segment's length [m]: the diagonal of its axis-aligned bounding box."""
+    count = int(segments.max()) + 1 if segments.size else 0
+    low = np.full((count, 2), np.inf)
+    high = np.full((count, 2), -np.inf)
+    np.minimum.at(low, segments, points)
+    np.maximum.at(high, segments, points)
+    return np.linalg.norm(high - low, axis=1)
+
+
+def single_segments(points: np.ndarray, segments: np.ndarray, config: SegmentationConfig
+                    ) -> np.ndarray:
+    """
+    Return a per-point mask: the point's segment is one ellipse, without the mixture.
+
+    That is a segment with fewer than ``min_points_to_cluster`` points or no longer than
+    ``single_extent_m`` (the diagonal of its axis-aligned bounding box).
+    """
+    count = np.bincount(segments)
+    extent = segment_extents(points, segments)
+    single = (count < config.min_points_to_cluster) | (extent <= config.single_extent_m)
+    return single[segments]
+
+
+def split_labels(segments: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    """
+    Return contiguous labels of the (segment, cluster label) pairs: no cluster spans segments.
+
+    :param segments: ``(n,)`` segment of each point.
+    :param labels: ``(n,)`` clustering label of each point (any ints).
+    """
+    if segments.size == 0:
+        return segments.astype(np.int64)
+    pairs = np.stack([segments, labels], axis=1)
+    return np.unique(pairs, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)

@@ -1,0 +1,189 @@
+"""
+Range-adaptive segmentation: gaps wider than the beams leave are never bridged.
+
+Scans are ray-cast here from a sensor at the origin with 1 degree beams and 1 cm range noise
+(seeded), against a wall (a line) and a person (a 0.15 m circle).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
+from ellipsoid_perception.pipeline import EllipsoidPerception
+from ellipsoid_perception.segmentation import segment_labels, split_labels
+import numpy as np
+import pytest
+
+LIDAR_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'perception_lidar.yaml'
+SENSOR = np.zeros(2)
+BEAM_RAD = np.radians(1.0)
+NOISE_M = 0.01
+
+
+def wall_ranges(bearings: np.ndarray, wall_x: float) -> np.ndarray:
+    """Return the range [m] along each bearing to the wall x = ``wall_x`` (inf: misses)."""
+    cos = np.cos(bearings)
+    return np.where(cos > 1e-9, wall_x / np.maximum(cos, 1e-9), np.inf)
+
+
+def room_ranges(bearings: np.ndarray, front_x: float) -> np.ndarray:
+    """Return the ranges [m] to the walls of a room x in [-2, front_x], y in [-2, 2] m."""
+    cos, sin = np.cos(bearings), np.sin(bearings)
+    with np.errstate(divide='ignore'):
+        walls = [np.where(cos > 1e-9, front_x / cos, np.inf),
+                 np.where(cos < -1e-9, -2.0 / cos, np.inf),
+                 np.where(sin > 1e-9, 2.0 / sin, np.inf),
+                 np.where(sin < -1e-9, -2.0 / sin, np.inf)]
+    return np.min(walls, axis=0)
+
+
+def circle_ranges(bearings: np.ndarray, centre: tuple[float, float], radius: float
+                  ) -> np.ndarray:
+    """Return the range [m] along each bearing to the circle's near side (inf: misses)."""
+    d = np.column_stack((np.cos(bearings), np.sin(bearings)))
+    c = np.asarray(centre)
+    along = d @ c
+    miss2 = c @ c - along ** 2
+    hit = (miss2 <= radius ** 2) & (along > 0.0)
+    return np.where(hit, along - np.sqrt(np.maximum(radius ** 2 - miss2, 0.0)), np.inf)
+
+
+def scan_points(ranges: np.ndarray, bearings: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Return the (n, 2) returns of the finite ranges, with range noise."""
+    keep = np.isfinite(ranges)
+    noisy = ranges[keep] + np.random.default_rng(seed).normal(0.0, NOISE_M, keep.sum())
+    return np.column_stack((noisy * np.cos(bearings[keep]), noisy * np.sin(bearings[keep])))
+
+
+def person_before_wall(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return a full scan of a room and a person mask: the person's back 0.25 m before a wall.
+
+    The sensor is 4.25 m from that wall; 360 beams, a 4 x 6.25 m room. Without segmentation
+    the lidar config's VB-GMM covers the person and ~50 wall points with one 2.3 m ellipse.
+    """
+    bearings = (np.arange(-180.0, 180.0, 1.0) + 0.3) * BEAM_RAD
+    person = circle_ranges(bearings, (3.85, 0.0), 0.15)
+    walls = room_ranges(bearings, 4.25)
+    ranges = np.minimum(person, walls)
+    return scan_points(ranges, bearings, seed), person <= walls
+
+
+def lidar_config() -> SegmentationConfig:
+    """Return the shipped lidar segmentation settings."""
+    return PerceptionConfig.from_yaml(LIDAR_CONFIG).segmentation
+
+
+def inside(ellipse, points: np.ndarray) -> np.ndarray:
+    """Return which points the ellipse contains (1e-6 slack)."""
+    return ellipse.level(points) <= 1.0 + 1e-6
+
+
+def test_the_shipped_lidar_config_segments():
+    config = lidar_config()
+    assert config.enabled and not config.merge_across_segments
+
+
+@pytest.mark.parametrize('seed', range(5))
+def test_a_person_a_quarter_metre_before_a_wall_at_4_m_is_its_own_ellipse(seed):
+    points, person = person_before_wall(seed)
+    assert 3 <= person.sum() and (~person).sum() >= 300
+    segments = segment_labels(points, SENSOR, lidar_config())
+    assert len(np.unique(segments[person])) == 1
+    assert not np.isin(segments[~person], segments[person]).any()
+
+    perception = EllipsoidPerception(PerceptionConfig.from_yaml(LIDAR_CONFIG))
+    ellipses = perception.ellipses_only(points, sensor_xy=SENSOR)
+    holders = [e for e in ellipses if inside(e, points[person]).any()]
+    assert len(holders) == 1                      # the person is one ellipse ...
+    assert inside(holders[0], points[person]).all()
+    assert not inside(holders[0], points[~person]).any()   # ... with no wall point in it
+    covered = np.zeros(len(points), dtype=bool)
+    for ellipse in ellipses:
+        covered |= inside(ellipse, points)
+    assert covered.all()
+
+
+def test_without_segmentation_the_same_scan_puts_the_person_in_a_wall_ellipse():
+    points, person = person_before_wall(0)
+    config = PerceptionConfig.from_yaml(LIDAR_CONFIG)
+    config.segmentation.enabled = False
+    ellipses = EllipsoidPerception(config).ellipses_only(points, sensor_xy=SENSOR)
+    holders = [e for e in ellipses if inside(e, points[person]).any()]
+    assert any(inside(e, points[~person]).sum() >= 10 for e in holders)
+
+
+def test_without_the_sensor_position_the_frame_is_not_segmented():
+    points, _ = person_before_wall(0)
+    perception = EllipsoidPerception(PerceptionConfig.from_yaml(LIDAR_CONFIG))
+    perception.ellipses_only(points)
+    assert perception.last_stats.n_segments == 0
+    perception.ellipses_only(points, sensor_xy=SENSOR)
+    assert perception.last_stats.n_segments >= 2
+
+
+def gapped_wall(gap_beams: int, wall_x: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """Return a wall scan with ``gap_beams`` beams missing in the middle, and the left mask."""
+    bearings = np.arange(-40, 41) * BEAM_RAD
+    ranges = wall_ranges(bearings, wall_x)
+    middle = np.abs(np.arange(-40, 41)) < (gap_beams + 1) // 2 if gap_beams else np.zeros(81, bool)
+    ranges[middle] = np.inf
+    keep = np.isfinite(ranges)
+    return scan_points(ranges, bearings, 1), (bearings < 0.0)[keep]
+
+
+def test_a_wall_with_a_gap_wider_than_the_beam_spacing_splits():
+    config = lidar_config()
+    points, left = gapped_wall(7)          # 0.37 m hole at 3 m, beams 0.05 m apart there
+    segments = segment_labels(points, SENSOR, config)
+    assert len(np.unique(segments)) == 2
+    assert len(np.unique(segments[left])) == 1 and len(np.unique(segments[~left])) == 1
+    whole, _ = gapped_wall(0)
+    assert len(np.unique(segment_labels(whole, SENSOR, config))) == 1
+
+
+def test_a_surface_at_a_grazing_angle_stays_one_segment_only_with_the_grazing_rule():
+    bearings = np.arange(6, 60) * BEAM_RAD             # a wall y = 0.5 m, x from 0.3 to 4.8 m
+    y = 0.5
+    ranges = y / np.sin(bearings)
+    points = scan_points(ranges, bearings, 2)
+    config = lidar_config()
+    assert config.grazing_incidence_deg > 0.0
+    assert len(np.unique(segment_labels(points, SENSOR, config))) == 1
+    config.grazing_incidence_deg = 0.0
+    assert len(np.unique(segment_labels(points, SENSOR, config))) > 1
+
+
+def test_the_legs_of_a_person_are_one_segment_but_a_wall_does_not_join_them():
+    bearings = np.arange(-60, 61) * BEAM_RAD
+    legs = np.minimum(circle_ranges(bearings, (1.0, 0.15), 0.06),
+                      circle_ranges(bearings, (1.0, -0.15), 0.06))   # 0.18 m between them
+    wall = wall_ranges(bearings, 1.45)
+    ranges = np.minimum(legs, wall)
+    keep = np.isfinite(ranges)
+    points, person = scan_points(ranges, bearings, 3), (legs <= wall)[keep]
+    config = lidar_config()
+    segments = segment_labels(points, SENSOR, config)
+    assert len(np.unique(segments[person])) == 1
+    assert not np.isin(segments[~person], segments[person]).any()
+    config.part_gap_m = 0.0
+    assert len(np.unique(segment_labels(points, SENSOR, config)[person])) == 2
+
+
+def test_split_labels_never_lets_a_cluster_span_two_segments():
+    segments = np.array([0, 0, 1, 1, 2])
+    labels = np.array([5, 7, 5, 5, 7])
+    split = split_labels(segments, labels)
+    assert sorted(np.unique(split)) == [0, 1, 2, 3]
+    for cluster in np.unique(split):
+        assert len(np.unique(segments[split == cluster])) == 1
+        assert len(np.unique(labels[split == cluster])) == 1
+
+
+def test_config_rules_refuse_impossible_segmentation_values():
+    for field, value in (('max_incidence_deg', 90.0), ('beam_spacing_deg', -1.0),
+                         ('spacing_growth', 0.5), ('min_points_to_cluster', 0)):
+        config = PerceptionConfig()
+        setattr(config.segmentation, field, value)
+        with pytest.raises(ValueError, match=field):
+            config.validate()
