@@ -28,9 +28,13 @@ perception_node:
     # Range-adaptive segments first (ellipsoid_perception/segmentation.py): the VB-GMM and the
     # merges never cover two objects across a gap the beams show is empty (a person next to a
     # wall stays apart; without it the cloud-covariance prior above let 1.5-2.5 m ellipses take
-    # the Neato's person together with nearby structure in ~1 frame of 10).
+    # the Neato's person together with nearby structure in ~1 frame of 10). OFF for now: with
+    # today's tracker the pieces a rotating or non-convex obstacle breaks into (its arms hide
+    # each other, the view changes every frame) cost ids in sim lidar (ids / part 1.0-1.7 ->
+    # 4-6 on map-4 and random seeds 0, 4; docs/design.md §9). The values below are the ones
+    # to use when it is switched on.
     segmentation:
-      enabled: true
+      enabled: false
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
       max_incidence_deg: 65.0       # gap = range x beam spacing x 2.4 (+ noise): 0.21 m at 4 m,
                                     # so a person 0.25 m before a wall at 4 m is apart

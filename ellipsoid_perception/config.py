@@ -166,8 +166,8 @@ class SegmentationConfig:
         low=0.0)
     part_gap_m: float = describe(
         0.0, 'Segments no longer than single_extent_m that are this close [m] are one segment: '
-        'the parts of one small object, like the two legs of a walking person at a laser\'s '
-        'height (apart by up to a stride). A longer segment (a wall) never joins a neighbour '
+        'the parts of one small object, like the two legs of a walking person at the height of '
+        'a laser (apart by up to a stride). A longer segment (a wall) never joins a neighbour '
         'beyond the beam-spacing gap, so a person next to a wall stays apart. 0 = off',
         low=0.0, high=5.0)
     merge_across_segments: bool = describe(

@@ -6,9 +6,10 @@ are about ``r * dphi / cos(incidence)`` apart (``dphi`` the angle between beams)
 noise. A wider gap is empty space: a person 0.25 m in front of a wall at 4 m (1 degree beams:
 0.07 m spacing) is a separate object, however a mixture model would like to cover both.
 
-:func:`segment_labels` links every two points closer than the gap allowed at the range of the
-nearer one (a k-d tree radius query, so it needs no beam order and works for clouds as well as
-scans) and returns the connected components. The pipeline then clusters and fits each segment
+:func:`segment_labels` links every two neighbouring points closer than the gap allowed at the
+range of the nearer one (candidates from a k-d tree's nearest neighbours, so it needs no beam
+order and works for clouds as well as scans; a surface seen edge-on and the parts of a small
+object have their own rules) and returns the connected components. The pipeline then clusters and fits each segment
 on its own (:func:`split_labels`): the VB-GMM never puts one component across two segments, and
 a segment too small for a mixture is one ellipse directly.
 
@@ -19,13 +20,12 @@ from __future__ import annotations
 
 from ellipsoid_perception.config import SegmentationConfig
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 # Noise on a gap between two returns: each end has range noise sigma, the gap 3 sigma * sqrt(2).
 _NOISE_SIGMAS = 3.0 * np.sqrt(2.0)
 _SMALLEST_SPACING_RAD = np.radians(0.01)   # floor of an estimated beam spacing
+_NEIGHBOURS = 10                           # candidate links per point (nearest neighbours)
 
 
 def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
@@ -81,52 +81,91 @@ def segment_labels(points: np.ndarray, sensor_xy: np.ndarray,
     sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
     ranges = np.linalg.norm(points - sensor_xy, axis=1)
     spacing_rad = beam_spacing_rad(points, sensor_xy, config)
-    gaps = allowed_gaps(ranges, spacing_rad, config)
-    grazing = _grazing_gaps(ranges, spacing_rad, config)
-    radius = max(float(gaps.max()), float(grazing.max()), config.part_gap_m)
     tree = cKDTree(points)
-    pairs = tree.query_pairs(radius, output_type='ndarray').reshape(-1, 2)
-    lengths = np.linalg.norm(points[pairs[:, 0]] - points[pairs[:, 1]], axis=1)
-    beam_links = lengths <= np.minimum(gaps[pairs[:, 0]], gaps[pairs[:, 1]])
+    pairs, lengths = _neighbour_pairs(tree, n)
+    ends = (pairs[:, 0], pairs[:, 1])
+    gaps = allowed_gaps(ranges, spacing_rad, config)
+    links = lengths <= np.minimum(gaps[ends[0]], gaps[ends[1]])
     if config.grazing_incidence_deg > 0.0:
-        beam_links |= _sparse_links(tree, pairs, lengths, grazing, config)
-    segments = _components(n, pairs[beam_links])
+        spacing = _nearest_spacing(tree, n)
+        grazing = _grazing_gaps(ranges, spacing_rad, config)
+        sparse = np.minimum(spacing[ends[0]], spacing[ends[1]])
+        noise = _NOISE_SIGMAS * config.range_noise_m
+        links |= ((lengths <= config.spacing_growth * sparse + noise)
+                  & (lengths <= np.minimum(grazing[ends[0]], grazing[ends[1]])))
+    segments = _components(n, pairs[links])
     if config.part_gap_m <= 0.0:
         return segments
-    small = segment_extents(points, segments)[segments] <= config.single_extent_m
-    part_links = (lengths <= config.part_gap_m) & small[pairs[:, 0]] & small[pairs[:, 1]]
-    return _components(n, pairs[beam_links | part_links])
+    return _components(n, np.vstack((pairs[links], _part_pairs(points, segments, config))))
+
+
+def _neighbour_pairs(tree: cKDTree, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return candidate links ((m, 2) point indices) and their lengths [m]: nearest neighbours.
+
+    A laser's returns lie on curves, so the ``_NEIGHBOURS`` nearest points of a return hold
+    every return within several beam spacings of it along its surface, well beyond any gap
+    that is bridged; a radius query would instead pair everything within the widest gap.
+    """
+    k = min(_NEIGHBOURS + 1, n)
+    lengths, index = tree.query(tree.data, k=k)
+    rows = np.repeat(np.arange(n), k - 1)
+    pairs = np.column_stack((rows, index[:, 1:].reshape(-1)))
+    return pairs, lengths[:, 1:].reshape(-1)
+
+
+def _nearest_spacing(tree: cKDTree, n: int) -> np.ndarray:
+    """Return each point's distance [m] to its nearest other point."""
+    return tree.query(tree.data, k=2)[0][:, 1]
+
+
+def _part_pairs(points: np.ndarray, segments: np.ndarray, config: SegmentationConfig
+                ) -> np.ndarray:
+    """
+    Return point pairs that join small segments: both no longer than ``single_extent_m``.
+
+    The pairs are at most ``part_gap_m`` apart (the parts of one small object, a person's
+    legs); a longer segment joins nothing this way.
+    """
+    small = np.flatnonzero(segment_extents(points, segments)[segments] <= config.single_extent_m)
+    if small.size < 2:
+        return np.empty((0, 2), dtype=np.int64)
+    close = cKDTree(points[small]).query_pairs(config.part_gap_m, output_type='ndarray')
+    return small[close.reshape(-1, 2)]
 
 
 def _grazing_gaps(ranges_m: np.ndarray, spacing_rad: float, config: SegmentationConfig
                   ) -> np.ndarray:
-    """Return the widest gap [m] a surface at ``grazing_incidence_deg`` leaves (0: off)."""
-    if config.grazing_incidence_deg <= 0.0:
-        return np.zeros_like(ranges_m)
+    """Return the widest gap [m] a surface at ``grazing_incidence_deg`` leaves."""
     per_beam = ranges_m * spacing_rad / np.cos(np.radians(config.grazing_incidence_deg))
     return per_beam + _NOISE_SIGMAS * config.range_noise_m
 
 
-def _sparse_links(tree: cKDTree, pairs: np.ndarray, lengths: np.ndarray, grazing: np.ndarray,
-                  config: SegmentationConfig) -> np.ndarray:
-    """
-    Return which pairs link a grazing surface: no longer than the sparser spacing allows.
-
-    A pair is linked when it is at most ``spacing_growth`` times the nearest-neighbour
-    spacing of BOTH ends (plus noise) and within the grazing gap at the nearer range: both
-    ends are as sparse as the gap, as the returns along a grazing surface are.
-    """
-    spacing = tree.query(tree.data, k=2)[0][:, 1]
-    sparse = np.minimum(spacing[pairs[:, 0]], spacing[pairs[:, 1]])
-    noise = _NOISE_SIGMAS * config.range_noise_m
-    return ((lengths <= config.spacing_growth * sparse + noise)
-            & (lengths <= np.minimum(grazing[pairs[:, 0]], grazing[pairs[:, 1]])))
-
-
 def _components(n: int, pairs: np.ndarray) -> np.ndarray:
-    """Return the connected component of each of ``n`` nodes linked by ``pairs`` ((m, 2))."""
-    links = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
-    return connected_components(links, directed=False)[1].astype(np.int64)
+    """
+    Return the connected component of each of ``n`` nodes linked by ``pairs`` ((m, 2)).
+
+    Min-label hooking with pointer jumping, all in numpy: each round every link pulls both
+    of its roots to the smaller one, then every node jumps to its root; O(log n) rounds of
+    vector work, ~10x cheaper on a frame's few hundred points than building a scipy sparse
+    graph. Labels are contiguous ``0..C-1``.
+    """
+    label = np.arange(n)
+    a, b = pairs[:, 0], pairs[:, 1]
+    while a.size:
+        low = np.minimum(label[a], label[b])
+        hooked = label.copy()
+        np.minimum.at(hooked, label[a], low)
+        np.minimum.at(hooked, label[b], low)
+        while True:                      # pointer jumping to the roots
+            jumped = hooked[hooked]
+            if np.array_equal(jumped, hooked):
+                break
+            hooked = jumped
+        if np.array_equal(hooked, label):
+            break
+        label = hooked
+    return np.unique(label, return_inverse=True)[1].reshape(-1).astype(np.int64)
 
 
 def segment_extents(points: np.ndarray, segments: np.ndarray) -> np.ndarray:

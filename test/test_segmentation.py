@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
+from ellipsoid_perception import segmentation
 from ellipsoid_perception.segmentation import segment_labels, split_labels
 import numpy as np
 import pytest
@@ -69,9 +70,16 @@ def person_before_wall(seed: int) -> tuple[np.ndarray, np.ndarray]:
     return scan_points(ranges, bearings, seed), person <= walls
 
 
+def lidar_perception(segmentation: bool = True) -> PerceptionConfig:
+    """Return config/perception_lidar.yaml with its segmentation values, switched on or off."""
+    config = PerceptionConfig.from_yaml(LIDAR_CONFIG)
+    config.segmentation.enabled = segmentation
+    return config
+
+
 def lidar_config() -> SegmentationConfig:
-    """Return the shipped lidar segmentation settings."""
-    return PerceptionConfig.from_yaml(LIDAR_CONFIG).segmentation
+    """Return the lidar segmentation settings (config/perception_lidar.yaml), switched on."""
+    return lidar_perception().segmentation
 
 
 def inside(ellipse, points: np.ndarray) -> np.ndarray:
@@ -79,9 +87,19 @@ def inside(ellipse, points: np.ndarray) -> np.ndarray:
     return ellipse.level(points) <= 1.0 + 1e-6
 
 
-def test_the_shipped_lidar_config_segments():
-    config = lidar_config()
-    assert config.enabled and not config.merge_across_segments
+def test_the_components_are_those_of_a_graph_library():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        n = int(rng.integers(2, 60))
+        pairs = rng.integers(0, n, (int(rng.integers(0, 80)), 2))
+        graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+        expected = connected_components(graph, directed=False)[1]
+        got = segmentation._components(n, pairs)
+        assert len(np.unique(got)) == len(np.unique(expected))
+        for component in np.unique(expected):
+            assert len(np.unique(got[expected == component])) == 1
 
 
 @pytest.mark.parametrize('seed', range(5))
@@ -92,7 +110,7 @@ def test_a_person_a_quarter_metre_before_a_wall_at_4_m_is_its_own_ellipse(seed):
     assert len(np.unique(segments[person])) == 1
     assert not np.isin(segments[~person], segments[person]).any()
 
-    perception = EllipsoidPerception(PerceptionConfig.from_yaml(LIDAR_CONFIG))
+    perception = EllipsoidPerception(lidar_perception())
     ellipses = perception.ellipses_only(points, sensor_xy=SENSOR)
     holders = [e for e in ellipses if inside(e, points[person]).any()]
     assert len(holders) == 1                      # the person is one ellipse ...
@@ -106,16 +124,14 @@ def test_a_person_a_quarter_metre_before_a_wall_at_4_m_is_its_own_ellipse(seed):
 
 def test_without_segmentation_the_same_scan_puts_the_person_in_a_wall_ellipse():
     points, person = person_before_wall(0)
-    config = PerceptionConfig.from_yaml(LIDAR_CONFIG)
-    config.segmentation.enabled = False
-    ellipses = EllipsoidPerception(config).ellipses_only(points, sensor_xy=SENSOR)
+    ellipses = EllipsoidPerception(lidar_perception(False)).ellipses_only(points, sensor_xy=SENSOR)
     holders = [e for e in ellipses if inside(e, points[person]).any()]
     assert any(inside(e, points[~person]).sum() >= 10 for e in holders)
 
 
 def test_without_the_sensor_position_the_frame_is_not_segmented():
     points, _ = person_before_wall(0)
-    perception = EllipsoidPerception(PerceptionConfig.from_yaml(LIDAR_CONFIG))
+    perception = EllipsoidPerception(lidar_perception())
     perception.ellipses_only(points)
     assert perception.last_stats.n_segments == 0
     perception.ellipses_only(points, sensor_xy=SENSOR)
