@@ -62,6 +62,9 @@ perception_node:
       overlap_min_share: 0.3
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
+    scan_time_offset_s: 0.0       # [s] added to LaserScan stamps: when the scan was taken. A
+                                  # driver that stamps at arrival is late: the Neato /scan needs
+                                  # -0.2 (measured on the bag, docs/design.md §5)
     use_points: false
     # Frames (README "Frames"): clouds not in fixed_frame are placed with tf2 where tf2_ros is
     # importable (frame_source auto), else with odometry plus static sensor poses; any other
