@@ -9,9 +9,9 @@ noise. A wider gap is empty space: a person 0.25 m in front of a wall at 4 m (1 
 :func:`segment_labels` links every two neighbouring points closer than the gap allowed at the
 range of the nearer one (candidates from a k-d tree's nearest neighbours, so it needs no beam
 order and works for clouds as well as scans; a surface seen edge-on and the parts of a small
-object have their own rules) and returns the connected components. The pipeline then clusters and fits each segment
-on its own (:func:`split_labels`): the VB-GMM never puts one component across two segments, and
-a segment too small for a mixture is one ellipse directly.
+object have their own rules) and returns the connected components. The pipeline then clusters
+and fits each segment on its own (:func:`split_labels`): the VB-GMM never puts one component
+across two segments, and a segment too small for a mixture is one ellipse directly.
 
 The ranges are measured from the sensor position, which the caller passes (the front end knows
 it from the pose it places the frame with); without it there is no segmentation.

@@ -50,7 +50,7 @@ class FrameRecord:
 
     index: int
     log_time_ns: int
-    stamp: float                  # [s] source header stamp
+    stamp: float                  # [s] source header stamp (+ scan_time_offset_s for a scan)
     n_points: int
     tracks: list[Track]
     compute_ms: float

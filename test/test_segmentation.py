@@ -8,9 +8,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ellipsoid_perception import segmentation
 from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from ellipsoid_perception import segmentation
 from ellipsoid_perception.segmentation import segment_labels, split_labels
 import numpy as np
 import pytest
