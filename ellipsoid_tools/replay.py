@@ -262,6 +262,10 @@ def options_from_args(args: argparse.Namespace) -> ReplayOptions:
         if len(values) != 3:
             raise SystemExit('--sensor-pose needs x,y,yaw')
         sensor_pose = (values[0], values[1], values[2])
+    if args.scan_time_offset is not None:
+        from ellipsoid_perception.config import SCAN_TIME_OFFSET_LIMIT_S
+        if not abs(args.scan_time_offset) <= SCAN_TIME_OFFSET_LIMIT_S:   # NaN refused too
+            raise SystemExit(f'--scan-time-offset must be within +-{SCAN_TIME_OFFSET_LIMIT_S} s')
     return ReplayOptions(bag=args.bag, cloud_topic=args.cloud_topic, scan_topic=args.scan_topic,
                          odom_topic=args.odom_topic, fixed_frame=args.fixed_frame,
                          config=args.config, planner=args.planner,

@@ -7,12 +7,14 @@ onto the driver's own /projected_stable_scan of the same beams.
 """
 from __future__ import annotations
 
+import argparse
 import math
 from pathlib import Path
 
 from ellipsoid_perception.config import PerceptionNodeConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, sensor_stamp
-from ellipsoid_tools.replay import ReplayOptions, scan_time_offset
+from ellipsoid_tools.replay import (add_arguments, options_from_args, ReplayOptions,
+                                   scan_time_offset)
 from ellipsoid_tools.tracking_sources import bag_frames, NEATO_SCAN_TIME_OFFSET_S
 import numpy as np
 import pytest
@@ -55,6 +57,17 @@ def test_replay_takes_the_offset_from_the_flag_else_from_the_config():
     options.scan_time_offset_s = 3.0
     with pytest.raises(ValueError, match='scan_time_offset_s'):
         scan_time_offset(options)
+
+
+def test_the_replay_flag_is_checked_before_any_bag_is_read():
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    args = parser.parse_args(['bag', '--scan-topic', '/scan', '--scan-time-offset', '-0.2'])
+    assert options_from_args(args).scan_time_offset_s == pytest.approx(-0.2)
+    for value in ('5', 'nan'):
+        args = parser.parse_args(['bag', '--scan-topic', '/scan', '--scan-time-offset', value])
+        with pytest.raises(SystemExit, match='scan-time-offset'):
+            options_from_args(args)
 
 
 @pytest.mark.skipif(not BAG.is_dir(), reason=f'{BAG} not present')
