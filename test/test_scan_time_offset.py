@@ -14,7 +14,7 @@ from pathlib import Path
 from ellipsoid_perception.config import PerceptionNodeConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, sensor_stamp
 from ellipsoid_tools.replay import (add_arguments, options_from_args, ReplayOptions,
-                                   scan_time_offset)
+                                    scan_time_offset)
 from ellipsoid_tools.tracking_sources import bag_frames, NEATO_SCAN_TIME_OFFSET_S
 import numpy as np
 import pytest
