@@ -134,6 +134,14 @@ def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, in
     return np.ascontiguousarray(capped), n_nonfinite, int(xy.shape[0] - capped.shape[0])
 
 
+def _usable_position(xy: np.ndarray | None) -> np.ndarray | None:
+    """Return ``xy`` as a finite (2,) position [m], or None (not given, wrong shape, NaN)."""
+    if xy is None:
+        return None
+    position = np.asarray(xy, dtype=float).reshape(-1)
+    return position if position.shape == (2,) and np.isfinite(position).all() else None
+
+
 def _grow_to_cover(ellipse: Ellipse, points: np.ndarray) -> tuple[Ellipse, bool]:
     """Return ``ellipse`` grown about its centre to contain ``points`` (and if it had to)."""
     farthest = float(ellipse.level(points).max())
@@ -327,9 +335,10 @@ class EllipsoidPerception:
         every other segment is one cluster.
         """
         config = self.config.segmentation
-        if not config.enabled or sensor_xy is None:
+        sensor = _usable_position(sensor_xy)
+        if not config.enabled or sensor is None:
             return self._cluster(points), None
-        segments = segment_labels(points, np.asarray(sensor_xy, dtype=float), config)
+        segments = segment_labels(points, sensor, config)
         labels = np.zeros_like(segments)
         mixture = ~single_segments(points, segments, config)
         if mixture.any():

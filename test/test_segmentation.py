@@ -136,6 +136,9 @@ def test_without_the_sensor_position_the_frame_is_not_segmented():
     assert perception.last_stats.n_segments == 0
     perception.ellipses_only(points, sensor_xy=SENSOR)
     assert perception.last_stats.n_segments >= 2
+    for unusable in ([np.nan, 0.0], [1.0, 2.0, 3.0]):
+        perception.ellipses_only(points, sensor_xy=np.array(unusable))
+        assert perception.last_stats.n_segments == 0
 
 
 def gapped_wall(gap_beams: int, wall_x: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
