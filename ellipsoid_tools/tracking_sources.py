@@ -159,3 +159,28 @@ def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom',
             points = transform_xy(scan_to_xy(msg), compose(robot, offsets[msg.header.frame_id]))
         frames.append((stamp, np.asarray(points, dtype=float).reshape(-1, 2), robot))
     return frames
+
+
+def scan_offset_errors(bag_dir: str | Path, offsets_s: list[float],
+                       scan_topic: str = '/scan', cloud_topic: str = '/projected_stable_scan'
+                       ) -> dict[float, tuple[float, float]]:
+    """
+    Return, per scan time offset [s], the median and p90 [m] of how far the placed scans miss.
+
+    How the Neato's offset was measured: its driver publishes every scan twice, as the
+    LaserScan and as a cloud already in ``odom`` (the same beams in the same order, message by
+    message), so scan i placed with the odometry pose at its stamp + offset should land point
+    by point on cloud i. The error of a pair is the median point distance; pairs of unequal
+    size (a dropped message) and with fewer than 10 points are left out.
+    ``python -c "from ellipsoid_tools.tracking_sources import *; print(scan_offset_errors(
+    '../shared/realdata/neato_person_follower', [0.0, -0.1, -0.2, -0.3]))"``
+    """
+    clouds = bag_frames(bag_dir, cloud_topic)
+    errors = {}
+    for offset in offsets_s:
+        scans = bag_frames(bag_dir, scan_topic, scan_time_offset_s=offset)
+        per_pair = [float(np.median(np.linalg.norm(scan[1] - cloud[1], axis=1)))
+                    for scan, cloud in zip(scans, clouds)
+                    if scan[1].shape == cloud[1].shape and len(cloud[1]) >= 10]
+        errors[float(offset)] = (float(np.median(per_pair)), float(np.percentile(per_pair, 90)))
+    return errors

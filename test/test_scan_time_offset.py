@@ -15,7 +15,8 @@ from ellipsoid_perception.config import PerceptionNodeConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, sensor_stamp
 from ellipsoid_tools.replay import (add_arguments, options_from_args, ReplayOptions,
                                     scan_time_offset)
-from ellipsoid_tools.tracking_sources import bag_frames, NEATO_SCAN_TIME_OFFSET_S
+from ellipsoid_tools.tracking_sources import (bag_frames, NEATO_SCAN_TIME_OFFSET_S,
+                                              scan_offset_errors)
 import numpy as np
 import pytest
 
@@ -72,18 +73,11 @@ def test_the_replay_flag_is_checked_before_any_bag_is_read():
 
 @pytest.mark.skipif(not BAG.is_dir(), reason=f'{BAG} not present')
 def test_the_neato_offset_lands_each_scan_on_its_projected_cloud():
-    clouds = bag_frames(BAG, '/projected_stable_scan')
     raw = bag_frames(BAG, '/scan')
     corrected = bag_frames(BAG, '/scan', scan_time_offset_s=NEATO_SCAN_TIME_OFFSET_S)
     shifts = [c[0] - r[0] for c, r in zip(corrected, raw)]
     assert np.allclose(shifts, NEATO_SCAN_TIME_OFFSET_S, atol=1e-9)
-    # The driver's cloud holds the same beams as the scan of the same index, placed where they
-    # were: point i of one is point i of the other.
-    errors = {'raw': [], 'corrected': []}
-    for cloud, before, after in zip(clouds, raw, corrected):
-        if cloud[1].shape == before[1].shape and len(cloud[1]) >= 10:
-            errors['raw'].append(np.median(np.linalg.norm(before[1] - cloud[1], axis=1)))
-            errors['corrected'].append(np.median(np.linalg.norm(after[1] - cloud[1], axis=1)))
-    assert len(errors['raw']) >= 100
-    assert np.percentile(errors['corrected'], 90) < 0.5 * np.percentile(errors['raw'], 90)
-    assert np.median(errors['corrected']) < 0.5 * np.median(errors['raw'])
+    errors = scan_offset_errors(BAG, [0.0, NEATO_SCAN_TIME_OFFSET_S, -0.5])
+    none, neato, far = (errors[k] for k in (0.0, NEATO_SCAN_TIME_OFFSET_S, -0.5))
+    assert neato[0] < 0.5 * none[0] and neato[1] < 0.5 * none[1]   # median and p90 [m]
+    assert neato[1] < far[1]            # a minimum, not just "earlier is better"
