@@ -24,6 +24,8 @@ planner_node:
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)
     allow_slack: true
+    swept_collision: true         # the whole step between samples stays off the ellipses (a
+                                  # 10 m/s plan cut 0.05 m between samples: seed 1012 collided)
     # --- bounds (Table I) ---
     u_max: 20.0                   # [N] per axis
     v_max: 20.0                   # [m/s] per axis

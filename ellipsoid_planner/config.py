@@ -78,6 +78,12 @@ class PlannerConfig:
         choices=SLACK_COSTS)
     psi: float = describe(0.15, 'Sensitivity psi of the relaxed collision constraint (Table I)',
                           above=0.0)
+    swept_collision: bool = describe(
+        False, 'Keep the whole step between two samples off each ellipse, not only the samples: '
+        'the constraint becomes c >= 1 + l^2 / 4 with l the step length relative to the '
+        "ellipse in its normalised frame (ellipsoid_planner.mpc.swept_term). Off = the paper's "
+        'sampled constraint, which a fast plan (0.5 m per step at 10 m/s) can cut between '
+        'samples')
     allow_slack: bool = describe(
         True, 'Soft collision constraints; false makes them hard (tests force solver failures)')
     # --- bounds (Table I) ---

@@ -66,6 +66,24 @@ def discrete_matrices(dt: float, mass: float, method: str = 'exact'
     return a_d, b_d
 
 
+def swept_term(step_level: ca.SX) -> ca.SX:
+    """
+    Return ``ℓ² / 4``: ``c >= 1 + ℓ² / 4`` at both ends keeps the whole step off the ellipse.
+
+    ``step_level`` = ``ℓ²`` is the ellipse's quadratic form of one step's displacement relative
+    to the ellipse (velocity × dt): the squared step length in the frame where the enlarged
+    ellipse is the unit disc. In that frame a point ``(1 - τ) a + τ b`` of the step from ``a``
+    to ``b`` has ``|·|² = (1 - τ)|a|² + τ|b|² - τ(1 - τ) ℓ² >= min(|a|², |b|²) - ℓ² / 4``, so
+    both ends at ``c >= 1 + ℓ² / 4`` keep every point at ``>= 1``: the vehicle disc stays off
+    the ellipse *between* the samples, and no step can jump across an ellipse. A sampled
+    constraint alone let a 10 m/s plan (0.5 m per step) cut 0.05 m into an ellipse, and random
+    seed 1012 collided that way. Using the stage's velocity for both adjacent steps, a
+    parabolic (zero-order-hold) step and a turning ellipse make errors of order
+    ``u_max dt² / m`` (~0.03 m), which the safety margin covers.
+    """
+    return 0.25 * step_level
+
+
 def simulate_point_mass(state: np.ndarray, force: np.ndarray, dt: float, mass: float = 1.0
                         ) -> np.ndarray:
     """Advance ``[px, py, vx, vy]`` by ``dt`` [s] under a constant force [N] (exact)."""
@@ -196,8 +214,8 @@ class MpcPlanner:
             cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
-            constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
-                                                                    s[:, i], (i + 1) * cfg.dt)))
+            constraints.append(ca.vertcat(dynamics, self._collision(x[:, i + 1], obs, s[:, i],
+                                                                    (i + 1) * cfg.dt)))
         if cfg.slack_cost == 'linear':
             cost += cfg.slack_weight * ca.sum1(ca.vec(s))
         else:
@@ -242,13 +260,26 @@ class MpcPlanner:
         options.update(self._extra_options)
         return ca.nlpsol('mpc_warm' if warm else 'mpc_cold', 'ipopt', nlp, options)
 
-    def _collision(self, position: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
-        """Return ``active c_ij + (1 - active) 2 + ψ s_ij`` for every slot at time ``t`` [s]."""
+    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
+        """
+        Return ``active (c_ij - sweep_ij) + (1 - active) 2 + ψ s_ij`` for every slot at ``t`` [s].
+
+        ``state`` is the stage's ``(px, py, vx, vy)``; ``sweep_ij`` is 0 unless
+        ``swept_collision`` (:func:`swept_term`).
+        """
         rows = []
         for j in range(self.n_slots):
             cx, cy, r1, r2, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
-            c = ellipse_level(position[0], position[1], cx + vx * t, cy + vy * t, r1, r2,
-                              theta + omega * t, cos=ca.cos, sin=ca.sin)
+            cx_t, cy_t, theta_t = cx + vx * t, cy + vy * t, theta + omega * t
+            c = ellipse_level(state[0], state[1], cx_t, cy_t, r1, r2, theta_t,
+                              cos=ca.cos, sin=ca.sin)
+            if self.config.swept_collision:
+                # the vehicle's velocity in the ellipse's moving, turning body frame [m/s]
+                relative_vx = state[2] - vx + omega * (state[1] - cy_t)
+                relative_vy = state[3] - vy - omega * (state[0] - cx_t)
+                c -= swept_term(ellipse_level(relative_vx * self.config.dt,
+                                              relative_vy * self.config.dt, 0.0, 0.0, r1, r2,
+                                              theta_t, cos=ca.cos, sin=ca.sin))
             rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
                         + self.config.psi * slack[j])
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)

@@ -291,21 +291,69 @@ def test_the_fast_profile_plan_ends_at_rest():
 
 def test_the_collision_constraint_is_the_common_quadratic_form(planner):
     """Slot columns are (cx, cy, r1, r2, theta, ...): minor, major, angle of the major axis."""
-    position = ca.SX.sym('p', 2)
+    state = ca.SX.sym('x', 4)
     obs = ca.SX.sym('obs', N_SLOT, planner.n_slots)
     slack = ca.SX.sym('s', planner.n_slots)
     t = 0.3   # [s] ahead: the ellipse has moved and turned
-    constraint = ca.Function('c', [position, obs, slack],
-                             [planner._collision(position, obs, slack, t)])
+    constraint = ca.Function('c', [state, obs, slack],
+                             [planner._collision(state, obs, slack, t)])
     values = np.zeros((N_SLOT, planner.n_slots))
     values[2:4, :] = 1.0
     values[:, 0] = (1.0, 2.0, 0.4, 1.5, 0.3, 0.5, -0.2, 0.7, 1.0)
-    got = np.asarray(constraint([0.2, 2.5], values, np.zeros(planner.n_slots))).ravel()
+    got = np.asarray(constraint([0.2, 2.5, 9.0, -4.0], values,
+                                np.zeros(planner.n_slots))).ravel()
     expected = ellipse_level(0.2, 2.5, 1.0 + 0.5 * t, 2.0 - 0.2 * t, 0.4, 1.5, 0.3 + 0.7 * t)
     assert got[0] == pytest.approx(expected, rel=1e-12)
     assert got[0] != pytest.approx(ellipse_level(0.2, 2.5, 1.0 + 0.5 * t, 2.0 - 0.2 * t, 1.5,
                                                  0.4, 0.3 + 0.7 * t))   # axes not swapped
     assert_allclose(got[1:], 2.0)                                        # unused slots
+
+
+def test_the_swept_constraint_subtracts_a_quarter_of_the_squared_relative_step():
+    """c - l^2 / 4, l = the step relative to the moving, turning ellipse, normalised."""
+    planner = MpcPlanner(replace(CONFIG, swept_collision=True, max_ellipses=1))
+    state, obs, slack = ca.SX.sym('x', 4), ca.SX.sym('obs', N_SLOT, 1), ca.SX.sym('s', 1)
+    t = 0.3
+    constraint = ca.Function('c', [state, obs, slack], [planner._collision(state, obs, slack, t)])
+    px, py, vx, vy = 0.2, 2.5, 9.0, -4.0
+    cx, cy, r1, r2, theta, ovx, ovy, omega = 1.0, 2.0, 0.4, 1.5, 0.3, 0.5, -0.2, 0.7
+    got = float(constraint([px, py, vx, vy], [cx, cy, r1, r2, theta, ovx, ovy, omega, 1.0],
+                           [0.0]))
+    ccx, ccy, ctheta = cx + ovx * t, cy + ovy * t, theta + omega * t
+    relative = np.array([vx - ovx + omega * (py - ccy), vy - ovy - omega * (px - ccx)]) * DT
+    step_level = ellipse_level(relative[0], relative[1], 0.0, 0.0, r1, r2, ctheta)
+    level = ellipse_level(px, py, ccx, ccy, r1, r2, ctheta)
+    assert got == pytest.approx(level - 0.25 * step_level, rel=1e-12)
+
+
+def _deepest_entry_between_samples(config: PlannerConfig) -> float:
+    """
+    Return how far [m] a fast plan's zero-order-hold path enters the enlarged disc (> 0: in).
+
+    A 0.4 m disc 4 m ahead, 0.1 m off the line, the vehicle already at 15 m/s toward a goal
+    12 m away: the plan passes the enlarged disc closely, and between samples (0.75 m apart)
+    the path is checked every 1/20 step.
+    """
+    planner = MpcPlanner(config)
+    obstacle = {'cx': 4.0, 'cy': 0.1, 'r1': 0.4, 'r2': 0.4, 'theta': 0.0, 'vx': 0.0,
+                'vy': 0.0, 'omega': 0.0}
+    result = planner.solve(np.array([0.0, 0.0, 15.0, 0.0]), np.array([12.0, 0.0]),
+                           [as_track(obstacle, 0.0)], 0.0)
+    assert result.ok and result.max_slack < 1e-6
+    enlarged = 0.4 + config.vehicle_radius + config.safety_margin
+    deepest = -np.inf
+    for state, force in zip(result.trajectory[:-1], result.controls):
+        for k in range(21):
+            sub = simulate_point_mass(state, force, DT * k / 20)
+            deepest = max(deepest, enlarged - float(np.hypot(sub[0] - 4.0, sub[1] - 0.1)))
+    return deepest
+
+
+def test_a_fast_plan_keeps_the_margin_between_samples_only_when_swept():
+    """Sampled constraints let the path cut the disc between samples; swept ones do not."""
+    sampled = replace(FAST, swept_collision=False, guide=False)
+    assert _deepest_entry_between_samples(sampled) > 0.03     # measured 0.06 m
+    assert _deepest_entry_between_samples(replace(sampled, swept_collision=True)) <= 0.0
 
 
 # ------------------------------------------------------------------ far goals (issue 12)
