@@ -310,7 +310,7 @@ def test_the_collision_constraint_is_the_common_quadratic_form(planner):
 
 
 def test_the_swept_constraint_subtracts_a_quarter_of_the_squared_relative_step():
-    """c - l^2 / 4, l = the step relative to the moving, turning ellipse, normalised."""
+    """The level minus l^2 / 4, l = the step relative to the moving, turning ellipse."""
     planner = MpcPlanner(replace(CONFIG, swept_collision=True, max_ellipses=1))
     state, obs, slack = ca.SX.sym('x', 4), ca.SX.sym('obs', N_SLOT, 1), ca.SX.sym('s', 1)
     t = 0.3
