@@ -44,17 +44,36 @@ def enlarged_semi_axes(r1: float, r2: float, radius: float, method: str = 'minko
     :param radius: disc radius (vehicle + margin) [m].
     :param method: ``'minkowski'`` or ``'additive'``.
     """
+    big_r1, big_r2 = enlarged_semi_axes_many(np.array([r1]), np.array([r2]), radius, method)
+    return float(big_r1[0]), float(big_r2[0])
+
+
+def enlarged_semi_axes_many(r1: np.ndarray, r2: np.ndarray, radius: float,
+                            method: str = 'minkowski') -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return :func:`enlarged_semi_axes` of many ellipses at once, ``(r1', r2')`` arrays [m].
+
+    One vectorised search over ``t`` for all ellipses: the planner grows every ellipse of
+    every solve (their estimates change each frame), and one call per ellipse cost ~0.2 ms of
+    numpy overhead each, 12 ellipses twice per solve (MPC and guide).
+    """
+    r1 = np.asarray(r1, dtype=float).reshape(-1)
+    r2 = np.asarray(r2, dtype=float).reshape(-1)
     if method == 'additive' or radius <= 0.0:
         return r1 + max(radius, 0.0), r2 + max(radius, 0.0)
     if method != 'minkowski':
         raise ValueError(f'unknown enlargement {method!r}')
-    lo = max(min(r2, r1), 1e-9) / radius
-    hi = max(r2, r1, 1e-9) / radius
-    t = np.concatenate([np.geomspace(lo / 4.0, hi * 4.0, 129), [np.sqrt(lo * hi), hi, lo]])
-    major2 = (1.0 + 1.0 / t) * r2 * r2 + (1.0 + t) * radius * radius
-    minor2 = (1.0 + 1.0 / t) * r1 * r1 + (1.0 + t) * radius * radius
-    best = int(np.argmin(major2 * minor2))
-    return float(np.sqrt(minor2[best])), float(np.sqrt(major2[best]))
+    lo = np.maximum(np.minimum(r2, r1), 1e-9)[:, None] / radius
+    hi = np.maximum(np.maximum(r2, r1), 1e-9)[:, None] / radius
+    # candidates: 129 geometrically spaced from lo / 4 to 4 hi, plus sqrt(lo hi), hi and lo
+    log_lo, log_hi = np.log(lo / 4.0), np.log(hi * 4.0)
+    grid = np.exp(log_lo + (log_hi - log_lo) * np.linspace(0.0, 1.0, 129)[None, :])
+    t = np.concatenate([grid, np.sqrt(lo * hi), hi, lo], axis=1)
+    major2 = (1.0 + 1.0 / t) * (r2 * r2)[:, None] + (1.0 + t) * radius * radius
+    minor2 = (1.0 + 1.0 / t) * (r1 * r1)[:, None] + (1.0 + t) * radius * radius
+    best = np.argmin(major2 * minor2, axis=1)
+    rows = np.arange(len(r1))
+    return np.sqrt(minor2[rows, best]), np.sqrt(major2[rows, best])
 
 
 def signed_distance_local(local: np.ndarray, r1, r2) -> np.ndarray:

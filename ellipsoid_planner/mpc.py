@@ -31,7 +31,8 @@ from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
-from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
+from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_semi_axes_many,
+                                                signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 import numpy as np
 
@@ -185,7 +186,6 @@ class MpcPlanner:
         self._side = np.zeros(2)
         self._detour_until = -np.inf     # [s] detour reward on until then
         self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
-        self._enlarged_cache: dict[tuple[float, float], tuple[float, float]] = {}
         self._guide_path: np.ndarray | None = None   # (k, 2) [m] when the guide is engaged
         self.reset()
 
@@ -315,13 +315,14 @@ class MpcPlanner:
 
         The ellipse is grown by vehicle radius + margin (:func:`enlarged_semi_axes`).
         """
-        key = (float(r1), float(r2))
-        if key not in self._enlarged_cache:
-            if len(self._enlarged_cache) > 4096:
-                self._enlarged_cache.clear()
-            self._enlarged_cache[key] = enlarged_semi_axes(r1, r2, self._radius,
-                                                           self.config.enlargement)
-        return self._enlarged_cache[key]
+        return enlarged_semi_axes(r1, r2, self._radius, self.config.enlargement)
+
+    def _grown_axes(self, selected: list[tuple[Track, tuple[float, float, float]]],
+                    radius: float) -> np.ndarray:
+        """Return the (len(selected), 2) semi-axes ``(r1', r2')`` grown by ``radius`` [m]."""
+        r1 = np.array([track.r1 for track, _ in selected])
+        r2 = np.array([track.r2 for track, _ in selected])
+        return np.stack(enlarged_semi_axes_many(r1, r2, radius, self.config.enlargement), axis=-1)
 
     # ------------------------------------------------------------ obstacles → parameters
     def select_tracks(self, state: np.ndarray, tracks: Sequence[Track], t_now: float
@@ -381,8 +382,8 @@ class MpcPlanner:
     def _parameters(self, goal: np.ndarray, selected, slots) -> tuple[np.ndarray, np.ndarray]:
         obs = np.zeros((self.n_slots, N_SLOT))
         obs[:, 2:4] = 1.0   # harmless semi-axes for unused slots
-        for (track, (cx, cy, theta)), slot in zip(selected, slots):
-            r1, r2 = self.enlarged_axes(track.r1, track.r2)
+        grown = self._grown_axes(selected, self._radius) if selected else []
+        for (track, (cx, cy, theta)), slot, (r1, r2) in zip(selected, slots, grown):
             obs[slot] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega, 1.0)
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
@@ -400,9 +401,9 @@ class MpcPlanner:
         if not cfg.guide or not selected:
             return goal, False
         radius = self._radius + cfg.guide_margin
-        ellipses = np.array([(cx, cy, *enlarged_semi_axes(track.r1, track.r2, radius,
-                                                          cfg.enlargement), theta)
-                             for track, (cx, cy, theta) in selected])
+        grown = self._grown_axes(selected, radius)
+        ellipses = np.array([(cx, cy, r1, r2, theta)
+                             for (_, (cx, cy, theta)), (r1, r2) in zip(selected, grown)])
         guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
                             padding=cfg.guide_padding, lookahead=cfg.guide_lookahead,
                             escape_radius=cfg.guide_escape_radius, window=cfg.guide_window)
