@@ -1,7 +1,11 @@
-# planner_node parameters, the default profile (ellipsoid_planner/config.py documents every one;
-# `ros2 param describe` shows the same text): Table I of Kaymaz & Ure 2023 plus our guide round
-# the ellipses. config/planner_fast.yaml is the fast profile of issue 13 (opt-in),
-# config/planner_paper.yaml the paper's own MPC (Table I, no guide). dt and the vehicle radius are the team-wide choices of DESIGN §7.
+# planner_node parameters, the default profile: the fast profile of issue 13
+# (ellipsoid_planner/config.py documents every parameter). A smoothed-distance (time-to-go)
+# position cost with no velocity weight, a plan that must end at rest inside the horizon (the
+# terminal set: speed never outruns what the horizon sees), collision constraints that keep the
+# whole step between samples off the ellipses (swept_collision), and the guide: 1.04-1.73x the
+# bang-bang bound on the maps (docs/results_profiles.md, docs/design.md §9). Table I + guide,
+# the default before, is config/planner_table1.yaml; the paper's own profile (Table I, no guide)
+# is config/planner_paper.yaml. dt and the vehicle radius are the team-wide choices of DESIGN §7.
 planner_node:
   ros__parameters:
     # --- MPC model and horizon ---
@@ -10,18 +14,20 @@ planner_node:
     mass: 1.0                     # [kg] (Table I)
     discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
     # --- costs ---
-    q_diag: [1.0, 1.0, 1.0, 1.0]  # Q = eye(4) (Table I); the fast profile: config/planner_fast.yaml
-    p_diag: [0.1, 0.1]            # P = diag(.1, .1) (Table I)
-    position_cost: quadratic      # e' Q e, as eq. (mpc)
+    q_diag: [10.0, 10.0, 0.0, 0.0]  # position only (Table I eye(4) also weighs velocity: crawls)
+    p_diag: [0.01, 0.01]          # (Table I diag(.1, .1))
+    position_cost: distance       # sqrt(e' Q e + eps^2): a bounded pull, time-to-go like
     distance_smoothing: 0.5       # [m] eps: quadratic near the goal
     terminal_weight: 1.0          # 1 = no separate terminal cost
-    terminal_speed: 1000.0        # [m/s] above v_max = no terminal constraint, as in the paper
+    terminal_speed: 0.0           # [m/s] the plan ends at rest: speed never outruns the horizon
     slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
                                   # obstacles (python -m ellipsoid_tools.planner_bench), hence 100
     tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)
     allow_slack: true
+    swept_collision: true         # the whole step between samples stays off the ellipses (a
+                                  # 10 m/s plan cut 0.05 m between samples: seed 1012 collided)
     # --- bounds (Table I) ---
     u_max: 20.0                   # [N] per axis
     v_max: 20.0                   # [m/s] per axis

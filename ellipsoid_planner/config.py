@@ -1,12 +1,14 @@
 """
 Every planner parameter in one typed config (Table I of the paper plus what it leaves open).
 
-Three profiles, each one parameter file: the defaults here = ``config/planner.yaml`` (Table I
-with our guide round the ellipses), ``config/planner_fast.yaml`` (the fast profile of issue 13:
-a smoothed-distance, time-to-go position cost, no velocity weight, a plan that must end at rest
-inside the horizon, and the guide; opt-in until it is as safe as the default on the random
-suite) and ``config/planner_paper.yaml`` (Table I: ``Q = I``, quadratic tracking, no terminal
-constraint, no guide).
+Three profiles, each one parameter file: ``config/planner.yaml`` the default, the fast profile
+of issue 13 (a smoothed-distance, time-to-go position cost, no velocity weight, a plan that
+must end at rest inside the horizon, swept collision constraints and the guide);
+``config/planner_table1.yaml`` Table I with our guide round the ellipses (the default before
+issue 13, and the values of the dataclass defaults here, so library users such as the
+tracking bench's drive keep their behaviour; a node started without a parameter file runs it
+too, the launch file and the demo pass ``planner.yaml``); ``config/planner_paper.yaml`` Table I:
+``Q = I``, quadratic tracking, no terminal constraint, no guide.
 
 ``PlannerConfig`` is the MPC core's config (no ROS); ``PlannerNodeConfig`` holds what only the
 ROS shell needs (topics, rates, timeouts). Both live in ``config/planner.yaml`` under
@@ -48,7 +50,7 @@ class PlannerConfig:
     q_diag: list[float] = describe(
         [1.0, 1.0, 1.0, 1.0], 'Tracking weight Q diagonal on (px, py, vx, vy) (Table I eye(4), '
         'which also weighs velocity, so the vehicle slows long before the goal; the fast '
-        "profile, config/planner_fast.yaml: position only with the 'distance' cost)",
+        "profile, config/planner.yaml: position only with the 'distance' cost)",
         length=4, low=0.0)
     p_diag: list[float] = describe([0.1, 0.1], 'Control weight P diagonal on (Fx, Fy) '
                                                '[1/N^2] (Table I diag(.1, .1); fast profile 0.01)',

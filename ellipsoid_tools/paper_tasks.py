@@ -46,11 +46,12 @@ RANDOM_SEED_BASE = 1000
 BENCH_MAX_CPU_TIME_S = 0.04
 CONFIG_DIR = Path(__file__).resolve().parent.parent / 'config'
 # The planner profiles every report compares, each one parameter file: the default (the nodes'
-# planner.yaml: Table I + our guide), the fast profile of issue 13 and the paper's Table I MPC.
-PROFILES: dict[str, str] = {'default': 'planner.yaml', 'fast': 'planner_fast.yaml',
+# planner.yaml: the fast profile of issue 13), Table I + our guide (the default before issue 13)
+# and the paper's Table I MPC.
+PROFILES: dict[str, str] = {'default': 'planner.yaml', 'table1': 'planner_table1.yaml',
                             'paper': 'planner_paper.yaml'}
-PROFILE_LABELS: dict[str, str] = {'default': 'default (Table I + guide)',
-                                  'fast': 'fast (issue 13)', 'paper': 'paper (Table I)'}
+PROFILE_LABELS: dict[str, str] = {'default': 'default (fast, issue 13)',
+                                  'table1': 'Table I + guide', 'paper': 'paper (Table I)'}
 DEFAULT_PROFILE = 'default'
 SUITE_DESCRIPTION = ('`sim_world.generator.generate_scenario(seed, n_static=3 + seed % 3, '
                      'n_moving=1 + (seed // 3) % 3, difficulty=0.5, '

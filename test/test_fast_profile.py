@@ -1,4 +1,4 @@
-"""The fast planner profile (config/planner_fast.yaml) against the physical limit (issue 13)."""
+"""The default, fast planner profile (config/planner.yaml) against the physical limit."""
 import dataclasses
 import math
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.limits import bang_bang_time
 from ellipsoid_tools.closed_loop import run_episode
-from ellipsoid_tools.paper_tasks import _NoObstacles, time_ratio
+from ellipsoid_tools.paper_tasks import _NoObstacles, suite_scenario, time_ratio
 import numpy as np
 import pytest
 from sim_world.scenario import load_scenario
@@ -14,7 +14,7 @@ from sim_world.scenario import load_scenario
 FREE_SPACE_RATIO = 1.3   # issue 13 targets: time to goal / bang-bang bound
 MAP_RATIO = 1.5
 FAST = PlannerConfig.from_yaml(Path(__file__).resolve().parents[1] / 'config'
-                               / 'planner_fast.yaml')
+                               / 'planner.yaml')
 
 
 def test_bang_bang_time_per_axis_and_along_the_diagonal():
@@ -45,3 +45,21 @@ def test_map_3_is_within_the_target_of_the_bound_and_keeps_the_margin():
     assert time_ratio(episode, scenario) <= MAP_RATIO
     assert episode.min_clearance_m >= config.safety_margin
     assert np.all(np.isfinite(episode.trajectory))
+
+
+def test_random_seed_1012_passes_a_static_pentagon_at_10_m_s_without_touching_it():
+    """
+    It collided with sampled constraints: the plan cut 0.05 m between 0.5 m samples.
+
+    The estimated ellipse also leaves a pentagon corner 0.075 m outside (perception), so the
+    clearance is the safety margin less that; the swept constraint keeps it positive.
+    """
+    scenario = suite_scenario(1012)
+    episode = run_episode(scenario, planner_config=FAST, measure_velocity=False,
+                          deterministic=True)
+    assert episode.reached, episode.status
+    assert episode.min_clearance_m > 0.0
+    assert time_ratio(episode, scenario) <= 1.6
+    sampled = run_episode(scenario, planner_config=dataclasses.replace(
+        FAST, swept_collision=False), measure_velocity=False, deterministic=True)
+    assert sampled.status == 'collided'

@@ -22,7 +22,7 @@ SUBSTEPS = 10   # collision checks between control steps
 
 
 PAPER = PlannerConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml')
-FAST = PlannerConfig.from_yaml(REPO / 'config' / 'planner_fast.yaml')
+FAST = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')   # the default profile
 
 
 @pytest.fixture(scope='module')
@@ -263,21 +263,24 @@ def test_config_rejects_ill_posed_values():
         PlannerNodeConfig(control_rate_hz=0.0).validate()
 
 
-def test_planner_yaml_is_the_default_profile_and_the_paper_file_holds_table_i():
-    config = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')
-    assert config == PlannerConfig()
-    assert (config.q_diag, config.p_diag, config.position_cost, config.guide) == (
+def test_planner_yaml_is_the_fast_profile_and_the_table_i_files_hold_table_i():
+    """planner.yaml = the fast default; planner_table1.yaml = PlannerConfig(); the paper's."""
+    table1 = PlannerConfig.from_yaml(REPO / 'config' / 'planner_table1.yaml')
+    assert table1 == PlannerConfig()
+    assert (table1.q_diag, table1.p_diag, table1.position_cost, table1.guide) == (
         [1.0] * 4, [0.1, 0.1], 'quadratic', True)
-    assert (FAST.position_cost, FAST.terminal_speed, FAST.guide) == ('distance', 0.0, True)
+    assert (FAST.position_cost, FAST.terminal_speed, FAST.guide, FAST.swept_collision) == (
+        'distance', 0.0, True, True)
     assert FAST.q_diag == [10.0, 10.0, 0.0, 0.0] and FAST.p_diag == [0.01, 0.01]
     node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert node_config == PlannerNodeConfig()
-    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_fast.yaml') == node_config
-    for profile in (config, FAST, PAPER):
+    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_table1.yaml') == node_config
+    for profile in (table1, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
             20, 0.15, 20.0, 20.0, 1.0)
     assert PAPER.q_diag == [1.0] * 4 and PAPER.p_diag == [0.1, 0.1]
-    assert (PAPER.position_cost, PAPER.guide) == ('quadratic', False)
+    assert (PAPER.position_cost, PAPER.guide, PAPER.swept_collision) == (
+        'quadratic', False, False)
     assert PAPER.terminal_speed > PAPER.v_max     # no terminal constraint
     assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml') == node_config
 

@@ -1,9 +1,9 @@
-# planner_node parameters, the fast profile of issue 13 (opt-in: pass this file instead of
-# config/planner.yaml). ellipsoid_planner/config.py documents every parameter. A smoothed-distance
-# (time-to-go) position cost with no velocity weight and a plan that must end at rest inside the
-# horizon: 1.05-1.72x the bang-bang bound on the maps (docs/results_profiles.md), but it collided
-# on random-suite seed 1012 where the default did not, so it is not the default yet. The paper's
-# own profile is config/planner_paper.yaml. dt and the vehicle radius are the team-wide choices of DESIGN §7.
+# planner_node parameters, the Table I + guide profile (the default before issue 13, and the
+# values of PlannerConfig(); ellipsoid_planner/config.py documents every one): Table I of
+# Kaymaz & Ure 2023 plus our guide round the ellipses. Q = I also weighs velocity, so the vehicle
+# crawls toward the goal (~4x the bang-bang bound); kept to compare against. The default is the
+# fast profile, config/planner.yaml; config/planner_paper.yaml is the paper's own MPC (Table I,
+# no guide). dt and the vehicle radius are the team-wide choices of DESIGN §7.
 planner_node:
   ros__parameters:
     # --- MPC model and horizon ---
@@ -12,20 +12,18 @@ planner_node:
     mass: 1.0                     # [kg] (Table I)
     discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
     # --- costs ---
-    q_diag: [10.0, 10.0, 0.0, 0.0]  # position only (Table I eye(4) also weighs velocity: crawls)
-    p_diag: [0.01, 0.01]          # (Table I diag(.1, .1))
-    position_cost: distance       # sqrt(e' Q e + eps^2): a bounded pull, time-to-go like
+    q_diag: [1.0, 1.0, 1.0, 1.0]  # Q = eye(4) (Table I); the default: config/planner.yaml
+    p_diag: [0.1, 0.1]            # P = diag(.1, .1) (Table I)
+    position_cost: quadratic      # e' Q e, as eq. (mpc)
     distance_smoothing: 0.5       # [m] eps: quadratic near the goal
     terminal_weight: 1.0          # 1 = no separate terminal cost
-    terminal_speed: 0.0           # [m/s] the plan ends at rest: speed never outruns the horizon
+    terminal_speed: 1000.0        # [m/s] above v_max = no terminal constraint, as in the paper
     slack_weight: 100.0           # Table I: S = eye(n_ell) (= 1); 1 lets plans cut ~0.5 m into
                                   # obstacles (python -m ellipsoid_tools.planner_bench), hence 100
     tie_break_weight: 0.01        # keep-right reward [1/m]: breaks dead-ahead symmetry
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)
     allow_slack: true
-    swept_collision: true         # the whole step between samples stays off the ellipses (a
-                                  # 10 m/s plan cut 0.05 m between samples: seed 1012 collided)
     # --- bounds (Table I) ---
     u_max: 20.0                   # [N] per axis
     v_max: 20.0                   # [m/s] per axis
