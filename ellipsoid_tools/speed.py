@@ -23,6 +23,8 @@ from typing import Any
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_tools.closed_loop import _initial_observation, coverage_and_area, run_episode
+from ellipsoid_tools.paper_tasks import (BENCH_MAX_CPU_TIME_S, bench_planner_config,
+                                         PROFILE_LABELS, PROFILES)
 from ellipsoid_tools.provenance import machine_description
 import numpy as np
 from sim_world.config import SimConfig
@@ -33,6 +35,8 @@ from sim_world.world import SimWorld
 STAGES: tuple[str, ...] = ('clustering', 'mvee', 'refinement', 'tracking', 'total')
 DEFAULT_MAPS: tuple[str, ...] = ('map-1', 'map-5')
 DEFAULT_SIZES: tuple[int, ...] = (250, 1000, 5000, 20000)
+# planner profiles whose MPC solves the speed report times: the default and the one before it
+MPC_PROFILES: tuple[str, ...] = ('default', 'table1')
 
 
 @dataclass
@@ -218,12 +222,14 @@ def growth_table(map_name: str, sizes: tuple[int, ...], n_frames: int,
     return '\n'.join(lines)
 
 
-def mpc_table(result: Any) -> str:
+def mpc_table(result: Any, profile: str = 'default') -> str:
     """Return MPC solve times [ms] of a closed-loop episode, all solves and 12-ellipse solves."""
     ms = np.asarray(result.mpc_ms, dtype=float)[1:]          # the first solve is cold
     used = np.asarray(result.mpc_n_obstacles)[1:]
-    lines = [f'MPC (N = 20) in the {result.scenario} closed loop with the default perception '
-             f'({result.status}); the first (cold) solve excluded.', '',
+    lines = [f'MPC (N = 20), planner profile {PROFILE_LABELS[profile]} '
+             f'(`config/{PROFILES[profile]}`, IPOPT CPU cap {BENCH_MAX_CPU_TIME_S} s), in the '
+             f'{result.scenario} closed loop with the default perception ({result.status}); the '
+             'first (cold) solve excluded.', '',
              '| solves | ellipses in the NLP | median ms | p95 ms | max ms | not ok |',
              '|---|---|---|---|---|---|']
     ok = np.asarray(result.mpc_ok)[1:]
@@ -245,25 +251,32 @@ def mpc_table(result: Any) -> str:
     return '\n'.join(lines)
 
 
-def mpc_section(map_name: str, n_ellipses: int = 12) -> list[str]:
+def mpc_section(map_name: str, n_ellipses: int = 12,
+                profiles: tuple[str, ...] = MPC_PROFILES) -> list[str]:
     """
-    Return the MPC tables of the map's closed loop with the default perception.
+    Return the MPC tables of the map's closed loop with the default perception, per profile.
 
-    When that never gives the planner ``n_ellipses`` ellipses, also with Hierarchical*
-    clustering given ``n_ellipses`` clusters (the same MPC, the same map; only the ellipse count
-    differs).
+    The profiles run one after the other in this process (the default, then Table I + guide,
+    the default before issue 13), so their times compare on the same machine load. When the
+    default perception never gives the planner ``n_ellipses`` ellipses, also with
+    Hierarchical* clustering given ``n_ellipses`` clusters (the same MPC, the same map; only the
+    ellipse count differs).
     """
-    episode = run_episode(map_name, measure_velocity=False)
-    parts = [mpc_table(episode), '']
-    if not np.any(np.asarray(episode.mpc_n_obstacles) >= n_ellipses):
-        config = PerceptionConfig()
-        config.clustering.method = 'hierarchical'
-        config.clustering.n_clusters = n_ellipses
-        config.refinement.enabled = False
-        forced = run_episode(map_name, config, measure_velocity=False)
-        parts += [f'The default perception gave the planner fewer than {n_ellipses} ellipses, '
-                  f'so the same closed loop again with Hierarchical* clustering into '
-                  f'{n_ellipses} clusters (no refinement):', '', mpc_table(forced), '']
+    parts = []
+    for profile in profiles:
+        planner = bench_planner_config(profile)
+        episode = run_episode(map_name, planner_config=planner, measure_velocity=False)
+        parts += [mpc_table(episode, profile), '']
+        if not np.any(np.asarray(episode.mpc_n_obstacles) >= n_ellipses):
+            config = PerceptionConfig()
+            config.clustering.method = 'hierarchical'
+            config.clustering.n_clusters = n_ellipses
+            config.refinement.enabled = False
+            forced = run_episode(map_name, config, planner, measure_velocity=False)
+            parts += [f'The default perception gave the planner fewer than {n_ellipses} '
+                      f'ellipses, so the same closed loop again with Hierarchical* clustering '
+                      f'into {n_ellipses} clusters (no refinement):', '',
+                      mpc_table(forced, profile), '']
     return parts
 
 
