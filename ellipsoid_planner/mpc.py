@@ -13,6 +13,9 @@ grown by vehicle radius + margin, :func:`enlarged_semi_axes`, angle ``θ_ij`` of
 slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
 fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``, the
 terminal set (``terminal_speed``; 0: the plan ends at rest) through those of ``X_N``'s velocity.
+With ``swept_collision`` the constraint reads ``c_ij - ℓ_ij² / 4 + ψ s_ij >= 1``
+(:func:`swept_term`): the whole step between two samples stays off the ellipse, not only the
+samples.
 Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
