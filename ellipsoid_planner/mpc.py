@@ -13,6 +13,9 @@ grown by vehicle radius + margin, :func:`enlarged_semi_axes`, angle ``θ_ij`` of
 slot has ``active = 0``: its constraint reads ``2 + ψ s >= 1`` (always slack) and its slacks are
 fixed to 0 through their bounds. The initial state is fixed through the bounds of ``X_0``, the
 terminal set (``terminal_speed``; 0: the plan ends at rest) through those of ``X_N``'s velocity.
+With ``swept_collision`` the constraint reads ``c_ij - ℓ_ij² / 4 + ψ s_ij >= 1``
+(:func:`swept_term`): the whole step between two samples stays off the ellipse, not only the
+samples.
 Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
@@ -31,7 +34,8 @@ from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
-from ellipsoid_planner.ellipse_geometry import enlarged_semi_axes, signed_distance_local
+from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_semi_axes_many,
+                                                signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 import numpy as np
 
@@ -64,6 +68,24 @@ def discrete_matrices(dt: float, mass: float, method: str = 'exact'
     elif method != 'euler':
         raise ValueError(f'unknown discretisation {method!r}')
     return a_d, b_d
+
+
+def swept_term(step_level: ca.SX) -> ca.SX:
+    """
+    Return ``ℓ² / 4``: ``c >= 1 + ℓ² / 4`` at both ends keeps the whole step off the ellipse.
+
+    ``step_level`` = ``ℓ²`` is the ellipse's quadratic form of one step's displacement relative
+    to the ellipse (velocity × dt): the squared step length in the frame where the enlarged
+    ellipse is the unit disc. In that frame a point ``(1 - τ) a + τ b`` of the step from ``a``
+    to ``b`` has ``|·|² = (1 - τ)|a|² + τ|b|² - τ(1 - τ) ℓ² >= min(|a|², |b|²) - ℓ² / 4``, so
+    both ends at ``c >= 1 + ℓ² / 4`` keep every point at ``>= 1``: the vehicle disc stays off
+    the ellipse *between* the samples, and no step can jump across an ellipse. A sampled
+    constraint alone let a 10 m/s plan (0.5 m per step) cut 0.05 m into an ellipse, and random
+    seed 1012 collided that way. Using the stage's velocity for both adjacent steps, a
+    parabolic (zero-order-hold) step and a turning ellipse make errors of order
+    ``u_max dt² / m`` (~0.03 m), which the safety margin covers.
+    """
+    return 0.25 * step_level
 
 
 def simulate_point_mass(state: np.ndarray, force: np.ndarray, dt: float, mass: float = 1.0
@@ -167,7 +189,6 @@ class MpcPlanner:
         self._side = np.zeros(2)
         self._detour_until = -np.inf     # [s] detour reward on until then
         self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
-        self._enlarged_cache: dict[tuple[float, float], tuple[float, float]] = {}
         self._guide_path: np.ndarray | None = None   # (k, 2) [m] when the guide is engaged
         self.reset()
 
@@ -196,8 +217,8 @@ class MpcPlanner:
             cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
-            constraints.append(ca.vertcat(dynamics, self._collision(x[0:2, i + 1], obs,
-                                                                    s[:, i], (i + 1) * cfg.dt)))
+            constraints.append(ca.vertcat(dynamics, self._collision(x[:, i + 1], obs, s[:, i],
+                                                                    (i + 1) * cfg.dt)))
         if cfg.slack_cost == 'linear':
             cost += cfg.slack_weight * ca.sum1(ca.vec(s))
         else:
@@ -242,13 +263,26 @@ class MpcPlanner:
         options.update(self._extra_options)
         return ca.nlpsol('mpc_warm' if warm else 'mpc_cold', 'ipopt', nlp, options)
 
-    def _collision(self, position: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
-        """Return ``active c_ij + (1 - active) 2 + ψ s_ij`` for every slot at time ``t`` [s]."""
+    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
+        """
+        Return ``active (c_ij - sweep_ij) + (1 - active) 2 + ψ s_ij`` for every slot at ``t`` [s].
+
+        ``state`` is the stage's ``(px, py, vx, vy)``; ``sweep_ij`` is 0 unless
+        ``swept_collision`` (:func:`swept_term`).
+        """
         rows = []
         for j in range(self.n_slots):
             cx, cy, r1, r2, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
-            c = ellipse_level(position[0], position[1], cx + vx * t, cy + vy * t, r1, r2,
-                              theta + omega * t, cos=ca.cos, sin=ca.sin)
+            cx_t, cy_t, theta_t = cx + vx * t, cy + vy * t, theta + omega * t
+            c = ellipse_level(state[0], state[1], cx_t, cy_t, r1, r2, theta_t,
+                              cos=ca.cos, sin=ca.sin)
+            if self.config.swept_collision:
+                # the vehicle's velocity in the ellipse's moving, turning body frame [m/s]
+                relative_vx = state[2] - vx + omega * (state[1] - cy_t)
+                relative_vy = state[3] - vy - omega * (state[0] - cx_t)
+                c -= swept_term(ellipse_level(relative_vx * self.config.dt,
+                                              relative_vy * self.config.dt, 0.0, 0.0, r1, r2,
+                                              theta_t, cos=ca.cos, sin=ca.sin))
             rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
                         + self.config.psi * slack[j])
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
@@ -284,13 +318,14 @@ class MpcPlanner:
 
         The ellipse is grown by vehicle radius + margin (:func:`enlarged_semi_axes`).
         """
-        key = (float(r1), float(r2))
-        if key not in self._enlarged_cache:
-            if len(self._enlarged_cache) > 4096:
-                self._enlarged_cache.clear()
-            self._enlarged_cache[key] = enlarged_semi_axes(r1, r2, self._radius,
-                                                           self.config.enlargement)
-        return self._enlarged_cache[key]
+        return enlarged_semi_axes(r1, r2, self._radius, self.config.enlargement)
+
+    def _grown_axes(self, selected: list[tuple[Track, tuple[float, float, float]]],
+                    radius: float) -> np.ndarray:
+        """Return the (len(selected), 2) semi-axes ``(r1', r2')`` grown by ``radius`` [m]."""
+        r1 = np.array([track.r1 for track, _ in selected])
+        r2 = np.array([track.r2 for track, _ in selected])
+        return np.stack(enlarged_semi_axes_many(r1, r2, radius, self.config.enlargement), axis=-1)
 
     # ------------------------------------------------------------ obstacles → parameters
     def select_tracks(self, state: np.ndarray, tracks: Sequence[Track], t_now: float
@@ -350,8 +385,8 @@ class MpcPlanner:
     def _parameters(self, goal: np.ndarray, selected, slots) -> tuple[np.ndarray, np.ndarray]:
         obs = np.zeros((self.n_slots, N_SLOT))
         obs[:, 2:4] = 1.0   # harmless semi-axes for unused slots
-        for (track, (cx, cy, theta)), slot in zip(selected, slots):
-            r1, r2 = self.enlarged_axes(track.r1, track.r2)
+        grown = self._grown_axes(selected, self._radius) if selected else []
+        for (track, (cx, cy, theta)), slot, (r1, r2) in zip(selected, slots, grown):
             obs[slot] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega, 1.0)
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
@@ -369,9 +404,9 @@ class MpcPlanner:
         if not cfg.guide or not selected:
             return goal, False
         radius = self._radius + cfg.guide_margin
-        ellipses = np.array([(cx, cy, *enlarged_semi_axes(track.r1, track.r2, radius,
-                                                          cfg.enlargement), theta)
-                             for track, (cx, cy, theta) in selected])
+        grown = self._grown_axes(selected, radius)
+        ellipses = np.array([(cx, cy, r1, r2, theta)
+                             for (_, (cx, cy, theta)), (r1, r2) in zip(selected, grown)])
         guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
                             padding=cfg.guide_padding, lookahead=cfg.guide_lookahead,
                             escape_radius=cfg.guide_escape_radius, window=cfg.guide_window)
