@@ -17,6 +17,12 @@ to the true obstacle whose points it contains most (ties and empty ellipses: the
 to the ellipse centre). The truth it is compared with is the rigid-body velocity of that obstacle
 *at the ellipse centre*, ``v_obs + omega x (c - p_obs)``, because an ellipse that covers one arm
 of a rotating obstacle moves with that arm; ``omega_hat`` is compared with ``omega``.
+
+Why an episode failed, for lidar sensing (issue 16) above all: every frame records whether the
+vehicle centre lay inside an ellipse the planner was given (``inside_ellipse``: an ellipse that
+bridged free space, since the vehicle cannot be inside an obstacle), and a collision is
+explained by :func:`contact_account` (was the part hit inside an ellipse the planner had, seen
+but outside every ellipse, or not seen at all in the last frame).
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ from dataclasses import dataclass, field
 import time
 from typing import Any
 
+from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.frontend import PerceptionFrontEnd, Rejection
@@ -46,6 +53,14 @@ TRAJECTORY_COLUMNS: tuple[str, ...] = ('t', 'px', 'py', 'vx', 'vy')
 FINAL_STATUSES: tuple[str, ...] = ('reached', 'collided', 'timeout')
 STAGE_NAMES: tuple[str, ...] = ('clustering', 'mvee', 'refinement', 'tracking', 'total')
 DETERMINISTIC_CPU_TIME_S = 1e3   # IPOPT CPU-time cap of a deterministic run: in effect none [s]
+# What the vehicle hit, seen from what perception gave the planner in the last frame.
+CONTACT_KINDS: dict[str, str] = {
+    'in_ellipse': 'the part hit was inside an ellipse the planner had (it drove into it)',
+    'seen_uncovered': 'the part hit was seen (a point within SEEN_RADIUS_M) but outside every '
+                      'ellipse',
+    'unseen': 'the part hit had no point within SEEN_RADIUS_M in the last frame (its back, '
+              'occluded or out of view)'}
+SEEN_RADIUS_M = 0.15   # a contact point this close to an observed point was seen [m]
 
 
 @dataclass
@@ -89,6 +104,9 @@ class EpisodeResult:
     velocity_errors: np.ndarray             # (rows, 13) VELOCITY_ERROR_COLUMNS
     snapshots: list[Snapshot] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    # (frames,) bool: the vehicle centre inside an ellipse the planner was given
+    inside_ellipse: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    contact: str = ''                       # collided: CONTACT_KINDS key of the part hit
 
     @property
     def reached(self) -> bool:
@@ -401,6 +419,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     velocity_rows: list[list[float]] = []
     snapshots: list[Snapshot] = []
     notes: list[str] = []
+    inside_ellipse: list[bool] = []
+    tracks: list[Track] = []
+    points = np.empty((0, 2))
 
     observation = episode.begin()
     total_true_area = _total_true_area(world)
@@ -426,6 +447,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         cov, ratio = coverage_and_area(tracks, points, total_true_area)
         coverage.append(cov)
         area_ratio.append(ratio)
+        inside_ellipse.append(vehicle_inside(tracks, state[0:2]))
         if truth is not None:
             velocity_rows.extend(velocity_error_rows(frame, t_now, tracks, points, truth))
 
@@ -459,6 +481,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     if status not in FINAL_STATUSES:
         status = 'timeout'
     ttg = getattr(outcome, 'time_to_goal_s', None)
+    contact = (contact_account(world, outcome, tracks, points) if status == 'collided'
+               else '')
     return EpisodeResult(
         scenario=_scenario_name(scenario), method=method_name(perception_config),
         status=status,
@@ -476,7 +500,54 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         trajectory=np.asarray(trajectory),
         velocity_errors=np.asarray(velocity_rows, dtype=float).reshape(
             -1, len(VELOCITY_ERROR_COLUMNS)),
-        snapshots=snapshots, notes=notes)
+        snapshots=snapshots, notes=notes,
+        inside_ellipse=np.asarray(inside_ellipse, dtype=bool), contact=contact)
+
+
+def vehicle_inside(tracks: list[Track], position: np.ndarray) -> bool:
+    """Tell whether ``position`` [m] lies inside one of the tracks' ellipses."""
+    return any(ellipse_level(position[0], position[1], t.cx, t.cy, t.r1, t.r2, t.theta) <= 1.0
+               for t in tracks)
+
+
+def nearest_boundary_point(point: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Return the point of a closed polygon's boundary (k, 2) nearest to ``point`` [m]."""
+    start = np.asarray(polygon, dtype=float)
+    end = np.roll(start, -1, axis=0)
+    edge = end - start
+    length2 = np.maximum(np.sum(edge * edge, axis=1), 1e-18)
+    share = np.clip(np.sum((point - start) * edge, axis=1) / length2, 0.0, 1.0)
+    candidates = start + share[:, None] * edge
+    return candidates[int(np.argmin(np.linalg.norm(candidates - point, axis=1)))]
+
+
+def contact_account(world: Any, outcome: Any, tracks: list[Track], points: np.ndarray) -> str:
+    """
+    Return the :data:`CONTACT_KINDS` key of what the vehicle hit ('' when it cannot tell).
+
+    The contact point is the point of the hit obstacle's polygons nearest to the vehicle when
+    the episode ended; it is judged against the last frame's ellipses (the planner's input)
+    and observed points.
+    """
+    final = getattr(outcome, 'final_state', None)
+    hit = int(getattr(outcome, 'collided_with', -1))
+    if final is None or hit < 0:
+        return ''
+    position = np.asarray(final, dtype=float)[0:2]
+    t_end = float(getattr(outcome, 't', 0.0))
+    states = np.asarray(world.obstacle_states(t_end), dtype=float).reshape(-1, 7)
+    polygons, owners = _world_polygons(world, t_end, states)
+    mine = [poly for poly, owner in zip(polygons, owners)
+            if len(states) and int(states[owner, 0]) == hit]
+    if not mine:
+        return ''
+    contacts = [nearest_boundary_point(position, poly) for poly in mine]
+    contact = min(contacts, key=lambda c: float(np.linalg.norm(c - position)))
+    if vehicle_inside(tracks, contact):
+        return 'in_ellipse'
+    if len(points) and float(np.min(np.linalg.norm(points - contact, axis=1))) <= SEEN_RADIUS_M:
+        return 'seen_uncovered'
+    return 'unseen'
 
 
 def _total_true_area(world: Any) -> float:

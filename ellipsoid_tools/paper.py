@@ -12,6 +12,9 @@ What it runs, all in-process through :func:`ellipsoid_tools.closed_loop.run_epis
    chosen per map by a search written into the report
    (:func:`ellipsoid_tools.paper_tuning.tune_baseline`).
 3. The random suite: seeded scenarios from ``sim_world.generate_scenario`` × every method.
+4. Lidar sensing (issue 16, :mod:`ellipsoid_tools.paper_lidar`): *ours* with the sim's lidar
+   and ``config/perception_lidar.yaml`` on the maps and the random suite; ``--lidar-only`` runs
+   just this part, ``--no-lidar`` skips it.
 
 Steps 2–3 run over ``--jobs`` processes with a progress bar (:mod:`ellipsoid_tools.paper_tasks`).
 The report (Markdown, :mod:`ellipsoid_tools.paper_report`, + PNGs,
@@ -31,12 +34,13 @@ from typing import Any
 from ellipsoid_tools import report_sections
 from ellipsoid_tools.closed_loop import run_episode
 from ellipsoid_tools.paper_figures import plot_compute_time, plot_motion_errors, plot_trajectories
+from ellipsoid_tools.paper_lidar import lidar_only, LIDAR_ONLY_OUT, lidar_section, run_lidar
 from ellipsoid_tools.paper_report import render_report
 from ellipsoid_tools.paper_tables import motion_error_lines, seed_line
 from ellipsoid_tools.paper_tasks import (ALL_MAPS, bench_planner_config, DEFAULT_PROFILE,
                                          expected_cost, free_space_time, limit_threads,
                                          PaperPlan, plan_for, PROFILES, run_task, run_tasks,
-                                         Task, TaskResult)
+                                         SENSING_MODES, Task, TaskResult)
 from ellipsoid_tools.paper_tuning import method_config, METHODS
 from ellipsoid_tools.provenance import git_commit
 from ellipsoid_tools.speed import speed_report
@@ -141,10 +145,12 @@ def run_paper(args: argparse.Namespace) -> Path:
     table_results, random_results = run_baselines_and_suite(plan, args.jobs)
     for m in plan.table_maps:
         table_results[(m, 'vbgmm')] = TaskResult(Task(m, 'vbgmm'), ours[m])
+    lidar = [] if getattr(args, 'no_lidar', False) else run_lidar(plan, args.jobs)
     figures = write_figures(plan, ours, out)
     speed_text = speed_section() if plan.speed else ''
     text = render_report(args, plan, by_profile, free_space, table_results, random_results,
-                         speed_text, figures, time.perf_counter() - started, commit)
+                         speed_text, figures, time.perf_counter() - started, commit,
+                         lidar_lines=lidar_section(plan, lidar, random_results))
     out.write_text(report_sections.keep_sections(out, text))   # bench tracking's section stays
     return out
 
@@ -164,18 +170,19 @@ def motion_only(planner_config: Any = None) -> tuple[list[str], bool]:
     return motion_error_lines(episode)
 
 
-def run_seeds(seeds: list[int], methods: list[str]) -> int:
+def run_seeds(seeds: list[int], methods: list[str], sensing: str = 'map') -> int:
     """
     Run the given random-suite seeds in this process and print one line each.
 
     The quick loop for planner work (``ellipsoid-nav bench paper --seeds 1002 1003``): the same
-    scenario, perception config (tuned for baselines) and bench planner config as the suite.
+    scenario, perception config (tuned for baselines) and bench planner config as the suite;
+    ``sensing='lidar'`` (``--sensing lidar``) runs ours as the lidar suite does.
     """
     limit_threads()
     reached = total = 0
     for method in methods:
         for seed in seeds:
-            result = run_task(Task(f'random-{seed}', method, seed=seed))
+            result = run_task(Task(f'random-{seed}', method, seed=seed, sensing=sensing))
             print(seed_line(result), flush=True)
             total += 1
             reached += int(result.episode is not None and result.episode.reached)
@@ -212,6 +219,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--seeds', type=int, nargs='*', default=[],
                         help='only run these random-suite seeds (one process, --methods or '
                              'ours), print status / time / min clearance per seed, no report')
+    parser.add_argument('--lidar-random', type=int, default=None,
+                        help='random scenarios of the full run in lidar sensing (default: as '
+                             '--random)')
+    parser.add_argument('--lidar-profiles', nargs='*', default=None, choices=list(PROFILES),
+                        help='planner profiles of the full run in lidar sensing (default all)')
+    parser.add_argument('--no-lidar', action='store_true',
+                        help='skip the lidar-sensing section (issue 16)')
+    parser.add_argument('--lidar-only', action='store_true',
+                        help='only ours in lidar sensing (maps and random suite, --quick: 2 '
+                             f'maps + 3 seeds); the report goes to {LIDAR_ONLY_OUT} unless '
+                             '--out is given')
+    parser.add_argument('--sensing', choices=SENSING_MODES, default='map',
+                        help='sensing of --seeds (default %(default)s)')
     parser.add_argument('--motion-only', action='store_true',
                         help='only the Map-2 episode of ours: print the motion-error table '
                              '(frames 1, 3, 5, 10), write no report')
@@ -227,7 +247,12 @@ def run(args: argparse.Namespace) -> int:
               f"{'met' if met else 'missed'}")
         return 0
     if getattr(args, 'seeds', None):
-        return run_seeds(args.seeds, args.methods or ['vbgmm'])
+        return run_seeds(args.seeds, args.methods or ['vbgmm'], getattr(args, 'sensing', 'map'))
+    if getattr(args, 'lidar_only', False):
+        path = lidar_only(args, plan_for(args))
+        print(path.read_text().split('## Lidar sensing', 1)[-1])
+        print(f'wrote {path} in {time.perf_counter() - start:.0f} s')
+        return 0
     path = run_paper(args)
     print(f'wrote {path} (+ PNGs in {path.parent}) in {time.perf_counter() - start:.0f} s')
     return 0

@@ -27,9 +27,12 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, by_profile: dict[st
                   free_space: dict[str, dict[str, float]],
                   table_results: dict[tuple[str, str], TaskResult],
                   random_results: list[TaskResult], speed_text: str, figures: dict[str, str],
-                  elapsed_s: float, commit: str) -> str:
+                  elapsed_s: float, commit: str, lidar_lines: list[str] | None = None) -> str:
     """
     Return the Markdown report; ``commit`` is ``git_commit()`` when the run started.
+
+    ``lidar_lines`` is the lidar-sensing section
+    (:func:`ellipsoid_tools.paper_lidar.lidar_section`), placed after the random suite.
 
     ``by_profile`` and ``free_space`` are keyed by planner profile, then map; every section but
     the side-by-side profile table and the suite's ratio table shows the default profile.
@@ -48,6 +51,8 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, by_profile: dict[st
               "Time to goal / bang-bang bound of each scenario's start-goal move, over the "
               'episodes that reached the goal.', '', *ratio_lines(random_results)]
     lines.append('')
+    if lidar_lines:
+        lines += lidar_lines
     if speed_text:
         lines += [speed_text, '']
     return '\n'.join(lines)

@@ -2,11 +2,13 @@
 What ``bench paper`` runs: closed-loop episodes as tasks, and the process pool that runs them.
 
 A :class:`PaperPlan` says which maps, methods and random seeds one run covers (the full run or
-``--quick``). A :class:`Task` is one scenario (a map, or a seeded random scenario) and one
-Table II method; a worker tunes the baseline's parameter on the scenario
-(:mod:`ellipsoid_tools.paper_tuning`), runs the episode in-process with
-:func:`ellipsoid_tools.closed_loop.run_episode` and returns a :class:`TaskResult` (never
-raises). :func:`run_tasks` spreads tasks over ``--jobs`` processes.
+``--quick``), in map sensing and in lidar sensing. A :class:`Task` is one scenario (a map, or a
+seeded random scenario), one Table II method and one sensing mode (``map``: every obstacle point,
+the paper; ``lidar``: the sim's ray-cast lidar, :func:`bench_sim_config`, seen by *ours* with
+``config/perception_lidar.yaml``, :func:`bench_perception_config`); a worker tunes the
+baseline's parameter on the scenario (:mod:`ellipsoid_tools.paper_tuning`), runs the episode
+in-process with :func:`ellipsoid_tools.closed_loop.run_episode` and returns a
+:class:`TaskResult` (never raises). :func:`run_tasks` spreads tasks over ``--jobs`` processes.
 """
 from __future__ import annotations
 
@@ -19,11 +21,13 @@ import sys
 import traceback
 from typing import Any
 
+from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.limits import bang_bang_time
 from ellipsoid_tools.closed_loop import run_episode
 from ellipsoid_tools.paper_tuning import method_config, METHODS, tune_baseline, TuningRow
 import numpy as np
+from sim_world.config import LidarConfig, SimConfig
 from sim_world.generator import generate_scenario, LAYOUTS
 from sim_world.scenario import load_scenario
 from tqdm import tqdm
@@ -52,6 +56,13 @@ PROFILES: dict[str, str] = {'default': 'planner.yaml', 'fast': 'planner_fast.yam
 PROFILE_LABELS: dict[str, str] = {'default': 'default (Table I + guide)',
                                   'fast': 'fast (issue 13)', 'paper': 'paper (Table I)'}
 DEFAULT_PROFILE = 'default'
+# Lidar sensing (issue 16): the sim's ray-cast lidar on the vehicle, as the tracking benchmark
+# drives it (360 beams all round, 1 cm range noise: a cheap real laser), and the perception file
+# for real lasers. Only ours runs it: the baselines' tuning assumes the paper's filled point maps.
+SENSING_MODES: tuple[str, ...] = ('map', 'lidar')
+LIDAR_BEAMS = 360
+LIDAR_RANGE_NOISE_M = 0.01
+LIDAR_PERCEPTION_FILE = 'perception_lidar.yaml'
 SUITE_DESCRIPTION = ('`sim_world.generator.generate_scenario(seed, n_static=3 + seed % 3, '
                      'n_moving=1 + (seed // 3) % 3, difficulty=0.5, '
                      'layout=corridor if seed % 4 == 3 else arena)`')
@@ -67,6 +78,9 @@ class PaperPlan:
     random_methods: list[str]
     speed: bool
     slow_seeds: list[int] = field(default_factory=list)   # seeds of SLOW_METHODS
+    lidar_maps: tuple[str, ...] = ()                       # maps of ours in lidar sensing
+    lidar_seeds: list[int] = field(default_factory=list)   # random seeds in lidar sensing
+    lidar_profiles: tuple[str, ...] = (DEFAULT_PROFILE,)   # planner profiles in lidar sensing
 
     def seeds_of(self, method: str) -> list[int]:
         """Return the random-suite seeds a method runs on."""
@@ -74,17 +88,29 @@ class PaperPlan:
 
 
 def plan_for(args: argparse.Namespace) -> PaperPlan:
-    """Return the full plan, or the quick one (2 maps × 2 methods + 3 random scenarios)."""
+    """
+    Return the full plan, or the quick one (2 maps × 2 methods + 3 random scenarios).
+
+    Lidar sensing: the full run has every map and ``--lidar-random`` seeds with every planner
+    profile; the quick one Map-1 and Map-3 and its 3 seeds with the default profile.
+    """
     if args.quick:
-        return PaperPlan(('map-1', 'map-3'), ['vbgmm', 'dbscan'],
-                         [RANDOM_SEED_BASE + i for i in range(3)], ['vbgmm', 'dbscan'], False)
+        quick_seeds = [RANDOM_SEED_BASE + i for i in range(3)]
+        return PaperPlan(('map-1', 'map-3'), ['vbgmm', 'dbscan'], quick_seeds,
+                         ['vbgmm', 'dbscan'], False, lidar_maps=('map-1', 'map-3'),
+                         lidar_seeds=quick_seeds)
     methods = [key for key, _, _ in METHODS]
     if args.methods:
         methods = [m for m in methods if m in args.methods]
     seeds = [RANDOM_SEED_BASE + i for i in range(args.random)]
     arena = [seed for seed in seeds if seed % 4 != 3]
+    lidar_random = getattr(args, 'lidar_random', None)
+    lidar_seeds = seeds if lidar_random is None else \
+        [RANDOM_SEED_BASE + i for i in range(lidar_random)]
     return PaperPlan(TABLE_MAPS, methods, seeds, methods, not args.no_speed,
-                     slow_seeds=arena[:args.slow_subset])
+                     slow_seeds=arena[:args.slow_subset], lidar_maps=ALL_MAPS,
+                     lidar_seeds=lidar_seeds,
+                     lidar_profiles=tuple(getattr(args, 'lidar_profiles', None) or PROFILES))
 
 
 @dataclass
@@ -97,6 +123,7 @@ class Task:
     tune: bool = True           # tune the baseline's parameter on this scenario first
     measure_velocity: bool = False
     profile: str = DEFAULT_PROFILE   # planner profile, a key of PROFILES
+    sensing: str = 'map'             # a key of SENSING_MODES
 
 
 @dataclass
@@ -141,6 +168,26 @@ def bench_planner_config(profile: str = DEFAULT_PROFILE) -> PlannerConfig:
     return dataclasses.replace(config, max_cpu_time=BENCH_MAX_CPU_TIME_S)
 
 
+def bench_sim_config(sensing: str = 'map') -> SimConfig:
+    """
+    Return the sim config of a benchmark episode in ``sensing`` (a key of SENSING_MODES).
+
+    Map sensing is the sim's defaults (the paper); lidar sensing the sim's lidar with
+    :data:`LIDAR_BEAMS` beams and :data:`LIDAR_RANGE_NOISE_M` range noise.
+    """
+    if sensing not in SENSING_MODES:
+        raise ValueError(f'sensing must be one of {SENSING_MODES}, got {sensing!r}')
+    if sensing == 'map':
+        return SimConfig()
+    lidar = LidarConfig(beams=LIDAR_BEAMS, range_noise_std_m=LIDAR_RANGE_NOISE_M)
+    return SimConfig(sensing_mode='lidar', lidar=lidar)
+
+
+def bench_perception_config() -> PerceptionConfig:
+    """Return ours for lidar sensing: ``config/perception_lidar.yaml`` as it is."""
+    return PerceptionConfig.from_yaml(CONFIG_DIR / LIDAR_PERCEPTION_FILE)
+
+
 def time_ratio(episode: Any, scenario: Any) -> float:
     """Return time to goal / the bang-bang bound of the scenario's start-goal move (nan: none)."""
     if episode is None or not episode.reached:
@@ -153,10 +200,16 @@ def run_task(task: Task) -> TaskResult:
     try:
         scenario = scenario_for(task)
         params, tuning = {}, []
-        if task.method != 'vbgmm' and task.tune:
-            params, tuning = tune_baseline(task.method, scenario)
-        config = method_config(task.method, scenario, params)
+        if task.sensing == 'lidar':
+            if task.method != 'vbgmm':
+                raise ValueError(f'lidar sensing runs ours (vbgmm) only, not {task.method!r}')
+            config = bench_perception_config()
+        else:
+            if task.method != 'vbgmm' and task.tune:
+                params, tuning = tune_baseline(task.method, scenario)
+            config = method_config(task.method, scenario, params)
         episode = run_episode(scenario, config, bench_planner_config(task.profile),
+                              bench_sim_config(task.sensing),
                               measure_velocity=task.measure_velocity)
         episode.snapshots = []
         return TaskResult(task, episode, params, tuning)
@@ -191,6 +244,8 @@ def run_tasks(tasks: list[Task], jobs: int, description: str) -> list[TaskResult
 def expected_cost(task: Task) -> float:
     """Return the rough relative cost of a task (for ordering only: slowest first)."""
     points = {'map-1': 520, 'map-3': 248, 'map-4': 908, 'map-5': 2418}.get(task.scenario, 600)
+    if task.sensing == 'lidar':
+        points = 360      # at most one return per beam
     per_point = {'affinity': 50.0, 'meanshift': 10.0, 'spectral': 2.0}.get(task.method, 1.0)
     return per_point * points * (points if task.method == 'affinity' else 1000)
 
