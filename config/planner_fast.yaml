@@ -80,6 +80,10 @@ planner_node:
     path_timeout: 30.0            # [s] older path -> brake (0 = never stale)
     max_input_ellipses: 100       # rows per /ellipses message used, nearest first
     unknown_velocity_margin: 0.5  # [m] growth of an ellipse with a non-finite velocity
+    bridged_ellipse_depth: 0.5    # [m] vehicle centre this deep in an ellipse -> left out: the
+                                  # vehicle is never inside an obstacle, so the ellipse bridged
+                                  # free space (a laser's clusters across a gap; issue 16: kept,
+                                  # its slack pushed the vehicle through a plus on Map-5); 0 = off
     wait_for_ellipses: true       # brake until the first /ellipses message (never drive blind)
     twist_in_child_frame: false
     log_period: 5.0               # [s]

@@ -225,6 +225,12 @@ class PlannerNodeConfig:
     unknown_velocity_margin: float = describe(
         0.5, 'An ellipse whose velocity is not finite is kept as static with both semi-axes '
         'grown by this [m]', low=0.0)
+    bridged_ellipse_depth: float = describe(
+        0.5, 'An ellipse that holds the vehicle centre at least this deep inside (distance to '
+        'its boundary) is left out of the plan [m]: the vehicle cannot be inside an obstacle, so '
+        "the ellipse bridged free space (a laser's clusters across a gap), and its collision "
+        'slack would push the vehicle out through whatever lies nearest. 0 = keep every '
+        'ellipse', low=0.0)
     wait_for_ellipses: bool = describe(
         True, 'Brake until the first ellipse message arrives (never drive blind at start-up); '
               'false = plan in free space until perception speaks')

@@ -18,6 +18,12 @@ loop applies every frame (issue 4), in this order:
    resumes by itself with the next good message. An empty message means free space;
 6. otherwise plan; a solve that fails (IPOPT error, failure, non-finite result) already
    returns the brake command, and :func:`supervise` reports it as ``solver_failed``.
+   Before the solve, an ellipse that holds the vehicle centre at least
+   ``bridged_ellipse_depth`` deep is left out (:func:`free_space_tracks`): the vehicle cannot
+   be inside an obstacle, so that ellipse bridged free space (issue 16: a laser's clusters
+   across a gap, up to 10 m long, with the vehicle inside); kept, its collision slack pushes
+   the vehicle toward the ellipse's nearest boundary, through whatever real obstacle is there.
+   ``Command.bridged_ellipses`` counts them.
 
 **A goal or a path** (issue 14): the newer wins. Storing a goal in :class:`LatestInputs` drops
 the path, storing a path drops the goal, and an empty path drops both (``no_goal``). With a
@@ -36,12 +42,16 @@ from dataclasses import dataclass
 import math
 from typing import Protocol, Sequence
 
+from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.reference_path import ReferencePath
 import numpy as np
 
 ZERO, BRAKE, PLAN = 'zero', 'brake', 'plan'   # the actions
+# Boundary samples of the depth test: the distance to the sampled boundary exceeds the true one
+# by at most ~half the spacing, 2 pi r2 / 512 (0.06 m for a 10 m ellipse).
+DEPTH_SAMPLES = 512
 
 
 @dataclass(frozen=True)
@@ -134,6 +144,7 @@ class Command:
     force: np.ndarray
     decision: Decision
     result: object | None = None   # an ``MpcResult`` when the MPC was solved
+    bridged_ellipses: int = 0      # ellipses left out: the vehicle deep inside (rule 6)
 
 
 class Planner(Protocol):
@@ -198,6 +209,28 @@ def decide(inputs: PlannerInputs, config: PlannerConfig, rules: PlannerNodeConfi
     return Decision(PLAN, 'ok')
 
 
+def depth_inside(track: Track, position: np.ndarray) -> float:
+    """Return how deep ``position`` [m] lies inside the track's ellipse [m] (0: outside)."""
+    ellipse = Ellipse(track.cx, track.cy, track.r1, track.r2, track.theta)
+    if float(ellipse.level(np.asarray(position, dtype=float)[None, :2])[0]) > 1.0:
+        return 0.0
+    boundary = ellipse.boundary(DEPTH_SAMPLES)
+    return float(np.min(np.linalg.norm(boundary - np.asarray(position)[:2], axis=1)))
+
+
+def free_space_tracks(tracks: Sequence[Track], position: np.ndarray, depth_m: float
+                      ) -> tuple[tuple[Track, ...], int]:
+    """
+    Return the tracks without those holding ``position`` ``depth_m`` deep, and how many went.
+
+    ``depth_m`` 0 keeps every track.
+    """
+    if not depth_m > 0.0:
+        return tuple(tracks), 0
+    kept = tuple(t for t in tracks if depth_inside(t, position) < depth_m)
+    return kept, len(tracks) - len(kept)
+
+
 def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig) -> Command:
     """
     Decide, then act: zero force, the brake, or the MPC's first force.
@@ -214,7 +247,9 @@ def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig)
         return Command(np.zeros(2), decision)
     if decision.action == BRAKE:
         return Command(planner.brake_command(inputs.state), decision)
-    result = planner.solve(inputs.state, target, inputs.tracks, inputs.now)
+    tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
+                                        rules.bridged_ellipse_depth)
+    result = planner.solve(inputs.state, target, tracks, inputs.now)
     if not result.ok:
         decision = Decision(BRAKE, 'solver_failed', f'MPC {result.status}', True, 2.0)
-    return Command(np.asarray(result.force, dtype=float), decision, result)
+    return Command(np.asarray(result.force, dtype=float), decision, result, bridged)

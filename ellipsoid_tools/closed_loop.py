@@ -19,8 +19,9 @@ to the ellipse centre). The truth it is compared with is the rigid-body velocity
 of a rotating obstacle moves with that arm; ``omega_hat`` is compared with ``omega``.
 
 Why an episode failed, for lidar sensing (issue 16) above all: every frame records whether the
-vehicle centre lay inside an ellipse the planner was given (``inside_ellipse``: an ellipse that
-bridged free space, since the vehicle cannot be inside an obstacle), and a collision is
+vehicle centre lay inside an ellipse perception gave (``inside_ellipse``: an ellipse that
+bridged free space, since the vehicle cannot be inside an obstacle) and how many such ellipses
+the supervisor left out of the plan (``bridged_ellipses``), and a collision is
 explained by :func:`contact_account` (was the part hit inside an ellipse the planner had, seen
 but outside every ellipse, or not seen at all in the last frame).
 """
@@ -107,6 +108,8 @@ class EpisodeResult:
     # (frames,) bool: the vehicle centre inside an ellipse the planner was given
     inside_ellipse: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     contact: str = ''                       # collided: CONTACT_KINDS key of the part hit
+    # (frames,) ellipses the supervisor left out: the vehicle deep inside (bridged free space)
+    bridged_ellipses: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
 
     @property
     def reached(self) -> bool:
@@ -420,6 +423,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     snapshots: list[Snapshot] = []
     notes: list[str] = []
     inside_ellipse: list[bool] = []
+    bridged: list[int] = []
     tracks: list[Track] = []
     points = np.empty((0, 2))
 
@@ -455,6 +459,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         command = supervise(planner, PlannerInputs(t_now, plan_state, 0.0, goal, tuple(tracks),
                                                    0.0, reference), rules)
         result = command.result
+        bridged.append(int(command.bridged_ellipses))
         mpc_ms.append(float(result.solve_ms) if result is not None else 0.0)
         mpc_ok.append(bool(result.ok) if result is not None else True)
         mpc_status.append(str(result.status) if result is not None
@@ -501,7 +506,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         velocity_errors=np.asarray(velocity_rows, dtype=float).reshape(
             -1, len(VELOCITY_ERROR_COLUMNS)),
         snapshots=snapshots, notes=notes,
-        inside_ellipse=np.asarray(inside_ellipse, dtype=bool), contact=contact)
+        inside_ellipse=np.asarray(inside_ellipse, dtype=bool), contact=contact,
+        bridged_ellipses=np.asarray(bridged, dtype=int))
 
 
 def vehicle_inside(tracks: list[Track], position: np.ndarray) -> bool:

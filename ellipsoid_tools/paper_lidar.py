@@ -119,8 +119,10 @@ def lidar_failure_reason(episode: Any, scenario: Any) -> str:
     contact = getattr(episode, 'contact', '')
     if contact:
         parts.append(f'Contact: {CONTACT_KINDS.get(contact, contact)}.')
+    bridged = np.asarray(getattr(episode, 'bridged_ellipses', np.zeros(0)), dtype=int)
     parts.append(f'Vehicle inside an ellipse in {int(inside.sum())}/{inside.size} frames '
-                 f'({int(inside[-recent:].sum())} of the last {recent}); ellipse count '
+                 f'({int(inside[-recent:].sum())} of the last {recent}), bridged ellipses '
+                 f'left out of the plan in {int(np.sum(bridged > 0))} frames; ellipse count '
                  f'change {flicker:.2f} per frame.')
     return ' '.join(parts)
 

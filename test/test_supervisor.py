@@ -4,8 +4,8 @@ import math
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
-from ellipsoid_planner.supervisor import (BRAKE, decide, LatestInputs, PLAN, PlannerInputs,
-                                          supervise, ZERO)
+from ellipsoid_planner.supervisor import (BRAKE, decide, depth_inside, free_space_tracks,
+                                          LatestInputs, PLAN, PlannerInputs, supervise, ZERO)
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -153,3 +153,32 @@ def test_planning_resumes_by_itself_when_ellipses_return():
     latest.set_odometry(MOVING, 0.7)
     reasons.append(decide(latest.at(0.7), CONFIG, RULES).reason)
     assert reasons == ['ok', 'ok', 'stale_ellipses', 'stale_ellipses', 'ok']
+
+
+# A laser's clusters across a gap: a 10 m x 3 m ellipse round the vehicle at MOVING (0, 0).
+BRIDGE = Track(id=7, stamp=0.0, cx=1.0, cy=0.5, r1=1.5, r2=5.0, theta=0.0)
+# A box's ellipse the vehicle has cut 0.2 m into (a close pass with collision slack).
+GRAZED = Track(id=8, stamp=0.0, cx=0.0, cy=1.0, r1=1.2, r2=1.2, theta=0.0)
+
+
+def test_depth_inside_is_the_distance_to_the_boundary_or_zero_outside():
+    assert depth_inside(GRAZED, np.array([0.0, 0.0])) == pytest.approx(0.2, abs=0.01)
+    assert depth_inside(BRIDGE, np.array([1.0, 0.5])) == pytest.approx(1.5, abs=0.01)
+    assert depth_inside(BRIDGE, np.array([1.0, 2.5])) == 0.0
+    assert depth_inside(WALL[0], MOVING[0:2]) == 0.0
+
+
+def test_an_ellipse_with_the_vehicle_deep_inside_is_left_out_of_the_plan():
+    planner = FakePlanner()
+    command = supervise(planner, fresh(tracks=WALL + (BRIDGE, GRAZED)), RULES)
+    assert command.decision.reason == 'ok' and command.bridged_ellipses == 1
+    assert [t.id for t in planner.solves[0][2]] == [1, 8]     # the wall and the grazed box stay
+
+
+def test_bridged_ellipse_depth_zero_keeps_every_ellipse():
+    rules = PlannerNodeConfig(bridged_ellipse_depth=0.0)
+    kept, dropped = free_space_tracks(WALL + (BRIDGE,), MOVING[0:2], 0.0)
+    assert dropped == 0 and kept == WALL + (BRIDGE,)
+    planner = FakePlanner()
+    assert supervise(planner, fresh(tracks=(BRIDGE,)), rules).bridged_ellipses == 0
+    assert planner.solves[0][2] == (BRIDGE,)
