@@ -63,7 +63,8 @@ def test_the_report_names_this_checkout_and_its_files(report):
 def test_the_report_has_every_section(report):
     text = report.read_text()
     for heading in ('# Results', '## Table II', '## Baseline parameter search',
-                    '## Motion estimation (Map-2)', '## Compute time (ours)', '## Random suite'):
+                    '## Motion estimation (Map-2)', '## Compute time (ours)', '## Random suite',
+                    '## Lidar sensing'):
         assert heading in text, heading
     assert re.search(r'Git commit: `([0-9a-f]{40}|unknown)', text)
     assert 'Machine: ' in text and 'cores available' in text
@@ -101,3 +102,18 @@ def test_the_motion_error_and_random_tables_are_filled(report):
     random_part = text.split('## Random suite')[1]
     assert re.search(r'^\| Ours \| 3 \| \d+ % \|', random_part, re.M)
     assert re.search(r'^\| DBSCAN \| 3 \| \d+ % \|', random_part, re.M)
+
+
+def test_the_lidar_section_reports_both_sensing_modes_and_why_episodes_failed(report):
+    lidar = report.read_text().split('## Lidar sensing')[1]
+    maps = lidar.split('### Maps in lidar sensing')[1].split('\n\n')[1].splitlines()
+    assert maps[0] == '| planner profile | map-1 | map-3 |'
+    for cell in [c.strip() for c in maps[2].strip('|').split('|')[1:]]:
+        assert re.fullmatch(r'\d+\.\d\d|- \((collided|timeout|error)\)', cell), cell
+    suite = lidar.split('### Random suite in both sensing modes')[1]
+    assert re.search(r'^\| map \| [^|]+ \| 3 \| \d+ % \|', suite, re.M)
+    assert re.search(r'^\| lidar \| [^|]+ \| 3 \| \d+ % \|', suite, re.M)
+    why = lidar.split('### Why lidar episodes did not reach the goal')[1]
+    failed = len(re.findall(r'- \((collided|timeout|error)\)', lidar))
+    assert why.count('\n- ') >= failed
+    assert failed or 'Every lidar episode reached the goal.' in why
