@@ -230,6 +230,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='only ours in lidar sensing (maps and random suite, --quick: 2 '
                              f'maps + 3 seeds); the report goes to {LIDAR_ONLY_OUT} unless '
                              '--out is given')
+    parser.add_argument('--deterministic', action='store_true',
+                        help='lidar-sensing episodes plan without the CPU cap (only max_iter), '
+                             'so they do not depend on the machine load (before/after numbers)')
     parser.add_argument('--sensing', choices=SENSING_MODES, default='map',
                         help='sensing of --seeds (default %(default)s)')
     parser.add_argument('--motion-only', action='store_true',

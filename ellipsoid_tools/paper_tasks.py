@@ -81,6 +81,7 @@ class PaperPlan:
     lidar_maps: tuple[str, ...] = ()                       # maps of ours in lidar sensing
     lidar_seeds: list[int] = field(default_factory=list)   # random seeds in lidar sensing
     lidar_profiles: tuple[str, ...] = (DEFAULT_PROFILE,)   # planner profiles in lidar sensing
+    lidar_deterministic: bool = False    # lidar episodes without the CPU cap (load-independent)
 
     def seeds_of(self, method: str) -> list[int]:
         """Return the random-suite seeds a method runs on."""
@@ -98,7 +99,8 @@ def plan_for(args: argparse.Namespace) -> PaperPlan:
         quick_seeds = [RANDOM_SEED_BASE + i for i in range(3)]
         return PaperPlan(('map-1', 'map-3'), ['vbgmm', 'dbscan'], quick_seeds,
                          ['vbgmm', 'dbscan'], False, lidar_maps=('map-1', 'map-3'),
-                         lidar_seeds=quick_seeds)
+                         lidar_seeds=quick_seeds,
+                         lidar_deterministic=bool(getattr(args, 'deterministic', False)))
     methods = [key for key, _, _ in METHODS]
     if args.methods:
         methods = [m for m in methods if m in args.methods]
@@ -110,7 +112,8 @@ def plan_for(args: argparse.Namespace) -> PaperPlan:
     return PaperPlan(TABLE_MAPS, methods, seeds, methods, not args.no_speed,
                      slow_seeds=arena[:args.slow_subset], lidar_maps=ALL_MAPS,
                      lidar_seeds=lidar_seeds,
-                     lidar_profiles=tuple(getattr(args, 'lidar_profiles', None) or PROFILES))
+                     lidar_profiles=tuple(getattr(args, 'lidar_profiles', None) or PROFILES),
+                     lidar_deterministic=bool(getattr(args, 'deterministic', False)))
 
 
 @dataclass
@@ -124,6 +127,7 @@ class Task:
     measure_velocity: bool = False
     profile: str = DEFAULT_PROFILE   # planner profile, a key of PROFILES
     sensing: str = 'map'             # a key of SENSING_MODES
+    deterministic: bool = False      # plan without the CPU cap (closed_loop, deterministic=True)
 
 
 @dataclass
@@ -210,7 +214,8 @@ def run_task(task: Task) -> TaskResult:
             config = method_config(task.method, scenario, params)
         episode = run_episode(scenario, config, bench_planner_config(task.profile),
                               bench_sim_config(task.sensing),
-                              measure_velocity=task.measure_velocity)
+                              measure_velocity=task.measure_velocity,
+                              deterministic=task.deterministic)
         episode.snapshots = []
         return TaskResult(task, episode, params, tuning)
     except Exception as error:   # noqa: BLE001 - one broken episode must not stop the suite
