@@ -167,6 +167,7 @@ class PlannerNode(Node):
         decision = command.decision
         self._emit(self.guard.period(decision.reason, decision.message, decision.warn,
                                      decision.throttle_s))
+        self._emit(self.guard.bridged(command.bridged_ellipses))
         if command.result is None:
             self._publish_force(command.force, now)
         else:

@@ -43,7 +43,7 @@ VELOCITY_FIELDS = ('vx', 'vy', 'omega')
 COUNTERS = ('stale_ellipses', 'rejected_ellipse_messages', 'rows_unusable_shape',
             'rows_unusable_velocity', 'ellipses_capped', 'rejected_odom_frame',
             'rejected_goal_frame', 'rejected_odom', 'rejected_goal', 'bad_ellipses',
-            'rejected_path_frame', 'rejected_path', 'stale_path')
+            'rejected_path_frame', 'rejected_path', 'stale_path', 'bridged_ellipses')
 COUNTED_DECISIONS = ('stale_ellipses', 'stale_path')   # decisions counted once per control period
 LOG_PERIOD = 2.0   # [s] between repeats of one kind of refusal in the log
 PATH_LOG_PERIOD = 10.0   # [s] between 'new path' lines (a global planner replans at ~1 Hz)
@@ -275,6 +275,21 @@ class InputGuard:
                 f'{rules.max_input_ellipses} nearest used (max_input_ellipses), rows left out',
                 result.capped)
         return Verdict(result.tracks, logs)
+
+    def bridged(self, count: int) -> tuple[LogLine, ...]:
+        """
+        Count the ellipses the supervisor left out this period; return the log line when due.
+
+        An obstacle is never dropped silently: an ellipse holding the vehicle centre
+        ``bridged_ellipse_depth`` deep bridged free space (the vehicle cannot be inside an
+        obstacle), and leaving it out is counted on ``/diagnostics`` and logged (throttled).
+        """
+        if count <= 0:
+            return ()
+        return self._refuse(
+            'bridged_ellipses', f'{count} ellipse(s) left out this period: the vehicle centre '
+            f'lies >= {self.rules.bridged_ellipse_depth} m inside (an ellipse bridging free '
+            'space; bridged_ellipse_depth)', count)
 
     def period(self, reason: str, message: str, warn: bool, throttle_s: float
                ) -> tuple[LogLine, ...]:

@@ -204,3 +204,14 @@ def test_periods_count_stale_ellipses_and_keep_the_last_decision(guard):
                 'rows_unusable_velocity', 'ellipses_capped', 'rejected_odom_frame',
                 'rejected_goal_frame', 'decision'):
         assert key in values
+
+
+def test_left_out_bridged_ellipses_are_counted_and_logged_once_per_period(guard):
+    guard, clock = guard
+    assert guard.bridged(0) == ()
+    first = guard.bridged(2)
+    assert len(first) == 1 and 'left out' in first[0].text and first[0].warn
+    assert guard.bridged(1) == ()            # throttled, but still counted
+    assert guard.diagnostics()['bridged_ellipses'] == 3 and guard.refused_any
+    clock.t += LOG_PERIOD + 0.1
+    assert len(guard.bridged(1)) == 1
