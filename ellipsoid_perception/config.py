@@ -244,6 +244,18 @@ class TrackerConfig:
     registration_rotation: bool = describe(
         True, "motion_source 'points': also register the rotation (gives omega); False: "
               'translation only (omega from the ellipse angle)')
+    max_coast_s: float = describe(
+        0.0, 'Keep an unseen track at least this long [s], even past max_missed_frames, so an '
+             'obstacle hidden for a moment (a laser: another obstacle passes in front) keeps '
+             'its id at any frame rate; 0 = max_missed_frames alone decides', low=0.0,
+        high=60.0)
+    confirm_frames: int = describe(
+        1, "motion_source 'points': a new track whose points are mostly a piece of an "
+           'obstacle already tracked (overlap_min_share of them near the last points of a '
+           'track matched this frame) is published only once matched this many frames, so '
+           "the clustering's one-frame pieces do not flicker into new ids; a track near no "
+           'tracked points (a new obstacle) is published at once; 1 = publish every track',
+        low=1, high=10)
 
 
 @dataclass

@@ -205,6 +205,7 @@ class _TrackState:
     seen_now: bool = True     # matched in the latest frame
     points: np.ndarray | None = None   # (n, 2) last measured points [m] (motion_source points)
     measured_stamp: float = 0.0        # stamp of the last measurement [s]
+    fragment: bool = False             # born as a piece of a tracked obstacle (_fragments)
 
     def predicted_features(self) -> np.ndarray:
         """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
@@ -268,7 +269,7 @@ class Tracker:
         if self.config.motion_source != 'points' or point_sets is None:
             point_sets = [None] * len(measurements)
         self._now = stamp
-        pairs = self._match(measurements, point_sets)
+        pairs, overlap = self._match(measurements, point_sets)
         matched_tracks = {t for t, _ in pairs}
         matched_meas = {m for _, m in pairs}
         for track in self._tracks:
@@ -278,15 +279,27 @@ class Tracker:
         for index, track in enumerate(self._tracks):
             if index not in matched_tracks:
                 track.missed += 1
-        self._tracks = [t for t in self._tracks if t.missed <= self.config.max_missed_frames]
+        self._tracks = [t for t in self._tracks if self._keeps(t)]
+        fragments = self._fragments(overlap, matched_tracks, matched_meas)
         for m, meas in enumerate(measurements):
             if m not in matched_meas:
-                self._start(meas, point_sets[m])
+                self._start(meas, point_sets[m], fragment=m in fragments)
         self._stamp = stamp
         self._last_output = self._output(stamp)
         return list(self._last_output)
 
     # ---- steps -----------------------------------------------------------------------------
+    def _keeps(self, track: _TrackState) -> bool:
+        """
+        Tell whether an unseen track still coasts (``max_missed_frames`` or ``max_coast_s``).
+
+        A count of frames alone is 0.15 s at 20 Hz but 0.6 s at 5 Hz: an obstacle hidden
+        behind another for half a second lost its id at one rate and kept it at the other.
+        """
+        if track.missed <= self.config.max_missed_frames:
+            return True
+        return self._now - track.measured_stamp <= self.config.max_coast_s
+
     def _predict(self, dt: float) -> None:
         cfg = self.config
         f = transition(dt)
@@ -313,11 +326,16 @@ class Tracker:
         return math.sqrt(sum(v * v for v in d))
 
     def _match(self, measurements: list[tuple], point_sets: list[np.ndarray | None] | None = None
-               ) -> list[tuple[int, int]]:
-        """One-to-one assignment of minimum total distance, pairs beyond the gate refused."""
+               ) -> tuple[list[tuple[int, int]], np.ndarray | None]:
+        """
+        One-to-one assignment of minimum total distance, pairs beyond the gate refused.
+
+        Also returns the (T, M) point overlap (``_point_overlap``) when points were given.
+        """
         if not self._tracks or not measurements:
-            return []
+            return [], None
         cost = self._cost_matrix(measurements)
+        overlap = None
         if point_sets is not None and any(p is not None for p in point_sets):
             overlap = self._point_overlap(point_sets)
             shared = overlap >= self.config.overlap_min_share
@@ -325,7 +343,26 @@ class Tracker:
                             cost)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
+                overlap)
+
+    def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
+                   matched_meas: set[int]) -> set[int]:
+        """
+        Return the unmatched measurements that are pieces of an obstacle already tracked.
+
+        Such a measurement shares at least ``overlap_min_share`` of its points with the last
+        points of a track that matched another measurement this frame: the clustering cut
+        the obstacle differently, it is not a new one. With ``confirm_frames`` > 1 its new
+        track is held back until it is seen again (most such pieces live one frame and would
+        each be a new id); a measurement near no track's points is a new obstacle and is
+        published at once.
+        """
+        if overlap is None or self.config.confirm_frames <= 1 or not matched_tracks:
+            return set()
+        rows = sorted(matched_tracks)
+        shared = overlap[rows] >= self.config.overlap_min_share       # (matched T, M)
+        return {m for m in np.flatnonzero(shared.any(axis=0)) if m not in matched_meas}
 
     def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
         """
@@ -508,11 +545,12 @@ class Tracker:
         track.seen_now = True
         track.measured_stamp = self._now
 
-    def _start(self, meas: tuple, points: np.ndarray | None = None) -> None:
+    def _start(self, meas: tuple, points: np.ndarray | None = None,
+               fragment: bool = False) -> None:
         cx, cy, r1, r2, theta = meas
         self._tracks.append(_TrackState(self._next_id, new_filter(cx, cy, theta, self.config),
                                         r1, r2, meas, points=points,
-                                        measured_stamp=self._now))
+                                        measured_stamp=self._now, fragment=fragment))
         self._next_id += 1
 
     def _output(self, stamp: float) -> list[Track]:
@@ -520,6 +558,8 @@ class Tracker:
         for track in self._tracks:
             if not (track.seen_now or self.config.publish_missed):
                 continue
+            if track.fragment and track.age < self.config.confirm_frames:
+                continue        # a piece of a tracked obstacle, not confirmed yet
             x = track.kf.x
             p = track.kf.P
             # The shape is the measured ellipse (it covers this frame's points); a coasting

@@ -1,0 +1,108 @@
+"""
+Track management for a moving laser (issue 16): coasting by time and held-back pieces.
+
+A laser loses an obstacle for a moment whenever another passes in front of it, and its
+clustering cuts one obstacle into a different number of pieces from frame to frame. Both made
+new ids (``bench tracking``: 1.2 switches per part per 100 frames at 20 Hz, 3.4 at 5 Hz).
+``max_coast_s`` keeps an unseen track for a time, not a frame count; ``confirm_frames`` holds
+back a new track that is only a piece of an obstacle already tracked.
+"""
+from __future__ import annotations
+
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.geometry import Ellipse
+from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.tracking import Tracker
+import numpy as np
+
+RATE_HZ = 5.0
+
+
+def _box_points(cx: float, cy: float, length: float = 1.0, width: float = 0.2,
+                spacing: float = 0.05) -> np.ndarray:
+    """Return a filled axis-aligned box of points [m] (length along x)."""
+    xs = np.arange(-length / 2, length / 2 + 1e-9, spacing)
+    ys = np.arange(-width / 2, width / 2 + 1e-9, spacing)
+    grid = np.array([(cx + x, cy + y) for x in xs for y in ys])
+    return grid
+
+
+def _ellipse_of(points: np.ndarray) -> Ellipse:
+    return mvee(points)
+
+
+def _points_config(**changes) -> TrackerConfig:
+    return TrackerConfig(motion_source='points', max_missed_frames=3, **changes)
+
+
+def _run(tracker: Tracker, frames: list[list[np.ndarray]]) -> list[list]:
+    """Feed frames of point sets (one ellipse per set) at RATE_HZ; return the outputs."""
+    outputs = []
+    for index, sets in enumerate(frames):
+        outputs.append(tracker.update([_ellipse_of(p) for p in sets], index / RATE_HZ,
+                                      [np.asarray(p) for p in sets]))
+    return outputs
+
+
+def _occluded_sequence(hidden_frames: int) -> list[list[np.ndarray]]:
+    """Return a static box seen 5 frames, hidden ``hidden_frames``, then seen 5 frames."""
+    box = _box_points(2.0, 1.0)
+    return [[box]] * 5 + [[]] * hidden_frames + [[box]] * 5
+
+
+def _ids(outputs: list[list]) -> set[int]:
+    return {track.id for tracks in outputs for track in tracks}
+
+
+def test_an_obstacle_hidden_longer_than_the_frame_count_keeps_its_id_by_time():
+    frames = _occluded_sequence(hidden_frames=4)     # 0.8 s at 5 Hz: past 3 missed frames
+    by_frames = _ids(_run(Tracker(_points_config()), frames))
+    by_time = _ids(_run(Tracker(_points_config(max_coast_s=1.0)), frames))
+    assert len(by_frames) == 2, 'without max_coast_s the 4-frame gap must cost the id'
+    assert by_time == {0}
+
+
+def test_a_track_unseen_longer_than_max_coast_s_is_dropped():
+    frames = _occluded_sequence(hidden_frames=8)     # 1.6 s hidden
+    assert len(_ids(_run(Tracker(_points_config(max_coast_s=1.0)), frames))) == 2
+
+
+def test_coasting_keeps_the_frame_count_as_a_floor():
+    # At 5 Hz, 3 missed frames (0.6 s) are kept whatever max_coast_s says.
+    frames = _occluded_sequence(hidden_frames=3)
+    assert _ids(_run(Tracker(_points_config(max_coast_s=0.1)), frames)) == {0}
+
+
+def _split_for_one_frame() -> list[list[np.ndarray]]:
+    """Return a box seen whole, cut in two pieces in one frame, then whole again."""
+    whole = _box_points(2.0, 1.0, length=1.6)
+    left, right = whole[whole[:, 0] < 1.6], whole[whole[:, 0] >= 1.6]
+    return [[whole]] * 4 + [[right, left]] + [[whole]] * 4
+
+
+def test_a_one_frame_piece_never_becomes_a_published_id():
+    frames = _split_for_one_frame()
+    every = _ids(_run(Tracker(_points_config()), frames))
+    held = _ids(_run(Tracker(_points_config(confirm_frames=2)), frames))
+    assert len(every) == 2, 'without confirm_frames the piece is published as a new id'
+    assert held == {0}
+
+
+def test_a_piece_seen_again_is_published_once_confirmed():
+    whole = _box_points(2.0, 1.0, length=1.6)
+    left, right = whole[whole[:, 0] < 1.6], whole[whole[:, 0] >= 1.6]
+    outputs = _run(Tracker(_points_config(confirm_frames=2)),
+                   [[whole]] * 4 + [[right, left]] * 3)
+    assert [len(tracks) for tracks in outputs[4:]] == [1, 2, 2]
+
+
+def test_a_new_obstacle_far_from_tracked_points_is_published_at_once():
+    box, other = _box_points(2.0, 1.0), _box_points(-2.0, -1.0)
+    outputs = _run(Tracker(_points_config(confirm_frames=3)),
+                   [[box]] * 3 + [[box, other]])
+    assert len(outputs[-1]) == 2
+
+
+def test_defaults_keep_the_old_behaviour():
+    config = TrackerConfig()
+    assert config.max_coast_s == 0.0 and config.confirm_frames == 1
