@@ -38,14 +38,13 @@ perception_node:
       registration_min_inliers: 0.3
       static_preference: 0.7
       overlap_min_share: 0.3
-      # A laser loses an obstacle whenever another passes in front, and its clustering cuts
-      # one obstacle into a different number of pieces from frame to frame; both made new ids
-      # (bench tracking, sim maps + 10 random, before -> after, same run: switches per part
-      # per 100 frames 1.20 -> 0.79 at 20 Hz, 3.42 -> 3.09 at 5 Hz; real bag unchanged).
+      # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
+      # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
+      # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /
+      # 1.12 -> 0.80 at 20 Hz, 3.42 -> 3.26 / 3.07 -> 2.65 at 5 Hz; Neato bag unchanged).
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
-      confirm_frames: 2             # a new track that is a piece of a tracked obstacle waits
-                                    # for a 2nd frame (coverage 100 -> 99.4 %); new obstacles
-                                    # are published at once
+      reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
+                                    # its velocity afresh (it may be on another obstacle now)
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
     use_points: false

@@ -249,6 +249,11 @@ class TrackerConfig:
              'obstacle hidden for a moment (a laser: another obstacle passes in front) keeps '
              'its id at any frame rate; 0 = max_missed_frames alone decides', low=0.0,
         high=60.0)
+    reacquire_missed: int = describe(
+        0, 'A track matched again after at least this many frames unseen gets a new '
+           "track's velocity variance (keeps its id and velocity value; the first measurement "
+           'then sets the velocity): after a long coast it may have been matched to another '
+           'obstacle, and its old velocity would linger there; 0 = never', low=0, high=1000)
     confirm_frames: int = describe(
         1, "motion_source 'points': a new track whose points are mostly a piece of an "
            'obstacle already tracked (overlap_min_share of them near the last points of a '

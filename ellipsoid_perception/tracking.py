@@ -26,6 +26,12 @@ centre carried by the rigid motion that registers the last points onto this fram
 measures zero motion. After the update the filter's pose is moved by what the view changed
 (the new centre minus the carried one), which goes into the position, never into the velocity.
 When too few points pair the track coasts (velocity predicted, pose re-anchored).
+
+Track management (``config/perception_lidar.yaml``; off by default): an unseen track is kept for
+``max_coast_s`` as well as ``max_missed_frames`` (an occlusion lasts a time, not a frame count);
+one matched again after ``reacquire_missed`` frames unseen gets a new track's velocity variance
+(it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
+an obstacle already tracked is published once matched that many frames.
 """
 from __future__ import annotations
 
@@ -191,6 +197,16 @@ def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> Non
         state.x, state.P = x_k, p_k
 
 
+def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerConfig) -> None:
+    """Give a filter a new track's velocity variances (and no pose-velocity coupling)."""
+    covariance = np.array(kf.P, dtype=float)
+    covariance[3:, :] = 0.0
+    covariance[:, 3:] = 0.0
+    covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
+    covariance[5, 5] = config.initial_omega_std ** 2
+    kf.P = covariance
+
+
 @dataclass
 class _TrackState:
     """One live track: its filter, last measured shape and bookkeeping."""
@@ -274,6 +290,7 @@ class Tracker:
         matched_meas = {m for _, m in pairs}
         for track in self._tracks:
             track.seen_now = False
+        self._reset_reacquired([self._tracks[t] for t, _ in pairs])
         self._correct_all([(self._tracks[t], measurements[m], point_sets[m])
                            for t, m in pairs])
         for index, track in enumerate(self._tracks):
@@ -299,6 +316,23 @@ class Tracker:
         if track.missed <= self.config.max_missed_frames:
             return True
         return self._now - track.measured_stamp <= self.config.max_coast_s
+
+    def _reset_reacquired(self, matched: list[_TrackState]) -> None:
+        """
+        Reset the velocity covariance of tracks matched again after ``reacquire_missed`` frames.
+
+        A track that coasted that long may be matched to another obstacle than its own (it
+        was measured moving at 2 m/s, then matched to a wall where it kept 1.5 m/s for three
+        seconds, bench tracking): its old velocity is then evidence of nothing, and with its
+        small variance the filter would take tens of frames to let it go. Reset, the first
+        measurement sets it (zero for a wall), as for a new track; the id is kept.
+        """
+        limit = self.config.reacquire_missed
+        if limit <= 0:
+            return
+        for track in matched:
+            if track.missed >= limit:
+                reset_velocity_covariance(track.kf, self.config)
 
     def _predict(self, dt: float) -> None:
         cfg = self.config

@@ -106,3 +106,32 @@ def test_a_new_obstacle_far_from_tracked_points_is_published_at_once():
 def test_defaults_keep_the_old_behaviour():
     config = TrackerConfig()
     assert config.max_coast_s == 0.0 and config.confirm_frames == 1
+
+
+def _mover_then_still_box() -> list[list[np.ndarray]]:
+    """Return a box moving at 2 m/s for 6 frames, 4 frames unseen, then a still box near."""
+    moving = [[_box_points(0.4 * k, 1.0)] for k in range(6)]   # 0.4 m per frame at 5 Hz
+    # Near where the coasting track predicts the mover, a still box appears.
+    return moving + [[]] * 4 + [[_box_points(4.4, 1.0)]] * 4
+
+
+def _speeds(outputs: list[list]) -> list[float]:
+    return [max(float(np.hypot(t.vx, t.vy)) for t in tracks) for tracks in outputs]
+
+
+def test_a_track_matched_again_after_a_long_coast_drops_its_old_velocity():
+    frames = _mover_then_still_box()
+    kept = _run(Tracker(_points_config(max_coast_s=1.0)), frames)
+    reset = _run(Tracker(_points_config(max_coast_s=1.0, reacquire_missed=4)), frames)
+    assert {t.id for t in reset[-1]} == {t.id for t in reset[5]} == {0}, 'the id is kept'
+    # From the second frame on the still box (its first registration) on:
+    assert min(_speeds(kept[11:])) > 0.3, 'without the reset the old velocity lingers'
+    assert max(_speeds(reset[11:])) < 0.1
+
+
+def test_a_short_gap_keeps_the_velocity():
+    moving = [[_box_points(0.4 * k, 1.0)] for k in range(10)]
+    frames = moving[:6] + [[]] * 2 + moving[8:]
+    speeds = _speeds(_run(Tracker(_points_config(max_coast_s=1.0, reacquire_missed=4)),
+                          frames)[8:])
+    assert np.allclose(speeds, 2.0, atol=0.2)
