@@ -38,6 +38,12 @@ perception_node:
       registration_min_inliers: 0.3
       static_preference: 0.7
       overlap_min_share: 0.3
+      # Along a straight surface the points leave the motion unobservable and the registration
+      # pulls it to rest (right for a wall); a track already faster than this [m/s] is pulled
+      # toward its prediction instead, so a moving bar keeps its motion along itself (same
+      # frames as below: moving-part v RMSE at 5 Hz maps 1.61 -> 1.13, random 0.71 -> 0.67 m/s;
+      # static tails and the Neato bag unchanged or better; omega RMSE maps 0.68 -> 0.87).
+      moving_prior_speed: 1.0
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
       # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
       # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /

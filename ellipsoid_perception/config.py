@@ -244,6 +244,11 @@ class TrackerConfig:
     registration_rotation: bool = describe(
         True, "motion_source 'points': also register the rotation (gives omega); False: "
               'translation only (omega from the ellipse angle)')
+    moving_prior_speed: float = describe(
+        0.0, "motion_source 'points': a track faster than this [m/s] has the registration's "
+             'unobservable directions (along a straight surface) pulled toward its predicted '
+             'motion instead of rest, so a moving bar keeps the motion along itself its points '
+             'cannot show; slower tracks (walls) are pulled to rest; 0 = always rest', low=0.0)
     max_coast_s: float = describe(
         0.0, 'Keep an unseen track at least this long [s], even past max_missed_frames, so an '
              'obstacle hidden for a moment (a laser: another obstacle passes in front) keeps '

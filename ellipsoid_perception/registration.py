@@ -101,7 +101,8 @@ def _weak_projector(information: np.ndarray, scale: np.ndarray, floor: float) ->
 def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: np.ndarray,
              start: RigidMotion, gate_m: float, iterations: int, rotate: bool = True,
              point_weight: float = 1e-3, static_weight: float = 1.0,
-             weak_share: float = 0.05, pivot: np.ndarray | None = None) -> RigidMotion:
+             weak_share: float = 0.05, pivot: np.ndarray | None = None,
+             prior: RigidMotion | None = None) -> RigidMotion:
     """
     Return the rigid motion of ``previous`` onto ``current`` (trimmed point-to-line ICP).
 
@@ -111,9 +112,10 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     distances along the surface normal ``n_i`` at the current point (a laser's points on a
     wall are where the beams hit, not marks on the wall: they slide along it as the robot
     moves, so only the normal distance is evidence), a small point-to-point term (for points
-    without a surface), and a pull of the motion ``x = (tx, ty, r * theta)`` toward zero in
-    ``W``, the directions the normals leave free (information below ``weak_share`` of a
-    fully observed direction's: along a straight wall), so observed motion is not shrunk.
+    without a surface), and a pull of the motion ``x = (tx, ty, r * theta)`` toward zero (or
+    ``prior``) in ``W``, the directions the normals leave free (information below
+    ``weak_share`` of a fully observed direction's: along a straight wall), so observed motion
+    is not shrunk.
 
     :param previous: (n, 2) last frame's points of the track [m].
     :param tree: ``cKDTree(current)`` (built once per measurement, shared by the starts).
@@ -125,6 +127,9 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     :param pivot: the point the rotation is about [m] (default: the points' mean); the
         ellipse centre for a track, so that for a round body, whose turn about its centre
         no surface shows, the free direction is a pure turn and the pull keeps it at zero.
+    :param prior: the motion the weak directions are pulled toward (default: zero motion);
+        a track's predicted motion, so that along a moving bar, where its points cannot
+        tell, the motion the track already has is kept instead of being pulled to rest.
     """
     pivot = previous.mean(axis=0) if pivot is None else np.asarray(pivot, dtype=float)
     local = previous - pivot
@@ -133,6 +138,10 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     # Translation of the pivot under ``start``.
     shift = start.apply(pivot[None, :])[0] - pivot
     scale = np.array([1.0, 1.0, radius2])
+    target = np.zeros(3)
+    if prior is not None:
+        target[:2] = prior.apply(pivot[None, :])[0] - pivot
+        target[2] = prior.dtheta
     share, rms = 0.0, math.inf
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
@@ -161,9 +170,9 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
                             float(np.sum(perpendicular * error))])
         params = np.array([shift[0], shift[1], angle])
         normal_h = jacobian.T @ jacobian
-        prior = static_weight * count * _weak_projector(normal_h, scale, count * weak_share)
-        hessian = normal_h + point_weight * point_h + prior
-        gradient = jacobian.T @ residual + point_weight * point_g + prior @ params
+        pull = static_weight * count * _weak_projector(normal_h, scale, count * weak_share)
+        hessian = normal_h + point_weight * point_h + pull
+        gradient = jacobian.T @ residual + point_weight * point_g + pull @ (params - target)
         if not rotate:
             hessian[2, :] = hessian[:, 2] = 0.0
             hessian[2, 2] = 1.0
@@ -180,18 +189,19 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
 def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMotion],
                 gate_m: float, iterations: int, static_preference: float,
                 rotate: bool = True, neighbours: int = 5,
-                pivot: np.ndarray | None = None) -> RigidMotion:
+                pivot: np.ndarray | None = None,
+                prior: RigidMotion | None = None) -> RigidMotion:
     """
     Return the best of the registrations started at zero motion and at each of ``starts``.
 
     A registration from another start must cost less than ``static_preference`` times the
     zero start's cost to win (where the surface leaves motion free, stay static). ``pivot``
-    is :func:`register`'s.
+    and ``prior`` are :func:`register`'s.
     """
     tree = cKDTree(current)
     normals = surface_normals(current, tree, neighbours)
     best = register(previous, tree, current, normals, RigidMotion(), gate_m, iterations, rotate,
-                    pivot=pivot)
+                    pivot=pivot, prior=prior)
     bar = static_preference * best.cost(gate_m)
     if best.inlier_share >= 0.95 and best.rms <= 0.1 * gate_m:
         return best     # zero motion (or what it converged to) already fits: no other start
@@ -199,7 +209,7 @@ def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMot
         if math.hypot(start.dx, start.dy) < 0.25 * gate_m and abs(start.dtheta) < 0.02:
             continue      # next to zero motion: the zero start covers it
         moved = register(previous, tree, current, normals, start, gate_m, iterations, rotate,
-                         pivot=pivot)
+                         pivot=pivot, prior=prior)
         if moved.cost(gate_m) < bar:
             best, bar = moved, moved.cost(gate_m)
     return best

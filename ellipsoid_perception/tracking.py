@@ -31,7 +31,9 @@ Track management (``config/perception_lidar.yaml``; off by default): an unseen t
 ``max_coast_s`` as well as ``max_missed_frames`` (an occlusion lasts a time, not a frame count);
 one matched again after ``reacquire_missed`` frames unseen gets a new track's velocity variance
 (it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
-an obstacle already tracked is published once matched that many frames.
+an obstacle already tracked is published once matched that many frames. A track faster than
+``moving_prior_speed`` has the registration's unobservable directions pulled toward its
+prediction rather than rest (:meth:`Tracker._weak_prior`).
 """
 from __future__ import annotations
 
@@ -540,7 +542,20 @@ class Tracker:
         return best_motion(track.points, points, [predicted, by_centroid],
                            cfg.registration_gate_m, cfg.registration_iterations,
                            cfg.static_preference, cfg.registration_rotation,
-                           pivot=last[:2])
+                           pivot=last[:2], prior=self._weak_prior(track, predicted))
+
+    def _weak_prior(self, track: _TrackState, predicted: RigidMotion) -> RigidMotion | None:
+        """
+        Return the motion the registration's unobservable directions are pulled toward.
+
+        Rest (None) for a track slower than ``moving_prior_speed``, so a wall whose visible
+        part slides stays static; the predicted motion for a faster one, so a moving bar
+        keeps the motion along itself that its points cannot show.
+        """
+        threshold = self.config.moving_prior_speed
+        if threshold <= 0.0 or math.hypot(track.kf.x[3], track.kf.x[4]) < threshold:
+            return None
+        return predicted
 
     def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
         """

@@ -5,13 +5,16 @@ A laser loses an obstacle for a moment whenever another passes in front of it, a
 clustering cuts one obstacle into a different number of pieces from frame to frame. Both made
 new ids (``bench tracking``: 1.2 switches per part per 100 frames at 20 Hz, 3.4 at 5 Hz).
 ``max_coast_s`` keeps an unseen track for a time, not a frame count; ``confirm_frames`` holds
-back a new track that is only a piece of an obstacle already tracked.
+back a new track that is only a piece of an obstacle already tracked; ``reacquire_missed``
+drops the old velocity of a track seen again after a long coast; ``moving_prior_speed`` keeps
+a mover's motion where its points cannot show it.
 """
 from __future__ import annotations
 
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.registration import RigidMotion
 from ellipsoid_perception.tracking import Tracker
 import numpy as np
 
@@ -135,3 +138,45 @@ def test_a_short_gap_keeps_the_velocity():
     speeds = _speeds(_run(Tracker(_points_config(max_coast_s=1.0, reacquire_missed=4)),
                           frames)[8:])
     assert np.allclose(speeds, 2.0, atol=0.2)
+
+
+def _l_shape_then_leg_only(speed_mps: float = 2.0, rate_hz: float = 20.0
+                           ) -> tuple[list[list[np.ndarray]], float]:
+    """
+    Return laser-like hits on an L moving along its long leg (x); after 8 frames only the leg.
+
+    The hits are drawn anew each frame (a laser's points are where beams land, not marks), so
+    along the leg alone the motion is unobservable; the short leg (along y) pins it.
+    """
+    rng = np.random.default_rng(3)
+    frames = []
+    for k in range(20):
+        x0 = speed_mps * k / rate_hz
+        leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), np.zeros(40)))
+        foot = np.column_stack((np.full(15, x0 - 0.8), rng.uniform(0.05, 0.8, 15)))
+        frames.append([np.vstack((leg, foot)) if k < 8 else leg])
+    return frames, rate_hz
+
+
+def _run_at(tracker: Tracker, frames: list[list[np.ndarray]], rate_hz: float) -> list[list]:
+    return [tracker.update([_ellipse_of(p) for p in sets], k / rate_hz, sets)
+            for k, sets in enumerate(frames)]
+
+
+def test_a_mover_keeps_the_motion_its_points_cannot_show():
+    frames, rate = _l_shape_then_leg_only()
+    to_rest = _speeds(_run_at(Tracker(_points_config()), frames, rate)[12:])
+    kept = _speeds(_run_at(Tracker(_points_config(moving_prior_speed=1.0)), frames, rate)[12:])
+    assert max(to_rest) < 1.6, 'pulled to rest, the motion along the leg is lost'
+    assert np.percentile(np.abs(np.asarray(kept) - 2.0), 90) < 0.1
+
+
+def test_only_a_track_faster_than_the_threshold_is_pulled_toward_its_prediction():
+    tracker = Tracker(_points_config(moving_prior_speed=1.0))
+    tracker.update([_ellipse_of(_box_points(0.0, 0.0))], 0.0, [_box_points(0.0, 0.0)])
+    (track,) = tracker._tracks
+    predicted = RigidMotion(0.1, 0.0)
+    track.kf.x[3:5] = (0.9, 0.0)     # [m/s] a wall's phantom drift: pulled to rest
+    assert tracker._weak_prior(track, predicted) is None
+    track.kf.x[3:5] = (0.0, 1.2)     # a mover
+    assert tracker._weak_prior(track, predicted) is predicted
