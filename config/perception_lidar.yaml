@@ -42,12 +42,13 @@ perception_node:
       # pulls it to rest (right for a wall); a track already faster than this [m/s] is pulled
       # toward its prediction instead, so a moving bar keeps its motion along itself (same
       # frames as below: moving-part v RMSE at 5 Hz maps 1.61 -> 1.13, random 0.71 -> 0.67 m/s;
-      # static tails and the Neato bag unchanged or better; omega RMSE maps 0.68 -> 0.87).
+      # static p90 and the Neato bag unchanged; omega RMSE at 20 Hz maps 0.68 -> 0.87 rad/s).
       moving_prior_speed: 1.0
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
       # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
       # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /
-      # 1.12 -> 0.80 at 20 Hz, 3.42 -> 3.26 / 3.07 -> 2.65 at 5 Hz; Neato bag unchanged).
+      # 1.12 -> 0.80 at 20 Hz, 3.42 -> 3.26 / 3.07 -> 2.65 at 5 Hz; Neato bag unchanged;
+      # static p90 of random seeds 0-5 at 20 Hz 0.30 -> 0.33 m/s, 0.26 over seeds 0-9).
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
       reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
                                     # its velocity afresh (it may be on another obstacle now)
