@@ -305,6 +305,28 @@ class TrackerConfig:
     registration_rotation: bool = describe(
         True, "motion_source 'points': also register the rotation (gives omega); False: "
               'translation only (omega from the ellipse angle)')
+    moving_prior_speed: float = describe(
+        0.0, "motion_source 'points': a track faster than this [m/s] has the registration's "
+             'unobservable directions (along a straight surface) pulled toward its predicted '
+             'motion instead of rest, so a moving bar keeps the motion along itself its points '
+             'cannot show; slower tracks (walls) are pulled to rest; 0 = always rest', low=0.0)
+    max_coast_s: float = describe(
+        0.0, 'Keep an unseen track at least this long [s], even past max_missed_frames, so an '
+             'obstacle hidden for a moment (a laser: another obstacle passes in front) keeps '
+             'its id at any frame rate; 0 = max_missed_frames alone decides', low=0.0,
+        high=60.0)
+    reacquire_missed: int = describe(
+        0, 'A track matched again after at least this many frames unseen gets a new '
+           "track's velocity variance (keeps its id and velocity value; the first measurement "
+           'then sets the velocity): after a long coast it may have been matched to another '
+           'obstacle, and its old velocity would linger there; 0 = never', low=0, high=1000)
+    confirm_frames: int = describe(
+        1, "motion_source 'points': a new track whose points are mostly a piece of an "
+           'obstacle already tracked (overlap_min_share of them near the last points of a '
+           'track matched this frame) is published only once matched this many frames, so '
+           "the clustering's one-frame pieces do not flicker into new ids; a track near no "
+           'tracked points (a new obstacle) is published at once; 1 = publish every track',
+        low=1, high=10)
 
 
 @dataclass

@@ -26,6 +26,14 @@ centre carried by the rigid motion that registers the last points onto this fram
 measures zero motion. After the update the filter's pose is moved by what the view changed
 (the new centre minus the carried one), which goes into the position, never into the velocity.
 When too few points pair the track coasts (velocity predicted, pose re-anchored).
+
+Track management (``config/perception_lidar.yaml``; off by default): an unseen track is kept for
+``max_coast_s`` as well as ``max_missed_frames`` (an occlusion lasts a time, not a frame count);
+one matched again after ``reacquire_missed`` frames unseen gets a new track's velocity variance
+(it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
+an obstacle already tracked is published once matched that many frames. A track faster than
+``moving_prior_speed`` has the registration's unobservable directions pulled toward its
+prediction rather than rest (:meth:`Tracker._weak_prior`).
 """
 from __future__ import annotations
 
@@ -191,6 +199,16 @@ def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> Non
         state.x, state.P = x_k, p_k
 
 
+def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerConfig) -> None:
+    """Give a filter a new track's velocity variances (and no pose-velocity coupling)."""
+    covariance = np.array(kf.P, dtype=float)
+    covariance[3:, :] = 0.0
+    covariance[:, 3:] = 0.0
+    covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
+    covariance[5, 5] = config.initial_omega_std ** 2
+    kf.P = covariance
+
+
 @dataclass
 class _TrackState:
     """One live track: its filter, last measured shape and bookkeeping."""
@@ -205,6 +223,7 @@ class _TrackState:
     seen_now: bool = True     # matched in the latest frame
     points: np.ndarray | None = None   # (n, 2) last measured points [m] (motion_source points)
     measured_stamp: float = 0.0        # stamp of the last measurement [s]
+    fragment: bool = False             # born as a piece of a tracked obstacle (_fragments)
 
     def predicted_features(self) -> np.ndarray:
         """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
@@ -268,25 +287,55 @@ class Tracker:
         if self.config.motion_source != 'points' or point_sets is None:
             point_sets = [None] * len(measurements)
         self._now = stamp
-        pairs = self._match(measurements, point_sets)
+        pairs, overlap = self._match(measurements, point_sets)
         matched_tracks = {t for t, _ in pairs}
         matched_meas = {m for _, m in pairs}
         for track in self._tracks:
             track.seen_now = False
+        self._reset_reacquired([self._tracks[t] for t, _ in pairs])
         self._correct_all([(self._tracks[t], measurements[m], point_sets[m])
                            for t, m in pairs])
         for index, track in enumerate(self._tracks):
             if index not in matched_tracks:
                 track.missed += 1
-        self._tracks = [t for t in self._tracks if t.missed <= self.config.max_missed_frames]
+        self._tracks = [t for t in self._tracks if self._keeps(t)]
+        fragments = self._fragments(overlap, matched_tracks, matched_meas)
         for m, meas in enumerate(measurements):
             if m not in matched_meas:
-                self._start(meas, point_sets[m])
+                self._start(meas, point_sets[m], fragment=m in fragments)
         self._stamp = stamp
         self._last_output = self._output(stamp)
         return list(self._last_output)
 
     # ---- steps -----------------------------------------------------------------------------
+    def _keeps(self, track: _TrackState) -> bool:
+        """
+        Tell whether an unseen track still coasts (``max_missed_frames`` or ``max_coast_s``).
+
+        A count of frames alone is 0.15 s at 20 Hz but 0.6 s at 5 Hz: an obstacle hidden
+        behind another for half a second lost its id at one rate and kept it at the other.
+        """
+        if track.missed <= self.config.max_missed_frames:
+            return True
+        return self._now - track.measured_stamp <= self.config.max_coast_s
+
+    def _reset_reacquired(self, matched: list[_TrackState]) -> None:
+        """
+        Reset the velocity covariance of tracks matched again after ``reacquire_missed`` frames.
+
+        A track that coasted that long may be matched to another obstacle than its own (it
+        was measured moving at 2 m/s, then matched to a wall where it kept 1.5 m/s for three
+        seconds, bench tracking): its old velocity is then evidence of nothing, and with its
+        small variance the filter would take tens of frames to let it go. Reset, the first
+        measurement sets it (zero for a wall), as for a new track; the id is kept.
+        """
+        limit = self.config.reacquire_missed
+        if limit <= 0:
+            return
+        for track in matched:
+            if track.missed >= limit:
+                reset_velocity_covariance(track.kf, self.config)
+
     def _predict(self, dt: float) -> None:
         cfg = self.config
         f = transition(dt)
@@ -313,11 +362,16 @@ class Tracker:
         return math.sqrt(sum(v * v for v in d))
 
     def _match(self, measurements: list[tuple], point_sets: list[np.ndarray | None] | None = None
-               ) -> list[tuple[int, int]]:
-        """One-to-one assignment of minimum total distance, pairs beyond the gate refused."""
+               ) -> tuple[list[tuple[int, int]], np.ndarray | None]:
+        """
+        One-to-one assignment of minimum total distance, pairs beyond the gate refused.
+
+        Also returns the (T, M) point overlap (``_point_overlap``) when points were given.
+        """
         if not self._tracks or not measurements:
-            return []
+            return [], None
         cost = self._cost_matrix(measurements)
+        overlap = None
         if point_sets is not None and any(p is not None for p in point_sets):
             overlap = self._point_overlap(point_sets)
             shared = overlap >= self.config.overlap_min_share
@@ -325,7 +379,26 @@ class Tracker:
                             cost)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
+                overlap)
+
+    def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
+                   matched_meas: set[int]) -> set[int]:
+        """
+        Return the unmatched measurements that are pieces of an obstacle already tracked.
+
+        Such a measurement shares at least ``overlap_min_share`` of its points with the last
+        points of a track that matched another measurement this frame: the clustering cut
+        the obstacle differently, it is not a new one. With ``confirm_frames`` > 1 its new
+        track is held back until it is seen again (most such pieces live one frame and would
+        each be a new id); a measurement near no track's points is a new obstacle and is
+        published at once.
+        """
+        if overlap is None or self.config.confirm_frames <= 1 or not matched_tracks:
+            return set()
+        rows = sorted(matched_tracks)
+        shared = overlap[rows] >= self.config.overlap_min_share       # (matched T, M)
+        return {m for m in np.flatnonzero(shared.any(axis=0)) if m not in matched_meas}
 
     def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
         """
@@ -469,7 +542,20 @@ class Tracker:
         return best_motion(track.points, points, [predicted, by_centroid],
                            cfg.registration_gate_m, cfg.registration_iterations,
                            cfg.static_preference, cfg.registration_rotation,
-                           pivot=last[:2])
+                           pivot=last[:2], prior=self._weak_prior(track, predicted))
+
+    def _weak_prior(self, track: _TrackState, predicted: RigidMotion) -> RigidMotion | None:
+        """
+        Return the motion the registration's unobservable directions are pulled toward.
+
+        Rest (None) for a track slower than ``moving_prior_speed``, so a wall whose visible
+        part slides stays static; the predicted motion for a faster one, so a moving bar
+        keeps the motion along itself that its points cannot show.
+        """
+        threshold = self.config.moving_prior_speed
+        if threshold <= 0.0 or math.hypot(track.kf.x[3], track.kf.x[4]) < threshold:
+            return None
+        return predicted
 
     def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
         """
@@ -508,11 +594,12 @@ class Tracker:
         track.seen_now = True
         track.measured_stamp = self._now
 
-    def _start(self, meas: tuple, points: np.ndarray | None = None) -> None:
+    def _start(self, meas: tuple, points: np.ndarray | None = None,
+               fragment: bool = False) -> None:
         cx, cy, r1, r2, theta = meas
         self._tracks.append(_TrackState(self._next_id, new_filter(cx, cy, theta, self.config),
                                         r1, r2, meas, points=points,
-                                        measured_stamp=self._now))
+                                        measured_stamp=self._now, fragment=fragment))
         self._next_id += 1
 
     def _output(self, stamp: float) -> list[Track]:
@@ -520,6 +607,8 @@ class Tracker:
         for track in self._tracks:
             if not (track.seen_now or self.config.publish_missed):
                 continue
+            if track.fragment and track.age < self.config.confirm_frames:
+                continue        # a piece of a tracked obstacle, not confirmed yet
             x = track.kf.x
             p = track.kf.P
             # The shape is the measured ellipse (it covers this frame's points); a coasting
