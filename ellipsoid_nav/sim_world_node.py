@@ -132,9 +132,16 @@ class SimWorldNode(Node):
 
     # ------------------------------------------------------------------ timer: publish
     def _connected(self) -> bool:
-        """Tell whether the cloud has a subscriber and the command topic a publisher."""
-        return (self.cloud_pub.get_subscription_count() > 0
-                and self.count_publishers(self.command_topic) > 0)
+        """
+        Tell whether the sensor output has a subscriber and the command topic a publisher.
+
+        The cloud or, in lidar sensing, the scan: a perception on the laser configuration
+        (config/perception_lidar.yaml) reads only ``/scan``, and without a recorder nobody
+        else would subscribe to the cloud.
+        """
+        sensed = self.cloud_pub.get_subscription_count() > 0 or (
+            self.scan_pub is not None and self.scan_pub.get_subscription_count() > 0)
+        return sensed and self.count_publishers(self.command_topic) > 0
 
     def _on_timer(self) -> None:
         for output in self.episode.tick(time.monotonic(), self._connected):

@@ -25,9 +25,12 @@ linearisation (``base_type: unicycle`` for both): the planner publishes ``/cmd_v
 ``(v, omega)`` and the sim drives on it (:mod:`ellipsoid_planner.unicycle`). The unicycle also
 senses like a robot by default: the sim's lidar, from a ``laser`` frame 0.1 m ahead of
 ``base_link``, the cloud in that frame (``--sensing map`` / ``--laser-offset 0`` undo it; the
-holonomic base keeps the paper's map points in the fixed frame). The perception parameters the
-run used are written into the bag directory, so ``ellipsoid-nav replay`` places the laser the
-same way (:mod:`ellipsoid_tools.demo_frames`).
+holonomic base keeps the paper's map points in the fixed frame). Perception runs the parameter
+file of the sensing: config/perception.yaml in map sensing, config/perception_lidar.yaml (the
+laser tuning; it reads ``/scan``) in lidar sensing; the loop rate and the answered count are
+those of the input it reads. The perception parameters the run used are written into the bag
+directory, so ``ellipsoid-nav replay`` places the laser the same way and can run the same file
+(:mod:`ellipsoid_tools.demo_frames`).
 
 The recorder runs on the wall clock (``use_sim_time:=false``): its discovery timer must tick
 while the sim holds ``/clock`` at zero, and rosbag2's log times are wall-clock receive times.
@@ -44,9 +47,9 @@ import tempfile
 import time
 from typing import Any
 
-from ellipsoid_tools.demo_frames import (perception_frame_parameters, resolve_sensing,
-                                         ROBOT_FRAME, sim_frame_parameters,
-                                         write_perception_params)
+from ellipsoid_tools.demo_frames import (perception_frame_parameters, perception_input,
+                                         perception_params_name, resolve_sensing, ROBOT_FRAME,
+                                         sim_frame_parameters, write_perception_params)
 from ellipsoid_tools.demo_report import DemoResult, format_report
 from ellipsoid_tools.demo_watcher import DemoWatcher
 from ellipsoid_tools.process_graph import (CONFIG_DIR, NODE_PARAMS_FILES, ProcessGraph,
@@ -57,7 +60,8 @@ from sim_world.config import BASE_TYPES
 
 FINAL_STATUSES = ('reached', 'collided', 'timeout')
 # Topics a bag must be subscribed to before the episode may start (the rest join when they
-# appear: /ellipses, /cmd_force, ... have no publisher until their node runs).
+# appear: /ellipses, /cmd_force, ... have no publisher until their node runs); perception's
+# input (/scan in lidar sensing) is added to them.
 GATE_TOPICS = ('/obstacles/points', '/odom', '/sim/obstacle_states', '/ellipses')
 # Sim seconds per wall second: in lockstep (the default) the top speed of the synchronous loop;
 # in a free run the pace the loop must keep up with.
@@ -119,6 +123,11 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
     return params
 
 
+def _perception_params_file(options: DemoOptions) -> Path:
+    """Return the perception parameter file of the sensing (the laser file in lidar)."""
+    return CONFIG_DIR / perception_params_name(options.lidar)
+
+
 def _perception_parameters(options: DemoOptions) -> dict[str, Any]:
     """Return the perception node's overrides: where the laser frame sits on the robot."""
     return perception_frame_parameters(options.laser_offset_m)
@@ -168,11 +177,15 @@ def run_demo(options: DemoOptions) -> DemoResult:
     bag_path = Path(options.out_dir) / bag_name
     log_dir = Path(tempfile.mkdtemp(prefix=f'ellipsoid_nav_{bag_name}_'))
     result.log_dir = log_dir
+    result.perception_config = _perception_params_file(options).name
+    result.input_kind = perception_input(_perception_params_file(options)).kind
     watcher = DemoWatcher()
     graph = ProcessGraph(domain_id=int(env['ROS_DOMAIN_ID']), log_dir=log_dir,
                          grace_s=options.grace_s)
     _log(options, f'demo: {options.scenario}, {options.base_type} base, {_sensing_text(options)}'
-                  f', ROS_DOMAIN_ID={graph.domain_id}, node logs in {log_dir}')
+                  f', perception config/{result.perception_config} (answers '
+                  f'{result.input_kind}), ROS_DOMAIN_ID={graph.domain_id}, node logs in '
+                  f'{log_dir}')
     try:
         result.bag_path = bag_path if options.record else None
         _start_graph(watcher, graph, options, bag_path)
@@ -195,7 +208,7 @@ def run_demo(options: DemoOptions) -> DemoResult:
             if tail:
                 _log(options, f'--- {proc.name} (exit {proc.returncode}) ---\n{tail}')
     if options.record and bag_path.is_dir():
-        write_perception_params(bag_path, CONFIG_DIR / NODE_PARAMS_FILES['perception_node'],
+        write_perception_params(bag_path, _perception_params_file(options),
                                 _perception_parameters(options))
         _read_bag(result, options, bag_path)
     result.wall_s = time.monotonic() - started
@@ -205,7 +218,7 @@ def run_demo(options: DemoOptions) -> DemoResult:
 def _figure_title(options: DemoOptions, bag_path: Path) -> str:
     """Return the demo figures' title: the bag, the map, base and sensing, the config files."""
     return (f'demo {bag_path.name}: {options.scenario}, {options.base_type} base, '
-            f'{_sensing_text(options)}\nconfig {NODE_PARAMS_FILES["perception_node"]}, '
+            f'{_sensing_text(options)}\nconfig {_perception_params_file(options).name}, '
             f'{NODE_PARAMS_FILES["planner_node"]}')
 
 
@@ -226,10 +239,11 @@ def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions
         if options.record_topics:
             recorder_params['topics'] = list(options.record_topics)
         graph.start('bag_recorder', parameters=recorder_params, use_sim_time=False)
-    graph.start('perception_node', parameters=_perception_parameters(options))
+    graph.start('perception_node', params_file=_perception_params_file(options),
+                parameters=_perception_parameters(options))
     graph.start('sim_world_node', parameters=_sim_parameters(options))
     if options.record:
-        gate = tuple(t for t in GATE_TOPICS
+        gate = tuple(t for t in _gate_topics(options)
                      if not options.record_topics or t in options.record_topics)
         if not _wait_recorder(watcher, graph, gate, options.startup_timeout_s):
             _log(options, 'demo: warning: the recorder did not subscribe in time; the bag '
@@ -237,6 +251,12 @@ def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions
     graph.start('planner_node', parameters=_planner_parameters(options))
     if options.record and (not options.record_topics or '/cmd_force' in options.record_topics):
         _warn_if_late(watcher, options, '/cmd_force')
+
+
+def _gate_topics(options: DemoOptions) -> tuple[str, ...]:
+    """Return the gate topics and perception's input (a bag without it cannot be replayed)."""
+    topic = perception_input(_perception_params_file(options)).topic
+    return GATE_TOPICS + (() if topic in GATE_TOPICS else (topic,))
 
 
 def _read_bag(result: DemoResult, options: DemoOptions, bag_path: Path) -> None:
@@ -247,7 +267,8 @@ def _read_bag(result: DemoResult, options: DemoOptions, bag_path: Path) -> None:
     did not record ``/diagnostics`` keeps what the watcher received.
     """
     try:
-        result.loop_timing = loop_timing(bag_path).summary()
+        input_topic = perception_input(_perception_params_file(options)).topic
+        result.loop_timing = loop_timing(bag_path, input_topic).summary()
         diagnostics = last_diagnostics(bag_path)
         result.perception_diag = diagnostics.get('perception', result.perception_diag)
         result.planner_diag = diagnostics.get('planner', result.planner_diag)

@@ -12,12 +12,20 @@ replay`` places the frames from it (``replay_inputs.recorded_sensor_poses``).
 Defaults by base (:func:`resolve_sensing`): the holonomic point mass keeps the paper's setting
 (every map point, in the fixed frame, no laser); the unicycle, the robot-like base, gets lidar
 sensing and the 0.1 m laser (issue 14). Explicit flags win.
+
+The perception parameters follow the sensing (:func:`perception_params_name`): map sensing runs
+config/perception.yaml (tuned on the paper's filled maps), lidar sensing the laser file
+config/perception_lidar.yaml, which reads the sim's ``/scan`` (``use_scan: true, use_points:
+false``). :func:`perception_input` says which topic that is, so the demo counts and times the
+messages perception answers, not a topic it ignores.
 """
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
+from ellipsoid_perception.config import PerceptionNodeConfig
+from ellipsoid_tools.process_graph import LIDAR_PERCEPTION_PARAMS_FILE, NODE_PARAMS_FILES
 import yaml
 
 LASER_FRAME = 'laser'
@@ -41,6 +49,31 @@ def resolve_sensing(base_type: str, sensing: str | None,
     if laser_offset_m is None:
         laser_offset_m = UNICYCLE_LASER_OFFSET_M if unicycle else 0.0
     return lidar, float(laser_offset_m)
+
+
+class PerceptionInput(NamedTuple):
+    """The input perception answers: its topic and what to call its messages in reports."""
+
+    topic: str      # '/obstacles/points' or '/scan' (the node config's topic names)
+    kind: str       # 'clouds' or 'scans'
+
+
+def perception_params_name(lidar: bool) -> str:
+    """Return the perception parameter file in config/ for the sensing: the laser one in lidar."""
+    return LIDAR_PERCEPTION_PARAMS_FILE if lidar else NODE_PARAMS_FILES[PERCEPTION_NODE]
+
+
+def perception_input(params_file: Path) -> PerceptionInput:
+    """
+    Return the input the perception node started with ``params_file`` answers.
+
+    A file that enables only the scan answers scans; otherwise the clouds (with both inputs
+    enabled the sim's scan and cloud carry the same stamps, so the cloud count stands for both).
+    """
+    node = PerceptionNodeConfig.from_yaml(params_file)
+    if node.use_scan and not node.use_points:
+        return PerceptionInput(node.scan_topic, 'scans')
+    return PerceptionInput(node.points_topic, 'clouds')
 
 
 def sim_frame_parameters(laser_offset_m: float) -> dict[str, Any]:

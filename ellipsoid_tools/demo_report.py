@@ -30,6 +30,8 @@ class DemoResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     log_dir: Path | None = None
     loop_timing: str = ''       # run_measurements.LoopTiming.summary() of the recorded run
+    perception_config: str = ''  # the perception parameter file in config/ the run used
+    input_kind: str = 'clouds'   # what perception answered: 'clouds' or 'scans' (its input)
     error: str = ''
     wall_s: float = 0.0
 
@@ -94,7 +96,12 @@ def _outcome_lines(result: DemoResult) -> list[str]:
 
 
 def _perception_line(result: DemoResult) -> str:
-    """Return the perception's frames, skips and compute ms from its last ``/diagnostics``."""
+    """
+    Return the perception's frames, skips and compute ms from its last ``/diagnostics``.
+
+    ``clouds_skipped`` counts inputs replaced before they were processed, scans too: the line
+    names what perception read (``input_kind``) and its config file.
+    """
     pd = result.perception_diag
     if not pd:
         return '  perception: no /diagnostics received'
@@ -106,9 +113,14 @@ def _perception_line(result: DemoResult) -> str:
         p95_text = (f', p95 {sampled:.1f} (of {len(result.perception_ms)} once-a-second '
                     'samples of the last frame)')
     return (f'  perception (last /diagnostics): {pd.get("frames_processed", "?")} frames, '
-            f'{pd.get("clouds_skipped", "?")} clouds skipped, ms median '
+            f'{pd.get("clouds_skipped", "?")} {result.input_kind} skipped, ms median '
             f'{med if med is not None else float("nan"):.1f}{p95_text} '
-            f'(method {pd.get("method", "?")})')
+            f'(method {pd.get("method", "?")}{_config_text(result)})')
+
+
+def _config_text(result: DemoResult) -> str:
+    """Return ', config/perception_lidar.yaml' (the file the run used), '' when unknown."""
+    return f', config/{result.perception_config}' if result.perception_config else ''
 
 
 def _planner_line(result: DemoResult) -> str:

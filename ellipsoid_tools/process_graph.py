@@ -37,6 +37,10 @@ NODE_PARAMS_FILES: dict[str, str] = {
     'planner_node': 'planner.yaml',
     'bag_recorder': 'bag_recorder.yaml',
 }
+# perception_node's file when its input is a laser (the sim's lidar, a robot's LaserScan):
+# tuned for surfaces seen from a moving sensor, and it reads /scan (use_scan: true). The demo
+# and launch/demo.launch.py pick it in lidar sensing (ellipsoid_tools.demo_frames).
+LIDAR_PERCEPTION_PARAMS_FILE = 'perception_lidar.yaml'
 
 DOMAIN_ID_RANGE = (1, 101)   # ROS_DOMAIN_ID values we pick from (0 is everybody's default)
 

@@ -2,8 +2,9 @@
 Measurements of a closed-loop run: the loop timing in its bag and the nodes' ``/diagnostics``.
 
 Both ``ellipsoid-nav demo`` (after a run) and ``ellipsoid-nav bags loop`` / ``bags regenerate``
-read them: :func:`loop_timing` pairs clouds, ``/ellipses`` answers and ``/cmd_force`` commands
-by stamp in a recorded bag; :func:`last_diagnostics` returns the last ``/diagnostics`` status of
+read them: :func:`loop_timing` pairs perception's input messages (the clouds, or the scans of a
+perception that reads ``/scan``), ``/ellipses`` answers and ``/cmd_force`` commands by stamp in a
+recorded bag; :func:`last_diagnostics` returns the last ``/diagnostics`` status of
 each node role (perception, planner) from a bag, and :func:`diagnostic_role` /
 :func:`status_values` read one live status the same way.
 """
@@ -18,6 +19,11 @@ from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.ellipse_array import decode_tracks
 from ellipsoid_nav.nav_conversions import stamp_to_seconds
 import numpy as np
+
+CLOUD_TOPIC = '/obstacles/points'   # the sim's cloud (the input of a map-sensing perception)
+# [ns] how much earlier than its input the recorder may log an answer (two topics, two DDS
+# readers: 0.5 ms seen in a lidar demo bag)
+ANSWER_REORDER_NS = 5_000_000
 
 
 def diagnostic_role(status_name: str) -> str:
@@ -58,29 +64,32 @@ class LoopTiming:
     """
     How fast a recorded closed loop ran, from the recorder's receive (log) times.
 
-    Latencies pair messages by stamp: a cloud, the ``/ellipses`` answer carrying its stamp and
+    Latencies pair messages by stamp: a cloud (or scan: ``input_kind``), the ``/ellipses``
+    answer carrying its stamp and
     (lockstep runs only, where the planner answers each frame) the first ``/cmd_force``
     stamped at that time. Receive times are the recorder's, so each latency includes one DDS
     hop more than the nodes see.
     """
 
-    clouds: int                 # distinct cloud stamps after t = 0
-    unanswered: list[float]     # stamps [s] of clouds without an answer (but the last one)
-    rate_hz: float              # clouds per second of wall time (first to last cloud)
+    clouds: int                 # distinct input (cloud or scan) stamps after t = 0
+    unanswered: list[float]     # stamps [s] of inputs without an answer (but the last one)
+    rate_hz: float              # inputs per second of wall time (first to last input)
     perception_ms: list[float] = field(default_factory=list)   # cloud -> its answer
     planner_ms: list[float] = field(default_factory=list)      # answer -> command
     loop_ms: list[float] = field(default_factory=list)         # cloud -> command
     lockstep: bool = True       # False (free run): commands are not paired with clouds
+    input_kind: str = 'clouds'  # what the input messages are: 'clouds' or 'scans'
 
     def summary(self) -> str:
         """One line: rate, answers, and the median / p95 / max of each latency."""
-        parts = [f'{self.clouds} clouds at {self.rate_hz:.1f} Hz (wall), '
+        parts = [f'{self.clouds} {self.input_kind} at {self.rate_hz:.1f} Hz (wall), '
                  f'{len(self.unanswered)} unanswered']
         if not self.lockstep:
             parts.append('free run: commands are not paired with clouds')
-        for name, values in (('cloud -> /ellipses', self.perception_ms),
+        source = self.input_kind[:-1]     # 'cloud' or 'scan'
+        for name, values in ((f'{source} -> /ellipses', self.perception_ms),
                              ('/ellipses -> /cmd_force', self.planner_ms),
-                             ('cloud -> /cmd_force', self.loop_ms)):
+                             (f'{source} -> /cmd_force', self.loop_ms)):
             if values:
                 parts.append(f'{name} median {np.median(values):.1f} p95 '
                              f'{np.percentile(values, 95):.1f} max {max(values):.1f} ms')
@@ -108,37 +117,66 @@ def _stamp_key(seconds: float) -> float:
     return round(seconds, 6)
 
 
-def loop_timing(bag_dir: Path) -> LoopTiming:
+def _pair_empty_answers(inputs: dict[float, int], answers: dict[float, int],
+                        empty_answers: list[int]) -> None:
+    """
+    Take each answer without rows as the answer to the newest input not answered yet.
+
+    Newest: the node answers its latest input. Inputs received up to
+    :data:`ANSWER_REORDER_NS` after the answer count, since the recorder reads the input and
+    the answer on two topics and can log the answer first. A wrong pick (the next input) is
+    mended by the next answer, which then takes the input left over: the count stays right.
+    """
+    for answer_ns in sorted(empty_answers):
+        waiting = [stamp for stamp, input_ns in inputs.items()
+                   if stamp not in answers and input_ns <= answer_ns + ANSWER_REORDER_NS]
+        if waiting:
+            answers[max(waiting, key=inputs.__getitem__)] = answer_ns
+
+
+def loop_timing(bag_dir: Path, input_topic: str = CLOUD_TOPIC) -> LoopTiming:
     """
     Measure the loop rate and its per-stage latencies in a recorded run (see LoopTiming).
 
+    ``input_topic`` is what perception answered: the cloud, or ``/scan`` for a perception that
+    reads the scan (config/perception_lidar.yaml); its messages are counted and timed.
+
     The held t = 0 frame (sent again while perception starts) is left out of the rate. An
-    answer carries its cloud's stamp in every row (an empty world has no rows and counts as
-    no answer); the last cloud is not counted as unanswered: the recorder can stop between a
-    cloud and its answer.
+    answer carries its cloud's stamp in every row; an empty world's answer (a lidar that sees
+    nothing) has no rows, so it is paired by receive time (:func:`_pair_empty_answers`). The
+    last cloud is not counted as unanswered: the recorder can stop between a cloud and its
+    answer.
     """
     clouds: dict[float, int] = {}
     answers: dict[float, int] = {}
     commands: dict[float, int] = {}
     lockstep = True
+    input_kind = 'clouds'
+    empty_answers: list[int] = []       # receive times [ns] of answers without rows
     with open_bag(bag_dir) as bag:
-        for topic, log_ns, msg in bag.deserialized(['/obstacles/points', '/ellipses',
+        for topic, log_ns, msg in bag.deserialized([input_topic, '/ellipses',
                                                     '/cmd_force', '/sim/outcome']):
             if topic == '/sim/outcome':
                 lockstep = _outcome_says_lockstep(msg.data)
                 continue
             if topic == '/ellipses':
-                for stamp in {_stamp_key(track.stamp) for track in decode_tracks(msg)}:
+                stamps = {_stamp_key(track.stamp) for track in decode_tracks(msg)}
+                for stamp in stamps:
                     answers.setdefault(stamp, log_ns)
+                if not stamps:
+                    empty_answers.append(log_ns)
                 continue
-            book = clouds if topic == '/obstacles/points' else commands
+            if topic == input_topic and hasattr(msg, 'ranges'):   # a LaserScan
+                input_kind = 'scans'
+            book = clouds if topic == input_topic else commands
             book.setdefault(_stamp_key(stamp_to_seconds(msg.header.stamp)), log_ns)
+    _pair_empty_answers(clouds, answers, empty_answers)
     running = sorted(stamp for stamp in clouds if stamp > 0.0)
     span_s = (clouds[running[-1]] - clouds[running[0]]) * 1e-9 if len(running) > 1 else 0.0
     unanswered = [stamp for stamp in sorted(clouds)[:-1] if stamp not in answers]
     timing = LoopTiming(len(running), unanswered,
                         (len(running) - 1) / span_s if span_s > 0.0 else 0.0,
-                        lockstep=lockstep)
+                        lockstep=lockstep, input_kind=input_kind)
     if not lockstep:       # the planner ticks on its own: a command answers no one cloud
         commands = {}
     for stamp in running:

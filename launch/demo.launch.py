@@ -5,10 +5,14 @@ By default the closed-loop demo: the same four processes as ``ellipsoid-nav demo
 perception, planner, bag recorder) with the installed parameter files. Arguments:
 
 * demo: ``scenario:=map-3``, ``sensing_mode:=lidar``, ``lockstep:=true``, ``record:=true``,
-  ``bag_path:=...``, ``use_sim_time:=true`` (every node on the sim's ``/clock``).
+  ``bag_path:=...``, ``use_sim_time:=true`` (every node on the sim's ``/clock``). Perception
+  gets ``config/perception.yaml`` (tuned on the paper's maps) in map sensing and the laser
+  file ``config/perception_lidar.yaml`` (which reads ``/scan``) in lidar sensing or with
+  ``use_scan:=true``, as ``ellipsoid-nav demo`` does.
 * a real robot: ``sim:=false`` (no sim node; set ``use_sim_time:=false`` too unless a bag or
   a simulator publishes ``/clock``), ``use_scan:=true`` (LaserScan input instead of
-  PointCloud2), topic remaps ``cloud_topic:=``, ``scan_topic:=``, ``odom_topic:=``,
+  PointCloud2, and the laser parameter file; ``false``: the cloud, whatever the file says; not
+  given: as the file says), topic remaps ``cloud_topic:=``, ``scan_topic:=``, ``odom_topic:=``,
   ``cmd_vel_topic:=``, ``cmd_force_topic:=``, ``base_type:=unicycle`` (differential drive:
   ``/cmd_vel`` carries (v, omega); ``holonomic`` = the paper's point mass),
   ``publish_cmd_vel:=true`` (holonomic base driven by ``/cmd_vel``), and the laser's static
@@ -22,7 +26,7 @@ from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, NotSubstitution
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
 import yaml
@@ -32,6 +36,9 @@ PACKAGE = 'ellipsoid_nav'
 REMAPPED_TOPICS = (('/obstacles/points', 'cloud_topic'), ('/scan', 'scan_topic'),
                    ('/odom', 'odom_topic'), ('/cmd_vel', 'cmd_vel_topic'),
                    ('/cmd_force', 'cmd_force_topic'))
+# Perception's parameter file by input (ellipsoid_tools.demo_frames.perception_params_name):
+# the laser tuning for a laser, the paper's map tuning otherwise.
+PERCEPTION_PARAMS_FILES = {'map': 'perception.yaml', 'lidar': 'perception_lidar.yaml'}
 
 
 def _share(*parts: str) -> str:
@@ -56,13 +63,16 @@ def _arguments() -> list[DeclareLaunchArgument]:
                              'free run on its timer'),
         ('record', 'true', 'Record the demo topics to a rosbag2 MCAP bag'),
         ('bag_path', 'ellipsoid_nav_demo_bag', 'Output bag directory'),
-        ('sensing_mode', 'map', "Sim sensing: 'map' (every obstacle point) or 'lidar' (also "
-                                'publishes /scan, for use_scan:=true)'),
+        ('sensing_mode', 'map', "Sim sensing: 'map' (every obstacle point, perception.yaml) "
+                                "or 'lidar' (also publishes /scan; perception runs "
+                                'perception_lidar.yaml, which reads it)'),
         ('sim', 'true', 'Start the sim world node; false = a real robot (or a bag) provides '
                         'the sensor and odometry topics and takes the commands'),
         ('rviz', 'false', 'Start rviz2 with the installed rviz/ellipsoid_nav.rviz'),
-        ('use_scan', 'false', 'Perception subscribes to the LaserScan topic instead of the '
-                              'PointCloud2 one'),
+        ('use_scan', '', "'true': perception subscribes to the LaserScan topic instead of "
+                         "the PointCloud2 one (with perception_lidar.yaml); 'false': the "
+                         "PointCloud2; '' = as the parameter file says (perception.yaml: "
+                         'the cloud, perception_lidar.yaml: the scan)'),
         ('base_type', 'holonomic', "'holonomic' (point mass, /cmd_force) or 'unicycle' "
                                    '(differential drive, (v, omega) on cmd_vel)'),
         ('publish_cmd_vel', 'false', 'Holonomic base: also publish vx, vy on cmd_vel'),
@@ -86,15 +96,32 @@ def _sensor_params(context) -> list[dict]:
              'sensor_poses': [float(p) for p in poses]}]
 
 
+def _uses_laser(context) -> bool:
+    """Tell whether perception reads a laser: the sim's lidar, or use_scan:=true."""
+    use_scan = LaunchConfiguration('use_scan').perform(context).strip().lower()
+    sensing = LaunchConfiguration('sensing_mode').perform(context).strip().lower()
+    return use_scan == 'true' or (sensing == 'lidar' and use_scan != 'false')
+
+
+def _perception_params_file(context) -> str:
+    """Return perception's parameter file name: the laser one when it reads a laser."""
+    return PERCEPTION_PARAMS_FILES['lidar' if _uses_laser(context) else 'map']
+
+
+def _input_params(context) -> list[dict]:
+    """Return the input switches when use_scan is given (else the file's own choice)."""
+    use_scan = LaunchConfiguration('use_scan').perform(context).strip().lower()
+    if use_scan not in ('true', 'false'):
+        return []
+    return [{'use_scan': use_scan == 'true', 'use_points': use_scan != 'true'}]
+
+
 def _nodes(context) -> list[Node]:
     """Return the graph's nodes (evaluated at launch time for the optional sensor poses)."""
     use_sim_time = LaunchConfiguration('use_sim_time')
     sim_time = {'use_sim_time': ParameterValue(use_sim_time, value_type=bool)}
     remappings = [(topic, LaunchConfiguration(argument)) for topic, argument in REMAPPED_TOPICS]
     base = {'base_type': LaunchConfiguration('base_type')}
-    inputs = {'use_scan': _as_bool('use_scan'),
-              'use_points': ParameterValue(NotSubstitution(LaunchConfiguration('use_scan')),
-                                           value_type=bool)}
     return [
         Node(package=PACKAGE, executable='sim_world_node', name='sim_world_node',
              output='screen', condition=IfCondition(LaunchConfiguration('sim')),
@@ -107,8 +134,8 @@ def _nodes(context) -> list[Node]:
                          base, sim_time]),
         Node(package=PACKAGE, executable='perception_node', name='perception_node',
              output='screen', remappings=remappings,
-             parameters=[_params_file('perception.yaml'), inputs, sim_time,
-                         *_sensor_params(context)]),
+             parameters=[_params_file(_perception_params_file(context)),
+                         *_input_params(context), sim_time, *_sensor_params(context)]),
         Node(package=PACKAGE, executable='planner_node', name='planner_node',
              output='screen', remappings=remappings,
              parameters=[_params_file('planner.yaml'),

@@ -85,8 +85,9 @@ class SimConfig:
                                             'sensor_rate_hz * real_time_factor)', above=0.0)
     publish_clock: bool = describe(False, 'Publish /clock with the sim time and stamp with it '
                                           '(run the other nodes with use_sim_time)')
-    wait_for_subscribers: bool = describe(True, 'Hold the episode at t = 0 until the cloud has '
-                                                'a subscriber and /cmd_force a publisher')
+    wait_for_subscribers: bool = describe(True, 'Hold the episode at t = 0 until the cloud (or '
+                                                'the lidar scan) has a subscriber and '
+                                                '/cmd_force a publisher')
     wait_timeout_s: float = describe(0.0, 'Start anyway after waiting this long [s] (0 = wait '
                                           'forever)', low=0.0)
     ready_topic: str = describe(

@@ -5,7 +5,8 @@ The file is parsed with ``ast``, not run: every executable of this package it na
 console script of setup.py, every parameter file it names must exist in config/ (and load into
 the node's config dataclasses), and every parameter name it passes must be a field of the node's
 configs. The demo CLI (``ellipsoid_tools.process_graph``) must start the same executables with
-the same files. The real-robot argument set (issue 14) is declared and reaches the nodes: no sim
+the same files, perception's chosen by the input as the demo chooses it (the laser file for a
+laser). The real-robot argument set (issue 14) is declared and reaches the nodes: no sim
 node with ``sim:=false``, scan input, topic remaps, base type, rviz2 with the installed config.
 """
 from __future__ import annotations
@@ -17,7 +18,8 @@ import inspect
 from pathlib import Path
 
 from ellipsoid_common import config_io
-from ellipsoid_tools.process_graph import NODE_PARAMS_FILES
+from ellipsoid_tools.demo_frames import perception_params_name
+from ellipsoid_tools.process_graph import LIDAR_PERCEPTION_PARAMS_FILE, NODE_PARAMS_FILES
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -67,7 +69,7 @@ def _launch_nodes(package: str | None = 'ellipsoid_nav') -> list[dict]:
                  'params': set(), 'keywords': kwargs}
         for item in getattr(kwargs.get('parameters'), 'elts', []):
             if isinstance(item, ast.Call) and _call_name(item) == '_params_file':
-                entry['files'].append(ast.literal_eval(item.args[0]))
+                entry['files'] += _params_file_names(item.args[0])
             elif isinstance(item, ast.Dict):
                 entry['params'].update(ast.literal_eval(k) for k in item.keys)
             elif isinstance(item, ast.Name):      # a dict bound to a name, e.g. sim_time
@@ -78,6 +80,30 @@ def _launch_nodes(package: str | None = 'ellipsoid_nav') -> list[dict]:
                 raise AssertionError(f'parameter item the test cannot read: {ast.dump(item)}')
         nodes.append(entry)
     return nodes
+
+
+def _source_of(name: str) -> str:
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, 'id', '') == name
+                                                for t in node.targets):
+            return ast.unparse(node)
+    raise AssertionError(f'{name} is not assigned at the top of the launch file')
+
+
+def _params_file_names(argument: ast.expr) -> list[str]:
+    """Return the files a ``_params_file(...)`` argument names (every file of a choice)."""
+    if isinstance(argument, ast.Call) and _call_name(argument) == '_perception_params_file':
+        return sorted(set(_perception_files().values()))
+    return [ast.literal_eval(argument)]
+
+
+def _perception_files() -> dict[str, str]:
+    """Return the launch file's ``PERCEPTION_PARAMS_FILES`` (input -> perception file)."""
+    namespace: dict = {}
+    exec(compile(ast.parse(_source_of('PERCEPTION_PARAMS_FILES')), str(LAUNCH_FILE), 'exec'),
+         namespace)
+    return namespace['PERCEPTION_PARAMS_FILES']
 
 
 def _returned_dict_keys(tree: ast.AST, function: str) -> set[str]:
@@ -178,7 +204,53 @@ def test_params_files_exist_and_match_the_demo(node):
     assert node['files'], f'{node["executable"]} gets no parameter file'
     for name in node['files']:
         assert (ROOT / 'config' / name).is_file(), f'config/{name} missing'
-    assert node['files'] == [NODE_PARAMS_FILES[node['executable']]]
+    if node['executable'] == 'perception_node':
+        assert node['files'] == sorted([NODE_PARAMS_FILES['perception_node'],
+                                        LIDAR_PERCEPTION_PARAMS_FILE])
+    else:
+        assert node['files'] == [NODE_PARAMS_FILES[node['executable']]]
+
+
+def test_perception_file_is_chosen_by_input_as_the_demo_chooses_it():
+    assert _perception_files() == {'map': perception_params_name(lidar=False),
+                                   'lidar': perception_params_name(lidar=True)}
+    assert perception_params_name(lidar=False) == 'perception.yaml'
+    assert perception_params_name(lidar=True) == 'perception_lidar.yaml'
+
+
+class _Argument:
+    """A stand-in for ``LaunchConfiguration``: ``perform(context)`` reads a dict."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def perform(self, context: dict) -> str:
+        return context[self.name]
+
+
+def _launch_functions(*names: str) -> dict:
+    """Return the launch file's functions ``names``, run with :class:`_Argument`."""
+    tree = ast.parse(LAUNCH_FILE.read_text())
+    sources = [ast.unparse(n) for n in tree.body
+               if isinstance(n, ast.FunctionDef) and n.name in names]
+    namespace: dict = {'LaunchConfiguration': _Argument,
+                       'PERCEPTION_PARAMS_FILES': _perception_files()}
+    exec(compile(ast.parse('\n'.join(sources)), str(LAUNCH_FILE), 'exec'), namespace)
+    return namespace
+
+
+@pytest.mark.parametrize('sensing, use_scan, expected_file, expected_inputs', [
+    ('map', '', 'perception.yaml', []),
+    ('lidar', '', 'perception_lidar.yaml', []),      # the file reads /scan
+    ('map', 'true', 'perception_lidar.yaml', [{'use_scan': True, 'use_points': False}]),
+    ('lidar', 'false', 'perception.yaml', [{'use_scan': False, 'use_points': True}]),
+])
+def test_launch_picks_the_perception_file_and_inputs(sensing, use_scan, expected_file,
+                                                     expected_inputs):
+    functions = _launch_functions('_uses_laser', '_perception_params_file', '_input_params')
+    context = {'sensing_mode': sensing, 'use_scan': use_scan}
+    assert functions['_perception_params_file'](context) == expected_file
+    assert functions['_input_params'](context) == expected_inputs
 
 
 @pytest.mark.parametrize('node', LAUNCH_NODES, ids=lambda n: n['executable'])
@@ -212,21 +284,14 @@ def _declared_arguments() -> dict[str, str]:
     return specs
 
 
-def _source_of(name: str) -> str:
-    tree = ast.parse(LAUNCH_FILE.read_text())
-    for node in tree.body:
-        if isinstance(node, ast.Assign) and any(getattr(t, 'id', '') == name
-                                                for t in node.targets):
-            return ast.unparse(node)
-    raise AssertionError(f'{name} is not assigned at the top of the launch file')
-
-
 def test_real_robot_arguments_are_declared_with_demo_defaults():
     declared = _declared_arguments()
     assert REAL_ROBOT_ARGUMENTS <= set(declared), REAL_ROBOT_ARGUMENTS - set(declared)
-    # Defaults keep the demo as it was: sim on, cloud input, point mass, no rviz.
+    # Defaults keep the demo as it was: sim on, the input of the parameter file (map sensing:
+    # perception.yaml, the cloud), point mass, no rviz.
     assert (declared['sim'], declared['use_scan'], declared['base_type'], declared['rviz']) == \
-        ('true', 'false', 'holonomic', 'false')
+        ('true', '', 'holonomic', 'false')
+    assert declared['sensing_mode'] == 'map'
     assert declared['cloud_topic'] == '/obstacles/points'
     assert declared['cmd_force_topic'] == '/cmd_force'
 
