@@ -253,3 +253,36 @@ def test_lockstep_waits_for_perception_then_the_planner(probe):
     finally:
         log = stop(sim)
     assert 'lockstep' in log and 'stepping anyway' not in log
+
+
+def test_lidar_start_gate_accepts_a_scan_only_subscriber():
+    """
+    Start the episode for a perception that reads only ``/scan`` (config/perception_lidar.yaml).
+
+    Nobody subscribes to the cloud (a demo without the recorder): the sim must not hold t = 0
+    forever waiting for a cloud subscriber.
+    """
+    context = Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node('scan_only_probe', context=context)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    clocks: list[float] = []
+    node.create_subscription(LaserScan, '/scan', lambda msg: None, qos.sensor_data())
+    node.create_subscription(Clock, '/clock', lambda msg: clocks.append(
+        msg.clock.sec + 1e-9 * msg.clock.nanosec), qos.reliable(1))
+    node.create_publisher(WrenchStamped, '/cmd_force', qos.reliable(10))
+    sim = start_sim('scenario:=map-5', 'sensing_mode:=lidar', 'publish_clock:=true',
+                    'wait_for_subscribers:=true', 'start_delay_s:=0.0')
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while time.monotonic() < deadline and not (clocks and clocks[-1] > 0.0):
+            assert sim.poll() is None, sim.stdout.read()
+            executor.spin_once(timeout_sec=0.05)
+        assert clocks and clocks[-1] > 0.0, 'the sim held t = 0 with a /scan subscriber'
+        assert node.count_subscribers('/obstacles/points') == 0
+    finally:
+        stop(sim)
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
