@@ -38,6 +38,13 @@ perception_node:
       registration_min_inliers: 0.3
       static_preference: 0.7
       overlap_min_share: 0.3
+    # Static/dynamic evidence from the beams (ellipsoid_perception/occupancy.py): a log-odds
+    # grid in the fixed frame carved along each beam; a track on cells occupied without a
+    # break for static_after_s (3 s, longer than a person's pause) is static: velocity 0
+    # with a small covariance and the /ellipses column static = 1. Needs the sensor origin
+    # (a scan's frame pose; for a cloud already in fixed_frame the base_frame pose).
+    evidence:
+      enabled: true
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
     use_points: false

@@ -36,6 +36,8 @@ class Track:
     var_vy: float = 0.0
     var_omega: float = 0.0
     age: int = 1             # frames this track has been matched (1 = new)
+    # 1: static by the beams' evidence (occupancy grid, EvidenceConfig): velocity held at 0.
+    static: int = 0
 
     @property
     def center(self) -> np.ndarray:
@@ -51,7 +53,7 @@ class Track:
 # Columns of the /ellipses array in the order we write them (DESIGN §3: consumers look them up
 # by name, so more may be appended without breaking anyone).
 TRACK_FIELDS: tuple[str, ...] = ('id', 'stamp', 'cx', 'cy', 'r1', 'r2', 'theta', 'vx', 'vy',
-                                 'omega', 'var_vx', 'var_vy', 'var_omega', 'age')
+                                 'omega', 'var_vx', 'var_vy', 'var_omega', 'age', 'static')
 REQUIRED_TRACK_FIELDS: tuple[str, ...] = TRACK_FIELDS[:10]
 
 
@@ -64,6 +66,7 @@ def track_from_columns(columns: dict[str, float]) -> Track:
     """Build a track from named values; optional columns default as in the dataclass."""
     kwargs = {name: columns[name] for name in TRACK_FIELDS if name in columns}
     kwargs['id'] = int(kwargs['id'])
-    if 'age' in kwargs:
-        kwargs['age'] = int(kwargs['age'])
+    for name in ('age', 'static'):
+        if name in kwargs:
+            kwargs[name] = int(kwargs[name])
     return Track(**kwargs)

@@ -51,7 +51,11 @@ class CoreLike(Protocol):
     """
 
     def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
-        """Return the tracks after this frame."""
+        """
+        Return the tracks after this frame.
+
+        A core whose ``wants_sensor_origin`` is true also takes ``sensor_origin=(x, y)``.
+        """
 
     def reset(self) -> None:
         """Forget every track and warm start."""
@@ -203,6 +207,22 @@ class PerceptionFrontEnd:
             return pose
         return transform_xy(points, pose)
 
+    def sensor_origin(self, stamp_s: float, frame_id: str,
+                      resolve: FrameResolver | None = None) -> tuple[float, float] | None:
+        """
+        Return where the beams of a frame in ``frame_id`` came from [m, fixed frame], or None.
+
+        A frame other than the fixed one is the sensor's (a scan, a cloud in the laser frame):
+        the origin of its pose. A cloud already in the fixed frame (a projected scan) was taken
+        from the robot: the origin of ``base_frame`` at the stamp (a laser's offset on the
+        robot, centimetres, is neglected). None when that pose is not known.
+        """
+        frame = self.base_frame if frame_id == self.fixed_frame else frame_id
+        pose = (resolve or self.frame_pose)(stamp_s, frame)
+        if isinstance(pose, Rejection):
+            return None
+        return float(pose[0]), float(pose[1])
+
     # ------------------------------------------------------------------ frames
     def frame_stamp(self, stamp_s: float, receive_s: float) -> tuple[float, str]:
         """
@@ -228,7 +248,8 @@ class PerceptionFrontEnd:
 
     def process(self, stamp_s: float, frame_id: str, points: np.ndarray,
                 on_answer: Callable[[list[Track]], None] | None = None,
-                resolve: FrameResolver | None = None) -> FrameResult | Rejection:
+                resolve: FrameResolver | None = None,
+                sensor_origin: Sequence[float] | None = None) -> FrameResult | Rejection:
         """
         Run one frame through the steps of the module docstring.
 
@@ -239,6 +260,8 @@ class PerceptionFrontEnd:
         :param on_answer: called with the publishable tracks before the background step
             (publish here).
         :param resolve: see :meth:`place` (None: the odometry path).
+        :param sensor_origin: where the beams came from ``(x, y)`` [m, fixed frame], for a
+            core that uses it (``wants_sensor_origin``); None: :meth:`sensor_origin`.
         """
         receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
         if not math.isfinite(stamp_s):
@@ -250,9 +273,14 @@ class PerceptionFrontEnd:
         if isinstance(jump_from, Rejection):
             return jump_from
         core = self.core
+        if not getattr(core, 'wants_sensor_origin', False):
+            sensor_origin = None
+        elif sensor_origin is None:
+            sensor_origin = self.sensor_origin(stamp_s, frame_id, resolve)
         started = time.perf_counter()
         try:
-            tracks = list(core.update(placed, stamp_s))
+            tracks = list(core.update(placed, stamp_s) if sensor_origin is None
+                          else core.update(placed, stamp_s, sensor_origin=sensor_origin))
         except Exception as error:  # noqa: BLE001 - a bad frame must not stop the caller
             core.reset()
             return Rejection('core_error', f'{type(error).__name__}: {error}', error)

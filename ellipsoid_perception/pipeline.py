@@ -14,7 +14,7 @@ of a shortfall from solver tolerance, grown about its centre to cover them.
 """
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+from collections.abc import Iterator, Mapping, Sequence
 import contextlib
 from dataclasses import dataclass, fields
 import logging
@@ -26,6 +26,7 @@ from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
+from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
 from ellipsoid_perception.refinement import refine_groups, UnionCache
 import numpy as np
 
@@ -84,6 +85,10 @@ class FrameStats(Mapping):
     clustering_cold: int = 0        # 1: the VB-GMM started cold this frame
     clustering_restarted: int = 0   # 1: a background restart replaced the warm model
     background_ms: float = 0.0      # run_background() after this frame (off its path)
+    evidence_ms: float = 0.0        # occupancy grid: classify the points, carve the beams
+    n_static_points: int = 0        # points on long-occupied cells (static evidence)
+    n_moving_points: int = 0        # points where beams passed freely before (moving evidence)
+    n_static_tracks: int = 0        # tracks reported static (velocity held at zero)
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._names():
@@ -171,15 +176,25 @@ class EllipsoidPerception:
         # from points (TrackerConfig.motion_source 'points'); None otherwise.
         self._point_sets: list[np.ndarray] | None = None
         self._want_point_sets = getattr(self.config.tracker, 'motion_source', '') == 'points'
+        self._evidence = (StaticEvidence(self.config.evidence) if self.config.evidence.enabled
+                          else None)
+
+    @property
+    def wants_sensor_origin(self) -> bool:
+        """Whether ``update`` uses a ``sensor_origin`` (the beams' evidence is enabled)."""
+        return self._evidence is not None
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
         self._clusterer.reset()
         self._tracker.reset()
+        if self._evidence is not None:
+            self._evidence.reset()
         if self._union_cache is not None:
             self._union_cache.clear()
 
-    def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
+    def update(self, points_xy: np.ndarray, stamp: float,
+               sensor_origin: Sequence[float] | None = None) -> list[Track]:
         """
         Return the tracks after the frame of ``points_xy`` taken at ``stamp`` [s].
 
@@ -187,18 +202,38 @@ class EllipsoidPerception:
 
         :param points_xy: (n, 2) or (n, >=2) points [m] in the fixed frame.
         :param stamp: the cloud's stamp [s] (velocities use stamps, never arrival time).
+        :param sensor_origin: where the beams came from, ``(x, y)`` [m] in the fixed frame;
+            used by the beams' evidence (``config.evidence``); None: no evidence this frame.
         """
         started = time.perf_counter()
         with self._limited_threads():
             ellipses = self._ellipses(points_xy)
+            evidence = self._observe_beams(sensor_origin, float(stamp))
             tick = time.perf_counter()
             if self._point_sets is not None:
                 tracks = self._tracker.update(ellipses, float(stamp), self._point_sets)
             else:
                 tracks = self._tracker.update(ellipses, float(stamp))
+            if evidence is not None:
+                tracks = self._evidence.apply(tracks, self.last_points, evidence,
+                                              self._tracker)
+                self.last_stats.n_static_tracks = sum(t.static for t in tracks)
         self.last_stats.tracking_ms = (time.perf_counter() - tick) * 1e3
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return tracks
+
+    def _observe_beams(self, sensor_origin: Sequence[float] | None, stamp: float
+                       ) -> PointEvidence | None:
+        """Add this frame's beams to the occupancy grid; return the points' evidence."""
+        if self._evidence is None or sensor_origin is None:
+            return None
+        tick = time.perf_counter()
+        evidence = self._evidence.observe(sensor_origin, self.last_points, stamp)
+        stats = self.last_stats
+        stats.n_static_points = self._evidence.last_static_points
+        stats.n_moving_points = self._evidence.last_moving_points
+        stats.evidence_ms = (time.perf_counter() - tick) * 1e3
+        return evidence
 
     def run_background(self) -> float:
         """

@@ -35,8 +35,8 @@ from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_tools import report_sections, tracking_labels
 from ellipsoid_tools.provenance import git_commit, machine_description
 from ellipsoid_tools.tracking_metrics import evaluate, match_tracks, pool
-from ellipsoid_tools.tracking_sources import (bag_frames, drive_reference, lidar_sequence,
-                                              Sequence, TruthFrame, TruthObject)
+from ellipsoid_tools.tracking_sources import (bag_frames_with_origin, drive_reference,
+                                              lidar_sequence, Sequence, TruthFrame, TruthObject)
 import numpy as np
 from sim_world.generator import generate_scenario, LAYOUTS
 from sim_world.scenario import load_scenario, PAPER_MAPS
@@ -91,10 +91,15 @@ def make_tracker(method: str) -> Any:
 def run_method(method: str, sequence: Sequence) -> tuple[list, list[float]]:
     """Feed the sequence to a fresh tracker; return its tracks and wall time [ms] per frame."""
     tracker = make_tracker(method)
+    with_origin = getattr(tracker, 'wants_sensor_origin', False)
     outputs, ms = [], []
     for frame in sequence.frames:
         start = time.perf_counter()
-        outputs.append(list(tracker.update(frame.points, frame.stamp)))
+        if with_origin and frame.origin is not None:   # as PerceptionFrontEnd.process does
+            tracks = tracker.update(frame.points, frame.stamp, sensor_origin=frame.origin)
+        else:
+            tracks = tracker.update(frame.points, frame.stamp)
+        outputs.append(list(tracks))
         ms.append((time.perf_counter() - start) * 1e3)
         background = getattr(tracker, 'run_background', None)
         if callable(background):        # as the node does, after the answer (not timed)
@@ -126,7 +131,7 @@ def sim_task(task: tuple[str, int, tuple[str, ...]]) -> list[dict[str, Any]]:
 def real_sequence(source: str, labels: list) -> Sequence:
     """Build the labelled real-bag sequence of ``source`` ('cloud' or 'scan')."""
     frames = []
-    for stamp, points, robot in bag_frames(BAG, REAL_SOURCES[source]):
+    for stamp, points, robot, origin in bag_frames_with_origin(BAG, REAL_SOURCES[source]):
         label = tracking_labels.label_at(labels, stamp)
         owner = np.full(len(points), -1, dtype=int)
         states = {}
@@ -136,7 +141,7 @@ def real_sequence(source: str, labels: list) -> Sequence:
             owner[distance > STATIC_BEYOND_M] = STATIC_ID
             vx, vy = label_velocity(labels, stamp)
             states[PERSON_ID] = np.array([PERSON_ID, *label, 0.0, vx, vy, np.nan])
-        frames.append(TruthFrame(stamp, points, owner, states, robot))
+        frames.append(TruthFrame(stamp, points, owner, states, robot, origin))
     objects = {PERSON_ID: TruthObject(PERSON_ID, static=False),
                STATIC_ID: TruthObject(STATIC_ID, static=True, identity=False)}
     return Sequence(f'real {source}', frames, objects)

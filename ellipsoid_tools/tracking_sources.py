@@ -61,6 +61,9 @@ class TruthFrame:
     owner: np.ndarray            # (n,) object id of each point; -1 = unlabelled (ignored)
     states: dict[int, np.ndarray] = field(default_factory=dict)  # id -> (id,x,y,θ,vx,vy,ω)
     robot: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (x, y, yaw) [m, rad]
+    # Where the beams came from, (x, y) [m] in the fixed frame, as the perception front end
+    # derives it (PerceptionFrontEnd.sensor_origin); None: unknown (no beams' evidence).
+    origin: np.ndarray | None = None
 
 
 @dataclass
@@ -110,7 +113,7 @@ def lidar_sequence(scenario: Scenario, path: np.ndarray, rate_hz: float, seed: i
         scan = lidar.scan(origin, world.polygons(float(stamp)), rng)
         states = {int(row[0]): row for row in world.obstacle_states(float(stamp))}
         frames.append(TruthFrame(float(stamp), scan.points, scan.point_obstacle_ids.astype(int),
-                                 states, np.array([*origin, 0.0])))
+                                 states, np.array([*origin, 0.0]), np.array(origin)))
     objects = {spec.id: TruthObject(spec.id, spec.is_static, ELLIPSES_PER_KIND[spec.kind])
                for spec in scenario.obstacles}
     return Sequence(f'{scenario.name}@{rate_hz:g}Hz', frames, objects,
@@ -122,6 +125,17 @@ def lidar_sequence(scenario: Scenario, path: np.ndarray, rate_hz: float, seed: i
 def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
                ) -> list[tuple[float, np.ndarray, np.ndarray]]:
     """Return ``(stamp [s], points (n, 2) in odom [m], robot pose (x, y, yaw))`` per message."""
+    return [frame[:3] for frame in bag_frames_with_origin(bag_dir, topic, odom_topic)]
+
+
+def bag_frames_with_origin(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
+                           ) -> list[tuple[float, np.ndarray, np.ndarray, np.ndarray]]:
+    """
+    Return :func:`bag_frames`' tuples plus the sensor origin ``(x, y)`` [m] in odom.
+
+    The origin as the perception front end takes it (``PerceptionFrontEnd.sensor_origin``):
+    the laser frame's origin for a scan, the robot's for a cloud already in odom.
+    """
     raw, odom_t, odom_pose, child = [], [], [], ''
     with open_bag(bag_dir) as bag:
         for name, _, msg in bag.deserialized([topic, odom_topic]):
@@ -141,7 +155,10 @@ def bag_frames(bag_dir: str | Path, topic: str, odom_topic: str = '/odom'
         robot = poses[int(np.argmin(np.abs(times - stamp)))]
         if msg.header.frame_id == 'odom':
             points = clean_points(cloud_to_xy(msg), MAX_CLOUD_POINTS)[0]
+            sensor = robot
         else:
-            points = transform_xy(scan_to_xy(msg), compose(robot, offsets[msg.header.frame_id]))
-        frames.append((stamp, np.asarray(points, dtype=float).reshape(-1, 2), robot))
+            sensor = compose(robot, offsets[msg.header.frame_id])
+            points = transform_xy(scan_to_xy(msg), sensor)
+        frames.append((stamp, np.asarray(points, dtype=float).reshape(-1, 2), robot,
+                       np.asarray(sensor[:2], dtype=float)))
     return frames
