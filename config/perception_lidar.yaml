@@ -40,7 +40,7 @@ perception_node:
       overlap_min_share: 0.3
     # Static/dynamic evidence from the beams (ellipsoid_perception/occupancy.py): a log-odds
     # grid in the fixed frame carved along each beam; a track on cells occupied without a
-    # break for static_after_s (3 s, longer than a person's pause) is static: velocity 0
+    # break for static_after_s (2 s, longer than a person's pause) is static: velocity 0
     # with a small covariance and the /ellipses column static = 1. Needs the sensor origin
     # (a scan's frame pose; for a cloud already in fixed_frame the base_frame pose).
     evidence:

@@ -280,8 +280,9 @@ class EvidenceConfig:
         1.0, 'An occupied streak of a cell ends when it goes unhit this long [s] (a cell '
         'left in a shadow is not known to stay occupied)', above=0.0)
     static_after_s: float = describe(
-        3.0, 'A cell is static evidence after this long occupied without a break [s]: longer '
-        'than a moving obstacle stands still for a moment', above=0.0)
+        2.0, 'A cell is static evidence after this long occupied without a break [s]: longer '
+        'than a moving obstacle stands still for a moment (a person who stops for 1 s stays '
+        'moving: test/test_occupancy.py)', above=0.0)
     neighbour_cells: int = describe(
         1, 'Cells around a point also looked at for static evidence (0: its own cell; 1: the '
         '3 x 3 block): static if any is long-occupied (sparse beams hit a wall in different '
@@ -289,6 +290,10 @@ class EvidenceConfig:
     static_share: float = describe(
         0.6, "Share of a track's points that must be static evidence for the track to be "
         'static', above=0.0, high=1.0)
+    keep_share: float = describe(
+        0.3, "A static track stays static while this share of its points is static evidence "
+        '(hysteresis: sparse beams make the share flicker, and each release widens the '
+        'velocity covariance)', above=0.0, high=1.0)
     moving_veto_share: float = describe(
         0.1, "A track with more than this share of its points on free cells is never static",
         low=0.0, high=1.0)

@@ -17,17 +17,18 @@ Each point of a frame is classified against the grid as it was before the frame:
   unhit for ``max_gap_s`` (it may be in a shadow: nobody knows it is still occupied) or is
   carved down to log-odds <= 0. The streak, not the log-odds, is the time constant: the
   log-odds saturate after a few hits, so a person standing still for a second would look like
-  a wall; a streak of ``static_after_s`` (3 s) is longer than such a pause.
+  a wall; a streak of ``static_after_s`` (2 s) is longer than such a pause.
 
 :class:`StaticEvidence` turns the points' evidence into a per-track decision: a track whose
-points (those inside its ellipse) are mostly static evidence (``static_share``), with few on
-free cells (``moving_veto_share``), is static. Its velocity is held at zero with a small
-covariance in the tracker (``Tracker.set_velocity_uncertainty``) and its row carries
-``static = 1``; a track that stops being static gets a wide velocity covariance back so it
-picks up its motion within a few frames.
+points (those inside its ellipse) are mostly static evidence (``static_share``; once static,
+``keep_share`` keeps it so), with few on free cells (``moving_veto_share``), is static. Its
+velocity is held at zero with a small covariance in the tracker
+(``Tracker.set_velocity_uncertainty``) and its row carries ``static = 1``; a track that stops
+being static gets a wide velocity covariance back so it picks up its motion within a few
+frames.
 
 Beams are sampled every ``0.75 * cell_m`` along their length (a vectorised ray march: every
-beam of a frame in one numpy pass, ~0.5 ms for 360 beams at 10 m), which visits every cell a
+beam of a frame in one numpy pass, ~1 ms for 360 beams in a 16 m x 8 m room), which visits every cell a
 beam crosses but for corners it clips.
 """
 from __future__ import annotations
@@ -68,11 +69,12 @@ class OccupancyGrid:
 
     def reset(self) -> None:
         """Forget every cell (a time jump: the stamps in the cells mean nothing now)."""
-        n = self.size
-        self.log_odds = np.zeros((n, n), dtype=np.float32)
-        self.streak_start = np.full((n, n), np.nan)   # [s] first hit of the current streak
-        self.last_hit = np.full((n, n), -np.inf)      # [s] last frame the cell was hit
-        self.corner: np.ndarray | None = None         # global cell index of array [0, 0]
+        cells = self.size * self.size          # flat arrays, row-major (x index, y index)
+        self.log_odds = np.zeros(cells, dtype=np.float32)
+        self.streak_start = np.full(cells, np.nan)   # [s] first hit of the current streak
+        self.last_hit = np.full(cells, -np.inf)      # [s] last frame the cell was hit
+        self.corner: np.ndarray | None = None        # global cell index of cell (0, 0)
+        self._mark = np.zeros(cells, dtype=bool)     # scratch: cells a frame's beams crossed
 
     # ------------------------------------------------------------------ frame
     def observe(self, origin_xy: Sequence[float], points: np.ndarray, stamp: float
@@ -88,30 +90,27 @@ class OccupancyGrid:
         points = np.asarray(points, dtype=float).reshape(-1, 2)
         self._follow(origin)
         evidence = self.classify(points, stamp)
-        self._carve(origin, points, stamp)
+        self._add_frame(origin, points, stamp)
         return evidence
 
     def classify(self, points: np.ndarray, stamp: float) -> PointEvidence:
         """Return the static/moving evidence of ``points`` in the grid as it is now."""
         cfg = self.config
-        unhit_s = stamp - self.last_hit
-        streak_s = np.where(unhit_s <= cfg.max_gap_s, stamp - self.streak_start, 0.0)
-        long_occupied = np.nan_to_num(streak_s, nan=0.0) >= cfg.static_after_s
-        free = self.log_odds <= cfg.free_threshold
-        static = np.zeros(len(points), dtype=bool)
         rows, cols, inside = self._indices(points)
-        moving = free[rows, cols]
-        reach = cfg.neighbour_cells
-        for di in range(-reach, reach + 1):
-            for dj in range(-reach, reach + 1):
-                r = np.clip(rows + di, 0, self.size - 1)
-                c = np.clip(cols + dj, 0, self.size - 1)
-                static |= long_occupied[r, c]
-        return PointEvidence(static & inside, moving & inside)
+        reach = np.arange(-cfg.neighbour_cells, cfg.neighbour_cells + 1)
+        near_rows = np.clip(rows[:, None, None] + reach[None, :, None], 0, self.size - 1)
+        near_cols = np.clip(cols[:, None, None] + reach[None, None, :], 0, self.size - 1)
+        near = (near_rows * self.size + near_cols).reshape(len(points), -1)
+        with np.errstate(invalid='ignore'):   # a NaN streak start: no streak
+            long_occupied = ((stamp - self.last_hit[near] <= cfg.max_gap_s)
+                             & (stamp - self.streak_start[near] >= cfg.static_after_s))
+        static = np.any(long_occupied, axis=1) & inside
+        moving = (self.log_odds[rows * self.size + cols] <= cfg.free_threshold) & inside
+        return PointEvidence(static, moving)
 
     # ------------------------------------------------------------------ cells
     def _indices(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Return array (row, col) of each point's cell and whether it is inside the grid."""
+        """Return the (x, y) cell index of each point and whether it is inside the grid."""
         cells = np.floor(points / self.config.cell_m).astype(np.int64) - self.corner
         inside = np.all((cells >= 0) & (cells < self.size), axis=1)
         cells = np.clip(cells, 0, self.size - 1)
@@ -129,60 +128,57 @@ class OccupancyGrid:
             self.corner = wanted
 
     def _shift(self, by: np.ndarray) -> None:
-        """Move the arrays' contents by ``-by`` cells (the grid follows the robot)."""
+        """Move the cells' contents by ``-by`` cells (the grid follows the robot)."""
         n = self.size
-        di, dj = int(by[0]), int(by[1])
-        src_i, dst_i = _overlap(di, n)
-        src_j, dst_j = _overlap(dj, n)
+        src_i, dst_i = _overlap(int(by[0]), n)
+        src_j, dst_j = _overlap(int(by[1]), n)
         for name, fill in (('log_odds', 0.0), ('streak_start', np.nan),
                            ('last_hit', -np.inf)):
-            old = getattr(self, name)
+            old = getattr(self, name).reshape(n, n)
             new = np.full_like(old, fill)
             if src_i.start < src_i.stop and src_j.start < src_j.stop:
                 new[dst_i, dst_j] = old[src_i, src_j]
-            setattr(self, name, new)
+            setattr(self, name, new.reshape(-1))
 
-    def _carve(self, origin: np.ndarray, points: np.ndarray, stamp: float) -> None:
+    def _add_frame(self, origin: np.ndarray, points: np.ndarray, stamp: float) -> None:
         """Add the frame: free along each beam, occupied at each hit, once per cell."""
         cfg = self.config
-        n_cells = self.size * self.size
-        free = np.zeros(n_cells, dtype=bool)
-        free_flat = self._beam_cells(origin, points)
-        free[free_flat] = True
         rows, cols, inside = self._indices(points)
-        hit = np.zeros(n_cells, dtype=bool)
-        hit[rows[inside] * self.size + cols[inside]] = True
-        free &= ~hit
-        log_odds = self.log_odds.reshape(-1)
-        log_odds[free] -= cfg.free_log_odds
-        log_odds[hit] += cfg.hit_log_odds
-        np.clip(log_odds, cfg.log_odds_min, cfg.log_odds_max, out=log_odds)
-        streak = self.streak_start.reshape(-1)
-        last = self.last_hit.reshape(-1)
-        streak[free & (log_odds <= 0.0)] = np.nan
-        renewed = hit & (np.isnan(streak) | (stamp - last > cfg.max_gap_s))
-        streak[renewed] = stamp
-        last[hit] = stamp
+        hit = np.unique(rows[inside] * self.size + cols[inside])
+        mark = self._mark
+        mark[self._beam_cells(origin, points)] = True
+        mark[hit] = False                      # a hit this frame wins over a beam through it
+        free = np.flatnonzero(mark)
+        mark[free] = False
+        carved = np.maximum(self.log_odds[free] - cfg.free_log_odds, cfg.log_odds_min)
+        self.log_odds[free] = carved
+        self.streak_start[free[carved <= 0.0]] = np.nan     # seen free: the streak ends
+        self.log_odds[hit] = np.minimum(self.log_odds[hit] + cfg.hit_log_odds,
+                                        cfg.log_odds_max)
+        renewed = np.isnan(self.streak_start[hit]) | (stamp - self.last_hit[hit]
+                                                      > cfg.max_gap_s)
+        self.streak_start[hit[renewed]] = stamp
+        self.last_hit[hit] = stamp
 
     def _beam_cells(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Return the flat indices of the grid cells the beams cross (with repeats)."""
         cfg = self.config
-        ray = points - origin
+        start = (origin / cfg.cell_m - self.corner).astype(np.float32)     # [cells]
+        ray = (points / cfg.cell_m - self.corner).astype(np.float32) - start
         length = np.hypot(ray[:, 0], ray[:, 1])
-        carved = length - cfg.carve_margin_m
-        step = _STEP_PER_CELL * cfg.cell_m
-        counts = np.where(carved > 0.0, np.ceil(carved / step), 0).astype(np.int64)
+        carved = length - np.float32(cfg.carve_margin_m / cfg.cell_m)
+        counts = np.ceil(np.maximum(carved, 0.0) / _STEP_PER_CELL).astype(np.int64)
         total = int(counts.sum())
         if total == 0:
             return np.empty(0, dtype=np.int64)
-        beam = np.repeat(np.arange(len(points)), counts)
+        safe = np.maximum(length, np.float32(1e-6))
         first = np.cumsum(counts) - counts
-        along = (np.arange(total) - first[beam]) * step      # [m] from the origin
-        unit = ray[beam] / length[beam, None]
-        samples = origin + unit * along[:, None]
-        cells = np.floor(samples / cfg.cell_m).astype(np.int64) - self.corner
-        inside = np.all((cells >= 0) & (cells < self.size), axis=1)
-        return cells[inside, 0] * self.size + cells[inside, 1]
+        along = (np.arange(total, dtype=np.float32)
+                 - np.repeat(first, counts).astype(np.float32)) * np.float32(_STEP_PER_CELL)
+        x = start[0] + np.repeat(ray[:, 0] / safe, counts) * along
+        y = start[1] + np.repeat(ray[:, 1] / safe, counts) * along
+        inside = (x >= 0.0) & (x < self.size) & (y >= 0.0) & (y < self.size)
+        return x[inside].astype(np.int64) * self.size + y[inside].astype(np.int64)
 
 
 def _overlap(shift: int, n: int) -> tuple[slice, slice]:
@@ -229,7 +225,12 @@ class StaticEvidence:
 
     def static_ids(self, tracks: Sequence[Track], points: np.ndarray,
                    evidence: PointEvidence) -> set[int]:
-        """Return the ids of the tracks whose points inside their ellipse are static."""
+        """
+        Return the ids of the tracks whose points inside their ellipse are static.
+
+        ``static_share`` of the points must be static evidence to become static,
+        ``keep_share`` to stay static, and at most ``moving_veto_share`` moving evidence.
+        """
         cfg = self.config
         found = set()
         for track in tracks:
@@ -240,7 +241,8 @@ class StaticEvidence:
                 continue
             static = np.count_nonzero(evidence.static[inside]) / count
             moving = np.count_nonzero(evidence.moving[inside]) / count
-            if static >= cfg.static_share and moving <= cfg.moving_veto_share:
+            needed = cfg.keep_share if track.id in self._static_ids else cfg.static_share
+            if static >= needed and moving <= cfg.moving_veto_share:
                 found.add(track.id)
         return found
 

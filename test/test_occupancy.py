@@ -70,7 +70,7 @@ def test_a_beam_carves_free_cells_and_marks_its_hit():
 
     def log_odds(x: float, y: float) -> float:
         cell = np.floor(np.array([x, y]) / config.cell_m).astype(int) - grid.corner
-        return float(grid.log_odds[cell[0], cell[1]])
+        return float(grid.log_odds[cell[0] * grid.size + cell[1]])
 
     free = [log_odds(x, 0.05) for x in np.arange(0.05, 3.0 - config.carve_margin_m, 0.1)]
     assert max(free) == pytest.approx(-5 * config.free_log_odds)
