@@ -291,11 +291,11 @@ class EvidenceConfig:
         0.6, "Share of a track's points that must be static evidence for the track to be "
         'static', above=0.0, high=1.0)
     keep_share: float = describe(
-        0.3, "A static track stays static while this share of its points is static evidence "
+        0.3, 'A static track stays static while this share of its points is static evidence '
         '(hysteresis: sparse beams make the share flicker, and each release widens the '
         'velocity covariance)', above=0.0, high=1.0)
     moving_veto_share: float = describe(
-        0.1, "A track with more than this share of its points on free cells is never static",
+        0.1, 'A track with more than this share of its points on free cells is never static',
         low=0.0, high=1.0)
     min_points: int = describe(3, 'Fewest points of a track for a static decision', low=1)
     static_velocity_std: float = describe(

@@ -28,8 +28,8 @@ being static gets a wide velocity covariance back so it picks up its motion with
 frames.
 
 Beams are sampled every ``0.75 * cell_m`` along their length (a vectorised ray march: every
-beam of a frame in one numpy pass, ~1 ms for 360 beams in a 16 m x 8 m room), which visits every cell a
-beam crosses but for corners it clips.
+beam of a frame in one numpy pass, ~1 ms for 360 beams in a 16 m x 8 m room), which visits
+every cell a beam crosses but for corners it clips.
 """
 from __future__ import annotations
 
