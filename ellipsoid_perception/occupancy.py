@@ -100,7 +100,7 @@ class OccupancyGrid:
         reach = np.arange(-cfg.neighbour_cells, cfg.neighbour_cells + 1)
         near_rows = np.clip(rows[:, None, None] + reach[None, :, None], 0, self.size - 1)
         near_cols = np.clip(cols[:, None, None] + reach[None, None, :], 0, self.size - 1)
-        near = (near_rows * self.size + near_cols).reshape(len(points), -1)
+        near = (near_rows * self.size + near_cols).reshape(len(points), reach.size ** 2)
         with np.errstate(invalid='ignore'):   # a NaN streak start: no streak
             long_occupied = ((stamp - self.last_hit[near] <= cfg.max_gap_s)
                              & (stamp - self.streak_start[near] >= cfg.static_after_s))

@@ -225,7 +225,8 @@ class EllipsoidPerception:
     def _observe_beams(self, sensor_origin: Sequence[float] | None, stamp: float
                        ) -> PointEvidence | None:
         """Add this frame's beams to the occupancy grid; return the points' evidence."""
-        if self._evidence is None or sensor_origin is None:
+        if (self._evidence is None or sensor_origin is None
+                or not np.all(np.isfinite(np.asarray(sensor_origin, dtype=float)[:2]))):
             return None
         tick = time.perf_counter()
         evidence = self._evidence.observe(sensor_origin, self.last_points, stamp)

@@ -92,6 +92,19 @@ def test_a_point_where_beams_passed_is_moving_and_a_long_hit_cell_static():
     assert evidence.moving.tolist() == [False, True, False]   # (0, 3): never seen
 
 
+def test_an_empty_frame_gives_no_evidence_and_changes_nothing():
+    grid = OccupancyGrid(EvidenceConfig(enabled=True))
+    grid.observe((0.0, 0.0), np.array([[2.0, 0.0]]), 0.0)
+    before = grid.log_odds.copy()
+    evidence = grid.observe((0.0, 0.0), np.empty((0, 2)), 0.1)
+    assert evidence.static.shape == evidence.moving.shape == (0,)
+    assert np.array_equal(grid.log_odds, before)
+    perception = lidar_perception()
+    assert perception.update(np.empty((0, 2)), 0.0, sensor_origin=(0.0, 0.0)) == []
+    points = np.array([[2.0, 0.0], [2.0, 0.1], [2.1, 0.2]])
+    assert perception.update(points, 0.1, sensor_origin=(np.nan, 0.0))[0].static == 0
+
+
 def test_the_grid_scrolls_with_the_sensor_and_keeps_its_cells():
     config = EvidenceConfig(enabled=True, extent_m=12.0)
     grid = OccupancyGrid(config)
