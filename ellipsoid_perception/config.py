@@ -259,7 +259,7 @@ class EvidenceConfig:
 
     enabled: bool = describe(
         False, 'Keep an occupancy grid along the beams and report tracks on long-occupied '
-        'cells as static (velocity 0, small covariance, the static column 1); needs the '
+        'cells as static (vx = vy = 0, small covariance, the static column 1); needs the '
         'sensor origin per frame (a laser: the frame pose)')
     cell_m: float = describe(0.1, 'Grid cell side [m]', above=0.0, high=1.0)
     extent_m: float = describe(
@@ -279,6 +279,11 @@ class EvidenceConfig:
     max_gap_s: float = describe(
         1.0, 'An occupied streak of a cell ends when it goes unhit this long [s] (a cell '
         'left in a shadow is not known to stay occupied)', above=0.0)
+    streak_free_frames: int = describe(
+        2, 'An occupied streak also ends when the cell is seen free (a beam through it) in '
+        'this many frames since its last hit: the arms of a spinning obstacle hit a cell now '
+        'and then and leave it free between; one grazing beam through a wall cell does not',
+        low=1)
     static_after_s: float = describe(
         2.0, 'A cell is static evidence after this long occupied without a break [s]: longer '
         'than a moving obstacle stands still for a moment (a person who stops for 1 s stays '
@@ -300,13 +305,9 @@ class EvidenceConfig:
     min_points: int = describe(3, 'Fewest points of a track for a static decision', low=1)
     static_velocity_std: float = describe(
         0.02, 'Velocity std of a static track [m/s] (its velocity is set to zero)', above=0.0)
-    static_omega_std: float = describe(
-        0.02, 'Angular velocity std of a static track [rad/s]', above=0.0)
     release_velocity_std: float = describe(
         1.0, 'Velocity std given back to a track that stops being static [m/s], so its '
         'filter picks its motion up within a few frames', above=0.0)
-    release_omega_std: float = describe(
-        1.0, 'Angular velocity std given back on release [rad/s]', above=0.0)
 
 
 @dataclass

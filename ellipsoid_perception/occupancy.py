@@ -14,8 +14,9 @@ Each point of a frame is classified against the grid as it was before the frame:
   in several frames more than they hit it: something moved in);
 - **static** evidence: its cell (or a neighbour) has been occupied without a break for at least
   ``static_after_s``. A cell's occupied streak starts at a hit and ends when the cell goes
-  unhit for ``max_gap_s`` (it may be in a shadow: nobody knows it is still occupied) or is
-  carved down to log-odds <= 0. The streak, not the log-odds, is the time constant: the
+  unhit for ``max_gap_s`` (it may be in a shadow: nobody knows it is still occupied), or is
+  seen free (carved) in ``streak_free_frames`` frames since its last hit (a spinning body's
+  arms hit a cell now and then and leave it free between), or is carved down to log-odds <= 0. The streak, not the log-odds, is the time constant: the
   log-odds saturate after a few hits, so a person standing still for a second would look like
   a wall; a streak of ``static_after_s`` (2 s) is longer than such a pause.
 
@@ -25,7 +26,8 @@ points (those inside its ellipse) are mostly static evidence (``static_share``; 
 velocity is held at zero with a small covariance in the tracker
 (``Tracker.set_velocity_uncertainty``) and its row carries ``static = 1``; a track that stops
 being static gets a wide velocity covariance back so it picks up its motion within a few
-frames.
+frames. Only the linear velocity is held: a body spinning about a fixed centre (Map-5's pluses)
+keeps its cells occupied too, and its omega is the filter's.
 
 Beams are sampled every ``0.75 * cell_m`` along their length (a vectorised ray march: every
 beam of a frame in one numpy pass, ~1 ms for 360 beams in a 16 m x 8 m room), which visits
@@ -73,6 +75,7 @@ class OccupancyGrid:
         self.log_odds = np.zeros(cells, dtype=np.float32)
         self.streak_start = np.full(cells, np.nan)   # [s] first hit of the current streak
         self.last_hit = np.full(cells, -np.inf)      # [s] last frame the cell was hit
+        self.carved_since_hit = np.zeros(cells, dtype=np.int16)   # frames seen free since
         self.corner: np.ndarray | None = None        # global cell index of cell (0, 0)
         self._mark = np.zeros(cells, dtype=bool)     # scratch: cells a frame's beams crossed
 
@@ -133,7 +136,7 @@ class OccupancyGrid:
         src_i, dst_i = _overlap(int(by[0]), n)
         src_j, dst_j = _overlap(int(by[1]), n)
         for name, fill in (('log_odds', 0.0), ('streak_start', np.nan),
-                           ('last_hit', -np.inf)):
+                           ('last_hit', -np.inf), ('carved_since_hit', 0)):
             old = getattr(self, name).reshape(n, n)
             new = np.full_like(old, fill)
             if src_i.start < src_i.stop and src_j.start < src_j.stop:
@@ -152,13 +155,17 @@ class OccupancyGrid:
         mark[free] = False
         carved = np.maximum(self.log_odds[free] - cfg.free_log_odds, cfg.log_odds_min)
         self.log_odds[free] = carved
-        self.streak_start[free[carved <= 0.0]] = np.nan     # seen free: the streak ends
+        since = np.minimum(self.carved_since_hit[free] + 1, np.iinfo(np.int16).max)
+        self.carved_since_hit[free] = since
+        ended = (carved <= 0.0) | (since >= cfg.streak_free_frames)   # seen free: no streak
+        self.streak_start[free[ended]] = np.nan
         self.log_odds[hit] = np.minimum(self.log_odds[hit] + cfg.hit_log_odds,
                                         cfg.log_odds_max)
         renewed = np.isnan(self.streak_start[hit]) | (stamp - self.last_hit[hit]
                                                       > cfg.max_gap_s)
         self.streak_start[hit[renewed]] = stamp
         self.last_hit[hit] = stamp
+        self.carved_since_hit[hit] = 0
 
     def _beam_cells(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Return the flat indices of the grid cells the beams cross (with repeats)."""
@@ -192,8 +199,8 @@ class VelocityHolder(Protocol):
     """What :class:`StaticEvidence` needs of a tracker (``tracking.Tracker`` is one)."""
 
     def set_velocity_uncertainty(self, track_ids: Sequence[int], velocity_std: float,
-                                 omega_std: float, zero: bool) -> None:
-        """Set the named tracks' velocity covariance (and the velocity to 0 if ``zero``)."""
+                                 zero: bool) -> None:
+        """Set the named tracks' (vx, vy) covariance (and them to 0 if ``zero``)."""
 
 
 class StaticEvidence:
@@ -251,18 +258,18 @@ class StaticEvidence:
         """
         Hold the static tracks' velocities at zero, release the others; return the rows.
 
-        Static rows get zero velocities, the static variances and ``static = 1``.
+        Static rows get ``vx = vy = 0``, variances ``static_velocity_std^2`` and
+        ``static = 1``; omega stays the filter's (a body spinning in place keeps its cells).
         """
         cfg = self.config
         static = self.static_ids(tracks, points, evidence)
         released = sorted(self._static_ids - static)
         if released:
-            tracker.set_velocity_uncertainty(released, cfg.release_velocity_std,
-                                             cfg.release_omega_std, zero=False)
+            tracker.set_velocity_uncertainty(released, cfg.release_velocity_std, zero=False)
         if static:
             tracker.set_velocity_uncertainty(sorted(static), cfg.static_velocity_std,
-                                             cfg.static_omega_std, zero=True)
+                                             zero=True)
         self._static_ids = static
-        v_var, w_var = cfg.static_velocity_std ** 2, cfg.static_omega_std ** 2
-        return [replace(t, vx=0.0, vy=0.0, omega=0.0, var_vx=v_var, var_vy=v_var,
-                        var_omega=w_var, static=1) if t.id in static else t for t in tracks]
+        variance = cfg.static_velocity_std ** 2
+        return [replace(t, vx=0.0, vy=0.0, var_vx=variance, var_vy=variance, static=1)
+                if t.id in static else t for t in tracks]

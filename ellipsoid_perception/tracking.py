@@ -287,27 +287,27 @@ class Tracker:
         return list(self._last_output)
 
     def set_velocity_uncertainty(self, track_ids: list[int], velocity_std: float,
-                                 omega_std: float, zero: bool) -> None:
+                                 zero: bool) -> None:
         """
-        Set the named tracks' velocity covariance to ``diag(std^2)``, uncorrelated.
+        Set the named tracks' linear velocity covariance to ``velocity_std^2 I``, uncorrelated.
 
-        With ``zero`` the velocities are also set to 0: evidence from outside the filter (the
-        beams' occupancy grid, :mod:`ellipsoid_perception.occupancy`) says the obstacle is
-        static. Without it the covariance is widened again so the filter picks up motion.
+        With ``zero`` (vx, vy) are also set to 0: evidence from outside the filter (the beams'
+        occupancy grid, :mod:`ellipsoid_perception.occupancy`) says the obstacle's cells stay
+        occupied. Without it the covariance is widened again so the filter picks up motion.
+        Omega is left to the filter: a body spinning in place also keeps its cells occupied.
 
-        :param velocity_std: [m/s] for vx and vy; ``omega_std`` [rad/s] for omega.
+        :param velocity_std: [m/s] for vx and vy.
         """
         wanted = set(track_ids)
-        variances = np.array([velocity_std, velocity_std, omega_std]) ** 2
         for track in self._tracks:
             if track.id not in wanted:
                 continue
             kf = track.kf
             if zero:
-                kf.x[3:6] = 0.0
-            kf.P[3:6, :] = 0.0
-            kf.P[:, 3:6] = 0.0
-            kf.P[3:6, 3:6] = np.diag(variances)
+                kf.x[3:5] = 0.0
+            kf.P[3:5, :] = 0.0
+            kf.P[:, 3:5] = 0.0
+            kf.P[3:5, 3:5] = np.eye(2) * velocity_std ** 2
 
     # ---- steps -----------------------------------------------------------------------------
     def _predict(self, dt: float) -> None:

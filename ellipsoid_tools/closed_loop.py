@@ -411,7 +411,9 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         state = np.asarray(observation.state, dtype=float)[:4]
         t_now = float(observation.t)
 
-        answer = front.process(t_now, front.fixed_frame, points)   # as the node and replay
+        # As the node and replay; a lidar's beams start at the sensor (the beams' evidence).
+        origin = observation.sensor_pose[:2] if observation.scan is not None else None
+        answer = front.process(t_now, front.fixed_frame, points, sensor_origin=origin)
         if isinstance(answer, Rejection):
             raise RuntimeError(f'perception rejected frame {frame}: {answer}') from answer.error
         tracks, elapsed_ms, stats = answer.tracks, answer.compute_ms, answer.stats
