@@ -284,6 +284,10 @@ class EvidenceConfig:
         'this many frames since its last hit: the arms of a spinning obstacle hit a cell now '
         'and then and leave it free between; one grazing beam through a wall cell does not',
         low=1)
+    streak_hit_share: float = describe(
+        0.3, 'A streak is static evidence only if its cell was hit in at least this share of '
+        'the frames since the streak began (0: any): the arms of a body spinning in place '
+        're-hit its cells now and then, a wall is hit nearly every frame', low=0.0, high=1.0)
     static_after_s: float = describe(
         2.0, 'A cell is static evidence after this long occupied without a break [s]: longer '
         'than a moving obstacle stands still for a moment (a person who stops for 1 s stays '

@@ -14,8 +14,10 @@ Perception's per-frame front end: one policy for the node, replay and the closed
    twice would give a zero time step), a stamp before it resets the core (a bag loop), and so
    does a switch between source stamps and receive times (below: a time step across two
    clocks means nothing); a non-finite stamp is rejected;
-3. runs the core's ``update`` (a core error rejects the frame and resets the core, so one bad
-   frame never stops a node), drops every track row that is not publishable (non-finite, or
+3. runs the core's ``update``, given the sensor origin when the core wants it
+   (``wants_sensor_origin``: the beams' evidence; :meth:`PerceptionFrontEnd.sensor_origin`);
+   a core error rejects the frame and resets the core, so one bad frame never stops a node;
+   drops every track row that is not publishable (non-finite, or
    radii not > 0, see :func:`row_problem`; the core is then reset so the obstacle comes back
    next frame from its points), hands the rest to the caller's ``on_answer`` (publish them),
    and only then runs the core's deferred background step, which never changes this frame's

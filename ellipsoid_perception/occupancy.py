@@ -16,9 +16,10 @@ Each point of a frame is classified against the grid as it was before the frame:
   ``static_after_s``. A cell's occupied streak starts at a hit and ends when the cell goes
   unhit for ``max_gap_s`` (it may be in a shadow: nobody knows it is still occupied), or is
   seen free (carved) in ``streak_free_frames`` frames since its last hit (a spinning body's
-  arms hit a cell now and then and leave it free between), or is carved down to log-odds <= 0. The streak, not the log-odds, is the time constant: the
-  log-odds saturate after a few hits, so a person standing still for a second would look like
-  a wall; a streak of ``static_after_s`` (2 s) is longer than such a pause.
+  arms hit a cell now and then and leave it free between), or is carved down to log-odds
+  <= 0. The streak, not the log-odds, is the time constant: the log-odds saturate after a few
+  hits, so a person standing still for a second would look like a wall; a streak of
+  ``static_after_s`` (2 s) is longer than such a pause.
 
 :class:`StaticEvidence` turns the points' evidence into a per-track decision: a track whose
 points (those inside its ellipse) are mostly static evidence (``static_share``; once static,
@@ -76,6 +77,9 @@ class OccupancyGrid:
         self.streak_start = np.full(cells, np.nan)   # [s] first hit of the current streak
         self.last_hit = np.full(cells, -np.inf)      # [s] last frame the cell was hit
         self.carved_since_hit = np.zeros(cells, dtype=np.int16)   # frames seen free since
+        self.streak_frames = np.zeros(cells, dtype=np.int64)   # frame index the streak began
+        self.streak_hits = np.zeros(cells, dtype=np.int64)     # frames hit in the streak
+        self.frames = 0                                        # frames added so far
         self.corner: np.ndarray | None = None        # global cell index of cell (0, 0)
         self._mark = np.zeros(cells, dtype=bool)     # scratch: cells a frame's beams crossed
 
@@ -104,9 +108,11 @@ class OccupancyGrid:
         near_rows = np.clip(rows[:, None, None] + reach[None, :, None], 0, self.size - 1)
         near_cols = np.clip(cols[:, None, None] + reach[None, None, :], 0, self.size - 1)
         near = (near_rows * self.size + near_cols).reshape(len(points), reach.size ** 2)
+        frames = self.frames - self.streak_frames[near]      # frames since the streak began
         with np.errstate(invalid='ignore'):   # a NaN streak start: no streak
             long_occupied = ((stamp - self.last_hit[near] <= cfg.max_gap_s)
-                             & (stamp - self.streak_start[near] >= cfg.static_after_s))
+                             & (stamp - self.streak_start[near] >= cfg.static_after_s)
+                             & (self.streak_hits[near] >= cfg.streak_hit_share * frames))
         static = np.any(long_occupied, axis=1) & inside
         moving = (self.log_odds[rows * self.size + cols] <= cfg.free_threshold) & inside
         return PointEvidence(static, moving)
@@ -136,7 +142,8 @@ class OccupancyGrid:
         src_i, dst_i = _overlap(int(by[0]), n)
         src_j, dst_j = _overlap(int(by[1]), n)
         for name, fill in (('log_odds', 0.0), ('streak_start', np.nan),
-                           ('last_hit', -np.inf), ('carved_since_hit', 0)):
+                           ('last_hit', -np.inf), ('carved_since_hit', 0),
+                           ('streak_frames', 0), ('streak_hits', 0)):
             old = getattr(self, name).reshape(n, n)
             new = np.full_like(old, fill)
             if src_i.start < src_i.stop and src_j.start < src_j.stop:
@@ -164,8 +171,12 @@ class OccupancyGrid:
         renewed = np.isnan(self.streak_start[hit]) | (stamp - self.last_hit[hit]
                                                       > cfg.max_gap_s)
         self.streak_start[hit[renewed]] = stamp
+        self.streak_frames[hit[renewed]] = self.frames
+        self.streak_hits[hit[renewed]] = 0
+        self.streak_hits[hit] += 1
         self.last_hit[hit] = stamp
         self.carved_since_hit[hit] = 0
+        self.frames += 1
 
     def _beam_cells(self, origin: np.ndarray, points: np.ndarray) -> np.ndarray:
         """Return the flat indices of the grid cells the beams cross (with repeats)."""

@@ -4,8 +4,9 @@ The one entry point of perception: points in, tracked ellipses with velocities o
 ``EllipsoidPerception(config).update(points_xy, stamp) -> list[Track]`` runs, per frame:
 input validation (finite rows, size cap) -> clustering (VB-GMM or a baseline) -> one covering
 Khachiyan ellipse per cluster -> refinement (Alg. 1) -> tracking (matching and Kalman-filtered
-velocities). ``ellipses_only(points)`` stops before tracking (benchmarks, tests, the paper's
-tables).
+velocities) -> with ``config.evidence.enabled`` and a ``sensor_origin``, the beams' static
+evidence (:mod:`ellipsoid_perception.occupancy`: tracks on long-occupied cells held static).
+``ellipses_only(points)`` stops before tracking (benchmarks, tests, the paper's tables).
 
 Coverage is guaranteed, not hoped for: every cluster ellipse contains its points (``mvee``
 rescales), every merged ellipse contains both inputs (``refinement``), and as a last line each

@@ -164,6 +164,34 @@ def test_an_object_moving_into_free_space_is_never_static():
     assert np.median(moving_points[10:]) >= 4
 
 
+def plus_arms(centre: tuple[float, float], angle: float, half_length: float = 1.2) -> list:
+    """Return the two bars of a plus turned by ``angle`` [rad] about ``centre``, as segments."""
+    c = np.asarray(centre)
+    bars = []
+    for phi in (angle, angle + np.pi / 2):
+        d = half_length * np.array([np.cos(phi), np.sin(phi)])
+        bars.append((tuple(c - d), tuple(c + d)))
+    return bars
+
+
+@pytest.mark.parametrize('hit_share, ever_static', [(0.3, False), (0.0, True)])
+def test_a_plus_spinning_in_place_is_not_static(hit_share: float, ever_static: bool):
+    rng = np.random.default_rng(6)
+    perception = lidar_perception()
+    perception.config.evidence.streak_hit_share = hit_share
+    origin = np.array([0.0, -3.0])
+    rate_hz = 5.0                 # Map-5's pluses: a quarter turn per second
+    flags = []
+    for k in range(40):
+        stamp = k / rate_hz
+        walls = [WALL, *plus_arms((0.0, 0.0), np.pi / 2 * stamp)]
+        tracks = perception.update(cast(origin, walls, [], rng), stamp, sensor_origin=origin)
+        flags.append(nearest(tracks, (0.0, 0.0)).static)
+    # Its arms re-hit the same cells every second, so they stay "occupied"; only the share of
+    # frames they are hit in tells them from a wall.
+    assert any(flags) == ever_static
+
+
 def walk_with_a_stop(stop_s: float, evidence: bool, seed: int) -> list[tuple[float, object]]:
     """Return ``(true vx, person track)`` per frame: 1 m/s for 2 s, a stop, 1 m/s for 2 s."""
     perception = (lidar_perception() if evidence
