@@ -74,6 +74,13 @@ perception_node:
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
       reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
                                     # its velocity afresh (it may be on another obstacle now)
+    # Static/dynamic evidence from the beams (ellipsoid_perception/occupancy.py): a log-odds
+    # grid in the fixed frame carved along each beam; a track on cells occupied without a
+    # break for static_after_s (2 s, longer than a person's pause) is static: velocity 0
+    # with a small covariance and the /ellipses column static = 1. Needs the sensor origin
+    # (a scan's frame pose; for a cloud already in fixed_frame the base_frame pose).
+    evidence:
+      enabled: true
     # --- node only ---
     use_scan: true                # a LaserScan on scan_topic (converted in its own frame)
     scan_time_offset_s: 0.0       # [s] added to LaserScan stamps: when the scan was taken. A

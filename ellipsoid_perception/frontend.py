@@ -14,8 +14,10 @@ Perception's per-frame front end: one policy for the node, replay and the closed
    twice would give a zero time step), a stamp before it resets the core (a bag loop), and so
    does a switch between source stamps and receive times (below: a time step across two
    clocks means nothing); a non-finite stamp is rejected;
-3. runs the core's ``update`` (a core error rejects the frame and resets the core, so one bad
-   frame never stops a node), drops every track row that is not publishable (non-finite, or
+3. runs the core's ``update``, given the sensor origin when the core wants it
+   (``wants_sensor_origin``: the beams' evidence; :meth:`PerceptionFrontEnd.sensor_origin`);
+   a core error rejects the frame and resets the core, so one bad frame never stops a node;
+   drops every track row that is not publishable (non-finite, or
    radii not > 0, see :func:`row_problem`; the core is then reset so the obstacle comes back
    next frame from its points), hands the rest to the caller's ``on_answer`` (publish them),
    and only then runs the core's deferred background step, which never changes this frame's
@@ -51,7 +53,11 @@ class CoreLike(Protocol):
     """
 
     def update(self, points_xy: np.ndarray, stamp: float) -> list[Track]:
-        """Return the tracks after this frame."""
+        """
+        Return the tracks after this frame.
+
+        A core whose ``wants_sensor_origin`` is true also takes ``sensor_origin=(x, y)``.
+        """
 
     def reset(self) -> None:
         """Forget every track and warm start."""
@@ -216,6 +222,21 @@ class PerceptionFrontEnd:
             return pose
         return transform_xy(points, pose), np.asarray(pose[:2], dtype=float)
 
+    def sensor_origin(self, stamp_s: float, frame_id: str,
+                      resolve: FrameResolver | None = None) -> tuple[float, float] | None:
+        """
+        Return where the beams of a frame in ``frame_id`` came from [m, fixed frame], or None.
+
+        A frame other than the fixed one is the sensor's (a scan, a cloud in the laser frame):
+        the origin of its pose. A cloud already in the fixed frame (a projected scan) was taken
+        from the robot: the origin of ``base_frame`` at the stamp (a laser's offset on the
+        robot, centimetres, is neglected). None when that pose is not known.
+        """
+        found = self._place(stamp_s, frame_id, np.zeros((0, 2)), resolve)
+        if isinstance(found, Rejection) or found[1] is None:
+            return None
+        return float(found[1][0]), float(found[1][1])
+
     # ------------------------------------------------------------------ frames
     def frame_stamp(self, stamp_s: float, receive_s: float, time_offset_s: float = 0.0
                     ) -> tuple[float, str]:
@@ -246,7 +267,7 @@ class PerceptionFrontEnd:
     def process(self, stamp_s: float, frame_id: str, points: np.ndarray,
                 on_answer: Callable[[list[Track]], None] | None = None,
                 resolve: FrameResolver | None = None,
-                sensor_xy: np.ndarray | None = None) -> FrameResult | Rejection:
+                sensor_origin: Sequence[float] | None = None) -> FrameResult | Rejection:
         """
         Run one frame through the steps of the module docstring.
 
@@ -257,9 +278,9 @@ class PerceptionFrontEnd:
         :param on_answer: called with the publishable tracks before the background step
             (publish here).
         :param resolve: see :meth:`place` (None: the odometry path).
-        :param sensor_xy: the sensor position [m] in the fixed frame, for a caller that knows
-            it (the sim); None: the origin of the frame's pose (:meth:`_place`). Given to a
-            core whose ``uses_sensor_xy`` is true (range-adaptive segmentation).
+        :param sensor_origin: where the beams came from ``(x, y)`` [m, fixed frame], for a
+            caller that knows it (the sim) and a core that uses it (``wants_sensor_origin``:
+            segmentation, the beams' evidence); None: where :meth:`sensor_origin` says.
         """
         receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
         if not math.isfinite(stamp_s):
@@ -268,16 +289,18 @@ class PerceptionFrontEnd:
         if isinstance(found, Rejection):
             return found
         placed, origin = found
-        origin = origin if sensor_xy is None else np.asarray(sensor_xy, dtype=float)
         core = self.core
-        extra = ({'sensor_xy': origin} if origin is not None
-                 and getattr(core, 'uses_sensor_xy', False) else {})
+        if not getattr(core, 'wants_sensor_origin', False):
+            sensor_origin = None
+        elif sensor_origin is None:
+            sensor_origin = origin
         jump_from = self._check_stamp(stamp_s, receive_time)
         if isinstance(jump_from, Rejection):
             return jump_from
         started = time.perf_counter()
         try:
-            tracks = list(core.update(placed, stamp_s, **extra))
+            tracks = list(core.update(placed, stamp_s) if sensor_origin is None
+                          else core.update(placed, stamp_s, sensor_origin=sensor_origin))
         except Exception as error:  # noqa: BLE001 - a bad frame must not stop the caller
             core.reset()
             return Rejection('core_error', f'{type(error).__name__}: {error}', error)

@@ -35,9 +35,9 @@ from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_tools import report_sections, tracking_labels
 from ellipsoid_tools.provenance import git_commit, machine_description
 from ellipsoid_tools.tracking_metrics import evaluate, match_tracks, pool
-from ellipsoid_tools.tracking_sources import (bag_frames, drive_reference, lidar_sequence,
-                                              NEATO_SCAN_TIME_OFFSET_S, Sequence, TruthFrame,
-                                              TruthObject)
+from ellipsoid_tools.tracking_sources import (bag_frames_with_origin, drive_reference,
+                                              lidar_sequence, NEATO_SCAN_TIME_OFFSET_S,
+                                              Sequence, TruthFrame, TruthObject)
 import numpy as np
 from sim_world.generator import generate_scenario, LAYOUTS
 from sim_world.scenario import load_scenario, PAPER_MAPS
@@ -92,14 +92,17 @@ def make_tracker(method: str) -> Any:
 def run_method(method: str, sequence: Sequence) -> tuple[list, list[float]]:
     """Feed the sequence to a fresh tracker; return its tracks and wall time [ms] per frame."""
     tracker = make_tracker(method)
-    # The sensor position for the range-adaptive segmentation (a node's front end has it from
-    # the pose it places the frame with); the laser rides on the robot.
-    with_sensor = getattr(tracker, 'uses_sensor_xy', False)
+    # Where the beams came from (segmentation, the beams' evidence), as the node's front end
+    # takes it from the pose it places the frame with.
+    with_origin = getattr(tracker, 'wants_sensor_origin', False)
     outputs, ms = [], []
     for frame in sequence.frames:
-        extra = {'sensor_xy': frame.robot[:2]} if with_sensor else {}
         start = time.perf_counter()
-        outputs.append(list(tracker.update(frame.points, frame.stamp, **extra)))
+        if with_origin and frame.origin is not None:   # as PerceptionFrontEnd.process does
+            tracks = tracker.update(frame.points, frame.stamp, sensor_origin=frame.origin)
+        else:
+            tracks = tracker.update(frame.points, frame.stamp)
+        outputs.append(list(tracks))
         ms.append((time.perf_counter() - start) * 1e3)
         background = getattr(tracker, 'run_background', None)
         if callable(background):        # as the node does, after the answer (not timed)
@@ -132,7 +135,8 @@ def real_sequence(source: str, labels: list) -> Sequence:
     """Build the labelled real-bag sequence of ``source`` ('cloud' or 'scan')."""
     frames = []
     offset = NEATO_SCAN_TIME_OFFSET_S if source == 'scan' else 0.0
-    for stamp, points, robot in bag_frames(BAG, REAL_SOURCES[source], scan_time_offset_s=offset):
+    for stamp, points, robot, origin in bag_frames_with_origin(BAG, REAL_SOURCES[source],
+                                                               scan_time_offset_s=offset):
         label = tracking_labels.label_at(labels, stamp)
         owner = np.full(len(points), -1, dtype=int)
         states = {}
@@ -142,7 +146,7 @@ def real_sequence(source: str, labels: list) -> Sequence:
             owner[distance > STATIC_BEYOND_M] = STATIC_ID
             vx, vy = label_velocity(labels, stamp)
             states[PERSON_ID] = np.array([PERSON_ID, *label, 0.0, vx, vy, np.nan])
-        frames.append(TruthFrame(stamp, points, owner, states, robot))
+        frames.append(TruthFrame(stamp, points, owner, states, robot, origin))
     objects = {PERSON_ID: TruthObject(PERSON_ID, static=False),
                STATIC_ID: TruthObject(STATIC_ID, static=True, identity=False)}
     return Sequence(f'real {source}', frames, objects)

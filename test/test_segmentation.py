@@ -111,7 +111,7 @@ def test_a_person_a_quarter_metre_before_a_wall_at_4_m_is_its_own_ellipse(seed):
     assert not np.isin(segments[~person], segments[person]).any()
 
     perception = EllipsoidPerception(lidar_perception())
-    ellipses = perception.ellipses_only(points, sensor_xy=SENSOR)
+    ellipses = perception.ellipses_only(points, sensor_origin=SENSOR)
     holders = [e for e in ellipses if inside(e, points[person]).any()]
     assert len(holders) == 1                      # the person is one ellipse ...
     assert inside(holders[0], points[person]).all()
@@ -124,7 +124,8 @@ def test_a_person_a_quarter_metre_before_a_wall_at_4_m_is_its_own_ellipse(seed):
 
 def test_without_segmentation_the_same_scan_puts_the_person_in_a_wall_ellipse():
     points, person = person_before_wall(0)
-    ellipses = EllipsoidPerception(lidar_perception(False)).ellipses_only(points, sensor_xy=SENSOR)
+    ellipses = EllipsoidPerception(lidar_perception(False)).ellipses_only(
+        points, sensor_origin=SENSOR)
     holders = [e for e in ellipses if inside(e, points[person]).any()]
     assert any(inside(e, points[~person]).sum() >= 10 for e in holders)
 
@@ -134,10 +135,10 @@ def test_without_the_sensor_position_the_frame_is_not_segmented():
     perception = EllipsoidPerception(lidar_perception())
     perception.ellipses_only(points)
     assert perception.last_stats.n_segments == 0
-    perception.ellipses_only(points, sensor_xy=SENSOR)
+    perception.ellipses_only(points, sensor_origin=SENSOR)
     assert perception.last_stats.n_segments >= 2
     for unusable in ([np.nan, 0.0], [1.0, 2.0, 3.0]):
-        perception.ellipses_only(points, sensor_xy=np.array(unusable))
+        perception.ellipses_only(points, sensor_origin=np.array(unusable))
         assert perception.last_stats.n_segments == 0
 
 
