@@ -21,6 +21,8 @@ planner_node:
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)
     allow_slack: true
+    swept_collision: false        # sampled constraints, as the paper (the default, planner.yaml,
+                                  # keeps the whole step between samples off the ellipses)
     # --- bounds (Table I) ---
     u_max: 20.0                   # [N] per axis
     v_max: 20.0                   # [m/s] per axis

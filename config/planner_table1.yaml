@@ -1,9 +1,10 @@
-# planner_node parameters, the Table I + guide profile (the default before issue 13, and the
-# values of PlannerConfig(); ellipsoid_planner/config.py documents every one): Table I of
-# Kaymaz & Ure 2023 plus our guide round the ellipses. Q = I also weighs velocity, so the vehicle
-# crawls toward the goal (~4x the bang-bang bound); kept to compare against. The default is the
-# fast profile, config/planner.yaml; config/planner_paper.yaml is the paper's own MPC (Table I,
-# no guide). dt and the vehicle radius are the team-wide choices of DESIGN §7.
+# planner_node parameters, the Table I + guide profile (the default before issue 13;
+# ellipsoid_planner/config.py documents every one): Table I of Kaymaz & Ure 2023 plus our guide
+# round the ellipses, every value explicit (the code defaults are the fast profile). Q = I also
+# weighs velocity, so the vehicle crawls toward the goal (~4x the bang-bang bound); kept to
+# compare against, and the tracking bench drives its reference sequences with it. The default is
+# the fast profile, config/planner.yaml; config/planner_paper.yaml is the paper's own MPC (Table
+# I, no guide). dt and the vehicle radius are the team-wide choices of DESIGN §7.
 planner_node:
   ros__parameters:
     # --- MPC model and horizon ---
@@ -24,6 +25,8 @@ planner_node:
     slack_cost: linear            # S * sum(s) (exact penalty) or 'quadratic'
     psi: 0.15                     # relaxed-constraint sensitivity (Table I)
     allow_slack: true
+    swept_collision: false        # sampled constraints, as the paper (the default, planner.yaml,
+                                  # keeps the whole step between samples off the ellipses)
     # --- bounds (Table I) ---
     u_max: 20.0                   # [N] per axis
     v_max: 20.0                   # [m/s] per axis

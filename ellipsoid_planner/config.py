@@ -3,12 +3,13 @@ Every planner parameter in one typed config (Table I of the paper plus what it l
 
 Three profiles, each one parameter file: ``config/planner.yaml`` the default, the fast profile
 of issue 13 (a smoothed-distance, time-to-go position cost, no velocity weight, a plan that
-must end at rest inside the horizon, swept collision constraints and the guide);
-``config/planner_table1.yaml`` Table I with our guide round the ellipses (the default before
-issue 13, and the values of the dataclass defaults here, so library users such as the
-tracking bench's drive keep their behaviour; a node started without a parameter file runs it
-too, the launch file and the demo pass ``planner.yaml``); ``config/planner_paper.yaml`` Table I:
-``Q = I``, quadratic tracking, no terminal constraint, no guide.
+must end at rest inside the horizon, swept collision constraints and the guide) and the values
+of the dataclass defaults here, so a node started without a parameter file, the launch file,
+the demo and every library user of ``PlannerConfig()`` run the same profile (test_mpc.py
+checks that planner.yaml and the defaults agree); ``config/planner_table1.yaml`` Table I with
+our guide round the ellipses (the default before issue 13; the tracking bench's reference
+drive loads it explicitly, so its sequences stay comparable); ``config/planner_paper.yaml``
+Table I: ``Q = I``, quadratic tracking, no terminal constraint, no guide.
 
 ``PlannerConfig`` is the MPC core's config (no ROS); ``PlannerNodeConfig`` holds what only the
 ROS shell needs (topics, rates, timeouts). Both live in ``config/planner.yaml`` under
@@ -46,27 +47,27 @@ class PlannerConfig:
         'exact', "Point-mass discretisation: 'exact' (zero-order hold, matches a fine "
         "simulator) or 'euler' (forward Euler, as the paper writes eq. (mpc))",
         choices=DISCRETISATIONS)
-    # --- costs (Table I) ---
+    # --- costs (the fast default; Table I: config/planner_table1.yaml) ---
     q_diag: list[float] = describe(
-        [1.0, 1.0, 1.0, 1.0], 'Tracking weight Q diagonal on (px, py, vx, vy) (Table I eye(4), '
-        'which also weighs velocity, so the vehicle slows long before the goal; the fast '
-        "profile, config/planner.yaml: position only with the 'distance' cost)",
+        [10.0, 10.0, 0.0, 0.0], 'Tracking weight Q diagonal on (px, py, vx, vy): position only, '
+        "with the 'distance' cost (the fast default); Table I's eye(4) also weighs velocity, so "
+        'the vehicle slows long before the goal (~4x the bang-bang bound)',
         length=4, low=0.0)
-    p_diag: list[float] = describe([0.1, 0.1], 'Control weight P diagonal on (Fx, Fy) '
-                                               '[1/N^2] (Table I diag(.1, .1); fast profile 0.01)',
+    p_diag: list[float] = describe([0.01, 0.01], 'Control weight P diagonal on (Fx, Fy) '
+                                                 '[1/N^2] (Table I diag(.1, .1))',
                                    length=2, low=0.0)
     terminal_weight: float = describe(
         1.0, 'Multiplier of Q on the last stage (1 = the paper: no separate terminal cost)',
         low=0.0)
     position_cost: str = describe(
-        'quadratic', "Stage cost of the position error: 'quadratic' e'Qe (the paper) or "
+        'distance', "Stage cost of the position error: 'quadratic' e'Qe (the paper) or "
         "'distance' sqrt(e'Qe + eps^2), a smoothed distance (time-to-go) whose pull is bounded",
         choices=POSITION_COSTS)
     distance_smoothing: float = describe(
         0.5, "eps of the 'distance' position cost [m]: quadratic within about eps of the goal",
         above=0.0)
     terminal_speed: float = describe(
-        1000.0, 'Bound on each velocity component of the last planned state [m/s]: 0 makes the '
+        0.0, 'Bound on each velocity component of the last planned state [m/s]: 0 makes the '
         'plan end at rest (a terminal set from which the vehicle can always stop inside the '
         "horizon's view); a value above v_max is no terminal constraint (the paper)", low=0.0)
     slack_weight: float = describe(
@@ -81,11 +82,11 @@ class PlannerConfig:
     psi: float = describe(0.15, 'Sensitivity psi of the relaxed collision constraint (Table I)',
                           above=0.0)
     swept_collision: bool = describe(
-        False, 'Keep the whole step between two samples off each ellipse, not only the samples: '
+        True, 'Keep the whole step between two samples off each ellipse, not only the samples: '
         'the constraint becomes c >= 1 + l^2 / 4 with l the step length relative to the '
         "ellipse in its normalised frame (ellipsoid_planner.mpc.swept_term). Off = the paper's "
         'sampled constraint, which a fast plan (0.5 m per step at 10 m/s) can cut between '
-        'samples')
+        'samples (random seed 1012 collided so)')
     allow_slack: bool = describe(
         True, 'Soft collision constraints; false makes them hard (tests force solver failures)')
     # --- bounds (Table I) ---

@@ -1,5 +1,5 @@
 """MPC core (no rclpy): closed loops with the point-mass model, the enlarged ellipse, failures."""
-from dataclasses import replace
+from dataclasses import fields, replace
 from pathlib import Path
 
 import casadi as ca
@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-CONFIG = PlannerConfig()
+CONFIG = PlannerConfig()   # the defaults = the fast profile, config/planner.yaml
 DT = CONFIG.dt
 RADIUS = CONFIG.vehicle_radius
 SUBSTEPS = 10   # collision checks between control steps
@@ -23,6 +23,10 @@ SUBSTEPS = 10   # collision checks between control steps
 
 PAPER = PlannerConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml')
 FAST = PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml')   # the default profile
+TABLE1 = PlannerConfig.from_yaml(REPO / 'config' / 'planner_table1.yaml')
+# What Table I (both Table I files) sets apart from the fast default, field by field.
+TABLE_I_COSTS = {'q_diag': [1.0] * 4, 'p_diag': [0.1, 0.1], 'position_cost': 'quadratic',
+                 'terminal_speed': 1000.0, 'swept_collision': False}
 
 
 @pytest.fixture(scope='module')
@@ -263,26 +267,33 @@ def test_config_rejects_ill_posed_values():
         PlannerNodeConfig(control_rate_hz=0.0).validate()
 
 
-def test_planner_yaml_is_the_fast_profile_and_the_table_i_files_hold_table_i():
-    """planner.yaml = the fast default; planner_table1.yaml = PlannerConfig(); the paper's."""
-    table1 = PlannerConfig.from_yaml(REPO / 'config' / 'planner_table1.yaml')
-    assert table1 == PlannerConfig()
-    assert (table1.q_diag, table1.p_diag, table1.position_cost, table1.guide) == (
-        [1.0] * 4, [0.1, 0.1], 'quadratic', True)
+def _differences(config: PlannerConfig) -> dict:
+    """Return the fields (name -> value) in which ``config`` differs from ``PlannerConfig()``."""
+    default = PlannerConfig()
+    return {field.name: getattr(config, field.name) for field in fields(default)
+            if getattr(config, field.name) != getattr(default, field.name)}
+
+
+def test_the_defaults_are_planner_yaml_the_fast_profile():
+    """A node started without a parameter file and ``PlannerConfig()`` run planner.yaml."""
+    assert FAST == PlannerConfig()
     assert (FAST.position_cost, FAST.terminal_speed, FAST.guide, FAST.swept_collision) == (
         'distance', 0.0, True, True)
     assert FAST.q_diag == [10.0, 10.0, 0.0, 0.0] and FAST.p_diag == [0.01, 0.01]
     node_config = PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner.yaml')
     assert node_config == PlannerNodeConfig()
-    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_table1.yaml') == node_config
-    for profile in (table1, FAST, PAPER):
+
+
+def test_the_table_i_files_differ_from_the_default_only_in_their_costs_and_guide():
+    """planner_table1.yaml = Table I costs + guide; planner_paper.yaml = Table I, no guide."""
+    assert _differences(TABLE1) == TABLE_I_COSTS
+    assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False}
+    for profile in (TABLE1, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
             20, 0.15, 20.0, 20.0, 1.0)
-    assert PAPER.q_diag == [1.0] * 4 and PAPER.p_diag == [0.1, 0.1]
-    assert (PAPER.position_cost, PAPER.guide, PAPER.swept_collision) == (
-        'quadratic', False, False)
     assert PAPER.terminal_speed > PAPER.v_max     # no terminal constraint
-    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_paper.yaml') == node_config
+    for name in ('planner_table1.yaml', 'planner_paper.yaml'):
+        assert PlannerNodeConfig.from_yaml(REPO / 'config' / name) == PlannerNodeConfig()
 
 
 def test_the_fast_profile_plan_ends_at_rest():
@@ -292,8 +303,10 @@ def test_the_fast_profile_plan_ends_at_rest():
     assert_allclose(result.trajectory[-1, 2:], 0.0, atol=1e-6)
 
 
-def test_the_collision_constraint_is_the_common_quadratic_form(planner):
+def test_the_collision_constraint_is_the_common_quadratic_form():
     """Slot columns are (cx, cy, r1, r2, theta, ...): minor, major, angle of the major axis."""
+    # the sampled constraint (Table I); the default's swept one: the next test
+    planner = MpcPlanner(replace(CONFIG, swept_collision=False, max_ellipses=3))
     state = ca.SX.sym('x', 4)
     obs = ca.SX.sym('obs', N_SLOT, planner.n_slots)
     slack = ca.SX.sym('s', planner.n_slots)
