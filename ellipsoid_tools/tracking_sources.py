@@ -47,6 +47,10 @@ NEATO_SCAN_TIME_OFFSET_S = -0.2
 # IPOPT CPU cap of the reference drive [s]: far above a solve's need, so the path does not
 # depend on how loaded the machine is (the node's 0.04 s would brake on a slow frame).
 DRIVE_MAX_CPU_TIME_S = 1.0
+# The planner profile of the reference drive: Table I + guide, the default before issue 13,
+# kept on purpose (not the fast default) so every sim sequence of the tracking benchmark, and
+# with it its numbers, stays comparable with the runs before the default changed.
+DRIVE_PLANNER_CONFIG = Path(__file__).resolve().parent.parent / 'config' / 'planner_table1.yaml'
 
 
 @dataclass
@@ -87,12 +91,14 @@ def drive_reference(scenario: Scenario, perception_config: PerceptionConfig,
     """
     Drive the scenario with our MPC on map sensing; return ((k, 3) t, x, y path, status).
 
-    The planner is the default one but for the CPU cap (``DRIVE_MAX_CPU_TIME_S``), so the
-    path, and with it every lidar frame, is the same on any machine and load.
+    The planner is ``DRIVE_PLANNER_CONFIG`` (Table I + guide) but for the CPU cap
+    (``DRIVE_MAX_CPU_TIME_S``), so the path, and with it every lidar frame, is the same on any
+    machine and load.
     """
     world = SimWorld(scenario, SimConfig(sensing_mode='map', sensor_rate_hz=rate_hz))
     perception = EllipsoidPerception(perception_config)
-    planner = MpcPlanner(dataclasses.replace(PlannerConfig(), max_cpu_time=DRIVE_MAX_CPU_TIME_S))
+    planner = MpcPlanner(dataclasses.replace(PlannerConfig.from_yaml(DRIVE_PLANNER_CONFIG),
+                                             max_cpu_time=DRIVE_MAX_CPU_TIME_S))
     goal = np.asarray(scenario.goal, dtype=float)[:2]
     observation = world.observe()
     path = [(observation.t, *observation.state[:2])]
