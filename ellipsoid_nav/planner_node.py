@@ -12,6 +12,8 @@ not finite, and ellipse messages with an unusable row, are refused, counted and 
 counters and the last decision are on ``/diagnostics``. ``base_type: unicycle``: the MPC plans
 a point ahead of the axle and ``cmd_vel_topic`` carries ``(v, omega)`` (:mod:`ellipsoid_planner.
 unicycle`). ``t_now`` is ``get_clock().now()`` (``use_sim_time``); track stamps: the messages.
+Started without a parameter file, the node runs the ``PlannerConfig`` defaults, which are the
+default profile of ``config/planner.yaml`` (the fast one of issue 13).
 """
 from __future__ import annotations
 
