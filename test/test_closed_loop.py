@@ -124,13 +124,15 @@ def test_a_vehicle_near_its_goal_settles_instead_of_circling():
     The interior-point solver leaves ~1e-6 multipliers on far, inactive collision constraints,
     which the stall test read as a blocking obstacle, so the sideways detour reward was
     renewed every solve. Only a real multiplier (stall_multiplier) is a block now. Perception
-    as in the run that circled (restarts at once), so the planner sees the same ellipses.
+    as in the run that circled (restarts at once), so the planner sees the same ellipses, and
+    the planner profile of that run, Table I + guide (the default then): its slow approach is
+    what lingered near the goal (the fast default reaches this one in 1.7 s, measured).
     """
     from ellipsoid_tools.paper_tasks import bench_planner_config, suite_scenario
     from ellipsoid_perception.config import PerceptionConfig
     perception = PerceptionConfig()
     perception.clustering.restart_point_iterations = 0
-    result = run_episode(suite_scenario(1094), perception, bench_planner_config(),
+    result = run_episode(suite_scenario(1094), perception, bench_planner_config('table1'),
                          measure_velocity=False, deterministic=True)
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.0
