@@ -37,6 +37,11 @@ DEFAULT_MAPS: tuple[str, ...] = ('map-1', 'map-5')
 DEFAULT_SIZES: tuple[int, ...] = (250, 1000, 5000, 20000)
 # planner profiles whose MPC solves the speed report times: the default and the one before it
 MPC_PROFILES: tuple[str, ...] = ('default', 'table1')
+# The planner profile that drives the closed loops whose clouds the perception comparison
+# replays: Table I + guide (the default before issue 13), kept so each map gives the same
+# n_frames clouds as in the earlier runs. The fast default reaches Map-1 in 1.34-1.49 s
+# (measured: deterministic / CPU-capped), 27-30 frames, so 30 frames could come out short.
+FRAMES_PROFILE = 'table1'
 
 
 @dataclass
@@ -80,11 +85,12 @@ def stage_times(stats: dict[str, Any], wall_ms: float) -> dict[str, float]:
 
 def record_closed_loop_frames(map_name: str, n_frames: int) -> tuple[FrameSequence, Any]:
     """
-    Run the default closed loop on a map and keep its first ``n_frames`` clouds.
+    Run the closed loop of :data:`FRAMES_PROFILE` on a map; keep its first ``n_frames`` clouds.
 
     :returns: the frames and the episode result (whose MPC times the MPC table uses).
     """
-    result = run_episode(map_name, record_every=1, max_frames=n_frames)
+    result = run_episode(map_name, planner_config=bench_planner_config(FRAMES_PROFILE),
+                         record_every=1, max_frames=n_frames)
     frames = FrameSequence(map_name, [s.t for s in result.snapshots],
                            [s.points for s in result.snapshots])
     frames.true_area = [_true_area(map_name)] * len(frames.clouds)
