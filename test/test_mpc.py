@@ -58,7 +58,8 @@ def as_track(obstacle: dict, t: float) -> Track:
 def clearance(position: np.ndarray, obstacle: dict, t: float) -> float:
     """Distance [m] between the vehicle disc and the TRUE ellipse (< 0 = collision)."""
     cx, cy, theta = true_pose(obstacle, t)
-    return float(signed_distance(position[None, :], cx, cy, obstacle['r2'], obstacle['r1'],
+    # signed_distance takes (r1, r2) with theta the angle of the r2 axis, as the Track does
+    return float(signed_distance(position[None, :], cx, cy, obstacle['r1'], obstacle['r2'],
                                  theta)[0]) - RADIUS
 
 
@@ -175,6 +176,16 @@ def test_free_space_reaches_a_goal_10_m_away_and_stops(planner):
     assert np.max(np.abs(states[:, 2:])) <= CONFIG.v_max + 1e-6
     assert all(r.ok for r in results)
     assert max(np.max(np.abs(r.force)) for r in results) <= CONFIG.u_max + 1e-9
+
+
+def test_the_true_clearance_measures_the_ellipse_the_planner_sees():
+    """The angle theta is that of the r2 axis: a vertical wall covers (0, 1), not (1, 0)."""
+    wall = {'cx': 0.0, 'cy': 0.0, 'r1': 0.4, 'r2': 1.2, 'theta': np.pi / 2, 'vx': 0.0,
+            'vy': 0.0, 'omega': 0.0}
+    track = as_track(wall, 0.0)
+    assert ellipse_level(0.0, 1.0, track.cx, track.cy, track.r1, track.r2, track.theta) < 1.0
+    assert clearance(np.array([0.0, 1.0]), wall, 0.0) < -RADIUS
+    assert clearance(np.array([1.0, 0.0]), wall, 0.0) == pytest.approx(0.6 - RADIUS, abs=1e-6)
 
 
 def test_static_ellipse_on_the_line_is_avoided(planner):
