@@ -53,6 +53,14 @@ planner_node:
     detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
     detour_hold: 1.0              # [s]
     guess_speed: 3.0              # [m/s] straight-line detour guess
+    # --- failed solve ---
+    # A failed solve (CPU cap on a loaded machine, max_iter, infeasible) follows the rest of
+    # the last plan: it was checked against the obstacles' predicted motion and ends at rest
+    # (terminal_speed 0). The brake, straight along the velocity, is checked against nothing: at
+    # 10 m/s bursts of 5 failed solves collided on random seeds (docs/design.md §10).
+    failure_action: follow_last_plan  # or brake
+    failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
+    # --- IPOPT caps ---
     max_iter: 100
     max_cpu_time: 0.04            # [s]
     tol: 0.0001

@@ -46,6 +46,12 @@ planner_node:
     detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
     detour_hold: 1.0              # [s]
     guess_speed: 3.0              # [m/s] straight-line detour guess
+    # --- failed solve ---
+    # The paper's plans do not end at rest (no terminal set): the rest of one is no safe
+    # fallback past its end, so a failed solve brakes, as before (docs/design.md §10).
+    failure_action: brake         # or follow_last_plan
+    failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
+    # --- IPOPT caps ---
     max_iter: 100
     max_cpu_time: 0.04            # [s]
     tol: 0.0001

@@ -49,6 +49,12 @@ planner_node:
     detour_weight: 3.0            # [1/m] sideways reward while steering round a stall
     detour_hold: 1.0              # [s]
     guess_speed: 3.0              # [m/s] straight-line detour guess
+    # --- failed solve ---
+    # A failed solve follows the rest of the last (checked) plan; these plans do not end at
+    # rest, so once the rest has run out only the brake is left (docs/design.md §10).
+    failure_action: follow_last_plan  # or brake
+    failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
+    # --- IPOPT caps ---
     max_iter: 100
     max_cpu_time: 0.04            # [s]
     tol: 0.0001

@@ -32,6 +32,7 @@ ENLARGEMENTS = ('minkowski', 'additive')
 HESSIAN_APPROXIMATIONS = ('exact', 'limited-memory')
 BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
+FAILURE_ACTIONS = ('follow_last_plan', 'brake')
 
 
 @dataclass
@@ -149,6 +150,19 @@ class PlannerConfig:
         0.5, 'When the guide is engaged and a solve fails or its largest slack exceeds this, '
         'a second solve starts cold from the guide path and the cheaper usable plan is kept',
         low=0.0)
+    failure_action: str = describe(
+        'follow_last_plan', "What a failed solve (CPU or iteration cap, infeasible, error) "
+        "sends: 'follow_last_plan' the last successful plan's force of the present step (that "
+        'plan was checked against the predicted obstacles; with terminal_speed 0 it ends at '
+        'rest), the brake once it has run out or when it is unusable (none, another goal, the '
+        "vehicle off it by more than failure_drift_tolerance); 'brake' always the brake, "
+        'straight along the velocity and checked against nothing (the only choice before)',
+        choices=FAILURE_ACTIONS)
+    failure_drift_tolerance: float = describe(
+        0.1, 'The last plan is followed only while following it open loop keeps the vehicle '
+        'within this of the plan [m]: max(|dp|, |dp + dv T|) for the position and velocity '
+        'errors dp, dv against the planned state now and T the time left in the plan; about '
+        'the safety margin, which covers it', low=0.0)
     max_iter: int = describe(100, 'IPOPT iteration cap per solve', low=1)
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]', above=0.0)
     tol: float = describe(1e-4, 'IPOPT convergence tolerance', above=0.0)

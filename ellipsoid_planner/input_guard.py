@@ -43,8 +43,11 @@ VELOCITY_FIELDS = ('vx', 'vy', 'omega')
 COUNTERS = ('stale_ellipses', 'rejected_ellipse_messages', 'rows_unusable_shape',
             'rows_unusable_velocity', 'ellipses_capped', 'rejected_odom_frame',
             'rejected_goal_frame', 'rejected_odom', 'rejected_goal', 'bad_ellipses',
-            'rejected_path_frame', 'rejected_path', 'stale_path')
-COUNTED_DECISIONS = ('stale_ellipses', 'stale_path')   # decisions counted once per control period
+            'rejected_path_frame', 'rejected_path', 'stale_path',
+            'solver_failed_following_plan', 'solver_failed_brake')
+# decisions counted once per control period
+COUNTED_DECISIONS = ('stale_ellipses', 'stale_path', 'solver_failed_following_plan',
+                     'solver_failed_brake')
 LOG_PERIOD = 2.0   # [s] between repeats of one kind of refusal in the log
 PATH_LOG_PERIOD = 10.0   # [s] between 'new path' lines (a global planner replans at ~1 Hz)
 

@@ -143,6 +143,24 @@ class MpcResult:
     guide_engaged: bool = False    # the guide replaced the goal by a virtual one
 
 
+@dataclass(frozen=True)
+class LastPlan:
+    """
+    The last successful plan, kept through failed solves for the supervisor to follow.
+
+    A failed solve forgets the warm start (the next solve starts cold) but not this: the plan
+    was checked against the obstacles' predicted motion and, with ``terminal_speed`` 0, ends
+    at rest, so its rest is a safe command while it lasts
+    (:func:`ellipsoid_planner.supervisor.supervise`, ``failure_action``).
+    """
+
+    t_solved: float          # the ``t_now`` it was solved for [s]
+    goal: np.ndarray         # (2,) the goal ``solve`` was given [m] (before window and guide)
+    trajectory: np.ndarray   # (N+1, 4) predicted [px, py, vx, vy], row i at t_solved + i dt
+    controls: np.ndarray     # (N, 2) forces [N], row i held over [t_solved + i dt, + dt)
+    dt: float                # the plan's step [s]
+
+
 @dataclass
 class _Attempt:
     """One IPOPT run inside a solve."""
@@ -303,9 +321,10 @@ class MpcPlanner:
 
     # ------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the previous solution (the next solve starts cold)."""
+        """Forget the previous solution (the next solve starts cold) and the last plan."""
         self._previous: dict[str, np.ndarray] | None = None
         self._slot_ids = [None] * self.n_slots
+        self.last_plan: LastPlan | None = None
 
     def brake_command(self, state: np.ndarray) -> np.ndarray:
         """Return the safe brake force [N] for ``state`` (see :func:`brake_command`)."""
@@ -534,7 +553,8 @@ class MpcPlanner:
         Plan from ``state`` to ``goal`` around ``tracks``; return the first force and the plan.
 
         Never raises on bad numbers and never returns NaN: non-finite input, a solver failure or
-        a timeout gives the brake command with ``ok=False`` and a status saying why. An
+        a timeout gives the brake command with ``ok=False`` and a status saying why; the last
+        successful plan stays in :attr:`last_plan` (the supervisor may follow it instead). An
         IPOPT result that is only 'acceptable' is used when all its values are finite.
 
         :param state: ``[px, py, vx, vy]`` [m, m/s] in the fixed frame.
@@ -553,6 +573,7 @@ class MpcPlanner:
             return self._brake(state, start, 'brake: non-finite or malformed goal')
         if not math.isfinite(t_now):
             return self._brake(state, start, 'brake: non-finite time')
+        requested_goal = goal.copy()
         goal = window_goal(state[0:2], goal, self.config.guide_window)
         if not np.all(np.isfinite(goal)):
             return self._brake(state, start, 'brake: goal out of range')
@@ -597,6 +618,8 @@ class MpcPlanner:
         controls = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
         slack = w[self._n_x + self._n_u:]
         force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
+        self.last_plan = LastPlan(t_now, requested_goal, trajectory.copy(), controls.copy(),
+                                  self.config.dt)
         return MpcResult(force=force, trajectory=trajectory.copy(), status='ok', ok=True,
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=len(selected), solver_status=solver_status,

@@ -16,8 +16,17 @@ loop applies every frame (issue 4), in this order:
    (``stale_ellipses``, a warning): perception is silent or every message since was refused
    (:mod:`ellipsoid_planner.input_guard`), so the obstacles may have moved anywhere; planning
    resumes by itself with the next good message. An empty message means free space;
-6. otherwise plan; a solve that fails (IPOPT error, failure, non-finite result) already
-   returns the brake command, and :func:`supervise` reports it as ``solver_failed``.
+6. otherwise plan. A solve that fails (IPOPT error, CPU or iteration cap, infeasible,
+   non-finite result) returns the brake command, which is checked against nothing: at 10 m/s
+   a straight brake runs metres along the velocity. With ``failure_action: follow_last_plan``
+   :func:`supervise` sends the force of the present step of the last successful plan
+   (:attr:`ellipsoid_planner.mpc.MpcPlanner.last_plan`, ``follow``,
+   ``solver_failed_following_plan``): that plan was checked against the obstacles' predicted
+   motion and, with ``terminal_speed`` 0, ends at rest inside the horizon. It brakes
+   (``solver_failed_brake``) when there is no usable plan: none (the first solve, after
+   ``reset``), run out (older than its horizon), solved for another goal (or a point off the
+   followed path), or the vehicle off it by more than ``failure_drift_tolerance``
+   (:func:`open_loop_drift`); and always with ``failure_action: brake``.
 
 **A goal or a path** (issue 14): the newer wins. Storing a goal in :class:`LatestInputs` drops
 the path, storing a path drops the goal, and an empty path drops both (``no_goal``). With a
@@ -32,16 +41,21 @@ one more test in :func:`decide`, returning a :class:`Decision` with its own reas
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 import math
-from typing import Protocol, Sequence
+from typing import Protocol, Sequence, TYPE_CHECKING
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.reference_path import ReferencePath
 import numpy as np
 
-ZERO, BRAKE, PLAN = 'zero', 'brake', 'plan'   # the actions
+if TYPE_CHECKING:   # the supervisor itself needs no CasADi
+    from ellipsoid_planner.mpc import LastPlan
+
+ZERO, BRAKE, PLAN, FOLLOW = 'zero', 'brake', 'plan', 'follow'   # the actions (FOLLOW: last plan)
+FAILURE_THROTTLE_S = 2.0   # [s] between repeats of one failed-solve line in the log
 
 
 @dataclass(frozen=True)
@@ -120,7 +134,7 @@ class Decision:
     level (warning or info); ``throttle_s`` how often a repeat of it is worth logging.
     """
 
-    action: str                  # ZERO, BRAKE or PLAN
+    action: str                  # ZERO, BRAKE, PLAN or FOLLOW
     reason: str
     message: str = ''
     warn: bool = False
@@ -140,6 +154,7 @@ class Planner(Protocol):
     """What :func:`supervise` needs of ``MpcPlanner``."""
 
     config: PlannerConfig
+    last_plan: LastPlan | None     # the last successful plan (kept through failures)
 
     def brake_command(self, state: np.ndarray) -> np.ndarray:
         """Return the brake force [N]."""
@@ -198,12 +213,92 @@ def decide(inputs: PlannerInputs, config: PlannerConfig, rules: PlannerNodeConfi
     return Decision(PLAN, 'ok')
 
 
+def open_loop_drift(state: np.ndarray, planned: np.ndarray, time_left: float) -> float:
+    """
+    Return how far [m] the vehicle gets from a plan whose forces it follows open loop.
+
+    Both move under the same forces, so the gap is ``dp + dv t`` for the position and velocity
+    errors ``dp``, ``dv`` of ``state`` against the ``planned`` state now; its size is convex
+    in ``t``, so the largest over the ``time_left`` [s] is at one end.
+    """
+    gap = np.asarray(state, dtype=float) - np.asarray(planned, dtype=float)
+    return max(float(np.hypot(*gap[0:2])), float(np.hypot(*(gap[0:2] + gap[2:4] * time_left))))
+
+
+def serves_target(plan_goal: np.ndarray, inputs: PlannerInputs, tolerance: float) -> bool:
+    """
+    Tell whether a plan solved toward ``plan_goal`` is for the present goal or path.
+
+    A goal: within ``tolerance`` [m] of it. A path: its carrot moves along as the vehicle
+    does, so the plan's goal must lie within ``tolerance`` of the path.
+    """
+    if inputs.path is None:
+        return float(np.hypot(*(plan_goal - inputs.goal))) <= tolerance
+    path = inputs.path
+    nearest = path.point_at(path.nearest(plan_goal, 0.0, path.length))
+    return float(np.hypot(*(plan_goal - nearest))) <= tolerance
+
+
+def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerConfig
+                ) -> tuple[int, str]:
+    """
+    Return the step of ``plan`` to follow at ``inputs.now``, or ``-1`` and why there is none.
+
+    Step ``i`` is the one whose force is held from ``t_solved + i dt``: the time since the
+    solve rounded to steps. A plan that has run out (or lies in the future: a clock that went
+    back), is for another goal or that the vehicle has left (:func:`open_loop_drift` above
+    ``failure_drift_tolerance``) is not followed.
+    """
+    if plan is None:
+        return -1, 'no previous plan'
+    steps = len(plan.controls)
+    step = int(round((inputs.now - plan.t_solved) / plan.dt))
+    if not 0 <= step < steps:
+        return -1, f'the last plan ({inputs.now - plan.t_solved:.2f} s old) has run out'
+    if not serves_target(plan.goal, inputs, config.goal_tolerance):
+        return -1, 'the last plan was for another goal'
+    drift = open_loop_drift(inputs.state, plan.trajectory[step], (steps - step) * plan.dt)
+    if drift > config.failure_drift_tolerance:
+        return -1, f'the vehicle would be {drift:.2f} m off the last plan'
+    return step, ''
+
+
+def failed_solve(planner: Planner, inputs: PlannerInputs, result) -> Command:
+    """
+    Return the command after a failed solve: the last plan's present step, or the brake.
+
+    Following, the command's result is the failed ``result`` with the plan's force of that
+    step and the rest of the plan as its trajectory (what is sent and published); ``ok`` stays
+    false. Each outcome has its own reason, logged at most every ``FAILURE_THROTTLE_S``.
+    """
+    config = planner.config
+    why = 'failure_action brake'
+    if config.failure_action == 'follow_last_plan':
+        step, why = follow_step(planner.last_plan, inputs, config)
+        if step >= 0:
+            plan = planner.last_plan
+            force = np.clip(plan.controls[step], -config.u_max, config.u_max)
+            followed = dataclasses.replace(
+                result, force=force, trajectory=plan.trajectory[step:].copy(),
+                controls=plan.controls[step:].copy(),
+                status=f'following the last plan, step {step} of {len(plan.controls)} '
+                       f'({result.status})')
+            return Command(force, Decision(
+                FOLLOW, 'solver_failed_following_plan', f'MPC {result.status}: following the '
+                f'last plan (step {step} of {len(plan.controls)})', True, FAILURE_THROTTLE_S),
+                followed)
+    return Command(np.asarray(result.force, dtype=float), Decision(
+        BRAKE, 'solver_failed_brake', f'MPC {result.status}: braking ({why})', True,
+        FAILURE_THROTTLE_S), result)
+
+
 def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig) -> Command:
     """
     Decide, then act: zero force, the brake, or the MPC's first force.
 
-    A solve that did not succeed gives the MPC's brake result with the decision
-    ``solver_failed`` (the result's ``status`` says why). With a path, its carrot is advanced
+    A solve that did not succeed gives :func:`failed_solve`: the last plan's present step
+    (``solver_failed_following_plan``) or the MPC's brake result (``solver_failed_brake``;
+    the result's ``status`` says why the solve failed). With a path, its carrot is advanced
     first (whatever the decision, so progress follows the vehicle) and is the MPC's goal.
     """
     target = inputs.goal
@@ -216,5 +311,5 @@ def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig)
         return Command(planner.brake_command(inputs.state), decision)
     result = planner.solve(inputs.state, target, inputs.tracks, inputs.now)
     if not result.ok:
-        decision = Decision(BRAKE, 'solver_failed', f'MPC {result.status}', True, 2.0)
+        return failed_solve(planner, inputs, result)
     return Command(np.asarray(result.force, dtype=float), decision, result)

@@ -343,7 +343,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
                 max_frames: int = 0, perception: Any = None,
                 deterministic: bool = False,
                 node_config: PlannerNodeConfig | None = None,
-                path: np.ndarray | None = None) -> EpisodeResult:
+                path: np.ndarray | None = None,
+                planner_factory: Any = None) -> EpisodeResult:
     """
     Run one closed-loop episode until the goal is reached, a collision or the time limit.
 
@@ -365,6 +366,8 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
     :param path: a global path (n, 2) [m] the planner follows instead of tracking the goal
         (:class:`ReferencePath`, as a ``nav_msgs/Path`` in the node); the sim still ends the
         episode at the scenario's goal, so give a path that ends there.
+    :param planner_factory: builds the planner from its config instead of ``MpcPlanner``
+        (experiments that inject solver failures, ``ellipsoid_tools.failure_bench``).
     """
     if isinstance(scenario, str):
         scenario = load_scenario(scenario)
@@ -381,7 +384,7 @@ def run_episode(scenario: Any, perception_config: PerceptionConfig | None = None
         from ellipsoid_perception.pipeline import EllipsoidPerception
         perception = EllipsoidPerception(perception_config)
     front = PerceptionFrontEnd(perception)     # the sim's points are in the fixed frame
-    planner = MpcPlanner(point_planner_config(planner_config, rules))
+    planner = (planner_factory or MpcPlanner)(point_planner_config(planner_config, rules))
     goal = np.asarray(scenario.goal, dtype=float)[:2]
     reference = ReferencePath(path) if path is not None else None
 

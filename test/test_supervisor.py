@@ -69,6 +69,8 @@ class FakeResult:
     force: np.ndarray
     ok: bool = True
     status: str = 'ok'
+    trajectory: np.ndarray = field(default_factory=lambda: np.zeros((1, 4)))
+    controls: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass
@@ -78,6 +80,7 @@ class FakePlanner:
     result: FakeResult = field(default_factory=lambda: FakeResult(np.array([3.0, -1.0])))
     config: PlannerConfig = field(default_factory=PlannerConfig)
     solves: list = field(default_factory=list)
+    last_plan: object = None
 
     def brake_command(self, state):
         return -10.0 * np.asarray(state)[2:4]
@@ -110,11 +113,12 @@ def test_a_plan_solves_with_the_inputs_and_sends_the_first_force():
     assert tracks == WALL and t_now == 10.0 and np.array_equal(goal, GOAL)
 
 
-def test_a_failed_solve_is_reported_as_a_brake_with_its_status():
+def test_a_failed_solve_without_a_previous_plan_is_reported_as_a_brake_with_its_status():
     planner = FakePlanner(FakeResult(np.array([-10.0, 5.0]), ok=False,
                                      status='brake: solver failed (Infeasible_Problem_Detected)'))
     command = supervise(planner, fresh(), RULES)
-    assert (command.decision.action, command.decision.reason) == (BRAKE, 'solver_failed')
+    assert (command.decision.action, command.decision.reason) == (BRAKE, 'solver_failed_brake')
+    assert 'no previous plan' in command.decision.message
     assert 'Infeasible' in command.decision.message and command.decision.warn
     assert_allclose(command.force, [-10.0, 5.0])
     assert command.result is planner.result
