@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 
 from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
-from ellipsoid_planner.supervisor import Command, PLAN
+from ellipsoid_planner.supervisor import Command, FOLLOW, PLAN
 import numpy as np
 
 UNICYCLE = 'unicycle'
@@ -84,10 +84,11 @@ def twist_command(command: Command, heading: float, rules: PlannerNodeConfig) ->
     """
     Return the ``[v, omega]`` of one control period from the supervisor's ``command``.
 
-    A planned period: the twist of the plan's next velocity of ``P`` (``trajectory[1]``);
-    anything else: ``(0, 0)`` (module docstring).
+    A planned period, or one following the last plan after a failed solve: the twist of the
+    plan's next velocity of ``P`` (``trajectory[1]``); anything else: ``(0, 0)`` (module
+    docstring).
     """
-    if command.decision.action != PLAN or command.result is None:
+    if command.decision.action not in (PLAN, FOLLOW) or command.result is None:
         return np.zeros(2)
     return twist_for_velocity(np.asarray(command.result.trajectory)[1, 2:4], heading,
                               rules.unicycle_lookahead_m, rules.unicycle_max_speed_mps,
