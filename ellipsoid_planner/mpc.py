@@ -444,13 +444,35 @@ class MpcPlanner:
         return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
 
     # ------------------------------------------------------------ warm start
+    def _plan_guess(self, state: np.ndarray, t_now: float) -> dict[str, np.ndarray] | None:
+        """
+        Return the rest of :attr:`last_plan` from ``t_now`` as a primal guess, or None.
+
+        After failed solves with ``failure_action: follow_last_plan`` the vehicle has been
+        following that plan, so its rest (padded at its end state, at rest with the terminal
+        set, zero force and slack) is a nearly feasible start. A cold detour guess from a
+        vehicle at 8 m/s next to an ellipse led IPOPT to plans with slacks of 1-7 that drove
+        into it (random seeds 1007, 1015 with injected failure bursts).
+        """
+        plan = self.last_plan
+        if plan is None or self.config.failure_action != 'follow_last_plan':
+            return None
+        step = int(round((t_now - plan.t_solved) / plan.dt))
+        if not 0 < step < self.horizon:
+            return None
+        x = np.concatenate([plan.trajectory[step:], np.repeat(plan.trajectory[-1:], step, 0)])
+        u = np.concatenate([plan.controls[step:], np.zeros((step, N_INPUT))])
+        x[0] = state
+        return {'x0': np.concatenate([x.ravel(), u.ravel(), np.zeros(self._n_s)])}
+
     def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
                        fresh: list[bool]) -> dict[str, np.ndarray]:
         """
-        Return the shifted previous solution (primal and dual), or a cold detour guess.
+        Return the shifted previous solution (primal and dual), or a cold guess.
 
-        The cold guess (the straight line to the goal pushed out of obstacles, no duals) is
-        used on the first solve and after a failure; the cold solver then runs.
+        The cold guess (the guide path, else the straight line to the goal pushed out of
+        obstacles, no duals) is used on the first solve and after a failure (unless the rest
+        of the last plan is, :meth:`_plan_guess`); the cold solver then runs.
         """
         n, m = self.horizon, self.n_slots
         prev = self._previous if self.config.warm_start else None
@@ -587,14 +609,16 @@ class MpcPlanner:
         lbx[:N_STATE] = ubx[:N_STATE] = state
         slack_ub = ubx[self._n_x + self._n_u:].reshape(self.horizon, self.n_slots)
         slack_ub[:, ~active] = 0.0
-        guess = self._initial_guess(state, goal, obs, fresh)
+        # after a failure (no previous solution) the rest of the followed plan, if any
+        plan_guess = self._plan_guess(state, t_now) if self._previous is None else None
+        guess = plan_guess or self._initial_guess(state, goal, obs, fresh)
         lbg = np.zeros((self.horizon, N_STATE + self.n_slots))
         lbg[:, N_STATE:] = 1.0
         ubg = np.zeros_like(lbg)
         ubg[:, N_STATE:] = np.inf
         bounds = {'p': params, 'lbx': lbx, 'ubx': ubx, 'lbg': lbg.ravel(), 'ubg': ubg.ravel()}
         attempt = self._run_solver(bounds, guess)
-        if self._guide_path is not None and 'lam_g0' in guess and (
+        if self._guide_path is not None and ('lam_g0' in guess or plan_guess) and (
                 not attempt.usable or attempt.max_slack > self.config.guide_retry_slack):
             # A failed solve, or a plan that cuts through an ellipse: also try the local
             # minimum that goes the guide's way round, keep the cheaper usable one.

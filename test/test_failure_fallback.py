@@ -183,3 +183,26 @@ def test_reset_forgets_the_last_plan():
     assert planner.last_plan is not None and math.isclose(planner.last_plan.t_solved, 0.0)
     planner.reset()
     assert planner.last_plan is None
+
+
+@pytest.mark.parametrize('action', ['follow_last_plan', 'brake'])
+def test_after_a_failure_the_next_solve_starts_from_the_rest_of_the_followed_plan(action):
+    """Following, the rest of the plan is the cold start (a detour guess at speed misled it)."""
+    config = replace(PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml'),
+                     max_cpu_time=1e3, failure_action=action)
+    planner = MpcPlanner(config)
+    goal = np.array([8.0, 0.0])
+    assert planner.solve(np.array([0.0, 0.0, 3.0, 0.0]), goal, (), 0.0).ok
+    plan = planner.last_plan
+    planner._previous = None                       # what a failed solve leaves
+    here = plan.trajectory[3]
+    guess = planner._plan_guess(here, 3 * plan.dt)
+    if action == 'brake':
+        assert guess is None
+        return
+    states = guess['x0'][:4 * (STEPS + 1)].reshape(STEPS + 1, 4)
+    assert_allclose(states[:STEPS - 2], plan.trajectory[3:])
+    assert_allclose(states[STEPS - 2:], np.repeat(plan.trajectory[-1:], 3, 0))
+    assert planner._plan_guess(here, STEPS * plan.dt) is None        # run out
+    result = planner.solve(here, goal, (), 3 * plan.dt)
+    assert result.ok and result.max_slack < 1e-6
