@@ -151,7 +151,7 @@ class PlannerConfig:
         'a second solve starts cold from the guide path and the cheaper usable plan is kept',
         low=0.0)
     failure_action: str = describe(
-        'follow_last_plan', "What a failed solve (CPU or iteration cap, infeasible, error) "
+        'follow_last_plan', 'What a failed solve (CPU or iteration cap, infeasible, error) '
         "sends: 'follow_last_plan' the last successful plan's force of the present step (that "
         'plan was checked against the predicted obstacles; with terminal_speed 0 it ends at '
         'rest), the brake once it has run out or when it is unusable (none, another goal, the '
