@@ -143,6 +143,24 @@ class MpcResult:
     guide_engaged: bool = False    # the guide replaced the goal by a virtual one
 
 
+@dataclass(frozen=True)
+class LastPlan:
+    """
+    The last successful plan, kept through failed solves for the supervisor to follow.
+
+    A failed solve forgets the warm start (the next solve starts cold) but not this: the plan
+    was checked against the obstacles' predicted motion and, with ``terminal_speed`` 0, ends
+    at rest, so its rest is a safe command while it lasts
+    (:func:`ellipsoid_planner.supervisor.supervise`, ``failure_action``).
+    """
+
+    t_solved: float          # the ``t_now`` it was solved for [s]
+    goal: np.ndarray         # (2,) the goal ``solve`` was given [m] (before window and guide)
+    trajectory: np.ndarray   # (N+1, 4) predicted [px, py, vx, vy], row i at t_solved + i dt
+    controls: np.ndarray     # (N, 2) forces [N], row i held over [t_solved + i dt, + dt)
+    dt: float                # the plan's step [s]
+
+
 @dataclass
 class _Attempt:
     """One IPOPT run inside a solve."""
@@ -303,9 +321,10 @@ class MpcPlanner:
 
     # ------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the previous solution (the next solve starts cold)."""
+        """Forget the previous solution (the next solve starts cold) and the last plan."""
         self._previous: dict[str, np.ndarray] | None = None
         self._slot_ids = [None] * self.n_slots
+        self.last_plan: LastPlan | None = None
 
     def brake_command(self, state: np.ndarray) -> np.ndarray:
         """Return the safe brake force [N] for ``state`` (see :func:`brake_command`)."""
@@ -425,13 +444,35 @@ class MpcPlanner:
         return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
 
     # ------------------------------------------------------------ warm start
+    def _plan_guess(self, state: np.ndarray, t_now: float) -> dict[str, np.ndarray] | None:
+        """
+        Return the rest of :attr:`last_plan` from ``t_now`` as a primal guess, or None.
+
+        After failed solves with ``failure_action: follow_last_plan`` the vehicle has been
+        following that plan, so its rest (padded at its end state, at rest with the terminal
+        set, zero force and slack) is a nearly feasible start. A cold detour guess from a
+        vehicle at 8 m/s next to an ellipse led IPOPT to plans with slacks of 1-7 that drove
+        into it (random seeds 1007, 1015 with injected failure bursts).
+        """
+        plan = self.last_plan
+        if plan is None or self.config.failure_action != 'follow_last_plan':
+            return None
+        step = int(round((t_now - plan.t_solved) / plan.dt))
+        if not 0 < step < self.horizon:
+            return None
+        x = np.concatenate([plan.trajectory[step:], np.repeat(plan.trajectory[-1:], step, 0)])
+        u = np.concatenate([plan.controls[step:], np.zeros((step, N_INPUT))])
+        x[0] = state
+        return {'x0': np.concatenate([x.ravel(), u.ravel(), np.zeros(self._n_s)])}
+
     def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
                        fresh: list[bool]) -> dict[str, np.ndarray]:
         """
-        Return the shifted previous solution (primal and dual), or a cold detour guess.
+        Return the shifted previous solution (primal and dual), or a cold guess.
 
-        The cold guess (the straight line to the goal pushed out of obstacles, no duals) is
-        used on the first solve and after a failure; the cold solver then runs.
+        The cold guess (the guide path, else the straight line to the goal pushed out of
+        obstacles, no duals) is used on the first solve and after a failure (unless the rest
+        of the last plan is, :meth:`_plan_guess`); the cold solver then runs.
         """
         n, m = self.horizon, self.n_slots
         prev = self._previous if self.config.warm_start else None
@@ -534,7 +575,8 @@ class MpcPlanner:
         Plan from ``state`` to ``goal`` around ``tracks``; return the first force and the plan.
 
         Never raises on bad numbers and never returns NaN: non-finite input, a solver failure or
-        a timeout gives the brake command with ``ok=False`` and a status saying why. An
+        a timeout gives the brake command with ``ok=False`` and a status saying why; the last
+        successful plan stays in :attr:`last_plan` (the supervisor may follow it instead). An
         IPOPT result that is only 'acceptable' is used when all its values are finite.
 
         :param state: ``[px, py, vx, vy]`` [m, m/s] in the fixed frame.
@@ -553,6 +595,7 @@ class MpcPlanner:
             return self._brake(state, start, 'brake: non-finite or malformed goal')
         if not math.isfinite(t_now):
             return self._brake(state, start, 'brake: non-finite time')
+        requested_goal = goal.copy()
         goal = window_goal(state[0:2], goal, self.config.guide_window)
         if not np.all(np.isfinite(goal)):
             return self._brake(state, start, 'brake: goal out of range')
@@ -566,14 +609,16 @@ class MpcPlanner:
         lbx[:N_STATE] = ubx[:N_STATE] = state
         slack_ub = ubx[self._n_x + self._n_u:].reshape(self.horizon, self.n_slots)
         slack_ub[:, ~active] = 0.0
-        guess = self._initial_guess(state, goal, obs, fresh)
+        # after a failure (no previous solution) the rest of the followed plan, if any
+        plan_guess = self._plan_guess(state, t_now) if self._previous is None else None
+        guess = plan_guess or self._initial_guess(state, goal, obs, fresh)
         lbg = np.zeros((self.horizon, N_STATE + self.n_slots))
         lbg[:, N_STATE:] = 1.0
         ubg = np.zeros_like(lbg)
         ubg[:, N_STATE:] = np.inf
         bounds = {'p': params, 'lbx': lbx, 'ubx': ubx, 'lbg': lbg.ravel(), 'ubg': ubg.ravel()}
         attempt = self._run_solver(bounds, guess)
-        if self._guide_path is not None and 'lam_g0' in guess and (
+        if self._guide_path is not None and ('lam_g0' in guess or plan_guess) and (
                 not attempt.usable or attempt.max_slack > self.config.guide_retry_slack):
             # A failed solve, or a plan that cuts through an ellipse: also try the local
             # minimum that goes the guide's way round, keep the cheaper usable one.
@@ -597,6 +642,8 @@ class MpcPlanner:
         controls = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
         slack = w[self._n_x + self._n_u:]
         force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
+        self.last_plan = LastPlan(t_now, requested_goal, trajectory.copy(), controls.copy(),
+                                  self.config.dt)
         return MpcResult(force=force, trajectory=trajectory.copy(), status='ok', ok=True,
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=len(selected), solver_status=solver_status,

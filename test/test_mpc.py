@@ -296,9 +296,14 @@ def test_the_defaults_are_planner_yaml_the_fast_profile():
 
 
 def test_the_table_i_files_differ_from_the_default_only_in_their_costs_and_guide():
-    """planner_table1.yaml = Table I costs + guide; planner_paper.yaml = Table I, no guide."""
+    """
+    planner_table1.yaml = Table I costs + guide; planner_paper.yaml = Table I, no guide.
+
+    The paper profile also brakes on a failed solve: its plans do not end at rest, so the rest
+    of the last plan is no safe fallback past its end.
+    """
     assert _differences(TABLE1) == TABLE_I_COSTS
-    assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False}
+    assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False, 'failure_action': 'brake'}
     for profile in (TABLE1, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
             20, 0.15, 20.0, 20.0, 1.0)
