@@ -4,27 +4,27 @@ The closed loop in lidar sensing (issue 16): the sim's lidar -> perception_lidar
 Map-5 in lidar sensing (360 beams, no noise, the sim's defaults) collided at t = 1.6 s before the
 supervisor's bridged-ellipse rule: the laser's clusters joined the top wall and the pluses into
 one 19 m x 6 m ellipse with the vehicle inside it, whose collision slack pushed the vehicle out
-through the plus at x = -2 m. The planner is pinned to the Table I + guide profile (quadratic
-Q = I4 cost) so the test does not move with the default profile.
+through the plus at x = -2 m. The planner is the default (fast) profile, read from
+config/planner.yaml; with it the rule-off episode collides at frame 22 and the rule-on one
+reaches in ~3.2 s with the rule firing in ~7 frames (Table I + guide: collided at frame 89 /
+reached in 8.3 s with 2 frames).
 """
 from pathlib import Path
 
 from ellipsoid_perception.config import PerceptionConfig
-from ellipsoid_planner.config import config_replace, PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_tools.closed_loop import CONTACT_KINDS, run_episode
 from sim_world.config import SimConfig
 from sim_world.scenario import load_scenario
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
-TABLE_ONE_GUIDE = config_replace(PlannerConfig(), position_cost='quadratic',
-                                 q_diag=[1.0, 1.0, 1.0, 1.0], p_diag=[0.1, 0.1],
-                                 terminal_speed=1000.0, guide=True)
+DEFAULT_PLANNER = PlannerConfig.from_yaml(CONFIG / 'planner.yaml')
 
 
 def _map5_lidar(rules: PlannerNodeConfig, max_frames: int = 0):
     return run_episode(load_scenario('map-5'),
                        PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml'),
-                       TABLE_ONE_GUIDE, SimConfig(sensing_mode='lidar'), measure_velocity=False,
+                       DEFAULT_PLANNER, SimConfig(sensing_mode='lidar'), measure_velocity=False,
                        deterministic=True, node_config=rules, max_frames=max_frames)
 
 
@@ -39,7 +39,7 @@ def test_map5_in_lidar_sensing_reaches_the_goal_leaving_bridged_ellipses_out():
 
 def test_map5_in_lidar_sensing_collides_with_the_bridged_ellipses_kept():
     """The same episode with the rule off: the mechanism the rule fixes, seen."""
-    result = _map5_lidar(PlannerNodeConfig(bridged_ellipse_depth=0.0), max_frames=60)
+    result = _map5_lidar(PlannerNodeConfig(bridged_ellipse_depth=0.0), max_frames=40)
     assert result.status == 'collided', result.summary()
     assert result.contact in CONTACT_KINDS
     assert int(result.bridged_ellipses.sum()) == 0
