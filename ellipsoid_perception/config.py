@@ -170,6 +170,20 @@ class SegmentationConfig:
         'a laser (apart by up to a stride). A longer segment (a wall) never joins a neighbour '
         'beyond the beam-spacing gap, so a person next to a wall stays apart. 0 = off',
         low=0.0, high=5.0)
+    track_margin_m: float = describe(
+        0.0, 'Track-guided grouping: segments most of whose points lie inside the predicted '
+        'ellipse of one confirmed track, its semi-axes grown by this [m], are one segment: '
+        'one tracked object seen in pieces (a rotating cross hiding its own arms, a leg a '
+        'stride ahead of the other). Keep it below the gap that must stay open: a person '
+        'walking 0.25 m from a wall is outside the wall ellipse grown by less, and a union '
+        'is never wider than the ellipse of its track plus the margin. 0 = off',
+        low=0.0, high=2.0)
+    track_min_share: float = describe(
+        0.5, 'With track_margin_m: the share of the points of a segment that must lie inside '
+        'the grown ellipse for it to be a piece of that track', above=0.0, high=1.0)
+    track_min_age: int = describe(
+        2, 'With track_margin_m: only tracks matched at least this many frames guide the '
+        'grouping (a one-frame track may be a piece itself)', low=1)
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')

@@ -29,7 +29,8 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
-from ellipsoid_perception.segmentation import segment_labels, single_segments, split_labels
+from ellipsoid_perception.segmentation import (segment_labels, single_segments, split_labels,
+                                               track_groups)
 import numpy as np
 
 _LOG = logging.getLogger(__name__)
@@ -210,7 +211,7 @@ class EllipsoidPerception:
         """
         started = time.perf_counter()
         with self._limited_threads():
-            ellipses = self._ellipses(points_xy, sensor_xy)
+            ellipses = self._ellipses(points_xy, sensor_xy, float(stamp))
             tick = time.perf_counter()
             if self._point_sets is not None:
                 tracks = self._tracker.update(ellipses, float(stamp), self._point_sets)
@@ -275,8 +276,13 @@ class EllipsoidPerception:
         return self._thread_pools.limit(limits=int(self.config.max_threads))
 
     # ------------------------------------------------------------------ stages
-    def _ellipses(self, points_xy: np.ndarray, sensor_xy: np.ndarray | None) -> list[Ellipse]:
-        """Validate, cluster, fit and refine; fill ``last_stats`` (all but tracking/total)."""
+    def _ellipses(self, points_xy: np.ndarray, sensor_xy: np.ndarray | None,
+                  stamp: float | None = None) -> list[Ellipse]:
+        """
+        Validate, cluster, fit and refine; fill ``last_stats`` (all but tracking/total).
+
+        ``stamp`` [s] is the frame's, for the track-guided grouping (None: no tracks guide it).
+        """
         stats = FrameStats()
         self.last_stats = stats
         stats.n_points_in = int(np.asarray(points_xy).shape[0]) if np.ndim(points_xy) else 0
@@ -288,7 +294,7 @@ class EllipsoidPerception:
             return []
 
         tick = time.perf_counter()
-        labels, segment_of = self._segmented_labels(points, sensor_xy)
+        labels, segment_of = self._segmented_labels(points, sensor_xy, stamp)
         stats.n_segments = 0 if segment_of is None else int(segment_of.max()) + 1
         order = np.argsort(labels, kind='stable')
         bounds = np.flatnonzero(np.diff(labels[order])) + 1
@@ -324,21 +330,27 @@ class EllipsoidPerception:
         stats.refinement_ms = (time.perf_counter() - tick) * 1e3
         return ellipses
 
-    def _segmented_labels(self, points: np.ndarray, sensor_xy: np.ndarray | None
-                          ) -> tuple[np.ndarray, np.ndarray | None]:
+    def _segmented_labels(self, points: np.ndarray, sensor_xy: np.ndarray | None,
+                          stamp: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
         """
         Return contiguous cluster labels and the segment of each cluster (None: unsegmented).
 
         With segmentation, the clusterer sees only the points of the segments too big for one
         ellipse (:func:`~ellipsoid_perception.segmentation.single_segments`; one fit, so its
         warm start carries over frames), its labels are split where they span segments, and
-        every other segment is one cluster.
+        every other segment is one cluster. With ``track_margin_m`` the pieces of one tracked
+        object are one segment first (:func:`~ellipsoid_perception.segmentation.track_groups`,
+        the tracker's ellipses carried to ``stamp``).
         """
         config = self.config.segmentation
         sensor = _usable_position(sensor_xy)
         if not config.enabled or sensor is None:
             return self._cluster(points), None
         segments = segment_labels(points, sensor, config)
+        predict = getattr(self._tracker, 'predicted_ellipses', None)  # a TrackerLike may lack it
+        if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
+            segments = track_groups(points, segments, predict(stamp, config.track_min_age),
+                                    config)
         labels = np.zeros_like(segments)
         mixture = ~single_segments(points, segments, config)
         if mixture.any():

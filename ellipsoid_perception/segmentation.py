@@ -18,6 +18,7 @@ it from the pose it places the frame with); without it there is no segmentation.
 """
 from __future__ import annotations
 
+from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception.config import SegmentationConfig
 import numpy as np
 from scipy.spatial import cKDTree
@@ -190,6 +191,38 @@ def single_segments(points: np.ndarray, segments: np.ndarray, config: Segmentati
     extent = segment_extents(points, segments)
     single = (count < config.min_points_to_cluster) | (extent <= config.single_extent_m)
     return single[segments]
+
+
+def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellipse],
+                 config: SegmentationConfig) -> np.ndarray:
+    """
+    Return the segments with the pieces of one tracked object joined, contiguous ``0..S-1``.
+
+    A segment is a piece of the track whose predicted ellipse, each semi-axis grown by
+    ``track_margin_m``, holds the largest share of its points, if that share is at least
+    ``track_min_share``; the pieces of one track become one segment. Each segment joins at
+    most one track, so two tracks are never chained into one group, and a segment inside no
+    grown ellipse (a person beside a wall: the wall's ellipse is thin and the margin is
+    smaller than the gap) stays apart. The joined points lie inside the grown ellipse, so the
+    union is never much larger than what the track already covered.
+
+    :param predicted: the tracks' ellipses carried to this frame's stamp.
+    """
+    if config.track_margin_m <= 0.0 or not predicted or segments.size == 0:
+        return segments
+    count = int(segments.max()) + 1
+    sizes = np.bincount(segments, minlength=count).astype(float)
+    shares = np.zeros((len(predicted), count))
+    margin = config.track_margin_m
+    for row, ellipse in enumerate(predicted):
+        grown = Ellipse(ellipse.cx, ellipse.cy, ellipse.r1 + margin, ellipse.r2 + margin,
+                        ellipse.theta)
+        inside = grown.contains(points)
+        shares[row] = np.bincount(segments[inside], minlength=count) / sizes
+    owner = np.argmax(shares, axis=0)
+    owned = shares[owner, np.arange(count)] >= config.track_min_share
+    group = np.where(owned, owner, len(predicted) + np.arange(count))
+    return np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
 
 
 def split_labels(segments: np.ndarray, labels: np.ndarray) -> np.ndarray:

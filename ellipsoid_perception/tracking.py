@@ -307,6 +307,28 @@ class Tracker:
         self._last_output = self._output(stamp)
         return list(self._last_output)
 
+    def predicted_ellipses(self, stamp: float, min_age: int = 1) -> list[Ellipse]:
+        """
+        Return where each track's ellipse is expected at ``stamp`` [s], without changing state.
+
+        The last measured shape, its centre and angle carried by the filtered velocities over
+        the time since the last frame; only tracks matched at least ``min_age`` frames and
+        still kept (coasting ones included). For the track-guided grouping of the segments
+        (:func:`~ellipsoid_perception.segmentation.track_groups`), which runs before this
+        frame's ``update``. Empty on the first frame and when time went backwards.
+        """
+        if self._stamp is None or stamp < self._stamp:
+            return []
+        dt = float(stamp) - self._stamp
+        out = []
+        for track in self._tracks:
+            if track.age < min_age:
+                continue
+            x = track.kf.x
+            out.append(Ellipse(float(x[0] + x[3] * dt), float(x[1] + x[4] * dt), track.r1,
+                               track.r2, wrap_angle_pi(float(x[2] + x[5] * dt))))
+        return out
+
     # ---- steps -----------------------------------------------------------------------------
     def _keeps(self, track: _TrackState) -> bool:
         """

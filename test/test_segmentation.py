@@ -8,10 +8,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception import segmentation
 from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from ellipsoid_perception.segmentation import segment_labels, split_labels
+from ellipsoid_perception.segmentation import segment_labels, split_labels, track_groups
 import numpy as np
 import pytest
 
@@ -206,3 +207,80 @@ def test_config_rules_refuse_impossible_segmentation_values():
         setattr(config.segmentation, field, value)
         with pytest.raises(ValueError, match=field):
             config.validate()
+
+
+def stride_apart_legs(gap_m: float = 0.45) -> tuple[np.ndarray, np.ndarray]:
+    """Return the returns of two legs ``gap_m`` apart at 1.5 m and a mask of the first leg."""
+    bearings = np.arange(-40, 41) * BEAM_RAD
+    first = circle_ranges(bearings, (1.5, gap_m / 2.0 + 0.06), 0.06)
+    second = circle_ranges(bearings, (1.5, -gap_m / 2.0 - 0.06), 0.06)
+    ranges = np.minimum(first, second)
+    keep = np.isfinite(ranges)
+    return scan_points(ranges, bearings, 4), (first <= second)[keep]
+
+
+def person_track() -> Ellipse:
+    """Return a person's tracked ellipse between the legs: thin, its long axis across them."""
+    return Ellipse(1.45, 0.0, 0.05, 0.25, np.pi / 2.0)
+
+
+def test_track_groups_join_the_pieces_of_one_tracked_object():
+    points, _ = stride_apart_legs()
+    config = lidar_config()
+    segments = segment_labels(points, SENSOR, config)
+    assert len(np.unique(segments)) == 2            # a stride wider than part_gap_m: apart
+    config.track_margin_m = 0.25
+    joined = track_groups(points, segments, [person_track()], config)
+    assert len(np.unique(joined)) == 1
+    assert len(np.unique(track_groups(points, segments, [], config))) == 2
+    config.track_margin_m = 0.0                     # off: the segments as they were
+    assert np.array_equal(track_groups(points, segments, [person_track()], config), segments)
+
+
+def test_a_wall_track_joins_its_own_pieces_but_not_the_person_a_quarter_metre_before_it():
+    bearings = (np.arange(-40, 41) + 0.3) * BEAM_RAD
+    person = circle_ranges(bearings, (3.85, 0.0), 0.15)   # its back 0.25 m before the wall
+    wall = wall_ranges(bearings, 4.25)
+    points = scan_points(np.minimum(person, wall), bearings, 0)
+    is_person = person <= wall
+    tracks = [Ellipse(4.25, 0.0, 0.03, 3.6, np.pi / 2.0), Ellipse(3.75, 0.0, 0.05, 0.15, 1.5)]
+    config = lidar_config()
+    segments = segment_labels(points, SENSOR, config)
+    assert len(np.unique(segments)) == 3            # the person cuts the wall in two
+    for margin, swallowed in ((0.25, False), (0.6, True)):   # 0.6 m: wider than the gap
+        config.track_margin_m = margin
+        joined = track_groups(points, segments, tracks, config)
+        assert len(np.unique(joined[~is_person])) == 1       # the wall's pieces: one segment
+        assert np.isin(joined[~is_person], joined[is_person]).any() == swallowed
+
+
+def test_a_segment_joins_one_track_only_so_two_tracks_never_chain():
+    points = np.array([[0.0, 0.0], [0.1, 0.0], [0.5, 0.0], [0.6, 0.0], [1.0, 0.0], [1.1, 0.0]])
+    segments = np.array([0, 0, 1, 1, 2, 2])
+    config = SegmentationConfig(track_margin_m=0.05)
+    left = Ellipse(0.3, 0.0, 0.1, 0.35, 0.0)        # holds segments 0 and 1
+    right = Ellipse(0.8, 0.0, 0.1, 0.35, 0.0)       # holds segments 1 and 2
+    joined = track_groups(points, segments, [left, right], config)
+    assert len(np.unique(joined)) == 2
+    assert joined[0] == joined[2] and joined[4] != joined[0]
+
+
+def broken_bar(hidden: bool) -> np.ndarray:
+    """Return the returns of a 3 m bar at x = 3 m; ``hidden``: its middle 0.4 m occluded."""
+    bearings = np.arange(-30, 31) * BEAM_RAD
+    ranges = np.where(np.abs(3.0 * np.tan(bearings)) <= 1.5, wall_ranges(bearings, 3.0), np.inf)
+    points = scan_points(ranges, bearings, 5)
+    return points[np.abs(points[:, 1]) > 0.2] if hidden else points
+
+
+def test_the_pipeline_keeps_a_tracked_bar_seen_in_two_pieces_one_segment():
+    counts = {}
+    for margin in (0.0, 0.2):
+        config = lidar_perception()
+        config.segmentation.track_margin_m = margin
+        perception = EllipsoidPerception(config)
+        for stamp in (0.0, 0.1):
+            perception.update(broken_bar(False), stamp, sensor_xy=SENSOR)
+        perception.update(broken_bar(True), 0.2, sensor_xy=SENSOR)
+        counts[margin] = perception.last_stats.n_segments
+    assert counts == {0.0: 2, 0.2: 1}

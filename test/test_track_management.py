@@ -180,3 +180,20 @@ def test_only_a_track_faster_than_the_threshold_is_pulled_toward_its_prediction(
     assert tracker._weak_prior(track, predicted) is None
     track.kf.x[3:5] = (0.0, 1.2)     # a mover
     assert tracker._weak_prior(track, predicted) is predicted
+
+
+def test_predicted_ellipses_carry_the_tracks_to_the_stamp_and_change_nothing():
+    tracker = Tracker(TrackerConfig(measurement_noise_pos=0.01))
+    assert tracker.predicted_ellipses(0.0) == []                  # no frame yet
+    for k in range(6):                                            # 1 m/s along x
+        tracker.update([Ellipse(0.2 * k, 0.0, 0.1, 0.3, 0.0)], k * 0.2)
+    before = tracker.update([Ellipse(1.2, 0.0, 0.1, 0.3, 0.0)], 1.2)
+    state = tracker._tracks[0].kf.x.copy()
+    (ahead,) = tracker.predicted_ellipses(1.4)
+    assert abs(ahead.cx - (state[0] + 0.2 * state[3])) < 1e-9
+    assert abs(ahead.cx - 1.4) < 0.1 and abs(ahead.cy) < 0.05   # where it will be
+    assert (ahead.r1, ahead.r2) == (0.1, 0.3)
+    assert np.array_equal(tracker._tracks[0].kf.x, state)        # the state is untouched
+    assert tracker.predicted_ellipses(1.4, min_age=8) == []      # seen 7 frames only
+    assert tracker.predicted_ellipses(1.0) == []                  # before the last frame
+    assert [t.id for t in before] == [0]
