@@ -28,11 +28,13 @@ perception_node:
     # Range-adaptive segments first (ellipsoid_perception/segmentation.py): the VB-GMM and the
     # merges never cover two objects across a gap the beams show is empty (a person next to a
     # wall stays apart; without it the cloud-covariance prior above let 1.5-2.5 m ellipses take
-    # the Neato's person together with nearby structure in ~1 frame of 10). OFF for now: with
-    # today's tracker the pieces a rotating or non-convex obstacle breaks into (its arms hide
-    # each other, the view changes every frame) cost ids in sim lidar (ids / part 1.0-1.7 ->
-    # 4-6 on map-4 and random seeds 0, 4; docs/design.md §9). The values below are the ones
-    # to use when it is switched on.
+    # the Neato's person together with nearby structure in ~1 frame of 10). OFF for now: the
+    # pieces a rotating or non-convex obstacle breaks into (its arms hide each other, the view
+    # changes every frame) cost ids in sim lidar, even with the track-guided grouping below
+    # (ids / part at 20 Hz, maps 1.44 -> 2.28, random 1.12 -> 2.06: an arm's tip seen alone
+    # 1.5 m from the track's ellipse is a new track; docs/design.md §9), although the Neato
+    # person then keeps one id on both paths. The values below are the ones to use when it is
+    # switched on.
     segmentation:
       enabled: false
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
@@ -46,6 +48,13 @@ perception_node:
       single_extent_m: 1.0          # a person, a chair, a post: one ellipse, not pieces that
                                     # change every frame and break its track
       part_gap_m: 0.4               # such pieces closer than a stride are one object (two legs)
+      # Segments inside one tracked object's predicted ellipse grown by this [m] are one segment
+      # (segmentation.py track_groups): a Neato person whose legs were a stride > 0.4 m apart
+      # for a frame got a second id that took over (person under its main id 63 / 64 % ->
+      # 100 / 100 %, cloud / scan; sim ids per part 2.56 -> 2.28 maps, 2.38 -> 2.06 random, at
+      # 20 Hz, still above 1.44 / 1.12 with segmentation off). Below the 0.25 m a person keeps
+      # from a wall, so a wall track never takes the person (test_segmentation.py).
+      track_margin_m: 0.25
       merge_across_segments: false  # merges stay within a segment too
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
