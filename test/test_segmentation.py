@@ -281,7 +281,7 @@ def test_the_pipeline_keeps_a_tracked_bar_seen_in_two_pieces_one_segment():
         config.segmentation.track_margin_m = margin
         perception = EllipsoidPerception(config)
         for stamp in (0.0, 0.1):
-            perception.update(broken_bar(False), stamp, sensor_xy=SENSOR)
-        perception.update(broken_bar(True), 0.2, sensor_xy=SENSOR)
+            perception.update(broken_bar(False), stamp, sensor_origin=SENSOR)
+        perception.update(broken_bar(True), 0.2, sensor_origin=SENSOR)
         counts[margin] = perception.last_stats.n_segments
     assert counts == {0.0: 2, 0.2: 1}
