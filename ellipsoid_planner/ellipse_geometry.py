@@ -8,6 +8,7 @@ centre [m], minor and major semi-axes ``r1 <= r2`` [m], ``theta`` the angle of t
 """
 from __future__ import annotations
 
+from ellipsoid_common.ellipse import ellipse_level
 import numpy as np
 
 _BISECTION_STEPS = 48  # halves the root bracket 48 times: ~1e-14 of its length
@@ -142,3 +143,37 @@ def boundary_points(cx: float, cy: float, r1: float, r2: float, theta: float,
     c, s = np.cos(theta), np.sin(theta)
     local_x, local_y = r2 * np.cos(phi), r1 * np.sin(phi)
     return np.stack([cx + c * local_x - s * local_y, cy + s * local_x + c * local_y], axis=-1)
+
+
+def push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, r1: float,
+             r2: float, theta: float) -> np.ndarray:
+    """
+    Move ``point`` along ``±side`` to the boundary of an ellipse it lies inside.
+
+    Solves ``q(point + λ side) = 1``, a quadratic ``qa λ² + qb λ + qc = 0`` in λ, and takes the
+    root of smaller size (``+side`` on a tie); a point outside is returned unchanged. ``qa`` and
+    ``qc + 1`` are the ellipse's quadratic form (``ellipse_level``) of ``side`` and of the
+    point; ``qb`` is its bilinear form of the two, which ``ellipse_level`` does not give, so it
+    is computed in the same frame (x along ``r2``). Used by the MPC's detour guess.
+    """
+    c, s = np.cos(theta), np.sin(theta)
+    dx, dy = point[0] - cx, point[1] - cy
+    p_along, p_across = c * dx + s * dy, -s * dx + c * dy
+    d_along, d_across = c * side[0] + s * side[1], -s * side[0] + c * side[1]
+    qa = ellipse_level(side[0], side[1], 0.0, 0.0, r1, r2, theta)
+    qb = 2.0 * (p_along * d_along / r2 ** 2 + p_across * d_across / r1 ** 2)
+    qc = ellipse_level(point[0], point[1], cx, cy, r1, r2, theta) - 1.0
+    if qc >= 0.0 or qa <= 0.0:
+        return point
+    root = np.sqrt(qb * qb - 4.0 * qa * qc)
+    forward, backward = (-qb + root) / (2.0 * qa), (-qb - root) / (2.0 * qa)
+    step = forward if forward <= -backward + 1e-9 else backward
+    return point + step * side
+
+
+def right_of(direction: np.ndarray) -> np.ndarray:
+    """Return the unit vector 90° clockwise of ``direction`` (``[0, 0]`` when it has no length)."""
+    length = float(np.hypot(direction[0], direction[1]))
+    if length < 1e-9:
+        return np.zeros(2)
+    return np.array([direction[1], -direction[0]]) / length

@@ -35,12 +35,12 @@ from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
 from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_semi_axes_many,
-                                                signed_distance_local)
+                                                push_out, right_of, signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
+from ellipsoid_planner.obstacles import extrapolate_track, finite_track
+from ellipsoid_planner.point_mass import brake_command, discrete_matrices, N_INPUT, N_STATE
 import numpy as np
 
-N_STATE = 4   # (px, py, vx, vy)
-N_INPUT = 2   # (Fx, Fy)
 # r1, r2: the enlarged semi-axes (minor, major); theta: angle of r2 (ellipsoid_common.ellipse)
 SLOT_FIELDS = ('cx', 'cy', 'r1', 'r2', 'theta', 'vx', 'vy', 'omega', 'active')
 N_SLOT = len(SLOT_FIELDS)
@@ -50,26 +50,6 @@ _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
 
 
 # ------------------------------------------------------------------ the model
-def discrete_matrices(dt: float, mass: float, method: str = 'exact'
-                      ) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Return ``(A_d, B_d)`` of the point mass ``ṗ = v, v̇ = F / m`` for a step ``dt``.
-
-    ``'exact'``: zero-order hold on F, ``p⁺ = p + v dt + F dt² / 2m``, ``v⁺ = v + F dt / m``
-    (exact for a force held over the step, what the simulator applies).
-    ``'euler'``: the paper's ``(ξ⁺ - ξ) / dt = A ξ + B u``, i.e. ``p⁺ = p + v dt``.
-    """
-    a_d = np.eye(N_STATE)
-    a_d[0, 2] = a_d[1, 3] = dt
-    b_d = np.zeros((N_STATE, N_INPUT))
-    b_d[2, 0] = b_d[3, 1] = dt / mass
-    if method == 'exact':
-        b_d[0, 0] = b_d[1, 1] = 0.5 * dt * dt / mass
-    elif method != 'euler':
-        raise ValueError(f'unknown discretisation {method!r}')
-    return a_d, b_d
-
-
 def swept_term(step_level: ca.SX) -> ca.SX:
     """
     Return ``ℓ² / 4``: ``c >= 1 + ℓ² / 4`` at both ends keeps the whole step off the ellipse.
@@ -86,43 +66,6 @@ def swept_term(step_level: ca.SX) -> ca.SX:
     ``u_max dt² / m`` (~0.03 m), which the safety margin covers.
     """
     return 0.25 * step_level
-
-
-def simulate_point_mass(state: np.ndarray, force: np.ndarray, dt: float, mass: float = 1.0
-                        ) -> np.ndarray:
-    """Advance ``[px, py, vx, vy]`` by ``dt`` [s] under a constant force [N] (exact)."""
-    a_d, b_d = discrete_matrices(dt, mass, 'exact')
-    return a_d @ np.asarray(state, dtype=float) + b_d @ np.asarray(force, dtype=float)
-
-
-def brake_command(state: np.ndarray, dt: float, mass: float, u_max: float) -> np.ndarray:
-    """
-    Return the force [N] that drives the velocity to zero in one step, within ``±u_max``.
-
-    ``clip(-m v / dt, ±u_max)`` per axis; a non-finite velocity component gives 0 there, so the
-    result is always finite.
-    """
-    velocity = np.asarray(state, dtype=float)[2:4]
-    velocity = np.where(np.isfinite(velocity), velocity, 0.0)
-    return np.clip(-mass * velocity / dt, -u_max, u_max)
-
-
-# ------------------------------------------------------------------ obstacles
-def extrapolate_track(track: Track, t_now: float, max_age: float) -> tuple[float, float, float]:
-    """
-    Return the ellipse centre and angle ``(cx, cy, theta)`` at ``t_now`` [m, m, rad].
-
-    The age ``t_now - stamp`` is clipped to ``[0, max_age]`` so a badly stale estimate is not
-    flung across the map.
-    """
-    age = min(max(t_now - track.stamp, 0.0), max_age)
-    return (track.cx + track.vx * age, track.cy + track.vy * age, track.theta + track.omega * age)
-
-
-def _finite_track(track: Track) -> bool:
-    values = (track.stamp, track.cx, track.cy, track.r1, track.r2, track.theta, track.vx,
-              track.vy, track.omega)
-    return all(math.isfinite(v) for v in values) and track.r1 > 0.0 and track.r2 > 0.0
 
 
 @dataclass
@@ -357,7 +300,7 @@ class MpcPlanner:
         """
         cfg = self.config
         candidates = [(t, extrapolate_track(t, t_now, cfg.max_extrapolation))
-                      for t in tracks if _finite_track(t)]
+                      for t in tracks if finite_track(t)]
         if not candidates:
             return []
         poses = np.array([pose for _, pose in candidates])
@@ -521,7 +464,7 @@ class MpcPlanner:
         cfg = self.config
         heading = goal - state[0:2]
         distance = float(np.hypot(*heading))
-        right = _right_of(heading)
+        right = right_of(heading)
         prev = self._previous
         if prev is not None and self._stalled(prev, state, goal):
             if t_now >= self._detour_until:
@@ -559,13 +502,13 @@ class MpcPlanner:
         x[:, 0:2] = state[0:2] + np.outer(times * speed, direction)
         x[:, 2:4] = speed * direction
         x[0] = state
-        side = _right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
+        side = right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
         for i in range(1, n + 1):
             for cx, cy, r1, r2, theta, vx, vy, omega, active in obs:
                 if active < 0.5:
                     continue
-                x[i, 0:2] = _push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
-                                      1.1 * r1, 1.1 * r2, theta + omega * times[i])
+                x[i, 0:2] = push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
+                                     1.1 * r1, 1.1 * r2, theta + omega * times[i])
         return x
 
     # ------------------------------------------------------------ solve
@@ -691,40 +634,6 @@ class MpcPlanner:
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=n_used, solver_status=solver_status,
                          controls=controls)
-
-
-def _push_out(point: np.ndarray, side: np.ndarray, cx: float, cy: float, r1: float,
-              r2: float, theta: float) -> np.ndarray:
-    """
-    Move ``point`` along ``±side`` to the boundary of an ellipse it lies inside.
-
-    Solves ``q(point + λ side) = 1``, a quadratic ``qa λ² + qb λ + qc = 0`` in λ, and takes the
-    root of smaller size (``+side`` on a tie); a point outside is returned unchanged. ``qa`` and
-    ``qc + 1`` are the ellipse's quadratic form (:func:`ellipse_level`) of ``side`` and of the
-    point; ``qb`` is its bilinear form of the two, which ``ellipse_level`` does not give, so it
-    is computed in the same frame (x along ``r2``).
-    """
-    c, s = np.cos(theta), np.sin(theta)
-    dx, dy = point[0] - cx, point[1] - cy
-    p_along, p_across = c * dx + s * dy, -s * dx + c * dy
-    d_along, d_across = c * side[0] + s * side[1], -s * side[0] + c * side[1]
-    qa = ellipse_level(side[0], side[1], 0.0, 0.0, r1, r2, theta)
-    qb = 2.0 * (p_along * d_along / r2 ** 2 + p_across * d_across / r1 ** 2)
-    qc = ellipse_level(point[0], point[1], cx, cy, r1, r2, theta) - 1.0
-    if qc >= 0.0 or qa <= 0.0:
-        return point
-    root = np.sqrt(qb * qb - 4.0 * qa * qc)
-    forward, backward = (-qb + root) / (2.0 * qa), (-qb - root) / (2.0 * qa)
-    step = forward if forward <= -backward + 1e-9 else backward
-    return point + step * side
-
-
-def _right_of(direction: np.ndarray) -> np.ndarray:
-    """Return the unit vector 90° clockwise of ``direction`` (``[0, 0]`` when it has no length)."""
-    length = float(np.hypot(direction[0], direction[1]))
-    if length < 1e-9:
-        return np.zeros(2)
-    return np.array([direction[1], -direction[0]]) / length
 
 
 def _shift(rows: np.ndarray) -> np.ndarray:

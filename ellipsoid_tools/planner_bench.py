@@ -16,7 +16,8 @@ from typing import Sequence
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.ellipse_geometry import signed_distance
-from ellipsoid_planner.mpc import MpcPlanner, simulate_point_mass
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.point_mass import simulate_point_mass
 import numpy as np
 
 GOALS = (np.array([0.0, 0.0]), np.array([20.0, 0.0]))   # [m]

@@ -12,7 +12,8 @@ from pathlib import Path
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard
-from ellipsoid_planner.mpc import LastPlan, MpcPlanner, simulate_point_mass
+from ellipsoid_planner.mpc import LastPlan, MpcPlanner
+from ellipsoid_planner.point_mass import simulate_point_mass
 from ellipsoid_planner.reference_path import ReferencePath
 from ellipsoid_planner.supervisor import (BRAKE, FOLLOW, open_loop_drift, PlannerInputs,
                                           supervise)

@@ -8,8 +8,9 @@ from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.ellipse_geometry import (boundary_points, enlarged_semi_axes,
                                                 signed_distance)
-from ellipsoid_planner.mpc import (brake_command, discrete_matrices, extrapolate_track,
-                                   MpcPlanner, N_SLOT, simulate_point_mass)
+from ellipsoid_planner.mpc import MpcPlanner, N_SLOT
+from ellipsoid_planner.obstacles import extrapolate_track
+from ellipsoid_planner.point_mass import brake_command, discrete_matrices, simulate_point_mass
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest

@@ -14,7 +14,7 @@ from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, state_to_odometry,
                                            wrench_stamped_to_force)
 from ellipsoid_nav.planner_node import PlannerNode
-from ellipsoid_planner.mpc import simulate_point_mass
+from ellipsoid_planner.point_mass import simulate_point_mass
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry, Path
 from node_harness import spinning

@@ -15,7 +15,8 @@ from pathlib import Path
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
-from ellipsoid_planner.mpc import brake_command, MpcPlanner
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.point_mass import brake_command
 from ellipsoid_planner.supervisor import BRAKE, PlannerInputs, supervise
 import numpy as np
 import pytest
