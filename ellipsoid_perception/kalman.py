@@ -1,0 +1,119 @@
+"""
+A track's Kalman model: constant velocity on (x, y, theta, vx, vy, omega), seeing (x, y, theta).
+
+One filter per track, filterpy's ``KalmanFilter`` or (``kalman='batch'``) a plain
+:class:`KalmanState` run through :func:`predict_batch` / :func:`update_batch`, which compute
+filterpy's equations on all tracks at once (the tracker's per-frame cost at many tracks).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ellipsoid_perception.config import TrackerConfig
+from filterpy.kalman import KalmanFilter
+import numpy as np
+
+
+def transition(dt: float) -> np.ndarray:
+    """Constant-velocity transition ``F(dt)`` (6x6)."""
+    f = np.eye(6)
+    f[0, 3] = f[1, 4] = f[2, 5] = dt
+    return f
+
+
+def process_noise(dt: float, accel_std: float, alpha_std: float) -> np.ndarray:
+    """
+    Piecewise-constant white acceleration noise ``Q(dt)`` (6x6).
+
+    Per axis with acceleration std ``s``: ``[[dt^4/4, dt^3/2], [dt^3/2, dt^2]] * s^2`` on
+    (position, velocity); ``accel_std`` [m/s^2] for x and y, ``alpha_std`` [rad/s^2] for theta.
+    """
+    q = np.zeros((6, 6))
+    for axis, std in ((0, accel_std), (1, accel_std), (2, alpha_std)):
+        var = std * std
+        q[axis, axis] = 0.25 * dt ** 4 * var
+        q[axis, axis + 3] = q[axis + 3, axis] = 0.5 * dt ** 3 * var
+        q[axis + 3, axis + 3] = dt * dt * var
+    return q
+
+
+@dataclass
+class KalmanState:
+    """
+    One track's state ``x`` (6,) and covariance ``P`` (6, 6) for the batch filter.
+
+    The attribute names are filterpy's ``KalmanFilter``'s, so tracks read either the same way.
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+
+
+_H = np.hstack((np.eye(3), np.zeros((3, 3))))   # measurement [x, y, theta] of the state
+
+
+def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
+               ) -> KalmanFilter | KalmanState:
+    """
+    Return a filter at the first sighting: zero velocity with a large velocity variance.
+
+    A filterpy ``KalmanFilter``, or a ``KalmanState`` when ``config.kalman == 'batch'``.
+    """
+    x = np.array([cx, cy, theta, 0.0, 0.0, 0.0])
+    pos_var = config.measurement_noise_pos ** 2
+    theta_var = config.measurement_noise_theta ** 2
+    covariance = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
+                          config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
+    if config.kalman == 'batch':
+        return KalmanState(x, covariance)
+    kf = KalmanFilter(dim_x=6, dim_z=3)
+    kf.x = x
+    kf.P = covariance
+    kf.H = _H.copy()
+    kf.R = np.diag([pos_var, pos_var, theta_var])
+    return kf
+
+
+def predict_batch(states: list[KalmanState], f: np.ndarray, q: np.ndarray) -> None:
+    """
+    Run filterpy's ``predict(F=f, Q=q)`` on every state at once.
+
+    ``x = F x``, ``P = F P F^T + Q``.
+    """
+    x = np.stack([state.x for state in states]) @ f.T
+    covariance = f @ np.stack([state.P for state in states]) @ f.T + q
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k
+
+
+def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> None:
+    """
+    Run filterpy's ``update(z, R=r)`` with ``H = [I 0]`` on every state at once.
+
+    ``y = z - H x``, ``S = H P H^T + R``, ``K = P H^T S^-1``, ``x += K y`` and the Joseph form
+    ``P = (I - K H) P (I - K H)^T + K R K^T``, as filterpy computes them.
+
+    :param z: (M, 3) measurements, one per state.
+    :param r: (M, 3, 3) measurement noise covariances.
+    """
+    x = np.stack([state.x for state in states])
+    covariance = np.stack([state.P for state in states])
+    residual = z - x[:, :3]
+    p_ht = covariance[:, :, :3]                                   # P H^T
+    gain = p_ht @ np.linalg.inv(covariance[:, :3, :3] + r)       # K = P H^T S^-1
+    x = x + (gain @ residual[:, :, None])[:, :, 0]
+    i_kh = np.eye(6) - gain @ _H
+    covariance = (i_kh @ covariance @ i_kh.transpose(0, 2, 1)
+                  + gain @ r @ gain.transpose(0, 2, 1))
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k
+
+
+def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerConfig) -> None:
+    """Give a filter a new track's velocity variances (and no pose-velocity coupling)."""
+    covariance = np.array(kf.P, dtype=float)
+    covariance[3:, :] = 0.0
+    covariance[:, 3:] = 0.0
+    covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
+    covariance[5, 5] = config.initial_omega_std ** 2
+    kf.P = covariance
