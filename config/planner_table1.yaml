@@ -53,9 +53,10 @@ planner_node:
     detour_hold: 1.0              # [s]
     guess_speed: 3.0              # [m/s] straight-line detour guess
     # --- failed solve ---
-    # A failed solve follows the rest of the last (checked) plan; these plans do not end at
-    # rest, so once the rest has run out only the brake is left (docs/design.md §10).
-    failure_action: follow_last_plan  # or brake
+    # Table I's plans do not end at rest (no terminal set): the rest of one is no safe
+    # fallback past its end, so a failed solve brakes, as in planner_paper.yaml and as this
+    # profile always did (docs/design.md §10).
+    failure_action: brake         # or follow_last_plan
     failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
     # --- IPOPT caps ---
     max_iter: 100

@@ -26,6 +26,7 @@ class PerceptionHealth:
         self.clouds_skipped = self.tracker_resets = 0
         self.points_nonfinite = 0   # dropped: NaN/inf points and invalid scan readings
         self.points_capped = 0      # dropped by the max_points cap (scan adapter or core)
+        self.tracks_held_back = 0   # unconfirmed pieces not published (tracker.confirm_frames)
         self.stamps_replaced = 0    # zero/repeated source stamps given the receive time
         self.rows_dropped = 0       # track rows not published (non-finite or radii <= 0)
         self.rejected: collections.Counter[str] = collections.Counter()
@@ -73,6 +74,7 @@ class PerceptionHealth:
             self.tracker_resets += int(result.tracker_reset)
             self.points_nonfinite += int(stats.get('n_dropped_nonfinite', 0))
             self.points_capped += int(stats.get('n_dropped_cap', 0))
+            self.tracks_held_back += int(stats.get('n_held_back', 0))
             self._compute_ms.append(result.compute_ms)
             self._last_n_tracks = len(result.tracks)
             self._last_stats = dict(stats)
@@ -88,6 +90,7 @@ class PerceptionHealth:
                 'tracker_resets': self.tracker_resets,
                 'points_nonfinite_dropped': self.points_nonfinite,
                 'points_capped': self.points_capped,
+                'tracks_held_back': self.tracks_held_back,
                 'stamps_replaced': self.stamps_replaced,
                 'rows_dropped_nonfinite': self.rows_dropped,
                 'tracks_last': self._last_n_tracks,

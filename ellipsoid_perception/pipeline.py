@@ -95,6 +95,7 @@ class FrameStats(Mapping):
     n_static_points: int = 0        # points on long-occupied cells (static evidence)
     n_moving_points: int = 0        # points where beams passed freely before (moving evidence)
     n_static_tracks: int = 0        # tracks reported static (velocity held at zero)
+    n_held_back: int = 0            # unconfirmed pieces not published (tracker.confirm_frames)
 
     def __getitem__(self, key: str) -> Any:
         if key not in self._names():
@@ -141,8 +142,13 @@ def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, in
     return np.ascontiguousarray(capped), n_nonfinite, int(xy.shape[0] - capped.shape[0])
 
 
-def _usable_position(xy: np.ndarray | None) -> np.ndarray | None:
-    """Return ``xy`` as a finite (2,) position [m], or None (not given, wrong shape, NaN)."""
+def _usable_position(xy: Sequence[float] | np.ndarray | None) -> np.ndarray | None:
+    """
+    Return ``xy`` as a finite (2,) position [m], or None (not given, wrong shape, NaN).
+
+    The one validity rule of a sensor origin for every stage that uses it (segmentation, the
+    beams' evidence), applied once per frame in ``update``.
+    """
     if xy is None:
         return None
     position = np.asarray(xy, dtype=float).reshape(-1)
@@ -222,6 +228,7 @@ class EllipsoidPerception:
             frame is neither segmented nor carved).
         """
         started = time.perf_counter()
+        sensor_origin = _usable_position(sensor_origin)
         with self._limited_threads():
             ellipses = self._ellipses(points_xy, sensor_origin, float(stamp))
             evidence = self._observe_beams(sensor_origin, float(stamp))
@@ -234,6 +241,7 @@ class EllipsoidPerception:
                 tracks = self._evidence.apply(tracks, self.last_points, evidence,
                                               self._tracker)
                 self.last_stats.n_static_tracks = sum(t.static for t in tracks)
+        self.last_stats.n_held_back = int(getattr(self._tracker, 'held_back', 0))
         self.last_stats.tracking_ms = (time.perf_counter() - tick) * 1e3
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return tracks

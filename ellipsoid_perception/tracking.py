@@ -146,6 +146,7 @@ class Tracker:
     def __post_init__(self) -> None:
         if self.config.kalman not in ('batch', 'filterpy'):
             raise ValueError(f"kalman must be 'batch' or 'filterpy', got {self.config.kalman!r}")
+        self.held_back = 0      # tracks not published last frame (confirm_frames)
 
     def reset(self) -> None:
         """Drop every track and forget the time (ids keep counting up)."""
@@ -543,10 +544,12 @@ class Tracker:
 
     def _output(self, stamp: float) -> list[Track]:
         out = []
+        self.held_back = 0
         for track in self._tracks:
             if not (track.seen_now or self.config.publish_missed):
                 continue
             if track.fragment and track.age < self.config.confirm_frames:
+                self.held_back += 1     # counted (FrameStats.n_held_back, /diagnostics)
                 continue        # a piece of a tracked obstacle, not confirmed yet
             x = track.kf.x
             p = track.kf.P

@@ -102,6 +102,7 @@ class LastPlan:
     trajectory: np.ndarray   # (N+1, 4) predicted [px, py, vx, vy], row i at t_solved + i dt
     controls: np.ndarray     # (N, 2) forces [N], row i held over [t_solved + i dt, + dt)
     dt: float                # the plan's step [s]
+    max_slack: float = 0.0   # its largest collision slack (0: every ellipse constraint met)
 
 
 @dataclass
@@ -586,7 +587,7 @@ class MpcPlanner:
         slack = w[self._n_x + self._n_u:]
         force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
         self.last_plan = LastPlan(t_now, requested_goal, trajectory.copy(), controls.copy(),
-                                  self.config.dt)
+                                  self.config.dt, float(slack.max()) if slack.size else 0.0)
         return MpcResult(force=force, trajectory=trajectory.copy(), status='ok', ok=True,
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=len(selected), solver_status=solver_status,

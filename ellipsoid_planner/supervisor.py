@@ -66,6 +66,10 @@ ZERO, BRAKE, PLAN, FOLLOW = 'zero', 'brake', 'plan', 'follow'   # the actions (F
 # by at most ~half the spacing, 2 pi r2 / 512 (0.06 m for a 10 m ellipse).
 DEPTH_SAMPLES = 512
 FAILURE_THROTTLE_S = 2.0   # [s] between repeats of one failed-solve line in the log
+# The largest collision slack of a plan that may be followed open loop after a failed solve:
+# slack s relaxes c >= 1 to c >= 1 - psi s (psi 0.15), so 0.1 keeps the plan within 1.5 % of the
+# enlarged ellipse's level, inside the safety margin; a plan that cut deeper is not followed.
+FOLLOW_MAX_SLACK = 0.1
 
 
 @dataclass(frozen=True)
@@ -279,19 +283,25 @@ def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerCon
 
     Step ``i`` is the one whose force is held from ``t_solved + i dt``: the time since the
     solve rounded to steps. A plan that has run out (or lies in the future: a clock that went
-    back), is for another goal or that the vehicle has left (:func:`open_loop_drift` above
-    ``failure_drift_tolerance``) is not followed.
+    back), is for another goal, that the vehicle has left (:func:`open_loop_drift` above
+    ``failure_drift_tolerance``), that used collision slack above :data:`FOLLOW_MAX_SLACK`, or
+    a non-finite time is not followed.
     """
     if plan is None:
         return -1, 'no previous plan'
+    age = inputs.now - plan.t_solved
+    if not math.isfinite(age):
+        return -1, f'the time since the last plan is {age}'
+    if not plan.max_slack <= FOLLOW_MAX_SLACK:
+        return -1, f'the last plan used collision slack {plan.max_slack:.2f}'
     steps = len(plan.controls)
-    step = int(round((inputs.now - plan.t_solved) / plan.dt))
+    step = int(round(age / plan.dt))
     if not 0 <= step < steps:
-        return -1, f'the last plan ({inputs.now - plan.t_solved:.2f} s old) has run out'
+        return -1, f'the last plan ({age:.2f} s old) has run out'
     if not serves_target(plan.goal, inputs, config.goal_tolerance):
         return -1, 'the last plan was for another goal'
     drift = open_loop_drift(inputs.state, plan.trajectory[step], (steps - step) * plan.dt)
-    if drift > config.failure_drift_tolerance:
+    if not drift <= config.failure_drift_tolerance:     # NaN (a non-finite state) is off it
         return -1, f'the vehicle would be {drift:.2f} m off the last plan'
     return step, ''
 

@@ -89,6 +89,23 @@ def test_a_plan_from_the_future_is_not_followed():
     assert command.decision.reason == 'solver_failed_brake'
 
 
+@pytest.mark.parametrize('slack,follows', [(0.0, True), (0.05, True), (0.5, False),
+                                           (math.nan, False)])
+def test_a_plan_that_cut_into_an_ellipse_is_not_followed(slack, follows):
+    plan = replace(straight_plan(), max_slack=slack)
+    command = supervise(failing(plan), inputs_at(2, plan), RULES)
+    assert (command.decision.action == FOLLOW) == follows
+    if not follows:
+        assert 'slack' in command.decision.message
+
+
+def test_a_non_finite_time_brakes_instead_of_raising():
+    plan = straight_plan()
+    command = supervise(failing(plan), inputs_at(2, plan, now=math.nan), RULES)
+    assert command.decision.reason == 'solver_failed_brake'
+    assert_allclose(command.force, BRAKE_FORCE)
+
+
 def test_without_a_previous_plan_it_brakes():
     plan = straight_plan()
     command = supervise(failing(None), inputs_at(1, plan), RULES)

@@ -300,10 +300,10 @@ def test_the_table_i_files_differ_from_the_default_only_in_their_costs_and_guide
     """
     planner_table1.yaml = Table I costs + guide; planner_paper.yaml = Table I, no guide.
 
-    The paper profile also brakes on a failed solve: its plans do not end at rest, so the rest
-    of the last plan is no safe fallback past its end.
+    Both also brake on a failed solve: their plans do not end at rest, so the rest of the last
+    plan is no safe fallback past its end.
     """
-    assert _differences(TABLE1) == TABLE_I_COSTS
+    assert _differences(TABLE1) == {**TABLE_I_COSTS, 'failure_action': 'brake'}
     assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False, 'failure_action': 'brake'}
     for profile in (TABLE1, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
