@@ -20,7 +20,8 @@ of radius ``r + l`` round ``P`` contains it for every heading, so the MPC plans 
 ``vehicle_radius + l`` (:func:`point_planner_config`).
 
 Commands: a period the supervisor plans gives the twist of the plan's next velocity of ``P``
-(``trajectory[1]``); every other decision (zero, brake, solver failure) gives ``v = omega = 0``,
+(``trajectory[1]``), and so does a failed solve that follows the last plan; every other
+decision (zero, brake, solver failure without a usable last plan) gives ``v = omega = 0``,
 which a velocity-controlled base reaches at its own deceleration limits.
 """
 from __future__ import annotations

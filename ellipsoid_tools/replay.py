@@ -204,7 +204,8 @@ def _plan(planner: tuple[Any, Any], inputs: dict[str, Any], stamp: float,
 
     The same :func:`ellipsoid_planner.supervisor.supervise` as the node: odometry farther than
     ``odom_timeout`` from the frame's stamp gives zero force, no goal or the goal reached the
-    brake, a failed solve the brake; the frame's ellipses are fresh by construction.
+    brake, a failed solve the rest of the last plan or the brake; the frame's ellipses are
+    fresh by construction.
     """
     from ellipsoid_planner.supervisor import PlannerInputs, supervise
     mpc, rules = planner
