@@ -281,18 +281,19 @@ class InputGuard:
 
     def bridged(self, count: int) -> tuple[LogLine, ...]:
         """
-        Count the ellipses the supervisor left out this period; return the log line when due.
+        Count the ellipses the supervisor shrank this period; return the log line when due.
 
-        An obstacle is never dropped silently: an ellipse holding the vehicle centre
-        ``bridged_ellipse_depth`` deep bridged free space (the vehicle cannot be inside an
-        obstacle), and leaving it out is counted on ``/diagnostics`` and logged (throttled).
+        An ellipse holding the vehicle centre ``bridged_ellipse_depth`` deep bridged free space
+        or covers its obstacle loosely (the vehicle cannot be inside an obstacle); it is shrunk
+        to the vehicle, never dropped, and that is counted on ``/diagnostics`` and logged
+        (throttled).
         """
         if count <= 0:
             return ()
         return self._refuse(
-            'bridged_ellipses', f'{count} ellipse(s) left out this period: the vehicle centre '
-            f'lies >= {self.rules.bridged_ellipse_depth} m inside (an ellipse bridging free '
-            'space; bridged_ellipse_depth)', count)
+            'bridged_ellipses', f'{count} ellipse(s) shrunk to the vehicle this period: its '
+            f'centre lay >= {self.rules.bridged_ellipse_depth} m inside (free space bridged '
+            'or a loose fit; bridged_ellipse_depth)', count)
 
     def period(self, reason: str, message: str, warn: bool, throttle_s: float
                ) -> tuple[LogLine, ...]:

@@ -28,11 +28,14 @@ loop applies every frame (issue 4), in this order:
    followed path), or the vehicle off it by more than ``failure_drift_tolerance``
    (:func:`open_loop_drift`); and always with ``failure_action: brake``.
    Before the solve, an ellipse that holds the vehicle centre at least
-   ``bridged_ellipse_depth`` deep is left out (:func:`free_space_tracks`): the vehicle cannot
-   be inside an obstacle, so that ellipse bridged free space (issue 16: a laser's clusters
-   across a gap, up to 10 m long, with the vehicle inside); kept, its collision slack pushes
-   the vehicle toward the ellipse's nearest boundary, through whatever real obstacle is there.
-   ``Command.bridged_ellipses`` counts them (``bridged_ellipses`` on ``/diagnostics``).
+   ``bridged_ellipse_depth`` deep is shrunk about its centre to the vehicle
+   (:func:`free_space_tracks`, never dropped): the vehicle cannot be inside an obstacle, so
+   the part round it is free space (issue 16: a laser's clusters across a gap, up to 10 m
+   long, with the vehicle inside; or a loose covering ellipse a fast plan's slack entered);
+   kept as it was, its collision slack pushes the vehicle toward the ellipse's nearest
+   boundary, through whatever real obstacle is there; left out (the first version), the plan
+   drove into the obstacle it covered (random seed 1001). ``Command.bridged_ellipses`` counts
+   them (``bridged_ellipses`` on ``/diagnostics``).
 
 **A goal or a path** (issue 14): the newer wins. Storing a goal in :class:`LatestInputs` drops
 the path, storing a path drops the goal, and an empty path drops both (``no_goal``). With a
@@ -65,6 +68,7 @@ ZERO, BRAKE, PLAN, FOLLOW = 'zero', 'brake', 'plan', 'follow'   # the actions (F
 # Boundary samples of the depth test: the distance to the sampled boundary exceeds the true one
 # by at most ~half the spacing, 2 pi r2 / 512 (0.06 m for a 10 m ellipse).
 DEPTH_SAMPLES = 512
+MIN_SHRUNK_AXIS_M = 0.01   # [m] a shrunk ellipse keeps at least this semi-axis (finite, > 0)
 FAILURE_THROTTLE_S = 2.0   # [s] between repeats of one failed-solve line in the log
 # The largest collision slack of a plan that may be followed open loop after a failed solve:
 # slack s relaxes c >= 1 to c >= 1 - psi s (psi 0.15), so 0.1 keeps the plan within 1.5 % of the
@@ -162,7 +166,7 @@ class Command:
     force: np.ndarray
     decision: Decision
     result: object | None = None   # an ``MpcResult`` when the MPC was solved
-    bridged_ellipses: int = 0      # ellipses left out: the vehicle deep inside (rule 6)
+    bridged_ellipses: int = 0      # ellipses shrunk: the vehicle deep inside (rule 6)
 
 
 class Planner(Protocol):
@@ -237,17 +241,44 @@ def depth_inside(track: Track, position: np.ndarray) -> float:
     return float(np.min(np.linalg.norm(boundary - np.asarray(position)[:2], axis=1)))
 
 
+def shrunk_to(track: Track, position: np.ndarray) -> Track:
+    """
+    Return ``track`` scaled about its centre so that ``position`` lies on its boundary.
+
+    The semi-axes times ``sqrt(level)``, ``level`` < 1 the quadratic form at ``position``: the
+    same shape, centre and motion, the vehicle on its edge (inside its grown constraint by the
+    vehicle radius + margin, so the plan's slack pushes it outward, away from the core). An
+    ellipse holding the vehicle deep inside either bridged free space (a laser's cluster
+    across a gap) or covers its obstacle loosely (the covering ellipse of a box, which a fast
+    plan's slack can take the vehicle into); shrunk, it still keeps the vehicle from its core,
+    where leaving it out let the plan drive into that obstacle (random seed 1001, map sensing).
+    """
+    ellipse = Ellipse(track.cx, track.cy, track.r1, track.r2, track.theta)
+    level = float(ellipse.level(np.asarray(position, dtype=float)[None, :2])[0])
+    scale = math.sqrt(min(max(level, 0.0), 1.0))
+    return dataclasses.replace(track, r1=max(track.r1 * scale, MIN_SHRUNK_AXIS_M),
+                               r2=max(track.r2 * scale, MIN_SHRUNK_AXIS_M))
+
+
 def free_space_tracks(tracks: Sequence[Track], position: np.ndarray, depth_m: float
                       ) -> tuple[tuple[Track, ...], int]:
     """
-    Return the tracks without those holding ``position`` ``depth_m`` deep, and how many went.
+    Return the tracks with those holding ``position`` ``depth_m`` deep shrunk, and how many.
 
-    ``depth_m`` 0 keeps every track.
+    Such an ellipse is scaled down to the vehicle (:func:`shrunk_to`), never dropped: the
+    vehicle cannot be inside an obstacle, so the part round it is free space, and the rest
+    still stands for the obstacle. ``depth_m`` 0 keeps every track as it is.
     """
     if not depth_m > 0.0:
         return tuple(tracks), 0
-    kept = tuple(t for t in tracks if depth_inside(t, position) < depth_m)
-    return kept, len(tracks) - len(kept)
+    out, shrunk = [], 0
+    for track in tracks:
+        if depth_inside(track, position) >= depth_m:
+            out.append(shrunk_to(track, position))
+            shrunk += 1
+        else:
+            out.append(track)
+    return tuple(out), shrunk
 
 
 def open_loop_drift(state: np.ndarray, planned: np.ndarray, time_left: float) -> float:

@@ -206,11 +206,11 @@ def test_periods_count_stale_ellipses_and_keep_the_last_decision(guard):
         assert key in values
 
 
-def test_left_out_bridged_ellipses_are_counted_and_logged_once_per_period(guard):
+def test_shrunk_bridged_ellipses_are_counted_and_logged_once_per_period(guard):
     guard, clock = guard
     assert guard.bridged(0) == ()
     first = guard.bridged(2)
-    assert len(first) == 1 and 'left out' in first[0].text and first[0].warn
+    assert len(first) == 1 and 'shrunk' in first[0].text and first[0].warn
     assert guard.bridged(1) == ()            # throttled, but still counted
     assert guard.diagnostics()['bridged_ellipses'] == 3 and guard.refused_any
     clock.t += LOG_PERIOD + 0.1

@@ -2,6 +2,7 @@
 from dataclasses import dataclass, field
 import math
 
+from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.supervisor import (BRAKE, decide, depth_inside, free_space_tracks,
@@ -172,11 +173,19 @@ def test_depth_inside_is_the_distance_to_the_boundary_or_zero_outside():
     assert depth_inside(WALL[0], MOVING[0:2]) == 0.0
 
 
-def test_an_ellipse_with_the_vehicle_deep_inside_is_left_out_of_the_plan():
+def test_an_ellipse_with_the_vehicle_deep_inside_is_shrunk_to_it_never_dropped():
     planner = FakePlanner()
     command = supervise(planner, fresh(tracks=WALL + (BRIDGE, GRAZED)), RULES)
     assert command.decision.reason == 'ok' and command.bridged_ellipses == 1
-    assert [t.id for t in planner.solves[0][2]] == [1, 8]     # the wall and the grazed box stay
+    given = planner.solves[0][2]
+    assert [t.id for t in given] == [1, 7, 8]          # every obstacle reaches the MPC
+    assert given[0] == WALL[0] and given[2] == GRAZED  # the wall and the grazed box unchanged
+    shrunk = given[1]
+    assert (shrunk.cx, shrunk.cy, shrunk.theta) == (BRIDGE.cx, BRIDGE.cy, BRIDGE.theta)
+    assert shrunk.r2 / shrunk.r1 == pytest.approx(BRIDGE.r2 / BRIDGE.r1)
+    level = Ellipse(shrunk.cx, shrunk.cy, shrunk.r1, shrunk.r2, shrunk.theta).level(
+        MOVING[None, 0:2])[0]
+    assert level == pytest.approx(1.0, abs=1e-9)      # the vehicle on its boundary
 
 
 def test_bridged_ellipse_depth_zero_keeps_every_ellipse():
