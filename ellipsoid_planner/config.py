@@ -31,6 +31,7 @@ DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')
 ENLARGEMENTS = ('minkowski', 'additive')
 HESSIAN_APPROXIMATIONS = ('exact', 'limited-memory')
+SOLVERS = ('ipopt', 'fatrop')
 BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
@@ -164,6 +165,12 @@ class PlannerConfig:
         'within this of the plan [m]: max(|dp|, |dp + dv T|) for the position and velocity '
         'errors dp, dv against the planned state now and T the time left in the plan; about '
         'the safety margin, which covers it', low=0.0)
+    solver: str = describe(
+        'ipopt', "NLP solver: 'ipopt' (MUMPS on the whole KKT system) or 'fatrop' (the same "
+        'interior-point method with a Riccati recursion over the horizon, in the casadi wheel; '
+        'ellipsoid_planner/solver_fatrop.py; opt-in, see docs/design.md for the measurement). '
+        'The caps and tolerances below apply to both; a fatrop result is only used when it is '
+        'finite and meets every constraint', choices=SOLVERS)
     max_iter: int = describe(100, 'IPOPT iteration cap per solve', low=1)
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]', above=0.0)
     tol: float = describe(1e-4, 'IPOPT convergence tolerance', above=0.0)

@@ -39,6 +39,8 @@ from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_sem
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 from ellipsoid_planner.obstacles import extrapolate_track, finite_track
 from ellipsoid_planner.point_mass import brake_command, discrete_matrices, N_INPUT, N_STATE
+from ellipsoid_planner.solver_fatrop import FatropSolver, FEASIBILITY_TOL, stage_order
+from ellipsoid_planner.solver_options import fatrop_options, ipopt_options
 import numpy as np
 
 # r1, r2: the enlarged semi-axes (minor, major); theta: angle of r2 (ellipsoid_common.ellipse)
@@ -125,7 +127,8 @@ class MpcPlanner:
     Point-mass MPC with soft constraints for up to ``max_ellipses`` moving ellipses.
 
     :param config: the planner configuration (validated here).
-    :param solver_options: extra ``nlpsol`` options (e.g. ``{'ipopt.mu_init': 1e-3}``) for
+    :param solver_options: extra ``nlpsol`` options (e.g. ``{'ipopt.mu_init': 1e-3}``; with
+        ``solver: fatrop`` fatrop's own, e.g. ``{'mu_init': 1e-3}``) for
         experiments; they override the ones derived from the config.
     """
 
@@ -177,9 +180,11 @@ class MpcPlanner:
             cost += weight * state_cost(error, q, cfg.position_cost, cfg.distance_smoothing)
             cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
-            dynamics = x[:, i + 1] - (ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i]))
-            constraints.append(ca.vertcat(dynamics, self._collision(x[:, i + 1], obs, s[:, i],
-                                                                    (i + 1) * cfg.dt)))
+            predicted = ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i])
+            # fatrop: path constraints on the stage's (x_i, u_i), x_{i+1} = predicted
+            at = predicted if cfg.solver == 'fatrop' else x[:, i + 1]
+            constraints.append(ca.vertcat(x[:, i + 1] - predicted,
+                                          self._collision(at, obs, s[:, i], (i + 1) * cfg.dt)))
         if cfg.slack_cost == 'linear':
             cost += cfg.slack_weight * ca.sum1(ca.vec(s))
         else:
@@ -189,40 +194,19 @@ class MpcPlanner:
                'f': cost, 'g': ca.vertcat(*constraints)}
         return nlp
 
-    def _make_solver(self, nlp: dict[str, ca.SX], warm: bool) -> ca.Function:
-        """
-        Return a silent, capped IPOPT solver; ``warm`` takes primal and dual start values.
-
-        Two solvers share the NLP: IPOPT's warm-start mode helps only when the duals are good,
-        so a cold start (first solve, after a failure, a detour guess) uses default settings.
-        """
+    def _make_solver(self, nlp: dict[str, ca.SX], warm: bool):
+        """Return the ``solver`` of the config (IPOPT or fatrop); ``warm`` takes start duals."""
         cfg = self.config
-        options = {
-            'print_time': False,
-            'ipopt.print_level': 0,
-            'ipopt.sb': 'yes',
-            'ipopt.max_iter': cfg.max_iter,
-            'ipopt.max_cpu_time': cfg.max_cpu_time,
-            'ipopt.tol': cfg.tol,
-            'ipopt.acceptable_tol': cfg.acceptable_tol,
-            'ipopt.acceptable_iter': 5,
-            'ipopt.hessian_approximation': cfg.hessian_approximation,
-            'ipopt.mu_strategy': 'adaptive',
-            # MUMPS' own matrix scalings cost more than they help on this small, IPOPT-scaled
-            # KKT system: a 3-iteration warm solve of the Map-5 loop 4.6 -> 3.8 ms (same
-            # iterations and cost), loop p95 20-23 -> 17-18 ms (`ellipsoid-nav bench speed`).
-            'ipopt.mumps_permuting_scaling': 0,
-            'ipopt.mumps_scaling': 0,
-        }
-        if warm:
-            options.update({
-                'ipopt.warm_start_init_point': 'yes',
-                'ipopt.warm_start_bound_push': 1e-6,
-                'ipopt.warm_start_slack_bound_push': 1e-6,
-                'ipopt.warm_start_mult_bound_push': 1e-6,
-            })
-        options.update(self._extra_options)
-        return ca.nlpsol('mpc_warm' if warm else 'mpc_cold', 'ipopt', nlp, options)
+        name = 'mpc_warm' if warm else 'mpc_cold'
+        if cfg.solver == 'fatrop':
+            rows = [True] * N_STATE + [False] * self.n_slots
+            return FatropSolver(name, nlp, stage_order(N_STATE, N_INPUT, self.n_slots,
+                                                       self.horizon),
+                                rows * self.horizon, {**fatrop_options(cfg, warm),
+                                                      **self._extra_options},
+                                cfg.max_cpu_time, FEASIBILITY_TOL)
+        options = {**ipopt_options(cfg, warm), **self._extra_options}
+        return ca.nlpsol(name, 'ipopt', nlp, options)
 
     def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
         """

@@ -1,0 +1,108 @@
+"""
+IPOPT against fatrop on the same MPC solves: ``python -m ellipsoid_tools.solver_bench``.
+
+The Map-5 closed loop (deterministic, the default planner) is run once with IPOPT and every
+``solve(state, goal, tracks, t_now)`` it makes is recorded; then the recorded solves are replayed,
+in order, through one IPOPT planner and one planner per other solver, interleaved solve by solve
+in one process, so the machine's load hits all alike. Each replayed planner keeps its own warm
+start (its own previous solution), as in the loop. Reported per solver: CPU time of the solve
+call (``time.process_time``) median / p95 / max, iterations, failed solves, and against IPOPT
+the first force's difference and the largest slack.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+from dataclasses import replace
+import time
+
+from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_tools.closed_loop import run_episode
+import numpy as np
+from sim_world.scenario import load_scenario
+
+
+class _RecordingPlanner(MpcPlanner):
+    """An MpcPlanner that keeps a copy of every solve's inputs."""
+
+    def __init__(self, config: PlannerConfig):
+        super().__init__(config)
+        self.calls: list[tuple] = []
+
+    def solve(self, state, goal, tracks, t_now):
+        """Record the inputs, then solve."""
+        self.calls.append((np.array(state, dtype=float), np.array(goal, dtype=float),
+                           copy.deepcopy(list(tracks)), float(t_now)))
+        return super().solve(state, goal, tracks, t_now)
+
+
+def record_solves(scenario: str, config: PlannerConfig
+                  ) -> tuple[list[tuple], PlannerConfig, object]:
+    """Run the deterministic closed loop; return its solves' inputs, planner config, episode."""
+    from ellipsoid_perception.config import PerceptionConfig
+    planners: list[_RecordingPlanner] = []
+
+    def factory(cfg: PlannerConfig) -> _RecordingPlanner:
+        planners.append(_RecordingPlanner(cfg))
+        return planners[-1]
+
+    episode = run_episode(load_scenario(scenario),
+                          PerceptionConfig.from_yaml('config/perception.yaml'), config,
+                          deterministic=True, planner_factory=factory)
+    return planners[0].calls, planners[0].config, episode
+
+
+def replay(calls: list[tuple], configs: dict[str, PlannerConfig]) -> dict[str, dict]:
+    """Replay ``calls`` through one planner per config, interleaved; return per-solve rows."""
+    planners = {name: MpcPlanner(cfg) for name, cfg in configs.items()}
+    rows = {name: {'cpu_ms': [], 'iterations': [], 'ok': [], 'force': [], 'max_slack': []}
+            for name in configs}
+    for state, goal, tracks, t_now in calls:
+        for name, planner in planners.items():
+            start = time.process_time()
+            result = planner.solve(state, goal, tracks, t_now)
+            row = rows[name]
+            row['cpu_ms'].append(1e3 * (time.process_time() - start))
+            row['iterations'].append(result.iterations)
+            row['ok'].append(result.ok)
+            row['force'].append(result.force)
+            row['max_slack'].append(result.max_slack)
+    return {name: {key: np.array(value) for key, value in row.items()}
+            for name, row in rows.items()}
+
+
+def summary(rows: dict[str, dict], reference: str = 'ipopt') -> list[str]:
+    """Return one line per solver: CPU ms median/p95/max, iterations, failures, vs IPOPT."""
+    lines = []
+    base = rows[reference]
+    for name, row in rows.items():
+        both = row['ok'] & base['ok']
+        force_diff = np.hypot(*(row['force'] - base['force'])[both].T) if both.any() else [0]
+        cpu = row['cpu_ms']
+        lines.append(
+            f'{name:8s} solves {len(cpu)} cpu ms median {np.median(cpu):.2f} p95 '
+            f'{np.percentile(cpu, 95):.2f} max {cpu.max():.2f} | iterations median '
+            f"{np.median(row['iterations']):.0f} p95 {np.percentile(row['iterations'], 95):.0f}"
+            f" | failed {int((~row['ok']).sum())} | |dF0| vs {reference} median "
+            f'{np.median(force_diff):.3f} p95 {np.percentile(force_diff, 95):.3f} max '
+            f"{np.max(force_diff):.3f} N | max slack {row['max_slack'].max():.2e}")
+    return lines
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Record the scenario's solves, replay them through IPOPT and fatrop, print the summary."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    parser.add_argument('--scenario', default='map-5')
+    parser.add_argument('--solvers', default='ipopt,fatrop')
+    args = parser.parse_args(argv)
+    calls, config, episode = record_solves(args.scenario, PlannerConfig())
+    print(f'{args.scenario}: {len(calls)} solves recorded, episode {episode.status} '
+          f'{episode.time_to_goal_s:.2f} s, clearance {episode.min_clearance_m:.3f} m')
+    configs = {name: replace(config, solver=name) for name in args.solvers.split(',')}
+    for line in summary(replay(calls, configs)):
+        print(line)
+
+
+if __name__ == '__main__':
+    main()
