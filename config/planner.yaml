@@ -61,6 +61,7 @@ planner_node:
     failure_action: follow_last_plan  # or brake
     failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
     # --- IPOPT caps ---
+    solver: ipopt                 # fatrop: opt-in, ~15 % faster median, worse tail (design.md §9)
     max_iter: 100
     max_cpu_time: 0.04            # [s]
     tol: 0.0001

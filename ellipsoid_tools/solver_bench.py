@@ -7,7 +7,9 @@ in order, through one IPOPT planner and one planner per other solver, interleave
 in one process, so the machine's load hits all alike. Each replayed planner keeps its own warm
 start (its own previous solution), as in the loop. Reported per solver: CPU time of the solve
 call (``time.process_time``) median / p95 / max, iterations, failed solves, and against IPOPT
-the first force's difference and the largest slack.
+the first force's difference and the largest slack. ``--seeds 1000-1009`` also runs the closed
+loop of the map and of each random-suite seed once per solver and prints the outcomes
+(status, time to goal, minimum clearance), the check for making a solver the default.
 """
 from __future__ import annotations
 
@@ -90,18 +92,53 @@ def summary(rows: dict[str, dict], reference: str = 'ipopt') -> list[str]:
     return lines
 
 
+def outcomes(scenarios: dict[str, object], solvers: list[str]) -> list[str]:
+    """Run each scenario's deterministic closed loop per solver; return one line per run."""
+    from ellipsoid_perception.config import PerceptionConfig
+    perception = PerceptionConfig.from_yaml('config/perception.yaml')
+    lines = []
+    for name, scenario in scenarios.items():
+        for solver in solvers:
+            episode = run_episode(scenario, perception, replace(PlannerConfig(), solver=solver),
+                                  deterministic=True)
+            failed = int((~episode.mpc_ok).sum())
+            lines.append(f'{name:8s} {solver:7s} {episode.status:9s} time '
+                         f'{episode.time_to_goal_s:.2f} s clearance '
+                         f'{episode.min_clearance_m:.3f} m failed solves {failed}')
+            print(lines[-1], flush=True)
+    return lines
+
+
+def _seed_range(text: str) -> list[int]:
+    """Return the seeds of ``'1000-1009'`` or ``'1000,1003'`` ('' = none)."""
+    if not text:
+        return []
+    if '-' in text:
+        first, last = (int(part) for part in text.split('-'))
+        return list(range(first, last + 1))
+    return [int(part) for part in text.split(',')]
+
+
 def main(argv: list[str] | None = None) -> None:
     """Record the scenario's solves, replay them through IPOPT and fatrop, print the summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--scenario', default='map-5')
     parser.add_argument('--solvers', default='ipopt,fatrop')
+    parser.add_argument('--seeds', default='', help="random-suite seeds, '1000-1009'")
     args = parser.parse_args(argv)
+    solvers = args.solvers.split(',')
     calls, config, episode = record_solves(args.scenario, PlannerConfig())
     print(f'{args.scenario}: {len(calls)} solves recorded, episode {episode.status} '
           f'{episode.time_to_goal_s:.2f} s, clearance {episode.min_clearance_m:.3f} m')
-    configs = {name: replace(config, solver=name) for name in args.solvers.split(',')}
+    configs = {name: replace(config, solver=name) for name in solvers}
     for line in summary(replay(calls, configs)):
         print(line)
+    seeds = _seed_range(args.seeds)
+    if seeds:
+        from ellipsoid_tools.paper_tasks import suite_scenario
+        scenarios = {args.scenario: load_scenario(args.scenario)}
+        scenarios.update({f'seed {seed}': suite_scenario(seed) for seed in seeds})
+        outcomes(scenarios, solvers)
 
 
 if __name__ == '__main__':
