@@ -21,7 +21,7 @@ of a rotating obstacle moves with that arm; ``omega_hat`` is compared with ``ome
 Why an episode failed, for lidar sensing (issue 16) above all: every frame records whether the
 vehicle centre lay inside an ellipse perception gave (``inside_ellipse``: an ellipse that
 bridged free space, since the vehicle cannot be inside an obstacle) and how many such ellipses
-the supervisor left out of the plan (``bridged_ellipses``), and a collision is
+the supervisor shrank to the vehicle (``bridged_ellipses``), and a collision is
 explained by :func:`contact_account` (was the part hit inside an ellipse the planner had, seen
 but outside every ellipse, or not seen at all in the last frame).
 """

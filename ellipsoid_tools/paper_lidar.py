@@ -123,7 +123,7 @@ def lidar_failure_reason(episode: Any, scenario: Any) -> str:
     bridged = np.asarray(getattr(episode, 'bridged_ellipses', np.zeros(0)), dtype=int)
     parts.append(f'Vehicle inside an ellipse in {int(inside.sum())}/{inside.size} frames '
                  f'({int(inside[-recent:].sum())} of the last {recent}), bridged ellipses '
-                 f'left out of the plan in {int(np.sum(bridged > 0))} frames; ellipse count '
+                 f'shrunk to the vehicle in {int(np.sum(bridged > 0))} frames; ellipse count '
                  f'change {flicker:.2f} per frame.')
     return ' '.join(parts)
 
