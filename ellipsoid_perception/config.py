@@ -184,6 +184,20 @@ class SegmentationConfig:
     track_min_age: int = describe(
         2, 'With track_margin_m: only tracks matched at least this many frames guide the '
         'grouping (a one-frame track may be a piece itself)', low=1)
+    tip_max_points: int = describe(
+        0, 'With track_margin_m: a segment of at most this many points inside no grown '
+        'ellipse but within tip_reach_scale x r2 + track_margin_m [m] of the centre of a '
+        'compact track (r2 <= tip_track_max_r2_m) is a piece of that track: the one- or '
+        'two-return tip of a rotating arm the track does not cover yet (it would start a track '
+        'that later takes the obstacle over). A person has more returns, a wall track is not '
+        'compact. 0 = off', low=0)
+    tip_reach_scale: float = describe(
+        2.0, 'With tip_max_points: the reach of a track for tips, in its semi-major axes r2 '
+        'from its centre (2 = the whole length of what it covers, on either side: a cross or '
+        'an L seen by one arm)', above=0.0, high=10.0)
+    tip_track_max_r2_m: float = describe(
+        1.5, 'With tip_max_points: only tracks with a semi-major axis up to this [m] take tips '
+        '(an obstacle, not a wall whose reach would hold everything near it)', above=0.0)
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')

@@ -31,8 +31,8 @@ from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
 from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
-from ellipsoid_perception.segmentation import (segment_labels, single_segments, split_labels,
-                                               track_groups)
+from ellipsoid_perception.segmentation import (attach_tips, segment_labels, single_segments,
+                                               split_labels, track_groups_and_tips)
 import numpy as np
 
 _LOG = logging.getLogger(__name__)
@@ -370,23 +370,28 @@ class EllipsoidPerception:
         ellipse (:func:`~ellipsoid_perception.segmentation.single_segments`; one fit, so its
         warm start carries over frames), its labels are split where they span segments, and
         every other segment is one cluster. With ``track_margin_m`` the pieces of one tracked
-        object are one segment first (:func:`~ellipsoid_perception.segmentation.track_groups`,
-        the tracker's ellipses carried to ``stamp``).
+        object are one segment first
+        (:func:`~ellipsoid_perception.segmentation.track_groups_and_tips`, the tracker's
+        ellipses carried to ``stamp``); a lone tip of a tracked obstacle (``tip_max_points``)
+        skips the clustering and joins the cluster of its track's nearest point.
         """
         config = self.config.segmentation
         sensor = _usable_position(sensor_xy)
         if not config.enabled or sensor is None:
             return self._cluster(points), None
         segments = segment_labels(points, sensor, config)
+        tips = np.zeros(segments.shape, dtype=bool)
         predict = getattr(self._tracker, 'predicted_ellipses', None)  # a TrackerLike may lack it
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
-            segments = track_groups(points, segments, predict(stamp, config.track_min_age),
-                                    config)
+            segments, tips = track_groups_and_tips(
+                points, segments, predict(stamp, config.track_min_age), config)
         labels = np.zeros_like(segments)
-        mixture = ~single_segments(points, segments, config)
-        if mixture.any():
+        base = np.flatnonzero(~tips)
+        mixture = base[~single_segments(points[base], segments[base], config)]
+        if mixture.size:
             labels[mixture] = self._cluster(points[mixture])
-        labels = split_labels(segments, labels)
+        labels[base] = split_labels(segments[base], labels[base])
+        labels = attach_tips(points, segments, labels, tips) if tips.any() else labels
         segment_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
         segment_of[labels] = segments
         return labels, segment_of

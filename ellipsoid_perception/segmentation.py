@@ -198,18 +198,34 @@ def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellip
     """
     Return the segments with the pieces of one tracked object joined, contiguous ``0..S-1``.
 
+    :func:`track_groups_and_tips` without the tip mask.
+    """
+    return track_groups_and_tips(points, segments, predicted, config)[0]
+
+
+def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: list[Ellipse],
+                          config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the segments with the pieces of one tracked object joined, and a per-point tip mask.
+
     A segment is a piece of the track whose predicted ellipse, each semi-axis grown by
     ``track_margin_m``, holds the largest share of its points, if that share is at least
     ``track_min_share``; the pieces of one track become one segment. Each segment joins at
     most one track, so two tracks are never chained into one group, and a segment inside no
     grown ellipse (a person beside a wall: the wall's ellipse is thin and the margin is
     smaller than the gap) stays apart. The joined points lie inside the grown ellipse, so the
-    union is never much larger than what the track already covered.
+    union is never much larger than what the track already covered. With ``tip_max_points``
+    a tiny segment inside no grown ellipse but within reach of a compact track joins it too
+    (:func:`_tip_owners`), and the points of every tiny segment in a group are the mask's
+    True ones: the caller gives them the cluster of the group's nearest other point, so the
+    mixture never makes them a cluster (and a track) of their own.
 
     :param predicted: the tracks' ellipses carried to this frame's stamp.
+    :returns: contiguous group labels ``(n,)`` and the tip mask ``(n,)``.
     """
+    no_tips = np.zeros(segments.shape, dtype=bool)
     if config.track_margin_m <= 0.0 or not predicted or segments.size == 0:
-        return segments
+        return segments, no_tips
     count = int(segments.max()) + 1
     sizes = np.bincount(segments, minlength=count).astype(float)
     shares = np.zeros((len(predicted), count))
@@ -221,8 +237,74 @@ def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellip
         shares[row] = np.bincount(segments[inside], minlength=count) / sizes
     owner = np.argmax(shares, axis=0)
     owned = shares[owner, np.arange(count)] >= config.track_min_share
+    tips = np.zeros(count, dtype=bool)
+    if config.tip_max_points > 0:
+        tip_owner = _tip_owners(points, segments, sizes, predicted, config)
+        reached = ~owned & (tip_owner >= 0)
+        owner = np.where(reached, tip_owner, owner)
+        owned |= reached
+        tips = owned & (sizes <= config.tip_max_points)
     group = np.where(owned, owner, len(predicted) + np.arange(count))
-    return np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
+    groups = np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
+    return groups, tips[segments]
+
+
+def _tip_owners(points: np.ndarray, segments: np.ndarray, sizes: np.ndarray,
+                predicted: list[Ellipse], config: SegmentationConfig) -> np.ndarray:
+    """
+    Return the track (index into ``predicted``) each tiny segment is a tip of, or -1.
+
+    A tip has at most ``tip_max_points`` points, all within ``tip_reach_scale * r2 +
+    track_margin_m`` of the centre of a compact track (``r2 <= tip_track_max_r2_m``); of
+    several such tracks the nearest centre wins. A rotating cross or L covered by one arm's
+    ellipse shows the tip of another arm alone, up to the arm's length away from that ellipse;
+    as its own segment it starts a track that later takes the obstacle's ellipse (an id
+    switch). Grouped with the track its points stay covered by the track's cluster.
+    """
+    count = sizes.size
+    owner = np.full(count, -1, dtype=np.int64)
+    compact = [k for k, e in enumerate(predicted) if e.r2 <= config.tip_track_max_r2_m]
+    small = np.flatnonzero(sizes <= config.tip_max_points)
+    if not compact or small.size == 0:
+        return owner
+    centres = np.array([[predicted[k].cx, predicted[k].cy] for k in compact])
+    reach = np.array([config.tip_reach_scale * predicted[k].r2 for k in compact])
+    reach += config.track_margin_m
+    in_small = np.isin(segments, small)
+    # farthest point of each small segment from each compact centre: (tracks, segments)
+    distance = np.linalg.norm(points[in_small][None, :, :] - centres[:, None, :], axis=2)
+    farthest = np.zeros((len(compact), count))
+    for row in range(len(compact)):
+        np.maximum.at(farthest[row], segments[in_small], distance[row])
+    farthest[:, np.setdiff1d(np.arange(count), small)] = np.inf
+    nearest = np.argmin(farthest, axis=0)
+    reached = farthest[nearest, np.arange(count)] <= reach[nearest]
+    owner[reached] = np.asarray(compact)[nearest[reached]]
+    return owner
+
+
+def attach_tips(points: np.ndarray, segments: np.ndarray, labels: np.ndarray,
+                tips: np.ndarray) -> np.ndarray:
+    """
+    Return contiguous labels with each tip point in the cluster of its group's nearest point.
+
+    So the tip of an arm is covered by the ellipse of the track it belongs to (one id) rather
+    than by its own; a group with nothing but tips keeps them as one cluster of their own.
+
+    :param labels: ``(n,)`` cluster labels of the points that are not tips (tips: any).
+    :param tips: ``(n,)`` mask from :func:`track_groups_and_tips`.
+    """
+    labels = labels.copy()
+    base = ~tips
+    for segment in np.unique(segments[tips]):
+        own = np.flatnonzero(base & (segments == segment))
+        tip = np.flatnonzero(tips & (segments == segment))
+        if own.size == 0:
+            labels[tip] = -1                     # its own cluster (split_labels below)
+            continue
+        nearest = cKDTree(points[own]).query(points[tip])[1]
+        labels[tip] = labels[own[nearest]]
+    return split_labels(segments, labels)
 
 
 def split_labels(segments: np.ndarray, labels: np.ndarray) -> np.ndarray:

@@ -285,3 +285,45 @@ def test_the_pipeline_keeps_a_tracked_bar_seen_in_two_pieces_one_segment():
         perception.update(broken_bar(True), 0.2, sensor_origin=SENSOR)
         counts[margin] = perception.last_stats.n_segments
     assert counts == {0.0: 2, 0.2: 1}
+
+
+def arm_and_tip() -> tuple[np.ndarray, np.ndarray, Ellipse]:
+    """
+    Return an L's visible arm, the 2-return tip of its other arm, and the arm's track.
+
+    The arm runs from (3, -0.2) to (3, 1.8) m; the tip is 1.5 m from the track's centre, far
+    outside its ellipse grown by 0.25 m, as a rotating L shows it for a frame.
+    """
+    arm = np.column_stack((np.full(20, 3.0), np.linspace(-0.2, 1.8, 20)))
+    tip = np.array([[1.6, 0.3], [1.65, 0.32]])
+    return np.vstack((arm, tip)), np.r_[np.zeros(20, bool), np.ones(2, bool)], \
+        Ellipse(3.0, 0.8, 0.05, 1.0, np.pi / 2.0)
+
+
+def test_a_lone_tip_within_reach_of_a_compact_track_joins_it():
+    points, is_tip, track = arm_and_tip()
+    segments = np.where(is_tip, 1, 0)
+    config = lidar_config()
+    config.tip_max_points = 0                       # off: the tip stays its own segment
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_max_points = 2
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 1
+    config.tip_track_max_r2_m = 0.9                 # the track is no longer compact
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_track_max_r2_m, config.tip_reach_scale = 1.5, 1.0   # reach 1.25 m < 1.5 m
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_reach_scale, config.tip_max_points = 2.0, 1          # the tip has 2 returns
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+
+
+def test_with_tips_a_wall_track_still_never_takes_the_person_before_it():
+    bearings = (np.arange(-40, 41) + 0.3) * BEAM_RAD
+    person = circle_ranges(bearings, (3.85, 0.0), 0.15)
+    wall = wall_ranges(bearings, 4.25)
+    points = scan_points(np.minimum(person, wall), bearings, 0)
+    is_person = person <= wall
+    tracks = [Ellipse(4.25, 0.0, 0.03, 3.6, np.pi / 2.0)]
+    config = lidar_config()
+    config.tip_max_points = 2
+    joined = track_groups(points, segment_labels(points, SENSOR, config), tracks, config)
+    assert not np.isin(joined[~is_person], joined[is_person]).any()
