@@ -327,3 +327,22 @@ def test_with_tips_a_wall_track_still_never_takes_the_person_before_it():
     config.tip_max_points = 2
     joined = track_groups(points, segment_labels(points, SENSOR, config), tracks, config)
     assert not np.isin(joined[~is_person], joined[is_person]).any()
+
+
+def test_the_pipeline_covers_a_tip_with_the_tracks_ellipse_and_starts_no_track():
+    points, is_tip, _ = arm_and_tip()
+    ids, covered = {}, {}
+    for tips in (0, 2):
+        config = lidar_perception()
+        config.segmentation.tip_max_points = tips
+        perception = EllipsoidPerception(config)
+        seen = set()
+        for stamp in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5):
+            frame = points[~is_tip] if stamp < 0.2 else points
+            tracks = perception.update(frame, stamp, sensor_origin=SENSOR)
+            seen |= {track.id for track in tracks}
+        ellipses = [Ellipse(t.cx, t.cy, t.r1, t.r2, t.theta) for t in tracks]
+        ids[tips] = len(seen)
+        covered[tips] = np.any([inside(e, points) for e in ellipses], axis=0).all()
+    assert ids == {0: 2, 2: 1}
+    assert covered == {0: True, 2: True}                # no point left uncovered
