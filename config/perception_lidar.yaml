@@ -33,8 +33,14 @@ perception_node:
     # changes every frame) cost ids in sim lidar, even with the track-guided grouping below
     # (ids / part at 20 Hz, maps 1.44 -> 2.28, random 1.12 -> 2.06: an arm's tip seen alone
     # 1.5 m from the track's ellipse is a new track; docs/design.md §9), although the Neato
-    # person then keeps one id on both paths. The values below are the ones to use when it is
-    # switched on.
+    # person then keeps one id on both paths. Handling the tips (tip_max_points below) closes
+    # part of the gap, not all of it: ids / part at 20 Hz (bench tracking --maps map-2 map-4
+    # map-5 --random 4, one run) off 1.44 / 1.12 (maps / random), on 2.28 / 2.06, on + tips
+    # 1.72 / 1.81; 5 Hz off 1.28 / 1.03, on + tips 2.11 / 1.62 (switches per part per 100
+    # frames, off -> on + tips: 20 Hz 0.74 -> 0.57 / 0.82 -> 0.93, 5 Hz 2.25 -> 4.05 / 2.80 ->
+    # 2.80): what remains is a static L or plus seen close that breaks into 3
+    # stable pieces of 8-18 returns at its depth jumps, 3 tracks on 2 parts (extra tracks per
+    # frame 0.45 vs 0.05 random). The values below are the ones to use when it is switched on.
     segmentation:
       enabled: false
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
@@ -55,7 +61,22 @@ perception_node:
       # 20 Hz, still above 1.44 / 1.12 with segmentation off). Below the 0.25 m a person keeps
       # from a wall, so a wall track never takes the person (test_segmentation.py).
       track_margin_m: 0.25
-      merge_across_segments: false  # merges stay within a segment too
+      # A 1-3 return piece inside no grown ellipse but within 2 x r2 + track_margin_m of a
+      # compact track (r2 <= 1.5 m) is a piece of it, and every such tiny piece of a track's
+      # group takes the cluster of the group's nearest point (segmentation.py _tip_owners,
+      # attach_tips): the tip of a rotating cross's or L's hidden arm, seen alone 1.5 m from
+      # the track's centre, started a track that later took the obstacle over (ids / part
+      # on, before -> after, 20 Hz maps 2.28 -> 1.72, random 2.06 -> 1.84; 5 Hz 2.06 -> 2.11,
+      # 1.75 -> 1.66; Neato person 100 / 100 % under one id either way). A person has more
+      # returns; a wall track is not compact (test_segmentation.py).
+      tip_max_points: 3
+      # ... and a piece of no track within this [m] of a bigger segment joins it the same way
+      # (far, sparse surfaces; before anything is tracked): random 20 Hz 1.84 -> 1.81, 5 Hz
+      # 1.66 -> 1.62 ids / part, maps unchanged.
+      tip_gap_m: 0.4
+      # merges stay within a segment too (true measured: ids / part 20 Hz maps 1.72 -> 1.61,
+      # random 1.81 -> 1.72, but then a merge may bridge the gap kept open before a wall)
+      merge_across_segments: false
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:

@@ -198,6 +198,11 @@ class SegmentationConfig:
     tip_track_max_r2_m: float = describe(
         1.5, 'With tip_max_points: only tracks with a semi-major axis up to this [m] take tips '
         '(an obstacle, not a wall whose reach would hold everything near it)', above=0.0)
+    tip_gap_m: float = describe(
+        0.0, 'With tip_max_points: a segment of at most that many points, a piece of no track, '
+        'within this [m] of a bigger segment joins the cluster of its nearest point there (a '
+        'far or steep surface falling into 1-3 point pieces, also before anything is tracked). '
+        '0 = off', low=0.0, high=5.0)
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')

@@ -32,7 +32,7 @@ from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
 from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
 from ellipsoid_perception.segmentation import (attach_tips, segment_labels, single_segments,
-                                               split_labels, track_groups_and_tips)
+                                               split_labels, stray_tips, track_groups_and_tips)
 import numpy as np
 
 _LOG = logging.getLogger(__name__)
@@ -385,6 +385,7 @@ class EllipsoidPerception:
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
             segments, tips = track_groups_and_tips(
                 points, segments, predict(stamp, config.track_min_age), config)
+        segments, tips = stray_tips(points, segments, tips, config)
         labels = np.zeros_like(segments)
         base = np.flatnonzero(~tips)
         mixture = base[~single_segments(points[base], segments[base], config)]

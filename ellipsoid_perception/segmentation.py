@@ -283,6 +283,39 @@ def _tip_owners(points: np.ndarray, segments: np.ndarray, sizes: np.ndarray,
     return owner
 
 
+def stray_tips(points: np.ndarray, segments: np.ndarray, tips: np.ndarray,
+               config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the segments with stray tiny pieces joined to a near bigger one, and the tip mask.
+
+    A segment of at most ``tip_max_points`` points that is no tip yet (a piece of no track)
+    and comes within ``tip_gap_m`` of a segment with more points joins the segment of its
+    nearest such point, and its points become tips (:func:`attach_tips` gives them that
+    point's cluster). A far or steeply seen surface falls into 1-3 point pieces, and each
+    would otherwise be a track of its own.
+    """
+    if config.tip_max_points <= 0 or config.tip_gap_m <= 0.0 or segments.size < 2:
+        return segments, tips
+    sizes = np.bincount(segments)
+    small = (sizes[segments] <= config.tip_max_points) & ~tips
+    anchors = np.flatnonzero(sizes[segments] > config.tip_max_points)
+    if not small.any() or anchors.size == 0:
+        return segments, tips
+    distance, nearest = cKDTree(points[anchors]).query(points[small])
+    count = sizes.size
+    best = np.full(count, np.inf)
+    np.minimum.at(best, segments[small], distance)
+    target = np.arange(count)
+    close = distance <= config.tip_gap_m
+    chosen = close & (distance <= best[segments[small]])   # the segment's nearest point
+    target[segments[small][chosen]] = segments[anchors[nearest[chosen]]]
+    joined = np.zeros(count, dtype=bool)
+    joined[segments[small][chosen]] = True
+    tips = tips | joined[segments]
+    merged = np.unique(target[segments], return_inverse=True)[1].reshape(-1).astype(np.int64)
+    return merged, tips
+
+
 def attach_tips(points: np.ndarray, segments: np.ndarray, labels: np.ndarray,
                 tips: np.ndarray) -> np.ndarray:
     """

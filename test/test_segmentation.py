@@ -12,7 +12,8 @@ from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception import segmentation
 from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from ellipsoid_perception.segmentation import segment_labels, split_labels, track_groups
+from ellipsoid_perception.segmentation import (segment_labels, split_labels, stray_tips,
+                                               track_groups)
 import numpy as np
 import pytest
 
@@ -346,3 +347,20 @@ def test_the_pipeline_covers_a_tip_with_the_tracks_ellipse_and_starts_no_track()
         covered[tips] = np.any([inside(e, points) for e in ellipses], axis=0).all()
     assert ids == {0: 2, 2: 1}
     assert covered == {0: True, 2: True}                # no point left uncovered
+
+
+def test_a_stray_piece_of_few_points_joins_the_near_segment_without_any_track():
+    points, is_tip, _ = arm_and_tip()               # the tip: 1.4 m from the arm
+    points = np.vstack((points, [[1.2, 0.3]]))      # one return 1.8 m from the arm
+    segments = np.r_[np.zeros(20, int), 1, 1, 2]
+    none = np.zeros(23, bool)
+    config = lidar_config()
+    config.tip_max_points = 3
+    for gap_m, count, tips in ((1.9, 1, np.r_[none[:20], True, True, True]),
+                               (1.5, 2, np.r_[is_tip, False]),
+                               (1.3, 3, none)):      # pieces never chain via another piece
+        config.tip_gap_m = gap_m
+        joined, mask = stray_tips(points, segments, none, config)
+        assert len(np.unique(joined)) == count and np.array_equal(mask, tips)
+    config.tip_gap_m = 0.0
+    assert np.array_equal(stray_tips(points, segments, none, config)[0], segments)
