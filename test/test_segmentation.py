@@ -12,7 +12,8 @@ from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception import segmentation
 from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
 from ellipsoid_perception.pipeline import EllipsoidPerception
-from ellipsoid_perception.segmentation import segment_labels, split_labels, track_groups
+from ellipsoid_perception.segmentation import (segment_labels, split_labels, stray_tips,
+                                               track_groups)
 import numpy as np
 import pytest
 
@@ -285,3 +286,81 @@ def test_the_pipeline_keeps_a_tracked_bar_seen_in_two_pieces_one_segment():
         perception.update(broken_bar(True), 0.2, sensor_origin=SENSOR)
         counts[margin] = perception.last_stats.n_segments
     assert counts == {0.0: 2, 0.2: 1}
+
+
+def arm_and_tip() -> tuple[np.ndarray, np.ndarray, Ellipse]:
+    """
+    Return an L's visible arm, the 2-return tip of its other arm, and the arm's track.
+
+    The arm runs from (3, -0.2) to (3, 1.8) m; the tip is 1.5 m from the track's centre, far
+    outside its ellipse grown by 0.25 m, as a rotating L shows it for a frame.
+    """
+    arm = np.column_stack((np.full(20, 3.0), np.linspace(-0.2, 1.8, 20)))
+    tip = np.array([[1.6, 0.3], [1.65, 0.32]])
+    return np.vstack((arm, tip)), np.r_[np.zeros(20, bool), np.ones(2, bool)], \
+        Ellipse(3.0, 0.8, 0.05, 1.0, np.pi / 2.0)
+
+
+def test_a_lone_tip_within_reach_of_a_compact_track_joins_it():
+    points, is_tip, track = arm_and_tip()
+    segments = np.where(is_tip, 1, 0)
+    config = lidar_config()
+    config.tip_max_points = 0                       # off: the tip stays its own segment
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_max_points = 2
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 1
+    config.tip_track_max_r2_m = 0.9                 # the track is no longer compact
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_track_max_r2_m, config.tip_reach_scale = 1.5, 1.0   # reach 1.25 m < 1.5 m
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+    config.tip_reach_scale, config.tip_max_points = 2.0, 1          # the tip has 2 returns
+    assert len(np.unique(track_groups(points, segments, [track], config))) == 2
+
+
+def test_with_tips_a_wall_track_still_never_takes_the_person_before_it():
+    bearings = (np.arange(-40, 41) + 0.3) * BEAM_RAD
+    person = circle_ranges(bearings, (3.85, 0.0), 0.15)
+    wall = wall_ranges(bearings, 4.25)
+    points = scan_points(np.minimum(person, wall), bearings, 0)
+    is_person = person <= wall
+    tracks = [Ellipse(4.25, 0.0, 0.03, 3.6, np.pi / 2.0)]
+    config = lidar_config()
+    config.tip_max_points = 2
+    joined = track_groups(points, segment_labels(points, SENSOR, config), tracks, config)
+    assert not np.isin(joined[~is_person], joined[is_person]).any()
+
+
+def test_the_pipeline_covers_a_tip_with_the_tracks_ellipse_and_starts_no_track():
+    points, is_tip, _ = arm_and_tip()
+    ids, covered = {}, {}
+    for tips in (0, 2):
+        config = lidar_perception()
+        config.segmentation.tip_max_points = tips
+        perception = EllipsoidPerception(config)
+        seen = set()
+        for stamp in (0.0, 0.1, 0.2, 0.3, 0.4, 0.5):
+            frame = points[~is_tip] if stamp < 0.2 else points
+            tracks = perception.update(frame, stamp, sensor_origin=SENSOR)
+            seen |= {track.id for track in tracks}
+        ellipses = [Ellipse(t.cx, t.cy, t.r1, t.r2, t.theta) for t in tracks]
+        ids[tips] = len(seen)
+        covered[tips] = np.any([inside(e, points) for e in ellipses], axis=0).all()
+    assert ids == {0: 2, 2: 1}
+    assert covered == {0: True, 2: True}                # no point left uncovered
+
+
+def test_a_stray_piece_of_few_points_joins_the_near_segment_without_any_track():
+    points, is_tip, _ = arm_and_tip()               # the tip: 1.4 m from the arm
+    points = np.vstack((points, [[1.2, 0.3]]))      # one return 1.8 m from the arm
+    segments = np.r_[np.zeros(20, int), 1, 1, 2]
+    none = np.zeros(23, bool)
+    config = lidar_config()
+    config.tip_max_points = 3
+    for gap_m, count, tips in ((1.9, 1, np.r_[none[:20], True, True, True]),
+                               (1.5, 2, np.r_[is_tip, False]),
+                               (1.3, 3, none)):      # pieces never chain via another piece
+        config.tip_gap_m = gap_m
+        joined, mask = stray_tips(points, segments, none, config)
+        assert len(np.unique(joined)) == count and np.array_equal(mask, tips)
+    config.tip_gap_m = 0.0
+    assert np.array_equal(stray_tips(points, segments, none, config)[0], segments)
