@@ -43,6 +43,10 @@ from ellipsoid_common.track import Track, TRACK_FIELDS
 from ellipsoid_perception.poses import compose, IDENTITY, Pose, PoseHistory, transform_xy
 import numpy as np
 
+# [s] a zero stamp is a real one while the caller's clock reads this close to zero (sim time at
+# its start: the first cloud of a simulator is stamped 0.0); beyond it a zero means "unstamped".
+ZERO_CLOCK_S = 1.0
+
 
 class CoreLike(Protocol):
     """
@@ -246,7 +250,10 @@ class PerceptionFrontEnd:
         A kept stamp is :func:`sensor_stamp` (``stamp_s`` + ``time_offset_s``, the sensor's
         configured time offset); a replaced one is the receive time as it is.
 
-        A zero stamp (``'zero_stamp'``) or one equal to the previous frame's source stamp
+        A zero stamp (``'zero_stamp'``; unless the caller's clock itself reads within
+        ``ZERO_CLOCK_S`` of zero: a simulator's first frame under ``use_sim_time``, whose
+        replacement would switch clocks on the next frame and reset every track) or one equal
+        to the previous frame's source stamp
         (``'repeated_stamp'``, zero or not: a sensor that does not stamp, or stamps with a
         frozen clock, and which would otherwise be rejected frame after frame) is replaced by
         ``receive_s``, the caller's clock when the frame arrived. The replaced stamp then goes
@@ -257,7 +264,7 @@ class PerceptionFrontEnd:
         """
         previous, self._last_source_s = self._last_source_s, stamp_s
         why = ''
-        if stamp_s == 0.0:
+        if stamp_s == 0.0 and not abs(receive_s) <= ZERO_CLOCK_S:
             why = 'zero_stamp'
         elif previous is not None and stamp_s == previous:
             why = 'repeated_stamp'

@@ -183,6 +183,15 @@ def test_unpublishable_rows_are_dropped_reported_and_the_core_reset():
     assert row_problem(answered[0][0]) == ''
 
 
+def test_a_simulators_first_frame_at_zero_keeps_its_stamp_and_its_tracks():
+    """Sim time starts at 0: replacing that stamp switched clocks on frame 2 and reset."""
+    front = PerceptionFrontEnd(RecordingCore())
+    assert front.frame_stamp(0.0, 0.004) == (0.0, '')
+    assert isinstance(front.process(0.0, 'odom', POINTS), FrameResult)
+    assert front.frame_stamp(0.05, 0.052) == (0.05, '')
+    assert not front.process(0.05, 'odom', POINTS).tracker_reset
+
+
 def test_zero_and_repeated_stamps_take_the_receive_time():
     front = PerceptionFrontEnd(RecordingCore())
     assert front.frame_stamp(0.0, 10.0) == (10.0, 'zero_stamp')
