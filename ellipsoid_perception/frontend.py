@@ -15,7 +15,8 @@ Perception's per-frame front end: one policy for the node, replay and the closed
    does a switch between source stamps and receive times (below: a time step across two
    clocks means nothing); a non-finite stamp is rejected;
 3. runs the core's ``update``, given the sensor origin when the core wants it
-   (``wants_sensor_origin``: the beams' evidence; :meth:`PerceptionFrontEnd.sensor_origin`);
+   (``wants_sensor_origin``: segmentation, the beams' evidence; where the sensor was,
+   :meth:`PerceptionFrontEnd._place`);
    a core error rejects the frame and resets the core, so one bad frame never stops a node;
    drops every track row that is not publishable (non-finite, or
    radii not > 0, see :func:`row_problem`; the core is then reset so the obstacle comes back
@@ -226,21 +227,6 @@ class PerceptionFrontEnd:
             return pose
         return transform_xy(points, pose), np.asarray(pose[:2], dtype=float)
 
-    def sensor_origin(self, stamp_s: float, frame_id: str,
-                      resolve: FrameResolver | None = None) -> tuple[float, float] | None:
-        """
-        Return where the beams of a frame in ``frame_id`` came from [m, fixed frame], or None.
-
-        A frame other than the fixed one is the sensor's (a scan, a cloud in the laser frame):
-        the origin of its pose. A cloud already in the fixed frame (a projected scan) was taken
-        from the robot: the origin of ``base_frame`` at the stamp (a laser's offset on the
-        robot, centimetres, is neglected). None when that pose is not known.
-        """
-        found = self._place(stamp_s, frame_id, np.zeros((0, 2)), resolve)
-        if isinstance(found, Rejection) or found[1] is None:
-            return None
-        return float(found[1][0]), float(found[1][1])
-
     # ------------------------------------------------------------------ frames
     def frame_stamp(self, stamp_s: float, receive_s: float, time_offset_s: float = 0.0
                     ) -> tuple[float, str]:
@@ -287,7 +273,7 @@ class PerceptionFrontEnd:
         :param resolve: see :meth:`place` (None: the odometry path).
         :param sensor_origin: where the beams came from ``(x, y)`` [m, fixed frame], for a
             caller that knows it (the sim) and a core that uses it (``wants_sensor_origin``:
-            segmentation, the beams' evidence); None: where :meth:`sensor_origin` says.
+            segmentation, the beams' evidence); None: where :meth:`_place` puts the sensor.
         """
         receive_time, self._receive_time = self._receive_time, False   # set by frame_stamp
         if not math.isfinite(stamp_s):

@@ -249,8 +249,7 @@ class EllipsoidPerception:
     def _observe_beams(self, sensor_origin: Sequence[float] | None, stamp: float
                        ) -> PointEvidence | None:
         """Add this frame's beams to the occupancy grid; return the points' evidence."""
-        if (self._evidence is None or sensor_origin is None
-                or not np.all(np.isfinite(np.asarray(sensor_origin, dtype=float)[:2]))):
+        if self._evidence is None or sensor_origin is None:   # validated once, in update
             return None
         tick = time.perf_counter()
         evidence = self._evidence.observe(sensor_origin, self.last_points, stamp)
@@ -293,7 +292,7 @@ class EllipsoidPerception:
         """
         started = time.perf_counter()
         with self._limited_threads():
-            ellipses = self._ellipses(points_xy, sensor_origin)
+            ellipses = self._ellipses(points_xy, _usable_position(sensor_origin))
         self.last_stats.total_ms = (time.perf_counter() - started) * 1e3
         return ellipses
 
@@ -384,7 +383,7 @@ class EllipsoidPerception:
         skips the clustering and joins the cluster of its track's nearest point.
         """
         config = self.config.segmentation
-        sensor = _usable_position(sensor_xy)
+        sensor = sensor_xy              # validated by the caller (_usable_position)
         if not config.enabled or sensor is None:
             return self._cluster(points), None
         segments = segment_labels(points, sensor, config)

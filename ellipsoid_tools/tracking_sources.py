@@ -73,7 +73,7 @@ class TruthFrame:
     states: dict[int, np.ndarray] = field(default_factory=dict)  # id -> (id,x,y,θ,vx,vy,ω)
     robot: np.ndarray = field(default_factory=lambda: np.zeros(3))  # (x, y, yaw) [m, rad]
     # Where the beams came from, (x, y) [m] in the fixed frame, as the perception front end
-    # derives it (PerceptionFrontEnd.sensor_origin); None: unknown (no beams' evidence).
+    # derives it (PerceptionFrontEnd._place); None: unknown (no beams' evidence).
     origin: np.ndarray | None = None
 
 
@@ -148,7 +148,7 @@ def bag_frames_with_origin(bag_dir: str | Path, topic: str, odom_topic: str = '/
     """
     Return :func:`bag_frames`' tuples plus the sensor origin ``(x, y)`` [m] in odom.
 
-    The origin as the perception front end takes it (``PerceptionFrontEnd.sensor_origin``):
+    The origin as the perception front end takes it (``PerceptionFrontEnd._place``):
     the laser frame's origin for a scan, the robot's for a cloud already in odom.
 
     :param scan_time_offset_s: added to LaserScan stamps (:func:`sensor_stamp`) before the pose
