@@ -18,6 +18,8 @@ MAP ?= map-5
 BASE ?= holonomic
 SENSING ?=
 LASER_OFFSET ?=
+PLANNER ?=
+PERCEPTION ?=
 PYTEST_ARGS ?=
 
 SHELL := /bin/bash
@@ -42,7 +44,8 @@ $(STAMP): requirements.txt requirements-test.txt constraints.txt setup.py packag
 
 demo: $(STAMP)
 	$(VENV)/bin/ellipsoid-nav demo --map $(MAP) --base $(BASE) \
-		$(if $(SENSING),--sensing $(SENSING),) $(if $(LASER_OFFSET),--laser-offset $(LASER_OFFSET),)
+		$(if $(SENSING),--sensing $(SENSING),) $(if $(LASER_OFFSET),--laser-offset $(LASER_OFFSET),) \
+		$(if $(PLANNER),--planner-config $(PLANNER),) $(if $(PERCEPTION),--perception-config $(PERCEPTION),)
 
 test: $(STAMP)
 	$(PY) -m pytest -q $(PYTEST_ARGS)

@@ -91,6 +91,8 @@ class DemoOptions:
     sim_overrides: dict[str, Any] = field(default_factory=dict)
     max_sim_s: float = 0.0                # > 0: stop after this much sim time (short bags) [s]
     quiet: bool = False
+    perception_params_file: Path | None = None   # None: the sensing's file in config/
+    planner_params_file: Path | None = None      # None: config/planner.yaml (the default)
 
 
 def default_bag_name(scenario: str, now: datetime | None = None) -> str:
@@ -124,8 +126,17 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
 
 
 def _perception_params_file(options: DemoOptions) -> Path:
-    """Return the perception parameter file of the sensing (the laser file in lidar)."""
+    """Return the perception parameter file: the one given, else the sensing's (laser: lidar)."""
+    if options.perception_params_file is not None:
+        return Path(options.perception_params_file)
     return CONFIG_DIR / perception_params_name(options.lidar)
+
+
+def _planner_params_file(options: DemoOptions) -> Path:
+    """Return the planner parameter file: the one given, else config/planner.yaml."""
+    if options.planner_params_file is not None:
+        return Path(options.planner_params_file)
+    return CONFIG_DIR / NODE_PARAMS_FILES['planner_node']
 
 
 def _perception_parameters(options: DemoOptions) -> dict[str, Any]:
@@ -178,14 +189,15 @@ def run_demo(options: DemoOptions) -> DemoResult:
     log_dir = Path(tempfile.mkdtemp(prefix=f'ellipsoid_nav_{bag_name}_'))
     result.log_dir = log_dir
     result.perception_config = _perception_params_file(options).name
+    result.planner_config = _planner_params_file(options).name
     result.input_kind = perception_input(_perception_params_file(options)).kind
     watcher = DemoWatcher()
     graph = ProcessGraph(domain_id=int(env['ROS_DOMAIN_ID']), log_dir=log_dir,
                          grace_s=options.grace_s)
     _log(options, f'demo: {options.scenario}, {options.base_type} base, {_sensing_text(options)}'
-                  f', perception config/{result.perception_config} (answers '
-                  f'{result.input_kind}), ROS_DOMAIN_ID={graph.domain_id}, node logs in '
-                  f'{log_dir}')
+                  f', perception {result.perception_config} (answers {result.input_kind}), '
+                  f'planner {result.planner_config}, ROS_DOMAIN_ID={graph.domain_id}, '
+                  f'node logs in {log_dir}')
     try:
         result.bag_path = bag_path if options.record else None
         _start_graph(watcher, graph, options, bag_path)
@@ -219,7 +231,7 @@ def _figure_title(options: DemoOptions, bag_path: Path) -> str:
     """Return the demo figures' title: the bag, the map, base and sensing, the config files."""
     return (f'demo {bag_path.name}: {options.scenario}, {options.base_type} base, '
             f'{_sensing_text(options)}\nconfig {_perception_params_file(options).name}, '
-            f'{NODE_PARAMS_FILES["planner_node"]}')
+            f'{_planner_params_file(options).name}')
 
 
 def _sensing_text(options: DemoOptions) -> str:
@@ -248,7 +260,8 @@ def _start_graph(watcher: DemoWatcher, graph: ProcessGraph, options: DemoOptions
         if not _wait_recorder(watcher, graph, gate, options.startup_timeout_s):
             _log(options, 'demo: warning: the recorder did not subscribe in time; the bag '
                           'may miss the first frames')
-    graph.start('planner_node', parameters=_planner_parameters(options))
+    graph.start('planner_node', params_file=_planner_params_file(options),
+                parameters=_planner_parameters(options))
     if options.record and (not options.record_topics or '/cmd_force' in options.record_topics):
         _warn_if_late(watcher, options, '/cmd_force')
 
@@ -342,6 +355,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              'or not perception and planner have answered (a real-time test; '
                              'outcomes then depend on machine speed, try --real-time-factor 0.5)')
     parser.add_argument('--no-png', action='store_true', help='do not draw the figure')
+    parser.add_argument('--perception-config', type=_existing_file, default=None, metavar='YAML',
+                        help='perception parameter file (default: config/perception.yaml in '
+                             'map sensing, config/perception_lidar.yaml in lidar sensing)')
+    parser.add_argument('--planner-config', type=_existing_file, default=None, metavar='YAML',
+                        help='planner parameter file (default config/planner.yaml, the fast '
+                             'profile; config/planner_table1.yaml = Table I + guide, '
+                             "config/planner_paper.yaml = the paper's)")
+
+
+def _existing_file(text: str) -> Path:
+    """Return ``text`` as a path, or fail the argument parse when no such file exists."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f'no such file: {text}')
+    return path
 
 
 def options_from_args(args: argparse.Namespace) -> DemoOptions:
@@ -351,7 +379,8 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
                        record=not args.no_record, lidar=lidar, base_type=args.base_type,
                        laser_offset_m=laser_offset_m, timeout_s=args.timeout_s,
                        real_time_factor=args.real_time_factor, lockstep=not args.free_run,
-                       png=not args.no_png)
+                       png=not args.no_png, perception_params_file=args.perception_config,
+                       planner_params_file=args.planner_config)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -31,6 +31,7 @@ class DemoResult:
     log_dir: Path | None = None
     loop_timing: str = ''       # run_measurements.LoopTiming.summary() of the recorded run
     perception_config: str = ''  # the perception parameter file in config/ the run used
+    planner_config: str = ''     # the planner parameter file the run used
     input_kind: str = 'clouds'   # what perception answered: 'clouds' or 'scans' (its input)
     error: str = ''
     wall_s: float = 0.0
@@ -119,8 +120,8 @@ def _perception_line(result: DemoResult) -> str:
 
 
 def _config_text(result: DemoResult) -> str:
-    """Return ', config/perception_lidar.yaml' (the file the run used), '' when unknown."""
-    return f', config/{result.perception_config}' if result.perception_config else ''
+    """Return ', perception_lidar.yaml' (the file the run used), '' when unknown."""
+    return f', {result.perception_config}' if result.perception_config else ''
 
 
 def _planner_line(result: DemoResult) -> str:
@@ -133,7 +134,8 @@ def _planner_line(result: DemoResult) -> str:
     solves = qd.get('solves', qd.get('solves_total', '?'))
     return (f'  MPC (last /diagnostics): {solves} solves, {qd.get("failures", "?")} failures, '
             f'ms median {med if med is not None else float("nan"):.1f}'
-            + (f', p95 {p95:.1f}' if p95 is not None else '') + ' (recent solves)')
+            + (f', p95 {p95:.1f}' if p95 is not None else '') + ' (recent solves'
+            + (f', {result.planner_config}' if result.planner_config else '') + ')')
 
 
 def format_report(result: DemoResult) -> str:

@@ -76,6 +76,22 @@ def test_lidar_sensing_runs_the_laser_configuration(argv, expected, tmp_path):
     assert ('/scan' in demo._gate_topics(options)) == lidar
 
 
+def test_config_files_can_be_chosen_and_a_missing_one_is_refused(tmp_path, capsys):
+    """``--planner-config`` / ``--perception-config`` start the nodes on those files."""
+    default = _demo_options([])
+    assert demo._planner_params_file(default) == ROOT / 'config' / 'planner.yaml'
+    table1 = ROOT / 'config' / 'planner_table1.yaml'
+    lidar = ROOT / 'config' / 'perception_lidar.yaml'
+    options = _demo_options(['--planner-config', str(table1), '--perception-config', str(lidar)])
+    assert demo._planner_params_file(options) == table1
+    assert demo._perception_params_file(options) == lidar
+    title = demo._figure_title(options, tmp_path / 'bag')
+    assert 'perception_lidar.yaml' in title and 'planner_table1.yaml' in title
+    with pytest.raises(SystemExit):
+        _demo_options(['--planner-config', str(tmp_path / 'missing.yaml')])
+    assert 'no such file' in capsys.readouterr().err
+
+
 def test_an_empty_answer_answers_the_newest_waiting_input():
     """A lidar that sees nothing answers with no rows: paired by receive time, not lost."""
     ms = 1_000_000
