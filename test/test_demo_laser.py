@@ -139,7 +139,7 @@ def test_perception_ran_the_laser_file_and_answered_every_scan(laser_run):
     from ellipsoid_tools.demo_report import format_report
     report = format_report(laser_run)
     assert laser_run.perception_config == 'perception_lidar.yaml', report
-    assert 'scans skipped' in report and 'config/perception_lidar.yaml' in report, report
+    assert 'scans skipped' in report and ', perception_lidar.yaml)' in report, report
     recorded = laser_run.bag_path / RECORDED_PERCEPTION_PARAMS
     assert 'perception_lidar.yaml' in recorded.read_text(encoding='utf-8').splitlines()[0]
     params = yaml.safe_load(recorded.read_text(encoding='utf-8'))
