@@ -178,6 +178,14 @@ class SegmentationConfig:
         'walking 0.25 m from a wall is outside the wall ellipse grown by less, and a union '
         'is never wider than the ellipse of its track plus the margin. 0 = off',
         low=0.0, high=2.0)
+    track_turn_sigmas: float = describe(
+        0.0, 'With track_margin_m: a predicted ellipse also holds what it covers when turned '
+        'by up to this many stds of its predicted angle (the filter\'s angle and omega '
+        'variance over the time since the last frame) either way, at most 90 deg: a turning '
+        'obstacle (a plus at 90 deg/s turns 18 deg between 5 Hz frames, its arm tips 1.2 m '
+        'out move 0.4 m) keeps its pieces in its group while its turn rate is uncertain. A '
+        'wall\'s angle is measured to a fraction of a degree, so a person beside it stays '
+        'apart. 0 = the predicted angle only', low=0.0, high=10.0)
     track_min_share: float = describe(
         0.5, 'With track_margin_m: the share of the points of a segment that must lie inside '
         'the grown ellipse for it to be a piece of that track', above=0.0, high=1.0)
@@ -203,6 +211,14 @@ class SegmentationConfig:
         'within this [m] of a bigger segment joins the cluster of its nearest point there (a '
         'far or steep surface falling into 1-3 point pieces, also before anything is tracked). '
         '0 = off', low=0.0, high=5.0)
+    tip_gap_grazing: bool = describe(
+        False, 'With tip_gap_m: the reach of a stray piece grows with its range to the gap a '
+        'surface seen at grazing_incidence_deg leaves there (range x beam spacing / '
+        'cos(grazing), 1.0 m at 5 m with 1 degree beams and 85 deg), if that is wider than '
+        'tip_gap_m: the last returns of a surface seen edge-on are that far apart, so they '
+        'fall off as 1-3 point pieces wherever the fixed reach ends. A 3-return piece is '
+        'then one with its neighbour: at 1 degree beams a 0.4 m wide person has more returns '
+        'up to ~7.5 m. False = tip_gap_m at every range')
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')

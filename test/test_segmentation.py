@@ -364,3 +364,87 @@ def test_a_stray_piece_of_few_points_joins_the_near_segment_without_any_track():
         assert len(np.unique(joined)) == count and np.array_equal(mask, tips)
     config.tip_gap_m = 0.0
     assert np.array_equal(stray_tips(points, segments, none, config)[0], segments)
+
+
+def arc_and_stray_return(range_m: float) -> np.ndarray:
+    """
+    Return 20 returns at ``range_m`` on 1 degree beams and a lone one 0.8 m beyond the last.
+
+    The lone return is on the next beam, as the far end of a surface seen edge-on shows it.
+    """
+    bearings = np.arange(20) * BEAM_RAD
+    arc = range_m * np.column_stack((np.cos(bearings), np.sin(bearings)))
+    end = arc[-1]
+    lone = end + 0.8 * end / np.linalg.norm(end)
+    return np.vstack((arc, lone))
+
+
+def test_the_reach_of_a_stray_return_grows_with_its_range_to_the_grazing_gap():
+    config = lidar_config()
+    config.tip_max_points, config.tip_gap_m = 3, 0.4
+    segments, none = np.r_[np.zeros(20, int), 1], np.zeros(21, bool)
+    for range_m, grazing, joined in ((6.0, True, True), (6.0, False, False),
+                                     (2.0, True, False)):     # at 2 m the gap is 0.6 m
+        config.tip_gap_grazing = grazing
+        points = arc_and_stray_return(range_m)
+        merged, tips = stray_tips(points, segments, none, config, SENSOR)
+        assert (len(np.unique(merged)) == 1) == joined
+        assert tips[-1] == joined and not tips[:-1].any()
+    config.tip_gap_grazing = True                  # without the sensor: tip_gap_m only
+    merged, _ = stray_tips(arc_and_stray_return(6.0), segments, none, config, None)
+    assert len(np.unique(merged)) == 2
+
+
+def turned_bar_tip(turn_deg: float) -> tuple[np.ndarray, np.ndarray, Ellipse]:
+    """
+    Return a bar's near half, a piece of its far arm turned by ``turn_deg``, and its track.
+
+    The track's ellipse (r2 1 m along x, centred at (3, 0)) is where the prediction put the
+    bar; the far piece 1.1 m out is where the bar really is after turning more than predicted.
+    """
+    near = np.column_stack((np.linspace(2.0, 3.0, 12), np.zeros(12)))
+    angle = np.radians(turn_deg)
+    out = np.linspace(0.8, 1.1, 6)
+    far = np.column_stack((3.0 + out * np.cos(angle), out * np.sin(angle)))
+    return np.vstack((near, far)), np.r_[np.zeros(12, int), np.ones(6, int)], \
+        Ellipse(3.0, 0.0, 0.1, 1.0, 0.0)
+
+
+def test_a_turning_track_keeps_its_far_piece_while_its_angle_is_uncertain():
+    points, segments, track = turned_bar_tip(25.0)
+    config = lidar_config()
+    config.tip_max_points = 0
+    groups = segmentation.track_groups_and_tips
+    for sigmas, std_deg, count in ((2.0, 15.0, 1), (0.0, 15.0, 2), (2.0, 1.0, 2)):
+        config.track_turn_sigmas = sigmas
+        joined, _ = groups(points, segments, [track], config, np.radians([std_deg]))
+        assert len(np.unique(joined)) == count
+    config.track_turn_sigmas = 2.0
+    assert len(np.unique(groups(points, segments, [track], config)[0])) == 2   # no stds
+
+
+def test_a_wall_track_turned_within_its_angle_std_still_never_takes_the_person():
+    bearings = (np.arange(-40, 41) + 0.3) * BEAM_RAD
+    person = circle_ranges(bearings, (3.85, 0.0), 0.15)
+    wall = wall_ranges(bearings, 4.25)
+    points = scan_points(np.minimum(person, wall), bearings, 0)
+    is_person = person <= wall
+    tracks = [Ellipse(4.25, 0.0, 0.03, 3.6, np.pi / 2.0)]
+    config = lidar_config()
+    config.track_turn_sigmas = 2.0
+    segments = segment_labels(points, SENSOR, config)
+    joined, _ = segmentation.track_groups_and_tips(points, segments, tracks, config,
+                                                   np.radians([0.5]))
+    assert not np.isin(joined[~is_person], joined[is_person]).any()
+
+
+def test_the_tracker_reports_one_finite_angle_std_per_predicted_ellipse_growing_with_time():
+    from ellipsoid_perception.tracking import Tracker
+    tracker = Tracker(lidar_perception().tracker)
+    assert tracker.predicted_turn_std(0.0).size == 0          # nothing tracked yet
+    bar = Ellipse(3.0, 0.0, 0.1, 1.0, 0.3)
+    for stamp in (0.0, 0.05, 0.1):
+        tracker.update([bar], stamp)
+    near, far = tracker.predicted_turn_std(0.15, 2), tracker.predicted_turn_std(0.6, 2)
+    assert near.shape == (len(tracker.predicted_ellipses(0.15, 2)),) == (1,)
+    assert np.all(np.isfinite(near)) and np.all(near > 0.0) and np.all(far > near)
