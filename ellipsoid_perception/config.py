@@ -178,14 +178,6 @@ class SegmentationConfig:
         'walking 0.25 m from a wall is outside the wall ellipse grown by less, and a union '
         'is never wider than the ellipse of its track plus the margin. 0 = off',
         low=0.0, high=2.0)
-    track_turn_sigmas: float = describe(
-        0.0, 'With track_margin_m: a predicted ellipse also holds what it covers when turned '
-        'by up to this many stds of its predicted angle (the filter\'s angle and omega '
-        'variance over the time since the last frame) either way, at most 90 deg: a turning '
-        'obstacle (a plus at 90 deg/s turns 18 deg between 5 Hz frames, its arm tips 1.2 m '
-        'out move 0.4 m) keeps its pieces in its group while its turn rate is uncertain. A '
-        'wall\'s angle is measured to a fraction of a degree, so a person beside it stays '
-        'apart. 0 = the predicted angle only', low=0.0, high=10.0)
     track_min_share: float = describe(
         0.5, 'With track_margin_m: the share of the points of a segment that must lie inside '
         'the grown ellipse for it to be a piece of that track', above=0.0, high=1.0)

@@ -26,7 +26,7 @@ from typing import Any, Protocol
 
 from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_common.track import Track
-from ellipsoid_perception.config import PerceptionConfig, SegmentationConfig
+from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
@@ -391,8 +391,7 @@ class EllipsoidPerception:
         predict = getattr(self._tracker, 'predicted_ellipses', None)  # a TrackerLike may lack it
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
             segments, tips = track_groups_and_tips(
-                points, segments, predict(stamp, config.track_min_age), config,
-                self._turn_std(stamp, config))
+                points, segments, predict(stamp, config.track_min_age), config)
         segments, tips = stray_tips(points, segments, tips, config, sensor)
         labels = np.zeros_like(segments)
         base = np.flatnonzero(~tips)
@@ -404,13 +403,6 @@ class EllipsoidPerception:
         segment_of = np.zeros(int(labels.max()) + 1, dtype=np.int64)
         segment_of[labels] = segments
         return labels, segment_of
-
-    def _turn_std(self, stamp: float, config: SegmentationConfig) -> np.ndarray | None:
-        """Return the tracks' predicted angle stds [rad] (``track_turn_sigmas``), or None."""
-        turn_std = getattr(self._tracker, 'predicted_turn_std', None)
-        if config.track_turn_sigmas <= 0.0 or not callable(turn_std):
-            return None
-        return turn_std(stamp, config.track_min_age)
 
     def _refine(self, ellipses: list[Ellipse], segment_of: np.ndarray | None
                 ) -> RefinementResult:

@@ -27,7 +27,6 @@ from scipy.spatial import cKDTree
 _NOISE_SIGMAS = 3.0 * np.sqrt(2.0)
 _SMALLEST_SPACING_RAD = np.radians(0.01)   # floor of an estimated beam spacing
 _NEIGHBOURS = 10                           # candidate links per point (nearest neighbours)
-_TURN_STEP_RAD = np.radians(5.0)           # angle samples of a turned track ellipse
 
 
 def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
@@ -205,8 +204,7 @@ def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellip
 
 
 def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: list[Ellipse],
-                          config: SegmentationConfig, turn_std_rad: np.ndarray | None = None
-                          ) -> tuple[np.ndarray, np.ndarray]:
+                          config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the segments with the pieces of one tracked object joined, and a per-point tip mask.
 
@@ -223,8 +221,6 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     mixture never makes them a cluster (and a track) of their own.
 
     :param predicted: the tracks' ellipses carried to this frame's stamp.
-    :param turn_std_rad: the std of each predicted angle [rad] (``track_turn_sigmas``: the
-        grown ellipse turned within that many stds holds the points, :func:`_inside_turned`).
     :returns: contiguous group labels ``(n,)`` and the tip mask ``(n,)``.
     """
     no_tips = np.zeros(segments.shape, dtype=bool)
@@ -237,8 +233,7 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     for row, ellipse in enumerate(predicted):
         grown = Ellipse(ellipse.cx, ellipse.cy, ellipse.r1 + margin, ellipse.r2 + margin,
                         ellipse.theta)
-        turn = 0.0 if turn_std_rad is None else config.track_turn_sigmas * turn_std_rad[row]
-        inside = _inside_turned(grown, points, turn)
+        inside = grown.contains(points)
         shares[row] = np.bincount(segments[inside], minlength=count) / sizes
     owner = np.argmax(shares, axis=0)
     owned = shares[owner, np.arange(count)] >= config.track_min_share
@@ -252,24 +247,6 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     group = np.where(owned, owner, len(predicted) + np.arange(count))
     groups = np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
     return groups, tips[segments]
-
-
-def _inside_turned(ellipse: Ellipse, points: np.ndarray, turn_rad: float) -> np.ndarray:
-    """
-    Return a per-point mask: inside ``ellipse`` turned about its centre by up to ``turn_rad``.
-
-    Either way, at most 90 deg (beyond that the sweep is the whole disc). Sampled every ``_TURN_STEP_RAD`` (5 deg: between samples an ellipse edge 1.2 m out moves
-    0.05 m, a beam spacing at 3 m), so the mask is the swept area up to that.
-    """
-    turn_rad = min(float(turn_rad), np.pi / 2.0) if np.isfinite(turn_rad) else np.pi / 2.0
-    inside = ellipse.contains(points)
-    steps = int(np.ceil(turn_rad / _TURN_STEP_RAD))
-    for angle in np.linspace(turn_rad / steps, turn_rad, steps) if steps else ():
-        for sign in (1.0, -1.0):
-            turned = Ellipse(ellipse.cx, ellipse.cy, ellipse.r1, ellipse.r2,
-                             ellipse.theta + sign * angle)
-            inside |= turned.contains(points)
-    return inside
 
 
 def _tip_owners(points: np.ndarray, segments: np.ndarray, sizes: np.ndarray,
@@ -311,13 +288,14 @@ def stray_reach(points: np.ndarray, sensor_xy: np.ndarray | None,
     """
     Return how far [m] a stray tiny piece at each point may be from a bigger segment.
 
-    ``points`` are the whole frame's (the beam spacing is estimated from them).
-
     ``tip_gap_m``, or with ``tip_gap_grazing`` (and the sensor position) the wider gap a
     surface seen at ``grazing_incidence_deg`` leaves at the point's range
     (:func:`_grazing_gaps`): the returns of a surface seen edge-on grow apart along it by
     range x beam spacing / cos(incidence), so its last ones fall off alone however far out a
     fixed reach ends.
+
+    :param points: the whole frame's ``(n, 2)`` points [m] (the beam spacing comes from them).
+    :returns: ``tip_gap_m`` (float) or one reach per point ``(n,)``.
     """
     if not config.tip_gap_grazing or sensor_xy is None or config.grazing_incidence_deg <= 0.0:
         return config.tip_gap_m

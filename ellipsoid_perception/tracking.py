@@ -247,27 +247,6 @@ class Tracker:
                                track.r2, wrap_angle_pi(float(x[2] + x[5] * dt))))
         return out
 
-    def predicted_turn_std(self, stamp: float, min_age: int = 1) -> np.ndarray:
-        """
-        Return the std [rad] of each predicted ellipse's angle at ``stamp``, as listed there.
-
-        The filter's angle variance carried over the time since the last frame by its omega
-        variance (and their covariance): how far the ellipse may have turned other than
-        predicted. Same tracks and order as :meth:`predicted_ellipses`; for the track-guided
-        grouping of a turning obstacle's pieces (``segmentation.track_turn_sigmas``).
-        """
-        if self._stamp is None or stamp < self._stamp:
-            return np.empty(0)
-        dt = float(stamp) - self._stamp
-        out = []
-        for track in self._tracks:
-            if track.age < min_age:
-                continue
-            p = track.kf.P
-            variance = p[2, 2] + 2.0 * dt * p[2, 5] + dt * dt * p[5, 5]
-            out.append(math.sqrt(max(float(variance), 0.0)))
-        return np.asarray(out, dtype=float)
-
     # ---- steps -----------------------------------------------------------------------------
     def _keeps(self, track: _TrackState) -> bool:
         """
