@@ -74,6 +74,15 @@ perception_node:
       # (far, sparse surfaces; before anything is tracked): random 20 Hz 1.84 -> 1.81, 5 Hz
       # 1.66 -> 1.62 ids / part, maps unchanged.
       tip_gap_m: 0.4
+      # ... or, for a piece farther out, the gap a surface seen at grazing_incidence_deg
+      # leaves at its range (range x beam spacing / cos 85 deg: 1.0 m at 5 m), if wider: the
+      # last returns of a box side seen edge-on fall off one by one, 0.5-1.5 m apart, and
+      # each started a track (segmentation.py stray_reach). A 0.4 m person has more than
+      # 3 returns up to ~7.5 m. Measured (maps 1-5 + random 0-9, one process; ids / part
+      # on -> on + this, 20 Hz maps 1.86 -> 1.82, random 1.86 -> 1.73; 5 Hz 1.96 -> 1.89,
+      # 1.71 -> 1.51; switches / part / 100 frames 0.92 -> 1.00, 0.86 -> 0.88; 4.12 ->
+      # 4.45, 2.79 -> 2.70; Neato person 100 / 100 % either way; docs/design.md §9).
+      tip_gap_grazing: true
       # merges stay within a segment too (true measured: ids / part 20 Hz maps 1.72 -> 1.61,
       # random 1.81 -> 1.72, but then a merge may bridge the gap kept open before a wall)
       merge_across_segments: false
