@@ -40,7 +40,12 @@ perception_node:
     # frames, off -> on + tips: 20 Hz 0.74 -> 0.57 / 0.82 -> 0.93, 5 Hz 2.25 -> 4.05 / 2.80 ->
     # 2.80): what remains is a static L or plus seen close that breaks into 3
     # stable pieces of 8-18 returns at its depth jumps, 3 tracks on 2 parts (extra tracks per
-    # frame 0.45 vs 0.05 random). The values below are the ones to use when it is switched on.
+    # frame 0.45 vs 0.05 random). With the grazing reach of stray returns (tip_gap_grazing
+    # below; bench tracking --maps map-2 map-4 map-5 --random 5, one run): ids / part 20 Hz
+    # 1.67 / 1.61, 5 Hz 2.06 / 1.39, switches 0.68 / 0.87, 4.50 / 2.39, still worse than off
+    # (1.44 / 1.17, 1.28 / 1.07; 0.74 / 0.79, 2.25 / 2.60), while on the Neato bag it beats the
+    # classic tracker on every metric but the scan path's v RMSE (0.37 vs 0.32 m/s). The
+    # values below are the ones to use when it is switched on.
     segmentation:
       enabled: false
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
