@@ -203,6 +203,14 @@ class SegmentationConfig:
         'within this [m] of a bigger segment joins the cluster of its nearest point there (a '
         'far or steep surface falling into 1-3 point pieces, also before anything is tracked). '
         '0 = off', low=0.0, high=5.0)
+    tip_gap_grazing: bool = describe(
+        False, 'With tip_gap_m: the reach of a stray piece grows with its range to the gap a '
+        'surface seen at grazing_incidence_deg leaves there (range x beam spacing / '
+        'cos(grazing), 1.0 m at 5 m with 1 degree beams and 85 deg), if that is wider than '
+        'tip_gap_m: the last returns of a surface seen edge-on are that far apart, so they '
+        'fall off as 1-3 point pieces wherever the fixed reach ends. A 3-return piece is '
+        'then one with its neighbour: at 1 degree beams a 0.4 m wide person has more returns '
+        'up to ~7.5 m. False = tip_gap_m at every range')
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')

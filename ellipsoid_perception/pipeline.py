@@ -392,7 +392,7 @@ class EllipsoidPerception:
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
             segments, tips = track_groups_and_tips(
                 points, segments, predict(stamp, config.track_min_age), config)
-        segments, tips = stray_tips(points, segments, tips, config)
+        segments, tips = stray_tips(points, segments, tips, config, sensor)
         labels = np.zeros_like(segments)
         base = np.flatnonzero(~tips)
         mixture = base[~single_segments(points[base], segments[base], config)]

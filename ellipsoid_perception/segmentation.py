@@ -283,16 +283,42 @@ def _tip_owners(points: np.ndarray, segments: np.ndarray, sizes: np.ndarray,
     return owner
 
 
+def stray_reach(points: np.ndarray, sensor_xy: np.ndarray | None,
+                config: SegmentationConfig) -> np.ndarray | float:
+    """
+    Return how far [m] a stray tiny piece at each point may be from a bigger segment.
+
+    ``tip_gap_m``, or with ``tip_gap_grazing`` (and the sensor position) the wider gap a
+    surface seen at ``grazing_incidence_deg`` leaves at the point's range
+    (:func:`_grazing_gaps`): the returns of a surface seen edge-on grow apart along it by
+    range x beam spacing / cos(incidence), so its last ones fall off alone however far out a
+    fixed reach ends.
+
+    :param points: the whole frame's ``(n, 2)`` points [m] (the beam spacing comes from them).
+    :returns: ``tip_gap_m`` (float) or one reach per point ``(n,)``.
+    """
+    if not config.tip_gap_grazing or sensor_xy is None or config.grazing_incidence_deg <= 0.0:
+        return config.tip_gap_m
+    sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
+    ranges = np.linalg.norm(points - sensor_xy, axis=1)
+    grazing = _grazing_gaps(ranges, beam_spacing_rad(points, sensor_xy, config), config)
+    return np.maximum(config.tip_gap_m, grazing)
+
+
 def stray_tips(points: np.ndarray, segments: np.ndarray, tips: np.ndarray,
-               config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+               config: SegmentationConfig, sensor_xy: np.ndarray | None = None
+               ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the segments with stray tiny pieces joined to a near bigger one, and the tip mask.
 
     A segment of at most ``tip_max_points`` points that is no tip yet (a piece of no track)
-    and comes within ``tip_gap_m`` of a segment with more points joins the segment of its
-    nearest such point, and its points become tips (:func:`attach_tips` gives them that
-    point's cluster). A far or steeply seen surface falls into 1-3 point pieces, and each
-    would otherwise be a track of its own.
+    and comes within its reach (:func:`stray_reach`: ``tip_gap_m``, or wider with range) of a
+    segment with more points joins the segment of its nearest such point, and its points
+    become tips (:func:`attach_tips` gives them that point's cluster). A far or steeply seen
+    surface falls into 1-3 point pieces, and each would otherwise be a track of its own.
+
+    :param sensor_xy: ``(2,)`` sensor position [m] for the range-dependent reach (None:
+        ``tip_gap_m`` everywhere).
     """
     if config.tip_max_points <= 0 or config.tip_gap_m <= 0.0 or segments.size < 2:
         return segments, tips
@@ -306,7 +332,8 @@ def stray_tips(points: np.ndarray, segments: np.ndarray, tips: np.ndarray,
     best = np.full(count, np.inf)
     np.minimum.at(best, segments[small], distance)
     target = np.arange(count)
-    close = distance <= config.tip_gap_m
+    reach = stray_reach(points, sensor_xy, config)
+    close = distance <= (reach[small] if np.ndim(reach) else reach)
     chosen = close & (distance <= best[segments[small]])   # the segment's nearest point
     target[segments[small][chosen]] = segments[anchors[nearest[chosen]]]
     joined = np.zeros(count, dtype=bool)

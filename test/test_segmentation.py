@@ -364,3 +364,32 @@ def test_a_stray_piece_of_few_points_joins_the_near_segment_without_any_track():
         assert len(np.unique(joined)) == count and np.array_equal(mask, tips)
     config.tip_gap_m = 0.0
     assert np.array_equal(stray_tips(points, segments, none, config)[0], segments)
+
+
+def arc_and_stray_return(range_m: float) -> np.ndarray:
+    """
+    Return 20 returns at ``range_m`` on 1 degree beams and a lone one 0.8 m beyond the last.
+
+    The lone return is on the next beam, as the far end of a surface seen edge-on shows it.
+    """
+    bearings = np.arange(20) * BEAM_RAD
+    arc = range_m * np.column_stack((np.cos(bearings), np.sin(bearings)))
+    end = arc[-1]
+    lone = end + 0.8 * end / np.linalg.norm(end)
+    return np.vstack((arc, lone))
+
+
+def test_the_reach_of_a_stray_return_grows_with_its_range_to_the_grazing_gap():
+    config = lidar_config()
+    config.tip_max_points, config.tip_gap_m = 3, 0.4
+    segments, none = np.r_[np.zeros(20, int), 1], np.zeros(21, bool)
+    for range_m, grazing, joined in ((6.0, True, True), (6.0, False, False),
+                                     (2.0, True, False)):     # at 2 m the gap is 0.6 m
+        config.tip_gap_grazing = grazing
+        points = arc_and_stray_return(range_m)
+        merged, tips = stray_tips(points, segments, none, config, SENSOR)
+        assert (len(np.unique(merged)) == 1) == joined
+        assert tips[-1] == joined and not tips[:-1].any()
+    config.tip_gap_grazing = True                  # without the sensor: tip_gap_m only
+    merged, _ = stray_tips(arc_and_stray_return(6.0), segments, none, config, None)
+    assert len(np.unique(merged)) == 2
