@@ -22,8 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
-from scipy.spatial import cKDTree
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ class RigidMotion:
         return self.inlier_share * self.rms ** 2 + (1.0 - self.inlier_share) * gate_m ** 2
 
 
-def surface_normals(points: np.ndarray, tree: cKDTree, neighbours: int) -> np.ndarray:
+def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) -> np.ndarray:
     """
     Return the (m, 2) unit normal of the surface at each point (PCA of its nearest points).
 
@@ -83,22 +83,48 @@ def _as_motion(shift: np.ndarray, angle: float, pivot: np.ndarray) -> RigidMotio
     return RigidMotion(float(offset[0]), float(offset[1]), float(angle))
 
 
-def _weak_projector(information: np.ndarray, scale: np.ndarray, floor: float) -> np.ndarray:
+def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: float
+                    ) -> np.ndarray:
     """
     Return the prior's matrix ``S P S`` on the weakly observed directions of ``information``.
 
     ``P`` projects on the eigen-directions of ``S^-1 information S^-1`` below ``floor``.
     ``S = diag(sqrt(scale))`` puts the angle in metres (times the points' RMS radius), so a
-    translation and a turn of the same point displacement weigh the same.
+    translation and a turn of the same point displacement weigh the same; ``root_outer`` is
+    ``outer(sqrt(scale), sqrt(scale))`` (made once per registration).
     """
-    root = np.sqrt(scale)
-    scaled = information / np.outer(root, root)
-    values, vectors = np.linalg.eigh(scaled)
+    values, vectors = np.linalg.eigh(information / root_outer)
     weak = vectors[:, values < floor]
-    return np.outer(root, root) * (weak @ weak.T)
+    return root_outer * (weak @ weak.T)
 
 
-def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: np.ndarray,
+def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """
+    Return every sum one Gauss-Newton step of :func:`register` needs, as one (9, 9) Gram matrix.
+
+    Per pair the row is ``[n_x, n_y, n . q, n . e, e_x, e_y, q_x, q_y, 1]`` with ``n`` the
+    normal, ``e`` the pair's error and ``q = (-rotated_y, rotated_x)`` the derivative of the
+    moved point by the angle; ``rows^T rows`` holds the normal equations (``J^T J``, ``J^T r``,
+    ``r . r`` in the first four), the point-to-point sums (``e . e``, ``q . q``, ``q . e``) and
+    the plain sums (the last row). One matrix product instead of ~25 small array reductions:
+    with tracks of ~20 points the per-call overhead of those was most of a frame's time.
+
+    :param rotated: (k, 2) paired previous points, rotated, relative to the pivot [m].
+    :param error: (k, 2) moved point minus its pair [m].
+    :param normal: (k, 2) unit normal at each pair.
+    """
+    rows = np.empty((rotated.shape[0], 9))
+    rows[:, 0:2] = normal
+    rows[:, 4:6] = error
+    rows[:, 6] = -rotated[:, 1]
+    rows[:, 7] = rotated[:, 0]
+    rows[:, 8] = 1.0
+    rows[:, 2] = np.einsum('ij,ij->i', normal, rows[:, 6:8])
+    rows[:, 3] = np.einsum('ij,ij->i', normal, error)
+    return rows.T @ rows
+
+
+def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, normals: np.ndarray,
              start: RigidMotion, gate_m: float, iterations: int, rotate: bool = True,
              point_weight: float = 1e-3, static_weight: float = 1.0,
              weak_share: float = 0.05, pivot: np.ndarray | None = None,
@@ -118,7 +144,8 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     is not shrunk.
 
     :param previous: (n, 2) last frame's points of the track [m].
-    :param tree: ``cKDTree(current)`` (built once per measurement, shared by the starts).
+    :param tree: ``NearestPoints(current)`` (or a ``cKDTree``: the same answers), made
+        once per measurement and shared by the starts.
     :param current: (m, 2) this frame's points of the matched ellipse [m].
     :param normals: (m, 2) :func:`surface_normals` of ``current``.
     :param gate_m: pairs farther apart than this are not paired [m].
@@ -137,7 +164,8 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     angle = start.dtheta
     # Translation of the pivot under ``start``.
     shift = start.apply(pivot[None, :])[0] - pivot
-    scale = np.array([1.0, 1.0, radius2])
+    root = np.sqrt(np.array([1.0, 1.0, radius2]))
+    root_outer = np.outer(root, root)
     target = np.zeros(3)
     if prior is not None:
         target[:2] = prior.apply(pivot[None, :])[0] - pivot
@@ -146,33 +174,29 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
-        moved = rotated + pivot + shift
+        moved = rotated + (pivot + shift)
         distance, index = tree.query(moved, distance_upper_bound=gate_m)
         paired = np.isfinite(distance)
         count = int(np.count_nonzero(paired))
         if count == 0:
             share, rms = 0.0, math.inf
             break
-        error = moved[paired] - current[index[paired]]                       # (k, 2)
-        normal = normals[index[paired]]
-        perpendicular = np.stack((-rotated[paired, 1], rotated[paired, 0]), axis=1)
-        jacobian = np.column_stack((normal, np.sum(normal * perpendicular, axis=1)))  # (k, 3)
-        residual = np.sum(normal * error, axis=1)
+        if count < paired.shape[0]:
+            rotated, moved, index = rotated[paired], moved[paired], index[paired]
+        sums = _pair_sums(rotated, moved - current[index], normals[index])
         share = count / previous.shape[0]
-        rms = math.sqrt(float(np.mean(residual ** 2)
-                              + point_weight * np.mean(np.sum(error ** 2, axis=1))))
+        rms = math.sqrt((sums[3, 3] + point_weight * (sums[4, 4] + sums[5, 5])) / count)
         # Normal rows, then the point-to-point rows [1, 0, perp_x] and [0, 1, perp_y] summed
         # in closed form.
-        sum_perp = perpendicular.sum(axis=0)
-        point_h = np.array([[count, 0.0, sum_perp[0]], [0.0, count, sum_perp[1]],
-                            [sum_perp[0], sum_perp[1], float(np.sum(perpendicular ** 2))]])
-        point_g = np.array([error[:, 0].sum(), error[:, 1].sum(),
-                            float(np.sum(perpendicular * error))])
+        sum_perp_x, sum_perp_y = sums[8, 6], sums[8, 7]
+        point_h = np.array([[count, 0.0, sum_perp_x], [0.0, count, sum_perp_y],
+                            [sum_perp_x, sum_perp_y, sums[6, 6] + sums[7, 7]]])
+        point_g = np.array([sums[8, 4], sums[8, 5], sums[6, 4] + sums[7, 5]])
         params = np.array([shift[0], shift[1], angle])
-        normal_h = jacobian.T @ jacobian
-        pull = static_weight * count * _weak_projector(normal_h, scale, count * weak_share)
+        normal_h = sums[:3, :3]
+        pull = static_weight * count * _weak_projector(normal_h, root_outer, count * weak_share)
         hessian = normal_h + point_weight * point_h + pull
-        gradient = jacobian.T @ residual + point_weight * point_g + pull @ (params - target)
+        gradient = sums[:3, 3] + point_weight * point_g + pull @ (params - target)
         if not rotate:
             hessian[2, :] = hessian[:, 2] = 0.0
             hessian[2, 2] = 1.0
@@ -198,7 +222,7 @@ def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMot
     zero start's cost to win (where the surface leaves motion free, stay static). ``pivot``
     and ``prior`` are :func:`register`'s.
     """
-    tree = cKDTree(current)
+    tree = NearestPoints(current)
     normals = surface_normals(current, tree, neighbours)
     best = register(previous, tree, current, normals, RigidMotion(), gate_m, iterations, rotate,
                     pivot=pivot, prior=prior)

@@ -47,11 +47,11 @@ from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (KalmanState, new_filter, predict_batch, process_noise,
                                          reset_velocity_covariance, transition, update_batch)
+from ellipsoid_perception.nearest import NearestPoints
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from filterpy.kalman import KalmanFilter
 import numpy as np
 from scipy.optimize import linear_sum_assignment
-from scipy.spatial import cKDTree
 
 _LOG = logging.getLogger(__name__)
 
@@ -367,7 +367,8 @@ class Tracker:
             near_box = np.all((every >= lo) & (every <= hi), axis=1)
             if not np.any(near_box):
                 continue
-            distance, _ = cKDTree(moved).query(every[near_box], distance_upper_bound=gate)
+            distance, _ = NearestPoints(moved).query(every[near_box],
+                                                     distance_upper_bound=gate)
             hits = np.bincount(owner[near_box][np.isfinite(distance)],
                                minlength=len(point_sets))
             overlap[row] = hits / np.maximum(counts, 1.0)

@@ -1,0 +1,75 @@
+"""
+Nearest-point queries on the small point sets of one obstacle: brute force, or a k-d tree.
+
+The registration and the point-overlap matching (:mod:`ellipsoid_perception.registration`,
+:mod:`ellipsoid_perception.tracking`) ask, many times per frame, for the nearest of a few tens
+of a track's points. ``scipy.spatial.cKDTree`` costs ~50 us to build and ~50-70 us per query
+whatever the size (argument handling, output allocation), which made those queries the largest
+part of a laser frame (measured: ~40 % of ``perception_lidar.yaml``'s frame time in
+registration, most of it in queries of 3-170 points). Comparing every pair is exact and, up to
+:data:`BRUTE_FORCE_PAIRS` pairs, several times cheaper; above it :class:`NearestPoints` builds
+the tree once and uses it.
+
+The answers are ``cKDTree.query``'s: the same distances (the same squared differences summed,
+then the root), the same ``inf`` distance and index ``len(points)`` for a point with no
+neighbour closer than ``distance_upper_bound`` (strictly closer, as there), the ``k`` nearest
+in increasing distance. Only the order of exactly equidistant neighbours may differ.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+# Query points x indexed points up to which every pair is compared (above: the k-d tree).
+# Brute force is cheaper below ~10^4 pairs on the machines measured; the default stays below.
+BRUTE_FORCE_PAIRS = 4096
+
+
+class NearestPoints:
+    """
+    The points to search, answering ``query`` as ``cKDTree(points).query`` does.
+
+    :param points: (n, 2) points [m].
+    :param brute_force_pairs: largest ``queries x n`` answered by comparing every pair.
+    """
+
+    def __init__(self, points: np.ndarray, brute_force_pairs: int = BRUTE_FORCE_PAIRS) -> None:
+        self.data = np.asarray(points, dtype=float).reshape(-1, 2)
+        self.n = self.data.shape[0]
+        self._brute_force_pairs = int(brute_force_pairs)
+        self._tree: cKDTree | None = None
+
+    def query(self, x: np.ndarray, k: int = 1, distance_upper_bound: float = np.inf
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the distances [m] and indices of the ``k`` nearest points of each row of ``x``.
+
+        Shapes as ``cKDTree.query``: (m,) each for ``k == 1``, else (m, k); ``k`` must not
+        exceed the number of points. A neighbour not strictly closer than
+        ``distance_upper_bound`` is reported as distance ``inf`` and index ``n``.
+        """
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
+            return self._tree_query(x, k, distance_upper_bound)
+        dx = x[:, 0, None] - self.data[None, :, 0]
+        dy = x[:, 1, None] - self.data[None, :, 1]
+        squared = dx * dx + dy * dy                                     # (m, n)
+        if k == 1:
+            index = np.argmin(squared, axis=1)
+            distance = np.sqrt(squared[np.arange(x.shape[0]), index])
+        else:
+            index = np.argsort(squared, axis=1, kind='stable')[:, :k]
+            distance = np.sqrt(np.take_along_axis(squared, index, axis=1))
+        if distance_upper_bound != np.inf:
+            beyond = ~(distance < distance_upper_bound)
+            if beyond.any():
+                distance = np.where(beyond, np.inf, distance)
+                index = np.where(beyond, self.n, index)
+        return distance, index
+
+    def _tree_query(self, x: np.ndarray, k: int, distance_upper_bound: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+        """Answer with the k-d tree (built on first use)."""
+        if self._tree is None:
+            self._tree = cKDTree(self.data)
+        return self._tree.query(x, k=k, distance_upper_bound=distance_upper_bound)
