@@ -93,9 +93,83 @@ def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: floa
     translation and a turn of the same point displacement weigh the same; ``root_outer`` is
     ``outer(sqrt(scale), sqrt(scale))`` (made once per registration).
     """
-    values, vectors = np.linalg.eigh(information / root_outer)
+    scaled = information / root_outer
+    if _all_eigenvalues_above(scaled.tolist(), floor):
+        return np.zeros((3, 3))         # every direction observed: no pull (no eigh needed)
+    values, vectors = np.linalg.eigh(scaled)
     weak = vectors[:, values < floor]
     return root_outer * (weak @ weak.T)
+
+
+def _all_eigenvalues_above(matrix: list[list[float]], floor: float) -> bool:
+    """
+    Tell whether every eigenvalue of the symmetric 3x3 ``matrix`` exceeds ``floor``.
+
+    Sylvester's criterion on ``matrix - floor I``: positive definite iff its three leading
+    minors are positive. ~40 % of the registration steps are observed in every direction
+    (compact bodies); they skip the eigen-decomposition.
+    """
+    a, b, c = matrix[0][0] - floor, matrix[0][1], matrix[0][2]
+    d, e, f = matrix[1][1] - floor, matrix[1][2], matrix[2][2] - floor
+    minor = a * d - b * b
+    return a > 0.0 and minor > 0.0 and a * (d * f - e * e) - b * (b * f - e * c) \
+        + c * (b * e - d * c) > 0.0
+
+
+def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float, ...],
+                       root_outer: np.ndarray, weights: tuple[float, float, float],
+                       rotate: bool) -> list[float]:
+    """
+    Return one Gauss-Newton step ``(d tx, d ty, d theta)`` of :func:`register`.
+
+    The normal rows, the point-to-point rows ``[1, 0, perp_x]`` and ``[0, 1, perp_y]`` summed
+    in closed form, and the pull toward the prior in the weak directions; the 3x3 algebra in
+    Python floats (numpy's per-call cost on 3x3 arrays was most of a step).
+
+    :param sums: :func:`_pair_sums` as nested lists.
+    :param offset: the motion minus the prior's, ``(tx, ty, theta)``.
+    :param weights: ``(point_weight, static_weight, weak floor)``.
+    """
+    point_weight, static_weight, floor = weights
+    normal_h = [row[:3] for row in sums[:3]]
+    weak = _weak_projector(np.array(normal_h), root_outer, floor).tolist()
+    pull = static_weight * count
+    sum_perp_x, sum_perp_y = sums[8][6], sums[8][7]
+    point_h = ((count, 0.0, sum_perp_x), (0.0, count, sum_perp_y),
+               (sum_perp_x, sum_perp_y, sums[6][6] + sums[7][7]))
+    point_g = (sums[8][4], sums[8][5], sums[6][4] + sums[7][5])
+    hessian = [[normal_h[i][j] + point_weight * point_h[i][j] + pull * weak[i][j]
+                for j in range(3)] for i in range(3)]
+    gradient = [sums[i][3] + point_weight * point_g[i]
+                + pull * sum(weak[i][j] * offset[j] for j in range(3)) for i in range(3)]
+    if not rotate:
+        hessian[2] = [0.0, 0.0, 1.0]
+        hessian[0][2] = hessian[1][2] = 0.0
+        gradient[2] = 0.0
+    return [-v for v in _solve3(hessian, gradient)]
+
+
+def _solve3(matrix: list[list[float]], rhs: list[float]) -> list[float]:
+    """
+    Return ``x`` with ``matrix x = rhs`` (3x3): Gaussian elimination with partial pivoting.
+
+    LAPACK's ``gesv`` algorithm (what ``np.linalg.solve`` runs), in Python floats.
+
+    :raises np.linalg.LinAlgError: for a singular matrix.
+    """
+    rows = [list(matrix[i]) + [rhs[i]] for i in range(3)]
+    for col in range(3):
+        pivot = max(range(col, 3), key=lambda r: abs(rows[r][col]))
+        if rows[pivot][col] == 0.0:
+            raise np.linalg.LinAlgError('Singular matrix')
+        rows[col], rows[pivot] = rows[pivot], rows[col]
+        for r in range(col + 1, 3):
+            factor = rows[r][col] / rows[col][col]
+            rows[r] = [rows[r][k] - factor * rows[col][k] for k in range(4)]
+    x = [0.0, 0.0, 0.0]
+    for i in (2, 1, 0):
+        x[i] = (rows[i][3] - sum(rows[i][k] * x[k] for k in range(i + 1, 3))) / rows[i][i]
+    return x
 
 
 def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -183,28 +257,15 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
             break
         if count < paired.shape[0]:
             rotated, moved, index = rotated[paired], moved[paired], index[paired]
-        sums = _pair_sums(rotated, moved - current[index], normals[index])
+        sums = _pair_sums(rotated, moved - current[index], normals[index]).tolist()
         share = count / previous.shape[0]
-        rms = math.sqrt((sums[3, 3] + point_weight * (sums[4, 4] + sums[5, 5])) / count)
-        # Normal rows, then the point-to-point rows [1, 0, perp_x] and [0, 1, perp_y] summed
-        # in closed form.
-        sum_perp_x, sum_perp_y = sums[8, 6], sums[8, 7]
-        point_h = np.array([[count, 0.0, sum_perp_x], [0.0, count, sum_perp_y],
-                            [sum_perp_x, sum_perp_y, sums[6, 6] + sums[7, 7]]])
-        point_g = np.array([sums[8, 4], sums[8, 5], sums[6, 4] + sums[7, 5]])
-        params = np.array([shift[0], shift[1], angle])
-        normal_h = sums[:3, :3]
-        pull = static_weight * count * _weak_projector(normal_h, root_outer, count * weak_share)
-        hessian = normal_h + point_weight * point_h + pull
-        gradient = sums[:3, 3] + point_weight * point_g + pull @ (params - target)
-        if not rotate:
-            hessian[2, :] = hessian[:, 2] = 0.0
-            hessian[2, 2] = 1.0
-            gradient[2] = 0.0
-        step = -np.linalg.solve(hessian, gradient)
+        rms = math.sqrt((sums[3][3] + point_weight * (sums[4][4] + sums[5][5])) / count)
+        weights = (point_weight, static_weight, count * weak_share)
+        step = _gauss_newton_step(sums, count, (shift[0] - target[0], shift[1] - target[1],
+                                                angle - target[2]), root_outer, weights, rotate)
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
             break       # converged: the pairing and fit above are this motion's
-        shift = shift + step[:2]
+        shift = shift + np.array(step[:2])
         angle = angle + float(step[2])
     motion = _as_motion(shift, angle, pivot)
     return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms)
