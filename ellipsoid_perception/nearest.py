@@ -21,8 +21,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 # Query points x indexed points up to which every pair is compared (above: the k-d tree).
-# Brute force is cheaper below ~10^4 pairs on the machines measured; the default stays below.
-BRUTE_FORCE_PAIRS = 4096
+# Brute force was cheaper up to ~10^4 pairs (a k-d tree built once and queried 4 times, as in a
+# registration, against 4 brute-force queries); the default stays below.
+BRUTE_FORCE_PAIRS = 8192
 
 
 class NearestPoints:
@@ -36,6 +37,7 @@ class NearestPoints:
     def __init__(self, points: np.ndarray, brute_force_pairs: int = BRUTE_FORCE_PAIRS) -> None:
         self.data = np.asarray(points, dtype=float).reshape(-1, 2)
         self.n = self.data.shape[0]
+        self._x, self._y = self.data[None, :, 0], self.data[None, :, 1]    # (1, n) each
         self._brute_force_pairs = int(brute_force_pairs)
         self._tree: cKDTree | None = None
 
@@ -51,20 +53,20 @@ class NearestPoints:
         x = np.asarray(x, dtype=float).reshape(-1, 2)
         if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
             return self._tree_query(x, k, distance_upper_bound)
-        dx = x[:, 0, None] - self.data[None, :, 0]
-        dy = x[:, 1, None] - self.data[None, :, 1]
+        dx = x[:, :1] - self._x
+        dy = x[:, 1:] - self._y
         squared = dx * dx + dy * dy                                     # (m, n)
         if k == 1:
             index = np.argmin(squared, axis=1)
-            distance = np.sqrt(squared[np.arange(x.shape[0]), index])
+            distance = np.sqrt(np.min(squared, axis=1))   # the entry argmin found
         else:
             index = np.argsort(squared, axis=1, kind='stable')[:, :k]
             distance = np.sqrt(np.take_along_axis(squared, index, axis=1))
         if distance_upper_bound != np.inf:
-            beyond = ~(distance < distance_upper_bound)
-            if beyond.any():
-                distance = np.where(beyond, np.inf, distance)
-                index = np.where(beyond, self.n, index)
+            within = distance < distance_upper_bound
+            if not within.all():
+                distance = np.where(within, distance, np.inf)
+                index = np.where(within, index, self.n)
         return distance, index
 
     def _tree_query(self, x: np.ndarray, k: int, distance_upper_bound: float

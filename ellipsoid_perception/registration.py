@@ -25,6 +25,8 @@ import math
 from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
 
+_QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])   # (x, y) @ it = (-y, x)
+
 
 @dataclass(frozen=True)
 class RigidMotion:
@@ -118,58 +120,68 @@ def _all_eigenvalues_above(matrix: list[list[float]], floor: float) -> bool:
 
 def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float, ...],
                        root_outer: np.ndarray, weights: tuple[float, float, float],
-                       rotate: bool) -> list[float]:
+                       rotate: bool) -> tuple[float, float, float]:
     """
     Return one Gauss-Newton step ``(d tx, d ty, d theta)`` of :func:`register`.
 
     The normal rows, the point-to-point rows ``[1, 0, perp_x]`` and ``[0, 1, perp_y]`` summed
-    in closed form, and the pull toward the prior in the weak directions; the 3x3 algebra in
-    Python floats (numpy's per-call cost on 3x3 arrays was most of a step).
+    in closed form, and the pull toward the prior in the weak directions; the 3x3 algebra
+    unrolled in Python floats (numpy's per-call cost on 3x3 arrays was most of a step).
 
     :param sums: :func:`_pair_sums` as nested lists.
     :param offset: the motion minus the prior's, ``(tx, ty, theta)``.
     :param weights: ``(point_weight, static_weight, weak floor)``.
     """
     point_weight, static_weight, floor = weights
-    normal_h = [row[:3] for row in sums[:3]]
-    weak = _weak_projector(np.array(normal_h), root_outer, floor).tolist()
+    (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2) = (row[:4] for row in sums[:3])
+    weak = _weak_projector(np.array(((h00, h01, h02), (h01, h11, h12), (h02, h12, h22))),
+                           root_outer, floor).tolist()
     pull = static_weight * count
+    (w00, w01, w02), (_, w11, w12), (_, _, w22) = weak
+    o0, o1, o2 = offset
     sum_perp_x, sum_perp_y = sums[8][6], sums[8][7]
-    point_h = ((count, 0.0, sum_perp_x), (0.0, count, sum_perp_y),
-               (sum_perp_x, sum_perp_y, sums[6][6] + sums[7][7]))
-    point_g = (sums[8][4], sums[8][5], sums[6][4] + sums[7][5])
-    hessian = [[normal_h[i][j] + point_weight * point_h[i][j] + pull * weak[i][j]
-                for j in range(3)] for i in range(3)]
-    gradient = [sums[i][3] + point_weight * point_g[i]
-                + pull * sum(weak[i][j] * offset[j] for j in range(3)) for i in range(3)]
+    # hessian = normal rows + point_weight * point rows + pull * weak; gradient likewise.
+    a00 = h00 + point_weight * count + pull * w00
+    a01 = h01 + pull * w01
+    a02 = h02 + point_weight * sum_perp_x + pull * w02
+    a11 = h11 + point_weight * count + pull * w11
+    a12 = h12 + point_weight * sum_perp_y + pull * w12
+    a22 = h22 + point_weight * (sums[6][6] + sums[7][7]) + pull * w22
+    b0 = g0 + point_weight * sums[8][4] + pull * (w00 * o0 + w01 * o1 + w02 * o2)
+    b1 = g1 + point_weight * sums[8][5] + pull * (w01 * o0 + w11 * o1 + w12 * o2)
+    b2 = g2 + point_weight * (sums[6][4] + sums[7][5]) + pull * (w02 * o0 + w12 * o1
+                                                                 + w22 * o2)
     if not rotate:
-        hessian[2] = [0.0, 0.0, 1.0]
-        hessian[0][2] = hessian[1][2] = 0.0
-        gradient[2] = 0.0
-    return [-v for v in _solve3(hessian, gradient)]
+        a02 = a12 = b2 = 0.0
+        a22 = 1.0
+    x0, x1, x2 = _solve_symmetric3((a00, a01, a02, a11, a12, a22), (b0, b1, b2))
+    return -x0, -x1, -x2
 
 
-def _solve3(matrix: list[list[float]], rhs: list[float]) -> list[float]:
+def _solve_symmetric3(matrix: tuple[float, ...], rhs: tuple[float, float, float]
+                      ) -> tuple[float, float, float]:
     """
-    Return ``x`` with ``matrix x = rhs`` (3x3): Gaussian elimination with partial pivoting.
+    Return ``x`` with ``A x = rhs`` for the symmetric 3x3 ``A`` given as its upper triangle.
 
-    LAPACK's ``gesv`` algorithm (what ``np.linalg.solve`` runs), in Python floats.
+    ``matrix`` is ``(a00, a01, a02, a11, a12, a22)``; the adjugate over the determinant,
+    unrolled (the Hessian of a step is positive definite: the pull and the point term make
+    it so).
 
     :raises np.linalg.LinAlgError: for a singular matrix.
     """
-    rows = [list(matrix[i]) + [rhs[i]] for i in range(3)]
-    for col in range(3):
-        pivot = max(range(col, 3), key=lambda r: abs(rows[r][col]))
-        if rows[pivot][col] == 0.0:
-            raise np.linalg.LinAlgError('Singular matrix')
-        rows[col], rows[pivot] = rows[pivot], rows[col]
-        for r in range(col + 1, 3):
-            factor = rows[r][col] / rows[col][col]
-            rows[r] = [rows[r][k] - factor * rows[col][k] for k in range(4)]
-    x = [0.0, 0.0, 0.0]
-    for i in (2, 1, 0):
-        x[i] = (rows[i][3] - sum(rows[i][k] * x[k] for k in range(i + 1, 3))) / rows[i][i]
-    return x
+    a00, a01, a02, a11, a12, a22 = matrix
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError('Singular matrix')
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    b0, b1, b2 = rhs
+    return ((c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det)
 
 
 def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np.ndarray:
@@ -187,14 +199,10 @@ def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np
     :param error: (k, 2) moved point minus its pair [m].
     :param normal: (k, 2) unit normal at each pair.
     """
-    rows = np.empty((rotated.shape[0], 9))
-    rows[:, 0:2] = normal
-    rows[:, 4:6] = error
-    rows[:, 6] = -rotated[:, 1]
-    rows[:, 7] = rotated[:, 0]
-    rows[:, 8] = 1.0
-    rows[:, 2] = np.einsum('ij,ij->i', normal, rows[:, 6:8])
-    rows[:, 3] = np.einsum('ij,ij->i', normal, error)
+    perpendicular = rotated @ _QUARTER_TURN                # (-y, x): exact
+    rows = np.concatenate((normal, np.einsum('ij,ij->i', normal, perpendicular)[:, None],
+                           np.einsum('ij,ij->i', normal, error)[:, None], error, perpendicular,
+                           np.ones((rotated.shape[0], 1))), axis=1)
     return rows.T @ rows
 
 
@@ -266,7 +274,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
             break       # converged: the pairing and fit above are this motion's
         shift = shift + np.array(step[:2])
-        angle = angle + float(step[2])
+        angle = angle + step[2]
     motion = _as_motion(shift, angle, pivot)
     return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms)
 
