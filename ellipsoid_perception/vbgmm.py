@@ -92,7 +92,8 @@ class VariationalParameters:
     The variational posterior of a DP mixture of 2-D Gaussians (sklearn's naming in brackets).
 
     Covariances are stored as their three distinct entries so every 2x2 operation is closed-form
-    and vectorised over components.
+    and vectorised over components. ``det``, ``log_det`` and ``log_dof`` are derived at
+    construction (only ``means`` is ever changed afterwards, by ``FastVBGMM.shift_origin``).
     """
 
     alpha: np.ndarray          # (K,) first Beta parameter of the stick [weight_concentration_[0]]
@@ -103,6 +104,12 @@ class VariationalParameters:
     cov_xx: np.ndarray         # (K,) [covariances_[:, 0, 0]]
     cov_xy: np.ndarray         # (K,) [covariances_[:, 0, 1]]
     cov_yy: np.ndarray         # (K,) [covariances_[:, 1, 1]]
+
+    def __post_init__(self) -> None:
+        # Used by the lower bound and by the next E-step alike (the same parameters): once.
+        self.det = self.cov_xx * self.cov_yy - self.cov_xy * self.cov_xy   # (K,) [m^4]
+        self.log_det = np.log(self.det)
+        self.log_dof = np.log(self.dof)
 
     @property
     def n_components(self) -> int:
@@ -175,8 +182,9 @@ def stick_breaking_update(nk: np.ndarray, concentration: float
     ``_estimate_weights`` for the Dirichlet process).
     """
     alpha = 1.0 + nk
-    beta_stick = concentration + np.hstack((np.cumsum(nk[::-1])[-2::-1], 0.0))
-    return alpha, beta_stick
+    after = np.zeros_like(nk)               # sum_{j > k} N_j (np.hstack: ~2x the time)
+    after[:-1] = np.cumsum(nk[::-1])[-2::-1]
+    return alpha, concentration + after
 
 
 def gaussian_mean_update(nk: np.ndarray, xk: np.ndarray, priors: Priors
@@ -244,7 +252,9 @@ def expected_log_weights(params: VariationalParameters) -> np.ndarray:
     digamma_sum = digamma(params.alpha + params.beta_stick)
     digamma_a = digamma(params.alpha)
     digamma_b = digamma(params.beta_stick)
-    return digamma_a - digamma_sum + np.hstack((0.0, np.cumsum(digamma_b - digamma_sum)[:-1]))
+    before = np.zeros_like(digamma_a)       # sum_{j < k} E[ln(1 - v_j)]
+    before[1:] = np.cumsum(digamma_b - digamma_sum)[:-1]
+    return digamma_a - digamma_sum + before
 
 
 def expected_log_det_precision(dof: np.ndarray) -> np.ndarray:
@@ -268,7 +278,7 @@ def log_prob_coefficients(params: VariationalParameters) -> np.ndarray:
     Mahalanobis term is expanded with the closed-form inverse ``P = cov^-1``.
     """
     p = params
-    det = p.cov_xx * p.cov_yy - p.cov_xy * p.cov_xy
+    det = p.det
     p11 = p.cov_yy / det
     p12 = -p.cov_xy / det
     p22 = p.cov_xx / det
@@ -278,9 +288,16 @@ def log_prob_coefficients(params: VariationalParameters) -> np.ndarray:
     gy = p12 * mx + p22 * my
     m_quad = mx * gx + my * gy
     log_lambda = expected_log_det_precision(p.dof)
-    constant = (-_LOG_2PI - 0.5 * m_quad - 0.5 * np.log(det) - np.log(p.dof)
-                + 0.5 * (log_lambda - 2.0 / p.mean_precision) + expected_log_weights(p))
-    return np.stack((-0.5 * p11, -p12, -0.5 * p22, gx, gy, constant), axis=1)
+    coefficients = np.empty((p.n_components, 6))     # (np.stack: ~2x the time)
+    coefficients[:, 0] = -0.5 * p11
+    coefficients[:, 1] = -p12
+    coefficients[:, 2] = -0.5 * p22
+    coefficients[:, 3] = gx
+    coefficients[:, 4] = gy
+    coefficients[:, 5] = (-_LOG_2PI - 0.5 * m_quad - 0.5 * p.log_det - p.log_dof
+                          + 0.5 * (log_lambda - 2.0 / p.mean_precision)
+                          + expected_log_weights(p))
+    return coefficients
 
 
 def responsibilities(log_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -323,8 +340,7 @@ def lower_bound(params: VariationalParameters, resp: np.ndarray, log_resp: np.nd
     that are the same for every parameter value are left out, as sklearn does.
     """
     p = params
-    log_det_cov = np.log(p.cov_xx * p.cov_yy - p.cov_xy * p.cov_xy)
-    log_det_precision_chol = -0.5 * log_det_cov - np.log(p.dof)
+    log_det_precision_chol = -0.5 * p.log_det - p.log_dof
     log_wishart = np.sum(-(p.dof * log_det_precision_chol + p.dof * np.log(2.0)
                            + gammaln(0.5 * p.dof) + gammaln(0.5 * (p.dof - 1.0))))
     log_norm_weight = -np.sum(betaln(p.alpha, p.beta_stick))
