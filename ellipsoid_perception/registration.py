@@ -22,8 +22,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 import math
 
+from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
-from scipy.spatial import cKDTree
+
+_QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])   # (x, y) @ it = (-y, x)
 
 
 @dataclass(frozen=True)
@@ -54,7 +56,7 @@ class RigidMotion:
         return self.inlier_share * self.rms ** 2 + (1.0 - self.inlier_share) * gate_m ** 2
 
 
-def surface_normals(points: np.ndarray, tree: cKDTree, neighbours: int) -> np.ndarray:
+def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) -> np.ndarray:
     """
     Return the (m, 2) unit normal of the surface at each point (PCA of its nearest points).
 
@@ -83,22 +85,128 @@ def _as_motion(shift: np.ndarray, angle: float, pivot: np.ndarray) -> RigidMotio
     return RigidMotion(float(offset[0]), float(offset[1]), float(angle))
 
 
-def _weak_projector(information: np.ndarray, scale: np.ndarray, floor: float) -> np.ndarray:
+def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: float
+                    ) -> np.ndarray:
     """
     Return the prior's matrix ``S P S`` on the weakly observed directions of ``information``.
 
     ``P`` projects on the eigen-directions of ``S^-1 information S^-1`` below ``floor``.
     ``S = diag(sqrt(scale))`` puts the angle in metres (times the points' RMS radius), so a
-    translation and a turn of the same point displacement weigh the same.
+    translation and a turn of the same point displacement weigh the same; ``root_outer`` is
+    ``outer(sqrt(scale), sqrt(scale))`` (made once per registration).
     """
-    root = np.sqrt(scale)
-    scaled = information / np.outer(root, root)
+    scaled = information / root_outer
+    if _all_eigenvalues_above(scaled.tolist(), floor):
+        return np.zeros((3, 3))         # every direction observed: no pull (no eigh needed)
     values, vectors = np.linalg.eigh(scaled)
     weak = vectors[:, values < floor]
-    return np.outer(root, root) * (weak @ weak.T)
+    return root_outer * (weak @ weak.T)
 
 
-def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: np.ndarray,
+def _all_eigenvalues_above(matrix: list[list[float]], floor: float) -> bool:
+    """
+    Tell whether every eigenvalue of the symmetric 3x3 ``matrix`` exceeds ``floor``.
+
+    Sylvester's criterion on ``matrix - floor I``: positive definite iff its three leading
+    minors are positive. ~40 % of the registration steps are observed in every direction
+    (compact bodies); they skip the eigen-decomposition.
+    """
+    a, b, c = matrix[0][0] - floor, matrix[0][1], matrix[0][2]
+    d, e, f = matrix[1][1] - floor, matrix[1][2], matrix[2][2] - floor
+    minor = a * d - b * b
+    return a > 0.0 and minor > 0.0 and a * (d * f - e * e) - b * (b * f - e * c) \
+        + c * (b * e - d * c) > 0.0
+
+
+def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float, ...],
+                       root_outer: np.ndarray, weights: tuple[float, float, float],
+                       rotate: bool) -> tuple[float, float, float]:
+    """
+    Return one Gauss-Newton step ``(d tx, d ty, d theta)`` of :func:`register`.
+
+    The normal rows, the point-to-point rows ``[1, 0, perp_x]`` and ``[0, 1, perp_y]`` summed
+    in closed form, and the pull toward the prior in the weak directions; the 3x3 algebra
+    unrolled in Python floats (numpy's per-call cost on 3x3 arrays was most of a step).
+
+    :param sums: :func:`_pair_sums` as nested lists.
+    :param offset: the motion minus the prior's, ``(tx, ty, theta)``.
+    :param weights: ``(point_weight, static_weight, weak floor)``.
+    """
+    point_weight, static_weight, floor = weights
+    (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2) = (row[:4] for row in sums[:3])
+    weak = _weak_projector(np.array(((h00, h01, h02), (h01, h11, h12), (h02, h12, h22))),
+                           root_outer, floor).tolist()
+    pull = static_weight * count
+    (w00, w01, w02), (_, w11, w12), (_, _, w22) = weak
+    o0, o1, o2 = offset
+    sum_perp_x, sum_perp_y = sums[8][6], sums[8][7]
+    # hessian = normal rows + point_weight * point rows + pull * weak; gradient likewise.
+    a00 = h00 + point_weight * count + pull * w00
+    a01 = h01 + pull * w01
+    a02 = h02 + point_weight * sum_perp_x + pull * w02
+    a11 = h11 + point_weight * count + pull * w11
+    a12 = h12 + point_weight * sum_perp_y + pull * w12
+    a22 = h22 + point_weight * (sums[6][6] + sums[7][7]) + pull * w22
+    b0 = g0 + point_weight * sums[8][4] + pull * (w00 * o0 + w01 * o1 + w02 * o2)
+    b1 = g1 + point_weight * sums[8][5] + pull * (w01 * o0 + w11 * o1 + w12 * o2)
+    b2 = g2 + point_weight * (sums[6][4] + sums[7][5]) + pull * (w02 * o0 + w12 * o1
+                                                                 + w22 * o2)
+    if not rotate:
+        a02 = a12 = b2 = 0.0
+        a22 = 1.0
+    x0, x1, x2 = _solve_symmetric3((a00, a01, a02, a11, a12, a22), (b0, b1, b2))
+    return -x0, -x1, -x2
+
+
+def _solve_symmetric3(matrix: tuple[float, ...], rhs: tuple[float, float, float]
+                      ) -> tuple[float, float, float]:
+    """
+    Return ``x`` with ``A x = rhs`` for the symmetric 3x3 ``A`` given as its upper triangle.
+
+    ``matrix`` is ``(a00, a01, a02, a11, a12, a22)``; the adjugate over the determinant,
+    unrolled (the Hessian of a step is positive definite: the pull and the point term make
+    it so).
+
+    :raises np.linalg.LinAlgError: for a singular matrix.
+    """
+    a00, a01, a02, a11, a12, a22 = matrix
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    if det == 0.0 or not math.isfinite(det):
+        raise np.linalg.LinAlgError('Singular matrix')
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    b0, b1, b2 = rhs
+    return ((c00 * b0 + c01 * b1 + c02 * b2) / det, (c01 * b0 + c11 * b1 + c12 * b2) / det,
+            (c02 * b0 + c12 * b1 + c22 * b2) / det)
+
+
+def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """
+    Return every sum one Gauss-Newton step of :func:`register` needs, as one (9, 9) Gram matrix.
+
+    Per pair the row is ``[n_x, n_y, n . q, n . e, e_x, e_y, q_x, q_y, 1]`` with ``n`` the
+    normal, ``e`` the pair's error and ``q = (-rotated_y, rotated_x)`` the derivative of the
+    moved point by the angle; ``rows^T rows`` holds the normal equations (``J^T J``, ``J^T r``,
+    ``r . r`` in the first four), the point-to-point sums (``e . e``, ``q . q``, ``q . e``) and
+    the plain sums (the last row). One matrix product instead of ~25 small array reductions:
+    with tracks of ~20 points the per-call overhead of those was most of a frame's time.
+
+    :param rotated: (k, 2) paired previous points, rotated, relative to the pivot [m].
+    :param error: (k, 2) moved point minus its pair [m].
+    :param normal: (k, 2) unit normal at each pair.
+    """
+    perpendicular = rotated @ _QUARTER_TURN                # (-y, x): exact
+    rows = np.concatenate((normal, np.einsum('ij,ij->i', normal, perpendicular)[:, None],
+                           np.einsum('ij,ij->i', normal, error)[:, None], error, perpendicular,
+                           np.ones((rotated.shape[0], 1))), axis=1)
+    return rows.T @ rows
+
+
+def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, normals: np.ndarray,
              start: RigidMotion, gate_m: float, iterations: int, rotate: bool = True,
              point_weight: float = 1e-3, static_weight: float = 1.0,
              weak_share: float = 0.05, pivot: np.ndarray | None = None,
@@ -118,7 +226,8 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     is not shrunk.
 
     :param previous: (n, 2) last frame's points of the track [m].
-    :param tree: ``cKDTree(current)`` (built once per measurement, shared by the starts).
+    :param tree: ``NearestPoints(current)`` (or a ``cKDTree``: the same answers), made
+        once per measurement and shared by the starts.
     :param current: (m, 2) this frame's points of the matched ellipse [m].
     :param normals: (m, 2) :func:`surface_normals` of ``current``.
     :param gate_m: pairs farther apart than this are not paired [m].
@@ -137,7 +246,8 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     angle = start.dtheta
     # Translation of the pivot under ``start``.
     shift = start.apply(pivot[None, :])[0] - pivot
-    scale = np.array([1.0, 1.0, radius2])
+    root = np.sqrt(np.array([1.0, 1.0, radius2]))
+    root_outer = np.outer(root, root)
     target = np.zeros(3)
     if prior is not None:
         target[:2] = prior.apply(pivot[None, :])[0] - pivot
@@ -146,42 +256,25 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
-        moved = rotated + pivot + shift
+        moved = rotated + (pivot + shift)
         distance, index = tree.query(moved, distance_upper_bound=gate_m)
         paired = np.isfinite(distance)
         count = int(np.count_nonzero(paired))
         if count == 0:
             share, rms = 0.0, math.inf
             break
-        error = moved[paired] - current[index[paired]]                       # (k, 2)
-        normal = normals[index[paired]]
-        perpendicular = np.stack((-rotated[paired, 1], rotated[paired, 0]), axis=1)
-        jacobian = np.column_stack((normal, np.sum(normal * perpendicular, axis=1)))  # (k, 3)
-        residual = np.sum(normal * error, axis=1)
+        if count < paired.shape[0]:
+            rotated, moved, index = rotated[paired], moved[paired], index[paired]
+        sums = _pair_sums(rotated, moved - current[index], normals[index]).tolist()
         share = count / previous.shape[0]
-        rms = math.sqrt(float(np.mean(residual ** 2)
-                              + point_weight * np.mean(np.sum(error ** 2, axis=1))))
-        # Normal rows, then the point-to-point rows [1, 0, perp_x] and [0, 1, perp_y] summed
-        # in closed form.
-        sum_perp = perpendicular.sum(axis=0)
-        point_h = np.array([[count, 0.0, sum_perp[0]], [0.0, count, sum_perp[1]],
-                            [sum_perp[0], sum_perp[1], float(np.sum(perpendicular ** 2))]])
-        point_g = np.array([error[:, 0].sum(), error[:, 1].sum(),
-                            float(np.sum(perpendicular * error))])
-        params = np.array([shift[0], shift[1], angle])
-        normal_h = jacobian.T @ jacobian
-        pull = static_weight * count * _weak_projector(normal_h, scale, count * weak_share)
-        hessian = normal_h + point_weight * point_h + pull
-        gradient = jacobian.T @ residual + point_weight * point_g + pull @ (params - target)
-        if not rotate:
-            hessian[2, :] = hessian[:, 2] = 0.0
-            hessian[2, 2] = 1.0
-            gradient[2] = 0.0
-        step = -np.linalg.solve(hessian, gradient)
+        rms = math.sqrt((sums[3][3] + point_weight * (sums[4][4] + sums[5][5])) / count)
+        weights = (point_weight, static_weight, count * weak_share)
+        step = _gauss_newton_step(sums, count, (shift[0] - target[0], shift[1] - target[1],
+                                                angle - target[2]), root_outer, weights, rotate)
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
             break       # converged: the pairing and fit above are this motion's
-        shift = shift + step[:2]
-        angle = angle + float(step[2])
+        shift = shift + np.array(step[:2])
+        angle = angle + step[2]
     motion = _as_motion(shift, angle, pivot)
     return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms)
 
@@ -198,7 +291,7 @@ def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMot
     zero start's cost to win (where the surface leaves motion free, stay static). ``pivot``
     and ``prior`` are :func:`register`'s.
     """
-    tree = cKDTree(current)
+    tree = NearestPoints(current)
     normals = surface_normals(current, tree, neighbours)
     best = register(previous, tree, current, normals, RigidMotion(), gate_m, iterations, rotate,
                     pivot=pivot, prior=prior)
