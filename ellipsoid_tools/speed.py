@@ -302,7 +302,8 @@ def speed_report(maps: tuple[str, ...] = DEFAULT_MAPS, n_frames: int = 30,
                                         'default': PerceptionConfig()})
         parts += [comparison_table(frames, runs), '']
     if sizes:
-        parts += [growth_table(mpc_map, sizes, growth_frames, reference_up_to), '']
+        # The growth table resamples a map's shapes: the MPC map's, Map-5 when the MPC is skipped.
+        parts += [growth_table(mpc_map or 'map-5', sizes, growth_frames, reference_up_to), '']
     if mpc_map:
         parts += mpc_section(mpc_map)
     return '\n'.join(parts)
