@@ -96,6 +96,24 @@ perception_node:
       # frames as below: moving-part v RMSE at 5 Hz maps 1.61 -> 1.13, random 0.71 -> 0.67 m/s;
       # static p90 and the Neato bag unchanged; omega RMSE at 20 Hz maps 0.68 -> 0.87 rad/s).
       moving_prior_speed: 1.0
+      # Velocity from displacements (issue 16): each frame's registration says how far the
+      # track's last points moved, so after each update the position (re-set to the new
+      # ellipse) is an exact anchor and the next registration reads as a velocity measurement
+      # with registration_noise_m / dt noise (a frame without one measures nothing). Kept as a
+      # position, consecutive displacements were taken as independent positions: the filter
+      # soon trusted its first frames (a fast bar seen along itself reads as rest) and took a
+      # second or more to follow (test/test_velocity_measurement.py). Along what the points
+      # cannot show the registration's prior (rest) is no measurement for a track matched
+      # fewer than rest_prior_min_age frames or faster than moving_prior_speed (there it is
+      # its own prediction): unobserved_noise_m is added there. Sim lidar, maps 1-5 + random
+      # 0-5, one process, old -> new: moving-part v RMSE 20 Hz maps 1.49 -> 0.93, random
+      # 0.76 -> 0.65 m/s, omega 0.86 -> 0.42 rad/s (maps); static "moving" 4.6 -> 3.5 % /
+      # 7.4 -> 6.8 %; 5 Hz maps 1.25 -> 1.20; Neato bag unchanged (docs/design.md section 9).
+      displacement_measurement: true
+      registration_noise_m: 0.05    # [m] one registration's displacement error (0.02: real
+                                    # bag static "moving" 3.2 -> 5.8 %, sim 20 Hz v no better)
+      unobserved_noise_m: 1.0       # [m] i.e. not measured
+      rest_prior_min_age: 3
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
       # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
       # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /

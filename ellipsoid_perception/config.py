@@ -343,6 +343,27 @@ class TrackerConfig:
              'unobservable directions (along a straight surface) pulled toward its predicted '
              'motion instead of rest, so a moving bar keeps the motion along itself its points '
              'cannot show; slower tracks (walls) are pulled to rest; 0 = always rest', low=0.0)
+    displacement_measurement: bool = describe(
+        False, "motion_source 'points': after each update the track's position (re-set to "
+               'the new ellipse) becomes an exact anchor (no variance, no coupling), so the '
+               'next registration reads as a velocity measurement with registration_noise_m '
+               '/ dt noise, and a frame without a registration measures nothing; False: as a '
+               'position measurement with measurement_noise_pos (consecutive displacements '
+               'taken as independent positions: the velocity soon overconfident, slow to '
+               'follow) and a frame without a registration measures the prediction')
+    registration_noise_m: float = describe(
+        0.05, "displacement_measurement: std of one frame's registered displacement [m]",
+        above=0.0, high=1.0)
+    unobserved_noise_m: float = describe(
+        0.0, 'displacement_measurement: std [m] added along the translation a registration '
+             'cannot observe (along a straight surface, where it returns its prior) when that '
+             'prior is no evidence: a track younger than rest_prior_min_age, or one faster '
+             'than moving_prior_speed (its prior is its own prediction); 0 = the prior '
+             'always counts as measured', low=0.0, high=100.0)
+    rest_prior_min_age: int = describe(
+        0, 'unobserved_noise_m: a track matched fewer frames than this has no rest prior '
+           'along what its points cannot show (its motion is not known yet)', low=0,
+        high=100)
     max_coast_s: float = describe(
         0.0, 'Keep an unseen track at least this long [s], even past max_missed_frames, so an '
              'obstacle hidden for a moment (a laser: another obstacle passes in front) keeps '

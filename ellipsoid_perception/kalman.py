@@ -117,3 +117,23 @@ def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerCon
     covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
     covariance[5, 5] = config.initial_omega_std ** 2
     kf.P = covariance
+
+
+def anchor_pose(kf: KalmanFilter | KalmanState) -> None:
+    """
+    Make the filter's position an exact anchor: zero variance, no coupling to the rest.
+
+    For a position that is re-set to this frame's ellipse after each update and measured next
+    frame as that position moved by a registered displacement: the measurement is relative to
+    the anchor, so the next update reads it as a velocity measurement with the displacement's
+    noise / dt. Kept as a position with its own small variance, consecutive displacements
+    were treated as independent positions (velocity evidence growing with n^1.5, not n^0.5):
+    a new track's first registrations (a fast bar read as resting along itself) became so
+    certain that correct ones took 20+ frames to pull the velocity (issue 16). The angle is
+    not anchored: a partial view's registered turn is too noisy for that (bench tracking,
+    5 Hz maps: omega RMSE 0.75 -> 1.8 rad/s when it was).
+    """
+    covariance = np.array(kf.P, dtype=float)
+    covariance[:2, :] = 0.0
+    covariance[:, :2] = 0.0
+    kf.P = covariance

@@ -35,6 +35,9 @@ class RigidMotion:
     dtheta: float = 0.0       # [rad]
     inlier_share: float = 0.0  # share of the previous points paired within the gate
     rms: float = math.inf     # [m] RMS distance of the paired points
+    # Projector (xx, xy, yy) on the translation directions the surface normals leave free
+    # (along a straight wall: its direction), where the motion is the prior's, not measured.
+    unobserved: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def ok(self) -> bool:
@@ -143,6 +146,7 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
         target[:2] = prior.apply(pivot[None, :])[0] - pivot
         target[2] = prior.dtheta
     share, rms = 0.0, math.inf
+    unobserved = (0.0, 0.0, 0.0)
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
@@ -170,6 +174,7 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
                             float(np.sum(perpendicular * error))])
         params = np.array([shift[0], shift[1], angle])
         normal_h = jacobian.T @ jacobian
+        unobserved = _free_translation(normal_h[:2, :2], count * weak_share)
         pull = static_weight * count * _weak_projector(normal_h, scale, count * weak_share)
         hessian = normal_h + point_weight * point_h + pull
         gradient = jacobian.T @ residual + point_weight * point_g + pull @ (params - target)
@@ -183,7 +188,15 @@ def register(previous: np.ndarray, tree: cKDTree, current: np.ndarray, normals: 
         shift = shift + step[:2]
         angle = angle + float(step[2])
     motion = _as_motion(shift, angle, pivot)
-    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms)
+    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms, unobserved)
+
+
+def _free_translation(information: np.ndarray, floor: float) -> tuple[float, float, float]:
+    """Return the projector (xx, xy, yy) on the eigen-directions of ``information`` < floor."""
+    values, vectors = np.linalg.eigh(information)
+    free = vectors[:, values < floor]
+    projector = free @ free.T
+    return float(projector[0, 0]), float(projector[0, 1]), float(projector[1, 1])
 
 
 def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMotion],

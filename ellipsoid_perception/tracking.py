@@ -26,6 +26,10 @@ centre carried by the rigid motion that registers the last points onto this fram
 measures zero motion. After the update the filter's pose is moved by what the view changed
 (the new centre minus the carried one), which goes into the position, never into the velocity.
 When too few points pair the track coasts (velocity predicted, pose re-anchored).
+With ``displacement_measurement`` the position is an exact anchor after each update
+(:func:`~ellipsoid_perception.kalman.anchor_pose`), so each registration is a velocity
+measurement of ``registration_noise_m`` / dt; along what the points cannot show its prior is
+left unmeasured (``unobserved_noise_m``) unless it is rest for an established slow track.
 
 Track management (``config/perception_lidar.yaml``; off by default): an unseen track is kept for
 ``max_coast_s`` as well as ``max_missed_frames`` (an occlusion lasts a time, not a frame count);
@@ -45,8 +49,9 @@ from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.kalman import (KalmanState, new_filter, predict_batch, process_noise,
-                                         reset_velocity_covariance, transition, update_batch)
+from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
+                                         process_noise, reset_velocity_covariance, transition,
+                                         update_batch)
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from filterpy.kalman import KalmanFilter
 import numpy as np
@@ -437,32 +442,83 @@ class Tracker:
         measured to bring the phantom motion back on the Neato scan path: p90 0.16 -> 0.46 m/s).
         """
         cfg = self.config
-        zs, rs, shifts = [], [], []
+        zs, rs, shifts, updated = [], [], [], []
         for track, meas, points in matches:
             centre = self._unwrapped_measurement(track, meas)
             dt = self._now - track.measured_stamp
             x = track.kf.x
             last = np.array([x[0] - x[3] * dt, x[1] - x[4] * dt, x[2] - x[5] * dt])
             motion = self._registered_motion(track, meas, points, last, dt)
-            if motion.ok and motion.inlier_share >= cfg.registration_min_inliers:
+            registered = motion.ok and motion.inlier_share >= cfg.registration_min_inliers
+            if registered:
                 carried = motion.apply(last[:2])
                 z = np.array([carried[0], carried[1], last[2] + motion.dtheta])
                 if not cfg.registration_rotation:
                     z[2] = centre[2]
             else:
                 z = np.array(x[:3], dtype=float)
-            zs.append(z)
-            rs.append(self._measurement_noise(meas[2], meas[3]))
             shifts.append(centre - z)
-        if cfg.kalman == 'filterpy':
-            for (track, _, _), z, r in zip(matches, zs, rs):
-                track.kf.update(z, R=r)
-        else:
-            update_batch([track.kf for track, _, _ in matches], np.array(zs), np.array(rs))
+            # Without a registration there is no displacement to measure: the prediction is
+            # kept as it is (an update with z = prediction would read as "the velocity is
+            # confirmed", a new track's zero velocity included).
+            if registered or not cfg.displacement_measurement:
+                zs.append(z)
+                free = registered and self._prior_is_no_evidence(track)
+                rs.append(self._registration_noise(meas, motion if free else None))
+                updated.append(track)
+        self._update_poses(updated, zs, rs)
         for (track, meas, points), shift in zip(matches, shifts):
             track.kf.x[:3] = track.kf.x[:3] + shift
+            if cfg.displacement_measurement:
+                anchor_pose(track.kf)
             self._record(track, meas)
             track.points = points
+
+    def _update_poses(self, tracks: list[_TrackState], zs: list[np.ndarray],
+                      rs: list[np.ndarray]) -> None:
+        """Run the Kalman update of each track with its pose ``z`` and noise ``R``."""
+        if not tracks:
+            return
+        if self.config.kalman == 'filterpy':
+            for track, z, r in zip(tracks, zs, rs):
+                track.kf.update(z, R=r)
+            return
+        update_batch([track.kf for track in tracks], np.array(zs), np.array(rs))
+
+    def _prior_is_no_evidence(self, track: _TrackState) -> bool:
+        """
+        Tell whether the registration's prior along unobservable directions is no evidence.
+
+        Rest counts for an established slow track (a wall: the issue's regularisation toward
+        "static"); a track matched fewer than ``rest_prior_min_age`` frames has no known
+        motion to rest on (a 5 m/s bar's first frames read as rest along itself), and a fast
+        track's prior is its own prediction, which measured would only confirm itself.
+        """
+        if track.age < self.config.rest_prior_min_age:
+            return True
+        return self._weak_prior(track, RigidMotion()) is not None
+
+    def _registration_noise(self, meas: tuple, motion: RigidMotion | None = None
+                            ) -> np.ndarray:
+        """
+        Return ``R`` of a pose measured by registration (3x3).
+
+        ``_measurement_noise`` unless ``displacement_measurement``: then the position noise is
+        ``registration_noise_m``, the error of one frame's registered displacement, plus
+        ``unobserved_noise_m`` along the translation the surface leaves free (``motion``'s
+        ``unobserved``; None: none added): there the registration returns its prior, which
+        is no measurement where :meth:`_prior_is_no_evidence`.
+        """
+        cfg = self.config
+        r = self._measurement_noise(meas[2], meas[3])
+        if not cfg.displacement_measurement:
+            return r
+        r[0, 0] = r[1, 1] = cfg.registration_noise_m ** 2
+        r[1, 0] = r[0, 1] = 0.0
+        if motion is not None and cfg.unobserved_noise_m > 0.0:
+            xx, xy, yy = motion.unobserved
+            r[:2, :2] += cfg.unobserved_noise_m ** 2 * np.array([[xx, xy], [xy, yy]])
+        return r
 
     def _registered_motion(self, track: _TrackState, meas: tuple, points: np.ndarray,
                            last: np.ndarray, dt: float) -> RigidMotion:

@@ -117,3 +117,13 @@ def test_lidar_static_structure_speed_p90(scenario):
     assert speeds.size > 50
     assert np.percentile(speeds, 90) <= STATIC_P90_BOUND, np.percentile(speeds, 90)
     assert np.mean(speeds > 0.3) <= 0.05
+
+
+def test_the_free_direction_of_a_straight_wall_is_reported_unobserved():
+    previous, current = _wall_hits(0.0), _wall_hits(0.3, seed=1)
+    motion = best_motion(previous, current, [], GATE_M, 8, 0.7)
+    xx, xy, yy = motion.unobserved
+    assert xx == pytest.approx(1.0, abs=0.05)      # along the wall (x): free
+    assert abs(xy) < 0.05 and abs(yy) < 0.05       # across it (y): observed
+    corner = np.vstack((current, np.column_stack((np.full(20, 3.0), np.linspace(0, 2, 20)))))
+    assert max(best_motion(corner, corner, [], GATE_M, 8, 0.7).unobserved) < 0.05

@@ -1,0 +1,68 @@
+"""
+A track's velocity from its registered points (issue 16): displacements, not positions.
+
+With ``motion_source='points'`` each frame's registration measures how far the track's last
+points moved. ``displacement_measurement`` makes the filter read that as a velocity
+measurement (the pose is an exact anchor after each update) with ``registration_noise_m`` / dt
+noise; ``unobserved_noise_m`` leaves out what the points cannot show (along a straight bar,
+where the registration returns its prior, rest for a new track). Before, the first frames of a
+fast bar seen only along itself read as rest and, taken as precise positions, made the filter
+so sure of it that later frames took a second or more to pull the velocity (bench tracking,
+Map-2's 5 m/s plus: v RMSE 2.8 m/s).
+"""
+from __future__ import annotations
+
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.tracking import Tracker
+import numpy as np
+
+RATE_HZ = 20.0
+SPEED_MPS = 3.0
+BAR_ONLY_FRAMES = 6
+
+
+def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
+    """
+    Return laser-like hits on an L moving along its long leg (x) at ``SPEED_MPS``.
+
+    The first ``BAR_ONLY_FRAMES`` frames show the leg alone (its motion along itself cannot
+    be seen), then the short leg too, which pins it. Hits are drawn anew each frame.
+    """
+    rng = np.random.default_rng(seed)
+    frames = []
+    for k in range(BAR_ONLY_FRAMES + 15):
+        x0 = SPEED_MPS * k / RATE_HZ
+        leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
+        foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
+                                rng.uniform(0.05, 0.8, 15)))
+        frames.append(leg if k < BAR_ONLY_FRAMES else np.vstack((leg, foot)))
+    return frames
+
+
+def _vx_errors(config: TrackerConfig) -> np.ndarray:
+    """Return |vx - SPEED_MPS| of the one track from the 5th frame showing the L on."""
+    tracker = Tracker(config)
+    errors = []
+    for k, points in enumerate(_bar_then_l()):
+        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
+        assert len(tracks) == 1
+        errors.append(abs(tracks[0].vx - SPEED_MPS))
+    return np.asarray(errors[BAR_ONLY_FRAMES + 4:])
+
+
+def _config(**changes) -> TrackerConfig:
+    return TrackerConfig(motion_source='points', moving_prior_speed=1.0, **changes)
+
+
+def test_displacements_reach_the_velocity_the_first_frames_could_not_show():
+    old = _vx_errors(_config())
+    new = _vx_errors(_config(displacement_measurement=True, registration_noise_m=0.02,
+                             unobserved_noise_m=1.0, rest_prior_min_age=3))
+    assert np.percentile(old, 90) > 0.5, 'as position measurements the rest read lingers'
+    assert np.max(new) < 0.3, new
+
+
+def test_defaults_keep_the_position_measurement():
+    config = TrackerConfig()
+    assert not config.displacement_measurement and config.unobserved_noise_m == 0.0
