@@ -19,7 +19,7 @@ import numpy as np
 
 RATE_HZ = 20.0
 SPEED_MPS = 3.0
-BAR_ONLY_FRAMES = 6
+BAR_ONLY_FRAMES = 3
 
 
 def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
@@ -57,10 +57,15 @@ def _config(**changes) -> TrackerConfig:
 
 def test_displacements_reach_the_velocity_the_first_frames_could_not_show():
     old = _vx_errors(_config())
-    new = _vx_errors(_config(displacement_measurement=True, registration_noise_m=0.02,
-                             unobserved_noise_m=1.0, rest_prior_min_age=3))
-    assert np.percentile(old, 90) > 0.5, 'as position measurements the rest read lingers'
+    # The registrations whose last points are the bar alone are those of the first
+    # BAR_ONLY_FRAMES + 1 frames of the track: young, so their rest along the bar is no
+    # measurement.
+    anchored = _config(displacement_measurement=True, registration_noise_m=0.05)
+    new = _vx_errors(_config(displacement_measurement=True, registration_noise_m=0.05,
+                             unobserved_noise_m=1.0, rest_prior_min_age=BAR_ONLY_FRAMES + 1))
+    assert np.min(old) > 0.8, 'as position measurements the rest read lingers'
     assert np.max(new) < 0.3, new
+    assert np.all(new < _vx_errors(anchored) - 0.1), 'the rest prior taken as measured'
 
 
 def test_defaults_keep_the_position_measurement():
