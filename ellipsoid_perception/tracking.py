@@ -439,7 +439,8 @@ class Tracker:
         the update turns the residual into velocity, and the filter's pose is then shifted by
         the view's change (new centre minus carried centre). A track whose registration pairs
         too few points coasts: ``z`` is its prediction (measuring the centre instead was
-        measured to bring the phantom motion back on the Neato scan path: p90 0.16 -> 0.46 m/s).
+        measured to bring the phantom motion back on the Neato scan path: p90 0.16 -> 0.46 m/s),
+        or, with ``displacement_measurement``, it is not updated at all.
         """
         cfg = self.config
         zs, rs, shifts, updated = [], [], [], []
@@ -494,9 +495,7 @@ class Tracker:
         motion to rest on (a 5 m/s bar's first frames read as rest along itself), and a fast
         track's prior is its own prediction, which measured would only confirm itself.
         """
-        if track.age < self.config.rest_prior_min_age:
-            return True
-        return self._weak_prior(track, RigidMotion()) is not None
+        return track.age < self.config.rest_prior_min_age or self._moves_fast(track)
 
     def _registration_noise(self, meas: tuple, motion: RigidMotion | None = None
                             ) -> np.ndarray:
@@ -548,10 +547,12 @@ class Tracker:
         part slides stays static; the predicted motion for a faster one, so a moving bar
         keeps the motion along itself that its points cannot show.
         """
+        return predicted if self._moves_fast(track) else None
+
+    def _moves_fast(self, track: _TrackState) -> bool:
+        """Tell whether the track is at least ``moving_prior_speed`` fast (0: never)."""
         threshold = self.config.moving_prior_speed
-        if threshold <= 0.0 or math.hypot(track.kf.x[3], track.kf.x[4]) < threshold:
-            return None
-        return predicted
+        return threshold > 0.0 and math.hypot(track.kf.x[3], track.kf.x[4]) >= threshold
 
     def _add_shape_change_noise(self, matches: list[tuple[_TrackState, tuple]]) -> None:
         """
