@@ -105,10 +105,12 @@ perception_node:
       # second or more to follow (test/test_velocity_measurement.py). Along what the points
       # cannot show the registration's prior (rest) is no measurement for a track matched
       # fewer than rest_prior_min_age frames or faster than moving_prior_speed (there it is
-      # its own prediction): unobserved_noise_m is added there. Sim lidar, maps 1-5 + random
-      # 0-5, one process, old -> new: moving-part v RMSE 20 Hz maps 1.49 -> 0.93, random
-      # 0.76 -> 0.65 m/s, omega 0.86 -> 0.42 rad/s (maps); static "moving" 4.6 -> 3.5 % /
-      # 7.4 -> 6.8 %; 5 Hz maps 1.25 -> 1.20; Neato bag unchanged (docs/design.md section 9).
+      # its own prediction): unobserved_noise_m is added there. bench tracking (5 maps + 30
+      # random seeds), old file beside this one in one run, old -> new: moving-part v RMSE
+      # 20 Hz maps 1.49 -> 0.93, random 0.75 -> 0.74; 5 Hz maps 1.25 -> 1.20, random 0.61 ->
+      # 0.66 m/s; omega maps 0.86 -> 0.42 rad/s; static "moving" maps 5 -> 3 %, random 6 %
+      # either way; Neato cloud unchanged, scan person 6 -> 7 ids, static p90 0.11 -> 0.13
+      # (docs/results_tracking_velocity.md, docs/design.md section 9).
       displacement_measurement: true
       registration_noise_m: 0.05    # [m] one registration's displacement error (0.02: real
                                     # bag static "moving" 3.2 -> 5.8 %, sim 20 Hz v no better)
