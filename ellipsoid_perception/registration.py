@@ -37,6 +37,9 @@ class RigidMotion:
     dtheta: float = 0.0       # [rad]
     inlier_share: float = 0.0  # share of the previous points paired within the gate
     rms: float = math.inf     # [m] RMS distance of the paired points
+    # Projector (xx, xy, yy) on the translation directions the surface normals leave free
+    # (along a straight wall: its direction), where the motion is the prior's, not measured.
+    unobserved: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def ok(self) -> bool:
@@ -253,6 +256,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         target[:2] = prior.apply(pivot[None, :])[0] - pivot
         target[2] = prior.dtheta
     share, rms = 0.0, math.inf
+    translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
@@ -269,6 +273,8 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         share = count / previous.shape[0]
         rms = math.sqrt((sums[3][3] + point_weight * (sums[4][4] + sums[5][5])) / count)
         weights = (point_weight, static_weight, count * weak_share)
+        translation_information = (((sums[0][0], sums[0][1]), (sums[0][1], sums[1][1])),
+                                   weights[2])
         step = _gauss_newton_step(sums, count, (shift[0] - target[0], shift[1] - target[1],
                                                 angle - target[2]), root_outer, weights, rotate)
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
@@ -276,7 +282,18 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         shift = shift + np.array(step[:2])
         angle = angle + step[2]
     motion = _as_motion(shift, angle, pivot)
-    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms)
+    unobserved = ((0.0, 0.0, 0.0) if translation_information is None
+                  else _free_translation(np.array(translation_information[0]),
+                                         translation_information[1]))
+    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms, unobserved)
+
+
+def _free_translation(information: np.ndarray, floor: float) -> tuple[float, float, float]:
+    """Return the projector (xx, xy, yy) on the eigen-directions of ``information`` < floor."""
+    values, vectors = np.linalg.eigh(information)
+    free = vectors[:, values < floor]
+    projector = free @ free.T
+    return float(projector[0, 0]), float(projector[0, 1]), float(projector[1, 1])
 
 
 def best_motion(previous: np.ndarray, current: np.ndarray, starts: list[RigidMotion],
