@@ -30,6 +30,7 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
+from ellipsoid_perception.free_space import Beams, split_bridging
 from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
 from ellipsoid_perception.segmentation import (attach_tips, segment_labels, single_segments,
                                                split_labels, stray_tips, track_groups_and_tips)
@@ -85,6 +86,8 @@ class FrameStats(Mapping):
     n_clusters: int = 0
     n_ellipses: int = 0             # after refinement
     n_merges: int = 0
+    n_free_space_rejected: int = 0  # merges undone: free beams deep inside (free_space_depth_m)
+    n_free_space_splits: int = 0    # clusters added by bisecting those free beams reached into
     n_unions_reused: int = 0        # merges whose SDP was skipped (congruent pair, last frame)
     n_cover_fixes: int = 0          # output ellipses grown by the final coverage check
     clustering_iterations: int = 0  # VB-GMM iterations this frame (0 for other methods)
@@ -201,8 +204,9 @@ class EllipsoidPerception:
 
     @property
     def wants_sensor_origin(self) -> bool:
-        """Whether ``update`` uses a ``sensor_origin`` (the beams' evidence or segmentation)."""
-        return self._evidence is not None or bool(self.config.segmentation.enabled)
+        """Whether ``update`` uses a ``sensor_origin`` (evidence, segmentation, merge check)."""
+        return (self._evidence is not None or bool(self.config.segmentation.enabled)
+                or self.config.refinement.free_space_depth_m > 0.0)
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
@@ -337,6 +341,15 @@ class EllipsoidPerception:
         order = np.argsort(labels, kind='stable')
         bounds = np.flatnonzero(np.diff(labels[order])) + 1
         members = np.split(order, bounds)
+        beams = self._beams(points, sensor_xy)
+        if beams is not None:
+            refinement = self.config.refinement
+            split, parents = split_bridging(
+                points, members, beams, refinement.free_space_depth_m, self.config.mvee,
+                refinement.free_space_split_rounds, refinement.free_space_min_points)
+            stats.n_free_space_splits = len(split) - len(members)
+            members = split
+            segment_of = segment_of[parents] if segment_of is not None else None
         stats.n_clusters = len(members)
         stats.clustering_ms = (time.perf_counter() - tick) * 1e3
         stats.clustering_iterations = int(getattr(self._clusterer, 'last_n_iter', 0))
@@ -350,7 +363,7 @@ class EllipsoidPerception:
         tick = time.perf_counter()
         cache = self._union_cache
         hits_before = cache.hits if cache is not None else 0
-        refined = self._refine(cluster_ellipses, segment_of)
+        refined = self._refine(cluster_ellipses, segment_of, beams)
         if cache is not None:
             stats.n_unions_reused = cache.hits - hits_before
             cache.next_frame()
@@ -364,6 +377,7 @@ class EllipsoidPerception:
             if self._point_sets is not None:
                 self._point_sets.append(points[np.concatenate([members[k] for k in group])])
         stats.n_merges = refined.n_merges
+        stats.n_free_space_rejected = refined.n_free_space_rejected
         stats.n_ellipses = len(ellipses)
         stats.refinement_ms = (time.perf_counter() - tick) * 1e3
         return ellipses
@@ -404,8 +418,15 @@ class EllipsoidPerception:
         segment_of[labels] = segments
         return labels, segment_of
 
-    def _refine(self, ellipses: list[Ellipse], segment_of: np.ndarray | None
-                ) -> RefinementResult:
+    def _beams(self, points: np.ndarray, sensor_xy: np.ndarray | None) -> Beams | None:
+        """Return the frame's beams for the merges' free-space check (None: off or no origin)."""
+        config = self.config.refinement
+        if sensor_xy is None or not config.free_space_depth_m > 0.0:
+            return None
+        return Beams.from_returns(sensor_xy, points, config.free_space_hit_margin_m)
+
+    def _refine(self, ellipses: list[Ellipse], segment_of: np.ndarray | None,
+                beams: Beams | None = None) -> RefinementResult:
         """
         Run the refinement over all ellipses, or within each segment (``segment_of`` given).
 
@@ -414,16 +435,17 @@ class EllipsoidPerception:
         """
         config, cache = self.config.refinement, self._union_cache
         if segment_of is None or self.config.segmentation.merge_across_segments:
-            return refine_groups(ellipses, config, cache)
+            return refine_groups(ellipses, config, cache, beams)
         result = RefinementResult([], [])
         for segment in np.unique(segment_of):
             index = np.flatnonzero(segment_of == segment)
-            part = refine_groups([ellipses[k] for k in index], config, cache)
+            part = refine_groups([ellipses[k] for k in index], config, cache, beams)
             result.ellipses.extend(part.ellipses)
             result.groups.extend([int(index[k]) for k in group] for group in part.groups)
             result.n_merges += part.n_merges
             result.n_passes = max(result.n_passes, part.n_passes)
             result.n_rejected += part.n_rejected
+            result.n_free_space_rejected += part.n_free_space_rejected
         return result
 
     def _cluster(self, points: np.ndarray) -> np.ndarray:

@@ -39,6 +39,7 @@ from dataclasses import dataclass
 import logging
 
 from ellipsoid_perception.config import MveeConfig, RefinementConfig
+from ellipsoid_perception.free_space import Beams, free_depth
 from ellipsoid_perception.geometry import (Ellipse, max_levels_on, volume_ratio_pairs,
                                            volume_ratio_upper_bounds)
 from ellipsoid_perception.mvee import mvee
@@ -500,11 +501,13 @@ class RefinementResult:
     groups: list[list[int]]
     n_merges: int = 0
     n_passes: int = 0
-    n_rejected: int = 0     # merges undone by the union-fill check
+    n_rejected: int = 0     # merges undone by the union-fill or the free-space check
+    n_free_space_rejected: int = 0   # of those, by the free-space check (beams crossed it)
 
 
 def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = None,
-                  cache: UnionCache | None = None) -> RefinementResult:
+                  cache: UnionCache | None = None, beams: Beams | None = None
+                  ) -> RefinementResult:
     """
     Run Alg. 1 and keep track of which inputs each output covers.
 
@@ -513,7 +516,8 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
     cluster indices are arbitrary; the best-first order makes the result independent of them).
     Passes
     repeat until the count stops changing or ``max_passes``. ``cache`` (kept by the caller
-    across frames) lets congruent pairs of the previous frame skip their SDP.
+    across frames) lets congruent pairs of the previous frame skip their SDP. ``beams`` (the
+    frame's laser beams) enable the free-space check (:func:`_bridges_free_space`).
     """
     config = config if config is not None else RefinementConfig()
     current = list(ellipses)
@@ -547,10 +551,12 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
         accepted = []
         for (e1, e2), (i, j), merged in zip(chosen, chosen_index, merged_ellipses):
             fill = (e1.area + e2.area) / merged.area
-            if fill < config.union_fill_threshold:
+            bridges = _bridges_free_space(merged, beams, config)
+            if fill < config.union_fill_threshold or bridges:
                 rejected.add(_group_key(groups[i], groups[j]))
                 used.difference_update((i, j))
                 result.n_rejected += 1
+                result.n_free_space_rejected += int(bridges)
             else:
                 accepted.append((merged, groups[i] + groups[j]))
         keep = [k for k in range(len(current)) if k not in used]
@@ -559,6 +565,19 @@ def refine_groups(ellipses: list[Ellipse], config: RefinementConfig | None = Non
         result.n_merges += len(accepted)
     result.ellipses, result.groups = current, groups
     return result
+
+
+def _bridges_free_space(union: Ellipse, beams: Beams | None, config: RefinementConfig
+                        ) -> bool:
+    """
+    Tell whether a merged ellipse covers free space the beams saw this frame.
+
+    The beams' free space reaches deeper than ``free_space_depth_m`` into it
+    (:func:`~ellipsoid_perception.free_space.free_depth`); never without beams or with the
+    check off.
+    """
+    limit = config.free_space_depth_m
+    return beams is not None and limit > 0.0 and free_depth(union, beams) > limit
 
 
 def refine(ellipses: list[Ellipse], config: RefinementConfig | None = None) -> list[Ellipse]:
