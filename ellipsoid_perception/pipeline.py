@@ -27,10 +27,10 @@ from typing import Any, Protocol
 from ellipsoid_common.sampling import strided_subsample
 from ellipsoid_common.track import Track
 from ellipsoid_perception.config import PerceptionConfig
+from ellipsoid_perception.free_space import Beams, split_bridging
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.occupancy import PointEvidence, StaticEvidence
-from ellipsoid_perception.free_space import Beams, split_bridging
 from ellipsoid_perception.refinement import refine_groups, RefinementResult, UnionCache
 from ellipsoid_perception.segmentation import (attach_tips, segment_labels, single_segments,
                                                split_labels, stray_tips, track_groups_and_tips)
