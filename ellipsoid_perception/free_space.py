@@ -100,35 +100,39 @@ def bisect(points: np.ndarray) -> np.ndarray:
     return side
 
 
-def split_bridging(points: np.ndarray, members: list[np.ndarray], beams: Beams | None,
-                   depth_m: float, mvee_config: MveeConfig, max_rounds: int, min_points: int
-                   ) -> tuple[list[np.ndarray], np.ndarray]:
+def split_bridging(points: np.ndarray, members: list[np.ndarray], ellipses: list[Ellipse],
+                   beams: Beams | None, depth_m: float, mvee_config: MveeConfig,
+                   max_rounds: int, min_points: int
+                   ) -> tuple[list[np.ndarray], list[Ellipse], np.ndarray]:
     """
     Return ``members`` (index arrays into ``points``) with bridging clusters bisected.
 
-    And for each returned cluster the index of the input cluster it came from (the pieces
-    of a split are appended after the inputs).
-
-    A cluster whose covering ellipse the beams' free space reaches deeper than ``depth_m`` [m]
-    into (:func:`free_depth`) and with at least ``2 min_points`` points is split in two
-    (:func:`bisect`), for at most ``max_rounds`` rounds (up to ``2^max_rounds`` pieces).
-    Nothing changes without beams or with ``depth_m`` 0.
+    ``ellipses`` are the clusters' covering ellipses; the pieces of a split are fitted anew
+    and appended after the inputs. Returns the clusters, their ellipses and for each the
+    index of the input cluster it came from. A cluster whose ellipse the beams' free space
+    reaches deeper than ``depth_m`` [m] into (:func:`free_depth`) and with at least
+    ``2 min_points`` points is split in two (:func:`bisect`), for at most ``max_rounds``
+    rounds (up to ``2^max_rounds`` pieces). Nothing changes without beams or with
+    ``depth_m`` 0.
     """
+    out, fitted = list(members), list(ellipses)
     parents = list(range(len(members)))
-    if beams is None or not depth_m > 0.0:
-        return list(members), np.asarray(parents, dtype=np.int64)
-    out = list(members)
+    todo = list(range(len(out))) if beams is not None and depth_m > 0.0 else []
     for _ in range(int(max_rounds)):
-        ellipses = mvee_many([points[m] for m in out], mvee_config)
-        split = [k for k, (m, e) in enumerate(zip(out, ellipses))
-                 if len(m) >= 2 * min_points and free_depth(e, beams) > depth_m]
+        split = [k for k in todo
+                 if len(out[k]) >= 2 * min_points and free_depth(fitted[k], beams) > depth_m]
         if not split:
             break
+        todo = []
         for k in split:
             side = bisect(points[out[k]])
             if side.all() or not side.any():
                 continue
             out.append(out[k][side])
+            fitted.append(fitted[k])           # refitted below with the other pieces
             parents.append(parents[k])
             out[k] = out[k][~side]
-    return out, np.asarray(parents, dtype=np.int64)
+            todo += [k, len(out) - 1]
+        for k, ellipse in zip(todo, mvee_many([points[out[k]] for k in todo], mvee_config)):
+            fitted[k] = ellipse
+    return out, fitted, np.asarray(parents, dtype=np.int64)

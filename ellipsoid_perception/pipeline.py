@@ -341,15 +341,6 @@ class EllipsoidPerception:
         order = np.argsort(labels, kind='stable')
         bounds = np.flatnonzero(np.diff(labels[order])) + 1
         members = np.split(order, bounds)
-        beams = self._beams(points, sensor_xy)
-        if beams is not None:
-            refinement = self.config.refinement
-            split, parents = split_bridging(
-                points, members, beams, refinement.free_space_depth_m, self.config.mvee,
-                refinement.free_space_split_rounds, refinement.free_space_min_points)
-            stats.n_free_space_splits = len(split) - len(members)
-            members = split
-            segment_of = segment_of[parents] if segment_of is not None else None
         stats.n_clusters = len(members)
         stats.clustering_ms = (time.perf_counter() - tick) * 1e3
         stats.clustering_iterations = int(getattr(self._clusterer, 'last_n_iter', 0))
@@ -358,6 +349,15 @@ class EllipsoidPerception:
 
         tick = time.perf_counter()
         cluster_ellipses = mvee_many([points[m] for m in members], self.config.mvee)
+        beams = self._beams(points, sensor_xy)
+        if beams is not None:
+            refinement = self.config.refinement
+            members, cluster_ellipses, parents = split_bridging(
+                points, members, cluster_ellipses, beams, refinement.free_space_depth_m,
+                self.config.mvee, refinement.free_space_split_rounds,
+                refinement.free_space_min_points)
+            stats.n_free_space_splits = len(members) - stats.n_clusters
+            segment_of = segment_of[parents] if segment_of is not None else None
         stats.mvee_ms = (time.perf_counter() - tick) * 1e3
 
         tick = time.perf_counter()

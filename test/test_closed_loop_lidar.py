@@ -9,25 +9,35 @@ leaving it out (leaving it out made the fast profile collide in MAP sensing on r
 1001: a fast plan's slack took the vehicle 0.5 m into a box's loose ellipse, the box was
 dropped and hit). The lidar episodes use Table I + guide (config/planner_table1.yaml): with
 the rule it reaches Map-5 in ~8.3 s, without it collides at frame ~89; the fast default
-still collides on Map-5 in lidar sensing either way (issue 16 is open about it).
+still collided on Map-5 in lidar sensing either way.
+
+Those bridging ellipses came from perception (issue 16): merges and VB-GMM clusters that cover
+free space the beams crossed. ``refinement.free_space_depth_m`` (on in perception_lidar.yaml,
+ellipsoid_perception/free_space.py) now bisects such clusters and undoes such merges, so the
+supervisor tests here run perception with it off (:data:`BRIDGING`, the perception that made
+them), and the last tests show the fast default reaching the cases that failed with the bench's
+lidar (360 beams, 1 cm range noise): Map-5 collided at t = 1.02 s, random seed 1007 at 2.17 s.
 """
+import dataclasses
 from pathlib import Path
 
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_tools.closed_loop import CONTACT_KINDS, run_episode
-from ellipsoid_tools.paper_tasks import suite_scenario
+from ellipsoid_tools.paper_tasks import bench_planner_config, bench_sim_config, suite_scenario
 from sim_world.config import SimConfig
 from sim_world.scenario import load_scenario
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 TABLE_ONE_GUIDE = PlannerConfig.from_yaml(CONFIG / 'planner_table1.yaml')
+LIDAR = PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml')
+BRIDGING = dataclasses.replace(LIDAR, refinement=dataclasses.replace(LIDAR.refinement,
+                                                                     free_space_depth_m=0.0))
 
 
 def _map5_lidar(rules: PlannerNodeConfig, max_frames: int = 0):
-    return run_episode(load_scenario('map-5'),
-                       PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml'),
-                       TABLE_ONE_GUIDE, SimConfig(sensing_mode='lidar'), measure_velocity=False,
+    return run_episode(load_scenario('map-5'), BRIDGING, TABLE_ONE_GUIDE,
+                       SimConfig(sensing_mode='lidar'), measure_velocity=False,
                        deterministic=True, node_config=rules, max_frames=max_frames)
 
 
@@ -57,3 +67,34 @@ def test_map_sensing_seed_1001_reaches_with_the_rule_shrinking_not_dropping():
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.1
     assert int((result.bridged_ellipses > 0).sum()) >= 1     # the rule fired and kept the box
+
+
+def _fast_default_in_bench_lidar(scenario, perception: PerceptionConfig, max_frames: int = 0):
+    """Run ``scenario`` as ``bench paper --lidar-profiles default`` does (deterministic)."""
+    return run_episode(scenario, perception, bench_planner_config(), bench_sim_config('lidar'),
+                       measure_velocity=False, deterministic=True, max_frames=max_frames)
+
+
+def test_fast_default_reaches_lidar_map5_with_the_free_space_check():
+    """Map-5: two pluses merged into a 5.7 m ellipse, then the scene into one; now reached."""
+    result = _fast_default_in_bench_lidar(load_scenario('map-5'), LIDAR)
+    assert result.status == 'reached', result.summary()
+    assert result.min_clearance_m > 0.1
+    assert not result.inside_ellipse.any()          # no ellipse over the vehicle any more
+    assert int(result.bridged_ellipses.sum()) == 0
+
+
+def test_fast_default_collides_on_lidar_map5_without_the_free_space_check():
+    """The same episode with the check off: the merged scene ellipse and the hit, seen."""
+    result = _fast_default_in_bench_lidar(load_scenario('map-5'), BRIDGING, max_frames=40)
+    assert result.status == 'collided', result.summary()
+    assert result.contact == 'in_ellipse'
+    assert result.inside_ellipse.any()
+
+
+def test_fast_default_reaches_lidar_random_1007_with_the_free_space_check():
+    """Seed 1007: one VB-GMM cluster covered the scene round the vehicle (collided at 2.2 s)."""
+    result = _fast_default_in_bench_lidar(suite_scenario(1007), LIDAR)
+    assert result.status == 'reached', result.summary()
+    assert result.min_clearance_m > 0.1
+    assert not result.inside_ellipse.any()
