@@ -69,7 +69,7 @@ def test_bisect_cuts_between_two_groups_along_the_long_axis():
 
 
 def _two_boxes_seen_from_the_origin() -> np.ndarray:
-    """A 1 m face 3 m ahead, one 2 m to the right, a far wall behind the free gap between."""
+    """Return a 1 m face 3 m ahead, one 2 m to the right, a far wall behind the gap."""
     return np.vstack([_segment([-2.0, 3.0], [-1.0, 3.0], 20),
                       _segment([2.0, 0.5], [2.0, 1.5], 20),
                       _segment([-1.0, 6.0], [3.0, 6.0], 20)])
