@@ -10,7 +10,7 @@ import dataclasses
 
 from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception.config import MveeConfig, PerceptionConfig, RefinementConfig
-from ellipsoid_perception.free_space import (Beams, beam_min_levels, bisect, free_depth,
+from ellipsoid_perception.free_space import (beam_min_levels, Beams, bisect, free_depth,
                                              split_bridging)
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.refinement import refine_groups
