@@ -81,14 +81,17 @@ perception_node:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:
       merge_threshold: 0.6          # Table I r_ell_threshold
-      # The free space of this frame's beams (sensor to 5 cm before each return) may reach at
-      # most 0.3 m (vehicle radius + safety margin) into an ellipse: a cluster deeper in it is
-      # bisected, a merge is undone (ellipsoid_perception/free_space.py). A laser sees
-      # surfaces, and Alg. 1's area tests take a mostly empty L or corner ellipse for a filled
-      # obstacle: on lidar Map-5 merges joined two pluses into a 5.7 m ellipse, then the whole
-      # scene with the robot inside, and the fast profile drove through a plus; on random seed
-      # 1007 one VB-GMM cluster covered the scene (docs/design.md §9).
+      # Free space of this frame's beams (sensor to 5 cm before each return) inside an
+      # ellipse (ellipsoid_perception/free_space.py): a merge it reaches more than 0.3 m into
+      # (vehicle radius + safety margin) is undone, a VB-GMM cluster it reaches more than 1 m
+      # into is bisected. A laser sees surfaces, and Alg. 1's area tests take a mostly empty L
+      # or corner ellipse for a filled obstacle: on lidar Map-5 merges joined two pluses into a
+      # 5.7 m ellipse, then the whole scene with the robot inside, and the fast profile drove
+      # through a plus; on random seed 1007 one cluster covered the scene and the vehicle.
+      # Splits change from frame to frame and cost ids, hence the deeper 1 m (0.6 m: sim maps
+      # 20 Hz ids / part 2.33 vs 1.72; docs/design.md §9).
       free_space_depth_m: 0.3
+      free_space_split_depth_m: 1.0
       free_space_hit_margin_m: 0.05 # [m] before a return not counted free (noise, thickness)
     tracker:
       match_gate: 2.0

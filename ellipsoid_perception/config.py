@@ -274,23 +274,29 @@ class RefinementConfig:
         1e-6, 'Relative agreement of shapes and relative pose for reuse_unions (a partition '
         'that differs by one point changes them by ~1e-2)', above=0.0, below=1e-2)
     free_space_depth_m: float = describe(
-        0.0, 'Ours, lidar (issue 16): a cluster whose covering ellipse the free space of this '
+        0.0, 'Ours, lidar (issue 16): undo a merge whose union ellipse the free space of this '
         "frame's beams (sensor to just before each return; needs the sensor origin) reaches "
-        'deeper than this into [m] is bisected, and a merge whose union it does is undone '
-        '(ellipsoid_perception/free_space.py). A laser sees surfaces, so the area tests of '
-        'Alg. 1 take a mostly empty ellipse of an L or a corner for a filled obstacle: on '
-        'Map-5 merges joined two pluses into a 5.7 m ellipse, then the whole scene with the '
-        'robot inside, and the planner drove through a plus. 0 = off (map sensing: no beams)',
-        low=0.0)
+        'deeper than this into [m] (ellipsoid_perception/free_space.py). A laser sees '
+        'surfaces, so the area tests of Alg. 1 take a mostly empty ellipse of an L or a corner '
+        'for a filled obstacle: on Map-5 merges joined two pluses into a 5.7 m ellipse, then '
+        'the whole scene with the robot inside, and the planner drove through a plus. 0 = off '
+        '(map sensing: no beams)', low=0.0)
+    free_space_split_depth_m: float = describe(
+        0.0, 'Ours, lidar (issue 16): bisect a cluster whose covering ellipse the free space of '
+        'the beams reaches deeper than this into [m] (free_space.split_bridging): on random '
+        'seed '
+        '1007 one VB-GMM cluster covered most of the scene and the vehicle. Deeper than '
+        'free_space_depth_m: the pieces of a split change from frame to frame and cost track '
+        'ids, so only clusters far into free space are cut. 0 = off', low=0.0)
     free_space_hit_margin_m: float = describe(
         0.05, 'The last this many metres before a return are not counted free by '
         'free_space_depth_m (range noise, the thickness of the surface) [m]', low=0.0)
     free_space_split_rounds: int = describe(
-        3, 'Bisection rounds of a cluster too deep in free space (free_space_depth_m): up to '
-        '2^rounds pieces', low=0)
+        3, 'Bisection rounds of a cluster too deep in free space (free_space_split_depth_m): '
+        'up to 2^rounds pieces', low=0)
     free_space_min_points: int = describe(
-        3, 'A cluster is bisected (free_space_depth_m) only into pieces of at least about this '
-        'many points: it needs twice as many', low=1)
+        3, 'A cluster is bisected (free_space_split_depth_m) only into pieces of at least '
+        'about this many points: it needs twice as many', low=1)
 
 
 @dataclass

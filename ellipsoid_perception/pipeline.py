@@ -206,7 +206,8 @@ class EllipsoidPerception:
     def wants_sensor_origin(self) -> bool:
         """Whether ``update`` uses a ``sensor_origin`` (evidence, segmentation, merge check)."""
         return (self._evidence is not None or bool(self.config.segmentation.enabled)
-                or self.config.refinement.free_space_depth_m > 0.0)
+                or self.config.refinement.free_space_depth_m > 0.0
+                or self.config.refinement.free_space_split_depth_m > 0.0)
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
@@ -353,7 +354,7 @@ class EllipsoidPerception:
         if beams is not None:
             refinement = self.config.refinement
             members, cluster_ellipses, parents = split_bridging(
-                points, members, cluster_ellipses, beams, refinement.free_space_depth_m,
+                points, members, cluster_ellipses, beams, refinement.free_space_split_depth_m,
                 self.config.mvee, refinement.free_space_split_rounds,
                 refinement.free_space_min_points)
             stats.n_free_space_splits = len(members) - stats.n_clusters
@@ -421,7 +422,8 @@ class EllipsoidPerception:
     def _beams(self, points: np.ndarray, sensor_xy: np.ndarray | None) -> Beams | None:
         """Return the frame's beams for the merges' free-space check (None: off or no origin)."""
         config = self.config.refinement
-        if sensor_xy is None or not config.free_space_depth_m > 0.0:
+        if sensor_xy is None or not (config.free_space_depth_m > 0.0
+                                     or config.free_space_split_depth_m > 0.0):
             return None
         return Beams.from_returns(sensor_xy, points, config.free_space_hit_margin_m)
 

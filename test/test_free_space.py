@@ -109,5 +109,7 @@ def test_the_merge_across_the_gap_is_undone_and_a_wall_merges():
     assert len(merged.ellipses) == 1 and merged.n_free_space_rejected == 0
 
 
-def test_map_sensing_default_has_the_check_off():
-    assert PerceptionConfig().refinement.free_space_depth_m == 0.0
+def test_map_sensing_default_has_the_checks_off():
+    refinement = PerceptionConfig().refinement
+    assert refinement.free_space_depth_m == 0.0
+    assert refinement.free_space_split_depth_m == 0.0
