@@ -13,6 +13,7 @@ from ellipsoid_perception.config import MveeConfig, PerceptionConfig, Refinement
 from ellipsoid_perception.free_space import (beam_min_levels, Beams, bisect, free_depth,
                                              split_bridging)
 from ellipsoid_perception.mvee import mvee_many
+from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_perception.refinement import refine_groups
 import numpy as np
 
@@ -113,3 +114,35 @@ def test_map_sensing_default_has_the_checks_off():
     refinement = PerceptionConfig().refinement
     assert refinement.free_space_depth_m == 0.0
     assert refinement.free_space_split_depth_m == 0.0
+
+
+class _OneCluster:
+    """A clusterer that puts every point in one cluster (the VB-GMM on seed 1007, at worst)."""
+
+    def fit_predict(self, points: np.ndarray) -> np.ndarray:
+        return np.zeros(len(points), dtype=np.int64)
+
+    def reset(self) -> None:
+        pass
+
+
+def _perception(split_depth_m: float) -> EllipsoidPerception:
+    base = PerceptionConfig()
+    config = dataclasses.replace(base, refinement=dataclasses.replace(
+        base.refinement, free_space_depth_m=0.3, free_space_split_depth_m=split_depth_m))
+    return EllipsoidPerception(config, clusterer=_OneCluster())
+
+
+def test_the_pipeline_splits_one_cluster_over_the_scene_only_with_the_origin_and_the_check():
+    points = _two_boxes_seen_from_the_origin()
+    on = _perception(1.0)
+    assert on.wants_sensor_origin
+    tracks = on.update(points, 0.0, sensor_origin=ORIGIN)
+    assert on.last_stats.n_free_space_splits >= 1
+    assert len(tracks) >= 2
+    beams = _beams(points)
+    assert max(free_depth(Ellipse(t.cx, t.cy, t.r1, t.r2, t.theta), beams) for t in tracks) <= 1.0
+    assert len(_perception(1.0).update(points, 0.0)) == 1            # no origin: no beams
+    off = _perception(0.0)
+    assert len(off.update(points, 0.0, sensor_origin=ORIGIN)) == 1
+    assert off.last_stats.n_free_space_splits == 0
