@@ -14,8 +14,9 @@ still collided on Map-5 in lidar sensing either way.
 Those bridging ellipses came from perception (issue 16): merges and VB-GMM clusters that cover
 free space the beams crossed. ``refinement.free_space_depth_m`` and ``free_space_split_depth_m``
 (on in perception_lidar.yaml, ellipsoid_perception/free_space.py) now undo such merges and
-bisect such clusters, so the supervisor tests here run perception with both off
-(:data:`BRIDGING`, the perception that made them), and the last tests show the fast default
+bisect such clusters, so the supervisor tests here run perception with both off and the
+tracker's velocity of that time (``displacement_measurement`` off; :data:`BRIDGING`, the
+perception that made them), and the last tests show the fast default
 reaching the cases that failed with the bench's lidar (360 beams, 1 cm range noise): Map-5
 collided at t = 1.02 s, random seed 1007 at 2.17 s.
 """
@@ -32,8 +33,10 @@ from sim_world.scenario import load_scenario
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 TABLE_ONE_GUIDE = PlannerConfig.from_yaml(CONFIG / 'planner_table1.yaml')
 LIDAR = PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml')
-BRIDGING = dataclasses.replace(LIDAR, refinement=dataclasses.replace(
-    LIDAR.refinement, free_space_depth_m=0.0, free_space_split_depth_m=0.0))
+BRIDGING = dataclasses.replace(
+    LIDAR, refinement=dataclasses.replace(LIDAR.refinement, free_space_depth_m=0.0,
+                                          free_space_split_depth_m=0.0),
+    tracker=dataclasses.replace(LIDAR.tracker, displacement_measurement=False))
 
 
 def _map5_lidar(rules: PlannerNodeConfig, max_frames: int = 0):
