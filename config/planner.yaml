@@ -33,6 +33,10 @@ planner_node:
     v_max: 20.0                   # [m/s] per axis
     # --- obstacles ---
     max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
+    obstacle_slot_counts: [3, 6]  # smaller NLPs: a solve uses the smallest holding the ellipses
+                                  # near its guess, checks the plan against all others and
+                                  # re-solves with any it breaks (12 slots: ~2x per iteration)
+    relevance_distance: 1.0       # [m] ellipses this close to the guess go in the NLP
     vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
     safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
     enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)

@@ -97,6 +97,16 @@ class PlannerConfig:
     # --- obstacles ---
     max_ellipses: int = describe(12, 'Obstacle slots in the NLP (Map-5 has 12 ellipses); the '
                                      'nearest ellipses are used when there are more', low=0)
+    obstacle_slot_counts: list[int] = describe(
+        [3, 6], 'Smaller NLPs (obstacle slots) built besides max_ellipses (IPOPT only): a solve '
+        'uses the smallest that holds every ellipse within relevance_distance of its start '
+        'guess, checks the plan against all the others and solves again with any it breaks '
+        '(ellipsoid_planner/obstacle_slots.py). An IPOPT iteration costs ~2x more with 12 '
+        'slots than with 3, and most ellipses are metres from a 1 s plan; [] = always '
+        'max_ellipses slots (before)', low=1)
+    relevance_distance: float = describe(
+        1.0, 'An ellipse (enlarged) closer than this to the start guess of a solve is in its '
+        'NLP [m]; the others only in the check of the plan', low=0.0)
     vehicle_radius: float = describe(0.2, 'Vehicle disc radius [m]', low=0.0)
     safety_margin: float = describe(0.1, 'Extra clearance added to the vehicle radius [m] '
                                          '(covers motion between MPC samples)', low=0.0)

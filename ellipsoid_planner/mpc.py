@@ -1,8 +1,11 @@
 """
 The paper's MPC (§V, eq. (mpc)): a point mass avoiding moving, rotating ellipses, via IPOPT.
 
-Built once (CasADi SX → ``nlpsol('ipopt')``) for ``max_ellipses`` obstacle slots; each solve
-only sets parameters, bounds and a warm start, so nothing is rebuilt while the loop runs.
+Built once (CasADi SX → ``nlpsol('ipopt')``) for ``max_ellipses`` obstacle slots and for each
+smaller count of ``obstacle_slot_counts``; each solve only sets parameters, bounds and a warm
+start, so nothing is rebuilt while the loop runs. A solve uses the smallest NLP that holds the
+ellipses near its start guess and checks its plan against all the others, adding any it breaks
+(:mod:`ellipsoid_planner.obstacle_slots`).
 
 Decision variables, stage-major: states ``X`` (4 × N+1), forces ``U`` (2 × N), slacks ``S``
 (M × N, one per stage i = 1..N and slot j). Constraints ``g`` (4 + M) × N, stage-major: the
@@ -15,7 +18,7 @@ fixed to 0 through their bounds. The initial state is fixed through the bounds o
 terminal set (``terminal_speed``; 0: the plan ends at rest) through those of ``X_N``'s velocity.
 With ``swept_collision`` the constraint reads ``c_ij - ℓ_ij² / 4 + ψ s_ij >= 1``
 (:func:`swept_term`): the whole step between two samples stays off the ellipse, not only the
-samples.
+samples (both forms: :func:`ellipsoid_planner.obstacles.collision_level`).
 Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
@@ -24,20 +27,23 @@ its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 import math
 import time
 from typing import Sequence
 
 import casadi as ca
-from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
 from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_semi_axes_many,
                                                 push_out, right_of, signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
-from ellipsoid_planner.obstacles import extrapolate_track, finite_track
+from ellipsoid_planner.obstacle_slots import (grow_layout, relevance_order, ROW_FIELDS,
+                                              slot_count, violated)
+from ellipsoid_planner.obstacles import (collision_level, extrapolate_track, finite_track,
+                                         swept_term)
 from ellipsoid_planner.point_mass import brake_command, discrete_matrices, N_INPUT, N_STATE
 from ellipsoid_planner.solver_fatrop import FatropSolver, FEASIBILITY_TOL, stage_order
 from ellipsoid_planner.solver_options import fatrop_options, ipopt_options
@@ -51,23 +57,11 @@ _SUCCESS = ('Solve_Succeeded',)
 _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
 
 
-# ------------------------------------------------------------------ the model
-def swept_term(step_level: ca.SX) -> ca.SX:
-    """
-    Return ``ℓ² / 4``: ``c >= 1 + ℓ² / 4`` at both ends keeps the whole step off the ellipse.
-
-    ``step_level`` = ``ℓ²`` is the ellipse's quadratic form of one step's displacement relative
-    to the ellipse (velocity × dt): the squared step length in the frame where the enlarged
-    ellipse is the unit disc. In that frame a point ``(1 - τ) a + τ b`` of the step from ``a``
-    to ``b`` has ``|·|² = (1 - τ)|a|² + τ|b|² - τ(1 - τ) ℓ² >= min(|a|², |b|²) - ℓ² / 4``, so
-    both ends at ``c >= 1 + ℓ² / 4`` keep every point at ``>= 1``: the vehicle disc stays off
-    the ellipse *between* the samples, and no step can jump across an ellipse. A sampled
-    constraint alone let a 10 m/s plan (0.5 m per step) cut 0.05 m into an ellipse, and random
-    seed 1012 collided that way. Using the stage's velocity for both adjacent steps, a
-    parabolic (zero-order-hold) step and a turning ellipse make errors of order
-    ``u_max dt² / m`` (~0.03 m), which the safety margin covers.
-    """
-    return 0.25 * step_level
+# swept_term lives in ellipsoid_planner.obstacles with the constraint it belongs to
+__all__ = ['LastPlan', 'MpcPlanner', 'MpcResult', 'N_SLOT', 'SLOT_FIELDS', 'swept_term']
+# The solvers of one NLP (config, slot count, options) are built once per process and shared:
+# an nlpsol is stateless between calls, and building the 12-slot pair takes ~1 s.
+_IPOPT_CACHE: dict[tuple, object] = {}
 
 
 @dataclass
@@ -86,6 +80,8 @@ class MpcResult:
     controls: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUT)))  # (N, 2) [N]
     goal_used: np.ndarray = field(default_factory=lambda: np.zeros(2))  # goal the NLP tracked
     guide_engaged: bool = False    # the guide replaced the goal by a virtual one
+    nlp_slots: int = 0             # obstacle slots of the NLP whose plan was used
+    resolves: int = 0              # solves again with ellipses the smaller NLP's plan broke
 
 
 @dataclass(frozen=True)
@@ -121,6 +117,9 @@ class _Attempt:
     usable: bool = False
     cost: float = math.inf
     max_slack: float = 0.0
+    layout: list[int] = field(default_factory=list)   # the ellipses (indices) in the slots
+    n_slots: int = 0                                  # the NLP's obstacle slots
+    resolves: int = 0
 
 
 class MpcPlanner:
@@ -143,14 +142,15 @@ class MpcPlanner:
         self.n_slots = cfg.max_ellipses
         self._radius = cfg.vehicle_radius + cfg.safety_margin   # [m]
         self._a_d, self._b_d = discrete_matrices(cfg.dt, cfg.mass, cfg.discretisation)
-        nlp = self._build_nlp()
-        self._cold_solver = self._make_solver(nlp, warm=False)
-        self._warm_solver = self._make_solver(nlp, warm=True) if cfg.warm_start else None
         self._n_x = N_STATE * (self.horizon + 1)
         self._n_u = N_INPUT * self.horizon
-        self._n_s = self.n_slots * self.horizon
-        self._lbx, self._ubx = self._static_bounds()
-        self._slot_ids: list[int | None] = [None] * self.n_slots
+        # obstacle slot count -> (cold solver, warm solver or None); the largest holds them all.
+        # fatrop (opt-in) keeps one NLP: its certification is per solver, not per layout.
+        smaller = cfg.obstacle_slot_counts if cfg.solver == 'ipopt' else []
+        self.slot_counts = sorted({c for c in smaller if c < self.n_slots} | {self.n_slots})
+        self._solvers = {count: self._make_solvers(count) for count in self.slot_counts}
+        self._cold_solver, self._warm_solver = self._solvers[self.n_slots]
+        self._bounds = {count: self._static_bounds(count) for count in self.slot_counts}
         self._side = np.zeros(2)
         self._detour_until = -np.inf     # [s] detour reward on until then
         self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
@@ -158,10 +158,10 @@ class MpcPlanner:
         self.reset()
 
     # ------------------------------------------------------------ build once
-    def _build_nlp(self) -> dict[str, ca.SX]:
-        """Return the symbolic NLP ``{x, p, f, g}`` of eq. (mpc) for all slots."""
+    def _build_nlp(self, n_slots: int) -> dict[str, ca.SX]:
+        """Return the symbolic NLP ``{x, p, f, g}`` of eq. (mpc) with ``n_slots`` obstacles."""
         cfg = self.config
-        n, m = self.horizon, self.n_slots
+        n, m = self.horizon, n_slots
         x = ca.SX.sym('X', N_STATE, n + 1)
         u = ca.SX.sym('U', N_INPUT, n)
         s = ca.SX.sym('S', m, n)
@@ -195,13 +195,29 @@ class MpcPlanner:
                'f': cost, 'g': ca.vertcat(*constraints)}
         return nlp
 
-    def _make_solver(self, nlp: dict[str, ca.SX], warm: bool):
+    def _make_solvers(self, n_slots: int) -> tuple:
+        """Return the cold and the warm solver (None without ``warm_start``) of ``n_slots``."""
+        cfg = self.config
+        if cfg.solver == 'fatrop':
+            nlp = self._build_nlp(n_slots)
+            warm = self._make_solver(nlp, True, n_slots) if cfg.warm_start else None
+            return self._make_solver(nlp, False, n_slots), warm
+        # IPOPT's nlpsol is shared by every planner of the same NLP in the process
+        key = (repr(dataclasses.asdict(cfg)), repr(sorted(self._extra_options.items())),
+               n_slots)
+        if key not in _IPOPT_CACHE:
+            nlp = self._build_nlp(n_slots)
+            warm = self._make_solver(nlp, True, n_slots) if cfg.warm_start else None
+            _IPOPT_CACHE[key] = (self._make_solver(nlp, False, n_slots), warm)
+        return _IPOPT_CACHE[key]
+
+    def _make_solver(self, nlp: dict[str, ca.SX], warm: bool, n_slots: int):
         """Return the ``solver`` of the config (IPOPT or fatrop); ``warm`` takes start duals."""
         cfg = self.config
-        name = 'mpc_warm' if warm else 'mpc_cold'
+        name = f'mpc_{n_slots}_warm' if warm else f'mpc_{n_slots}_cold'
         if cfg.solver == 'fatrop':
-            rows = [True] * N_STATE + [False] * self.n_slots
-            return FatropSolver(name, nlp, stage_order(N_STATE, N_INPUT, self.n_slots,
+            rows = [True] * N_STATE + [False] * n_slots
+            return FatropSolver(name, nlp, stage_order(N_STATE, N_INPUT, n_slots,
                                                        self.horizon),
                                 rows * self.horizon, {**fatrop_options(cfg, warm),
                                                       **self._extra_options},
@@ -213,32 +229,27 @@ class MpcPlanner:
         """
         Return ``active (c_ij - sweep_ij) + (1 - active) 2 + ψ s_ij`` for every slot at ``t`` [s].
 
-        ``state`` is the stage's ``(px, py, vx, vy)``; ``sweep_ij`` is 0 unless
-        ``swept_collision`` (:func:`swept_term`).
+        ``state`` is the stage's ``(px, py, vx, vy)``; ``c_ij - sweep_ij`` is
+        :func:`collision_level` (``sweep_ij`` is 0 unless ``swept_collision``). ``obs`` has a
+        column per slot.
         """
         rows = []
-        for j in range(self.n_slots):
-            cx, cy, r1, r2, theta, vx, vy, omega, active = ca.vertsplit(obs[:, j])
-            cx_t, cy_t, theta_t = cx + vx * t, cy + vy * t, theta + omega * t
-            c = ellipse_level(state[0], state[1], cx_t, cy_t, r1, r2, theta_t,
-                              cos=ca.cos, sin=ca.sin)
-            if self.config.swept_collision:
-                # the vehicle's velocity in the ellipse's moving, turning body frame [m/s]
-                relative_vx = state[2] - vx + omega * (state[1] - cy_t)
-                relative_vy = state[3] - vy - omega * (state[0] - cx_t)
-                c -= swept_term(ellipse_level(relative_vx * self.config.dt,
-                                              relative_vy * self.config.dt, 0.0, 0.0, r1, r2,
-                                              theta_t, cos=ca.cos, sin=ca.sin))
+        for j in range(obs.size2()):
+            fields = ca.vertsplit(obs[:, j])
+            c = collision_level(ca.vertsplit(state), fields[:-1], t, self.config.dt,
+                                self.config.swept_collision, cos=ca.cos, sin=ca.sin)
+            active = fields[-1]
             rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
                         + self.config.psi * slack[j])
         return ca.vertcat(*rows) if rows else ca.SX(0, 1)
 
-    def _static_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+    def _static_bounds(self, n_slots: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return ``lbx, ubx`` of the NLP with ``n_slots`` (the initial state set per solve)."""
         cfg = self.config
         x_lb = np.tile([-np.inf, -np.inf, -cfg.v_max, -cfg.v_max], self.horizon + 1)
         u_lb = np.full(self._n_u, -cfg.u_max)
-        s_lb = np.zeros(self._n_s)
-        s_ub = np.full(self._n_s, np.inf if cfg.allow_slack else 0.0)
+        s_lb = np.zeros(n_slots * self.horizon)
+        s_ub = np.full(n_slots * self.horizon, np.inf if cfg.allow_slack else 0.0)
         lbx = np.concatenate([x_lb, u_lb, s_lb])
         ubx = np.concatenate([-x_lb, -u_lb, s_ub])
         # The terminal set: the plan must end (nearly) at rest, so it never outruns the horizon.
@@ -250,8 +261,7 @@ class MpcPlanner:
     # ------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the previous solution (the next solve starts cold) and the last plan."""
-        self._previous: dict[str, np.ndarray] | None = None
-        self._slot_ids = [None] * self.n_slots
+        self._previous: dict | None = None
         self.last_plan: LastPlan | None = None
 
     def brake_command(self, state: np.ndarray) -> np.ndarray:
@@ -306,35 +316,24 @@ class MpcPlanner:
         order = np.argsort(distance, kind='stable')[:self.n_slots]
         return [candidates[k] for k in order]
 
-    def _assign_slots(self, selected: list[tuple[Track, tuple[float, float, float]]]
-                      ) -> tuple[list[int], list[bool]]:
-        """
-        Give each selected track a slot, keeping a track's slot from the last solve.
+    def _obstacle_rows(self, selected: list[tuple[Track, tuple[float, float, float]]]
+                       ) -> np.ndarray:
+        """Return the (k, 8) enlarged ellipses at the present (:data:`ROW_FIELDS`)."""
+        rows = np.zeros((len(selected), len(ROW_FIELDS)))
+        if selected:
+            grown = self._grown_axes(selected, self._radius)
+            for k, ((track, (cx, cy, theta)), (r1, r2)) in enumerate(zip(selected, grown)):
+                rows[k] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega)
+        return rows
 
-        Stable slots let the dual warm start of a slot belong to the same obstacle.
-        :returns: slot index per selected track, and per slot whether its occupant is new.
-        """
-        ids = [track.id for track, _ in selected]
-        new_slot_ids: list[int | None] = [sid if sid in ids else None for sid in self._slot_ids]
-        slots = []
-        fresh = [False] * self.n_slots
-        for track_id in ids:
-            if track_id in new_slot_ids:
-                slots.append(new_slot_ids.index(track_id))
-                continue
-            free = new_slot_ids.index(None)
-            new_slot_ids[free] = track_id
-            fresh[free] = True
-            slots.append(free)
-        self._slot_ids = new_slot_ids
-        return slots, fresh
-
-    def _parameters(self, goal: np.ndarray, selected, slots) -> tuple[np.ndarray, np.ndarray]:
-        obs = np.zeros((self.n_slots, N_SLOT))
+    def _slot_parameters(self, goal: np.ndarray, rows: np.ndarray, layout: Sequence[int],
+                         n_slots: int) -> tuple[np.ndarray, np.ndarray]:
+        """Return the NLP's ``p`` and its (n_slots, N_SLOT) slot table for ``layout``."""
+        obs = np.zeros((n_slots, N_SLOT))
         obs[:, 2:4] = 1.0   # harmless semi-axes for unused slots
-        grown = self._grown_axes(selected, self._radius) if selected else []
-        for (track, (cx, cy, theta)), slot, (r1, r2) in zip(selected, slots, grown):
-            obs[slot] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega, 1.0)
+        if len(layout):
+            obs[:len(layout), :-1] = rows[list(layout)]
+            obs[:len(layout), -1] = 1.0
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
     def _guided_goal(self, state: np.ndarray, goal: np.ndarray,
@@ -369,9 +368,13 @@ class MpcPlanner:
         speed = max(min(cfg.guess_speed, length / (self.horizon * cfg.dt)), 1e-3)
         x = path_guess(path, speed, np.arange(self.horizon + 1) * cfg.dt)
         x[0] = state
-        return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
+        return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u)])}
 
     # ------------------------------------------------------------ warm start
+    # A guess is layout-free: 'x0' holds the states and forces only; a warm one adds their
+    # bound multipliers 'lam_x0', the dynamics multipliers 'lam_g_dyn' (N, 4) and per track id
+    # 'slots' its (slack, slack multiplier, constraint multiplier), each (N,). _pack lays it
+    # out for one NLP's slots (a track new to the NLP starts at zero).
     def _plan_guess(self, state: np.ndarray, t_now: float) -> dict[str, np.ndarray] | None:
         """
         Return the rest of :attr:`last_plan` from ``t_now`` as a primal guess, or None.
@@ -391,49 +394,75 @@ class MpcPlanner:
         x = np.concatenate([plan.trajectory[step:], np.repeat(plan.trajectory[-1:], step, 0)])
         u = np.concatenate([plan.controls[step:], np.zeros((step, N_INPUT))])
         x[0] = state
-        return {'x0': np.concatenate([x.ravel(), u.ravel(), np.zeros(self._n_s)])}
+        return {'x0': np.concatenate([x.ravel(), u.ravel()])}
 
-    def _initial_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray,
-                       fresh: list[bool]) -> dict[str, np.ndarray]:
+    def _initial_guess(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray
+                       ) -> dict:
         """
         Return the shifted previous solution (primal and dual), or a cold guess.
 
         The cold guess (the guide path, else the straight line to the goal pushed out of
         obstacles, no duals) is used on the first solve and after a failure (unless the rest
-        of the last plan is, :meth:`_plan_guess`); the cold solver then runs.
+        of the last plan is, :meth:`_plan_guess`); the cold solver then runs. The shift ends
+        with a step of zero force from the last state (:func:`_shift_plan`), so the guess
+        meets the dynamics and, with ``terminal_speed`` 0, the terminal set: repeating the
+        last force broke the last step by ``u dt / m`` (1 m/s after a full brake), and the
+        Map-5 loop's failed solves (CPU cap) went 2-4 -> 0 (replayed solves).
         """
-        n, m = self.horizon, self.n_slots
+        n = self.horizon
         prev = self._previous if self.config.warm_start else None
         if prev is None and self._guide_path is not None:
             return self._path_guess(state)
         if prev is None:
-            x = self._detour_guess(state, goal, obs)
-            return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u + self._n_s)])}
-        x = _shift(prev['x'][:self._n_x].reshape(n + 1, N_STATE))
+            x = self._detour_guess(state, goal, rows)
+            return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u)])}
+        solution = prev['guess']
+        x, u = _shift_plan(solution['x0'][:self._n_x].reshape(n + 1, N_STATE),
+                           solution['x0'][self._n_x:].reshape(n, N_INPUT), self._a_d)
         x[0] = state
-        u = _shift(prev['x'][self._n_x:self._n_x + self._n_u].reshape(n, N_INPUT))
-        s = _shift(prev['x'][self._n_x + self._n_u:].reshape(n, m))
-        lam_x_x = _shift(prev['lam_x'][:self._n_x].reshape(n + 1, N_STATE))
-        lam_x_u = _shift(prev['lam_x'][self._n_x:self._n_x + self._n_u].reshape(n, N_INPUT))
-        lam_x_s = _shift(prev['lam_x'][self._n_x + self._n_u:].reshape(n, m))
-        lam_g = _shift(prev['lam_g'].reshape(n, N_STATE + m))
-        fresh_slots = np.flatnonzero(fresh)
-        s[:, fresh_slots] = 0.0
-        lam_x_s[:, fresh_slots] = 0.0
-        lam_g[:, N_STATE + fresh_slots] = 0.0
-        return {'x0': np.concatenate([x.ravel(), u.ravel(), s.ravel()]),
-                'lam_x0': np.concatenate([lam_x_x.ravel(), lam_x_u.ravel(), lam_x_s.ravel()]),
-                'lam_g0': lam_g.ravel()}
+        lam_x_x = _shift(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
+        lam_x_u = _shift(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))
+        lam_x_u[-1] = 0.0                  # the zero force of the last step is off its bounds
+        slots = {key: tuple(_shift(values) for values in arrays)
+                 for key, arrays in solution['slots'].items()}
+        return {'x0': np.concatenate([x.ravel(), u.ravel()]),
+                'lam_x0': np.concatenate([lam_x_x.ravel(), lam_x_u.ravel()]),
+                'lam_g_dyn': _shift(solution['lam_g_dyn']), 'slots': slots}
 
-    def _stalled(self, prev: dict[str, np.ndarray], state: np.ndarray, goal: np.ndarray) -> bool:
+    def _pack(self, guess: dict, keys: Sequence, n_slots: int) -> dict[str, np.ndarray]:
+        """Return the ``x0`` (and with duals ``lam_x0``, ``lam_g0``) of an ``n_slots`` NLP."""
+        n = self.horizon
+        slack, slack_dual, row_dual = (np.zeros((n, n_slots)) for _ in range(3))
+        if 'lam_x0' not in guess:
+            return {'x0': np.concatenate([guess['x0'], slack.ravel()])}
+        for j, key in enumerate(keys):
+            if key in guess['slots']:
+                slack[:, j], slack_dual[:, j], row_dual[:, j] = guess['slots'][key]
+        return {'x0': np.concatenate([guess['x0'], slack.ravel()]),
+                'lam_x0': np.concatenate([guess['lam_x0'], slack_dual.ravel()]),
+                'lam_g0': np.hstack([guess['lam_g_dyn'], row_dual]).ravel()}
+
+    def _solution_guess(self, attempt: '_Attempt', keys: Sequence) -> dict:
+        """Return an attempt's solution as a (warm, unshifted) guess; ``keys`` per ellipse."""
+        n, m = self.horizon, attempt.n_slots
+        head = self._n_x + self._n_u
+        slack = attempt.w[head:].reshape(n, m)
+        slack_dual = attempt.lam_x[head:].reshape(n, m)
+        row_dual = attempt.lam_g.reshape(n, N_STATE + m)
+        slots = {keys[k]: (slack[:, j].copy(), slack_dual[:, j].copy(),
+                           row_dual[:, N_STATE + j].copy())
+                 for j, k in enumerate(attempt.layout)}
+        return {'x0': attempt.w[:head].copy(), 'lam_x0': attempt.lam_x[:head].copy(),
+                'lam_g_dyn': row_dual[:, :N_STATE].copy(), 'slots': slots}
+
+    def _stalled(self, prev: dict, state: np.ndarray, goal: np.ndarray) -> bool:
         """Tell whether the last plan makes almost no progress while far from the goal."""
         cfg = self.config
-        plan = prev['x'][:self._n_x].reshape(self.horizon + 1, N_STATE)
+        plan = prev['guess']['x0'][:self._n_x].reshape(self.horizon + 1, N_STATE)
         distance = float(np.hypot(*(goal - state[0:2])))
         progress = distance - float(np.hypot(*(goal - plan[-1, 0:2])))
-        blocked = prev['lam_g'].reshape(self.horizon, N_STATE + self.n_slots)[:, N_STATE:]
         return (distance > 4.0 * cfg.goal_tolerance and progress < cfg.stall_progress
-                and bool(np.any(np.abs(blocked) > cfg.stall_multiplier)))
+                and bool(np.any(np.abs(prev['blocked']) > cfg.stall_multiplier)))
 
     def _sideways_reward(self, state: np.ndarray, goal: np.ndarray, t_now: float
                          ) -> np.ndarray:
@@ -459,22 +488,24 @@ class MpcPlanner:
             return self._detour_sign * cfg.detour_weight * right
         return cfg.tie_break_weight * min(1.0, distance) * right
 
-    def _lean(self, prev: dict[str, np.ndarray], state: np.ndarray, right: np.ndarray
-              ) -> float:
+    def _lean(self, prev: dict, state: np.ndarray, right: np.ndarray) -> float:
         """+1 when the vehicle is right of the most blocking obstacle's centre (or level)."""
-        blocked = np.abs(prev['lam_g'].reshape(self.horizon, N_STATE + self.n_slots)[:, N_STATE:])
+        blocked = np.abs(prev['blocked'])
+        if blocked.shape[1] == 0:
+            return 1.0
         slot = int(np.argmax(blocked.sum(axis=0)))
         centre = prev['obs'][slot, 0:2]
         offset = float(np.dot(state[0:2] - centre, right))
         return -1.0 if offset < -1e-3 else 1.0
 
-    def _detour_guess(self, state: np.ndarray, goal: np.ndarray, obs: np.ndarray
+    def _detour_guess(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray
                       ) -> np.ndarray:
         """
         Return a (N+1, 4) state guess: the straight line to the goal pushed out of obstacles.
 
-        Each stage point inside a predicted enlarged ellipse is moved sideways (perpendicular to
-        the way to the goal) to just outside it, on the nearer side, right on a tie.
+        Each stage point inside a predicted enlarged ellipse (``rows``, :data:`ROW_FIELDS`) is
+        moved sideways (perpendicular to the way to the goal) to just outside it, on the nearer
+        side, right on a tie.
         """
         cfg = self.config
         n = self.horizon
@@ -489,9 +520,7 @@ class MpcPlanner:
         x[0] = state
         side = right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
         for i in range(1, n + 1):
-            for cx, cy, r1, r2, theta, vx, vy, omega, active in obs:
-                if active < 0.5:
-                    continue
+            for cx, cy, r1, r2, theta, vx, vy, omega in rows:
                 x[i, 0:2] = push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
                                      1.1 * r1, 1.1 * r2, theta + omega * times[i])
         return x
@@ -530,27 +559,17 @@ class MpcPlanner:
         selected = self.select_tracks(state, tracks, t_now)
         goal, engaged = self._guided_goal(state, goal, selected)
         self._side = self._sideways_reward(state, goal, t_now)
-        slots, fresh = self._assign_slots(selected)
-        params, obs = self._parameters(goal, selected, slots)
-        active = obs[:, -1] > 0.5
-        lbx, ubx = self._lbx.copy(), self._ubx.copy()
-        lbx[:N_STATE] = ubx[:N_STATE] = state
-        slack_ub = ubx[self._n_x + self._n_u:].reshape(self.horizon, self.n_slots)
-        slack_ub[:, ~active] = 0.0
+        rows = self._obstacle_rows(selected)
+        keys = [track.id for track, _ in selected]
         # after a failure (no previous solution) the rest of the followed plan, if any
         plan_guess = self._plan_guess(state, t_now) if self._previous is None else None
-        guess = plan_guess or self._initial_guess(state, goal, obs, fresh)
-        lbg = np.zeros((self.horizon, N_STATE + self.n_slots))
-        lbg[:, N_STATE:] = 1.0
-        ubg = np.zeros_like(lbg)
-        ubg[:, N_STATE:] = np.inf
-        bounds = {'p': params, 'lbx': lbx, 'ubx': ubx, 'lbg': lbg.ravel(), 'ubg': ubg.ravel()}
-        attempt = self._run_solver(bounds, guess)
-        if self._guide_path is not None and ('lam_g0' in guess or plan_guess) and (
+        guess = plan_guess or self._initial_guess(state, goal, rows)
+        attempt = self._solve_covering(state, goal, rows, keys, guess)
+        if self._guide_path is not None and ('lam_x0' in guess or plan_guess) and (
                 not attempt.usable or attempt.max_slack > self.config.guide_retry_slack):
             # A failed solve, or a plan that cuts through an ellipse: also try the local
             # minimum that goes the guide's way round, keep the cheaper usable one.
-            retry = self._run_solver(bounds, self._path_guess(state))
+            retry = self._solve_covering(state, goal, rows, keys, self._path_guess(state))
             if retry.usable and (not attempt.usable or retry.cost < attempt.cost):
                 attempt = retry
         if attempt.error:
@@ -558,37 +577,102 @@ class MpcPlanner:
             return self._brake(state, start, f'brake: solver error ({attempt.error})'[:200],
                                n_used=len(selected))
         solver_status, iterations = attempt.solver_status, attempt.iterations
-        w, lam_x, lam_g = attempt.w, attempt.lam_x, attempt.lam_g
         if not attempt.usable:
             self._previous = None
             why = solver_status if attempt.finite else f'{solver_status}, non-finite solution'
             return self._brake(state, start, f'brake: solver failed ({why})',
                                n_used=len(selected), iterations=iterations,
                                solver_status=solver_status)
-        self._previous = {'x': w, 'lam_x': lam_x, 'lam_g': lam_g, 'obs': obs}
+        self._remember(attempt, rows, keys)
+        w = attempt.w
         trajectory = w[:self._n_x].reshape(self.horizon + 1, N_STATE)
         controls = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
-        slack = w[self._n_x + self._n_u:]
         force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
         self.last_plan = LastPlan(t_now, requested_goal, trajectory.copy(), controls.copy(),
-                                  self.config.dt, float(slack.max()) if slack.size else 0.0)
+                                  self.config.dt, attempt.max_slack)
         return MpcResult(force=force, trajectory=trajectory.copy(), status='ok', ok=True,
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=len(selected), solver_status=solver_status,
-                         max_slack=float(slack.max()) if slack.size else 0.0,
-                         controls=controls.copy(), goal_used=goal.copy(),
-                         guide_engaged=engaged)
+                         max_slack=attempt.max_slack, controls=controls.copy(),
+                         goal_used=goal.copy(), guide_engaged=engaged,
+                         nlp_slots=attempt.n_slots, resolves=attempt.resolves)
 
-    def _run_solver(self, bounds: dict[str, np.ndarray], guess: dict[str, np.ndarray]
+    def _remember(self, attempt: '_Attempt', rows: np.ndarray, keys: Sequence) -> None:
+        """Keep a usable attempt for the next warm start, the stall test and the detour side."""
+        n, m = self.horizon, attempt.n_slots
+        blocked = attempt.lam_g.reshape(n, N_STATE + m)[:, N_STATE:N_STATE + len(attempt.layout)]
+        self._previous = {'guess': self._solution_guess(attempt, keys), 'blocked': blocked,
+                          'obs': rows[attempt.layout]}
+
+    def _solve_covering(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray,
+                        keys: Sequence, guess: dict) -> '_Attempt':
+        """
+        Solve the smallest NLP that holds the ellipses near ``guess``, then every one it breaks.
+
+        :mod:`ellipsoid_planner.obstacle_slots`: the ellipses within ``relevance_distance`` of
+        the guess's trajectory go in the smallest NLP that holds them (free slots take the next
+        nearest); a usable plan is checked against every ellipse left out, and while it breaks
+        one the NLP is solved again, warm from that plan, with them added, up to the NLP that
+        holds all ``rows``. The returned attempt counts the iterations of every run.
+        """
+        cfg = self.config
+        trajectory = guess['x0'][:self._n_x].reshape(self.horizon + 1, N_STATE)
+        order, needed = relevance_order(trajectory, rows, cfg.dt, cfg.relevance_distance)
+        count = slot_count(needed, self.slot_counts, self.n_slots)
+        layout = [int(k) for k in order[:count]]
+        iterations, resolves = 0, 0
+        while True:
+            attempt = self._run_layout(state, goal, rows, keys, layout, count, guess)
+            iterations += attempt.iterations
+            if not attempt.usable or len(layout) >= len(rows):
+                break
+            left_out = [k for k in range(len(rows)) if k not in layout]
+            plan = attempt.w[:self._n_x].reshape(self.horizon + 1, N_STATE)
+            broken = violated(plan, rows[left_out], cfg.dt, cfg.swept_collision)
+            if not np.any(broken):
+                break
+            missed = [left_out[i] for i in np.flatnonzero(broken)]
+            count = slot_count(len(layout) + len(missed), self.slot_counts, self.n_slots)
+            layout = grow_layout(layout, missed, order, count)
+            guess = self._solution_guess(attempt, keys)
+            resolves += 1
+        attempt.iterations, attempt.resolves = iterations, resolves
+        return attempt
+
+    def _run_layout(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray,
+                    keys: Sequence, layout: list[int], n_slots: int, guess: dict
                     ) -> '_Attempt':
-        """Run IPOPT once (warm when the guess has duals); never raises."""
-        solver = self._warm_solver if 'lam_g0' in guess else self._cold_solver
+        """Solve the ``n_slots`` NLP with the ellipses ``layout`` (indices into ``rows``)."""
+        n = self.horizon
+        params, _ = self._slot_parameters(goal, rows, layout, n_slots)
+        lbx, ubx = (bound.copy() for bound in self._bounds[n_slots])
+        lbx[:N_STATE] = ubx[:N_STATE] = state
+        slack_ub = ubx[self._n_x + self._n_u:].reshape(n, n_slots)
+        slack_ub[:, len(layout):] = 0.0          # unused slots: no slack
+        lbg = np.zeros((n, N_STATE + n_slots))
+        lbg[:, N_STATE:] = 1.0
+        ubg = np.zeros_like(lbg)
+        ubg[:, N_STATE:] = np.inf
+        cold, warm = self._solvers[n_slots]
+        packed = self._pack(guess, [keys[k] for k in layout], n_slots)
+        if warm is None or 'lam_g0' not in packed:
+            solver, packed = cold, {'x0': packed['x0']}
+        else:
+            solver = warm
+        bounds = {'p': params, 'lbx': lbx, 'ubx': ubx, 'lbg': lbg.ravel(), 'ubg': ubg.ravel()}
+        attempt = self._run_solver(solver, bounds, packed, n_slots)
+        attempt.layout, attempt.n_slots = list(layout), n_slots
+        return attempt
+
+    def _run_solver(self, solver, bounds: dict[str, np.ndarray], guess: dict[str, np.ndarray],
+                    n_slots: int) -> '_Attempt':
+        """Run IPOPT (or fatrop) once on the ``n_slots`` NLP; never raises."""
         try:
             solution = solver(**bounds, **guess)
             stats = solver.stats()
         except RuntimeError as error:   # CasADi raises on evaluation errors
             return _Attempt(error=str(error))
-        n_g = (N_STATE + self.n_slots) * self.horizon
+        n_g = (N_STATE + n_slots) * self.horizon
         solver_status = str(stats.get('return_status', 'unknown'))
         w = np.asarray(solution['x'], dtype=float).ravel()
         lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
@@ -624,3 +708,16 @@ class MpcPlanner:
 def _shift(rows: np.ndarray) -> np.ndarray:
     """Drop the first stage and repeat the last one (the shifted warm start)."""
     return np.concatenate([rows[1:], rows[-1:]], axis=0)
+
+
+def _shift_plan(states: np.ndarray, forces: np.ndarray, a_d: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return a plan shifted one step: its new last step has zero force from its last state.
+
+    :param states: (N+1, 4) the plan's states; ``forces``: (N, 2) its forces [N].
+    :param a_d: the discrete state matrix (zero force: ``x' = A_d x``).
+    """
+    shifted_forces = np.concatenate([forces[1:], np.zeros((1, forces.shape[1]))])
+    shifted_states = np.concatenate([states[1:], (a_d @ states[-1])[None, :]])
+    return shifted_states, shifted_forces
