@@ -86,9 +86,11 @@ def test_a_far_ellipse_stays_out_of_the_nlp_and_the_plan_is_the_full_nlp_s():
 
 def test_a_plan_that_breaks_a_left_out_ellipse_is_solved_again_with_it():
     """
-    One slot for two discs in a row on the way: the first NLP holds the disc nearest to its
-    guess and its plan cuts through the other; the check finds that and the 2-slot NLP,
-    holding both, gives the plan, which meets both constraints.
+    Solve again, with both discs, when the 1-slot NLP's plan cuts through the left-out one.
+
+    Two discs in a row on the way: the first NLP holds the disc nearest to its guess and its
+    plan cuts through the other; the check finds that and the 2-slot NLP, holding both, gives
+    the plan, which meets both constraints.
     """
     config = replace(CONFIG, max_ellipses=2, obstacle_slot_counts=[1], relevance_distance=0.0,
                      guide=False)
