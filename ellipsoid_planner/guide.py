@@ -139,15 +139,12 @@ def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolut
     shape = np.maximum(np.ceil((high - low) / resolution).astype(int) + 1, 2)  # (nx, ny)
     xs = low[0] + resolution * np.arange(shape[0])
     ys = low[1] + resolution * np.arange(shape[1])
-    grid_x, grid_y = np.meshgrid(xs, ys, indexing='ij')
-    centres = np.stack([grid_x.ravel(), grid_y.ravel()], axis=-1)
     free = free_cells(xs, ys, ellipses).ravel()
     goal_cell = _cell(goal, low, resolution, shape)
     free[goal_cell] = True
     cost_to_go, predecessors = _dijkstra(free.reshape(shape), goal_cell, resolution)
-    near = np.flatnonzero(np.hypot(centres[:, 0] - start[0], centres[:, 1] - start[1])
-                          <= max(escape_radius, resolution))
-    total = cost_to_go[near] + np.hypot(centres[near, 0] - start[0], centres[near, 1] - start[1])
+    near, near_distance = _cells_near(start, xs, ys, max(escape_radius, resolution))
+    total = cost_to_go[near] + near_distance
     if near.size == 0 or not np.isfinite(total).any():
         return None
     cell = int(near[np.argmin(total)])
@@ -157,9 +154,27 @@ def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolut
         if cell < 0:
             return None
         cells.append(cell)
-    path = centres[cells]
+    rows, columns = np.divmod(np.asarray(cells), shape[1])
+    path = np.stack([xs[rows], ys[columns]], axis=-1)
     path[-1] = goal
     return np.vstack([start, path])
+
+
+def _cells_near(point: np.ndarray, xs: np.ndarray, ys: np.ndarray, radius: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """
+    Return the flat indices (increasing) of the cells within ``radius`` of ``point``, distances.
+
+    Only the cells of the square round ``point`` are measured, not the whole grid (~25k cells
+    on Map-5, a tenth of the guide's time): the same cells in the same order.
+    """
+    i0, i1 = np.searchsorted(xs, (point[0] - radius, point[0] + radius), side='left')
+    j0, j1 = np.searchsorted(ys, (point[1] - radius, point[1] + radius), side='left')
+    i0, j0 = max(i0 - 1, 0), max(j0 - 1, 0)
+    i1, j1 = min(i1 + 1, len(xs)), min(j1 + 1, len(ys))
+    distance = np.hypot(xs[i0:i1, None] - point[0], ys[None, j0:j1] - point[1])
+    rows, columns = np.nonzero(distance <= radius)
+    return (i0 + rows) * len(ys) + (j0 + columns), distance[rows, columns]
 
 
 def _cell(point: np.ndarray, low: np.ndarray, resolution: float, shape: np.ndarray) -> int:

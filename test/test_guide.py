@@ -3,8 +3,8 @@ import time
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
-from ellipsoid_planner.guide import (carrot, ellipse_values, guide_goal, path_guess,
-                                     segment_is_free, window_goal)
+from ellipsoid_planner.guide import (_cells_near, carrot, ellipse_values, guide_goal,
+                                     path_guess, segment_is_free, window_goal)
 from ellipsoid_planner.mpc import MpcPlanner
 import numpy as np
 from numpy.testing import assert_allclose
@@ -86,3 +86,17 @@ def test_a_far_goal_keeps_the_grid_in_the_window(distance):
     direction = (result.goal - start) / np.hypot(*(result.goal - start))
     assert abs(direction[1]) > 0.3                          # round the wall, toward the goal
     assert elapsed < 2.0, elapsed
+
+
+@pytest.mark.parametrize('point, radius', [((0.33, -0.71), 0.5), ((-3.0, 2.0), 0.25),
+                                           ((1.96, 0.04), 0.1), ((9.0, 9.0), 0.5)])
+def test_the_cells_near_a_point_are_those_a_whole_grid_search_finds(point, radius):
+    """The square search round the point: the same cells, order and distances as all cells."""
+    xs = -2.0 + 0.1 * np.arange(41)
+    ys = -1.0 + 0.1 * np.arange(23)
+    grid_x, grid_y = np.meshgrid(xs, ys, indexing='ij')
+    distance = np.hypot(grid_x.ravel() - point[0], grid_y.ravel() - point[1])
+    expected = np.flatnonzero(distance <= radius)
+    cells, near_distance = _cells_near(np.array(point), xs, ys, radius)
+    assert np.array_equal(cells, expected)
+    assert np.array_equal(near_distance, distance[expected])
