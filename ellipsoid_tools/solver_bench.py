@@ -10,6 +10,10 @@ call (``time.process_time``) median / p95 / max, iterations, failed solves, and 
 the first force's difference and the largest slack. ``--seeds 1000-1009`` also runs the closed
 loop of the map and of each random-suite seed once per solver and prints the outcomes
 (status, time to goal, minimum clearance), the check for making a solver the default.
+
+An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-all-slots`` is IPOPT
+with the one NLP of ``max_ellipses`` slots, as before ``obstacle_slot_counts``
+(``--solvers ipopt,ipopt-all-slots``).
 """
 from __future__ import annotations
 
@@ -23,6 +27,15 @@ from ellipsoid_planner.mpc import MpcPlanner
 from ellipsoid_tools.closed_loop import run_episode
 import numpy as np
 from sim_world.scenario import load_scenario
+
+
+# arm name -> the PlannerConfig fields it changes (other names: the ``solver`` field)
+ARMS: dict[str, dict] = {'ipopt-all-slots': {'obstacle_slot_counts': []}}
+
+
+def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
+    """Return ``config`` changed as the arm says (an :data:`ARMS` entry or a solver name)."""
+    return replace(config, **ARMS.get(arm, {'solver': arm}))
 
 
 class _RecordingPlanner(MpcPlanner):
@@ -83,7 +96,7 @@ def summary(rows: dict[str, dict], reference: str = 'ipopt') -> list[str]:
         force_diff = np.hypot(*(row['force'] - base['force'])[both].T) if both.any() else [0]
         cpu = row['cpu_ms']
         lines.append(
-            f'{name:8s} solves {len(cpu)} cpu ms median {np.median(cpu):.2f} p95 '
+            f'{name:15s} solves {len(cpu)} cpu ms median {np.median(cpu):.2f} p95 '
             f'{np.percentile(cpu, 95):.2f} max {cpu.max():.2f} | iterations median '
             f"{np.median(row['iterations']):.0f} p95 {np.percentile(row['iterations'], 95):.0f}"
             f" | failed {int((~row['ok']).sum())} | |dF0| vs {reference} median "
@@ -99,10 +112,10 @@ def outcomes(scenarios: dict[str, object], solvers: list[str]) -> list[str]:
     lines = []
     for name, scenario in scenarios.items():
         for solver in solvers:
-            episode = run_episode(scenario, perception, replace(PlannerConfig(), solver=solver),
+            episode = run_episode(scenario, perception, arm_config(PlannerConfig(), solver),
                                   deterministic=True)
             failed = int((~episode.mpc_ok).sum())
-            lines.append(f'{name:8s} {solver:7s} {episode.status:9s} time '
+            lines.append(f'{name:8s} {solver:15s} {episode.status:9s} time '
                          f'{episode.time_to_goal_s:.2f} s clearance '
                          f'{episode.min_clearance_m:.3f} m failed solves {failed}')
             print(lines[-1], flush=True)
@@ -123,15 +136,16 @@ def main(argv: list[str] | None = None) -> None:
     """Record the scenario's solves, replay them through IPOPT and fatrop, print the summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--scenario', default='map-5')
-    parser.add_argument('--solvers', default='ipopt,fatrop')
+    parser.add_argument('--solvers', default='ipopt,fatrop',
+                        help=f'arms: solver names or {", ".join(ARMS)} (the first: reference)')
     parser.add_argument('--seeds', default='', help="random-suite seeds, '1000-1009'")
     args = parser.parse_args(argv)
     solvers = args.solvers.split(',')
     calls, config, episode = record_solves(args.scenario, PlannerConfig())
     print(f'{args.scenario}: {len(calls)} solves recorded, episode {episode.status} '
           f'{episode.time_to_goal_s:.2f} s, clearance {episode.min_clearance_m:.3f} m')
-    configs = {name: replace(config, solver=name) for name in solvers}
-    for line in summary(replay(calls, configs)):
+    configs = {name: arm_config(config, name) for name in solvers}
+    for line in summary(replay(calls, configs), reference=solvers[0]):
         print(line)
     seeds = _seed_range(args.seeds)
     if seeds:
