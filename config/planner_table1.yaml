@@ -32,6 +32,8 @@ planner_node:
     v_max: 20.0                   # [m/s] per axis
     # --- obstacles ---
     max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
+    obstacle_slot_counts: []      # one NLP of max_ellipses slots, as before the default's smaller
+                                  # NLPs (planner.yaml): this profile's loops stay as measured
     vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
     safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
     enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)
