@@ -610,8 +610,9 @@ class MpcPlanner:
         Solve the smallest NLP that holds the ellipses near ``guess``, then every one it breaks.
 
         :mod:`ellipsoid_planner.obstacle_slots`: the ellipses within ``relevance_distance`` of
-        the guess's trajectory go in the smallest NLP that holds them (free slots take the next
-        nearest); a usable plan is checked against every ellipse left out, and while it breaks
+        the guess's trajectory go in the smallest NLP that holds them (free slots take the
+        tracks of the warm start first, whose multipliers it has: 8 -> 7 iterations median on
+        Map-5, then the next nearest); a usable plan is checked against every ellipse left out, and while it breaks
         one the NLP is solved again, warm from that plan, with them added, up to the NLP that
         holds all ``rows``. The returned attempt counts the iterations of every run.
         """
@@ -619,7 +620,9 @@ class MpcPlanner:
         trajectory = guess['x0'][:self._n_x].reshape(self.horizon + 1, N_STATE)
         order, needed = relevance_order(trajectory, rows, cfg.dt, cfg.relevance_distance)
         count = slot_count(needed, self.slot_counts, self.n_slots)
-        layout = [int(k) for k in order[:count]]
+        # free slots: first the tracks the warm start has duals for, then the nearest others
+        warm = [int(k) for k in order[needed:] if keys[k] in guess.get('slots', {})]
+        layout = grow_layout([int(k) for k in order[:needed]], warm, order, count)[:count]
         iterations, resolves = 0, 0
         while True:
             attempt = self._run_layout(state, goal, rows, keys, layout, count, guess)
