@@ -33,9 +33,10 @@ planner_node:
     v_max: 20.0                   # [m/s] per axis
     # --- obstacles ---
     max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
-    obstacle_slot_counts: [3, 6]  # smaller NLPs: a solve uses the smallest holding the ellipses
-                                  # near its guess, checks the plan against all others and
-                                  # re-solves with any it breaks (12 slots: ~2x per iteration)
+    obstacle_slot_counts: []      # [3, 6]: smaller NLPs, a solve uses the smallest holding the
+                                  # ellipses near its guess, checks the plan against all others
+                                  # and re-solves with any it breaks (~20 % off the median Map-5
+                                  # solve); opt-in: it changed the lidar Map-1 loop (design.md §9)
     relevance_distance: 1.0       # [m] ellipses this close to the guess go in the NLP
     vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
     safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
@@ -71,6 +72,8 @@ planner_node:
     tol: 0.0001
     acceptable_tol: 0.01
     warm_start: true
+    warm_start_shift: zero_force  # the shifted plan ends with a zero-force step (meets the
+                                  # dynamics; 'repeat' = before: its last step broke them)
     hessian_approximation: exact
     # --- goal ---
     goal_tolerance: 0.15          # [m]

@@ -32,8 +32,8 @@ planner_node:
     v_max: 20.0                   # [m/s] per axis
     # --- obstacles ---
     max_ellipses: 12              # NLP obstacle slots (Map-5 has 12 ellipses)
-    obstacle_slot_counts: []      # one NLP of max_ellipses slots, as before the default's smaller
-                                  # NLPs (planner.yaml): this profile's loops stay as measured
+    obstacle_slot_counts: []      # no smaller NLPs (opt-in, planner.yaml)
+    relevance_distance: 1.0       # [m] (used only with obstacle_slot_counts)
     vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
     safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)
     enlargement: minkowski        # or 'additive' (alpha = r2 + r, beta = r1 + r, Brito 2019)
@@ -66,6 +66,7 @@ planner_node:
     tol: 0.0001
     acceptable_tol: 0.01
     warm_start: true
+    warm_start_shift: zero_force  # the shifted plan ends with a zero-force step
     hessian_approximation: exact
     # --- goal ---
     goal_tolerance: 0.15          # [m]

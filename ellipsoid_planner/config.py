@@ -35,6 +35,7 @@ SOLVERS = ('ipopt', 'fatrop')
 BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
+WARM_START_SHIFTS = ('zero_force', 'repeat')
 
 
 @dataclass
@@ -98,12 +99,13 @@ class PlannerConfig:
     max_ellipses: int = describe(12, 'Obstacle slots in the NLP (Map-5 has 12 ellipses); the '
                                      'nearest ellipses are used when there are more', low=0)
     obstacle_slot_counts: list[int] = describe(
-        [3, 6], 'Smaller NLPs (obstacle slots) built besides max_ellipses (IPOPT only): a solve '
+        [], 'Smaller NLPs (obstacle slots) built besides max_ellipses (IPOPT only): a solve '
         'uses the smallest that holds every ellipse within relevance_distance of its start '
         'guess, checks the plan against all the others and solves again with any it breaks '
         '(ellipsoid_planner/obstacle_slots.py). An IPOPT iteration costs ~2x more with 12 '
-        'slots than with 3, and most ellipses are metres from a 1 s plan; [] = always '
-        'max_ellipses slots (before)', low=1)
+        'slots than with 3, and most ellipses are metres from a 1 s plan: [3, 6] takes ~20 % '
+        'off the median Map-5 solve, ~35 % off its p95, but changed the lidar Map-1 loop '
+        "(docs/design.md), so opt-in; [] = always max_ellipses slots", low=1)
     relevance_distance: float = describe(
         1.0, 'An ellipse (enlarged) closer than this to the start guess of a solve is in its '
         'NLP [m]; the others only in the check of the plan', low=0.0)
@@ -188,6 +190,12 @@ class PlannerConfig:
                                            'result is used)', above=0.0)
     warm_start: bool = describe(True, 'Warm-start primal and dual values from the shifted '
                                       'previous solution')
+    warm_start_shift: str = describe(
+        'zero_force', "How the warm start's plan is shifted one step: 'zero_force' ends it with "
+        'a zero-force step from its last state (meets the dynamics and, ending at rest, the '
+        "terminal set; Map-5 replay: CPU-capped solves 2-4 -> 0), 'repeat' repeats its last "
+        'state and force (before: the last step breaks the dynamics by u dt / m)',
+        choices=WARM_START_SHIFTS)
     hessian_approximation: str = describe(
         'exact', "IPOPT Hessian: 'exact' or 'limited-memory'", choices=HESSIAN_APPROXIMATIONS)
     # --- goal ---

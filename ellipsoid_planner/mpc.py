@@ -403,8 +403,9 @@ class MpcPlanner:
 
         The cold guess (the guide path, else the straight line to the goal pushed out of
         obstacles, no duals) is used on the first solve and after a failure (unless the rest
-        of the last plan is, :meth:`_plan_guess`); the cold solver then runs. The shift ends
-        with a step of zero force from the last state (:func:`_shift_plan`), so the guess
+        of the last plan is, :meth:`_plan_guess`); the cold solver then runs. The shift
+        (``warm_start_shift: zero_force``) ends with a step of zero force from the last state
+        (:func:`_shift_plan`), so the guess
         meets the dynamics and, with ``terminal_speed`` 0, the terminal set: repeating the
         last force broke the last step by ``u dt / m`` (1 m/s after a full brake), and the
         Map-5 loop's failed solves (CPU cap) went 2-4 -> 0 (replayed solves).
@@ -417,8 +418,12 @@ class MpcPlanner:
             x = self._detour_guess(state, goal, rows)
             return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u)])}
         solution = prev['guess']
-        x, u = _shift_plan(solution['x0'][:self._n_x].reshape(n + 1, N_STATE),
-                           solution['x0'][self._n_x:].reshape(n, N_INPUT), self._a_d)
+        states = solution['x0'][:self._n_x].reshape(n + 1, N_STATE)
+        forces = solution['x0'][self._n_x:].reshape(n, N_INPUT)
+        if self.config.warm_start_shift == 'zero_force':
+            x, u = _shift_plan(states, forces, self._a_d)
+        else:
+            x, u = _shift(states), _shift(forces)
         x[0] = state
         lam_x_x = _shift(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
         lam_x_u = _shift(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))

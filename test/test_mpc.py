@@ -301,12 +301,10 @@ def test_the_table_i_files_differ_from_the_default_only_in_their_costs_and_guide
     planner_table1.yaml = Table I costs + guide; planner_paper.yaml = Table I, no guide.
 
     Both also brake on a failed solve: their plans do not end at rest, so the rest of the last
-    plan is no safe fallback past its end; and both keep the one NLP of max_ellipses slots (no
-    smaller NLPs), so their loops stay as measured.
+    plan is no safe fallback past its end.
     """
-    kept = {'failure_action': 'brake', 'obstacle_slot_counts': []}
-    assert _differences(TABLE1) == {**TABLE_I_COSTS, **kept}
-    assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False, **kept}
+    assert _differences(TABLE1) == {**TABLE_I_COSTS, 'failure_action': 'brake'}
+    assert _differences(PAPER) == {**TABLE_I_COSTS, 'guide': False, 'failure_action': 'brake'}
     for profile in (TABLE1, FAST, PAPER):
         assert (profile.horizon, profile.psi, profile.u_max, profile.v_max, profile.mass) == (
             20, 0.15, 20.0, 20.0, 1.0)

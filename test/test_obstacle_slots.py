@@ -12,7 +12,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 import pytest
 
-CONFIG = PlannerConfig()   # the default profile: smaller NLPs on
+CONFIG = replace(PlannerConfig(), obstacle_slot_counts=[3, 6])   # smaller NLPs on (opt-in)
 START = np.array([0.0, 0.0, 0.0, 0.0])
 GOAL = np.array([6.0, 0.0])
 CONSTRAINT_TOL = 1e-6      # IPOPT meets a constraint to ~1e-8 here
@@ -134,3 +134,22 @@ def test_the_shifted_plan_ends_with_a_step_of_zero_force_that_meets_the_dynamics
     assert_allclose(shifted_forces[-1], 0.0)
     step = shifted_states[:-1] @ a_d.T + shifted_forces @ b_d.T
     assert_allclose(shifted_states[1:], step, atol=1e-12)     # every step meets the dynamics
+
+
+@pytest.mark.parametrize('shift', ['zero_force', 'repeat'])
+def test_the_warm_start_shift_is_the_configured_one(shift):
+    """zero_force: the guess's last step has no force and meets the dynamics; repeat: before."""
+    config = replace(CONFIG, warm_start_shift=shift, guide=False)
+    planner = MpcPlanner(config)
+    first = planner.solve(np.array([0.0, 0.0, 6.0, 0.0]), GOAL, [], 0.0)
+    assert first.ok and np.any(np.abs(first.controls[-1]) > 1.0)    # the plan brakes at its end
+    guess = planner._initial_guess(first.trajectory[1], GOAL, np.zeros((0, 8)))
+    n = planner.horizon
+    states = guess['x0'][:4 * (n + 1)].reshape(n + 1, 4)
+    forces = guess['x0'][4 * (n + 1):].reshape(n, 2)
+    if shift == 'zero_force':
+        assert_allclose(forces[-1], 0.0)
+        assert_allclose(states[-1], planner._a_d @ states[-2], atol=1e-12)
+    else:
+        assert_allclose(forces[-1], first.controls[-1])
+        assert_allclose(states[-1], first.trajectory[-1])
