@@ -27,7 +27,6 @@ its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
 """
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 import math
 import time
@@ -59,9 +58,6 @@ _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
 
 # swept_term lives in ellipsoid_planner.obstacles with the constraint it belongs to
 __all__ = ['LastPlan', 'MpcPlanner', 'MpcResult', 'N_SLOT', 'SLOT_FIELDS', 'swept_term']
-# The solvers of one NLP (config, slot count, options) are built once per process and shared:
-# an nlpsol is stateless between calls, and building the 12-slot pair takes ~1 s.
-_IPOPT_CACHE: dict[tuple, object] = {}
 
 
 @dataclass
@@ -196,20 +192,15 @@ class MpcPlanner:
         return nlp
 
     def _make_solvers(self, n_slots: int) -> tuple:
-        """Return the cold and the warm solver (None without ``warm_start``) of ``n_slots``."""
-        cfg = self.config
-        if cfg.solver == 'fatrop':
-            nlp = self._build_nlp(n_slots)
-            warm = self._make_solver(nlp, True, n_slots) if cfg.warm_start else None
-            return self._make_solver(nlp, False, n_slots), warm
-        # IPOPT's nlpsol is shared by every planner of the same NLP in the process
-        key = (repr(dataclasses.asdict(cfg)), repr(sorted(self._extra_options.items())),
-               n_slots)
-        if key not in _IPOPT_CACHE:
-            nlp = self._build_nlp(n_slots)
-            warm = self._make_solver(nlp, True, n_slots) if cfg.warm_start else None
-            _IPOPT_CACHE[key] = (self._make_solver(nlp, False, n_slots), warm)
-        return _IPOPT_CACHE[key]
+        """
+        Return the cold and the warm solver (None without ``warm_start``) of ``n_slots``.
+
+        Built per planner, not shared: a reused nlpsol gave the deterministic seed-1001 loop
+        another path (3.74 vs 3.58 s), its solves differing in the last bits.
+        """
+        nlp = self._build_nlp(n_slots)
+        warm = self._make_solver(nlp, True, n_slots) if self.config.warm_start else None
+        return self._make_solver(nlp, False, n_slots), warm
 
     def _make_solver(self, nlp: dict[str, ca.SX], warm: bool, n_slots: int):
         """Return the ``solver`` of the config (IPOPT or fatrop); ``warm`` takes start duals."""
