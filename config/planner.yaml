@@ -36,7 +36,7 @@ planner_node:
     obstacle_slot_counts: []      # [3, 6]: smaller NLPs, a solve uses the smallest holding the
                                   # ellipses near its guess, checks the plan against all others
                                   # and re-solves with any it breaks (~20 % off the median Map-5
-                                  # solve); opt-in: it changed the lidar Map-1 loop (design.md §9)
+                                  # solve); opt-in: it changed loops (lidar Map-1; design.md §9)
     relevance_distance: 1.0       # [m] ellipses this close to the guess go in the NLP
     vehicle_radius: 0.2           # [m] (ours, DESIGN §7)
     safety_margin: 0.1            # [m] extra clearance (motion between MPC samples)

@@ -104,8 +104,9 @@ class PlannerConfig:
         'guess, checks the plan against all the others and solves again with any it breaks '
         '(ellipsoid_planner/obstacle_slots.py). An IPOPT iteration costs ~2x more with 12 '
         'slots than with 3, and most ellipses are metres from a 1 s plan: [3, 6] takes ~20 % '
-        'off the median Map-5 solve, ~35 % off its p95, but changed the lidar Map-1 loop '
-        "(docs/design.md), so opt-in; [] = always max_ellipses slots", low=1)
+        'off the median Map-5 solve (not off its p95), but changed loops (lidar Map-1 '
+        'collided, Map-5 under the CPU cap 5.3 s; docs/design.md), so opt-in; [] = always '
+        'max_ellipses slots', low=1)
     relevance_distance: float = describe(
         1.0, 'An ellipse (enlarged) closer than this to the start guess of a solve is in its '
         'NLP [m]; the others only in the check of the plan', low=0.0)
