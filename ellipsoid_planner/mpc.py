@@ -608,9 +608,11 @@ class MpcPlanner:
         :mod:`ellipsoid_planner.obstacle_slots`: the ellipses within ``relevance_distance`` of
         the guess's trajectory go in the smallest NLP that holds them (free slots take the
         tracks of the warm start first, whose multipliers it has: 8 -> 7 iterations median on
-        Map-5, then the next nearest); a usable plan is checked against every ellipse left out, and while it breaks
-        one the NLP is solved again, warm from that plan, with them added, up to the NLP that
-        holds all ``rows``. The returned attempt counts the iterations of every run.
+        Map-5, then the next nearest); a usable plan is checked against every ellipse left
+        out, and while it breaks one the NLP is solved again, warm from that plan, with them
+        added, up to the NLP that holds all ``rows``. With one NLP (no
+        ``obstacle_slot_counts``) all go in, in the selection's order. The returned attempt
+        counts the iterations of every run.
         """
         cfg = self.config
         if len(self.slot_counts) == 1:
