@@ -11,9 +11,9 @@ the first force's difference and the largest slack. ``--seeds 1000-1009`` also r
 loop of the map and of each random-suite seed once per solver and prints the outcomes
 (status, time to goal, minimum clearance), the check for making a solver the default.
 
-An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-all-slots`` is IPOPT
-with the one NLP of ``max_ellipses`` slots, as before ``obstacle_slot_counts``
-(``--solvers ipopt,ipopt-all-slots``).
+An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-slots-3-6`` is IPOPT
+with the opt-in smaller NLPs (``obstacle_slot_counts: [3, 6]``;
+``--solvers ipopt,ipopt-slots-3-6``).
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ from sim_world.scenario import load_scenario
 
 
 # arm name -> the PlannerConfig fields it changes (other names: the ``solver`` field)
-ARMS: dict[str, dict] = {'ipopt-all-slots': {'obstacle_slot_counts': []}}
+ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]}}
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
