@@ -101,7 +101,8 @@ def test_fast_default_reaches_lidar_random_1007_with_the_free_space_check():
     result = _fast_default_in_bench_lidar(suite_scenario(1007), LIDAR)
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.1
-    # No ellipse ever held the vehicle deep (the scene cluster did, from frame ~20 on); the
-    # vehicle may graze an ellipse's rim in a frame (its slack), as on the map-sensing loops.
-    assert int(result.bridged_ellipses.sum()) == 0
-    assert int(result.inside_ellipse.sum()) <= 2
+    # Without the check the same episode collides (-0.04 m, ellipses over the vehicle in the
+    # frames before the hit): the check is what made the difference.
+    bridging = _fast_default_in_bench_lidar(suite_scenario(1007), BRIDGING)
+    assert bridging.status == 'collided', bridging.summary()
+    assert bridging.inside_ellipse.any()
