@@ -8,6 +8,8 @@ centre [m], minor and major semi-axes ``r1 <= r2`` [m], ``theta`` the angle of t
 """
 from __future__ import annotations
 
+from typing import Any, Sequence
+
 from ellipsoid_common.ellipse import ellipse_level
 import numpy as np
 
@@ -47,6 +49,14 @@ def enlarged_semi_axes(r1: float, r2: float, radius: float, method: str = 'minko
     """
     big_r1, big_r2 = enlarged_semi_axes_many(np.array([r1]), np.array([r2]), radius, method)
     return float(big_r1[0]), float(big_r2[0])
+
+
+def grown_track_axes(selected: Sequence[tuple[Any, Any]], radius: float,
+                     method: str = 'minkowski') -> np.ndarray:
+    """Return the (len(selected), 2) semi-axes ``(r1', r2')`` [m] of ``(track, _)`` pairs."""
+    r1 = np.array([track.r1 for track, _ in selected], dtype=float)
+    r2 = np.array([track.r2 for track, _ in selected], dtype=float)
+    return np.stack(enlarged_semi_axes_many(r1, r2, radius, method), axis=-1).reshape(-1, 2)
 
 
 def enlarged_semi_axes_many(r1: np.ndarray, r2: np.ndarray, radius: float,

@@ -27,7 +27,6 @@ its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 import math
 import time
 from typing import Sequence
@@ -36,9 +35,10 @@ import casadi as ca
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
-from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, enlarged_semi_axes_many,
-                                                push_out, right_of, signed_distance_local)
+from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, grown_track_axes, push_out,
+                                                right_of, signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
+from ellipsoid_planner.mpc_plan import Attempt, LastPlan, MpcResult, shift_plan, shift_rows
 from ellipsoid_planner.obstacle_slots import (grow_layout, relevance_order, ROW_FIELDS,
                                               slot_count, violated)
 from ellipsoid_planner.obstacles import (collision_level, extrapolate_track, finite_track,
@@ -58,64 +58,6 @@ _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
 
 # swept_term lives in ellipsoid_planner.obstacles with the constraint it belongs to
 __all__ = ['LastPlan', 'MpcPlanner', 'MpcResult', 'N_SLOT', 'SLOT_FIELDS', 'swept_term']
-
-
-@dataclass
-class MpcResult:
-    """One solve: the first force to apply and the predicted trajectory, never NaN."""
-
-    force: np.ndarray              # (2,) [N] in the fixed frame
-    trajectory: np.ndarray         # (N+1, 4) predicted [px, py, vx, vy]
-    status: str                    # 'ok' or 'brake: <why>'
-    ok: bool
-    solve_ms: float                # wall time of the whole solve() call [ms]
-    iterations: int = 0
-    n_obstacles_used: int = 0
-    solver_status: str = ''        # IPOPT's return_status ('' when IPOPT did not run)
-    max_slack: float = 0.0         # largest collision slack used (0 = constraints met)
-    controls: np.ndarray = field(default_factory=lambda: np.zeros((0, N_INPUT)))  # (N, 2) [N]
-    goal_used: np.ndarray = field(default_factory=lambda: np.zeros(2))  # goal the NLP tracked
-    guide_engaged: bool = False    # the guide replaced the goal by a virtual one
-    nlp_slots: int = 0             # obstacle slots of the NLP whose plan was used
-    resolves: int = 0              # solves again with ellipses the smaller NLP's plan broke
-
-
-@dataclass(frozen=True)
-class LastPlan:
-    """
-    The last successful plan, kept through failed solves for the supervisor to follow.
-
-    A failed solve forgets the warm start (the next solve starts cold) but not this: the plan
-    was checked against the obstacles' predicted motion and, with ``terminal_speed`` 0, ends
-    at rest, so its rest is a safe command while it lasts
-    (:func:`ellipsoid_planner.supervisor.supervise`, ``failure_action``).
-    """
-
-    t_solved: float          # the ``t_now`` it was solved for [s]
-    goal: np.ndarray         # (2,) the goal ``solve`` was given [m] (before window and guide)
-    trajectory: np.ndarray   # (N+1, 4) predicted [px, py, vx, vy], row i at t_solved + i dt
-    controls: np.ndarray     # (N, 2) forces [N], row i held over [t_solved + i dt, + dt)
-    dt: float                # the plan's step [s]
-    max_slack: float = 0.0   # its largest collision slack (0: every ellipse constraint met)
-
-
-@dataclass
-class _Attempt:
-    """One IPOPT run inside a solve."""
-
-    error: str = ''
-    solver_status: str = ''
-    iterations: int = 0
-    w: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    lam_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    lam_g: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    finite: bool = False
-    usable: bool = False
-    cost: float = math.inf
-    max_slack: float = 0.0
-    layout: list[int] = field(default_factory=list)   # the ellipses (indices) in the slots
-    n_slots: int = 0                                  # the NLP's obstacle slots
-    resolves: int = 0
 
 
 class MpcPlanner:
@@ -268,13 +210,6 @@ class MpcPlanner:
         """
         return enlarged_semi_axes(r1, r2, self._radius, self.config.enlargement)
 
-    def _grown_axes(self, selected: list[tuple[Track, tuple[float, float, float]]],
-                    radius: float) -> np.ndarray:
-        """Return the (len(selected), 2) semi-axes ``(r1', r2')`` grown by ``radius`` [m]."""
-        r1 = np.array([track.r1 for track, _ in selected])
-        r2 = np.array([track.r2 for track, _ in selected])
-        return np.stack(enlarged_semi_axes_many(r1, r2, radius, self.config.enlargement), axis=-1)
-
     # ------------------------------------------------------------ obstacles → parameters
     def select_tracks(self, state: np.ndarray, tracks: Sequence[Track], t_now: float
                       ) -> list[tuple[Track, tuple[float, float, float]]]:
@@ -312,7 +247,7 @@ class MpcPlanner:
         """Return the (k, 8) enlarged ellipses at the present (:data:`ROW_FIELDS`)."""
         rows = np.zeros((len(selected), len(ROW_FIELDS)))
         if selected:
-            grown = self._grown_axes(selected, self._radius)
+            grown = grown_track_axes(selected, self._radius, self.config.enlargement)
             for k, ((track, (cx, cy, theta)), (r1, r2)) in enumerate(zip(selected, grown)):
                 rows[k] = (cx, cy, r1, r2, theta, track.vx, track.vy, track.omega)
         return rows
@@ -341,7 +276,7 @@ class MpcPlanner:
         if not cfg.guide or not selected:
             return goal, False
         radius = self._radius + cfg.guide_margin
-        grown = self._grown_axes(selected, radius)
+        grown = grown_track_axes(selected, radius, self.config.enlargement)
         ellipses = np.array([(cx, cy, r1, r2, theta)
                              for (_, (cx, cy, theta)), (r1, r2) in zip(selected, grown)])
         guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
@@ -396,7 +331,7 @@ class MpcPlanner:
         obstacles, no duals) is used on the first solve and after a failure (unless the rest
         of the last plan is, :meth:`_plan_guess`); the cold solver then runs. The shift
         (``warm_start_shift: zero_force``) ends with a step of zero force from the last state
-        (:func:`_shift_plan`), so the guess
+        (:func:`~ellipsoid_planner.mpc_plan.shift_plan`), so the guess
         meets the dynamics and, with ``terminal_speed`` 0, the terminal set: repeating the
         last force broke the last step by ``u dt / m`` (1 m/s after a full brake), and the
         Map-5 loop's failed solves (CPU cap) went 2-4 -> 0 (replayed solves).
@@ -412,18 +347,18 @@ class MpcPlanner:
         states = solution['x0'][:self._n_x].reshape(n + 1, N_STATE)
         forces = solution['x0'][self._n_x:].reshape(n, N_INPUT)
         if self.config.warm_start_shift == 'zero_force':
-            x, u = _shift_plan(states, forces, self._a_d)
+            x, u = shift_plan(states, forces, self._a_d)
         else:
-            x, u = _shift(states), _shift(forces)
+            x, u = shift_rows(states), shift_rows(forces)
         x[0] = state
-        lam_x_x = _shift(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
-        lam_x_u = _shift(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))
+        lam_x_x = shift_rows(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
+        lam_x_u = shift_rows(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))
         lam_x_u[-1] = 0.0                  # the zero force of the last step is off its bounds
-        slots = {key: tuple(_shift(values) for values in arrays)
+        slots = {key: tuple(shift_rows(values) for values in arrays)
                  for key, arrays in solution['slots'].items()}
         return {'x0': np.concatenate([x.ravel(), u.ravel()]),
                 'lam_x0': np.concatenate([lam_x_x.ravel(), lam_x_u.ravel()]),
-                'lam_g_dyn': _shift(solution['lam_g_dyn']), 'slots': slots}
+                'lam_g_dyn': shift_rows(solution['lam_g_dyn']), 'slots': slots}
 
     def _pack(self, guess: dict, keys: Sequence, n_slots: int) -> dict[str, np.ndarray]:
         """Return the ``x0`` (and with duals ``lam_x0``, ``lam_g0``) of an ``n_slots`` NLP."""
@@ -438,7 +373,7 @@ class MpcPlanner:
                 'lam_x0': np.concatenate([guess['lam_x0'], slack_dual.ravel()]),
                 'lam_g0': np.hstack([guess['lam_g_dyn'], row_dual]).ravel()}
 
-    def _solution_guess(self, attempt: '_Attempt', keys: Sequence) -> dict:
+    def _solution_guess(self, attempt: 'Attempt', keys: Sequence) -> dict:
         """Return an attempt's solution as a (warm, unshifted) guess; ``keys`` per ellipse."""
         n, m = self.horizon, attempt.n_slots
         head = self._n_x + self._n_u
@@ -593,7 +528,7 @@ class MpcPlanner:
                          goal_used=goal.copy(), guide_engaged=engaged,
                          nlp_slots=attempt.n_slots, resolves=attempt.resolves)
 
-    def _remember(self, attempt: '_Attempt', rows: np.ndarray, keys: Sequence) -> None:
+    def _remember(self, attempt: 'Attempt', rows: np.ndarray, keys: Sequence) -> None:
         """Keep a usable attempt for the next warm start, the stall test and the detour side."""
         n, m = self.horizon, attempt.n_slots
         blocked = attempt.lam_g.reshape(n, N_STATE + m)[:, N_STATE:N_STATE + len(attempt.layout)]
@@ -601,7 +536,7 @@ class MpcPlanner:
                           'obs': rows[attempt.layout]}
 
     def _solve_covering(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray,
-                        keys: Sequence, guess: dict) -> '_Attempt':
+                        keys: Sequence, guess: dict) -> 'Attempt':
         """
         Solve the smallest NLP that holds the ellipses near ``guess``, then every one it breaks.
 
@@ -647,7 +582,7 @@ class MpcPlanner:
 
     def _run_layout(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray,
                     keys: Sequence, layout: list[int], n_slots: int, guess: dict
-                    ) -> '_Attempt':
+                    ) -> 'Attempt':
         """Solve the ``n_slots`` NLP with the ellipses ``layout`` (indices into ``rows``)."""
         n = self.horizon
         params, _ = self._slot_parameters(goal, rows, layout, n_slots)
@@ -671,13 +606,13 @@ class MpcPlanner:
         return attempt
 
     def _run_solver(self, solver, bounds: dict[str, np.ndarray], guess: dict[str, np.ndarray],
-                    n_slots: int) -> '_Attempt':
+                    n_slots: int) -> 'Attempt':
         """Run IPOPT (or fatrop) once on the ``n_slots`` NLP; never raises."""
         try:
             solution = solver(**bounds, **guess)
             stats = solver.stats()
         except RuntimeError as error:   # CasADi raises on evaluation errors
-            return _Attempt(error=str(error))
+            return Attempt(error=str(error))
         n_g = (N_STATE + n_slots) * self.horizon
         solver_status = str(stats.get('return_status', 'unknown'))
         w = np.asarray(solution['x'], dtype=float).ravel()
@@ -686,7 +621,7 @@ class MpcPlanner:
         finite = bool(np.all(np.isfinite(w)) and np.all(np.isfinite(lam_x))
                       and np.all(np.isfinite(lam_g)) and lam_g.size == n_g)
         slack = w[self._n_x + self._n_u:]
-        return _Attempt(
+        return Attempt(
             solver_status=solver_status, iterations=int(stats.get('iter_count', 0)), w=w,
             lam_x=lam_x, lam_g=lam_g, finite=finite,
             usable=finite and solver_status in _SUCCESS + _ACCEPTABLE,
@@ -709,21 +644,3 @@ class MpcPlanner:
                          solve_ms=1e3 * (time.perf_counter() - start), iterations=iterations,
                          n_obstacles_used=n_used, solver_status=solver_status,
                          controls=controls)
-
-
-def _shift(rows: np.ndarray) -> np.ndarray:
-    """Drop the first stage and repeat the last one (the shifted warm start)."""
-    return np.concatenate([rows[1:], rows[-1:]], axis=0)
-
-
-def _shift_plan(states: np.ndarray, forces: np.ndarray, a_d: np.ndarray
-                ) -> tuple[np.ndarray, np.ndarray]:
-    """
-    Return a plan shifted one step: its new last step has zero force from its last state.
-
-    :param states: (N+1, 4) the plan's states; ``forces``: (N, 2) its forces [N].
-    :param a_d: the discrete state matrix (zero force: ``x' = A_d x``).
-    """
-    shifted_forces = np.concatenate([forces[1:], np.zeros((1, forces.shape[1]))])
-    shifted_states = np.concatenate([states[1:], (a_d @ states[-1])[None, :]])
-    return shifted_states, shifted_forces

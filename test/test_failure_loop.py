@@ -6,7 +6,7 @@ a row every 20 solves from solve 14 (:class:`ellipsoid_tools.failure_bench.Faili
 IPOPT's CPU cap does on a loaded machine). Braking straight along the velocity at ~8 m/s runs
 into an ellipse the last plan was steering round (clearance -0.015 m here); following the rest
 of that plan keeps 0.18 m. ~15 s. (From solve 16 until the warm start's shift ended with a
-zero-force step, ``ellipsoid_planner.mpc._shift_plan``: the loop now takes another way.)
+zero-force step, ``ellipsoid_planner.mpc_plan.shift_plan``: the loop now takes another way.)
 """
 import dataclasses
 from pathlib import Path

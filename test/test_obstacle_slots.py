@@ -4,7 +4,8 @@ from dataclasses import replace
 import casadi as ca
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
-from ellipsoid_planner.mpc import _shift_plan, MpcPlanner
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.mpc_plan import shift_plan
 from ellipsoid_planner.obstacle_slots import (grow_layout, guess_clearance, plan_levels,
                                               relevance_order, slot_count, violated)
 from ellipsoid_planner.point_mass import discrete_matrices
@@ -128,7 +129,7 @@ def test_the_shifted_plan_ends_with_a_step_of_zero_force_that_meets_the_dynamics
     for force in forces:
         states.append(a_d @ states[-1] + b_d @ force)
     states = np.array(states)
-    shifted_states, shifted_forces = _shift_plan(states, forces, a_d)
+    shifted_states, shifted_forces = shift_plan(states, forces, a_d)
     assert_allclose(shifted_states[:-1], states[1:])
     assert_allclose(shifted_forces[:-1], forces[1:])
     assert_allclose(shifted_forces[-1], 0.0)
