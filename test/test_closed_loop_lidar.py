@@ -27,7 +27,10 @@ from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_tools.closed_loop import CONTACT_KINDS, run_episode
 from ellipsoid_tools.paper_tasks import bench_planner_config, bench_sim_config, suite_scenario
+import numpy as np
+import pytest
 from sim_world.config import SimConfig
+from sim_world.episode import Episode
 from sim_world.scenario import load_scenario
 
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
@@ -102,3 +105,40 @@ def test_fast_default_reaches_lidar_random_1007_with_the_free_space_check():
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.1
     assert not result.inside_ellipse.any()
+
+
+def _episode_1010():
+    """Run seed 1010 as the bench does, every frame snapshotted (12 frames to the hit)."""
+    return run_episode(suite_scenario(1010), LIDAR, bench_planner_config(),
+                       bench_sim_config('lidar'), measure_velocity=False, deterministic=True,
+                       record_every=1)
+
+
+def test_fast_default_on_lidar_random_1010_hits_a_corner_the_beams_reached_late():
+    """
+    Seed 1010 (open, issue 16): the fast default hits a triangle's corner at ~8.7 m/s.
+
+    Not an ellipse the planner had long: 0.15 s before the hit the nearest return was still
+    more than 0.15 m short of the corner (the sim's own ray cast: it is not yet visible), and
+    the corner fell inside an ellipse only in the last frame; the plan had committed to the
+    0.65 m gap beside it at that speed (outrunning the sensor). ``contact == 'in_ellipse'``
+    judges the last frame only.
+    """
+    result = _episode_1010()
+    assert result.status == 'collided', result.summary()
+    assert np.hypot(*result.trajectory[-1, 3:5]) > 6.0          # [m/s] at the hit
+    hit = result.trajectory[-1, 1:3]
+    world = Episode(suite_scenario(1010), bench_sim_config('lidar')).world
+    vertices = np.concatenate([polygon for _, polygon in world.polygons(result.sim_time_s)])
+    corner = vertices[np.argmin(np.linalg.norm(vertices - hit, axis=1))]
+    assert np.linalg.norm(corner - hit) < 0.25                   # the 0.2 m disc on a corner
+    early = [snap for snap in result.snapshots if snap.t <= result.sim_time_s - 0.15][-1]
+    assert np.min(np.linalg.norm(early.points - corner, axis=1)) > 0.15
+
+
+@pytest.mark.xfail(strict=True, reason='issue 16 open: seed 1010 outruns the sensor (above)')
+def test_fast_default_reaches_lidar_random_1010():
+    """The target: reached with clearance; strict, so a fix shows here as XPASS (a failure)."""
+    result = _episode_1010()
+    assert result.status == 'reached', result.summary()
+    assert result.min_clearance_m > 0.1
