@@ -32,8 +32,7 @@ N_FRAMES = 138
 WALL_MIN_FRAMES = 25
 LIDAR_CONFIG = Path(__file__).resolve().parents[1] / 'config' / 'perception_lidar.yaml'
 WALL_MIN_DISTANCE_M = 1.5
-WALL_MEAN_V_BOUND = 0.15     # [m/s]
-WALL_MEDIAN_SPEED_BOUND = 0.6   # [m/s]
+WALL_MEDIAN_SPEED_BOUND = 0.15  # [m/s] (measured <= 0.11)
 WARMUP = 3                   # frames of a new track before its velocity counts
 STATIC_P90_BOUND = 0.3       # [m/s] issue 16: static structure speed p90 (measured 0.11 / 0.16)
 MOVING_SPEED = 0.3           # [m/s] a static object above this is reported "moving"
@@ -103,13 +102,19 @@ def test_scans_land_on_the_clouds():
 
 
 def test_static_walls_report_near_zero_speed(replayed):
+    """
+    Every long-seen wall's speed p90 is within the issue's static bound, its median near 0.
+
+    Per wall, on the tail: a mean velocity let a wall read 1 m/s in one frame of ten pass, and
+    failed on one 1.8 m/s frame of 22 that the p90 shows for what it is.
+    """
     kind, result = replayed
     walls = _wall_tracks(result)
     assert len(walls) >= 2, f'{kind}: expected the two long-seen walls, got {sorted(walls)}'
     for track_id, velocity in walls.items():
-        mean_v = float(np.hypot(*velocity.mean(axis=0)))
-        median_speed = float(np.median(np.hypot(velocity[:, 0], velocity[:, 1])))
-        assert mean_v < WALL_MEAN_V_BOUND, f'{kind} track {track_id}: mean v {mean_v:.3f}'
+        speeds = np.hypot(velocity[:, 0], velocity[:, 1])
+        p90, median_speed = float(np.percentile(speeds, 90)), float(np.median(speeds))
+        assert p90 < STATIC_P90_BOUND, f'{kind} track {track_id}: speed p90 {p90:.3f}'
         assert median_speed < WALL_MEDIAN_SPEED_BOUND, \
             f'{kind} track {track_id}: median speed {median_speed:.3f}'
 
