@@ -47,7 +47,7 @@ perception_node:
     # classic tracker on every metric but the scan path's v RMSE (0.37 vs 0.32 m/s). The
     # values below are the ones to use when it is switched on.
     segmentation:
-      enabled: false
+      enabled: true
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
       max_incidence_deg: 65.0       # gap = range x beam spacing x 2.4 (+ noise): 0.21 m at 4 m,
                                     # so a person 0.25 m before a wall at 4 m is apart
