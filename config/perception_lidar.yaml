@@ -114,6 +114,11 @@ perception_node:
       motion_source: points         # motion from the track's points, not the sliding centre
       registration_gate_m: 0.2      # [m] > beam spacing at ~5 m (1 deg: 0.09 m) + noise
       registration_min_inliers: 0.3
+      # One or two returns pair with any return near them at full inlier share, and 3-4 of a
+      # far sparse piece fit a large false rotation: no displacement evidence, the track
+      # coasts (Neato /scan path with segmentation on: a far wall piece read 1.8 m/s p90
+      # with 0 or 3, p90 0.23 m/s with 5; the far-structure p90 0.41 -> 0.12 m/s).
+      registration_min_pairs: 5
       static_preference: 0.7
       overlap_min_share: 0.3
       # Along a straight surface the points leave the motion unobservable and the registration

@@ -357,6 +357,12 @@ class TrackerConfig:
         0.3, "motion_source 'points': share of the last points that must pair for the motion "
              'to be measured; below, the track coasts this frame (position re-anchored to the '
              'new ellipse, velocity predicted)', low=0.0, high=1.0)
+    registration_min_pairs: int = describe(
+        0, "motion_source 'points': fewest of the last points that must pair for the motion "
+           'to be measured; below, the track coasts as under registration_min_inliers. One '
+           'or two returns have no shape: they pair with any nearby return at full inlier '
+           'share, so their registration is no displacement evidence (a far sparse piece '
+           'read a 0.65 m hop as 2 m/s on the Neato scan path); 0 = off', low=0, high=100)
     static_preference: float = describe(
         0.7, "motion_source 'points': a moving registration must cost less than this times "
              'the zero-motion one to win (along a wall motion is unobservable: stay static)',

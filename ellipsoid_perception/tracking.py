@@ -451,7 +451,7 @@ class Tracker:
             x = track.kf.x
             last = np.array([x[0] - x[3] * dt, x[1] - x[4] * dt, x[2] - x[5] * dt])
             motion = self._registered_motion(track, meas, points, last, dt)
-            registered = motion.ok and motion.inlier_share >= cfg.registration_min_inliers
+            registered = self._registration_counts(track, motion)
             if registered:
                 carried = motion.apply(last[:2])
                 z = np.array([carried[0], carried[1], last[2] + motion.dtheta])
@@ -475,6 +475,20 @@ class Tracker:
                 anchor_pose(track.kf)
             self._record(track, meas)
             track.points = points
+
+    def _registration_counts(self, track: _TrackState, motion: RigidMotion) -> bool:
+        """
+        Tell whether ``motion`` measures the track's displacement.
+
+        It must pair at least ``registration_min_inliers`` of the last points and at least
+        ``registration_min_pairs`` of them: a piece of one or two returns pairs with any
+        return near it, whatever the piece did.
+        """
+        cfg = self.config
+        if not motion.ok or motion.inlier_share < cfg.registration_min_inliers:
+            return False
+        pairs = motion.inlier_share * track.points.shape[0]
+        return pairs + 1e-9 >= cfg.registration_min_pairs
 
     def _update_poses(self, tracks: list[_TrackState], zs: list[np.ndarray],
                       rs: list[np.ndarray]) -> None:
