@@ -71,3 +71,35 @@ def test_displacements_reach_the_velocity_the_first_frames_could_not_show():
 def test_defaults_keep_the_position_measurement():
     config = TrackerConfig()
     assert not config.displacement_measurement and config.unobserved_noise_m == 0.0
+
+
+def _hop_speeds(min_pairs: int) -> np.ndarray:
+    """
+    Return the speeds [m/s] of a static far piece seen as 1 return, then as 7 a bit aside.
+
+    The Neato scan path's phantom (issue 16): one return of a sparse structure 4 frames, then
+    7 returns of it 0.65 m away; the lone point pairs with whichever of them the centroid start
+    puts it on, at full inlier share.
+    """
+    tracker = Tracker(_config(displacement_measurement=True, registration_noise_m=0.05,
+                              match_gate=2.0, registration_min_pairs=min_pairs))
+    lone = np.array([[4.0, 0.0]])
+    piece = np.column_stack((np.full(7, 4.65), np.linspace(-0.21, 0.21, 7)))
+    speeds = []
+    for k, points in enumerate([lone] * 4 + [piece] * 4):
+        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
+        assert len(tracks) == 1
+        speeds.append(float(np.hypot(tracks[0].vx, tracks[0].vy)))
+    return np.asarray(speeds)
+
+
+def test_a_lone_return_is_no_displacement_evidence():
+    assert np.max(_hop_speeds(0)) > 1.0, 'the hop is read as motion without the rule'
+    assert np.max(_hop_speeds(5)) < 0.1
+
+
+def test_min_pairs_keeps_a_dense_bar_measured():
+    errors = _vx_errors(_config(displacement_measurement=True, registration_noise_m=0.05,
+                                unobserved_noise_m=1.0, rest_prior_min_age=BAR_ONLY_FRAMES + 1,
+                                registration_min_pairs=5))
+    assert np.max(errors) < 0.3, errors
