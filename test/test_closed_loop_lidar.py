@@ -14,11 +14,12 @@ still collided on Map-5 in lidar sensing either way.
 Those bridging ellipses came from perception (issue 16): merges and VB-GMM clusters that cover
 free space the beams crossed. ``refinement.free_space_depth_m`` and ``free_space_split_depth_m``
 (on in perception_lidar.yaml, ellipsoid_perception/free_space.py) now undo such merges and
-bisect such clusters, so the supervisor tests here run perception with both off and the
-tracker's velocity of that time (``displacement_measurement`` off; :data:`BRIDGING`, the
-perception that made them), and the last tests show the fast default
-reaching the cases that failed with the bench's lidar (360 beams, 1 cm range noise): Map-5
-collided at t = 1.02 s, random seed 1007 at 2.17 s.
+bisect such clusters, so the supervisor tests here run perception with both off, the tracker's
+velocity of that time (``displacement_measurement`` off, no ``registration_min_pairs``) and no
+segments (:data:`BRIDGING`, the perception that made them; with ``segmentation.enabled`` the
+clusters never span the gaps the beams show empty, so neither the bridges nor the hits happen),
+and the last tests show the fast default reaching the cases that failed with the bench's lidar
+(360 beams, 1 cm range noise): Map-5 collided at t = 1.02 s, random seed 1007 at 2.17 s.
 """
 import dataclasses
 from pathlib import Path
@@ -28,7 +29,6 @@ from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_tools.closed_loop import CONTACT_KINDS, run_episode
 from ellipsoid_tools.paper_tasks import bench_planner_config, bench_sim_config, suite_scenario
 import numpy as np
-import pytest
 from sim_world.config import SimConfig
 from sim_world.episode import Episode
 from sim_world.scenario import load_scenario
@@ -36,10 +36,14 @@ from sim_world.scenario import load_scenario
 CONFIG = Path(__file__).resolve().parent.parent / 'config'
 TABLE_ONE_GUIDE = PlannerConfig.from_yaml(CONFIG / 'planner_table1.yaml')
 LIDAR = PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml')
+# The shipped lidar file without segments (with it seed 1010 hits a corner seen late).
+UNSEGMENTED = dataclasses.replace(
+    LIDAR, segmentation=dataclasses.replace(LIDAR.segmentation, enabled=False))
 BRIDGING = dataclasses.replace(
-    LIDAR, refinement=dataclasses.replace(LIDAR.refinement, free_space_depth_m=0.0,
-                                          free_space_split_depth_m=0.0),
-    tracker=dataclasses.replace(LIDAR.tracker, displacement_measurement=False))
+    UNSEGMENTED, refinement=dataclasses.replace(LIDAR.refinement, free_space_depth_m=0.0,
+                                                free_space_split_depth_m=0.0),
+    tracker=dataclasses.replace(UNSEGMENTED.tracker, displacement_measurement=False,
+                                registration_min_pairs=0))
 
 
 def _map5_lidar(rules: PlannerNodeConfig, max_frames: int = 0):
@@ -111,16 +115,16 @@ def test_fast_default_reaches_lidar_random_1007_with_the_free_space_check():
     assert bridging.inside_ellipse.any()
 
 
-def _episode_1010():
+def _episode_1010(perception: PerceptionConfig):
     """Run seed 1010 as the bench does, every frame snapshotted (12 frames to the hit)."""
-    return run_episode(suite_scenario(1010), LIDAR, bench_planner_config(),
+    return run_episode(suite_scenario(1010), perception, bench_planner_config(),
                        bench_sim_config('lidar'), measure_velocity=False, deterministic=True,
                        record_every=1)
 
 
 def test_fast_default_on_lidar_random_1010_hits_a_corner_the_beams_reached_late():
     """
-    Seed 1010 (open, issue 16): the fast default hits a triangle's corner at ~8.7 m/s.
+    Seed 1010 without segments: the fast default hits a triangle's corner at ~8.7 m/s.
 
     Not an ellipse the planner had long: 0.15 s before the hit the nearest return was still
     more than 0.15 m short of the corner (the sim's own ray cast: it is not yet visible), and
@@ -128,7 +132,7 @@ def test_fast_default_on_lidar_random_1010_hits_a_corner_the_beams_reached_late(
     0.65 m gap beside it at that speed (outrunning the sensor). ``contact == 'in_ellipse'``
     judges the last frame only.
     """
-    result = _episode_1010()
+    result = _episode_1010(UNSEGMENTED)
     assert result.status == 'collided', result.summary()
     assert np.hypot(*result.trajectory[-1, 3:5]) > 6.0          # [m/s] at the hit
     hit = result.trajectory[-1, 1:3]
@@ -140,9 +144,8 @@ def test_fast_default_on_lidar_random_1010_hits_a_corner_the_beams_reached_late(
     assert np.min(np.linalg.norm(early.points - corner, axis=1)) > 0.15
 
 
-@pytest.mark.xfail(strict=True, reason='issue 16 open: seed 1010 outruns the sensor (above)')
-def test_fast_default_reaches_lidar_random_1010():
-    """The target: reached with clearance; strict, so a fix shows here as XPASS (a failure)."""
-    result = _episode_1010()
+def test_fast_default_reaches_lidar_random_1010_with_segments():
+    """The target (issue 16), met with the shipped segments: reached with clearance."""
+    result = _episode_1010(LIDAR)
     assert result.status == 'reached', result.summary()
     assert result.min_clearance_m > 0.1
