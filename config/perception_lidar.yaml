@@ -119,6 +119,10 @@ perception_node:
       # coasts (Neato /scan path with segmentation on: a far wall piece read 1.8 m/s p90
       # with 0 or 3, p90 0.23 m/s with 5; the far-structure p90 0.41 -> 0.12 m/s).
       registration_min_pairs: 5
+      # A frame without a registration measures nothing, so a velocity outlives its evidence:
+      # a 2-return wall piece coasted at 0.27 m/s for 2 s (Neato /scan, far-structure p90
+      # 0.12 -> 0.06 m/s with this reset). [s]
+      velocity_evidence_max_s: 0.5
       static_preference: 0.7
       overlap_min_share: 0.3
       # Along a straight surface the points leave the motion unobservable and the registration

@@ -363,6 +363,11 @@ class TrackerConfig:
            'or two returns have no shape: they pair with any nearby return at full inlier '
            'share, so their registration is no displacement evidence (a far sparse piece '
            'read a 0.65 m hop as 2 m/s on the Neato scan path); 0 = off', low=0, high=100)
+    velocity_evidence_max_s: float = describe(
+        0.0, 'displacement_measurement: a matched track with no registered displacement for '
+             'longer than this [s] has its velocity reset to zero with the variance of a new '
+             'track (a frame without a registration measures nothing, so a velocity would '
+             'outlive its evidence); 0 = never', low=0.0, high=60.0)
     static_preference: float = describe(
         0.7, "motion_source 'points': a moving registration must cost less than this times "
              'the zero-motion one to win (along a wall motion is unobservable: stay static)',

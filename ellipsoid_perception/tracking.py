@@ -122,6 +122,7 @@ class _TrackState:
     seen_now: bool = True     # matched in the latest frame
     points: np.ndarray | None = None   # (n, 2) last measured points [m] (motion_source points)
     measured_stamp: float = 0.0        # stamp of the last measurement [s]
+    registered_stamp: float = 0.0      # stamp of the last registered displacement [s]
     fragment: bool = False             # born as a piece of a tracked obstacle (_fragments)
 
     def predicted_features(self) -> np.ndarray:
@@ -453,6 +454,10 @@ class Tracker:
             motion = self._registered_motion(track, meas, points, last, dt)
             registered = self._registration_counts(track, motion)
             if registered:
+                track.registered_stamp = self._now
+            else:
+                self._forget_stale_velocity(track)
+            if registered:
                 carried = motion.apply(last[:2])
                 z = np.array([carried[0], carried[1], last[2] + motion.dtheta])
                 if not cfg.registration_rotation:
@@ -489,6 +494,22 @@ class Tracker:
             return False
         pairs = motion.inlier_share * track.points.shape[0]
         return pairs + 1e-9 >= cfg.registration_min_pairs
+
+    def _forget_stale_velocity(self, track: _TrackState) -> None:
+        """
+        Reset the velocity of a track with no registered displacement for too long.
+
+        With ``displacement_measurement`` a frame without a registration measures nothing, so
+        a velocity outlives its evidence (a wall piece of 2 returns, its registrations below
+        ``registration_min_pairs``, coasted at 0.27 m/s for 2 s on the Neato scan path): past
+        ``velocity_evidence_max_s`` it is zero with a new track's variance, as if never known.
+        """
+        cfg = self.config
+        if cfg.velocity_evidence_max_s <= 0.0 or not cfg.displacement_measurement:
+            return
+        if self._now - track.registered_stamp > cfg.velocity_evidence_max_s:
+            track.kf.x[3:6] = 0.0
+            reset_velocity_covariance(track.kf, cfg)
 
     def _update_poses(self, tracks: list[_TrackState], zs: list[np.ndarray],
                       rs: list[np.ndarray]) -> None:
@@ -611,7 +632,8 @@ class Tracker:
         cx, cy, r1, r2, theta = meas
         self._tracks.append(_TrackState(self._next_id, new_filter(cx, cy, theta, self.config),
                                         r1, r2, meas, points=points,
-                                        measured_stamp=self._now, fragment=fragment))
+                                        measured_stamp=self._now, registered_stamp=self._now,
+                                        fragment=fragment))
         self._next_id += 1
 
     def _output(self, stamp: float) -> list[Track]:

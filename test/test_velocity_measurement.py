@@ -103,3 +103,31 @@ def test_min_pairs_keeps_a_dense_bar_measured():
                                 unobserved_noise_m=1.0, rest_prior_min_age=BAR_ONLY_FRAMES + 1,
                                 registration_min_pairs=5))
     assert np.max(errors) < 0.3, errors
+
+
+def _coast_speeds(evidence_s: float) -> np.ndarray:
+    """
+    Return the speeds [m/s] of a 2-return piece after a registered hop, then still, 1.5 s.
+
+    The 9-return piece moves 0.05 m in one frame (1 m/s, registered), then only its 2 returns
+    are seen, in place: below ``registration_min_pairs`` nothing is measured.
+    """
+    tracker = Tracker(_config(displacement_measurement=True, registration_noise_m=0.05,
+                              match_gate=2.0, registration_min_pairs=5,
+                              velocity_evidence_max_s=evidence_s))
+    piece = np.column_stack((np.full(9, 4.0), np.linspace(-0.28, 0.28, 9)))
+    moved = piece + np.array([0.05, 0.0])
+    frames = [piece] * 3 + [moved] + [moved[3:5]] * 30
+    speeds = []
+    for k, points in enumerate(frames):
+        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
+        assert len(tracks) == 1
+        speeds.append(float(np.hypot(tracks[0].vx, tracks[0].vy)))
+    return np.asarray(speeds)
+
+
+def test_a_velocity_without_evidence_is_forgotten():
+    kept, forgotten = _coast_speeds(0.0), _coast_speeds(0.5)
+    assert kept[3] > 0.2 and forgotten[3] > 0.2, 'the hop is measured'
+    assert np.min(kept[-10:]) > 0.2, 'without the reset the velocity coasts on'
+    assert np.max(forgotten[-10:]) < 0.05
