@@ -117,12 +117,14 @@ perception_node:
       # One or two returns pair with any return near them at full inlier share, and 3-4 of a
       # far sparse piece fit a large false rotation: no displacement evidence, the track
       # coasts (Neato /scan path with segmentation on: a far wall piece read 1.8 m/s p90
-      # with 0 or 3, p90 0.23 m/s with 5; the far-structure p90 0.41 -> 0.12 m/s).
+      # with 0 or 3, p90 0.23 m/s with 5; far-structure p90 0.20 -> 0.12 m/s).
       registration_min_pairs: 5
       # A frame without a registration measures nothing, so a velocity outlives its evidence:
-      # a 2-return wall piece coasted at 0.27 m/s for 2 s (Neato /scan, far-structure p90
-      # 0.12 -> 0.06 m/s with this reset). [s]
-      velocity_evidence_max_s: 0.5
+      # a 2-return wall piece coasted at 0.27 m/s for 2 s on the Neato /scan path. [s]
+      # bench tracking (map-2 map-5, 3 random, one run), bag scan static p90 / sim v RMSE
+      # 20 Hz maps, random: off 0.17 / 1.09, 0.47; 1.0 s 0.03 / 1.09, 0.51; 0.5 s 0.00 /
+      # 1.23, 0.58 (a fast obstacle's registration failing for 0.5 s loses its velocity).
+      velocity_evidence_max_s: 1.0
       static_preference: 0.7
       overlap_min_share: 0.3
       # Along a straight surface the points leave the motion unobservable and the registration
