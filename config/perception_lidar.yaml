@@ -28,24 +28,17 @@ perception_node:
     # Range-adaptive segments first (ellipsoid_perception/segmentation.py): the VB-GMM and the
     # merges never cover two objects across a gap the beams show is empty (a person next to a
     # wall stays apart; without it the cloud-covariance prior above let 1.5-2.5 m ellipses take
-    # the Neato's person together with nearby structure in ~1 frame of 10). OFF for now: the
-    # pieces a rotating or non-convex obstacle breaks into (its arms hide each other, the view
-    # changes every frame) cost ids in sim lidar, even with the track-guided grouping below
-    # (ids / part at 20 Hz, maps 1.44 -> 2.28, random 1.12 -> 2.06: an arm's tip seen alone
-    # 1.5 m from the track's ellipse is a new track; docs/design.md §9), although the Neato
-    # person then keeps one id on both paths. Handling the tips (tip_max_points below) closes
-    # part of the gap, not all of it: ids / part at 20 Hz (bench tracking --maps map-2 map-4
-    # map-5 --random 4, one run) off 1.44 / 1.12 (maps / random), on 2.28 / 2.06, on + tips
-    # 1.72 / 1.81; 5 Hz off 1.28 / 1.03, on + tips 2.11 / 1.62 (switches per part per 100
-    # frames, off -> on + tips: 20 Hz 0.74 -> 0.57 / 0.82 -> 0.93, 5 Hz 2.25 -> 4.05 / 2.80 ->
-    # 2.80): what remains is a static L or plus seen close that breaks into 3
-    # stable pieces of 8-18 returns at its depth jumps, 3 tracks on 2 parts (extra tracks per
-    # frame 0.45 vs 0.05 random). With the grazing reach of stray returns (tip_gap_grazing
-    # below; bench tracking --maps map-2 map-4 map-5 --random 5, one run): ids / part 20 Hz
-    # 1.67 / 1.61, 5 Hz 2.06 / 1.39, switches 0.68 / 0.87, 4.50 / 2.39, still worse than off
-    # (1.44 / 1.17, 1.28 / 1.07; 0.74 / 0.79, 2.25 / 2.60), while on the Neato bag it beats the
-    # classic tracker on every metric but the scan path's v RMSE (0.37 vs 0.32 m/s). The
-    # values below are the ones to use when it is switched on.
+    # the Neato's person together with nearby structure in ~1 frame of 10, and a person 0.25 m
+    # before a wall at 4 m shares a 2.3 m ellipse with it: test/test_segmentation.py). ON: with
+    # it (bench tracking --config, one run, off -> on) the Neato person keeps one id for the
+    # whole bag on both paths (92 -> 100 % cloud, 48 -> 100 % scan; IDF1 0.91 / 0.48 -> 0.96 /
+    # 0.97), and the lidar closed loop reaches 45 / 45 (random seed 1010 no longer collides:
+    # no cluster bridges the gap it drove through). Its cost, in sim: a rotating or non-convex
+    # obstacle breaks into pieces (its arms hide each other, the view changes every frame),
+    # each its own track: ids / part at 20 Hz maps 1.61 -> 1.96, random 1.51 -> 1.78 (docs/
+    # design.md §9 has what was tried against the pieces). A far piece of 1-3 returns also
+    # gave phantom velocities, hence tracker.registration_min_pairs and velocity_evidence_max_s
+    # below.
     segmentation:
       enabled: true
       beam_spacing_deg: 0.0         # estimated per frame (1 deg on the Neato and the sim lidar)
