@@ -414,14 +414,12 @@ class Tracker:
             registered = self._registration_counts(track, motion)
             if registered:
                 track.registered_stamp = self._now
-            else:
-                self._forget_stale_velocity(track)
-            if registered:
                 carried = motion.apply(last[:2])
                 z = np.array([carried[0], carried[1], last[2] + motion.dtheta])
                 if not cfg.registration_rotation:
                     z[2] = centre[2]
             else:
+                self._forget_stale_velocity(track)
                 z = np.array(x[:3], dtype=float)
             shifts.append(centre - z)
             # Without a registration there is no displacement to measure: the prediction is
