@@ -66,7 +66,15 @@ planner_node:
     failure_action: follow_last_plan  # or brake
     failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
     # --- IPOPT caps ---
-    solver: ipopt                 # fatrop: opt-in, ~15 % faster median, worse tail (design.md §9)
+    solver: ipopt                 # fatrop: opt-in, ~15 % faster median, worse tail; scp:
+                                  # opt-in, sequential convex QPs (HPIPM), ~10 % faster median,
+                                  # ~15 % faster p95 on the Map-5 replay (design.md §9)
+    # --- solver: scp (ellipsoid_planner/solver_scp.py; used only with solver: scp) ---
+    scp_qpsol: hpipm              # Riccati interior point; qpoases / osqp were 5-10x slower
+    scp_max_iter: 8               # QPs per solve; a capped plan is used only feasible, no slack
+    scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N]
+    scp_proximal_weight: 0.0001   # rho |step|^2: strictly convex QP (1e-2 took 10 QPs, 1e-4 4)
+    scp_unconverged_max_slack: 0.001  # largest slack a capped (unconverged) plan may have
     max_iter: 100
     max_cpu_time: 0.04            # [s]
     tol: 0.0001

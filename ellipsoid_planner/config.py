@@ -31,7 +31,8 @@ DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')
 ENLARGEMENTS = ('minkowski', 'additive')
 HESSIAN_APPROXIMATIONS = ('exact', 'limited-memory')
-SOLVERS = ('ipopt', 'fatrop')
+SOLVERS = ('ipopt', 'fatrop', 'scp')
+SCP_QP_SOLVERS = ('hpipm', 'qpoases', 'osqp')
 BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
@@ -179,11 +180,29 @@ class PlannerConfig:
         'errors dp, dv against the planned state now and T the time left in the plan; about '
         'the safety margin, which covers it', low=0.0)
     solver: str = describe(
-        'ipopt', "NLP solver: 'ipopt' (MUMPS on the whole KKT system) or 'fatrop' (the same "
+        'ipopt', "NLP solver: 'ipopt' (MUMPS on the whole KKT system), 'fatrop' (the same "
         'interior-point method with a Riccati recursion over the horizon, in the casadi wheel; '
-        'ellipsoid_planner/solver_fatrop.py; opt-in, see docs/design.md for the measurement). '
-        'The caps and tolerances below apply to both; a fatrop result is only used when it is '
-        'finite and meets every constraint', choices=SOLVERS)
+        "ellipsoid_planner/solver_fatrop.py) or 'scp' (sequential convex QPs solved by HPIPM, "
+        'the scp_* fields; ellipsoid_planner/solver_scp.py); fatrop and scp are opt-in, see '
+        'docs/design.md for the measurements. The caps below apply to all; a fatrop or scp '
+        'result is only used when it is finite and meets every constraint', choices=SOLVERS)
+    scp_qpsol: str = describe(
+        'hpipm', 'solver: scp (sequential convex QPs, ellipsoid_planner/solver_scp.py): the QP '
+        "solver; 'hpipm' (Riccati interior point on the stage structure) was the only one "
+        'near IPOPT: qpoases and osqp took 60-190 ms per Map-5 solve', choices=SCP_QP_SOLVERS)
+    scp_max_iter: int = describe(
+        8, 'solver: scp: QPs per solve; at the cap a feasible plan with no slack above '
+        'scp_unconverged_max_slack is used (a real-time-iteration plan), else the solve fails',
+        low=1)
+    scp_step_tol: float = describe(
+        1e-3, 'solver: scp: converged when no variable moves more than this in a QP step '
+        '[m, m/s, N]', above=0.0)
+    scp_proximal_weight: float = describe(
+        1e-4, 'solver: scp: rho of the proximal term rho |step|^2 added to the QP (keeps it '
+        'strictly convex; Map-5 replay: 1e-2 -> 10, 1e-4 -> 4 QPs median)', above=0.0)
+    scp_unconverged_max_slack: float = describe(
+        1e-3, 'solver: scp: the largest collision slack an unconverged (capped) plan may have '
+        'to be used', low=0.0)
     max_iter: int = describe(100, 'IPOPT iteration cap per solve', low=1)
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]', above=0.0)
     tol: float = describe(1e-4, 'IPOPT convergence tolerance', above=0.0)

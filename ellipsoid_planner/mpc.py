@@ -44,8 +44,7 @@ from ellipsoid_planner.obstacle_slots import (grow_layout, relevance_order, ROW_
 from ellipsoid_planner.obstacles import (collision_level, extrapolate_track, finite_track,
                                          swept_term)
 from ellipsoid_planner.point_mass import brake_command, discrete_matrices, N_INPUT, N_STATE
-from ellipsoid_planner.solver_fatrop import FatropSolver, FEASIBILITY_TOL, stage_order
-from ellipsoid_planner.solver_options import fatrop_options, ipopt_options
+from ellipsoid_planner.solver_options import make_solver
 import numpy as np
 
 # r1, r2: the enlarged semi-axes (minor, major); theta: angle of r2 (ellipsoid_common.ellipse)
@@ -54,6 +53,7 @@ N_SLOT = len(SLOT_FIELDS)
 _INACTIVE_VALUE = 2.0   # what an unused slot's constraint evaluates to (>= 1 always)
 _SUCCESS = ('Solve_Succeeded',)
 _ACCEPTABLE = ('Solved_To_Acceptable_Level',)
+STAGED_SOLVERS = ('fatrop', 'scp')   # they take the NLP stage by stage
 
 
 # swept_term lives in ellipsoid_planner.obstacles with the constraint it belongs to
@@ -83,7 +83,7 @@ class MpcPlanner:
         self._n_x = N_STATE * (self.horizon + 1)
         self._n_u = N_INPUT * self.horizon
         # obstacle slot count -> (cold solver, warm solver or None); the largest holds them all.
-        # fatrop (opt-in) keeps one NLP: its certification is per solver, not per layout.
+        # fatrop and SCP (opt-in) keep one NLP: their certification is per solver.
         smaller = cfg.obstacle_slot_counts if cfg.solver == 'ipopt' else []
         self.slot_counts = sorted({c for c in smaller if c < self.n_slots} | {self.n_slots})
         self._solvers = {count: self._make_solvers(count) for count in self.slot_counts}
@@ -120,8 +120,8 @@ class MpcPlanner:
             cost += ca.mtimes([u[:, i].T, p, u[:, i]])
             cost -= ca.dot(side, x[0:2, i + 1])
             predicted = ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i])
-            # fatrop: path constraints on the stage's (x_i, u_i), x_{i+1} = predicted
-            at = predicted if cfg.solver == 'fatrop' else x[:, i + 1]
+            # fatrop, SCP: path constraints on the stage's (x_i, u_i), x_{i+1} = predicted
+            at = predicted if cfg.solver in STAGED_SOLVERS else x[:, i + 1]
             constraints.append(ca.vertcat(x[:, i + 1] - predicted,
                                           self._collision(at, obs, s[:, i], (i + 1) * cfg.dt)))
         if cfg.slack_cost == 'linear':
@@ -145,18 +145,9 @@ class MpcPlanner:
         return self._make_solver(nlp, False, n_slots), warm
 
     def _make_solver(self, nlp: dict[str, ca.SX], warm: bool, n_slots: int):
-        """Return the ``solver`` of the config (IPOPT or fatrop); ``warm`` takes start duals."""
-        cfg = self.config
+        """Return the config's ``solver`` (IPOPT, fatrop, SCP); ``warm`` takes start duals."""
         name = f'mpc_{n_slots}_warm' if warm else f'mpc_{n_slots}_cold'
-        if cfg.solver == 'fatrop':
-            rows = [True] * N_STATE + [False] * n_slots
-            return FatropSolver(name, nlp, stage_order(N_STATE, N_INPUT, n_slots,
-                                                       self.horizon),
-                                rows * self.horizon, {**fatrop_options(cfg, warm),
-                                                      **self._extra_options},
-                                cfg.max_cpu_time, FEASIBILITY_TOL)
-        options = {**ipopt_options(cfg, warm), **self._extra_options}
-        return ca.nlpsol(name, 'ipopt', nlp, options)
+        return make_solver(self.config, name, nlp, warm, n_slots, self._extra_options)
 
     def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
         """

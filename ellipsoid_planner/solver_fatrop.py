@@ -52,6 +52,13 @@ def stage_order(n_state: int, n_input: int, n_slack: int, horizon: int) -> np.nd
     return np.concatenate(rows)
 
 
+def bound_violation(w: np.ndarray, g: np.ndarray, lbx, ubx, lbg, ubg) -> float:
+    """Return the largest violation of ``lbx <= w <= ubx`` and ``lbg <= g <= ubg`` (0: none)."""
+    parts = [np.asarray(lbx) - w, w - np.asarray(ubx), np.asarray(lbg) - g,
+             g - np.asarray(ubg)]
+    return float(max(np.max(part, initial=0.0) for part in parts))
+
+
 class FatropSolver:
     """
     A fatrop ``nlpsol`` with IPOPT's interface: ``solver(x0=..., p=..., lbx=...)``, ``stats()``.
@@ -105,10 +112,8 @@ class FatropSolver:
 
     def violation(self, w: np.ndarray, p, lbx, ubx, lbg, ubg) -> float:
         """Return the largest bound or constraint violation of ``w`` (planner layout)."""
-        g = np.asarray(self._g(w, p), dtype=float).ravel()
-        parts = [np.asarray(lbx) - w, w - np.asarray(ubx), np.asarray(lbg) - g,
-                 g - np.asarray(ubg)]
-        return float(max(np.max(part, initial=0.0) for part in parts))
+        return bound_violation(w, np.asarray(self._g(w, p), dtype=float).ravel(),
+                               lbx, ubx, lbg, ubg)
 
     def _status(self, stats: dict, cpu_s: float, w: np.ndarray, p, lbx, ubx, lbg, ubg) -> str:
         """Return :data:`SOLVED` only for a finite, feasible, converged, in-time result."""

@@ -1,12 +1,17 @@
 """
-The options of the MPC's solvers, from the planner config (``solver``: IPOPT or fatrop).
+The MPC's solvers and their options, from the planner config (``solver``: IPOPT, fatrop, SCP).
 
 A cold and a warm solver share the NLP: an interior-point warm start helps only when the duals
 are good, so a cold start (first solve, after a failure, a detour guess) uses default settings.
 """
 from __future__ import annotations
 
+import casadi as ca
 from ellipsoid_planner.config import PlannerConfig
+from ellipsoid_planner.point_mass import N_INPUT, N_STATE
+from ellipsoid_planner.solver_fatrop import FatropSolver, FEASIBILITY_TOL, stage_order
+from ellipsoid_planner.solver_scp import ScpSolver
+import numpy as np
 
 FATROP_WARM_MU = 1e-3   # initial barrier parameter of a warm fatrop solve (cold: 0.1)
 
@@ -51,3 +56,33 @@ def fatrop_options(cfg: PlannerConfig, warm: bool) -> dict:
     if warm:
         options.update({'mu_init': FATROP_WARM_MU, 'bound_push': 1e-6})
     return options
+
+
+def scp_options(cfg: PlannerConfig) -> dict:
+    """Return the :class:`ScpSolver` options of the config's ``scp_*`` fields."""
+    return {'qpsol': cfg.scp_qpsol, 'max_iter': cfg.scp_max_iter, 'step_tol': cfg.scp_step_tol,
+            'proximal_weight': cfg.scp_proximal_weight,
+            'unconverged_max_slack': cfg.scp_unconverged_max_slack}
+
+
+def make_solver(cfg: PlannerConfig, name: str, nlp: dict, warm: bool, n_slots: int,
+                extra: dict):
+    """
+    Return the config's ``solver`` for ``nlp`` (``n_slots`` obstacle slots; IPOPT's interface).
+
+    ``extra`` options override the derived ones (IPOPT's ``nlpsol`` options, fatrop's or the
+    SCP's own). fatrop and the SCP take the NLP stage by stage (the collision rows on the
+    predicted states) and certify their results themselves.
+    """
+    horizon = cfg.horizon
+    order = stage_order(N_STATE, N_INPUT, n_slots, horizon)
+    if cfg.solver == 'fatrop':
+        rows = [True] * N_STATE + [False] * n_slots
+        return FatropSolver(name, nlp, order, rows * horizon,
+                            {**fatrop_options(cfg, warm), **extra}, cfg.max_cpu_time,
+                            FEASIBILITY_TOL)
+    if cfg.solver == 'scp':
+        head = N_STATE * (horizon + 1) + N_INPUT * horizon
+        return ScpSolver(name, nlp, order, np.arange(head, head + n_slots * horizon),
+                         {**scp_options(cfg), **extra}, cfg.max_cpu_time, FEASIBILITY_TOL)
+    return ca.nlpsol(name, 'ipopt', nlp, {**ipopt_options(cfg, warm), **extra})

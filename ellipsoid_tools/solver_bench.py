@@ -1,5 +1,5 @@
 """
-IPOPT against fatrop on the same MPC solves: ``python -m ellipsoid_tools.solver_bench``.
+IPOPT against fatrop or the SCP on the same MPC solves: ``python -m ellipsoid_tools.solver_bench``.
 
 The Map-5 closed loop (deterministic, the default planner) is run once with IPOPT and every
 ``solve(state, goal, tracks, t_now)`` it makes is recorded; then the recorded solves are replayed,
@@ -13,7 +13,8 @@ loop of the map and of each random-suite seed once per solver and prints the out
 
 An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-slots-3-6`` is IPOPT
 with the opt-in smaller NLPs (``obstacle_slot_counts: [3, 6]``;
-``--solvers ipopt,ipopt-slots-3-6``).
+``--solvers ipopt,ipopt-slots-3-6``); ``scp-iter-3`` the SCP capped at 3 QPs, a real-time
+iteration (``--solvers ipopt,scp,scp-iter-3``).
 """
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ from sim_world.scenario import load_scenario
 
 
 # arm name -> the PlannerConfig fields it changes (other names: the ``solver`` field)
-ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]}}
+ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]},
+                         'scp-iter-3': {'solver': 'scp', 'scp_max_iter': 3}}
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
@@ -105,17 +107,25 @@ def summary(rows: dict[str, dict], reference: str = 'ipopt') -> list[str]:
     return lines
 
 
-def outcomes(scenarios: dict[str, object], solvers: list[str]) -> list[str]:
-    """Run each scenario's deterministic closed loop per solver; return one line per run."""
+def outcomes(scenarios: dict[str, object], solvers: list[str], sensing: str = 'map'
+             ) -> list[str]:
+    """
+    Run each scenario's deterministic closed loop per solver; return one line per run.
+
+    ``sensing``: 'map' (``config/perception.yaml``, the sim's defaults) or 'lidar' (the
+    paper bench's lidar sim and ``config/perception_lidar.yaml``).
+    """
     from ellipsoid_perception.config import PerceptionConfig
-    perception = PerceptionConfig.from_yaml('config/perception.yaml')
+    from ellipsoid_tools.paper_tasks import bench_perception_config, bench_sim_config
+    perception = (PerceptionConfig.from_yaml('config/perception.yaml') if sensing == 'map'
+                  else bench_perception_config())
     lines = []
     for name, scenario in scenarios.items():
         for solver in solvers:
             episode = run_episode(scenario, perception, arm_config(PlannerConfig(), solver),
-                                  deterministic=True)
+                                  sim_config=bench_sim_config(sensing), deterministic=True)
             failed = int((~episode.mpc_ok).sum())
-            lines.append(f'{name:8s} {solver:15s} {episode.status:9s} time '
+            lines.append(f'{name:8s} {sensing:5s} {solver:15s} {episode.status:9s} time '
                          f'{episode.time_to_goal_s:.2f} s clearance '
                          f'{episode.min_clearance_m:.3f} m failed solves {failed}')
             print(lines[-1], flush=True)
@@ -133,26 +143,34 @@ def _seed_range(text: str) -> list[int]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Record the scenario's solves, replay them through IPOPT and fatrop, print the summary."""
+    """Record the scenario's solves, replay them through each arm, print the summary."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     parser.add_argument('--scenario', default='map-5')
     parser.add_argument('--solvers', default='ipopt,fatrop',
                         help=f'arms: solver names or {", ".join(ARMS)} (the first: reference)')
     parser.add_argument('--seeds', default='', help="random-suite seeds, '1000-1009'")
+    parser.add_argument('--maps', default='',
+                        help="more maps whose closed loops to run, 'map-1,map-3,map-4'")
+    parser.add_argument('--sensing', default='map', choices=('map', 'lidar'),
+                        help='sensing of the closed loops (--seeds, --maps)')
+    parser.add_argument('--no-replay', action='store_true',
+                        help='only the closed loops (--seeds, --maps), no recorded solves')
     args = parser.parse_args(argv)
     solvers = args.solvers.split(',')
-    calls, config, episode = record_solves(args.scenario, PlannerConfig())
-    print(f'{args.scenario}: {len(calls)} solves recorded, episode {episode.status} '
-          f'{episode.time_to_goal_s:.2f} s, clearance {episode.min_clearance_m:.3f} m')
-    configs = {name: arm_config(config, name) for name in solvers}
-    for line in summary(replay(calls, configs), reference=solvers[0]):
-        print(line)
+    if not args.no_replay:
+        calls, config, episode = record_solves(args.scenario, PlannerConfig())
+        print(f'{args.scenario}: {len(calls)} solves recorded, episode {episode.status} '
+              f'{episode.time_to_goal_s:.2f} s, clearance {episode.min_clearance_m:.3f} m')
+        configs = {name: arm_config(config, name) for name in solvers}
+        for line in summary(replay(calls, configs), reference=solvers[0]):
+            print(line)
     seeds = _seed_range(args.seeds)
-    if seeds:
+    maps = [name for name in args.maps.split(',') if name]
+    if seeds or maps:
         from ellipsoid_tools.paper_tasks import suite_scenario
-        scenarios = {args.scenario: load_scenario(args.scenario)}
+        scenarios = {name: load_scenario(name) for name in [args.scenario] + maps}
         scenarios.update({f'seed {seed}': suite_scenario(seed) for seed in seeds})
-        outcomes(scenarios, solvers)
+        outcomes(scenarios, solvers, args.sensing)
 
 
 if __name__ == '__main__':

@@ -1,0 +1,147 @@
+"""
+The MPC's NLP solved by sequential convex programming (``solver: scp``), one QP per iteration.
+
+The cost (:mod:`ellipsoid_planner.costs`: smoothed distance, quadratic forces, linear slack
+penalty) is convex; the collision rows ``c(p) - ℓ²/4 + ψ s >= 1`` are not linear. Newton's step
+on the Lagrangian adds ``-λ ∇²c`` (concave: IPOPT's exact Hessian, an indefinite QP for an
+SQP). Here each iteration solves the convex QP of the cost's own Hessian (plus a small
+proximal term ``ρ I`` that keeps it strictly convex) and the linearised rows and dynamics, a
+Gauss-Newton / SCP step, taken in full from the shifted warm start, until the largest step
+component is below ``scp_step_tol``. The QP keeps the NLP's stage structure (the planner writes
+each collision row on the stage's predicted state, as for fatrop, and the variables are
+reordered stage by stage, :func:`ellipsoid_planner.solver_fatrop.stage_order`), so HPIPM's
+Riccati interior point solves it (``conic('hpipm')``, structure detected by casadi).
+
+:class:`ScpSolver` keeps IPOPT's calling convention and statuses, and certifies what it
+returns: converged, finite, every bound and row of the *nonlinear* problem within
+``feasibility_tol``, inside ``max_cpu_time`` -> ``Solve_Succeeded``; the iteration cap reached
+with all of that and a largest slack of at most ``unconverged_max_slack`` ->
+``Solved_To_Acceptable_Level`` (a real-time-iteration plan: feasible, not yet optimal);
+anything else (a QP failure, the CPU cap, a violation) is a failed solve, so the supervisor's
+fallback applies.
+"""
+from __future__ import annotations
+
+import time
+from typing import Sequence
+
+import casadi as ca
+from ellipsoid_planner.solver_fatrop import (bound_violation, CPU_CAP, INFEASIBLE, SOLVED)
+import numpy as np
+
+ACCEPTABLE = 'Solved_To_Acceptable_Level'     # IPOPT's name: the planner uses such a result
+QP_FAILED = 'scp_qp_failed'
+SLACK_UNCONVERGED = 'scp_unconverged_slack'
+# HPIPM misreads infinite bounds (every QP of the first Map-5 solve hit its iteration cap);
+# a bound this far out [m, m/s, N, slack] is never active.
+FAR_BOUND = 1e6
+QP_OPTIONS = {
+    'hpipm': {'hpipm': {'mode': 'robust', 'iter_max': 50}},
+    'qpoases': {'printLevel': 'none'},
+    'osqp': {'osqp': {'verbose': False, 'eps_abs': 1e-6, 'eps_rel': 1e-6, 'polish': True}},
+}
+
+
+class ScpSolver:
+    """
+    An SCP solve with IPOPT's interface: ``solver(x0=..., p=..., lbx=...)``, ``stats()``.
+
+    :param nlp: ``{x, p, f, g}`` in the planner's layout (collision rows on predicted states).
+    :param order: :func:`~ellipsoid_planner.solver_fatrop.stage_order` of ``x``.
+    :param slacks: the planner-layout indices of the collision slacks.
+    :param options: ``qpsol`` (a :data:`QP_OPTIONS` key), ``max_iter``, ``step_tol``,
+        ``proximal_weight`` (ρ) and ``unconverged_max_slack``.
+    :param max_cpu_time: a solve that takes longer [s] is reported as failed (checked after
+        each iteration).
+    :param feasibility_tol: largest bound or row violation certified as feasible.
+    """
+
+    def __init__(self, name: str, nlp: dict, order: np.ndarray, slacks: Sequence[int],
+                 options: dict, max_cpu_time: float, feasibility_tol: float):
+        self._order = np.asarray(order)
+        self._inverse = np.argsort(self._order)
+        self._slacks = np.asarray(slacks, dtype=int)
+        self._options = dict(options)
+        self._max_cpu_time = max_cpu_time
+        self._feasibility_tol = feasibility_tol
+        x = nlp['x'][self._order.tolist()]
+        hessian = ca.hessian(nlp['f'], x)[0] + options['proximal_weight'] * ca.SX.eye(x.numel())
+        jacobian = ca.jacobian(nlp['g'], x)
+        self._qp_data = ca.Function(f'{name}_qp_data', [x, nlp['p']], [
+            ca.gradient(nlp['f'], x), nlp['g'], jacobian, hessian])
+        self._values = ca.Function(f'{name}_values', [x, nlp['p']], [nlp['g'], nlp['f']])
+        qpsol = options['qpsol']
+        self._qp = ca.conic(f'{name}_qp', qpsol,
+                            {'h': hessian.sparsity(), 'a': jacobian.sparsity()},
+                            {'error_on_fail': False, **QP_OPTIONS[qpsol]})
+        self._n_g = nlp['g'].numel()
+        self._stats: dict = {}
+
+    def __call__(self, p, lbx, ubx, lbg, ubg, x0, lam_x0=None, lam_g0=None) -> dict:
+        """
+        Solve from the primal start ``x0``; return ``x, lam_x, lam_g, f`` (planner layout).
+
+        The duals of a start are not used: the QP's own multipliers of the last iteration are
+        returned (at convergence the NLP's).
+        """
+        start = time.process_time()
+        order = self._order
+        w = np.asarray(x0, dtype=float)[order].copy()
+        lbx, ubx = np.asarray(lbx, dtype=float)[order], np.asarray(ubx, dtype=float)[order]
+        lbg, ubg = np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)
+        lam_x, lam_g = np.zeros_like(w), np.zeros(self._n_g)
+        status, iterations = ACCEPTABLE, 0
+        for iterations in range(1, self._options['max_iter'] + 1):
+            step, lam_x, lam_g = self._qp_step(w, p, lbx, ubx, lbg, ubg)
+            if step is None:
+                status = QP_FAILED
+                break
+            w = w + step
+            if time.process_time() - start > self._max_cpu_time:
+                status = CPU_CAP
+                break
+            if np.max(np.abs(step), initial=0.0) <= self._options['step_tol']:
+                status = SOLVED
+                break
+        g, f = (np.asarray(value, dtype=float).ravel() for value in self._values(w, p))
+        result = {'x': w[self._inverse], 'lam_x': lam_x[self._inverse], 'lam_g': lam_g,
+                  'f': float(f[0])}
+        self._stats = {'iter_count': iterations, 'cpu_s': time.process_time() - start,
+                       'return_status': self._certify(status, result['x'], g, lbx, ubx, lbg,
+                                                      ubg)}
+        return result
+
+    def stats(self) -> dict:
+        """Return the last solve's ``return_status``, ``iter_count`` and CPU time [s]."""
+        return dict(self._stats)
+
+    def _qp_step(self, w: np.ndarray, p, lbx, ubx, lbg, ubg) -> tuple:
+        """Return the QP's step and multipliers at ``w`` (stage order); ``None`` step: failed."""
+        gradient, g, jacobian, hessian = self._qp_data(w, p)
+        g = np.asarray(g, dtype=float).ravel()
+        solution = self._qp(h=hessian, g=gradient, a=jacobian,
+                            lba=np.clip(lbg - g, -FAR_BOUND, FAR_BOUND),
+                            uba=np.clip(ubg - g, -FAR_BOUND, FAR_BOUND),
+                            lbx=np.clip(lbx - w, -FAR_BOUND, FAR_BOUND),
+                            ubx=np.clip(ubx - w, -FAR_BOUND, FAR_BOUND))
+        step = np.asarray(solution['x'], dtype=float).ravel()
+        lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
+        lam_g = np.asarray(solution['lam_a'], dtype=float).ravel()
+        if not self._qp.stats().get('success', False) or not np.all(np.isfinite(step)):
+            return None, lam_x, lam_g
+        return step, lam_x, lam_g
+
+    def _certify(self, status: str, w: np.ndarray, g: np.ndarray, lbx_staged: np.ndarray,
+                 ubx_staged: np.ndarray, lbg, ubg) -> str:
+        """Return the status the planner sees: a success only for a certified result."""
+        if status not in (SOLVED, ACCEPTABLE):
+            return status
+        lbx, ubx = lbx_staged[self._inverse], ubx_staged[self._inverse]
+        if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))) or \
+                bound_violation(w, g, lbx, ubx, lbg, ubg) > self._feasibility_tol:
+            return INFEASIBLE
+        slack = w[self._slacks]
+        if status == ACCEPTABLE and np.max(slack, initial=0.0) > \
+                self._options['unconverged_max_slack']:
+            return SLACK_UNCONVERGED
+        return status

@@ -1,0 +1,127 @@
+"""
+The SCP path of the MPC (``solver: scp``): IPOPT's plan from convex QPs, failures not ok.
+
+Each SCP iteration solves a convex QP (the cost's Hessian, the linearised rows), so on a small
+problem it must reach IPOPT's optimum: the first force within a solver tolerance and a plan
+that meets the dynamics and the nonlinear constraints. Every result it cannot certify (a QP
+failure, the CPU cap, a violated row, an unconverged plan leaning on its slacks) must come
+back as ``ok=False`` with the brake, so the supervisor's fallback applies.
+"""
+from dataclasses import replace
+from pathlib import Path
+
+from ellipsoid_common.ellipse import ellipse_level
+from ellipsoid_common.track import Track
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.point_mass import brake_command
+from ellipsoid_planner.solver_fatrop import CPU_CAP, INFEASIBLE, SOLVED
+from ellipsoid_planner.solver_scp import ACCEPTABLE, QP_FAILED, SLACK_UNCONVERGED
+from ellipsoid_planner.supervisor import PlannerInputs, supervise
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+DEFAULT = replace(PlannerConfig.from_yaml(REPO / 'config' / 'planner.yaml'), max_cpu_time=1e3,
+                  solver='ipopt')
+SCP = replace(DEFAULT, solver='scp')
+STATE = np.array([0.0, 0.0, 3.0, -1.0])      # [m, m/s]
+GOAL = np.array([8.0, 0.0])                   # [m]
+OBSTACLE = Track(id=1, stamp=0.0, cx=4.0, cy=0.0, r1=0.5, r2=1.0, theta=1.0)
+FORCE_TOL = 0.05   # [N] of 20: both stop near the same optimum (tol 1e-4, step 1e-3)
+
+
+@pytest.fixture(scope='module')
+def solved():
+    """Return IPOPT's and the SCP's result of the same solve, and both planners."""
+    ipopt_planner, planner = MpcPlanner(DEFAULT), MpcPlanner(SCP)
+    ipopt = ipopt_planner.solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
+    return ipopt, planner.solve(STATE, GOAL, [OBSTACLE], t_now=0.0), planner, ipopt_planner
+
+
+def _levels(planner, trajectory) -> list[float]:
+    r1, r2 = planner.enlarged_axes(OBSTACLE.r1, OBSTACLE.r2)
+    return [ellipse_level(px, py, OBSTACLE.cx, OBSTACLE.cy, r1, r2, OBSTACLE.theta)
+            for px, py in trajectory[1:, 0:2]]
+
+
+def test_scp_gives_ipopts_first_force_and_a_feasible_plan(solved):
+    ipopt, scp, planner, _ = solved
+    assert ipopt.ok and scp.ok, scp.status
+    assert scp.solver_status == SOLVED and scp.iterations <= SCP.scp_max_iter
+    assert np.max(np.abs(scp.force - ipopt.force)) <= FORCE_TOL
+    assert np.max(np.abs(scp.trajectory - ipopt.trajectory)) <= 0.01     # [m, m/s]
+    assert scp.max_slack <= 1e-4
+    x, u = scp.trajectory, scp.controls
+    assert np.max(np.abs(x[1:] - (x[:-1] @ planner._a_d.T + u @ planner._b_d.T))) <= 1e-6
+    assert np.all(np.abs(u) <= SCP.u_max + 1e-6)
+    assert np.all(np.abs(x[:, 2:]) <= SCP.v_max + 1e-6)
+    assert min(_levels(planner, x)) >= 1.0 - 1e-4
+
+
+def test_the_warm_solve_after_it_matches_ipopts_warm_solve(solved):
+    ipopt, scp, planner, ipopt_planner = solved
+    again = planner.solve(scp.trajectory[1], GOAL, [OBSTACLE], t_now=SCP.dt)
+    reference = ipopt_planner.solve(ipopt.trajectory[1], GOAL, [OBSTACLE], t_now=SCP.dt)
+    assert again.ok and reference.ok, again.status
+    assert np.max(np.abs(again.force - reference.force)) <= FORCE_TOL
+    assert np.max(np.abs(again.trajectory - reference.trajectory)) <= 0.01
+
+
+def _is_brake(result, config) -> bool:
+    expected = brake_command(STATE, config.dt, config.mass, config.u_max)
+    return (not result.ok) and bool(np.allclose(result.force, expected))
+
+
+def test_a_solve_over_its_cpu_time_is_a_failed_solve():
+    config = replace(SCP, max_cpu_time=1e-6)
+    result = MpcPlanner(config).solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
+    assert _is_brake(result, config), result.status
+    assert result.solver_status == CPU_CAP and 'solver failed' in result.status
+
+
+def test_a_capped_plan_is_used_only_when_it_is_feasible_without_slack():
+    """One QP from the cold guess: feasible (the rows hold) but not converged."""
+    config = replace(SCP, scp_max_iter=1)
+    result = MpcPlanner(config).solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
+    if result.ok:
+        assert result.solver_status == ACCEPTABLE and result.max_slack <= 1e-3
+        assert min(_levels(MpcPlanner(config), result.trajectory)) >= 1.0 - 1e-4
+    else:
+        assert result.solver_status in (INFEASIBLE, SLACK_UNCONVERGED), result.solver_status
+
+
+def test_an_unconverged_plan_with_slack_is_a_failed_solve():
+    """A guess through the obstacle and no slack allowed unconverged: not used."""
+    config = replace(SCP, scp_max_iter=1, scp_unconverged_max_slack=0.0)
+    planner = MpcPlanner(config)
+    on_the_way = Track(id=1, stamp=0.0, cx=1.0, cy=-0.3, r1=0.6, r2=0.6, theta=0.0)
+    result = planner.solve(STATE, GOAL, [on_the_way], t_now=0.0)
+    assert not result.ok and result.solver_status in (SLACK_UNCONVERGED, INFEASIBLE)
+
+
+def test_a_result_that_breaks_a_constraint_is_not_certified():
+    planner = MpcPlanner(SCP)
+    for solver in (planner._cold_solver, planner._warm_solver):
+        solver._feasibility_tol = -1.0     # nothing meets it: the check must reject
+    result = planner.solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
+    assert _is_brake(result, SCP) and result.solver_status == INFEASIBLE
+
+
+def test_an_infeasible_qp_after_a_good_solve_follows_that_plan():
+    """Hard constraints and an ellipse on the vehicle: the QP fails, the plan is followed."""
+    planner = MpcPlanner(replace(SCP, allow_slack=False))
+    state = np.array([0.0, 0.0, 3.0, 0.0])
+    aside = (Track(id=1, stamp=0.0, cx=4.0, cy=3.0, r1=0.5, r2=1.0, theta=0.0),)
+    good = supervise(planner, PlannerInputs(0.0, state, 0.0, GOAL, aside, 0.0),
+                     PlannerNodeConfig())
+    assert good.result.ok, good.result.status
+    plan = planner.last_plan
+    here = plan.trajectory[1]
+    on_vehicle = Track(id=2, stamp=plan.dt, cx=here[0], cy=here[1], r1=0.5, r2=0.5, theta=0.0)
+    failed = supervise(planner, PlannerInputs(plan.dt, here, 0.0, GOAL, aside + (on_vehicle,),
+                                              0.0), PlannerNodeConfig())
+    assert not failed.result.ok and 'solver failed' in failed.result.status
+    assert failed.result.solver_status in (QP_FAILED, INFEASIBLE)
+    assert failed.decision.reason == 'solver_failed_following_plan'
+    np.testing.assert_allclose(failed.force, plan.controls[1])
