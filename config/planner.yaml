@@ -74,6 +74,8 @@ planner_node:
     scp_max_iter: 8               # QPs per solve; a capped plan is used only feasible, no slack
     scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N]
     scp_proximal_weight: 0.0001   # rho |step|^2: strictly convex QP (1e-2 took 10 QPs, 1e-4 4)
+    scp_line_search: 6            # step halvings until the l1 merit decreases (0: full steps
+                                  # bounced between the sides of a row, Map-1 replay)
     scp_unconverged_max_slack: 0.001  # largest slack a capped (unconverged) plan may have
     max_iter: 100
     max_cpu_time: 0.04            # [s]

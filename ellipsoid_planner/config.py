@@ -200,6 +200,11 @@ class PlannerConfig:
     scp_proximal_weight: float = describe(
         1e-4, 'solver: scp: rho of the proximal term rho |step|^2 added to the QP (keeps it '
         'strictly convex; Map-5 replay: 1e-2 -> 10, 1e-4 -> 4 QPs median)', above=0.0)
+    scp_line_search: int = describe(
+        6, 'solver: scp: halvings of a QP step tried until the l1 merit (cost + weight x row '
+        'violations) decreases enough; 0 = full steps, which bounced between the sides of a '
+        'curved row on the Map-1 replay (30 QPs, no convergence) where 6 converged in 4-7',
+        low=0)
     scp_unconverged_max_slack: float = describe(
         1e-3, 'solver: scp: the largest collision slack an unconverged (capped) plan may have '
         'to be used', low=0.0)

@@ -61,7 +61,7 @@ def fatrop_options(cfg: PlannerConfig, warm: bool) -> dict:
 def scp_options(cfg: PlannerConfig) -> dict:
     """Return the :class:`ScpSolver` options of the config's ``scp_*`` fields."""
     return {'qpsol': cfg.scp_qpsol, 'max_iter': cfg.scp_max_iter, 'step_tol': cfg.scp_step_tol,
-            'proximal_weight': cfg.scp_proximal_weight,
+            'proximal_weight': cfg.scp_proximal_weight, 'line_search': cfg.scp_line_search,
             'unconverged_max_slack': cfg.scp_unconverged_max_slack}
 
 

@@ -6,11 +6,14 @@ penalty) is convex; the collision rows ``c(p) - ℓ²/4 + ψ s >= 1`` are not li
 on the Lagrangian adds ``-λ ∇²c`` (concave: IPOPT's exact Hessian, an indefinite QP for an
 SQP). Here each iteration solves the convex QP of the cost's own Hessian (plus a small
 proximal term ``ρ I`` that keeps it strictly convex) and the linearised rows and dynamics, a
-Gauss-Newton / SCP step, taken in full from the shifted warm start, until the largest step
-component is below ``scp_step_tol``. The QP keeps the NLP's stage structure (the planner writes
-each collision row on the stage's predicted state, as for fatrop, and the variables are
-reordered stage by stage, :func:`ellipsoid_planner.solver_fatrop.stage_order`), so HPIPM's
-Riccati interior point solves it (``conic('hpipm')``, structure detected by casadi).
+Gauss-Newton / SCP step from the shifted warm start (after :data:`FULL_STEPS` full steps
+halved until the l1 merit decreases, ``scp_line_search``), until the largest step component
+is below ``scp_step_tol``. The QP keeps the NLP's stage structure (the planner writes each
+collision row on the stage's predicted state, as for fatrop, and the variables are reordered
+stage by stage, :func:`ellipsoid_planner.solver_fatrop.stage_order`), so HPIPM's Riccati
+interior point solves it (``conic('hpipm')``, structure detected by casadi). From IPOPT's
+start it can end in another local minimum (another way round an ellipse: Map-1 replay), so
+closed loops differ.
 
 :class:`ScpSolver` keeps IPOPT's calling convention and statuses, and certifies what it
 returns: converged, finite, every bound and row of the *nonlinear* problem within
@@ -35,6 +38,10 @@ SLACK_UNCONVERGED = 'scp_unconverged_slack'
 # HPIPM misreads infinite bounds (every QP of the first Map-5 solve hit its iteration cap);
 # a bound this far out [m, m/s, N, slack] is never active.
 FAR_BOUND = 1e6
+# The first QP steps are taken in full, the later ones line searched: a merit evaluation costs
+# ~0.4 ms and most Map-5 solves converge in 4 full steps (line search from the first step:
+# median 16.5 -> 19.4 ms); the bouncing it stops shows in the solves that need more.
+FULL_STEPS = 3
 QP_OPTIONS = {
     'hpipm': {'hpipm': {'mode': 'robust', 'iter_max': 50}},
     'qpoases': {'printLevel': 'none'},
@@ -50,7 +57,7 @@ class ScpSolver:
     :param order: :func:`~ellipsoid_planner.solver_fatrop.stage_order` of ``x``.
     :param slacks: the planner-layout indices of the collision slacks.
     :param options: ``qpsol`` (a :data:`QP_OPTIONS` key), ``max_iter``, ``step_tol``,
-        ``proximal_weight`` (ρ) and ``unconverged_max_slack``.
+        ``proximal_weight`` (ρ), ``line_search`` and ``unconverged_max_slack``.
     :param max_cpu_time: a solve that takes longer [s] is reported as failed (checked after
         each iteration).
     :param feasibility_tol: largest bound or row violation certified as feasible.
@@ -68,7 +75,7 @@ class ScpSolver:
         hessian = ca.hessian(nlp['f'], x)[0] + options['proximal_weight'] * ca.SX.eye(x.numel())
         jacobian = ca.jacobian(nlp['g'], x)
         self._qp_data = ca.Function(f'{name}_qp_data', [x, nlp['p']], [
-            ca.gradient(nlp['f'], x), nlp['g'], jacobian, hessian])
+            nlp['f'], ca.gradient(nlp['f'], x), nlp['g'], jacobian, hessian])
         self._values = ca.Function(f'{name}_values', [x, nlp['p']], [nlp['g'], nlp['f']])
         qpsol = options['qpsol']
         self._qp = ca.conic(f'{name}_qp', qpsol,
@@ -92,10 +99,12 @@ class ScpSolver:
         lam_x, lam_g = np.zeros_like(w), np.zeros(self._n_g)
         status, iterations = ACCEPTABLE, 0
         for iterations in range(1, self._options['max_iter'] + 1):
-            step, lam_x, lam_g = self._qp_step(w, p, lbx, ubx, lbg, ubg)
+            step, lam_x, lam_g, here = self._qp_step(w, p, lbx, ubx, lbg, ubg)
             if step is None:
                 status = QP_FAILED
                 break
+            if iterations > FULL_STEPS:
+                step = self._step_length(w, step, p, lbg, ubg, lam_g, here) * step
             w = w + step
             if time.process_time() - start > self._max_cpu_time:
                 status = CPU_CAP
@@ -116,9 +125,14 @@ class ScpSolver:
         return dict(self._stats)
 
     def _qp_step(self, w: np.ndarray, p, lbx, ubx, lbg, ubg) -> tuple:
-        """Return the QP's step and multipliers at ``w`` (stage order); ``None`` step: failed."""
-        gradient, g, jacobian, hessian = self._qp_data(w, p)
+        """
+        Return the QP's step and multipliers at ``w`` (stage order) and ``(f, grad f, g)`` there.
+
+        A ``None`` step: the QP failed.
+        """
+        f, gradient, g, jacobian, hessian = self._qp_data(w, p)
         g = np.asarray(g, dtype=float).ravel()
+        here = (float(f), np.asarray(gradient, dtype=float).ravel(), g)
         solution = self._qp(h=hessian, g=gradient, a=jacobian,
                             lba=np.clip(lbg - g, -FAR_BOUND, FAR_BOUND),
                             uba=np.clip(ubg - g, -FAR_BOUND, FAR_BOUND),
@@ -128,8 +142,45 @@ class ScpSolver:
         lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
         lam_g = np.asarray(solution['lam_a'], dtype=float).ravel()
         if not self._qp.stats().get('success', False) or not np.all(np.isfinite(step)):
-            return None, lam_x, lam_g
-        return step, lam_x, lam_g
+            return None, lam_x, lam_g, here
+        return step, lam_x, lam_g, here
+
+    @staticmethod
+    def _row_violation(g: np.ndarray, lbg, ubg) -> float:
+        """Return the sum of the row violations of ``g`` (0: every row holds)."""
+        return float(np.sum(np.maximum(lbg - g, 0.0) + np.maximum(g - ubg, 0.0)))
+
+    def _merit(self, w: np.ndarray, p, lbg, ubg, weight: float) -> float:
+        """Return the l1 merit ``f + weight * sum(row violations)`` of ``w``."""
+        g, f = (np.asarray(value, dtype=float).ravel() for value in self._values(w, p))
+        return float(f[0]) + weight * self._row_violation(g, lbg, ubg)
+
+    def _step_length(self, w: np.ndarray, step: np.ndarray, p, lbg, ubg,
+                     lam_g: np.ndarray, here: tuple) -> float:
+        """
+        Return the largest of 1, 1/2, ... whose step lowers the l1 merit enough (Armijo).
+
+        Full steps of the linearised rows can bounce between two sides of a curved row (Map-1
+        replay: 30 QPs without converging); the l1 merit with a weight above the QP's
+        multipliers decreases along a strictly convex QP's step, so halving it until it does
+        makes the iteration converge. ``line_search`` halvings at most (0: full steps);
+        ``here`` is ``(f, grad f, g)`` at ``w``.
+        """
+        halvings = self._options['line_search']
+        if halvings <= 0:
+            return 1.0
+        weight = 1.5 * float(np.max(np.abs(lam_g), initial=0.0)) + 1.0
+        f, gradient, g = here
+        violation = self._row_violation(g, lbg, ubg)
+        merit = f + weight * violation
+        slope = float(gradient @ step) - weight * violation   # directional derivative bound
+        length = 1.0
+        for _ in range(halvings):
+            trial = self._merit(w + length * step, p, lbg, ubg, weight)
+            if trial <= merit + 1e-4 * length * min(slope, 0.0):
+                return length
+            length *= 0.5
+        return length
 
     def _certify(self, status: str, w: np.ndarray, g: np.ndarray, lbx_staged: np.ndarray,
                  ubx_staged: np.ndarray, lbg, ubg) -> str:

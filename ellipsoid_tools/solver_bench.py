@@ -14,7 +14,8 @@ loop of the map and of each random-suite seed once per solver and prints the out
 An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-slots-3-6`` is IPOPT
 with the opt-in smaller NLPs (``obstacle_slot_counts: [3, 6]``;
 ``--solvers ipopt,ipopt-slots-3-6``); ``scp-iter-3`` the SCP capped at 3 QPs, a real-time
-iteration (``--solvers ipopt,scp,scp-iter-3``).
+iteration, ``scp-full-steps`` the SCP without its line search
+(``--solvers ipopt,scp,scp-iter-3``).
 """
 from __future__ import annotations
 
@@ -32,7 +33,8 @@ from sim_world.scenario import load_scenario
 
 # arm name -> the PlannerConfig fields it changes (other names: the ``solver`` field)
 ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]},
-                         'scp-iter-3': {'solver': 'scp', 'scp_max_iter': 3}}
+                         'scp-iter-3': {'solver': 'scp', 'scp_max_iter': 3},
+                         'scp-full-steps': {'solver': 'scp', 'scp_line_search': 0}}
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
