@@ -80,24 +80,24 @@ def test_a_solve_over_its_cpu_time_is_a_failed_solve():
     assert result.solver_status == CPU_CAP and 'solver failed' in result.status
 
 
-def test_a_capped_plan_is_used_only_when_it_is_feasible_without_slack():
-    """One QP from the cold guess: feasible (the rows hold) but not converged."""
+def test_a_capped_plan_that_is_feasible_without_slack_is_used():
+    """One QP from the cold guess: the rows hold, not converged: a real-time-iteration plan."""
     config = replace(SCP, scp_max_iter=1)
-    result = MpcPlanner(config).solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
-    if result.ok:
-        assert result.solver_status == ACCEPTABLE and result.max_slack <= 1e-3
-        assert min(_levels(MpcPlanner(config), result.trajectory)) >= 1.0 - 1e-4
-    else:
-        assert result.solver_status in (INFEASIBLE, SLACK_UNCONVERGED), result.solver_status
-
-
-def test_an_unconverged_plan_with_slack_is_a_failed_solve():
-    """A guess through the obstacle and no slack allowed unconverged: not used."""
-    config = replace(SCP, scp_max_iter=1, scp_unconverged_max_slack=0.0)
     planner = MpcPlanner(config)
-    on_the_way = Track(id=1, stamp=0.0, cx=1.0, cy=-0.3, r1=0.6, r2=0.6, theta=0.0)
-    result = planner.solve(STATE, GOAL, [on_the_way], t_now=0.0)
-    assert not result.ok and result.solver_status in (SLACK_UNCONVERGED, INFEASIBLE)
+    result = planner.solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
+    assert result.ok and result.solver_status == ACCEPTABLE, result.solver_status
+    assert result.iterations == 1 and result.max_slack <= config.scp_unconverged_max_slack
+    assert min(_levels(planner, result.trajectory)) >= 1.0 - 1e-4
+
+
+def test_an_unconverged_plan_with_slack_fails_where_the_converged_one_is_used():
+    """An ellipse next to the start: every plan needs slack; only a converged one may."""
+    next_to_start = Track(id=1, stamp=0.0, cx=1.0, cy=-0.3, r1=0.6, r2=0.6, theta=0.0)
+    capped = replace(SCP, scp_max_iter=1, scp_unconverged_max_slack=0.0)
+    result = MpcPlanner(capped).solve(STATE, GOAL, [next_to_start], t_now=0.0)
+    assert _is_brake(result, capped) and result.solver_status == SLACK_UNCONVERGED
+    converged = MpcPlanner(SCP).solve(STATE, GOAL, [next_to_start], t_now=0.0)
+    assert converged.ok and converged.solver_status == SOLVED and converged.max_slack > 0.1
 
 
 def test_a_result_that_breaks_a_constraint_is_not_certified():
