@@ -10,13 +10,15 @@ back as ``ok=False`` with the brake, so the supervisor's fallback applies.
 from dataclasses import replace
 from pathlib import Path
 
+import casadi as ca
 from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc import MpcPlanner
 from ellipsoid_planner.point_mass import brake_command
 from ellipsoid_planner.solver_fatrop import CPU_CAP, INFEASIBLE, SOLVED
-from ellipsoid_planner.solver_scp import ACCEPTABLE, QP_FAILED, SLACK_UNCONVERGED
+from ellipsoid_planner.solver_scp import (ACCEPTABLE, QP_FAILED, ScpSolver,
+                                          SLACK_UNCONVERGED)
 from ellipsoid_planner.supervisor import PlannerInputs, supervise
 import numpy as np
 import pytest
@@ -125,3 +127,31 @@ def test_an_infeasible_qp_after_a_good_solve_follows_that_plan():
     assert failed.result.solver_status in (QP_FAILED, INFEASIBLE)
     assert failed.decision.reason == 'solver_failed_following_plan'
     np.testing.assert_allclose(failed.force, plan.controls[1])
+
+
+def _one_variable_solver(line_search: int) -> ScpSolver:
+    """Return an SCP of ``min x^2 s.t. x >= 1`` (its row written as g = x)."""
+    x = ca.SX.sym('x')
+    nlp = {'x': x, 'p': ca.SX.sym('p', 0), 'f': x ** 2, 'g': x}
+    options = {'qpsol': 'qpoases', 'max_iter': 20, 'step_tol': 1e-6,
+               'proximal_weight': 1e-4, 'line_search': line_search,
+               'unconverged_max_slack': 0.0}
+    return ScpSolver('one', nlp, np.array([0]), [], options, 1e3, 1e-6)
+
+
+@pytest.mark.parametrize('step, length', [(-1.0, 1.0), (-3.0, 0.5)])
+def test_a_step_that_raises_the_l1_merit_is_halved(step, length):
+    """From x = 2: to 1 lowers the merit 4 -> 1; to -1 breaks the row (merit 9): halved."""
+    solver = _one_variable_solver(line_search=6)
+    here = (4.0, np.array([4.0]), np.array([2.0]))    # f, grad f, g at x = 2
+    lam_g = np.array([-2.0])                           # the row's multiplier at the optimum
+    got = solver._step_length(np.array([2.0]), np.array([step]), [], np.array([1.0]),
+                              np.array([np.inf]), lam_g, here)
+    assert got == pytest.approx(length)
+
+
+def test_the_one_variable_problem_converges_to_its_optimum():
+    solver = _one_variable_solver(line_search=6)
+    solution = solver(p=[], lbx=[-10.0], ubx=[10.0], lbg=[1.0], ubg=[np.inf], x0=[3.0])
+    assert solver.stats()['return_status'] == SOLVED
+    assert float(solution['x'][0]) == pytest.approx(1.0, abs=1e-4)
