@@ -67,8 +67,10 @@ planner_node:
     failure_drift_tolerance: 0.1  # [m] off the plan by more -> brake
     # --- IPOPT caps ---
     solver: ipopt                 # fatrop: opt-in, ~15 % faster median, worse tail; scp:
-                                  # opt-in, sequential convex QPs (HPIPM), ~10 % faster median,
-                                  # ~15 % faster p95 on the Map-5 replay (design.md §9)
+                                  # opt-in, sequential convex QPs (HPIPM): a few % off the
+                                  # median and p95 of the Map-5 replay, its max halved; with
+                                  # obstacle_slot_counts [3, 6] ~30 % off both; the loops take
+                                  # other ways (Map-1 +25 %, 0.07 m clearance; design.md §9)
     # --- solver: scp (ellipsoid_planner/solver_scp.py; used only with solver: scp) ---
     scp_qpsol: hpipm              # Riccati interior point; qpoases / osqp were 5-10x slower
     scp_max_iter: 8               # QPs per solve; a capped plan is used only feasible, no slack

@@ -100,7 +100,7 @@ class PlannerConfig:
     max_ellipses: int = describe(12, 'Obstacle slots in the NLP (Map-5 has 12 ellipses); the '
                                      'nearest ellipses are used when there are more', low=0)
     obstacle_slot_counts: list[int] = describe(
-        [], 'Smaller NLPs (obstacle slots) built besides max_ellipses (IPOPT only): a solve '
+        [], 'Smaller NLPs (obstacle slots) built besides max_ellipses (IPOPT and scp): a solve '
         'uses the smallest that holds every ellipse within relevance_distance of its start '
         'guess, checks the plan against all the others and solves again with any it breaks '
         '(ellipsoid_planner/obstacle_slots.py). An IPOPT iteration costs ~2x more with 12 '
@@ -189,7 +189,7 @@ class PlannerConfig:
     scp_qpsol: str = describe(
         'hpipm', 'solver: scp (sequential convex QPs, ellipsoid_planner/solver_scp.py): the QP '
         "solver; 'hpipm' (Riccati interior point on the stage structure) was the only one "
-        'near IPOPT: qpoases and osqp took 60-190 ms per Map-5 solve', choices=SCP_QP_SOLVERS)
+        'near IPOPT: qpoases and osqp took 89-190 ms per Map-5 solve', choices=SCP_QP_SOLVERS)
     scp_max_iter: int = describe(
         8, 'solver: scp: QPs per solve; at the cap a feasible plan with no slack above '
         'scp_unconverged_max_slack is used (a real-time-iteration plan), else the solve fails',

@@ -83,8 +83,8 @@ class MpcPlanner:
         self._n_x = N_STATE * (self.horizon + 1)
         self._n_u = N_INPUT * self.horizon
         # obstacle slot count -> (cold solver, warm solver or None); the largest holds them all.
-        # fatrop and SCP (opt-in) keep one NLP: their certification is per solver.
-        smaller = cfg.obstacle_slot_counts if cfg.solver == 'ipopt' else []
+        # fatrop (opt-in) keeps one NLP; the SCP certifies each NLP's results by itself.
+        smaller = cfg.obstacle_slot_counts if cfg.solver != 'fatrop' else []
         self.slot_counts = sorted({c for c in smaller if c < self.n_slots} | {self.n_slots})
         self._solvers = {count: self._make_solvers(count) for count in self.slot_counts}
         self._cold_solver, self._warm_solver = self._solvers[self.n_slots]

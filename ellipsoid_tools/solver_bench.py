@@ -34,7 +34,8 @@ from sim_world.scenario import load_scenario
 # arm name -> the PlannerConfig fields it changes (other names: the ``solver`` field)
 ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]},
                          'scp-iter-3': {'solver': 'scp', 'scp_max_iter': 3},
-                         'scp-full-steps': {'solver': 'scp', 'scp_line_search': 0}}
+                         'scp-full-steps': {'solver': 'scp', 'scp_line_search': 0},
+                         'scp-slots-3-6': {'solver': 'scp', 'obstacle_slot_counts': [3, 6]}}
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
