@@ -29,7 +29,7 @@ import time
 from typing import Sequence
 
 import casadi as ca
-from ellipsoid_planner.solver_fatrop import (bound_violation, CPU_CAP, INFEASIBLE, SOLVED)
+from ellipsoid_planner.solver_fatrop import bound_violation, CPU_CAP, INFEASIBLE, SOLVED
 import numpy as np
 
 ACCEPTABLE = 'Solved_To_Acceptable_Level'     # IPOPT's name: the planner uses such a result
@@ -103,12 +103,14 @@ class ScpSolver:
             if step is None:
                 status = QP_FAILED
                 break
+            length = 1.0
             if iterations > FULL_STEPS:
-                step = self._step_length(w, step, p, lbg, ubg, lam_g, here) * step
-            w = w + step
+                length = self._step_length(w, step, p, lbg, ubg, lam_g, here)
+            w = w + length * step
             if time.process_time() - start > self._max_cpu_time:
                 status = CPU_CAP
                 break
+            # the QP's full step, not the halved one: a short step is no sign of convergence
             if np.max(np.abs(step), initial=0.0) <= self._options['step_tol']:
                 status = SOLVED
                 break
