@@ -155,3 +155,21 @@ def test_the_one_variable_problem_converges_to_its_optimum():
     solution = solver(p=[], lbx=[-10.0], ubx=[10.0], lbg=[1.0], ubg=[np.inf], x0=[3.0])
     assert solver.stats()['return_status'] == SOLVED
     assert float(solution['x'][0]) == pytest.approx(1.0, abs=1e-4)
+
+
+def test_with_smaller_nlps_a_broken_left_out_ellipse_is_solved_again_with_it():
+    """Two discs in a row: the 1-slot SCP's plan cuts the other, the 2-slot one meets both."""
+    config = replace(SCP, max_ellipses=2, obstacle_slot_counts=[1], relevance_distance=0.0,
+                     guide=False)
+    planner = MpcPlanner(config)
+    assert planner.slot_counts == [1, 2]
+    discs = [Track(id=k, stamp=0.0, cx=cx, cy=0.0, r1=0.3, r2=0.3, theta=0.0)
+             for k, cx in ((1, 1.5), (2, 3.5))]
+    result = planner.solve(np.zeros(4), np.array([6.0, 0.0]), discs, 0.0)
+    assert result.ok and result.solver_status == SOLVED, result.solver_status
+    assert result.resolves == 1 and result.nlp_slots == 2 and result.max_slack < 1e-6
+    for disc in discs:
+        r1, r2 = planner.enlarged_axes(disc.r1, disc.r2)
+        levels = [ellipse_level(px, py, disc.cx, disc.cy, r1, r2, disc.theta)
+                  for px, py in result.trajectory[1:, 0:2]]
+        assert min(levels) >= 1.0 - 1e-4
