@@ -18,7 +18,7 @@ it from the pose it places the frame with); without it there is no segmentation.
 """
 from __future__ import annotations
 
-from ellipsoid_common.ellipse import Ellipse
+from ellipsoid_common.ellipse import Ellipse, ellipse_level
 from ellipsoid_perception.config import SegmentationConfig
 import numpy as np
 from scipy.spatial import cKDTree
@@ -27,6 +27,7 @@ from scipy.spatial import cKDTree
 _NOISE_SIGMAS = 3.0 * np.sqrt(2.0)
 _SMALLEST_SPACING_RAD = np.radians(0.01)   # floor of an estimated beam spacing
 _NEIGHBOURS = 10                           # candidate links per point (nearest neighbours)
+_CONTAINS_TOL = 1e-9                       # Ellipse.contains' default slack on the level
 
 
 def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
@@ -83,12 +84,11 @@ def segment_labels(points: np.ndarray, sensor_xy: np.ndarray,
     ranges = np.linalg.norm(points - sensor_xy, axis=1)
     spacing_rad = beam_spacing_rad(points, sensor_xy, config)
     tree = cKDTree(points)
-    pairs, lengths = _neighbour_pairs(tree, n)
+    pairs, lengths, spacing = _neighbour_pairs(tree, n)
     ends = (pairs[:, 0], pairs[:, 1])
     gaps = allowed_gaps(ranges, spacing_rad, config)
     links = lengths <= np.minimum(gaps[ends[0]], gaps[ends[1]])
     if config.grazing_incidence_deg > 0.0:
-        spacing = _nearest_spacing(tree, n)
         grazing = _grazing_gaps(ranges, spacing_rad, config)
         sparse = np.minimum(spacing[ends[0]], spacing[ends[1]])
         noise = _NOISE_SIGMAS * config.range_noise_m
@@ -100,24 +100,21 @@ def segment_labels(points: np.ndarray, sensor_xy: np.ndarray,
     return _components(n, np.vstack((pairs[links], _part_pairs(points, segments, config))))
 
 
-def _neighbour_pairs(tree: cKDTree, n: int) -> tuple[np.ndarray, np.ndarray]:
+def _neighbour_pairs(tree: cKDTree, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """
-    Return candidate links ((m, 2) point indices) and their lengths [m]: nearest neighbours.
+    Return candidate links ((m, 2) point indices), their lengths [m] and each point's spacing.
 
     A laser's returns lie on curves, so the ``_NEIGHBOURS`` nearest points of a return hold
     every return within several beam spacings of it along its surface, well beyond any gap
-    that is bridged; a radius query would instead pair everything within the widest gap.
+    that is bridged; a radius query would instead pair everything within the widest gap. The
+    spacing (n,) is each point's distance [m] to its nearest other point: the second column
+    of the same query (a second ``k=2`` query gave the same numbers at ~0.2 ms a frame).
     """
     k = min(_NEIGHBOURS + 1, n)
     lengths, index = tree.query(tree.data, k=k)
     rows = np.repeat(np.arange(n), k - 1)
     pairs = np.column_stack((rows, index[:, 1:].reshape(-1)))
-    return pairs, lengths[:, 1:].reshape(-1)
-
-
-def _nearest_spacing(tree: cKDTree, n: int) -> np.ndarray:
-    """Return each point's distance [m] to its nearest other point."""
-    return tree.query(tree.data, k=2)[0][:, 1]
+    return pairs, lengths[:, 1:].reshape(-1), lengths[:, 1]
 
 
 def _part_pairs(points: np.ndarray, segments: np.ndarray, config: SegmentationConfig
@@ -228,13 +225,10 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
         return segments, no_tips
     count = int(segments.max()) + 1
     sizes = np.bincount(segments, minlength=count).astype(float)
-    shares = np.zeros((len(predicted), count))
-    margin = config.track_margin_m
-    for row, ellipse in enumerate(predicted):
-        grown = Ellipse(ellipse.cx, ellipse.cy, ellipse.r1 + margin, ellipse.r2 + margin,
-                        ellipse.theta)
-        inside = grown.contains(points)
-        shares[row] = np.bincount(segments[inside], minlength=count) / sizes
+    inside = _inside_grown(points, predicted, config.track_margin_m)      # (T, n)
+    rows, columns = np.nonzero(inside)
+    shares = np.bincount(rows * count + segments[columns], minlength=len(predicted) * count
+                         ).reshape(len(predicted), count) / sizes
     owner = np.argmax(shares, axis=0)
     owned = shares[owner, np.arange(count)] >= config.track_min_share
     tips = np.zeros(count, dtype=bool)
@@ -247,6 +241,23 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     group = np.where(owned, owner, len(predicted) + np.arange(count))
     groups = np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
     return groups, tips[segments]
+
+
+def _inside_grown(points: np.ndarray, predicted: list[Ellipse], margin_m: float) -> np.ndarray:
+    """
+    Return ``(T, n)``: which points each ellipse, both semi-axes grown by ``margin_m``, holds.
+
+    ``Ellipse.contains`` of every grown ellipse in one broadcast ``ellipse_level`` (the same
+    arithmetic, the cosines per ellipse as there) instead of a loop over the tracks.
+    """
+    cx, cy, r1, r2, theta = (np.array(column, dtype=float)[:, None]
+                             for column in zip(*((e.cx, e.cy, e.r1 + margin_m, e.r2 + margin_m,
+                                                  e.theta) for e in predicted)))
+    cos_t = np.array([np.cos(e.theta) for e in predicted])[:, None]
+    sin_t = np.array([np.sin(e.theta) for e in predicted])[:, None]
+    level = ellipse_level(points[None, :, 0], points[None, :, 1], cx, cy, r1, r2, theta,
+                          cos=lambda _: cos_t, sin=lambda _: sin_t)
+    return level <= 1.0 + _CONTAINS_TOL
 
 
 def _tip_owners(points: np.ndarray, segments: np.ndarray, sizes: np.ndarray,
@@ -376,5 +387,8 @@ def split_labels(segments: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """
     if segments.size == 0:
         return segments.astype(np.int64)
-    pairs = np.stack([segments, labels], axis=1)
-    return np.unique(pairs, axis=0, return_inverse=True)[1].reshape(-1).astype(np.int64)
+    # One integer per pair, ordered as the pairs are (segment first): the labels of
+    # np.unique(pairs, axis=0) at a fraction of its cost (it sorts structured rows).
+    low = int(labels.min())
+    key = segments.astype(np.int64) * (int(labels.max()) - low + 1) + (labels - low)
+    return np.unique(key, return_inverse=True)[1].reshape(-1).astype(np.int64)
