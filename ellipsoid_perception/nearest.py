@@ -53,12 +53,14 @@ class NearestPoints:
         x = np.asarray(x, dtype=float).reshape(-1, 2)
         if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
             return self._tree_query(x, k, distance_upper_bound)
-        dx = x[:, :1] - self._x
+        squared = x[:, :1] - self._x                                    # (m, n): dx
+        squared *= squared
         dy = x[:, 1:] - self._y
-        squared = dx * dx + dy * dy                                     # (m, n)
+        dy *= dy
+        squared += dy                                                   # dx^2 + dy^2
         if k == 1:
-            index = np.argmin(squared, axis=1)
-            distance = np.sqrt(np.min(squared, axis=1))   # the entry argmin found
+            index = squared.argmin(axis=1)
+            distance = np.sqrt(squared.min(axis=1))       # the entry argmin found
         else:
             index = np.argsort(squared, axis=1, kind='stable')[:, :k]
             distance = np.sqrt(np.take_along_axis(squared, index, axis=1))
@@ -75,3 +77,4 @@ class NearestPoints:
         if self._tree is None:
             self._tree = cKDTree(self.data)
         return self._tree.query(x, k=k, distance_upper_bound=distance_upper_bound)
+

@@ -97,7 +97,12 @@ def segment_labels(points: np.ndarray, sensor_xy: np.ndarray,
     segments = _components(n, pairs[links])
     if config.part_gap_m <= 0.0:
         return segments
-    return _components(n, np.vstack((pairs[links], _part_pairs(points, segments, config))))
+    # The parts' links join whole segments: components of the segments (their labels are
+    # ordered by first point, as the points' components are), not of the points again.
+    joined = segments[_part_pairs(points, segments, config)]
+    if joined.size == 0:
+        return segments
+    return _components(int(segments.max()) + 1, joined)[segments]
 
 
 def _neighbour_pairs(tree: cKDTree, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
