@@ -24,6 +24,9 @@ from scipy.spatial import cKDTree
 # Brute force was cheaper up to ~10^4 pairs (a k-d tree built once and queried 4 times, as in a
 # registration, against 4 brute-force queries); the default stays below.
 BRUTE_FORCE_PAIRS = 8192
+# k nearest by k argmin rounds where k times this is below the points (else one full sort;
+# measured: 5 of 40 points about even, 5 of 90 ~6x cheaper by rounds).
+_ROUNDS_PER_SORT = 8
 
 
 class NearestPoints:
@@ -62,7 +65,7 @@ class NearestPoints:
             index = squared.argmin(axis=1)
             distance = np.sqrt(squared.min(axis=1))       # the entry argmin found
         else:
-            index = np.argsort(squared, axis=1, kind='stable')[:, :k]
+            index = _smallest_first(squared, k)
             distance = np.sqrt(np.take_along_axis(squared, index, axis=1))
         if distance_upper_bound != np.inf:
             within = distance < distance_upper_bound
@@ -78,3 +81,22 @@ class NearestPoints:
             self._tree = cKDTree(self.data)
         return self._tree.query(x, k=k, distance_upper_bound=distance_upper_bound)
 
+
+
+def _smallest_first(squared: np.ndarray, k: int) -> np.ndarray:
+    """
+    Return ``np.argsort(squared, axis=1, kind='stable')[:, :k]`` for finite ``squared``.
+
+    For a few of many columns (the surface normals' 5 nearest of up to ~90 points) ``k``
+    rounds of ``argmin`` (the first of equal entries, then that entry is set to ``inf``) give
+    the same indices in the same order, ties included, ~6x cheaper than the full sort at 90.
+    """
+    if k * _ROUNDS_PER_SORT >= squared.shape[1]:
+        return np.argsort(squared, axis=1, kind='stable')[:, :k]
+    work = squared.copy()
+    rows = np.arange(squared.shape[0])
+    index = np.empty((squared.shape[0], k), dtype=np.intp)
+    for column in range(k):
+        index[:, column] = nearest = work.argmin(axis=1)
+        work[rows, nearest] = np.inf
+    return index
