@@ -82,7 +82,6 @@ class NearestPoints:
         return self._tree.query(x, k=k, distance_upper_bound=distance_upper_bound)
 
 
-
 def _smallest_first(squared: np.ndarray, k: int) -> np.ndarray:
     """
     Return ``np.argsort(squared, axis=1, kind='stable')[:, :k]`` for finite ``squared``.

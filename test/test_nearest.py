@@ -54,3 +54,19 @@ def test_a_neighbour_exactly_at_the_bound_is_beyond_it() -> None:
     distance, index = ours.query(np.array([[0.25, 0.0], [0.0, 0.1]]), distance_upper_bound=0.25)
     assert np.isinf(distance[0]) and index[0] == 1     # as cKDTree: strictly closer only
     assert distance[1] == pytest.approx(0.1) and index[1] == 0
+
+
+@pytest.mark.parametrize('n', [12, 90])      # one full sort; k rounds of argmin
+def test_k_nearest_with_ties_in_the_stable_sort_order(n: int) -> None:
+    # Points on a 0.1 m grid: many exactly equidistant neighbours. Both ways of finding the
+    # k nearest must give the stable sort's indices (the first of equal ones first).
+    rng = np.random.default_rng(n)
+    points = rng.integers(0, 6, (n, 2)) * 0.1
+    queries = rng.integers(0, 6, (n, 2)) * 0.1
+    got_d, got_i = NearestPoints(points, brute_force_pairs=10 ** 9).query(queries, k=5)
+    squared = ((queries[:, None, :] - points[None, :, :]) ** 2).sum(axis=2)
+    want_i = np.argsort(squared, axis=1, kind='stable')[:, :5]
+    np.testing.assert_array_equal(got_i, want_i)
+    np.testing.assert_allclose(got_d, np.sqrt(np.take_along_axis(squared, want_i, axis=1)),
+                               rtol=1e-12, atol=1e-15)
+    assert (np.diff(got_d, axis=1) == 0.0).any()          # ties were there to order

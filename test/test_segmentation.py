@@ -393,3 +393,43 @@ def test_the_reach_of_a_stray_return_grows_with_its_range_to_the_grazing_gap():
     config.tip_gap_grazing = True                  # without the sensor: tip_gap_m only
     merged, _ = stray_tips(arc_and_stray_return(6.0), segments, none, config, None)
     assert len(np.unique(merged)) == 2
+
+
+def test_split_labels_are_those_of_the_unique_segment_label_rows():
+    # split_labels keys each (segment, label) pair by one integer instead of np.unique(axis=0):
+    # the labels must be the same ones, in the same order (segment first), -1 labels included.
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        n = int(rng.integers(1, 80))
+        segments = rng.integers(0, 6, n)
+        labels = rng.integers(-1, 9, n)
+        want = np.unique(np.stack([segments, labels], axis=1), axis=0, return_inverse=True)[1]
+        np.testing.assert_array_equal(split_labels(segments, labels), want.reshape(-1))
+
+
+def test_the_grown_ellipses_hold_the_points_ellipse_contains_does():
+    # track_groups_and_tips tests every grown ellipse at once; each row must be the
+    # Ellipse.contains of that ellipse grown by the margin (points on the boundary included).
+    rng = np.random.default_rng(4)
+    predicted = [Ellipse(float(x), float(y), float(a), float(a + b), float(t)) for x, y, a, b, t
+                 in rng.uniform([-2, -2, 0.1, 0.0, 0.0], [2, 2, 1.0, 1.5, np.pi], (12, 5))]
+    points = rng.uniform(-4.0, 4.0, (300, 2))
+    grown = segmentation._inside_grown(points, predicted, 0.25)
+    assert grown.shape == (12, 300) and 0 < grown.sum() < grown.size
+    for row, e in enumerate(predicted):
+        want = Ellipse(e.cx, e.cy, e.r1 + 0.25, e.r2 + 0.25, e.theta).contains(points)
+        np.testing.assert_array_equal(grown[row], want)
+
+
+def test_joined_parts_give_the_components_of_the_points_with_the_part_links():
+    # segment_labels joins the legs of a person on the segments' graph; the labels must be
+    # the ones the points' graph with the same links gives (ordered by first point).
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        n = int(rng.integers(2, 60))
+        links = rng.integers(0, n, (int(rng.integers(0, 40)), 2))
+        parts = rng.integers(0, n, (int(rng.integers(1, 10)), 2))
+        segments = segmentation._components(n, links)
+        want = segmentation._components(n, np.vstack((links, parts)))
+        got = segmentation._components(int(segments.max()) + 1, segments[parts])[segments]
+        np.testing.assert_array_equal(got, want)
