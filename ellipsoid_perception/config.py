@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
+from ellipsoid_perception.association import AssociationConfig
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')
@@ -424,6 +425,7 @@ class TrackerConfig:
            "the clustering's one-frame pieces do not flicker into new ids; a track near no "
            'tracked points (a new obstacle) is published at once; 1 = publish every track',
         low=1, high=10)
+    association: AssociationConfig = field(default_factory=AssociationConfig)
 
 
 @dataclass

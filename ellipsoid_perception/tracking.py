@@ -47,6 +47,8 @@ import math
 
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
+from ellipsoid_perception.association import (contested, keeps_static, point_fit,
+                                               reidentify, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -222,7 +224,9 @@ class Tracker:
         """
         if track.missed <= self.config.max_missed_frames:
             return True
-        return self._now - track.measured_stamp <= self.config.max_coast_s
+        unseen_s = self._now - track.measured_stamp
+        return unseen_s <= self.config.max_coast_s or keeps_static(
+            track.kf.x[3], track.kf.x[4], track.age, unseen_s, self.config.association)
 
     def _reset_reacquired(self, matched: list[_TrackState]) -> None:
         """
@@ -279,13 +283,15 @@ class Tracker:
         overlap = None
         if point_sets is not None and any(p is not None for p in point_sets):
             overlap = self._point_overlap(point_sets)
-            shared = overlap >= self.config.overlap_min_share
-            cost = np.where(shared, (1.0 - overlap) * np.minimum(cost, self.config.match_gate),
-                            cost)
+            cost = shared_costs(cost, overlap, self._point_fit(point_sets, overlap),
+                                self.config.match_gate, self.config.overlap_min_share)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
-                overlap)
+        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        if overlap is not None and self.config.association.reid_gap_m > 0.0:
+            wide = self._point_overlap(point_sets, self.config.association.reid_gap_m)
+            pairs += reidentify(wide, pairs, self.config.overlap_min_share)
+        return pairs, overlap
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
                    matched_meas: set[int]) -> set[int]:
@@ -305,17 +311,33 @@ class Tracker:
         shared = overlap[rows] >= self.config.overlap_min_share       # (matched T, M)
         return {m for m in np.flatnonzero(shared.any(axis=0)) if m not in matched_meas}
 
-    def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
+    def _point_fit(self, point_sets: list[np.ndarray | None], overlap: np.ndarray
+                   ) -> np.ndarray | None:
+        """Weighted point fit of the sharing pairs (``association.fit_weight``; None: off)."""
+        cfg = self.config
+        if cfg.association.fit_weight <= 0.0:
+            return None
+        carried = [None if t.points is None else self._carried_points(t) for t in self._tracks]
+        return point_fit(carried, point_sets, contested(overlap), cfg.registration_gate_m,
+                         cfg.association.fit_weight)
+
+    def _carried_points(self, track: _TrackState) -> np.ndarray:
+        """Return the track's last points moved by its predicted velocity to this frame [m]."""
+        dt = self._now - track.measured_stamp
+        return track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
+
+    def _point_overlap(self, point_sets: list[np.ndarray | None],
+                       radius_m: float | None = None) -> np.ndarray:
         """
         Share of each measurement's points near each track's last points, (T, M) in [0, 1].
 
         The last points are moved by the track's predicted displacement first; "near" is
-        within ``registration_gate_m``. A laser's ellipse of the same surface may change its
+        within ``radius_m`` (None: ``registration_gate_m``). A laser's ellipse of the same surface may change its
         size and centre a lot from frame to frame (the clustering splits a wall differently,
         the visible part grows), but its points lie where the track's were: such a pair is
         matched however far apart the feature vectors are.
         """
-        gate = self.config.registration_gate_m
+        gate = self.config.registration_gate_m if radius_m is None else radius_m
         sizes = [0 if p is None else p.shape[0] for p in point_sets]
         overlap = np.zeros((len(self._tracks), len(point_sets)))
         if not any(sizes):
@@ -326,8 +348,7 @@ class Tracker:
         for row, track in enumerate(self._tracks):
             if track.points is None or track.points.shape[0] == 0:
                 continue
-            dt = self._now - track.measured_stamp
-            moved = track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
+            moved = self._carried_points(track)
             lo, hi = moved.min(axis=0) - gate, moved.max(axis=0) + gate
             near_box = np.all((every >= lo) & (every <= hi), axis=1)
             if not np.any(near_box):

@@ -1,0 +1,138 @@
+"""
+Association and track-management rules of a laser's tracks (issue 16), beside the feature match.
+
+:class:`~ellipsoid_perception.tracking.Tracker` matches each frame's ellipses to its tracks one
+to one; with ``motion_source='points'`` a measurement lying on a track's last points (their
+``overlap``) matches it at a cost that falls to zero as the overlap grows. Two rules refine that,
+both off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
+
+- **Point fit** (``fit_weight``): when several tracks' points hold ALL of a measurement's
+  points (a mover passing a wall piece that it hid a moment ago: both overlaps are 1, both
+  costs 0, and the assignment took the mover's track, whose id then moved onto the wall), the
+  mean distance of the measurement's points to each track's carried points is added to those
+  pairs' cost, so the track the points lie ON wins the tie, not merely one they lie near.
+  Only such contested measurements (:func:`contested`): added to every sharing pair, the fit
+  flipped close calls of one track between the two legs of a 5 m/s L at 5 Hz (both legs held
+  by its points) and doubled the maps' v RMSE there.
+- **Static coast** (``static_coast_s``): a slow established track (the beams' evidence zeroes a
+  static obstacle's velocity) may be hidden for longer than ``max_coast_s`` and still be found
+  where it was: a wall behind a passing obstacle for 1.2-2 s lost its id and came back new.
+  Its prediction does not move, so coasting it longer cannot drag it onto something else.
+- **Re-identification** (``reid_gap_m``): a measurement the match left over, whose points lie
+  within ``reid_gap_m`` of a left-over track's carried points (``overlap_min_share`` of them),
+  continues that track instead of starting a new one: a piece of a spinning plus whose track
+  coasted a frame or two reappears a little beyond the registration gate.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+import math
+
+from ellipsoid_common.config_io import describe
+from ellipsoid_perception.nearest import NearestPoints
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+FULL_OVERLAP = 1.0 - 1e-9   # every point of the measurement near the track's points
+
+
+@dataclass
+class AssociationConfig:
+    """The tracker's association refinements (``tracker.association``); all off by default."""
+
+    fit_weight: float = describe(
+        0.0, "motion_source 'points': add this x the mean distance [m] of a measurement's "
+             "points to a track's carried last points (each capped at registration_gate_m) "
+             'to the cost of each pair whose overlap is full when two or more tracks hold all '
+             'of that measurement (a tie at cost 0): the one it lies on wins; 0 = off',
+        low=0.0, high=100.0)
+    static_coast_s: float = describe(
+        0.0, 'Keep an unseen track this long [s] (longer than max_coast_s) when it is slower '
+             'than static_coast_max_speed and was matched at least static_coast_min_age '
+             'frames: a static obstacle hidden behind a passing one is found where it was; '
+             '0 = off', low=0.0, high=60.0)
+    static_coast_max_speed: float = describe(
+        0.3, 'Fastest filtered speed [m/s] of a track that static_coast_s keeps', low=0.0)
+    reid_gap_m: float = describe(
+        0.0, "motion_source 'points': after the match, a left-over measurement with "
+             'overlap_min_share of its points within this [m] of a left-over track\'s carried '
+             'last points continues that track (one to one, the largest share first); 0 = off',
+        low=0.0, high=5.0)
+    static_coast_min_age: int = describe(
+        5, 'Fewest frames matched of a track that static_coast_s keeps', low=1, high=1000)
+
+
+def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
+                 gate: float, min_share: float) -> np.ndarray:
+    """
+    Return the (T, M) match costs with the point overlap (and fit) applied.
+
+    A pair sharing at least ``min_share`` of the measurement's points costs
+    ``(1 - overlap) x min(cost, gate)`` (+ ``fit``, already weighted, when given); any other
+    pair keeps its feature distance ``cost``.
+    """
+    shared = overlap >= min_share
+    with_overlap = (1.0 - overlap) * np.minimum(cost, gate)
+    if fit is not None:
+        with_overlap = with_overlap + fit
+    return np.where(shared, with_overlap, cost)
+
+
+def contested(overlap: np.ndarray) -> np.ndarray:
+    """Return (T, M): full overlap, on a measurement that two or more tracks fully overlap."""
+    full = overlap >= FULL_OVERLAP
+    return full & (full.sum(axis=0) >= 2)[None, :]
+
+
+def point_fit(carried: list[np.ndarray | None], point_sets: list[np.ndarray | None],
+              shared: np.ndarray, cap_m: float, weight: float) -> np.ndarray:
+    """
+    Return ``weight`` x the mean capped nearest distance [m] of each shared pair, (T, M).
+
+    :param carried: each track's last points moved by its prediction (None: none).
+    :param point_sets: each measurement's points.
+    :param shared: (T, M) the pairs to compute (others are 0).
+    :param cap_m: a point farther than this from every carried point counts as this far.
+    """
+    fit = np.zeros(shared.shape)
+    for row in np.flatnonzero(shared.any(axis=1)):
+        points = carried[row]
+        if points is None or points.shape[0] == 0:
+            continue
+        nearest = NearestPoints(points)
+        for col in np.flatnonzero(shared[row]):
+            meas = point_sets[col]
+            if meas is None or meas.shape[0] == 0:
+                continue
+            distance, _ = nearest.query(meas, distance_upper_bound=cap_m)
+            fit[row, col] = weight * float(np.mean(np.minimum(distance, cap_m)))
+    return fit
+
+
+def keeps_static(vx: float, vy: float, age: int, unseen_s: float,
+                 config: AssociationConfig) -> bool:
+    """Tell whether ``static_coast_s`` keeps an unseen track (slow, established, not too long)."""
+    if config.static_coast_s <= 0.0 or age < config.static_coast_min_age:
+        return False
+    slow = math.hypot(vx, vy) <= config.static_coast_max_speed
+    return slow and unseen_s <= config.static_coast_s
+
+
+def reidentify(wide_overlap: np.ndarray, pairs: list[tuple[int, int]], min_share: float
+               ) -> list[tuple[int, int]]:
+    """
+    Return extra (track, measurement) pairs among those ``pairs`` left over.
+
+    :param wide_overlap: (T, M) share of each measurement's points within ``reid_gap_m`` of
+        each track's carried last points.
+    :param pairs: the match's pairs; their rows and columns take no further pair.
+    """
+    share = np.array(wide_overlap, dtype=float)
+    for row, col in pairs:
+        share[row, :] = 0.0
+        share[:, col] = 0.0
+    eligible = share >= min_share
+    if not eligible.any():
+        return []
+    rows, cols = linear_sum_assignment(np.where(eligible, 1.0 - share, 2.0))
+    return [(int(r), int(c)) for r, c in zip(rows, cols) if eligible[r, c]]

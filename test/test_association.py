@@ -1,0 +1,125 @@
+"""
+Association refinements of a laser's tracks (issue 16, ``tracker.association``).
+
+Classified on ``bench tracking`` frames (sim lidar, perception_lidar.yaml): a mover passing
+a wall piece it hid took the piece's id when both tracks' points held the piece (a tie at
+cost 0), a wall hidden behind a passing obstacle for longer than ``max_coast_s`` came back
+under a new id, and a piece that reappeared a little beyond the registration gate with a new
+shape started a new track. ``fit_weight``, ``static_coast_s`` and ``reid_gap_m`` address
+them; each test fails with its field at the default (off).
+"""
+from __future__ import annotations
+
+from ellipsoid_perception.association import AssociationConfig
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.tracking import Tracker
+import numpy as np
+import pytest
+
+DT_S = 0.05   # 20 Hz
+
+
+def _segment(x0: float, y0: float, x1: float, y1: float, n: int) -> np.ndarray:
+    """Return ``n`` points [m] on the segment from (x0, y0) to (x1, y1)."""
+    t = np.linspace(0.0, 1.0, n)[:, None]
+    return np.array([x0, y0]) * (1.0 - t) + np.array([x1, y1]) * t
+
+
+def _tracker(**association) -> Tracker:
+    return Tracker(TrackerConfig(motion_source='points', max_missed_frames=3, max_coast_s=1.0,
+                                 association=AssociationConfig(**association)))
+
+
+def _step(tracker: Tracker, index: int, sets: list[np.ndarray]) -> dict[int, tuple]:
+    """Run one frame of point sets (one ellipse each); return id -> published centre."""
+    tracks = tracker.update([mvee(p) for p in sets], index * DT_S, sets)
+    return {t.id: (t.cx, t.cy) for t in tracks}
+
+
+def _owner_of(published: dict[int, tuple], x: float, y: float) -> int:
+    """Return the id of the published track whose centre is nearest (x, y)."""
+    return min(published, key=lambda i: np.hypot(published[i][0] - x, published[i][1] - y))
+
+
+def _mover_over_wall_piece(tracker: Tracker) -> tuple[int, int]:
+    """
+    Drive a 2 m/s bar past a small static wall piece that it hides; return (wall id, owner).
+
+    The bar's last points, carried by its prediction, lie within the registration gate of the
+    piece when the piece reappears and the bar is not measured (it left the view): both
+    tracks' points hold the piece.
+    """
+    wall = _segment(1.0, 0.5, 1.1, 0.5, 4)
+    bar0 = _segment(0.0, 0.42, 0.3, 0.42, 7)
+    first = _step(tracker, 0, [bar0, wall])
+    wall_id = _owner_of(first, 1.05, 0.5)
+    for frame in range(1, 8):                        # the bar moves on, the piece is hidden
+        _step(tracker, frame, [bar0 + np.array([2.0 * frame * DT_S, 0.0])])
+    published = _step(tracker, 8, [wall])             # the bar gone, the piece seen again
+    return wall_id, _owner_of(published, 1.05, 0.5)
+
+
+def test_without_point_fit_the_passing_mover_takes_the_wall_piece():
+    wall_id, owner = _mover_over_wall_piece(_tracker())
+    assert owner != wall_id
+
+
+def test_point_fit_gives_the_piece_back_to_the_track_it_lies_on():
+    wall_id, owner = _mover_over_wall_piece(_tracker(fit_weight=1.0))
+    assert owner == wall_id
+
+
+def _hidden_wall(tracker: Tracker, hidden_frames: int) -> set[int]:
+    """Return the ids a static wall piece had, seen 10 frames, hidden, seen 5 frames."""
+    wall = _segment(2.0, 1.0, 3.0, 1.0, 21)
+    ids: set[int] = set()
+    frames = [[wall]] * 10 + [[]] * hidden_frames + [[wall]] * 5
+    for index, sets in enumerate(frames):
+        ids |= set(_step(tracker, index, sets))
+    return ids
+
+
+@pytest.mark.parametrize('static_coast_s, expected_ids', [(0.0, 2), (3.0, 1)])
+def test_a_static_track_hidden_for_two_seconds_keeps_its_id_with_static_coast(
+        static_coast_s, expected_ids):
+    ids = _hidden_wall(_tracker(static_coast_s=static_coast_s), hidden_frames=40)  # 2 s
+    assert len(ids) == expected_ids
+
+
+def test_static_coast_does_not_keep_a_mover():
+    tracker = _tracker(static_coast_s=3.0)
+    bar = _segment(0.0, 0.0, 0.5, 0.0, 11)
+    ids: set[int] = set()
+    for index in range(10):
+        ids |= set(_step(tracker, index, [bar + np.array([1.0 * index * DT_S, 0.0])]))
+    for index in range(10, 50):                           # 2 s unseen: beyond max_coast_s
+        _step(tracker, index, [])
+    ids |= set(_step(tracker, 50, [bar + np.array([2.5, 0.0])]))
+    assert len(ids) == 2
+
+
+def _turned_piece(tracker: Tracker) -> set[int]:
+    """
+    Return the ids of a 2 m bar whose visible piece turns into a short one across its end.
+
+    The new piece's features are beyond match_gate (centre, size and angle changed: 2.2) and
+    its points beyond the registration gate of the old ones (0.32 m), half within 0.5 m.
+    """
+    old = _segment(0.0, 0.0, 2.0, 0.0, 41)
+    new = _segment(2.3, 0.1, 2.3, 0.7, 13)
+    ids = set(_step(tracker, 0, [old])) | set(_step(tracker, 1, [old]))
+    return ids | set(_step(tracker, 2, [new]))
+
+
+@pytest.mark.parametrize('reid_gap_m, expected_ids', [(0.0, 2), (0.5, 1)])
+def test_a_left_over_piece_near_a_left_over_track_continues_it(reid_gap_m, expected_ids):
+    assert len(_turned_piece(_tracker(reid_gap_m=reid_gap_m))) == expected_ids
+
+
+def test_reidentification_does_not_reach_past_its_gap():
+    tracker = _tracker(reid_gap_m=0.5)
+    old = _segment(0.0, 0.0, 2.0, 0.0, 41)
+    far = _segment(2.6, 0.1, 2.6, 0.7, 13)                 # 0.6 m from the old points
+    ids = set(_step(tracker, 0, [old])) | set(_step(tracker, 1, [old]))
+    assert len(ids | set(_step(tracker, 2, [far]))) == 2
