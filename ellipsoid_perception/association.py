@@ -18,10 +18,6 @@ both off by default (``config/perception.yaml`` unchanged), measured on ``bench 
   static obstacle's velocity) may be hidden for longer than ``max_coast_s`` and still be found
   where it was: a wall behind a passing obstacle for 1.2-2 s lost its id and came back new.
   Its prediction does not move, so coasting it longer cannot drag it onto something else.
-- **Re-identification** (``reid_gap_m``): a measurement the match left over, whose points lie
-  within ``reid_gap_m`` of a left-over track's carried points (``overlap_min_share`` of them),
-  continues that track instead of starting a new one: a piece of a spinning plus whose track
-  coasted a frame or two reappears a little beyond the registration gate.
 """
 from __future__ import annotations
 
@@ -31,7 +27,6 @@ import math
 from ellipsoid_common.config_io import describe
 from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 FULL_OVERLAP = 1.0 - 1e-9   # every point of the measurement near the track's points
 
@@ -53,11 +48,6 @@ class AssociationConfig:
              '0 = off', low=0.0, high=60.0)
     static_coast_max_speed: float = describe(
         0.3, 'Fastest filtered speed [m/s] of a track that static_coast_s keeps', low=0.0)
-    reid_gap_m: float = describe(
-        0.0, "motion_source 'points': after the match, a left-over measurement with "
-             'overlap_min_share of its points within this [m] of a left-over track\'s carried '
-             'last points continues that track (one to one, the largest share first); 0 = off',
-        low=0.0, high=5.0)
     static_coast_min_age: int = describe(
         5, 'Fewest frames matched of a track that static_coast_s keeps', low=1, high=1000)
 
@@ -116,23 +106,3 @@ def keeps_static(vx: float, vy: float, age: int, unseen_s: float,
         return False
     slow = math.hypot(vx, vy) <= config.static_coast_max_speed
     return slow and unseen_s <= config.static_coast_s
-
-
-def reidentify(wide_overlap: np.ndarray, pairs: list[tuple[int, int]], min_share: float
-               ) -> list[tuple[int, int]]:
-    """
-    Return extra (track, measurement) pairs among those ``pairs`` left over.
-
-    :param wide_overlap: (T, M) share of each measurement's points within ``reid_gap_m`` of
-        each track's carried last points.
-    :param pairs: the match's pairs; their rows and columns take no further pair.
-    """
-    share = np.array(wide_overlap, dtype=float)
-    for row, col in pairs:
-        share[row, :] = 0.0
-        share[:, col] = 0.0
-    eligible = share >= min_share
-    if not eligible.any():
-        return []
-    rows, cols = linear_sum_assignment(np.where(eligible, 1.0 - share, 2.0))
-    return [(int(r), int(c)) for r, c in zip(rows, cols) if eligible[r, c]]

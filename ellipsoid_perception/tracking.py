@@ -37,7 +37,8 @@ one matched again after ``reacquire_missed`` frames unseen gets a new track's ve
 (it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
 an obstacle already tracked is published once matched that many frames. A track faster than
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
-prediction rather than rest (:meth:`Tracker._weak_prior`).
+prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit
+tie-break, longer coast of static tracks) is :mod:`ellipsoid_perception.association`.
 """
 from __future__ import annotations
 
@@ -48,7 +49,7 @@ import math
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                               reidentify, shared_costs)
+                                              shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -287,11 +288,8 @@ class Tracker:
                                 self.config.match_gate, self.config.overlap_min_share)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
-        if overlap is not None and self.config.association.reid_gap_m > 0.0:
-            wide = self._point_overlap(point_sets, self.config.association.reid_gap_m)
-            pairs += reidentify(wide, pairs, self.config.overlap_min_share)
-        return pairs, overlap
+        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
+                overlap)
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
                    matched_meas: set[int]) -> set[int]:
@@ -326,18 +324,17 @@ class Tracker:
         dt = self._now - track.measured_stamp
         return track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
 
-    def _point_overlap(self, point_sets: list[np.ndarray | None],
-                       radius_m: float | None = None) -> np.ndarray:
+    def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
         """
         Share of each measurement's points near each track's last points, (T, M) in [0, 1].
 
         The last points are moved by the track's predicted displacement first; "near" is
-        within ``radius_m`` (None: ``registration_gate_m``). A laser's ellipse of the same surface may change its
+        within ``registration_gate_m``. A laser's ellipse of the same surface may change its
         size and centre a lot from frame to frame (the clustering splits a wall differently,
         the visible part grows), but its points lie where the track's were: such a pair is
         matched however far apart the feature vectors are.
         """
-        gate = self.config.registration_gate_m if radius_m is None else radius_m
+        gate = self.config.registration_gate_m
         sizes = [0 if p is None else p.shape[0] for p in point_sets]
         overlap = np.zeros((len(self._tracks), len(point_sets)))
         if not any(sizes):

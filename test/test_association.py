@@ -3,10 +3,9 @@ Association refinements of a laser's tracks (issue 16, ``tracker.association``).
 
 Classified on ``bench tracking`` frames (sim lidar, perception_lidar.yaml): a mover passing
 a wall piece it hid took the piece's id when both tracks' points held the piece (a tie at
-cost 0), a wall hidden behind a passing obstacle for longer than ``max_coast_s`` came back
-under a new id, and a piece that reappeared a little beyond the registration gate with a new
-shape started a new track. ``fit_weight``, ``static_coast_s`` and ``reid_gap_m`` address
-them; each test fails with its field at the default (off).
+cost 0), and a wall hidden behind a passing obstacle for longer than ``max_coast_s`` came
+back under a new id. ``fit_weight`` and ``static_coast_s`` address them; each test fails with
+its field at the default (off).
 """
 from __future__ import annotations
 
@@ -97,29 +96,3 @@ def test_static_coast_does_not_keep_a_mover():
         _step(tracker, index, [])
     ids |= set(_step(tracker, 50, [bar + np.array([2.5, 0.0])]))
     assert len(ids) == 2
-
-
-def _turned_piece(tracker: Tracker) -> set[int]:
-    """
-    Return the ids of a 2 m bar whose visible piece turns into a short one across its end.
-
-    The new piece's features are beyond match_gate (centre, size and angle changed: 2.2) and
-    its points beyond the registration gate of the old ones (0.32 m), half within 0.5 m.
-    """
-    old = _segment(0.0, 0.0, 2.0, 0.0, 41)
-    new = _segment(2.3, 0.1, 2.3, 0.7, 13)
-    ids = set(_step(tracker, 0, [old])) | set(_step(tracker, 1, [old]))
-    return ids | set(_step(tracker, 2, [new]))
-
-
-@pytest.mark.parametrize('reid_gap_m, expected_ids', [(0.0, 2), (0.5, 1)])
-def test_a_left_over_piece_near_a_left_over_track_continues_it(reid_gap_m, expected_ids):
-    assert len(_turned_piece(_tracker(reid_gap_m=reid_gap_m))) == expected_ids
-
-
-def test_reidentification_does_not_reach_past_its_gap():
-    tracker = _tracker(reid_gap_m=0.5)
-    old = _segment(0.0, 0.0, 2.0, 0.0, 41)
-    far = _segment(2.6, 0.1, 2.6, 0.7, 13)                 # 0.6 m from the old points
-    ids = set(_step(tracker, 0, [old])) | set(_step(tracker, 1, [old]))
-    assert len(ids | set(_step(tracker, 2, [far]))) == 2
