@@ -14,15 +14,16 @@ both off by default (``config/perception.yaml`` unchanged), measured on ``bench 
   Only such contested measurements (:func:`contested`): added to every sharing pair, the fit
   flipped close calls of one track between the two legs of a 5 m/s L at 5 Hz (both legs held
   by its points) and doubled the maps' v RMSE there.
-- **Static coast** (``static_coast_s``): a slow established track (the beams' evidence zeroes a
-  static obstacle's velocity) may be hidden for longer than ``max_coast_s`` and still be found
-  where it was: a wall behind a passing obstacle for 1.2-2 s lost its id and came back new.
-  Its prediction does not move, so coasting it longer cannot drag it onto something else.
+- **Static coast** (``static_coast_s``): a track the beams' evidence held static at its last
+  measurement (:mod:`ellipsoid_perception.occupancy`) may be hidden for longer than
+  ``max_coast_s`` and still be found where it was: a wall behind a passing obstacle for
+  1.2-2 s lost its id and came back new. Its prediction does not move. By speed instead
+  (slower than 0.3 m/s), a plus spinning in place coasted too and came back with a stale omega
+  (random 5 Hz omega RMSE 0.65 -> 0.79 rad/s, extra tracks per frame 0.34 -> 0.43).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
-import math
 
 from ellipsoid_common.config_io import describe
 from ellipsoid_perception.nearest import NearestPoints
@@ -42,14 +43,9 @@ class AssociationConfig:
              'of that measurement (a tie at cost 0): the one it lies on wins; 0 = off',
         low=0.0, high=100.0)
     static_coast_s: float = describe(
-        0.0, 'Keep an unseen track this long [s] (longer than max_coast_s) when it is slower '
-             'than static_coast_max_speed and was matched at least static_coast_min_age '
-             'frames: a static obstacle hidden behind a passing one is found where it was; '
-             '0 = off', low=0.0, high=60.0)
-    static_coast_max_speed: float = describe(
-        0.3, 'Fastest filtered speed [m/s] of a track that static_coast_s keeps', low=0.0)
-    static_coast_min_age: int = describe(
-        5, 'Fewest frames matched of a track that static_coast_s keeps', low=1, high=1000)
+        0.0, "Keep an unseen track this long [s] (past max_coast_s) when the beams' evidence "
+             'held it static at its last measurement (evidence.enabled): a static obstacle '
+             'hidden behind a passing one is found where it was; 0 = off', low=0.0, high=60.0)
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
@@ -99,10 +95,11 @@ def point_fit(carried: list[np.ndarray | None], point_sets: list[np.ndarray | No
     return fit
 
 
-def keeps_static(vx: float, vy: float, age: int, unseen_s: float,
-                 config: AssociationConfig) -> bool:
-    """Tell whether ``static_coast_s`` keeps an unseen track (slow, established, not too long)."""
-    if config.static_coast_s <= 0.0 or age < config.static_coast_min_age:
-        return False
-    slow = math.hypot(vx, vy) <= config.static_coast_max_speed
-    return slow and unseen_s <= config.static_coast_s
+def keeps_static(static: bool, unseen_s: float, config: AssociationConfig) -> bool:
+    """
+    Tell whether ``static_coast_s`` keeps an unseen track.
+
+    :param static: the beams' evidence held the track static at its last measurement.
+    :param unseen_s: time since that measurement [s].
+    """
+    return static and config.static_coast_s > 0.0 and unseen_s <= config.static_coast_s

@@ -86,6 +86,7 @@ class _TrackState:
     measured_stamp: float = 0.0        # stamp of the last measurement [s]
     registered_stamp: float = 0.0      # stamp of the last registered displacement [s]
     fragment: bool = False             # born as a piece of a tracked obstacle (_fragments)
+    static_stamp: float = -math.inf    # last stamp the beams' evidence held it static [s]
 
     def predicted_features(self) -> np.ndarray:
         """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
@@ -189,6 +190,7 @@ class Tracker:
             kf = track.kf
             if zero:
                 kf.x[3:5] = 0.0
+                track.static_stamp = self._now
             kf.P[3:5, :] = 0.0
             kf.P[:, 3:5] = 0.0
             kf.P[3:5, 3:5] = np.eye(2) * velocity_std ** 2
@@ -227,7 +229,7 @@ class Tracker:
             return True
         unseen_s = self._now - track.measured_stamp
         return unseen_s <= self.config.max_coast_s or keeps_static(
-            track.kf.x[3], track.kf.x[4], track.age, unseen_s, self.config.association)
+            track.static_stamp >= track.measured_stamp, unseen_s, self.config.association)
 
     def _reset_reacquired(self, matched: list[_TrackState]) -> None:
         """

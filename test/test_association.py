@@ -69,21 +69,35 @@ def test_point_fit_gives_the_piece_back_to_the_track_it_lies_on():
     assert owner == wall_id
 
 
-def _hidden_wall(tracker: Tracker, hidden_frames: int) -> set[int]:
-    """Return the ids a static wall piece had, seen 10 frames, hidden, seen 5 frames."""
-    wall = _segment(2.0, 1.0, 3.0, 1.0, 21)
+def _hidden(tracker: Tracker, points: np.ndarray, held_static: bool) -> set[int]:
+    """
+    Return the ids of ``points`` seen 10 frames, hidden 2 s (40 frames), seen 5 frames.
+
+    With ``held_static`` the tracks are held static after every seen frame, as the beams'
+    evidence does (``StaticEvidence.apply``).
+    """
     ids: set[int] = set()
-    frames = [[wall]] * 10 + [[]] * hidden_frames + [[wall]] * 5
+    frames = [[points]] * 10 + [[]] * 40 + [[points]] * 5
     for index, sets in enumerate(frames):
-        ids |= set(_step(tracker, index, sets))
+        seen = _step(tracker, index, sets)
+        if held_static and seen:
+            tracker.set_velocity_uncertainty(sorted(seen), 0.05, zero=True)
+        ids |= set(seen)
     return ids
+
+
+WALL = _segment(2.0, 1.0, 3.0, 1.0, 21)
 
 
 @pytest.mark.parametrize('static_coast_s, expected_ids', [(0.0, 2), (3.0, 1)])
 def test_a_static_track_hidden_for_two_seconds_keeps_its_id_with_static_coast(
         static_coast_s, expected_ids):
-    ids = _hidden_wall(_tracker(static_coast_s=static_coast_s), hidden_frames=40)  # 2 s
+    ids = _hidden(_tracker(static_coast_s=static_coast_s), WALL, held_static=True)
     assert len(ids) == expected_ids
+
+
+def test_static_coast_keeps_only_what_the_evidence_held_static():
+    assert len(_hidden(_tracker(static_coast_s=3.0), WALL, held_static=False)) == 2
 
 
 def test_static_coast_does_not_keep_a_mover():
