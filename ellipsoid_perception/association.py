@@ -17,9 +17,10 @@ both off by default (``config/perception.yaml`` unchanged), measured on ``bench 
 - **Static coast** (``static_coast_s``): a track the beams' evidence held static at its last
   measurement (:mod:`ellipsoid_perception.occupancy`) may be hidden for longer than
   ``max_coast_s`` and still be found where it was: a wall behind a passing obstacle for
-  1.2-2 s lost its id and came back new. Its prediction does not move. By speed instead
-  (slower than 0.3 m/s), a plus spinning in place coasted too and came back with a stale omega
-  (random 5 Hz omega RMSE 0.65 -> 0.79 rad/s, extra tracks per frame 0.34 -> 0.43).
+  1.2-2 s lost its id and came back new. Its prediction does not move. Keyed on speed
+  instead (slower than 0.3 m/s for 5 frames) it kept more ids but raised the random 5 Hz
+  omega RMSE 0.65 -> 0.79 rad/s and extra tracks per frame 0.34 -> 0.43 (not analysed; a
+  plus spinning in place is slow by translation and would coast with its omega).
 """
 from __future__ import annotations
 
