@@ -154,6 +154,10 @@ perception_node:
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
       reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
                                     # its velocity afresh (it may be on another obstacle now)
+      # tracker.association (fit_weight, static_coast_s: ellipsoid_perception/association.py)
+      # stays off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
+      # per 100 frames random 0.96 -> 0.95 / 2.76 -> 2.71 (20 / 5 Hz), maps unchanged; most
+      # switches are new pieces of an object the segmentation cut (docs/design.md section 9).
     # Static/dynamic evidence from the beams (ellipsoid_perception/occupancy.py): a log-odds
     # grid in the fixed frame carved along each beam; a track on cells occupied without a
     # break for static_after_s (2 s, longer than a person's pause) is static: velocity 0

@@ -18,9 +18,10 @@ both off by default (``config/perception.yaml`` unchanged), measured on ``bench 
   measurement (:mod:`ellipsoid_perception.occupancy`) may be hidden for longer than
   ``max_coast_s`` and still be found where it was: a wall behind a passing obstacle for
   1.2-2 s lost its id and came back new. Its prediction does not move. Keyed on speed
-  instead (slower than 0.3 m/s for 5 frames) it kept more ids but raised the random 5 Hz
-  omega RMSE 0.65 -> 0.79 rad/s and extra tracks per frame 0.34 -> 0.43 (not analysed; a
-  plus spinning in place is slow by translation and would coast with its omega).
+  instead (slower than 0.3 m/s for 5 frames; also with |omega| <= 0.3 rad/s, the same) it
+  kept more ids (random seeds 0-5, 20 Hz switches per part per 100 frames 0.98 -> 0.83) but
+  raised the 5 Hz omega RMSE 0.65 -> 0.79 rad/s and extra tracks per frame 0.34 -> 0.43
+  (not analysed).
 """
 from __future__ import annotations
 
