@@ -37,7 +37,8 @@ one matched again after ``reacquire_missed`` frames unseen gets a new track's ve
 (it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
 an obstacle already tracked is published once matched that many frames. A track faster than
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
-prediction rather than rest (:meth:`Tracker._weak_prior`).
+prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit
+tie-break, longer coast of static tracks) is :mod:`ellipsoid_perception.association`.
 """
 from __future__ import annotations
 
@@ -47,6 +48,8 @@ import math
 
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
+from ellipsoid_perception.association import (contested, keeps_static, point_fit,
+                                              shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -83,6 +86,7 @@ class _TrackState:
     measured_stamp: float = 0.0        # stamp of the last measurement [s]
     registered_stamp: float = 0.0      # stamp of the last registered displacement [s]
     fragment: bool = False             # born as a piece of a tracked obstacle (_fragments)
+    static_stamp: float = -math.inf    # last stamp the beams' evidence held it static [s]
 
     def predicted_features(self) -> np.ndarray:
         """``[xc, yc, r1, r2, theta]`` of the (already predicted) filter state."""
@@ -186,6 +190,7 @@ class Tracker:
             kf = track.kf
             if zero:
                 kf.x[3:5] = 0.0
+                track.static_stamp = self._now
             kf.P[3:5, :] = 0.0
             kf.P[:, 3:5] = 0.0
             kf.P[3:5, 3:5] = np.eye(2) * velocity_std ** 2
@@ -222,7 +227,9 @@ class Tracker:
         """
         if track.missed <= self.config.max_missed_frames:
             return True
-        return self._now - track.measured_stamp <= self.config.max_coast_s
+        unseen_s = self._now - track.measured_stamp
+        return unseen_s <= self.config.max_coast_s or keeps_static(
+            track.static_stamp >= track.measured_stamp, unseen_s, self.config.association)
 
     def _reset_reacquired(self, matched: list[_TrackState]) -> None:
         """
@@ -279,9 +286,8 @@ class Tracker:
         overlap = None
         if point_sets is not None and any(p is not None for p in point_sets):
             overlap = self._point_overlap(point_sets)
-            shared = overlap >= self.config.overlap_min_share
-            cost = np.where(shared, (1.0 - overlap) * np.minimum(cost, self.config.match_gate),
-                            cost)
+            cost = shared_costs(cost, overlap, self._point_fit(point_sets, overlap),
+                                self.config.match_gate, self.config.overlap_min_share)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
         return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
@@ -305,6 +311,21 @@ class Tracker:
         shared = overlap[rows] >= self.config.overlap_min_share       # (matched T, M)
         return {m for m in np.flatnonzero(shared.any(axis=0)) if m not in matched_meas}
 
+    def _point_fit(self, point_sets: list[np.ndarray | None], overlap: np.ndarray
+                   ) -> np.ndarray | None:
+        """Weighted point fit of the sharing pairs (``association.fit_weight``; None: off)."""
+        cfg = self.config
+        if cfg.association.fit_weight <= 0.0:
+            return None
+        carried = [None if t.points is None else self._carried_points(t) for t in self._tracks]
+        return point_fit(carried, point_sets, contested(overlap), cfg.registration_gate_m,
+                         cfg.association.fit_weight)
+
+    def _carried_points(self, track: _TrackState) -> np.ndarray:
+        """Return the track's last points moved by its predicted velocity to this frame [m]."""
+        dt = self._now - track.measured_stamp
+        return track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
+
     def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
         """
         Share of each measurement's points near each track's last points, (T, M) in [0, 1].
@@ -326,8 +347,7 @@ class Tracker:
         for row, track in enumerate(self._tracks):
             if track.points is None or track.points.shape[0] == 0:
                 continue
-            dt = self._now - track.measured_stamp
-            moved = track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
+            moved = self._carried_points(track)
             lo, hi = moved.min(axis=0) - gate, moved.max(axis=0) + gate
             near_box = np.all((every >= lo) & (every <= hi), axis=1)
             if not np.any(near_box):
