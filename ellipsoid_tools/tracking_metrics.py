@@ -8,7 +8,8 @@ unlabelled is neither. An object is *seen* in a frame when it has ``MIN_SEEN_POI
 - identity (objects with ``identity``): an object of ``parts`` ellipses (a plus has 2) counts
   as ``parts`` truth units. ``ids_per_part`` = distinct track ids ever matched / parts
   (1 is ideal: fragmentation shows as > 1); ``switches_per_part_100f`` = new ids after the
-  object's first seen frame, per part and 100 seen frames; ``idf1`` over the whole sequence with
+  object's first seen frame, beyond the ``parts`` ids it is owed (a part first seen later
+  starts its own track: no switch), per part and 100 seen frames; ``idf1`` over the whole sequence with
   a one-to-one assignment of track ids to truth units (unit frames = seen frames); and, per
   object, the share of its seen frames covered by its most frequent id and its longest run.
 - velocity (moving objects, tracks aged >= ``MIN_AGE``): RMSE of ``(vx, vy)`` against the rigid
@@ -87,6 +88,17 @@ def _longest_run(flags: list[bool]) -> int:
     return best
 
 
+def new_id_switches(new_ids: int, known_ids: int, parts: int) -> int:
+    """
+    Return how many of an object's ``new_ids`` in a frame are id switches.
+
+    An object of ``parts`` ellipses is owed ``parts`` ids: the first id of a part seen only
+    later (a plus whose second bar was hidden behind the first) starts that part's track and
+    is no switch; every id beyond the object's ``parts`` is one.
+    """
+    return max(0, new_ids - max(0, parts - known_ids))
+
+
 def identity_metrics(sequence: Sequence, matches: list[list[tuple[int, int]]]) -> dict:
     """Return the identity metrics from per-frame ``(track_id, object_id)`` matches."""
     seen: dict[int, list[int]] = defaultdict(list)     # object -> seen frame indices
@@ -112,7 +124,7 @@ def identity_metrics(sequence: Sequence, matches: list[list[tuple[int, int]]]) -
         for rank, index in enumerate(frames):
             ids = per_frame[obj_id].get(index, set())
             if rank > 0:
-                switches += len(ids - known)
+                switches += new_id_switches(len(ids - known), len(known), parts)
             known |= ids
             for track_id in ids:
                 counts[track_id] += 1

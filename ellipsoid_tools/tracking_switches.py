@@ -1,7 +1,8 @@
 """
 Classify every id switch of ``bench tracking``'s sim lidar sequences by its cause.
 
-A switch (``tracking_metrics``) is a new track id on a true object after its first seen frame.
+A switch (``tracking_metrics.new_id_switches``) is a new track id on a true object after its
+first seen frame, beyond the one id owed to each of its ellipse parts.
 Each one is put in one class, from the tracker's state at that frame:
 
 - ``late-first``: the object had no id before (seen, but no ellipse covered it yet);
@@ -25,7 +26,7 @@ from typing import Any
 
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_tools import tracking_bench as tb
-from ellipsoid_tools.tracking_metrics import match_tracks, MIN_SEEN_POINTS
+from ellipsoid_tools.tracking_metrics import match_tracks, MIN_SEEN_POINTS, new_id_switches
 from ellipsoid_tools.tracking_sources import drive_reference, lidar_sequence, Sequence
 import numpy as np
 from sim_world.scenario import load_scenario
@@ -102,7 +103,10 @@ def switch_events(sequence: Sequence, outputs: list, states: list) -> list[dict[
         last_ids: set[int] = set()
         for rank, index in enumerate(frames):
             ids = {t for t, m in per_frame[index].items() if m == obj_id}
-            for new in sorted(ids - known) if rank > 0 else ():
+            fresh = sorted(ids - known) if rank > 0 else []
+            owed = len(fresh) - new_id_switches(len(fresh), len(known),
+                                                 sequence.objects[obj_id].parts)
+            for new in fresh[owed:]:        # a part's first id is owed, no switch
                 events.append({'frame': index, 'object': obj_id, 'new': new,
                                'old': sorted(last_ids),
                                'cause': _cause(ids, known, last_ids, new, obj_id, index,

@@ -141,3 +141,14 @@ def test_a_candidate_config_runs_beside_the_chosen_methods(tmp_path):
     assert 'ours, candidate.yaml (candidate)' in text
     assert tracking_bench.METHOD_LABELS['classic'] in text
     assert tracking_bench.METHOD_LABELS['ours-lidar'] not in text
+
+
+def test_a_later_seen_part_gets_its_own_id_without_a_switch():
+    # a two-part object: the second part's first id (frame 3) is owed, a third id is a switch
+    frames = [_frame(0.1 * k, [(0.0, 0.0)], [1]) for k in range(10)]
+    seq = Sequence('plus', frames, {1: TruthObject(1, static=True, parts=2)})
+    outputs = [[_track(1, 0.0, 0.0)] + ([_track(2, 0.0, 0.0)] if 3 <= k < 6 else [])
+               + ([_track(3, 0.0, 0.0)] if k >= 6 else []) for k in range(10)]
+    m = evaluate(seq, outputs, [1.0] * 10)
+    assert m['counts']['switches'] == 1 and m['counts']['distinct'] == 3
+    assert m['ids_per_part'] == 1.5
