@@ -8,10 +8,13 @@ heading and turn rate too; also on ``/tf`` where tf2_ros is importable, the sens
 ``/sim/ground_truth`` (MarkerArray), ``/sim/obstacle_states`` (self-describing table),
 ``/goal_pose`` (latched), ``/clock`` (``publish_clock``) and the outcome on ``/sim/outcome``
 (latched JSON). Subscriptions (``/cmd_force``, or ``/cmd_vel`` for ``base_type: unicycle``;
-the ready topic) only store into the episode (message checks:
+the ready topic) store into the episode (message checks:
 :mod:`ellipsoid_nav.sim_commands`); a steady timer at ``sensor_rate_hz * real_time_factor``
-(more often in lockstep) ticks it and publishes what the tick returns. Phases, watchdog and
-lockstep live in the episode (:mod:`sim_world.episode`).
+(more often in lockstep) ticks it and publishes what the tick returns. In lockstep an answer
+or a command also ticks it at once, so ``/clock`` is released and the world steps the moment
+the loop allows, not at the timer's next check (up to 5 ms later, twice per frame: ~5 ms of
+a Map-5 demo cycle); the tick is the same one the timer makes, so what is computed does not
+change. Phases, watchdog and lockstep live in the episode (:mod:`sim_world.episode`).
 
 Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
 ``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
@@ -40,15 +43,15 @@ from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import LaserScan, PointCloud2
 from sim_world.config import SimConfig
-from sim_world.episode import (CLOCK, Episode, FRAME, INFO, OUTCOME, Output, REST, STARTED,
-                               WARN_PERIOD_S, WARNING)
+from sim_world.episode import (CLOCK, Episode, FRAME, INFO, OUTCOME, Output, REST, RUNNING,
+                               STARTED, WARN_PERIOD_S, WARNING)
 from sim_world.scenario import load_scenario
 from sim_world.world import Observation, OBSTACLE_STATE_FIELDS
 from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
-# Lockstep: timer checks per frame period (answers come any time; stored ones are applied on
-# the next check).
+# Lockstep: timer checks per frame period (answers tick the episode at once; the checks keep
+# the schedule, the timeouts and a step whose slot on the schedule had not come yet).
 LOCKSTEP_CHECKS_PER_FRAME = 10
 
 
@@ -124,11 +127,18 @@ class SimWorldNode(Node):
                                       f'so far): {reason}', throttle_duration_sec=WARN_PERIOD_S)
             return
         self.episode.command(command, stamp_t, time.monotonic())
+        self._tick_in_lockstep()
 
     def _on_ready_message(self, msg: Float64MultiArray) -> None:
         """Store that perception answered a frame (lockstep releases /clock on the timer)."""
         stamp = answer_stamp(msg)
         self.episode.answer(None if stamp is None else stamp - self._epoch_s, time.monotonic())
+        self._tick_in_lockstep()
+
+    def _tick_in_lockstep(self) -> None:
+        """Tick the running lockstep episode now: an answer may release /clock or a step."""
+        if self.episode.gate is not None and self.episode.phase == RUNNING:
+            self._on_timer()
 
     # ------------------------------------------------------------------ timer: publish
     def _connected(self) -> bool:

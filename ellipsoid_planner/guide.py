@@ -31,12 +31,18 @@ import math
 
 from ellipsoid_common.ellipse import ellipse_level
 import numpy as np
-from scipy.sparse import coo_matrix
+from scipy.ndimage import label
+from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 _DIAGONAL = float(np.sqrt(2.0))
-# 8-connected grid moves (row, column) and their lengths [cells]
-_MOVES = ((0, 1, 1.0), (1, 0, 1.0), (1, 1, _DIAGONAL), (1, -1, _DIAGONAL))
+# The 8 grid moves (row, column, length [cells]) in the order each cell's edges are scanned:
+# the neighbours of higher flat index, then those of lower, each ascending: the order scipy's
+# undirected Dijkstra scanned the whole-grid one-way graph the guide first built (its rows, then
+# its transpose's), kept so that even ties between equally short paths meet the same scan.
+_MOVES = ((0, 1, 1.0), (1, -1, _DIAGONAL), (1, 0, 1.0), (1, 1, _DIAGONAL),
+          (-1, -1, _DIAGONAL), (-1, 0, 1.0), (-1, 1, _DIAGONAL), (0, -1, 1.0))
+_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
 
 @dataclass
@@ -73,15 +79,18 @@ def ellipse_values(points: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
     """
     Return the smallest ellipse quadratic form over ``ellipses`` per point (< 1: inside one).
 
+    All ellipses at once (an (n, m) table): one numpy pass instead of one per ellipse, the
+    straight-line test of every solve.
+
     :param points: (n, 2) [m].
     :param ellipses: (m, 5) rows ``(cx, cy, r1, r2, theta)`` (minor, major, angle of r2)
         [m, rad].
     """
-    values = np.full(len(points), np.inf)
-    for cx, cy, r1, r2, theta in ellipses:
-        q = ellipse_level(points[:, 0], points[:, 1], cx, cy, r1, r2, theta)
-        values = np.minimum(values, q)
-    return values
+    if len(ellipses) == 0:
+        return np.full(len(points), np.inf)
+    cx, cy, r1, r2, theta = (column[None, :] for column in np.asarray(ellipses).T)
+    levels = ellipse_level(points[:, 0:1], points[:, 1:2], cx, cy, r1, r2, theta)   # (n, m)
+    return levels.min(axis=1)
 
 
 def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarray:
@@ -90,22 +99,24 @@ def free_cells(xs: np.ndarray, ys: np.ndarray, ellipses: np.ndarray) -> np.ndarr
 
     The same test as ``ellipse_values(centres) >= 1``, but each ellipse is evaluated only on
     the cells of its axis-aligned bounding box (a cell outside it cannot be inside), which for
-    the long thin walls of a map is a small share of the grid.
+    the long thin walls of a map is a small share of the grid; the boxes of all ellipses are
+    found in one numpy pass.
 
     :param xs: cell centre x coordinates, increasing [m].
     :param ys: cell centre y coordinates, increasing [m].
     :param ellipses: (m, 5) rows ``(cx, cy, r1, r2, theta)`` [m, rad].
     """
     free = np.ones((len(xs), len(ys)), dtype=bool)
-    for cx, cy, r1, r2, theta in ellipses:
-        c, s = np.cos(theta), np.sin(theta)
-        half_x, half_y = np.hypot(r2 * c, r1 * s), np.hypot(r2 * s, r1 * c)   # [m]
-        i0, i1 = np.searchsorted(xs, (cx - half_x, cx + half_x), side='left')
-        j0, j1 = np.searchsorted(ys, (cy - half_y, cy + half_y), side='left')
-        i1, j1 = min(i1 + 1, len(xs)), min(j1 + 1, len(ys))
-        if i0 >= i1 or j0 >= j1:
-            continue
-        q = ellipse_level(xs[i0:i1, None], ys[None, j0:j1], cx, cy, r1, r2, theta)
+    ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
+    cx, cy, r1, r2, theta = ellipses.T
+    c, s = np.cos(theta), np.sin(theta)
+    half_x, half_y = np.hypot(r2 * c, r1 * s), np.hypot(r2 * s, r1 * c)   # [m]
+    i0s, i1s = np.searchsorted(xs, (cx - half_x, cx + half_x), side='left')
+    j0s, j1s = np.searchsorted(ys, (cy - half_y, cy + half_y), side='left')
+    i1s, j1s = np.minimum(i1s + 1, len(xs)), np.minimum(j1s + 1, len(ys))
+    for k in np.flatnonzero((i0s < i1s) & (j0s < j1s)):
+        i0, i1, j0, j1 = i0s[k], i1s[k], j0s[k], j1s[k]
+        q = ellipse_level(xs[i0:i1, None], ys[None, j0:j1], *ellipses[k])
         free[i0:i1, j0:j1] &= q >= 1.0
     return free
 
@@ -182,30 +193,63 @@ def _cell(point: np.ndarray, low: np.ndarray, resolution: float, shape: np.ndarr
     return int(index[0] * shape[1] + index[1])
 
 
-def _span(step: int, n: int) -> tuple[slice, slice]:
-    """Return the slices of the cells and of their neighbours ``step`` (in ±1, 0) cells on."""
-    if step >= 0:
-        return slice(0, n - step), slice(step, n)
-    return slice(-step, n), slice(0, n + step)
+def _goal_component(free: np.ndarray, source: int) -> np.ndarray:
+    """
+    Return the (nx, ny) mask of the free cells 8-connected to cell ``source`` (flat index).
+
+    Dijkstra from the goal reaches these cells only, so the graph is built on them alone: on
+    Map-5 about a third of the grid (the room between the walls).
+    """
+    labels, _ = label(free, structure=_EIGHT_CONNECTED)
+    return labels == labels.flat[source]
+
+
+def _component_graph(component: np.ndarray, resolution: float
+                     ) -> tuple[csr_matrix, np.ndarray]:
+    """
+    Return the 8-connected graph of the ``component`` cells and their flat indices (m,).
+
+    Row and column ``k`` of the graph is the ``k``-th component cell in flat order; every
+    edge appears in both directions (a directed graph that is symmetric), in :data:`_MOVES`
+    order within a row. Edge lengths are in metres. Every row has 8 entries: a move off the
+    component is a self loop, which Dijkstra never relaxes (a node's edges are scanned after it
+    is settled), so no edge has to be masked out and the rows need no counting.
+    """
+    nx, ny = component.shape
+    count = int(np.count_nonzero(component))
+    own = np.arange(count, dtype=np.int32)
+    number = np.full((nx + 2, ny + 2), -1, dtype=np.int32)     # a border of no-cells round it
+    number[1:-1, 1:-1][component] = own
+    neighbour = np.empty((count, len(_MOVES)), dtype=np.int32)
+    for k, (di, dj, _) in enumerate(_MOVES):
+        neighbour[:, k] = number[1 + di:nx + 1 + di, 1 + dj:ny + 1 + dj][component]
+    np.copyto(neighbour, own[:, None], where=neighbour < 0)
+    lengths = resolution * np.array([length for _, _, length in _MOVES])    # [m]
+    indptr = np.arange(0, len(_MOVES) * count + 1, len(_MOVES), dtype=np.int32)
+    graph = csr_matrix((np.tile(lengths, count), neighbour.ravel(), indptr), shape=(count, count))
+    return graph, np.flatnonzero(component)
 
 
 def _dijkstra(free: np.ndarray, source: int, resolution: float
               ) -> tuple[np.ndarray, np.ndarray]:
-    """Return cost to go [m] and predecessor of every cell of an 8-connected free grid."""
-    nx, ny = free.shape
-    index = np.arange(nx * ny).reshape(nx, ny)
-    rows, cols, weights = [], [], []
-    for di, dj, length in _MOVES:
-        (ia, ib), (ja, jb) = _span(di, nx), _span(dj, ny)
-        both = free[ia, ja] & free[ib, jb]
-        rows.append(index[ia, ja][both])
-        cols.append(index[ib, jb][both])
-        weights.append(np.full(int(both.sum()), length * resolution))
-    r, c, w = np.concatenate(rows), np.concatenate(cols), np.concatenate(weights)
-    graph = coo_matrix((w, (r, c)), shape=(nx * ny, nx * ny)).tocsr()
-    cost, predecessors = dijkstra(graph, directed=False, indices=source,
+    """
+    Return cost to go [m] and predecessor of every cell of an 8-connected free grid.
+
+    Cells the source does not reach have cost ``inf`` and predecessor -9999 (scipy's mark).
+    The search runs on the source's component only (:func:`_goal_component`); built per call
+    this way it is several times cheaper than a graph of the whole grid, with the same edges
+    scanned in the same order, so the same costs and predecessors.
+    """
+    graph, cells = _component_graph(_goal_component(free, source), resolution)
+    start = int(np.searchsorted(cells, source))
+    cost, predecessors = dijkstra(graph, directed=True, indices=start,
                                   return_predecessors=True)
-    return cost, predecessors
+    cost_to_go = np.full(free.size, np.inf)
+    cost_to_go[cells] = cost
+    previous = np.full(free.size, -9999, dtype=np.int64)
+    reached = predecessors >= 0
+    previous[cells[reached]] = cells[predecessors[reached]]
+    return cost_to_go, previous
 
 
 def carrot(path: np.ndarray, lookahead: float) -> tuple[np.ndarray, float]:
