@@ -47,6 +47,7 @@ import tempfile
 import time
 from typing import Any
 
+from ellipsoid_tools.demo_cycle import cycle_summary
 from ellipsoid_tools.demo_frames import (perception_frame_parameters, perception_input,
                                          perception_params_name, resolve_sensing, ROBOT_FRAME,
                                          sim_frame_parameters, write_perception_params)
@@ -274,7 +275,7 @@ def _gate_topics(options: DemoOptions) -> tuple[str, ...]:
 
 def _read_bag(result: DemoResult, options: DemoOptions, bag_path: Path) -> None:
     """
-    Fill in what the recorded bag says: loop timing, the nodes' last ``/diagnostics``, a PNG.
+    Fill in what the bag says: loop timing, cycle stages, the last ``/diagnostics``, a PNG.
 
     The bag's last statuses are the latest of the run (the recorder stops last); a bag that
     did not record ``/diagnostics`` keeps what the watcher received.
@@ -282,6 +283,8 @@ def _read_bag(result: DemoResult, options: DemoOptions, bag_path: Path) -> None:
     try:
         input_topic = perception_input(_perception_params_file(options)).topic
         result.loop_timing = loop_timing(bag_path, input_topic).summary()
+        if options.lockstep:
+            result.cycle = cycle_summary(bag_path, input_topic)
         diagnostics = last_diagnostics(bag_path)
         result.perception_diag = diagnostics.get('perception', result.perception_diag)
         result.planner_diag = diagnostics.get('planner', result.planner_diag)

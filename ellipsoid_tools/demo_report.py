@@ -30,6 +30,7 @@ class DemoResult:
     exit_codes: dict[str, int | None] = field(default_factory=dict)
     log_dir: Path | None = None
     loop_timing: str = ''       # run_measurements.LoopTiming.summary() of the recorded run
+    cycle: str = ''             # demo_cycle.cycle_summary(): where a lockstep cycle went
     perception_config: str = ''  # the perception parameter file in config/ the run used
     planner_config: str = ''     # the planner parameter file the run used
     input_kind: str = 'clouds'   # what perception answered: 'clouds' or 'scans' (its input)
@@ -90,6 +91,8 @@ def _outcome_lines(result: DemoResult) -> list[str]:
         lines.append(f'  loop: {loop}')
     if result.loop_timing:
         lines.append(f'  loop in the bag: {result.loop_timing}')
+    if result.cycle:
+        lines.append(f'  cycle in the bag: {result.cycle}')
     extra = {k: v for k, v in o.items() if k not in ('status',)}
     if extra:
         lines.append(f'  sim outcome: {json.dumps(extra, default=str)}')
