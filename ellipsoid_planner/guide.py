@@ -153,8 +153,11 @@ def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolut
     free = free_cells(xs, ys, ellipses).ravel()
     goal_cell = _cell(goal, low, resolution, shape)
     free[goal_cell] = True
-    cost_to_go, predecessors = _dijkstra(free.reshape(shape), goal_cell, resolution)
+    component = _goal_component(free.reshape(shape), goal_cell)
     near, near_distance = _cells_near(start, xs, ys, max(escape_radius, resolution))
+    if not component.flat[near].any():      # walled off from the goal: no search needed
+        return None
+    cost_to_go, predecessors = _dijkstra(component, goal_cell, resolution)
     total = cost_to_go[near] + near_distance
     if near.size == 0 or not np.isfinite(total).any():
         return None
@@ -230,23 +233,24 @@ def _component_graph(component: np.ndarray, resolution: float
     return graph, np.flatnonzero(component)
 
 
-def _dijkstra(free: np.ndarray, source: int, resolution: float
+def _dijkstra(component: np.ndarray, source: int, resolution: float
               ) -> tuple[np.ndarray, np.ndarray]:
     """
-    Return cost to go [m] and predecessor of every cell of an 8-connected free grid.
+    Return cost to go [m] and predecessor of every cell of the grid, from cell ``source``.
 
-    Cells the source does not reach have cost ``inf`` and predecessor -9999 (scipy's mark).
-    The search runs on the source's component only (:func:`_goal_component`); built per call
-    this way it is several times cheaper than a graph of the whole grid, with the same edges
-    scanned in the same order, so the same costs and predecessors.
+    ``component`` is the (nx, ny) mask of the free cells 8-connected to ``source``
+    (:func:`_goal_component`); the others have cost ``inf`` and predecessor -9999 (scipy's
+    mark). Searching the component alone, built per call as :func:`_component_graph` does, is
+    several times cheaper than a graph of the whole grid, with the same edges scanned in the
+    same order, so the same costs and predecessors.
     """
-    graph, cells = _component_graph(_goal_component(free, source), resolution)
+    graph, cells = _component_graph(component, resolution)
     start = int(np.searchsorted(cells, source))
     cost, predecessors = dijkstra(graph, directed=True, indices=start,
                                   return_predecessors=True)
-    cost_to_go = np.full(free.size, np.inf)
+    cost_to_go = np.full(component.size, np.inf)
     cost_to_go[cells] = cost
-    previous = np.full(free.size, -9999, dtype=np.int64)
+    previous = np.full(component.size, -9999, dtype=np.int64)
     reached = predecessors >= 0
     previous[cells[reached]] = cells[predecessors[reached]]
     return cost_to_go, previous

@@ -8,7 +8,8 @@ first implementation, so these tests say the new search finds the same costs and
 Map-5), random ellipses, a goal walled in.
 """
 from ellipsoid_common.ellipse import ellipse_level
-from ellipsoid_planner.guide import _dijkstra, ellipse_values, free_cells, guide_goal
+from ellipsoid_planner.guide import (_dijkstra, _goal_component, ellipse_values, free_cells,
+                                     guide_goal)
 import numpy as np
 from numpy.testing import assert_allclose
 import pytest
@@ -71,7 +72,7 @@ def test_the_component_search_finds_what_the_whole_grid_search_found(ellipses, l
     source = int(np.argmin(np.abs(xs - goal[0]))) * len(ys) + int(np.argmin(np.abs(ys - goal[1])))
     free.flat[source] = True          # the guide frees the goal cell
     expected_cost, expected_previous = _whole_grid_dijkstra(free, source, 0.1)
-    cost, previous = _dijkstra(free, source, 0.1)
+    cost, previous = _dijkstra(_goal_component(free, source), source, 0.1)
     reached = np.isfinite(expected_cost)
     assert 0 < reached.sum() < free.size           # a real search, and some cells not reached
     assert np.array_equal(np.isfinite(cost), reached)
