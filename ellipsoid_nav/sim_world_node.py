@@ -12,9 +12,9 @@ the ready topic) store into the episode (message checks:
 :mod:`ellipsoid_nav.sim_commands`); a steady timer at ``sensor_rate_hz * real_time_factor``
 (more often in lockstep) ticks it and publishes what the tick returns. In lockstep an answer
 or a command also ticks it at once, so ``/clock`` is released and the world steps the moment
-the loop allows, not at the timer's next check (up to 5 ms later, twice per frame: ~5 ms of
-a Map-5 demo cycle); the tick is the same one the timer makes, so what is computed does not
-change. Phases, watchdog and lockstep live in the episode (:mod:`sim_world.episode`).
+the loop allows, not at the timer's next check (up to 5 ms later, twice per frame, when it
+checked 10 times per period; now twice); the tick is the same one the timer makes, so what is
+computed does not change. Phases, watchdog and lockstep live in the episode (:mod:`sim_world.episode`).
 
 Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
 ``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
@@ -50,9 +50,12 @@ from sim_world.world import Observation, OBSTACLE_STATE_FIELDS
 from std_msgs.msg import Float64MultiArray, String
 from visualization_msgs.msg import MarkerArray
 
-# Lockstep: timer checks per frame period (answers tick the episode at once; the checks keep
-# the schedule, the timeouts and a step whose slot on the schedule had not come yet).
-LOCKSTEP_CHECKS_PER_FRAME = 10
+# Lockstep: timer checks per frame period. Answers tick the episode at once; the checks keep the
+# timeouts and take a step whose slot on the schedule had not come when it was answered (then
+# up to half a period late, the same offset every frame, so the rate stays). Each check is an
+# executor wake-up: 10 per period cost the sim ~20 ms CPU per frame on a loaded 2-core machine
+# (a 180 ms demo cycle, 37 checks), CPU that perception and the planner wait for.
+LOCKSTEP_CHECKS_PER_FRAME = 2
 
 
 # ----------------------------------------------------------------------------- node
