@@ -14,7 +14,8 @@ the ready topic) store into the episode (message checks:
 or a command also ticks it at once, so ``/clock`` is released and the world steps the moment
 the loop allows, not at the timer's next check (up to 5 ms later, twice per frame, when it
 checked 10 times per period; now twice); the tick is the same one the timer makes, so what is
-computed does not change. Phases, watchdog and lockstep live in the episode (:mod:`sim_world.episode`).
+computed does not change. Phases, watchdog and lockstep live in the episode
+(:mod:`sim_world.episode`).
 
 Stamps are exact sim times: ``t`` itself with ``publish_clock`` (run the others with
 ``use_sim_time``), otherwise the wall time the episode started plus ``t``, so stamp differences
