@@ -9,8 +9,9 @@ unlabelled is neither. An object is *seen* in a frame when it has ``MIN_SEEN_POI
   as ``parts`` truth units. ``ids_per_part`` = distinct track ids ever matched / parts
   (1 is ideal: fragmentation shows as > 1); ``switches_per_part_100f`` = new ids after the
   object's first seen frame, beyond the ``parts`` ids it is owed (a part first seen later
-  starts its own track: no switch), per part and 100 seen frames; ``idf1`` over the whole sequence with
-  a one-to-one assignment of track ids to truth units (unit frames = seen frames); and, per
+  starts its own track: no switch), per part and 100 seen frames; ``idf1`` over the whole
+  sequence with a one-to-one assignment of track ids to truth units (unit frames = seen
+  frames); and, per
   object, the share of its seen frames covered by its most frequent id and its longest run.
 - velocity (moving objects, tracks aged >= ``MIN_AGE``): RMSE of ``(vx, vy)`` against the rigid
   velocity at the ellipse centre (``closed_loop.rigid_velocity_at``) and of omega.

@@ -104,8 +104,8 @@ def switch_events(sequence: Sequence, outputs: list, states: list) -> list[dict[
         for rank, index in enumerate(frames):
             ids = {t for t, m in per_frame[index].items() if m == obj_id}
             fresh = sorted(ids - known) if rank > 0 else []
-            owed = len(fresh) - new_id_switches(len(fresh), len(known),
-                                                 sequence.objects[obj_id].parts)
+            parts = sequence.objects[obj_id].parts
+            owed = len(fresh) - new_id_switches(len(fresh), len(known), parts)
             for new in fresh[owed:]:        # a part's first id is owed, no switch
                 events.append({'frame': index, 'object': obj_id, 'new': new,
                                'old': sorted(last_ids),
