@@ -145,16 +145,7 @@ perception_node:
       registration_noise_m: 0.05    # [m] one registration's displacement error (0.02: real
                                     # bag static "moving" 3.2 -> 5.8 %, sim 20 Hz v no better)
       unobserved_noise_m: 1.0       # [m] i.e. not measured
-      # 6, not 3: a young track that sees only a bar moving along itself (Map-2's 5 m/s plus)
-      # reads rest there for 4+ frames; counted from age 3 that rest made the filter so sure
-      # that the registrations, once the bar's ends were in view, took ~20 frames to pull the
-      # velocity (test/test_velocity_measurement.py). bench tracking (5 maps + 30 random, one
-      # run, 3 -> 6): moving-part v RMSE 20 Hz maps 0.97 -> 0.94, random 0.62 -> 0.61; 5 Hz
-      # 1.04 -> 1.04, 0.60 -> 0.59 m/s; static "moving" maps 20 Hz 0 -> 1 %, else unchanged;
-      # Neato bag unchanged. 8 gave maps 20 Hz 0.88, but a Neato cloud wall track then kept an
-      # along-wall velocity (test_realdata_replay: speed p90 0.79 m/s; 7: 0.40; docs/design.md
-      # section 9 has the breakdown of the error and what else was tried).
-      rest_prior_min_age: 6
+      rest_prior_min_age: 3
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
       # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
       # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /

@@ -132,10 +132,7 @@ def test_fast_default_on_lidar_random_1010_hits_a_corner_the_beams_reached_late(
     0.65 m gap beside it at that speed (outrunning the sensor). ``contact == 'in_ellipse'``
     judges the last frame only.
     """
-    # The tracker as it was measured (rest prior from age 3): from age 6 (perception_lidar.yaml)
-    # this unsegmented run happens to reach (1.9 s), the mechanism below is unchanged.
-    result = _episode_1010(dataclasses.replace(
-        UNSEGMENTED, tracker=dataclasses.replace(UNSEGMENTED.tracker, rest_prior_min_age=3)))
+    result = _episode_1010(UNSEGMENTED)
     assert result.status == 'collided', result.summary()
     assert np.hypot(*result.trajectory[-1, 3:5]) > 6.0          # [m/s] at the hit
     hit = result.trajectory[-1, 1:3]

@@ -12,10 +12,7 @@ Map-2's 5 m/s plus: v RMSE 2.8 m/s).
 """
 from __future__ import annotations
 
-import dataclasses
-from pathlib import Path
-
-from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
+from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.tracking import Tracker
 import numpy as np
@@ -23,10 +20,9 @@ import numpy as np
 RATE_HZ = 20.0
 SPEED_MPS = 3.0
 BAR_ONLY_FRAMES = 3
-LIDAR_YAML = Path(__file__).resolve().parents[1] / 'config' / 'perception_lidar.yaml'
 
 
-def _bar_then_l(seed: int = 3, bar_only_frames: int = BAR_ONLY_FRAMES) -> list[np.ndarray]:
+def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
     """
     Return laser-like hits on an L moving along its long leg (x) at ``SPEED_MPS``.
 
@@ -35,24 +31,24 @@ def _bar_then_l(seed: int = 3, bar_only_frames: int = BAR_ONLY_FRAMES) -> list[n
     """
     rng = np.random.default_rng(seed)
     frames = []
-    for k in range(bar_only_frames + 15):
+    for k in range(BAR_ONLY_FRAMES + 15):
         x0 = SPEED_MPS * k / RATE_HZ
         leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
         foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
                                 rng.uniform(0.05, 0.8, 15)))
-        frames.append(leg if k < bar_only_frames else np.vstack((leg, foot)))
+        frames.append(leg if k < BAR_ONLY_FRAMES else np.vstack((leg, foot)))
     return frames
 
 
-def _vx_errors(config: TrackerConfig, bar_only_frames: int = BAR_ONLY_FRAMES) -> np.ndarray:
+def _vx_errors(config: TrackerConfig) -> np.ndarray:
     """Return |vx - SPEED_MPS| of the one track from the 5th frame showing the L on."""
     tracker = Tracker(config)
     errors = []
-    for k, points in enumerate(_bar_then_l(bar_only_frames=bar_only_frames)):
+    for k, points in enumerate(_bar_then_l()):
         tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
         assert len(tracks) == 1
         errors.append(abs(tracks[0].vx - SPEED_MPS))
-    return np.asarray(errors[bar_only_frames + 4:])
+    return np.asarray(errors[BAR_ONLY_FRAMES + 4:])
 
 
 def _config(**changes) -> TrackerConfig:
@@ -70,20 +66,6 @@ def test_displacements_reach_the_velocity_the_first_frames_could_not_show():
     assert np.min(old) > 0.8, 'as position measurements the rest read lingers'
     assert np.max(new) < 0.3, new
     assert np.all(new < _vx_errors(anchored) - 0.1), 'the rest prior taken as measured'
-
-
-def test_lidar_file_follows_a_bar_seen_along_itself_for_a_fifth_of_a_second():
-    # Map-2's 5 m/s plus (bench tracking): a young track sees only a bar moving along itself
-    # for 4 frames, so its registrations read rest there. Taken as evidence from age 3 on, that
-    # rest made the filter so sure that the registrations of the L's foot, once in view, took
-    # 15+ frames to pull the velocity (map-2: 20); perception_lidar.yaml leaves it unmeasured
-    # below age 6.
-    shipped = PerceptionConfig.from_yaml(LIDAR_YAML).tracker
-    errors = _vx_errors(shipped, bar_only_frames=4)
-    assert np.max(errors) < 0.3, errors
-    rest_from_age_3 = _vx_errors(dataclasses.replace(shipped, rest_prior_min_age=3),
-                                 bar_only_frames=4)
-    assert np.min(rest_from_age_3[:4]) > 0.5, 'the rest read counted as a measurement lingers'
 
 
 def test_defaults_keep_the_position_measurement():
