@@ -100,15 +100,21 @@ def new_id_switches(new_ids: int, known_ids: int, parts: int) -> int:
     return max(0, new_ids - max(0, parts - known_ids))
 
 
-def identity_metrics(sequence: Sequence, matches: list[list[tuple[int, int]]]) -> dict:
-    """Return the identity metrics from per-frame ``(track_id, object_id)`` matches."""
-    seen: dict[int, list[int]] = defaultdict(list)     # object -> seen frame indices
+def seen_frames(sequence: Sequence) -> dict[int, list[int]]:
+    """Return, per object whose ids count, the indices of the frames it is seen in."""
+    seen: dict[int, list[int]] = defaultdict(list)
     for index, frame in enumerate(sequence.frames):
         ids, counts = np.unique(frame.owner[frame.owner >= 0], return_counts=True)
         for obj_id, count in zip(ids, counts):
             obj = sequence.objects.get(int(obj_id))
             if obj is not None and obj.identity and count >= MIN_SEEN_POINTS:
                 seen[int(obj_id)].append(index)
+    return seen
+
+
+def identity_metrics(sequence: Sequence, matches: list[list[tuple[int, int]]]) -> dict:
+    """Return the identity metrics from per-frame ``(track_id, object_id)`` matches."""
+    seen = seen_frames(sequence)
     per_frame: dict[int, dict[int, set[int]]] = defaultdict(lambda: defaultdict(set))
     for index, pairs in enumerate(matches):
         for track_id, obj_id in pairs:

@@ -26,7 +26,7 @@ from typing import Any
 
 from ellipsoid_perception.config import PerceptionConfig
 from ellipsoid_tools import tracking_bench as tb
-from ellipsoid_tools.tracking_metrics import match_tracks, MIN_SEEN_POINTS, new_id_switches
+from ellipsoid_tools.tracking_metrics import match_tracks, new_id_switches, seen_frames
 from ellipsoid_tools.tracking_sources import drive_reference, lidar_sequence, Sequence
 import numpy as np
 from sim_world.scenario import load_scenario
@@ -44,17 +44,6 @@ def run_with_states(method: str, sequence: Sequence) -> tuple[list, list[dict[in
                               'xy': np.array(t.kf.x[:2], dtype=float)}
                        for t in tracker._tracks})   # noqa: SLF001
     return outputs, states
-
-
-def _seen_frames(sequence: Sequence) -> dict[int, list[int]]:
-    seen: dict[int, list[int]] = defaultdict(list)
-    for index, frame in enumerate(sequence.frames):
-        ids, counts = np.unique(frame.owner[frame.owner >= 0], return_counts=True)
-        for obj_id, count in zip(ids, counts):
-            obj = sequence.objects.get(int(obj_id))
-            if obj is not None and obj.identity and count >= MIN_SEEN_POINTS:
-                seen[int(obj_id)].append(index)
-    return seen
 
 
 def _matches(sequence: Sequence, outputs: list) -> list[dict[int, Any]]:
@@ -98,7 +87,7 @@ def switch_events(sequence: Sequence, outputs: list, states: list) -> list[dict[
     """Return one record (frame, object, new id, cause) per switch of ``outputs``."""
     per_frame = _matches(sequence, outputs)
     events = []
-    for obj_id, frames in _seen_frames(sequence).items():
+    for obj_id, frames in seen_frames(sequence).items():
         known: set[int] = set()
         last_ids: set[int] = set()
         for rank, index in enumerate(frames):

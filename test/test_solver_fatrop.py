@@ -107,9 +107,10 @@ def test_violation_measures_the_largest_broken_bound_or_row(solved):
         pytest.approx(0.5)
 
 
-def test_a_real_failure_after_a_good_solve_follows_that_plan():
-    """Hard constraints and an ellipse on the vehicle: fatrop fails, the plan is followed."""
-    planner = MpcPlanner(replace(FATROP, allow_slack=False))
+@pytest.mark.parametrize('solver', ['fatrop', 'scp'])
+def test_a_real_failure_after_a_good_solve_follows_that_plan(solver):
+    """Hard constraints and an ellipse on the vehicle: the solve fails, the plan is followed."""
+    planner = MpcPlanner(replace(DEFAULT, solver=solver, allow_slack=False))
     state = np.array([0.0, 0.0, 3.0, 0.0])
     aside = (Track(id=1, stamp=0.0, cx=4.0, cy=3.0, r1=0.5, r2=1.0, theta=0.0),)
     good = supervise(planner, PlannerInputs(0.0, state, 0.0, GOAL, aside, 0.0),
@@ -123,4 +124,5 @@ def test_a_real_failure_after_a_good_solve_follows_that_plan():
     assert not failed.result.ok and 'solver failed' in failed.result.status
     assert failed.decision.reason == 'solver_failed_following_plan'
     assert planner.last_plan is plan
+    np.testing.assert_allclose(failed.force, plan.controls[1])
     np.testing.assert_allclose(failed.force, plan.controls[1])

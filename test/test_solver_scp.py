@@ -13,13 +13,11 @@ from pathlib import Path
 import casadi as ca
 from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
-from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.mpc import MpcPlanner
 from ellipsoid_planner.point_mass import brake_command
 from ellipsoid_planner.solver_fatrop import CPU_CAP, INFEASIBLE, SOLVED
-from ellipsoid_planner.solver_scp import (ACCEPTABLE, QP_FAILED, ScpSolver,
-                                          SLACK_UNCONVERGED)
-from ellipsoid_planner.supervisor import PlannerInputs, supervise
+from ellipsoid_planner.solver_scp import ACCEPTABLE, ScpSolver, SLACK_UNCONVERGED
 import numpy as np
 import pytest
 
@@ -108,25 +106,6 @@ def test_a_result_that_breaks_a_constraint_is_not_certified():
         solver._feasibility_tol = -1.0     # nothing meets it: the check must reject
     result = planner.solve(STATE, GOAL, [OBSTACLE], t_now=0.0)
     assert _is_brake(result, SCP) and result.solver_status == INFEASIBLE
-
-
-def test_an_infeasible_qp_after_a_good_solve_follows_that_plan():
-    """Hard constraints and an ellipse on the vehicle: the QP fails, the plan is followed."""
-    planner = MpcPlanner(replace(SCP, allow_slack=False))
-    state = np.array([0.0, 0.0, 3.0, 0.0])
-    aside = (Track(id=1, stamp=0.0, cx=4.0, cy=3.0, r1=0.5, r2=1.0, theta=0.0),)
-    good = supervise(planner, PlannerInputs(0.0, state, 0.0, GOAL, aside, 0.0),
-                     PlannerNodeConfig())
-    assert good.result.ok, good.result.status
-    plan = planner.last_plan
-    here = plan.trajectory[1]
-    on_vehicle = Track(id=2, stamp=plan.dt, cx=here[0], cy=here[1], r1=0.5, r2=0.5, theta=0.0)
-    failed = supervise(planner, PlannerInputs(plan.dt, here, 0.0, GOAL, aside + (on_vehicle,),
-                                              0.0), PlannerNodeConfig())
-    assert not failed.result.ok and 'solver failed' in failed.result.status
-    assert failed.result.solver_status in (QP_FAILED, INFEASIBLE)
-    assert failed.decision.reason == 'solver_failed_following_plan'
-    np.testing.assert_allclose(failed.force, plan.controls[1])
 
 
 def _one_variable_solver(line_search: int) -> ScpSolver:
