@@ -165,9 +165,10 @@ def _pair_extents(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.nda
     :return: ``(lo_u, hi_u, lo_v, hi_v)`` each (P, K) [m].
     """
     cos_p, sin_p = np.cos(phis), np.sin(phis)
+    supports = (_SupportTerms(ci, covi), _SupportTerms(cj, covj))
     out = []
     for nx, ny in ((cos_p, sin_p), (-sin_p, cos_p)):
-        out.extend(_union_interval(ci, covi, cj, covj, nx, ny))
+        out.extend(_terms_interval(*supports, nx, ny))
     return tuple(out)
 
 
@@ -192,15 +193,9 @@ class _SupportTerms:
         return projection, half_width
 
 
-def _union_interval(ci: np.ndarray, covi: np.ndarray, cj: np.ndarray, covj: np.ndarray,
-                    nx: np.ndarray, ny: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``(lo, hi)`` [m] of the union of each pair projected on unit normals ``(nx, ny)``."""
-    return _terms_interval(_SupportTerms(ci, covi), _SupportTerms(cj, covj), nx, ny)
-
-
 def _terms_interval(first: _SupportTerms, second: _SupportTerms, nx: np.ndarray,
                     ny: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`_union_interval` of pairs whose sides' support terms are already taken."""
+    """``(lo, hi)`` [m] of the union of each pair on unit normals ``(nx, ny)``."""
     proj_i, sup_i = first.along(nx, ny)
     proj_j, sup_j = second.along(nx, ny)
     return (np.minimum(proj_i - sup_i, proj_j - sup_j),

@@ -206,8 +206,13 @@ class EllipsoidPerception:
     def wants_sensor_origin(self) -> bool:
         """Whether ``update`` uses a ``sensor_origin`` (evidence, segmentation, merge check)."""
         return (self._evidence is not None or bool(self.config.segmentation.enabled)
-                or self.config.refinement.free_space_depth_m > 0.0
-                or self.config.refinement.free_space_split_depth_m > 0.0)
+                or self._wants_beams)
+
+    @property
+    def _wants_beams(self) -> bool:
+        """Whether a free-space check (merge veto or cluster split) needs this frame's beams."""
+        config = self.config.refinement
+        return config.free_space_depth_m > 0.0 or config.free_space_split_depth_m > 0.0
 
     def reset(self) -> None:
         """Forget warm starts and tracks (e.g. when time jumps back)."""
@@ -421,11 +426,10 @@ class EllipsoidPerception:
 
     def _beams(self, points: np.ndarray, sensor_xy: np.ndarray | None) -> Beams | None:
         """Return the frame's beams for the merges' free-space check (None: off or no origin)."""
-        config = self.config.refinement
-        if sensor_xy is None or not (config.free_space_depth_m > 0.0
-                                     or config.free_space_split_depth_m > 0.0):
+        if sensor_xy is None or not self._wants_beams:
             return None
-        return Beams.from_returns(sensor_xy, points, config.free_space_hit_margin_m)
+        return Beams.from_returns(sensor_xy, points,
+                                  self.config.refinement.free_space_hit_margin_m)
 
     def _refine(self, ellipses: list[Ellipse], segment_of: np.ndarray | None,
                 beams: Beams | None = None) -> RefinementResult:

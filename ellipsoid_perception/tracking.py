@@ -317,8 +317,11 @@ class Tracker:
         cfg = self.config
         if cfg.association.fit_weight <= 0.0:
             return None
-        carried = [None if t.points is None else self._carried_points(t) for t in self._tracks]
-        return point_fit(carried, point_sets, contested(overlap), cfg.registration_gate_m,
+        shared = contested(overlap)
+        rows = shared.any(axis=1)       # point_fit reads only the contested tracks' points
+        carried = [self._carried_points(t) if rows[k] and t.points is not None else None
+                   for k, t in enumerate(self._tracks)]
+        return point_fit(carried, point_sets, shared, cfg.registration_gate_m,
                          cfg.association.fit_weight)
 
     def _carried_points(self, track: _TrackState) -> np.ndarray:

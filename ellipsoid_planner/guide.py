@@ -158,9 +158,7 @@ def grid_path(start: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, resolut
     if not component.flat[near].any():      # walled off from the goal: no search needed
         return None
     cost_to_go, predecessors = _dijkstra(component, goal_cell, resolution)
-    total = cost_to_go[near] + near_distance
-    if near.size == 0 or not np.isfinite(total).any():
-        return None
+    total = cost_to_go[near] + near_distance     # finite: a near cell is in the component
     cell = int(near[np.argmin(total)])
     cells = [cell]
     while cell != goal_cell and len(cells) <= free.size:

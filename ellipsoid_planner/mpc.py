@@ -543,9 +543,8 @@ class MpcPlanner:
         cfg = self.config
         if len(self.slot_counts) == 1:
             # one NLP holds them all, in the selection's (perception's) order: as before
-            attempt = self._run_layout(state, goal, rows, keys, list(range(len(rows))),
-                                       self.n_slots, guess)
-            return attempt
+            return self._run_layout(state, goal, rows, keys, list(range(len(rows))),
+                                    self.n_slots, guess)
         trajectory = guess['x0'][:self._n_x].reshape(self.horizon + 1, N_STATE)
         order, needed = relevance_order(trajectory, rows, cfg.dt, cfg.relevance_distance)
         count = slot_count(needed, self.slot_counts, self.n_slots)

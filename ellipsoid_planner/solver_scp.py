@@ -94,7 +94,8 @@ class ScpSolver:
         start = time.process_time()
         order = self._order
         w = np.asarray(x0, dtype=float)[order].copy()
-        lbx, ubx = np.asarray(lbx, dtype=float)[order], np.asarray(ubx, dtype=float)[order]
+        lbx_in, ubx_in = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
+        lbx, ubx = lbx_in[order], ubx_in[order]
         lbg, ubg = np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)
         lam_x, lam_g = np.zeros_like(w), np.zeros(self._n_g)
         status, iterations = ACCEPTABLE, 0
@@ -118,8 +119,8 @@ class ScpSolver:
         result = {'x': w[self._inverse], 'lam_x': lam_x[self._inverse], 'lam_g': lam_g,
                   'f': float(f[0])}
         self._stats = {'iter_count': iterations, 'cpu_s': time.process_time() - start,
-                       'return_status': self._certify(status, result['x'], g, lbx, ubx, lbg,
-                                                      ubg)}
+                       'return_status': self._certify(status, result['x'], g, lbx_in, ubx_in,
+                                                      lbg, ubg)}
         return result
 
     def stats(self) -> dict:
@@ -184,12 +185,11 @@ class ScpSolver:
             length *= 0.5
         return length
 
-    def _certify(self, status: str, w: np.ndarray, g: np.ndarray, lbx_staged: np.ndarray,
-                 ubx_staged: np.ndarray, lbg, ubg) -> str:
+    def _certify(self, status: str, w: np.ndarray, g: np.ndarray, lbx: np.ndarray,
+                 ubx: np.ndarray, lbg, ubg) -> str:
         """Return the status the planner sees: a success only for a certified result."""
         if status not in (SOLVED, ACCEPTABLE):
             return status
-        lbx, ubx = lbx_staged[self._inverse], ubx_staged[self._inverse]
         if not (np.all(np.isfinite(w)) and np.all(np.isfinite(g))) or \
                 bound_violation(w, g, lbx, ubx, lbg, ubg) > self._feasibility_tol:
             return INFEASIBLE

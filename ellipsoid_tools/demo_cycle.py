@@ -23,15 +23,10 @@ from pathlib import Path
 from ellipsoid_nav.bag import open_bag
 from ellipsoid_nav.ellipse_array import decode_tracks
 from ellipsoid_nav.nav_conversions import stamp_to_seconds
+from ellipsoid_tools.run_measurements import CLOUD_TOPIC, stamp_key
 import numpy as np
 
 STAGES = ('perception', 'release', 'planner', 'step')
-CLOUD_TOPIC = '/obstacles/points'
-
-
-def _key(seconds: float) -> float:
-    """Return a frame key from a stamp [s]: stamps are exact sim times rounded to ns."""
-    return round(seconds, 6)
 
 
 def _message_times(bag_dir: Path, input_topic: str) -> dict[str, dict[float, int]]:
@@ -49,7 +44,7 @@ def _message_times(bag_dir: Path, input_topic: str) -> dict[str, dict[float, int
                 stamps = [stamp_to_seconds(msg.header.stamp)]
                 kind = 'input' if topic == input_topic else 'force'
             for stamp in stamps:
-                times[kind].setdefault(_key(stamp), log_ns)
+                times[kind].setdefault(stamp_key(stamp), log_ns)
     return times
 
 

@@ -113,7 +113,8 @@ def _outcome_says_lockstep(data: str) -> bool:
         return True
 
 
-def _stamp_key(seconds: float) -> float:
+def stamp_key(seconds: float) -> float:
+    """Return a frame key from a stamp [s]: stamps are exact sim times rounded to ns."""
     return round(seconds, 6)
 
 
@@ -160,7 +161,7 @@ def loop_timing(bag_dir: Path, input_topic: str = CLOUD_TOPIC) -> LoopTiming:
                 lockstep = _outcome_says_lockstep(msg.data)
                 continue
             if topic == '/ellipses':
-                stamps = {_stamp_key(track.stamp) for track in decode_tracks(msg)}
+                stamps = {stamp_key(track.stamp) for track in decode_tracks(msg)}
                 for stamp in stamps:
                     answers.setdefault(stamp, log_ns)
                 if not stamps:
@@ -169,7 +170,7 @@ def loop_timing(bag_dir: Path, input_topic: str = CLOUD_TOPIC) -> LoopTiming:
             if topic == input_topic and hasattr(msg, 'ranges'):   # a LaserScan
                 input_kind = 'scans'
             book = clouds if topic == input_topic else commands
-            book.setdefault(_stamp_key(stamp_to_seconds(msg.header.stamp)), log_ns)
+            book.setdefault(stamp_key(stamp_to_seconds(msg.header.stamp)), log_ns)
     _pair_empty_answers(clouds, answers, empty_answers)
     running = sorted(stamp for stamp in clouds if stamp > 0.0)
     span_s = (clouds[running[-1]] - clouds[running[0]]) * 1e-9 if len(running) > 1 else 0.0

@@ -99,8 +99,7 @@ def switch_events(sequence: Sequence, outputs: list, states: list) -> list[dict[
                 events.append({'frame': index, 'object': obj_id, 'new': new,
                                'old': sorted(last_ids),
                                'cause': _cause(ids, known, last_ids, new, obj_id, index,
-                                               sequence.objects[obj_id].parts, per_frame,
-                                               states)})
+                                               parts, per_frame, states)})
             known |= ids
             last_ids = ids or last_ids
     return events
