@@ -11,6 +11,9 @@ planner_node:
     # --- MPC model and horizon ---
     dt: 0.05                      # [s] MPC step = control period (ours; the paper gives none)
     horizon: 20                   # N (Table I)
+    plan_step_schedule: []        # [s] the N plan steps, each a whole number of dt ([] = N x dt);
+                                  # [0.1] * 10 (horizon 10): the same 1 s in half the stages,
+                                  # commands still every dt; opt-in (docs/design.md §9)
     mass: 1.0                     # [kg] (Table I)
     discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
     # --- costs ---

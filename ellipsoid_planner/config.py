@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
+from ellipsoid_planner.step_schedule import schedule_errors
 
 DISCRETISATIONS = ('exact', 'euler')
 SLACK_COSTS = ('linear', 'quadratic')
@@ -232,10 +233,20 @@ class PlannerConfig:
         2.0, 'When following a path (path_topic_in), the MPC is solved toward the point this '
         'far along the path beyond the point nearest to the vehicle (the carrot) [m]',
         above=0.0)
+    # --- plan steps (issue 13: fewer stages, same time covered) ---
+    plan_step_schedule: list[float] = describe(
+        [], 'The lengths of the horizon plan steps [s], each a whole number of dt (the control '
+        'period, still the command period): e.g. [0.1] * 10 plans the same 1 s in 10 stages, '
+        'each step discretised exactly (ellipsoid_planner/step_schedule.py); plans are '
+        'returned and kept on the dt grid. [] = horizon steps of dt', above=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (the problem is ill-posed)."""
         validate_fields(self)
+        errors = schedule_errors(self.plan_step_schedule, self.horizon, self.dt,
+                                 self.discretisation)
+        if errors:
+            raise ValueError('; '.join(errors))
 
     @classmethod
     def from_yaml(cls, path: str | Path, node_name: str = 'planner_node') -> 'PlannerConfig':

@@ -22,8 +22,10 @@ samples (both forms: :func:`ellipsoid_planner.obstacles.collision_level`).
 Stage cost: :func:`ellipsoid_planner.costs.state_cost` plus ``u' P u``.
 
 Obstacle prediction: an ellipse stamped ``t_s`` is first extrapolated to ``t_now`` (centre with
-its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j i dt``,
-``θ_ij = θ_j + ω_j i dt``.
+its velocity, angle with ω), then over the horizon: ``c_ij = c_j + v_j t_i``,
+``θ_ij = θ_j + ω_j t_i``, with ``t_i = i dt``, or with ``plan_step_schedule`` the sums of its
+steps (each step discretised exactly; the plan is returned on the ``dt`` grid:
+:mod:`ellipsoid_planner.step_schedule`).
 """
 from __future__ import annotations
 
@@ -35,8 +37,9 @@ import casadi as ca
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.costs import state_cost
-from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, grown_track_axes, push_out,
-                                                right_of, signed_distance_local)
+from ellipsoid_planner.detour_guess import detour_guess
+from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, grown_track_axes, right_of,
+                                                signed_distance_local)
 from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
 from ellipsoid_planner.mpc_plan import Attempt, LastPlan, MpcResult, shift_plan, shift_rows
 from ellipsoid_planner.obstacle_slots import (grow_layout, relevance_order, ROW_FIELDS,
@@ -45,6 +48,7 @@ from ellipsoid_planner.obstacles import (collision_level, extrapolate_track, fin
                                          swept_term)
 from ellipsoid_planner.point_mass import brake_command, discrete_matrices, N_INPUT, N_STATE
 from ellipsoid_planner.solver_options import make_solver
+from ellipsoid_planner.step_schedule import sample_plan, StepSchedule
 import numpy as np
 
 # r1, r2: the enlarged semi-axes (minor, major); theta: angle of r2 (ellipsoid_common.ellipse)
@@ -80,6 +84,11 @@ class MpcPlanner:
         self.n_slots = cfg.max_ellipses
         self._radius = cfg.vehicle_radius + cfg.safety_margin   # [m]
         self._a_d, self._b_d = discrete_matrices(cfg.dt, cfg.mass, cfg.discretisation)
+        # plan steps (plan_step_schedule; None: horizon steps of dt, the code paths as before)
+        self._schedule = (StepSchedule(cfg.plan_step_schedule, cfg.dt, cfg.mass)
+                          if cfg.plan_step_schedule else None)
+        self._steps = self._schedule or StepSchedule.uniform(cfg.horizon, cfg.dt, cfg.mass)
+        self._times = self._steps.times                  # (N+1,) stage times [s]
         self._n_x = N_STATE * (self.horizon + 1)
         self._n_u = N_INPUT * self.horizon
         # obstacle slot count -> (cold solver, warm solver or None); the largest holds them all.
@@ -109,11 +118,11 @@ class MpcPlanner:
         x_goal = ca.vertcat(goal, 0.0, 0.0)
         q = ca.diag(ca.DM(cfg.q_diag))
         p = ca.diag(ca.DM(cfg.p_diag))
-        a_d, b_d = ca.DM(self._a_d), ca.DM(self._b_d)
-
         cost = 0.0
         constraints = []
         for i in range(n):
+            a_d, b_d = (ca.DM(m) for m in (self._steps.matrices(i) if self._schedule
+                                           else (self._a_d, self._b_d)))
             error = x[:, i + 1] - x_goal
             weight = cfg.terminal_weight if i == n - 1 else 1.0
             cost += weight * state_cost(error, q, cfg.position_cost, cfg.distance_smoothing)
@@ -122,8 +131,8 @@ class MpcPlanner:
             predicted = ca.mtimes(a_d, x[:, i]) + ca.mtimes(b_d, u[:, i])
             # fatrop, SCP: path constraints on the stage's (x_i, u_i), x_{i+1} = predicted
             at = predicted if cfg.solver in STAGED_SOLVERS else x[:, i + 1]
-            constraints.append(ca.vertcat(x[:, i + 1] - predicted,
-                                          self._collision(at, obs, s[:, i], (i + 1) * cfg.dt)))
+            constraints.append(ca.vertcat(x[:, i + 1] - predicted, self._collision(
+                at, obs, s[:, i], self._times[i + 1], self._steps.swept_step(i))))
         if cfg.slack_cost == 'linear':
             cost += cfg.slack_weight * ca.sum1(ca.vec(s))
         else:
@@ -149,18 +158,19 @@ class MpcPlanner:
         name = f'mpc_{n_slots}_warm' if warm else f'mpc_{n_slots}_cold'
         return make_solver(self.config, name, nlp, warm, n_slots, self._extra_options)
 
-    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float) -> ca.SX:
+    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float, step: float
+                   ) -> ca.SX:
         """
         Return ``active (c_ij - sweep_ij) + (1 - active) 2 + ψ s_ij`` for every slot at ``t`` [s].
 
         ``state`` is the stage's ``(px, py, vx, vy)``; ``c_ij - sweep_ij`` is
-        :func:`collision_level` (``sweep_ij`` is 0 unless ``swept_collision``). ``obs`` has a
-        column per slot.
+        :func:`collision_level` (``sweep_ij`` is 0 unless ``swept_collision``; over ``step``
+        [s]). ``obs`` has a column per slot.
         """
         rows = []
         for j in range(obs.size2()):
             fields = ca.vertsplit(obs[:, j])
-            c = collision_level(ca.vertsplit(state), fields[:-1], t, self.config.dt,
+            c = collision_level(ca.vertsplit(state), fields[:-1], t, step,
                                 self.config.swept_collision, cos=ca.cos, sin=ca.sin)
             active = fields[-1]
             rows.append(active * c + (1.0 - active) * _INACTIVE_VALUE
@@ -282,8 +292,8 @@ class MpcPlanner:
         cfg = self.config
         path = self._guide_path
         length = float(np.sum(np.hypot(*np.diff(path, axis=0).T)))
-        speed = max(min(cfg.guess_speed, length / (self.horizon * cfg.dt)), 1e-3)
-        x = path_guess(path, speed, np.arange(self.horizon + 1) * cfg.dt)
+        speed = max(min(cfg.guess_speed, length / self._times[-1]), 1e-3)
+        x = path_guess(path, speed, self._times)
         x[0] = state
         return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u)])}
 
@@ -305,6 +315,8 @@ class MpcPlanner:
         plan = self.last_plan
         if plan is None or self.config.failure_action != 'follow_last_plan':
             return None
+        if self._schedule is not None:
+            return self._scheduled_plan_guess(plan, state, t_now)
         step = int(round((t_now - plan.t_solved) / plan.dt))
         if not 0 < step < self.horizon:
             return None
@@ -312,6 +324,17 @@ class MpcPlanner:
         u = np.concatenate([plan.controls[step:], np.zeros((step, N_INPUT))])
         x[0] = state
         return {'x0': np.concatenate([x.ravel(), u.ravel()])}
+
+    def _scheduled_plan_guess(self, plan: LastPlan, state: np.ndarray, t_now: float
+                              ) -> dict[str, np.ndarray] | None:
+        """Return :meth:`_plan_guess` for a ``plan_step_schedule``: the plan at its stages."""
+        age = t_now - plan.t_solved
+        if not 0.0 < age < len(plan.controls) * plan.dt:
+            return None
+        x, u = sample_plan(np.arange(len(plan.trajectory)) * plan.dt, plan.trajectory,
+                           plan.controls, age + self._times, self.config.mass)
+        x[0] = state
+        return {'x0': np.concatenate([x.ravel(), u[:-1].ravel()])}
 
     def _initial_guess(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray
                        ) -> dict:
@@ -332,24 +355,28 @@ class MpcPlanner:
         if prev is None and self._guide_path is not None:
             return self._path_guess(state)
         if prev is None:
-            x = self._detour_guess(state, goal, rows)
+            x = detour_guess(state, goal, rows, self._times, self.config.guess_speed)
             return {'x0': np.concatenate([x.ravel(), np.zeros(self._n_u)])}
         solution = prev['guess']
         states = solution['x0'][:self._n_x].reshape(n + 1, N_STATE)
         forces = solution['x0'][self._n_x:].reshape(n, N_INPUT)
-        if self.config.warm_start_shift == 'zero_force':
+        shift_x = shift_u = shift_rows
+        if self._schedule is not None:   # one control period on, inside a plan step
+            x, u, x_rows, u_rows = self._schedule.shifted(states, forces, self.config.dt)
+            shift_x, shift_u = (lambda r: r[x_rows]), (lambda r: r[u_rows])
+        elif self.config.warm_start_shift == 'zero_force':
             x, u = shift_plan(states, forces, self._a_d)
         else:
             x, u = shift_rows(states), shift_rows(forces)
         x[0] = state
-        lam_x_x = shift_rows(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
-        lam_x_u = shift_rows(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))
+        lam_x_x = shift_x(solution['lam_x0'][:self._n_x].reshape(n + 1, N_STATE))
+        lam_x_u = shift_u(solution['lam_x0'][self._n_x:].reshape(n, N_INPUT))
         lam_x_u[-1] = 0.0                  # the zero force of the last step is off its bounds
-        slots = {key: tuple(shift_rows(values) for values in arrays)
+        slots = {key: tuple(shift_u(values) for values in arrays)
                  for key, arrays in solution['slots'].items()}
         return {'x0': np.concatenate([x.ravel(), u.ravel()]),
                 'lam_x0': np.concatenate([lam_x_x.ravel(), lam_x_u.ravel()]),
-                'lam_g_dyn': shift_rows(solution['lam_g_dyn']), 'slots': slots}
+                'lam_g_dyn': shift_u(solution['lam_g_dyn']), 'slots': slots}
 
     def _pack(self, guess: dict, keys: Sequence, n_slots: int) -> dict[str, np.ndarray]:
         """Return the ``x0`` (and with duals ``lam_x0``, ``lam_g0``) of an ``n_slots`` NLP."""
@@ -420,33 +447,6 @@ class MpcPlanner:
         offset = float(np.dot(state[0:2] - centre, right))
         return -1.0 if offset < -1e-3 else 1.0
 
-    def _detour_guess(self, state: np.ndarray, goal: np.ndarray, rows: np.ndarray
-                      ) -> np.ndarray:
-        """
-        Return a (N+1, 4) state guess: the straight line to the goal pushed out of obstacles.
-
-        Each stage point inside a predicted enlarged ellipse (``rows``, :data:`ROW_FIELDS`) is
-        moved sideways (perpendicular to the way to the goal) to just outside it, on the nearer
-        side, right on a tie.
-        """
-        cfg = self.config
-        n = self.horizon
-        heading = goal - state[0:2]
-        distance = float(np.hypot(*heading))
-        direction = heading / distance if distance > 1e-9 else np.zeros(2)
-        speed = min(distance / (n * cfg.dt), cfg.guess_speed)       # [m/s]
-        times = np.arange(n + 1) * cfg.dt
-        x = np.zeros((n + 1, N_STATE))
-        x[:, 0:2] = state[0:2] + np.outer(times * speed, direction)
-        x[:, 2:4] = speed * direction
-        x[0] = state
-        side = right_of(direction) if distance > 1e-9 else np.array([0.0, -1.0])
-        for i in range(1, n + 1):
-            for cx, cy, r1, r2, theta, vx, vy, omega in rows:
-                x[i, 0:2] = push_out(x[i, 0:2], side, cx + vx * times[i], cy + vy * times[i],
-                                     1.1 * r1, 1.1 * r2, theta + omega * times[i])
-        return x
-
     # ------------------------------------------------------------ solve
     def solve(self, state: np.ndarray, goal: np.ndarray, tracks: Sequence[Track],
               t_now: float) -> MpcResult:
@@ -506,9 +506,7 @@ class MpcPlanner:
                                n_used=len(selected), iterations=iterations,
                                solver_status=solver_status)
         self._remember(attempt, rows, keys)
-        w = attempt.w
-        trajectory = w[:self._n_x].reshape(self.horizon + 1, N_STATE)
-        controls = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
+        trajectory, controls = self._on_grid(attempt.w)
         force = np.clip(controls[0], -self.config.u_max, self.config.u_max)
         self.last_plan = LastPlan(t_now, requested_goal, trajectory.copy(), controls.copy(),
                                   self.config.dt, attempt.max_slack)
@@ -518,6 +516,12 @@ class MpcPlanner:
                          max_slack=attempt.max_slack, controls=controls.copy(),
                          goal_used=goal.copy(), guide_engaged=engaged,
                          nlp_slots=attempt.n_slots, resolves=attempt.resolves)
+
+    def _on_grid(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Return the plan of ``w`` on the control grid: states (M+1, 4), forces (M, 2)."""
+        x = w[:self._n_x].reshape(self.horizon + 1, N_STATE)
+        u = w[self._n_x:self._n_x + self._n_u].reshape(self.horizon, N_INPUT)
+        return self._schedule.to_grid(x, u) if self._schedule else (x, u)
 
     def _remember(self, attempt: 'Attempt', rows: np.ndarray, keys: Sequence) -> None:
         """Keep a usable attempt for the next warm start, the stall test and the detour side."""
@@ -545,8 +549,8 @@ class MpcPlanner:
             # one NLP holds them all, in the selection's (perception's) order: as before
             return self._run_layout(state, goal, rows, keys, list(range(len(rows))),
                                     self.n_slots, guess)
-        trajectory = guess['x0'][:self._n_x].reshape(self.horizon + 1, N_STATE)
-        order, needed = relevance_order(trajectory, rows, cfg.dt, cfg.relevance_distance)
+        order, needed = relevance_order(self._on_grid(guess['x0'])[0], rows, cfg.dt,
+                                        cfg.relevance_distance)
         count = slot_count(needed, self.slot_counts, self.n_slots)
         # free slots: first the tracks the warm start has duals for, then the nearest others
         warm = [int(k) for k in order[needed:] if keys[k] in guess.get('slots', {})]
@@ -558,8 +562,8 @@ class MpcPlanner:
             if not attempt.usable or len(layout) >= len(rows):
                 break
             left_out = [k for k in range(len(rows)) if k not in layout]
-            plan = attempt.w[:self._n_x].reshape(self.horizon + 1, N_STATE)
-            broken = violated(plan, rows[left_out], cfg.dt, cfg.swept_collision)
+            broken = violated(self._on_grid(attempt.w)[0], rows[left_out], cfg.dt,
+                              cfg.swept_collision)
             if not np.any(broken):
                 break
             missed = [left_out[i] for i in np.flatnonzero(broken)]
@@ -624,10 +628,11 @@ class MpcPlanner:
         state = state if state.shape == (N_STATE,) else np.zeros(N_STATE)
         safe_state = np.where(np.isfinite(state), state, 0.0)
         force = self.brake_command(safe_state)
-        trajectory = np.empty((self.horizon + 1, N_STATE))
+        n_grid = len(self._steps.grid_times) - 1   # the control grid's steps (= N uniform)
+        trajectory = np.empty((n_grid + 1, N_STATE))
         trajectory[0] = safe_state
-        controls = np.zeros((self.horizon, N_INPUT))
-        for i in range(self.horizon):
+        controls = np.zeros((n_grid, N_INPUT))
+        for i in range(n_grid):
             controls[i] = self.brake_command(trajectory[i])
             trajectory[i + 1] = self._a_d @ trajectory[i] + self._b_d @ controls[i]
         return MpcResult(force=force, trajectory=trajectory, status=status, ok=False,

@@ -15,7 +15,9 @@ An arm is a solver name or one of :data:`ARMS` (a config change): ``ipopt-slots-
 with the opt-in smaller NLPs (``obstacle_slot_counts: [3, 6]``;
 ``--solvers ipopt,ipopt-slots-3-6``); ``scp-iter-3`` the SCP capped at 3 QPs, a real-time
 iteration, ``scp-full-steps`` the SCP without its line search
-(``--solvers ipopt,scp,scp-iter-3``).
+(``--solvers ipopt,scp,scp-iter-3``); ``ipopt-plan-10x0.1`` and the like plan with fewer,
+longer steps (:data:`SCHEDULES`, ``plan_step_schedule``), with IPOPT or ``scp-slots-3-6``
+(``scp-slots-3-6-plan-10x0.1``).
 """
 from __future__ import annotations
 
@@ -36,6 +38,14 @@ ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]},
                          'scp-iter-3': {'solver': 'scp', 'scp_max_iter': 3},
                          'scp-full-steps': {'solver': 'scp', 'scp_line_search': 0},
                          'scp-slots-3-6': {'solver': 'scp', 'obstacle_slot_counts': [3, 6]}}
+# plan-step schedules (ellipsoid_planner/step_schedule.py): 10 steps of 0.1 s (the same 1 s),
+# 4 of 0.05 s then 8 of 0.1 s (1.0 s), 12 of 0.1 s (1.2 s)
+SCHEDULES: dict[str, list[float]] = {'plan-10x0.1': [0.1] * 10,
+                                     'plan-4x0.05-8x0.1': [0.05] * 4 + [0.1] * 8,
+                                     'plan-12x0.1': [0.1] * 12}
+ARMS.update({f'{base}-{name}': {**ARMS.get(base, {}), 'plan_step_schedule': steps,
+                                'horizon': len(steps)}
+             for base in ('ipopt', 'scp-slots-3-6') for name, steps in SCHEDULES.items()})
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
