@@ -158,15 +158,16 @@ class MpcPlanner:
         name = f'mpc_{n_slots}_warm' if warm else f'mpc_{n_slots}_cold'
         return make_solver(self.config, name, nlp, warm, n_slots, self._extra_options)
 
-    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float, step: float
-                   ) -> ca.SX:
+    def _collision(self, state: ca.SX, obs: ca.SX, slack: ca.SX, t: float,
+                   step: float | None = None) -> ca.SX:
         """
         Return ``active (c_ij - sweep_ij) + (1 - active) 2 + ψ s_ij`` for every slot at ``t`` [s].
 
         ``state`` is the stage's ``(px, py, vx, vy)``; ``c_ij - sweep_ij`` is
         :func:`collision_level` (``sweep_ij`` is 0 unless ``swept_collision``; over ``step``
-        [s]). ``obs`` has a column per slot.
+        [s], default ``dt``). ``obs`` has a column per slot.
         """
+        step = self.config.dt if step is None else step
         rows = []
         for j in range(obs.size2()):
             fields = ca.vertsplit(obs[:, j])
