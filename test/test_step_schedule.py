@@ -146,3 +146,19 @@ def test_an_explicit_uniform_schedule_plans_as_the_default():
     explicit, _, _ = drive(replace(PlannerConfig(), horizon=10,
                                    plan_step_schedule=[DT] * 10), 25)
     assert_allclose(explicit, default, atol=1e-4)
+
+
+def test_after_a_failure_the_followed_plan_is_the_start_guess_at_the_stages():
+    """The rest of the last plan (on the dt grid) is sampled at the schedule's stage times."""
+    config = replace(PlannerConfig(), plan_step_schedule=[0.1] * 10, horizon=10, guide=False)
+    planner = MpcPlanner(config)
+    result = planner.solve(np.zeros(4), np.array([5.0, 0.0]), [WALL], 0.0)
+    assert result.ok
+    plan = planner.last_plan
+    guess = planner._plan_guess(plan.trajectory[3], 3 * DT)          # 3 control periods on
+    x = guess['x0'][:44].reshape(11, 4)
+    u = guess['x0'][44:].reshape(10, 2)
+    assert_allclose(x[1:5], plan.trajectory[5:13:2], atol=1e-9)      # t = 0.25, 0.35, ...
+    assert_allclose(u[:4], plan.controls[3:11:2], atol=0.0)
+    assert_allclose(x[-1, 2:], 0.0, atol=1e-3)                       # past the end: at rest
+    assert planner._plan_guess(plan.trajectory[0], 1.5) is None      # the plan has run out
