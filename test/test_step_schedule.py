@@ -124,9 +124,11 @@ def drive(config: PlannerConfig, steps: int) -> tuple[np.ndarray, list, float]:
     return np.array(states), results, closest - config.vehicle_radius
 
 
-def test_a_coarse_plan_is_feasible_and_reaches_round_an_ellipse():
+@pytest.mark.parametrize('solver', [{'solver': 'ipopt'},
+                                    {'solver': 'scp', 'obstacle_slot_counts': [3, 6]}])
+def test_a_coarse_plan_is_feasible_and_reaches_round_an_ellipse(solver):
     """10 steps of 0.1 s: plans on the dt grid meet the dynamics, end at rest, keep clear."""
-    config = replace(PlannerConfig(), plan_step_schedule=[0.1] * 10, horizon=10)
+    config = replace(PlannerConfig(), plan_step_schedule=[0.1] * 10, horizon=10, **solver)
     states, results, closest = drive(config, 70)
     assert all(result.ok for result in results)
     for result in results:
