@@ -39,10 +39,11 @@ ARMS: dict[str, dict] = {'ipopt-slots-3-6': {'obstacle_slot_counts': [3, 6]},
                          'scp-full-steps': {'solver': 'scp', 'scp_line_search': 0},
                          'scp-slots-3-6': {'solver': 'scp', 'obstacle_slot_counts': [3, 6]}}
 # plan-step schedules (ellipsoid_planner/step_schedule.py): 10 steps of 0.1 s (the same 1 s),
-# 4 or 8 of 0.05 s then 8 or 6 of 0.1 s (1.0 s), 12 of 0.1 s (1.2 s)
+# 4, 8 or 10 of 0.05 s then 8, 6 or 5 of 0.1 s (1.0 s), 12 of 0.1 s (1.2 s)
 SCHEDULES: dict[str, list[float]] = {'plan-10x0.1': [0.1] * 10,
                                      'plan-4x0.05-8x0.1': [0.05] * 4 + [0.1] * 8,
                                      'plan-8x0.05-6x0.1': [0.05] * 8 + [0.1] * 6,
+                                     'plan-10x0.05-5x0.1': [0.05] * 10 + [0.1] * 5,
                                      'plan-12x0.1': [0.1] * 12}
 ARMS.update({f'{base}-{name}': {**ARMS.get(base, {}), 'plan_step_schedule': steps,
                                 'horizon': len(steps)}
