@@ -12,8 +12,10 @@ planner_node:
     dt: 0.05                      # [s] MPC step = control period (ours; the paper gives none)
     horizon: 20                   # N (Table I)
     plan_step_schedule: []        # [s] the N plan steps, each a whole number of dt ([] = N x dt);
-                                  # [0.1] * 10 (horizon 10): the same 1 s in half the stages,
-                                  # commands still every dt; opt-in (docs/design.md §9)
+                                  # e.g. [0.05]*10 + [0.1]*5 (horizon 15): the same 1 s in fewer
+                                  # stages, commands still every dt; ~25-40 % off the Map-5
+                                  # replay's solves, but the loops take other ways (Map-5 +13 %
+                                  # with IPOPT, seeds 1003/1007 with scp): opt-in (design.md §9)
     mass: 1.0                     # [kg] (Table I)
     discretisation: exact         # 'exact' zero-order hold, or 'euler' as eq. (mpc) is written
     # --- costs ---

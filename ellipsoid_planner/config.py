@@ -238,7 +238,8 @@ class PlannerConfig:
         [], 'The lengths of the horizon plan steps [s], each a whole number of dt (the control '
         'period, still the command period): e.g. [0.1] * 10 plans the same 1 s in 10 stages, '
         'each step discretised exactly (ellipsoid_planner/step_schedule.py); plans are '
-        'returned and kept on the dt grid. [] = horizon steps of dt', above=0.0)
+        'returned and kept on the dt grid. [] = horizon steps of dt. Opt-in: ~25-40 % off the '
+        'Map-5 replay solves, but the loops take other ways (docs/design.md)', above=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (the problem is ill-posed)."""
