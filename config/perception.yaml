@@ -52,6 +52,8 @@ perception_node:
     odom_max_dt: 0.5              # [s] largest cloud-odometry stamp gap accepted
     diagnostics_period: 1.0       # [s]
     executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded
+    input_queue_depth: 1          # clouds queued while a frame runs: 1 = newest only (5 answered ~5
+                                  # frames late in a loaded free run); lockstep never queues
     # Frames (README "Frames"): clouds not in fixed_frame are placed with tf2 where tf2_ros is
     # importable (frame_source auto), else with odometry plus static sensor poses; any other
     # frame is rejected as unknown_frame. A laser 0.1 m ahead of base_link, without tf2:

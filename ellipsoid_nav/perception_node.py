@@ -3,7 +3,8 @@
 
 Wiring around :class:`ellipsoid_perception.frontend.PerceptionFrontEnd`, the per-frame policy
 replay and the closed loop share. Sensor callbacks only validate, decode and store the latest
-cloud (a newer one replaces an unprocessed one and the skip is counted: no queue); odometry goes
+cloud (a newer one replaces an unprocessed one and the skip is counted: no queue; the input
+subscriptions keep ``input_queue_depth`` samples, 1 = only the newest waits); odometry goes
 into the front end's pose history. A guard condition in its own callback group wakes the
 processing callback, which runs the front end and publishes ``/ellipses`` and
 ``/ellipses/markers`` with the source cloud stamp (an empty world is N = 0 rows); a zero or
@@ -91,10 +92,10 @@ class PerceptionNode(Node):
         self._wake = self.create_guard_condition(self._process, MutuallyExclusiveCallbackGroup())
         if s.use_points:
             self.create_subscription(PointCloud2, s.points_topic, self._on_cloud,
-                                     qos.sensor_data(), callback_group=inputs)
+                                     qos.sensor_data(s.input_queue_depth), callback_group=inputs)
         if s.use_scan:
             self.create_subscription(LaserScan, s.scan_topic, self._on_scan,
-                                     qos.sensor_data(), callback_group=inputs)
+                                     qos.sensor_data(s.input_queue_depth), callback_group=inputs)
         self.create_subscription(Odometry, s.odom_topic, self._on_odom, qos.reliable(10),
                                  callback_group=inputs)
         self.create_timer(s.diagnostics_period, self._publish_diagnostics, callback_group=inputs)

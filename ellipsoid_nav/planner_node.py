@@ -12,12 +12,17 @@ not finite, and ellipse messages with an unusable row, are refused, counted and 
 counters and the last decision are on ``/diagnostics``. ``base_type: unicycle``: the MPC plans
 a point ahead of the axle and ``cmd_vel_topic`` carries ``(v, omega)`` (:mod:`ellipsoid_planner.
 unicycle`). ``t_now`` is ``get_clock().now()`` (``use_sim_time``); track stamps: the messages.
+Before the supervisor, :class:`ellipsoid_planner.latency.LatencyCompensator` moves the inputs
+to when the command will act (``latency_compensation``: the state predicted from the odometry
+stamp under the commands sent, the obstacles to the same time); the node only records each
+command with its period's start and publish times (steady clock).
 Started without a parameter file, the node runs the ``PlannerConfig`` defaults, which are the
 default profile of ``config/planner.yaml`` (the fast one of issue 13).
 """
 from __future__ import annotations
 
 import threading
+import time
 from typing import Sequence
 
 from diagnostic_msgs.msg import DiagnosticArray
@@ -28,11 +33,12 @@ from ellipsoid_nav.ellipse_array import decode_table, TableFormatError
 from ellipsoid_nav.executors import spin_node
 from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_state,
                                            path_to_points, pose_stamped_to_goal,
-                                           quaternion_to_yaw,
-                                           seconds_to_stamp, trajectory_to_path)
+                                           quaternion_to_yaw, seconds_to_stamp,
+                                           stamp_to_seconds, trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard, LogLine
+from ellipsoid_planner.latency import LatencyCompensator
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
 from ellipsoid_planner.supervisor import LatestInputs, supervise
@@ -57,6 +63,7 @@ class PlannerNode(Node):
                                           on_change=self._on_node_config)
         self.guard = InputGuard(self.node_config)
         self.counters = self.guard.counters     # the input counters (tests read them)
+        self.latency = LatencyCompensator(self.node_config, self.config.mass)
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
@@ -103,7 +110,7 @@ class PlannerNode(Node):
 
     def _on_node_config(self, config: PlannerNodeConfig) -> None:
         """Timeouts, frames and logging apply at once; topics, rate and base need a restart."""
-        self.node_config = self.guard.rules = config
+        self.node_config = self.guard.rules = self.latency.rules = config
 
     # ------------------------------------------------------------ subscriptions: store only
     def _now(self) -> float:
@@ -125,7 +132,8 @@ class PlannerNode(Node):
         self._emit(verdict.logs)
         if verdict.value is not None:
             with self._lock:
-                self._inputs.set_odometry(verdict.value, self._now())
+                self._inputs.set_odometry(verdict.value, self._now(),
+                                          stamp_to_seconds(msg.header.stamp))
                 self._heading = heading
 
     def _on_goal(self, msg: PoseStamped) -> None:
@@ -160,9 +168,10 @@ class PlannerNode(Node):
     def _on_timer(self) -> None:
         if self._pending_config is not None or self._planner is None:
             self._rebuild()
-        now = self._now()
+        now, tick_steady = self._now(), time.monotonic()
         with self._lock:
             inputs, heading = self._inputs.at(now), self._heading
+        inputs = self.latency.compensate(inputs)     # plan for when the command acts
         command = supervise(self._planner, inputs, self.node_config)
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
@@ -173,8 +182,9 @@ class PlannerNode(Node):
         if command.result is None:
             self._publish_force(command.force, now)
         else:
-            self._publish_result(command.result, now)
+            self._publish_result(command.result, now, inputs.now)
             self._log_solve(command.result, now)
+        self.latency.record_command(now, tick_steady, time.monotonic(), command.force)
 
     def _build_once(self) -> None:
         self._build_timer.cancel()
@@ -189,15 +199,17 @@ class PlannerNode(Node):
         self._pending_config = None
         self.config = config
         self._planner = MpcPlanner(point_planner_config(config, self.base))
+        self.latency.mass = config.mass
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:
         self._force_pub.publish(force_to_wrench_stamped(force, seconds_to_stamp(now),
                                                         self.node_config.frame_id))
 
-    def _publish_result(self, result: MpcResult, now: float) -> None:
+    def _publish_result(self, result: MpcResult, now: float, plan_t: float) -> None:
+        """Publish the force (stamped ``now``) and the plan (stamped its start ``plan_t``)."""
         self._publish_force(result.force, now)
-        stamp = seconds_to_stamp(now)
+        stamp = seconds_to_stamp(plan_t)
         self._path_pub.publish(trajectory_to_path(result.trajectory, self.node_config.frame_id,
                                                   stamp, self.config.dt))
         if self._vel_pub is not None and not is_unicycle(self.base):
@@ -220,7 +232,8 @@ class PlannerNode(Node):
     def _publish_diagnostics(self) -> None:
         values = {**timing_values('solve', self.stats.recent_ms),
                   'solves': self.stats.solves, 'failures': self.stats.failures,
-                  **self.guard.diagnostics(), 'solver_ready': self._planner is not None}
+                  **self.guard.diagnostics(), **self.latency.diagnostics(),
+                  'solver_ready': self._planner is not None}
         message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
                    f'{values["failures"]} failures, decision {values["decision"] or "-"}')
         warn = bool(self.stats.failures or self.guard.refused_any)

@@ -37,6 +37,7 @@ BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
 WARM_START_SHIFTS = ('zero_force', 'repeat')
+LATENCY_COMPENSATIONS = ('auto', 'fixed', 'off')
 
 
 @dataclass
@@ -232,6 +233,13 @@ class PlannerConfig:
         2.0, 'When following a path (path_topic_in), the MPC is solved toward the point this '
         'far along the path beyond the point nearest to the vehicle (the carrot) [m]',
         above=0.0)
+    # --- real time (issue 13: a free-running loop) ---
+    max_wall_time: float = describe(
+        0.0, 'IPOPT wall-clock cap per solve [s]; 0 = none (max_cpu_time only). The CPU-time cap '
+        'does not bound the latency when processes share the cores: on 2 loaded cores a solve '
+        "within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A "
+        'capped solve fails like any other (failure_action). The deterministic closed loop '
+        'ignores it (ellipsoid_tools/closed_loop.py); fatrop and scp do not use it', low=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (the problem is ill-posed)."""
@@ -318,6 +326,23 @@ class PlannerNodeConfig:
         "the subscriptions. rclpy's MultiThreadedExecutor spins while a mutually exclusive group "
         'is busy (ros2/rclpy#1223, #1452), which slowed the lockstep demo loop measurably', low=1)
     debug_solves: bool = describe(False, 'Log one line per solve')
+    # --- latency compensation (issue 13: a free-running loop; ellipsoid_planner/latency.py) ---
+    latency_compensation: str = describe(
+        'auto', 'Plan from the state the vehicle will be in when the command acts, not the '
+        "odometry's: the state is predicted from its stamp under the commands already sent, "
+        "and the obstacles to the same time. 'auto': the odometry's age plus the median of "
+        'the recent measured command latencies (period start -> publish on the steady clock, '
+        "times the node clock's rate); 'fixed': the age plus latency_compensation_s; 'off': "
+        'plan from the odometry as it is (before; a lockstep sim, which waits for each command)',
+        choices=LATENCY_COMPENSATIONS)
+    latency_compensation_s: float = describe(
+        0.05, "The command latency of 'fixed' [s]", low=0.0)
+    latency_window: int = describe(
+        20, "How many recent command latencies 'auto' takes the median of (20 = 1 s at 20 Hz)",
+        low=1)
+    max_prediction_s: float = describe(
+        0.5, 'The state is predicted at most this far past its odometry stamp [s] (odometry '
+        'older than odom_timeout stops the planner anyway)', low=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (e.g. a rate <= 0)."""

@@ -35,6 +35,8 @@ def ipopt_options(cfg: PlannerConfig, warm: bool) -> dict:
         'ipopt.mumps_permuting_scaling': 0,
         'ipopt.mumps_scaling': 0,
     }
+    if cfg.max_wall_time > 0.0:
+        options['ipopt.max_wall_time'] = cfg.max_wall_time
     if warm:
         options.update({
             'ipopt.warm_start_init_point': 'yes',

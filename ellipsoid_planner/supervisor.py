@@ -94,6 +94,7 @@ class PlannerInputs:
     ellipses_age: float | None = None       # since the last ellipse message [s]; None = never
     path: ReferencePath | None = None       # a global path to follow; None = none
     path_age: float = 0.0                   # since the path arrived [s]
+    odom_stamp: float | None = None         # the odometry's header stamp [s]; None = unknown
 
 
 @dataclass
@@ -111,6 +112,7 @@ class LatestInputs:
     ellipses_received: float | None = None    # None = never
     path: ReferencePath | None = None
     path_received: float = 0.0
+    odom_stamp: float | None = None           # the odometry's header stamp [s]
 
     def set_goal(self, goal: np.ndarray) -> None:
         """Store a (finite) goal; it replaces any path (the newer wins)."""
@@ -126,9 +128,9 @@ class LatestInputs:
         self.goal, self.path = None, ReferencePath(points) if len(points) else None
         self.path_received = now
 
-    def set_odometry(self, state: np.ndarray, now: float) -> None:
-        """Store a (finite) vehicle state that arrived at ``now``."""
-        self.state, self.odom_received = state, now
+    def set_odometry(self, state: np.ndarray, now: float, stamp: float | None = None) -> None:
+        """Store a (finite) vehicle state that arrived at ``now``, measured at ``stamp``."""
+        self.state, self.odom_received, self.odom_stamp = state, now, stamp
 
     def set_ellipses(self, tracks: Sequence[Track], now: float) -> None:
         """Store an ellipse message (possibly empty: free space) that arrived at ``now``."""
@@ -140,7 +142,7 @@ class LatestInputs:
             now, self.state, now - self.odom_received if self.state is not None else math.inf,
             self.goal, self.tracks,
             None if self.ellipses_received is None else now - self.ellipses_received,
-            self.path, now - self.path_received)
+            self.path, now - self.path_received, self.odom_stamp)
 
 
 @dataclass(frozen=True)

@@ -329,12 +329,13 @@ def _record_frame_stats(stats: dict[str, Any], stages: dict[str, list[float]], f
 
 def deterministic_planner_config(config: PlannerConfig) -> PlannerConfig:
     """
-    Return ``config`` with IPOPT's CPU-time cap in effect off; ``max_iter`` stays the cap.
+    Return ``config`` with IPOPT's CPU-time and wall-time caps off; ``max_iter`` stays the cap.
 
-    A CPU-time cap ends a solve at a point that depends on the machine's speed (and load), so
-    a closed loop under it is not reproducible across machines; an iteration cap is.
+    A CPU-time (or wall-time) cap ends a solve at a point that depends on the machine's speed
+    (and load), so a closed loop under it is not reproducible across machines; an iteration
+    cap is.
     """
-    return config_replace(config, max_cpu_time=DETERMINISTIC_CPU_TIME_S)
+    return config_replace(config, max_cpu_time=DETERMINISTIC_CPU_TIME_S, max_wall_time=0.0)
 
 
 def unicycle_rules(sim_config: SimConfig) -> PlannerNodeConfig:

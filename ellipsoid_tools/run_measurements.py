@@ -79,17 +79,23 @@ class LoopTiming:
     loop_ms: list[float] = field(default_factory=list)         # cloud -> command
     lockstep: bool = True       # False (free run): commands are not paired with clouds
     input_kind: str = 'clouds'  # what the input messages are: 'clouds' or 'scans'
+    commands: int = 0           # free run: distinct /cmd_force stamps after t = 0
+    command_ms: list[float] = field(default_factory=list)   # free run: frame t -> command t
 
     def summary(self) -> str:
         """One line: rate, answers, and the median / p95 / max of each latency."""
         parts = [f'{self.clouds} {self.input_kind} at {self.rate_hz:.1f} Hz (wall), '
                  f'{len(self.unanswered)} unanswered']
         if not self.lockstep:
-            parts.append('free run: commands are not paired with clouds')
+            per_frame = self.commands / self.clouds if self.clouds else 0.0
+            parts.append(f'free run: {self.clouds - len(self.unanswered)} of {self.clouds} '
+                         f'{self.input_kind} answered, {self.commands} commands '
+                         f'({per_frame:.2f} per frame; the planner ticks on its own clock)')
         source = self.input_kind[:-1]     # 'cloud' or 'scan'
         for name, values in ((f'{source} -> /ellipses', self.perception_ms),
                              ('/ellipses -> /cmd_force', self.planner_ms),
-                             (f'{source} -> /cmd_force', self.loop_ms)):
+                             (f'{source} -> /cmd_force', self.loop_ms),
+                             ('frame -> /cmd_force of its tick', self.command_ms)):
             if values:
                 parts.append(f'{name} median {np.median(values):.1f} p95 '
                              f'{np.percentile(values, 95):.1f} max {max(values):.1f} ms')
@@ -133,6 +139,20 @@ def _pair_empty_answers(inputs: dict[float, int], answers: dict[float, int],
                    if stamp not in answers and input_ns <= answer_ns + ANSWER_REORDER_NS]
         if waiting:
             answers[max(waiting, key=inputs.__getitem__)] = answer_ns
+
+
+def _free_run_commands(timing: LoopTiming, clouds: dict[float, int], commands: dict[float, int],
+                       running: list[float]) -> None:
+    """
+    Count a free run's commands and time each from its frame (the cloud of the same stamp).
+
+    The planner's timer ticks on ``/clock``, so the command stamped ``t`` was planned at frame
+    ``t``: from that frame's cloud to the command is how late it reached the base, and fewer
+    commands than frames means the sim stepped frames with an old force.
+    """
+    timing.commands = sum(1 for stamp in commands if stamp > 0.0)
+    timing.command_ms = [(commands[stamp] - clouds[stamp]) * 1e-6 for stamp in running
+                         if stamp in commands]
 
 
 def loop_timing(bag_dir: Path, input_topic: str = CLOUD_TOPIC) -> LoopTiming:
@@ -179,6 +199,7 @@ def loop_timing(bag_dir: Path, input_topic: str = CLOUD_TOPIC) -> LoopTiming:
                         (len(running) - 1) / span_s if span_s > 0.0 else 0.0,
                         lockstep=lockstep, input_kind=input_kind)
     if not lockstep:       # the planner ticks on its own: a command answers no one cloud
+        _free_run_commands(timing, clouds, commands, running)
         commands = {}
     for stamp in running:
         cloud, answer, command = clouds[stamp], answers.get(stamp), commands.get(stamp)

@@ -1,0 +1,112 @@
+"""
+Latency compensation: the plan starts from the state the vehicle has when the command acts.
+
+A vehicle moving at ``v`` whose odometry is ``dt`` old when the command acts must be planned
+from ``p + v dt`` (plus what the forces sent meanwhile do), and the MPC's plan must start
+there; 'off', lockstep (zero ages and latencies) and missing stamps change nothing.
+"""
+import dataclasses
+
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.latency import LatencyCompensator, predict_state, SentCommand
+from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.supervisor import PlannerInputs, supervise
+import numpy as np
+import pytest
+
+RULES = PlannerNodeConfig()
+MOVING = np.array([1.0, 2.0, 8.0, -3.0])   # [m, m, m/s, m/s]
+
+
+def inputs(now, stamp, state=MOVING):
+    """Return inputs at ``now`` with odometry ``state`` stamped ``stamp`` and a far goal."""
+    return PlannerInputs(now, state, now - stamp, np.array([20.0, 0.0]), (), 0.0,
+                         odom_stamp=stamp)
+
+
+def test_prediction_without_force_is_constant_velocity():
+    ahead = predict_state(MOVING, 3.0, 3.05, (), 1.0)
+    np.testing.assert_allclose(ahead, [1.0 + 8.0 * 0.05, 2.0 - 3.0 * 0.05, 8.0, -3.0])
+
+
+def test_prediction_uses_each_command_from_when_it_was_sent():
+    older = SentCommand(2.9, np.array([4.0, 0.0]))      # acting when the odometry was taken
+    newer = SentCommand(3.02, np.array([0.0, -10.0]))   # sent during the span
+    ahead = predict_state(MOVING, 3.0, 3.05, (newer, older), 2.0)
+    # 0.02 s of 4 N in x, then 0.03 s of -10 N in y (mass 2 kg), exact integration
+    vx = 8.0 + 4.0 / 2.0 * 0.02
+    x = 1.0 + 8.0 * 0.02 + 0.5 * 2.0 * 0.02 ** 2 + vx * 0.03
+    y = 2.0 - 3.0 * 0.05 + 0.5 * -5.0 * 0.03 ** 2
+    np.testing.assert_allclose(ahead, [x, y, vx, -3.0 - 5.0 * 0.03], atol=1e-12)
+
+
+def record(comp, latencies, period_s=0.05, rate=1.0):
+    """Record one command per latency [s of the steady clock], ticks ``period_s`` apart."""
+    for k, latency in enumerate(latencies):
+        comp.record_command(k * period_s * rate, k * period_s, k * period_s + latency,
+                            np.zeros(2))
+
+
+def test_auto_takes_the_median_latency_on_the_node_clock():
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0)
+    assert comp.latency_s() == 0.0
+    record(comp, (0.0, 0.05, 0.05, 0.05, 0.25, 0.03, 0.06))    # window: the last five
+    assert comp.latency_s() == pytest.approx(0.05)
+    half_speed = LatencyCompensator(RULES, 1.0)     # a sim at real_time_factor 0.5
+    record(half_speed, (0.04,) * 10, rate=0.5)
+    assert half_speed.clock_rate() == pytest.approx(0.5)
+    assert half_speed.latency_s() == pytest.approx(0.02)
+
+
+def test_each_command_acts_from_its_measured_publish_time():
+    comp = LatencyCompensator(RULES, 1.0)
+    comp.record_command(1.0, 10.0, 10.03, np.array([0.0, 10.0]))
+    moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old, latency 0.03 s
+    # zero force from the stamp to 1.03 s, then 10 N in y to the act time 1.08 s
+    expected = predict_state(MOVING, 1.0, 1.08, (SentCommand(1.03, np.array([0.0, 10.0])),),
+                             1.0)
+    assert moved.now == pytest.approx(1.08)
+    np.testing.assert_allclose(moved.state, expected)
+    assert moved.state[3] == pytest.approx(-3.0 + 10.0 * 0.05)
+
+
+def test_compensate_moves_state_and_time_by_age_plus_latency():
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
+                                                  latency_compensation_s=0.05), 1.0)
+    moved = comp.compensate(inputs(now=1.05, stamp=1.0))
+    assert moved.now == pytest.approx(1.10)
+    np.testing.assert_allclose(moved.state[0:2], MOVING[0:2] + MOVING[2:4] * 0.10)
+    assert moved.odom_age == pytest.approx(0.05)      # the timeouts still see the present
+    assert comp.diagnostics()['prediction_ahead_ms'] == pytest.approx(50.0)
+
+
+@pytest.mark.parametrize('mode, now, stamp', [
+    ('off', 1.1, 1.0),           # switched off (a lockstep sim)
+    ('auto', 2.0, 2.0),          # fresh odometry, no latency measured yet
+])
+def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0)
+    original = inputs(now, stamp)
+    assert comp.compensate(original) is original
+    no_stamp = dataclasses.replace(original, odom_stamp=None)
+    assert comp.compensate(no_stamp) is no_stamp
+
+
+def test_prediction_is_bounded_by_max_prediction_s():
+    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0)
+    moved = comp.compensate(inputs(now=1.4, stamp=1.0))
+    assert moved.now == pytest.approx(1.1)
+
+
+def test_plan_starts_from_the_predicted_state():
+    planner = MpcPlanner(PlannerConfig())
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
+                                                  latency_compensation_s=0.05), 1.0)
+    comp.record_command(0.9, 0.0, 0.0, np.array([0.0, 6.0]))   # the command acting meanwhile
+    moved = comp.compensate(inputs(now=1.0, stamp=1.0))
+    command = supervise(planner, moved, RULES)
+    expected = predict_state(MOVING, 1.0, 1.05, (SentCommand(0.9, np.array([0.0, 6.0])),), 1.0)
+    assert command.result is not None and command.result.ok
+    np.testing.assert_allclose(command.result.trajectory[0], expected, atol=1e-6)
+    assert planner.last_plan.t_solved == pytest.approx(1.05)
+    assert np.hypot(*(expected[0:2] - MOVING[0:2])) > 0.4   # 0.4 m the plan would be off
