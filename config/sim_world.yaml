@@ -39,6 +39,8 @@ sim_world_node:
     lockstep: false                 # true: step only when perception + planner answered the frame
     lockstep_timeout_s: 2.0         # ... or after this much wall time (warned, counted) [s]
     lockstep_max_lag_s: 0.25        # [s] behind the real-time schedule that is still made up
+    command_timing: frame           # free run: frame = a command acts over the whole frame it
+                                    # arrives in; arrival = from its arrival, as a real base
     start_delay_s: 0.5
     stop_on_outcome: true
     exit_on_outcome: false

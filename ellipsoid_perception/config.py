@@ -608,12 +608,9 @@ class PerceptionNodeConfig:
         'a mutually exclusive group is busy (ros2/rclpy#1223, #1452): measured here it made every '
         'perception stage ~2x slower and the lockstep demo loop 35 % slower', low=1)
     input_queue_depth: int = describe(
-        1, 'Clouds (scans) the input subscription keeps while a frame is processed (start-up '
-        "only). 1: only the newest waits, the rest are dropped by DDS (a free run's loop then "
-        'sees obstacles one frame old at most); 5 (ROS sensor-data QoS, before): a frame '
-        'slower than the sensor period made perception answer the oldest queued cloud, ~5 '
-        'frames (250-300 ms) behind on a loaded Map-1 free run. Lockstep never queues',
-        low=1)
+        1, 'Clouds (scans) the input subscription keeps during a frame (start-up only): 1 = '
+        'only the newest waits; 5 (the ROS sensor-data QoS, before) made a slow perception '
+        'answer the oldest queued cloud, ~5 frames behind in a loaded free run', low=1)
 
     def validate(self) -> None:
         """Raise ``ValueError`` on a field outside its rule, or when no input is enabled."""

@@ -237,7 +237,7 @@ class PlannerConfig:
     max_wall_time: float = describe(
         0.0, 'IPOPT wall-clock cap per solve [s]; 0 = none (max_cpu_time only). The CPU-time cap '
         'does not bound the latency when processes share the cores: on 2 loaded cores a solve '
-        "within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A "
+        'within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A '
         'capped solve fails like any other (failure_action). The deterministic closed loop '
         'ignores it (ellipsoid_tools/closed_loop.py); fatrop and scp do not use it', low=0.0)
 

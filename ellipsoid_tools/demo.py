@@ -115,6 +115,8 @@ def _sim_parameters(options: DemoOptions) -> dict[str, Any]:
                               'wait_for_subscribers': True, 'stop_on_outcome': True,
                               'ready_topic': '/ellipses', 'start_delay_s': SIM_START_DELAY_S,
                               'lockstep': options.lockstep}
+    if not options.lockstep:    # a real-time test: a command acts from when it arrives
+        params['command_timing'] = 'arrival'
     if options.lidar:
         params['sensing_mode'] = 'lidar'
     if options.base_type != 'holonomic':

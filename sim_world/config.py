@@ -14,6 +14,7 @@ from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_
 
 SENSING_MODES = ('map', 'lidar')
 COMMAND_TIMEOUT_ACTIONS = ('brake', 'coast')
+COMMAND_TIMINGS = ('frame', 'arrival')
 CLOUD_FRAMES = ('fixed', 'sensor')
 SENSOR_OFFSET_LIMIT_M = 5.0   # largest |sensor_offset_x_m|: a sensor on the vehicle
 BASE_TYPES = ('holonomic', 'unicycle')
@@ -109,6 +110,13 @@ class SimConfig:
         'schedule restarts from now, so after a long stall the sim does not race. With a '
         'lag of a few frames real_time_factor is the mean speed whenever the loop answers in '
         'less than a period on average; 0 = never catch up [s]', low=0.0)
+    command_timing: str = describe(
+        'frame', "Free run: from when a command acts. 'frame' (before): the frame step that "
+        'follows its arrival holds it for the whole frame, from the frame start on, so a '
+        "command that arrives within a frame acts as if it had no latency; 'arrival': from "
+        'its arrival (the wall time since the last step, times real_time_factor, rounded to '
+        'physics steps), the force before it until then, as a real base. Lockstep and the '
+        'in-process loop step with the command of the frame either way', choices=COMMAND_TIMINGS)
     start_delay_s: float = describe(0.5, 'Wall-time pause after the peers connect, before t '
                                          'starts running [s]', low=0.0)
     stop_on_outcome: bool = describe(True, 'Freeze the world when the episode ends')

@@ -77,6 +77,9 @@ class Episode:
                      if config.lockstep else None)
         self.ready_seen = not config.ready_topic   # perception answered at least once
         self._command: tuple[np.ndarray, float] | None = None   # (force [N], sim t [s])
+        # free run, command_timing 'arrival': (wall arrival [s], the force acting before it)
+        self._arrivals: list[tuple[float, np.ndarray]] = []
+        self._last_step_wall = 0.0
         self._events: list[tuple[str, float | None, float]] = []   # (kind, stamp_t, now)
         self._phase_since = now
         self._done_since = 0.0
@@ -101,6 +104,8 @@ class Episode:
     def command(self, force: np.ndarray, stamp_t: float | None = None,
                 now: float = 0.0) -> None:
         """Store a valid force [N] with the sim time it arrived; ``stamp_t``: its stamp (sim)."""
+        if self._times_arrivals:
+            self._arrivals.append((now, self.current_force()))
         self._command = (np.asarray(force, dtype=float), self.world.t)
         if self.gate is not None and self.phase == RUNNING and stamp_t is not None:
             self._events.append(('command', stamp_t, now))
@@ -216,7 +221,7 @@ class Episode:
 
     def _start(self, now: float, out: list[Output]) -> None:
         self.phase = RUNNING
-        self._wall_start = now
+        self._wall_start = self._last_step_wall = now
         self._next_step_wall = now + self.period_s
         out.append(Output(STARTED, self.scenario.name))
         out.append(Output(INFO, f'episode started: {self.scenario.name}'))
@@ -243,12 +248,47 @@ class Episode:
                 return
             self._next_step_wall = next_step_due(self._next_step_wall, now, self.period_s,
                                                  self.config.lockstep_max_lag_s)
-        observation = self.world.step(self.current_force(now, out))
+        observation = self._step(now, out)
         self._frame(observation, out)
         if gate is not None:
             gate.frame_published(observation.t, now)
         if observation.outcome is not None:
             self._finish(observation, now, out)
+
+    @property
+    def _times_arrivals(self) -> bool:
+        """Tell whether commands act from their arrival (a running free run, 'arrival')."""
+        return (self.gate is None and self.phase == RUNNING
+                and self.config.command_timing == 'arrival')
+
+    def _step(self, now: float, out: list[Output]) -> Observation:
+        """
+        Step the world one frame; with arrival timing each command from when it arrived.
+
+        The frame's sim time stands for the wall time since the last step: a command that
+        arrived a fraction ``f`` into it acts from ``f`` of the frame (rounded to physics
+        steps), the force before it until then.
+        """
+        force = self.current_force(now, out)
+        arrivals, self._arrivals = self._arrivals, []
+        span, start = now - self._last_step_wall, self._last_step_wall
+        self._last_step_wall = now
+        if not arrivals or not span > 0.0:
+            return self.world.step(force)
+        n_steps = max(1, round(self.config.sensor_dt / self.config.physics_dt))
+        pieces, done = [], 0
+        for arrived, before in arrivals:
+            upto = min(max(round((arrived - start) / span * n_steps), done), n_steps)
+            pieces.append((upto - done, before))
+            done = upto
+        pieces.append((n_steps - done, force))
+        for steps, piece_force in pieces[:-1]:
+            if steps > 0:
+                self.world.advance(piece_force, steps * self.config.physics_dt)
+        steps, last_force = pieces[-1]
+        if steps > 0:
+            return self.world.step(last_force, steps * self.config.physics_dt)
+        return self.world.observe()
 
     def _give_up(self, now: float, out: list[Output]) -> None:
         stage = self.gate.give_up(now)

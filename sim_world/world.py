@@ -200,6 +200,11 @@ class SimWorld:
         rate, judging collision, goal and timeout after every physics step; a finished episode
         is frozen (further steps change nothing).
         """
+        self.advance(command, duration)
+        return self.observe()
+
+    def advance(self, command: np.ndarray, duration: float | None = None) -> None:
+        """Integrate as :meth:`step` does, without sensing the result (part of a frame)."""
         if self.outcome is None:
             period = self.config.sensor_dt if duration is None else float(duration)
             n_steps = max(1, int(round(period / self.config.physics_dt)))
@@ -213,7 +218,6 @@ class SimWorld:
                 self._stats.path_length_m += float(np.linalg.norm(self.state[:2] - before))
                 if self._judge():
                     break
-        return self.observe()
 
     def _advance(self, command: np.ndarray) -> None:
         """Integrate the vehicle over one physics step."""

@@ -83,6 +83,18 @@ def test_running_free_steps_every_tick_with_the_stored_force():
     assert values(outputs, CLOCK) == [frame.t]        # /clock goes with the frame
 
 
+@pytest.mark.parametrize('timing, acting_fraction', [('frame', 1.0), ('arrival', 0.6)])
+def test_a_free_run_command_acts_from_its_arrival_with_arrival_timing(timing, acting_fraction):
+    episode, _ = started(SimConfig(command_timing=timing))    # last step at wall 0.01 s
+    episode.command(np.array([0.0, 4.0]), stamp_t=0.0, now=0.03)   # 40 % into the frame
+    frame = values(episode.tick(0.06, connected), FRAME)[0]
+    assert frame.t == pytest.approx(PERIOD)
+    assert frame.state[3] == pytest.approx(4.0 * acting_fraction * PERIOD)   # 1 kg
+    assert frame.state[1] == pytest.approx(0.5 * 4.0 * (acting_fraction * PERIOD) ** 2)
+    frame = values(episode.tick(0.11, connected), FRAME)[0]    # then the whole next frame
+    assert frame.state[3] == pytest.approx(4.0 * (acting_fraction + 1.0) * PERIOD)
+
+
 def test_the_watchdog_zeroes_a_stale_command_and_warns_once_per_period():
     episode, _ = started(SimConfig(command_timeout_s=0.1, command_timeout_action='coast'))
     episode.command(np.array([5.0, 0.0]))
