@@ -124,8 +124,10 @@ planner_node:
     # Latency compensation (issue 13; ellipsoid_planner/latency.py): in a free-running loop the
     # command acts 0-250 ms (Map-5 demo, 2 loaded cores) after the odometry it was planned from;
     # plan from the state predicted to then under the commands already sent, the obstacles
-    # extrapolated to the same time. A lockstep sim waits for the command: off (the demo does).
-    latency_compensation: auto    # auto (median measured latency) | fixed | off (before; lockstep)
+    # extrapolated to the same time. A lockstep sim waits for the command: none (the demo does).
+    latency_compensation: auto    # auto (median measured latency) | fixed | none (before; lockstep)
     latency_compensation_s: 0.05  # [s] the latency of 'fixed'
     latency_window: 20            # latencies auto takes the median of (1 s at 20 Hz)
     max_prediction_s: 0.5         # [s] the longest prediction past the odometry stamp
+    latency_speed_budget_m: 1.0   # [m] at most this travel on one obstacle view: speed <= 1 m /
+                                  # its age (0.25 s old on starved cores -> 4 m/s); 0 = off

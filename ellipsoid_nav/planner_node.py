@@ -15,7 +15,9 @@ unicycle`). ``t_now`` is ``get_clock().now()`` (``use_sim_time``); track stamps:
 Before the supervisor, :class:`ellipsoid_planner.latency.LatencyCompensator` moves the inputs
 to when the command will act (``latency_compensation``: the state predicted from the odometry
 stamp under the commands sent, the obstacles to the same time); the node only records each
-command with its period's start and publish times (steady clock).
+command with its period's start and publish times (steady clock). After the supervisor,
+:func:`ellipsoid_planner.speed_governor.govern` bounds the speed by the obstacle view's age
+(``latency_speed_budget_m``).
 Started without a parameter file, the node runs the ``PlannerConfig`` defaults, which are the
 default profile of ``config/planner.yaml`` (the fast one of issue 13).
 """
@@ -41,6 +43,7 @@ from ellipsoid_planner.input_guard import InputGuard, LogLine
 from ellipsoid_planner.latency import LatencyCompensator
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
+from ellipsoid_planner.speed_governor import SpeedGovernor
 from ellipsoid_planner.supervisor import LatestInputs, supervise
 from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
                                         twist_command)
@@ -64,6 +67,7 @@ class PlannerNode(Node):
         self.guard = InputGuard(self.node_config)
         self.counters = self.guard.counters     # the input counters (tests read them)
         self.latency = LatencyCompensator(self.node_config, self.config.mass)
+        self.governor = SpeedGovernor()
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
@@ -173,6 +177,8 @@ class PlannerNode(Node):
             inputs, heading = self._inputs.at(now), self._heading
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
         command = supervise(self._planner, inputs, self.node_config)
+        command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
+                                       self.config)
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
         decision = command.decision
@@ -207,7 +213,7 @@ class PlannerNode(Node):
                                                         self.node_config.frame_id))
 
     def _publish_result(self, result: MpcResult, now: float, plan_t: float) -> None:
-        """Publish the force (stamped ``now``) and the plan (stamped its start ``plan_t``)."""
+        # the force is stamped with the period (now), the plan with its first pose's time
         self._publish_force(result.force, now)
         stamp = seconds_to_stamp(plan_t)
         self._path_pub.publish(trajectory_to_path(result.trajectory, self.node_config.frame_id,
@@ -233,7 +239,7 @@ class PlannerNode(Node):
         values = {**timing_values('solve', self.stats.recent_ms),
                   'solves': self.stats.solves, 'failures': self.stats.failures,
                   **self.guard.diagnostics(), **self.latency.diagnostics(),
-                  'solver_ready': self._planner is not None}
+                  **self.governor.diagnostics(), 'solver_ready': self._planner is not None}
         message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
                    f'{values["failures"]} failures, decision {values["decision"] or "-"}')
         warn = bool(self.stats.failures or self.guard.refused_any)

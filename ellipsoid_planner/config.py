@@ -37,7 +37,7 @@ BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
 WARM_START_SHIFTS = ('zero_force', 'repeat')
-LATENCY_COMPENSATIONS = ('auto', 'fixed', 'off')
+LATENCY_COMPENSATIONS = ('auto', 'fixed', 'none')   # not 'off': YAML reads it as false
 
 
 @dataclass
@@ -332,7 +332,7 @@ class PlannerNodeConfig:
         "odometry's: the state is predicted from its stamp under the commands already sent, "
         "and the obstacles to the same time. 'auto': the odometry's age plus the median of "
         'the recent measured command latencies (period start -> publish on the steady clock, '
-        "times the node clock's rate); 'fixed': the age plus latency_compensation_s; 'off': "
+        "times the node clock's rate); 'fixed': the age plus latency_compensation_s; 'none': "
         'plan from the odometry as it is (before; a lockstep sim, which waits for each command)',
         choices=LATENCY_COMPENSATIONS)
     latency_compensation_s: float = describe(
@@ -343,6 +343,12 @@ class PlannerNodeConfig:
     max_prediction_s: float = describe(
         0.5, 'The state is predicted at most this far past its odometry stamp [s] (odometry '
         'older than odom_timeout stops the planner anyway)', low=0.0)
+    latency_speed_budget_m: float = describe(
+        1.0, 'Speed governor (ellipsoid_planner/speed_governor.py): the vehicle may cover at '
+        'most this distance on one obstacle view, so above budget / age (the age of the newest '
+        'ellipse stamp when the command acts) the push along the velocity becomes a brake back '
+        'to that speed [m]; 1 m: 14 m/s on a view 0.07 s old (a quiet loop), 4 m/s on one '
+        '0.25 s old (a starved loop). 0 = off', low=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (e.g. a rate <= 0)."""

@@ -21,10 +21,10 @@ compensate` moves the inputs of one control period to ``t_act = now + latency``:
   the step that acts then.
 
 The latency is ``latency_compensation``: ``'auto'`` the median of the last ``latency_window``
-measured latencies, ``'fixed'`` ``latency_compensation_s``, ``'off'`` none (the inputs as they
-are); the prediction spans at most ``max_prediction_s``. A lockstep sim waits for each command
-before it steps, so nothing is late there: run it with ``'off'`` (``ellipsoid-nav demo``
-does); the in-process closed loop (:mod:`ellipsoid_tools.closed_loop`) does not use this at
+measured latencies, ``'fixed'`` ``latency_compensation_s``, ``'none'`` nothing (the inputs as
+they are); the prediction spans at most ``max_prediction_s``. A lockstep sim waits for each
+command before it steps, so nothing is late there: run it with ``'none'`` (``ellipsoid-nav
+demo`` does); the in-process closed loop (:mod:`ellipsoid_tools.closed_loop`) does not use it at
 all. This is the input-delay compensation of MPC controllers on real vehicles (a buffer of the
 inputs sent, the state predicted over the delay, e.g. Autoware's MPC lateral controller).
 """
@@ -162,7 +162,7 @@ class LatencyCompensator:
         """
         self.last_lead_s = 0.0
         stamp = inputs.odom_stamp
-        if (self.rules.latency_compensation == 'off' or inputs.state is None or stamp is None
+        if (self.rules.latency_compensation == 'none' or inputs.state is None or stamp is None
                 or not math.isfinite(stamp)):
             return inputs
         t_act = inputs.now + self.latency_s()

@@ -152,12 +152,12 @@ def _planner_parameters(options: DemoOptions) -> dict[str, Any]:
     Return the planner node's overrides: the base type (the sim's), no latency in lockstep.
 
     A lockstep sim waits for each command before it steps, so the planner must not predict
-    the vehicle past its odometry (``latency_compensation``: off); a free run keeps the
+    the vehicle past its odometry (``latency_compensation``: none); a free run keeps the
     parameter file's (auto: ellipsoid_planner/latency.py).
     """
     params: dict[str, Any] = {}
     if options.lockstep:
-        params['latency_compensation'] = 'off'
+        params['latency_compensation'] = 'none'
     if options.base_type != 'holonomic':
         params['base_type'] = options.base_type
     return params

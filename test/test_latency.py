@@ -1,16 +1,19 @@
 """
-Latency compensation: the plan starts from the state the vehicle has when the command acts.
+Latency compensation and the speed governor (the real-time side of the planner node).
 
 A vehicle moving at ``v`` whose odometry is ``dt`` old when the command acts must be planned
 from ``p + v dt`` (plus what the forces sent meanwhile do), and the MPC's plan must start
-there; 'off', lockstep (zero ages and latencies) and missing stamps change nothing.
+there; 'none' (a lockstep sim), fresh odometry without latencies and missing stamps change
+nothing. Above budget / age of the obstacle view the governor brakes the push along v.
 """
 import dataclasses
 
+from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.latency import LatencyCompensator, predict_state, SentCommand
 from ellipsoid_planner.mpc import MpcPlanner
-from ellipsoid_planner.supervisor import PlannerInputs, supervise
+from ellipsoid_planner.speed_governor import govern, governed_force, speed_limit, view_age_s
+from ellipsoid_planner.supervisor import Command, Decision, PLAN, PlannerInputs, supervise
 import numpy as np
 import pytest
 
@@ -81,7 +84,7 @@ def test_compensate_moves_state_and_time_by_age_plus_latency():
 
 
 @pytest.mark.parametrize('mode, now, stamp', [
-    ('off', 1.1, 1.0),           # switched off (a lockstep sim)
+    ('none', 1.1, 1.0),          # switched off (a lockstep sim)
     ('auto', 2.0, 2.0),          # fresh odometry, no latency measured yet
 ])
 def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
@@ -110,3 +113,26 @@ def test_plan_starts_from_the_predicted_state():
     np.testing.assert_allclose(command.result.trajectory[0], expected, atol=1e-6)
     assert planner.last_plan.t_solved == pytest.approx(1.05)
     assert np.hypot(*(expected[0:2] - MOVING[0:2])) > 0.4   # 0.4 m the plan would be off
+
+
+def test_the_governor_brakes_back_to_budget_over_age_and_keeps_the_sideways_push():
+    view = (Track(id=1, stamp=0.75, cx=5.0, cy=0.0, r1=0.5, r2=1.0, theta=0.0),)
+    fast = PlannerInputs(1.0, np.array([0.0, 0.0, 8.0, 0.0]), 0.0, np.array([9.0, 0.0]), view,
+                         0.2)
+    limit = speed_limit(view_age_s(1.0, view, 0.2), 1.0)
+    assert limit == pytest.approx(4.0)                  # 1 m on a view 0.25 s old
+    pushing = Command(np.array([15.0, 5.0]), Decision(PLAN, 'ok'))
+    governed, used, limited = govern(pushing, fast, 1.0, PlannerConfig())
+    assert limited and used == pytest.approx(4.0)
+    # along v: brake 4 m/s off in one 0.05 s period = -80 N, clipped to u_max; sideways kept
+    np.testing.assert_allclose(governed.force, [-20.0, 5.0])
+    slow = dataclasses.replace(fast, state=np.array([0.0, 0.0, 3.0, 0.0]))
+    same, _, limited = govern(pushing, slow, 1.0, PlannerConfig())
+    assert not limited and same is pushing                # below the limit: untouched
+    off, _, limited = govern(pushing, fast, 0.0, PlannerConfig())
+    assert not limited and off is pushing                 # budget 0: no governor
+
+
+def test_just_above_the_limit_the_governor_brakes_only_the_excess():
+    force = governed_force(np.array([10.0, 0.0]), np.array([0.0, 4.1]), 4.0, 0.05, 1.0, 20.0)
+    np.testing.assert_allclose(force, [10.0, -2.0])       # -1 kg x 0.1 m/s / 0.05 s along v
