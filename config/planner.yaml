@@ -129,5 +129,7 @@ planner_node:
     latency_compensation_s: 0.05  # [s] the latency of 'fixed'
     latency_window: 20            # latencies auto takes the median of (1 s at 20 Hz)
     max_prediction_s: 0.5         # [s] the longest prediction past the odometry stamp
+    hold_average: true            # send the plan's mean force over the measured hold (a starved
+                                  # planner's first force, often a full push, was held 3-4 steps)
     latency_speed_budget_m: 1.0   # [m] at most this travel on one obstacle view: speed <= 1 m /
                                   # its age (0.25 s old on starved cores -> 4 m/s); 0 = off

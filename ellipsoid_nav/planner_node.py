@@ -66,7 +66,7 @@ class PlannerNode(Node):
                                           on_change=self._on_node_config)
         self.guard = InputGuard(self.node_config)
         self.counters = self.guard.counters     # the input counters (tests read them)
-        self.latency = LatencyCompensator(self.node_config, self.config.mass)
+        self.latency = LatencyCompensator(self.node_config, self.config.mass, self.config.dt)
         self.governor = SpeedGovernor()
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
@@ -176,7 +176,7 @@ class PlannerNode(Node):
         with self._lock:
             inputs, heading = self._inputs.at(now), self._heading
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
-        command = supervise(self._planner, inputs, self.node_config)
+        command = self.latency.held(supervise(self._planner, inputs, self.node_config))
         command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
                                        self.config)
         if is_unicycle(self.base):
@@ -205,7 +205,7 @@ class PlannerNode(Node):
         self._pending_config = None
         self.config = config
         self._planner = MpcPlanner(point_planner_config(config, self.base))
-        self.latency.mass = config.mass
+        self.latency.mass, self.latency.dt = config.mass, config.dt
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:

@@ -343,6 +343,11 @@ class PlannerNodeConfig:
     max_prediction_s: float = describe(
         0.5, 'The state is predicted at most this far past its odometry stamp [s] (odometry '
         'older than odom_timeout stops the planner anyway)', low=0.0)
+    hold_average: bool = describe(
+        True, 'Send the mean of the forces of the plan over the time the command will be held '
+        '(the median control period measured on the node clock) instead of its first force: a '
+        'starved planner ticks every 150-200 ms and the fast profile often starts a plan with a '
+        'full push it takes back a step later. Every period on time (lockstep): the first force')
     latency_speed_budget_m: float = describe(
         1.0, 'Speed governor (ellipsoid_planner/speed_governor.py): the vehicle may cover at '
         'most this distance on one obstacle view, so above budget / age (the age of the newest '

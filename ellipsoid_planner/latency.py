@@ -38,11 +38,12 @@ from typing import Sequence
 
 from ellipsoid_planner.config import PlannerNodeConfig
 from ellipsoid_planner.point_mass import simulate_point_mass
-from ellipsoid_planner.supervisor import PlannerInputs
+from ellipsoid_planner.supervisor import Command, FOLLOW, PLAN, PlannerInputs
 import numpy as np
 
 COMMAND_HISTORY = 64   # sent commands kept (3 s at 20 Hz: more than max_prediction_s needs)
 MAX_CLOCK_RATE = 10.0   # the fastest node clock (sim time per steady second) believed
+HOLD_TOLERANCE = 1.2    # a median period this many dt or less counts as every period on time
 
 
 @dataclass(frozen=True)
@@ -89,6 +90,22 @@ def predict_state(state: np.ndarray, t_from: float, t_to: float,
     return predicted
 
 
+def held_force(controls: np.ndarray, dt: float, hold_s: float) -> np.ndarray:
+    """
+    Return the mean force [N] of a plan's ``controls`` (N, 2) over its first ``hold_s`` [s].
+
+    Step ``i`` holds ``controls[i]`` over ``[i dt, (i + 1) dt)``; past the plan's end the force
+    is zero (the plan ends at rest). The mean gives the vehicle the plan's velocity change
+    over the hold, ``hold_s`` <= ``dt`` the first force itself.
+    """
+    controls = np.asarray(controls, dtype=float).reshape(-1, 2)
+    if not hold_s > dt or not len(controls):
+        return controls[0] if len(controls) else np.zeros(2)
+    starts = np.arange(len(controls)) * dt
+    weights = np.clip(hold_s - starts, 0.0, dt)
+    return weights @ controls / hold_s
+
+
 class LatencyCompensator:
     """
     The commands sent, the measured latencies, and the inputs moved to when a command acts.
@@ -102,11 +119,12 @@ class LatencyCompensator:
     :param rules: the node config (``latency_compensation``, ``latency_compensation_s``,
         ``latency_window``, ``max_prediction_s``); the node replaces it on a parameter change.
     :param mass: the point mass [kg] of the prediction (the MPC's ``mass``).
+    :param dt: the MPC step [s] (the plan's control period).
     """
 
-    def __init__(self, rules: PlannerNodeConfig, mass: float):
+    def __init__(self, rules: PlannerNodeConfig, mass: float, dt: float):
         self.rules = rules
-        self.mass = mass
+        self.mass, self.dt = mass, dt     # the MPC's point mass [kg] and step [s]
         self._commands: deque[SentCommand] = deque(maxlen=COMMAND_HISTORY)
         self._latencies: deque[float] = deque(maxlen=max(rules.latency_window, 1))
         self._ticks: deque[tuple[float, float]] = deque(maxlen=max(rules.latency_window, 2))
@@ -146,9 +164,34 @@ class LatencyCompensator:
         window = list(self._latencies)[-rules.latency_window:]
         return float(np.median(window)) * self.clock_rate()
 
+    def hold_s(self) -> float:
+        """Return how long a command is expected to be held [s, node clock]: the median period."""
+        periods = np.diff([node for _, node in self._ticks])
+        return float(np.median(periods)) if len(periods) else 0.0
+
+    def held(self, command: Command) -> Command:
+        """
+        Return a planned command with the plan's mean force over the expected hold.
+
+        ``hold_average`` (on by default): a planner that ticks less often than ``dt`` (a starved
+        free run: every 150-200 ms) has each force held for several planned steps, and the fast
+        profile's first force is often a full push that the plan takes back a step later
+        (:func:`held_force`). Commands come every ``dt`` (the MPC step) in lockstep, so there it
+        is the first force; brakes, zero force and plans without controls are left alone.
+        """
+        result, hold = command.result, self.hold_s()
+        if (not self.rules.hold_average or command.decision.action not in (PLAN, FOLLOW)
+                or result is None or not len(result.controls)
+                or not hold > self.dt * HOLD_TOLERANCE):
+            return command
+        force = held_force(result.controls, self.dt, hold)
+        return dataclasses.replace(command, force=force,
+                                   result=dataclasses.replace(result, force=force))
+
     def diagnostics(self) -> dict[str, object]:
         """Return the mode, the latency assumed and the last prediction span for /diagnostics."""
         return {'latency_compensation': self.rules.latency_compensation,
+                'command_hold_ms': round(self.hold_s() * 1e3, 1),
                 'command_latency_ms': round(self.latency_s() * 1e3, 1),
                 'prediction_ahead_ms': round(self.last_lead_s * 1e3, 1)}
 

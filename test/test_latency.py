@@ -10,10 +10,12 @@ import dataclasses
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
-from ellipsoid_planner.latency import LatencyCompensator, predict_state, SentCommand
-from ellipsoid_planner.mpc import MpcPlanner
+from ellipsoid_planner.latency import (held_force, LatencyCompensator, predict_state,
+                                       SentCommand)
+from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.speed_governor import govern, governed_force, speed_limit, view_age_s
-from ellipsoid_planner.supervisor import Command, Decision, PLAN, PlannerInputs, supervise
+from ellipsoid_planner.supervisor import (BRAKE, Command, Decision, PLAN, PlannerInputs,
+                                          supervise)
 import numpy as np
 import pytest
 
@@ -51,18 +53,18 @@ def record(comp, latencies, period_s=0.05, rate=1.0):
 
 
 def test_auto_takes_the_median_latency_on_the_node_clock():
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0, 0.05)
     assert comp.latency_s() == 0.0
     record(comp, (0.0, 0.05, 0.05, 0.05, 0.25, 0.03, 0.06))    # window: the last five
     assert comp.latency_s() == pytest.approx(0.05)
-    half_speed = LatencyCompensator(RULES, 1.0)     # a sim at real_time_factor 0.5
+    half_speed = LatencyCompensator(RULES, 1.0, 0.05)     # a sim at real_time_factor 0.5
     record(half_speed, (0.04,) * 10, rate=0.5)
     assert half_speed.clock_rate() == pytest.approx(0.5)
     assert half_speed.latency_s() == pytest.approx(0.02)
 
 
 def test_each_command_acts_from_its_measured_publish_time():
-    comp = LatencyCompensator(RULES, 1.0)
+    comp = LatencyCompensator(RULES, 1.0, 0.05)
     comp.record_command(1.0, 10.0, 10.03, np.array([0.0, 10.0]))
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old, latency 0.03 s
     # zero force from the stamp to 1.03 s, then 10 N in y to the act time 1.08 s
@@ -75,7 +77,7 @@ def test_each_command_acts_from_its_measured_publish_time():
 
 def test_compensate_moves_state_and_time_by_age_plus_latency():
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0)
+                                                  latency_compensation_s=0.05), 1.0, 0.05)
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))
     assert moved.now == pytest.approx(1.10)
     np.testing.assert_allclose(moved.state[0:2], MOVING[0:2] + MOVING[2:4] * 0.10)
@@ -88,7 +90,7 @@ def test_compensate_moves_state_and_time_by_age_plus_latency():
     ('auto', 2.0, 2.0),          # fresh odometry, no latency measured yet
 ])
 def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0, 0.05)
     original = inputs(now, stamp)
     assert comp.compensate(original) is original
     no_stamp = dataclasses.replace(original, odom_stamp=None)
@@ -96,7 +98,7 @@ def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
 
 
 def test_prediction_is_bounded_by_max_prediction_s():
-    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0, 0.05)
     moved = comp.compensate(inputs(now=1.4, stamp=1.0))
     assert moved.now == pytest.approx(1.1)
 
@@ -104,7 +106,7 @@ def test_prediction_is_bounded_by_max_prediction_s():
 def test_plan_starts_from_the_predicted_state():
     planner = MpcPlanner(PlannerConfig())
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0)
+                                                  latency_compensation_s=0.05), 1.0, 0.05)
     comp.record_command(0.9, 0.0, 0.0, np.array([0.0, 6.0]))   # the command acting meanwhile
     moved = comp.compensate(inputs(now=1.0, stamp=1.0))
     command = supervise(planner, moved, RULES)
@@ -136,3 +138,24 @@ def test_the_governor_brakes_back_to_budget_over_age_and_keeps_the_sideways_push
 def test_just_above_the_limit_the_governor_brakes_only_the_excess():
     force = governed_force(np.array([10.0, 0.0]), np.array([0.0, 4.1]), 4.0, 0.05, 1.0, 20.0)
     np.testing.assert_allclose(force, [10.0, -2.0])       # -1 kg x 0.1 m/s / 0.05 s along v
+
+
+def test_a_held_command_is_the_mean_of_the_plan_over_the_hold():
+    push_then_brake = np.array([[20.0, 0.0], [-20.0, 0.0], [-20.0, 4.0], [0.0, 4.0]])
+    np.testing.assert_allclose(held_force(push_then_brake, 0.05, 0.05), [20.0, 0.0])
+    np.testing.assert_allclose(held_force(push_then_brake, 0.05, 0.15), [-20.0 / 3, 4.0 / 3])
+    np.testing.assert_allclose(held_force(push_then_brake, 0.05, 0.4), [-2.5, 1.0])   # 0 after
+
+
+@pytest.mark.parametrize('period_s, expected', [(0.05, [20.0, 0.0]), (0.15, [-20.0 / 3, 0.0])])
+def test_the_command_is_held_as_long_as_the_planner_takes(period_s, expected):
+    comp = LatencyCompensator(RULES, 1.0, 0.05)
+    for k in range(5):                  # the planner ticked every period_s (node clock)
+        comp.record_command(k * period_s, k * 0.1, k * 0.1, np.zeros(2))
+    plan = MpcResult(np.array([20.0, 0.0]), np.zeros((4, 4)), 'ok', True, 1.0,
+                     controls=np.array([[20.0, 0.0], [-20.0, 0.0], [-20.0, 0.0], [0.0, 0.0]]))
+    held = comp.held(Command(plan.force, Decision(PLAN, 'ok'), plan))
+    np.testing.assert_allclose(held.force, expected, atol=1e-12)
+    np.testing.assert_allclose(held.result.force, expected, atol=1e-12)
+    brake = Command(np.array([-3.0, 0.0]), Decision(BRAKE, 'stale_ellipses'))
+    assert comp.held(brake) is brake
