@@ -58,6 +58,8 @@ planner_node:
     # --- IPOPT caps ---
     max_iter: 100
     max_cpu_time: 0.04            # [s]
+    max_wall_time: 0.0            # [s] wall-clock cap, 0 = none: 0.045 failed 72 of 87 Map-5 solves
+                                  # on loaded cores (free run, docs/design.md §5)
     tol: 0.0001
     acceptable_tol: 0.01
     warm_start: true
