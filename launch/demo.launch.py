@@ -116,6 +116,26 @@ def _input_params(context) -> list[dict]:
     return [{'use_scan': use_scan == 'true', 'use_points': use_scan != 'true'}]
 
 
+def _lockstep(context) -> bool:
+    """Tell whether the sim runs in lockstep (``lockstep:=true``)."""
+    return LaunchConfiguration('lockstep').perform(context).strip().lower() == 'true'
+
+
+def _sim_timing(context) -> list[dict]:
+    """Return the free-running sim's ``command_timing: arrival`` (as a real base; §5)."""
+    return [] if _lockstep(context) else [{'command_timing': 'arrival'}]
+
+
+def _planner_timing(context) -> list[dict]:
+    """
+    Return ``latency_compensation: none`` for lockstep (docs/design.md §5).
+
+    A lockstep sim waits for every command, so nothing is late and the planner must not
+    predict past its odometry; a free run keeps the parameter file's ``auto``.
+    """
+    return [{'latency_compensation': 'none'}] if _lockstep(context) else []
+
+
 def _nodes(context) -> list[Node]:
     """Return the graph's nodes (evaluated at launch time for the optional sensor poses)."""
     use_sim_time = LaunchConfiguration('use_sim_time')
@@ -131,7 +151,7 @@ def _nodes(context) -> list[Node]:
                           'publish_clock': ParameterValue(use_sim_time, value_type=bool),
                           'lockstep': _as_bool('lockstep'),
                           'sensing_mode': LaunchConfiguration('sensing_mode')},
-                         base, sim_time]),
+                         *_sim_timing(context), base, sim_time]),
         Node(package=PACKAGE, executable='perception_node', name='perception_node',
              output='screen', remappings=remappings,
              parameters=[_params_file(_perception_params_file(context)),
@@ -139,7 +159,8 @@ def _nodes(context) -> list[Node]:
         Node(package=PACKAGE, executable='planner_node', name='planner_node',
              output='screen', remappings=remappings,
              parameters=[_params_file('planner.yaml'),
-                         {'publish_cmd_vel': _as_bool('publish_cmd_vel')}, base, sim_time]),
+                         {'publish_cmd_vel': _as_bool('publish_cmd_vel')},
+                         *_planner_timing(context), base, sim_time]),
         Node(package=PACKAGE, executable='bag_recorder', name='bag_recorder',
              output='screen', condition=IfCondition(LaunchConfiguration('record')),
              # Wall clock on purpose: its discovery timer must tick while the sim holds

@@ -316,7 +316,9 @@ class PlannerLoop:
                  parameters: dict | None = None) -> None:
         self.peer = peer
         self.graph = graph
-        self.parameters = dict(parameters or {})
+        # lockstep: the test applies each force from its period, so nothing is late and the
+        # planner must not predict past its odometry (docs/design.md §5)
+        self.parameters = {'latency_compensation': 'none', **(parameters or {})}
         self.planner: NodeProcess | None = None
         self.healthy = False         # False: the planner missed a period (busy, hung): restart
         self._ended = -math.inf      # wall time the last run ended [s]
