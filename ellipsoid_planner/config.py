@@ -211,6 +211,12 @@ class PlannerConfig:
         'to be used', low=0.0)
     max_iter: int = describe(100, 'IPOPT iteration cap per solve', low=1)
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]', above=0.0)
+    max_wall_time: float = describe(
+        0.0, 'IPOPT wall-clock cap per solve [s]; 0 = none (max_cpu_time only). The CPU-time cap '
+        'does not bound the latency when processes share the cores: on 2 loaded cores a solve '
+        'within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A '
+        'capped solve fails like any other (failure_action). The deterministic closed loop '
+        'ignores it (ellipsoid_tools/closed_loop.py); fatrop and scp do not use it', low=0.0)
     tol: float = describe(1e-4, 'IPOPT convergence tolerance', above=0.0)
     acceptable_tol: float = describe(1e-2, 'IPOPT acceptable tolerance (an acceptable, finite '
                                            'result is used)', above=0.0)
@@ -233,13 +239,6 @@ class PlannerConfig:
         2.0, 'When following a path (path_topic_in), the MPC is solved toward the point this '
         'far along the path beyond the point nearest to the vehicle (the carrot) [m]',
         above=0.0)
-    # --- real time (issue 13: a free-running loop) ---
-    max_wall_time: float = describe(
-        0.0, 'IPOPT wall-clock cap per solve [s]; 0 = none (max_cpu_time only). The CPU-time cap '
-        'does not bound the latency when processes share the cores: on 2 loaded cores a solve '
-        'within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A '
-        'capped solve fails like any other (failure_action). The deterministic closed loop '
-        'ignores it (ellipsoid_tools/closed_loop.py); fatrop and scp do not use it', low=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (the problem is ill-posed)."""
