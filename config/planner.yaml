@@ -86,6 +86,8 @@ planner_node:
     scp_unconverged_max_slack: 0.001  # largest slack a capped (unconverged) plan may have
     max_iter: 100
     max_cpu_time: 0.04            # [s]
+    max_wall_time: 0.0            # [s] wall-clock cap, 0 = none: 0.045 failed 72 of 87 Map-5 solves
+                                  # on loaded cores (free run, docs/design.md §5)
     tol: 0.0001
     acceptable_tol: 0.01
     warm_start: true
@@ -126,3 +128,15 @@ planner_node:
     log_period: 5.0               # [s]
     executor_threads: 1           # 1 = SingleThreadedExecutor (rclpy#1223); > 1 multi-threaded
     debug_solves: false
+    # Latency compensation (issue 13; ellipsoid_planner/latency.py): in a free-running loop the
+    # command acts 0-250 ms (Map-5 demo, 2 loaded cores) after the odometry it was planned from;
+    # plan from the state predicted to then under the commands already sent, the obstacles
+    # extrapolated to the same time. A lockstep sim waits for the command: none (the demo does).
+    latency_compensation: auto    # auto (median measured latency) | fixed | none (before; lockstep)
+    latency_compensation_s: 0.05  # [s] the latency of 'fixed'
+    latency_window: 20            # latencies auto takes the median of (1 s at 20 Hz)
+    max_prediction_s: 0.5         # [s] the longest prediction past the odometry stamp
+    hold_average: true            # send the plan's mean force over the measured hold (a starved
+                                  # planner's first force, often a full push, was held 3-4 steps)
+    latency_speed_budget_m: 1.0   # [m] at most this travel on one obstacle view: speed <= 1 m /
+                                  # its age (0.25 s old on starved cores -> 4 m/s); 0 = off

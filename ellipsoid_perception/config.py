@@ -607,6 +607,10 @@ class PerceptionNodeConfig:
         "and processing in separate callback groups. rclpy's MultiThreadedExecutor spins while "
         'a mutually exclusive group is busy (ros2/rclpy#1223, #1452): measured here it made every '
         'perception stage ~2x slower and the lockstep demo loop 35 % slower', low=1)
+    input_queue_depth: int = describe(
+        1, 'Clouds (scans) the input subscription keeps during a frame (start-up only): 1 = '
+        'only the newest waits; 5 (the ROS sensor-data QoS, before) made a slow perception '
+        'answer the oldest queued cloud, ~5 frames behind in a loaded free run', low=1)
 
     def validate(self) -> None:
         """Raise ``ValueError`` on a field outside its rule, or when no input is enabled."""

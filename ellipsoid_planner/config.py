@@ -38,6 +38,7 @@ BASE_TYPES = ('holonomic', 'unicycle')
 POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
 WARM_START_SHIFTS = ('zero_force', 'repeat')
+LATENCY_COMPENSATIONS = ('auto', 'fixed', 'none')   # not 'off': YAML reads it as false
 
 
 @dataclass
@@ -211,6 +212,12 @@ class PlannerConfig:
         'to be used', low=0.0)
     max_iter: int = describe(100, 'IPOPT iteration cap per solve', low=1)
     max_cpu_time: float = describe(0.04, 'IPOPT CPU-time cap per solve [s]', above=0.0)
+    max_wall_time: float = describe(
+        0.0, 'IPOPT wall-clock cap per solve [s]; 0 = none (max_cpu_time only). The CPU-time cap '
+        'does not bound the latency when processes share the cores: on 2 loaded cores a solve '
+        'within its 0.04 s of CPU took 150-300 ms, the base meanwhile holding the last force. A '
+        'capped solve fails like any other (failure_action). The deterministic closed loop '
+        'ignores it (ellipsoid_tools/closed_loop.py); fatrop and scp do not use it', low=0.0)
     tol: float = describe(1e-4, 'IPOPT convergence tolerance', above=0.0)
     acceptable_tol: float = describe(1e-2, 'IPOPT acceptable tolerance (an acceptable, finite '
                                            'result is used)', above=0.0)
@@ -330,6 +337,34 @@ class PlannerNodeConfig:
         "the subscriptions. rclpy's MultiThreadedExecutor spins while a mutually exclusive group "
         'is busy (ros2/rclpy#1223, #1452), which slowed the lockstep demo loop measurably', low=1)
     debug_solves: bool = describe(False, 'Log one line per solve')
+    # --- latency compensation (issue 13: a free-running loop; ellipsoid_planner/latency.py) ---
+    latency_compensation: str = describe(
+        'auto', 'Plan from the state the vehicle will be in when the command acts, not the '
+        "odometry's: the state is predicted from its stamp under the commands already sent, "
+        "and the obstacles to the same time. 'auto': the odometry's age plus the median of "
+        'the recent measured command latencies (period start -> publish on the steady clock, '
+        "times the node clock's rate); 'fixed': the age plus latency_compensation_s; 'none': "
+        'plan from the odometry as it is (before; a lockstep sim, which waits for each command)',
+        choices=LATENCY_COMPENSATIONS)
+    latency_compensation_s: float = describe(
+        0.05, "The command latency of 'fixed' [s]", low=0.0)
+    latency_window: int = describe(
+        20, "How many recent command latencies 'auto' takes the median of (20 = 1 s at 20 Hz)",
+        low=1)
+    max_prediction_s: float = describe(
+        0.5, 'The state is predicted at most this far past its odometry stamp [s] (odometry '
+        'older than odom_timeout stops the planner anyway)', low=0.0)
+    hold_average: bool = describe(
+        True, 'Send the mean of the forces of the plan over the time the command will be held '
+        '(the median control period measured on the node clock) instead of its first force: a '
+        'starved planner ticks every 150-200 ms and the fast profile often starts a plan with a '
+        'full push it takes back a step later. Every period on time (lockstep): the first force')
+    latency_speed_budget_m: float = describe(
+        1.0, 'Speed governor (ellipsoid_planner/speed_governor.py): the vehicle may cover at '
+        'most this distance on one obstacle view, so above budget / age (the age of the newest '
+        'ellipse stamp when the command acts) the push along the velocity becomes a brake back '
+        'to that speed [m]; 1 m: 14 m/s on a view 0.07 s old (a quiet loop), 4 m/s on one '
+        '0.25 s old (a starved loop). 0 = off', low=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (e.g. a rate <= 0)."""
