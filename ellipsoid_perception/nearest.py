@@ -74,6 +74,27 @@ class NearestPoints:
                 index = np.where(within, index, self.n)
         return distance, index
 
+    def nearest_within(self, x: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the nearest point's index per row of ``x`` and whether it is closer than ``bound``.
+
+        :meth:`query` with ``k = 1`` for a caller that needs only which rows pair (the
+        registration, several times per track and frame): the same comparisons on the same
+        squared distances, without building the ``inf`` distances and ``n`` indices of the
+        unpaired rows (their index is the nearest point's, not ``n``). ``x`` must be an
+        (m, 2) float array.
+        """
+        if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
+            distance, index = self._tree_query(x, 1, bound)
+            return index, np.isfinite(distance)
+        squared = x[:, :1] - self._x
+        squared *= squared
+        dy = x[:, 1:] - self._y
+        dy *= dy
+        squared += dy
+        index = squared.argmin(axis=1)
+        return index, np.sqrt(squared.min(axis=1)) < bound
+
     def _tree_query(self, x: np.ndarray, k: int, distance_upper_bound: float
                     ) -> tuple[np.ndarray, np.ndarray]:
         """Answer with the k-d tree (built on first use)."""

@@ -23,9 +23,11 @@ from dataclasses import dataclass
 import math
 
 from ellipsoid_perception.nearest import NearestPoints
+from ellipsoid_perception.numpy_direct import einsum, symmetric_eigh
 import numpy as np
 
 _QUARTER_TURN = np.array([[0.0, 1.0], [-1.0, 0.0]])   # (x, y) @ it = (-y, x)
+_NO_PULL = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]   # every direction observed
 
 
 @dataclass(frozen=True)
@@ -71,10 +73,12 @@ def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) ->
         return np.zeros_like(points)
     k = min(max(int(neighbours), 3), count)
     _, index = tree.query(points, k=k)
-    near = points[index] - points[index].mean(axis=1, keepdims=True)       # (m, k, 2)
-    sxx = np.sum(near[..., 0] ** 2, axis=1)
-    syy = np.sum(near[..., 1] ** 2, axis=1)
-    sxy = np.sum(near[..., 0] * near[..., 1], axis=1)
+    grouped = points[index]                                                  # (m, k, 2)
+    # np.mean / np.sum's reductions, without their Python wrappers.
+    near = grouped - np.add.reduce(grouped, axis=1, keepdims=True) / k
+    sxx = np.add.reduce(near[..., 0] ** 2, axis=1)
+    syy = np.add.reduce(near[..., 1] ** 2, axis=1)
+    sxy = np.add.reduce(near[..., 0] * near[..., 1], axis=1)
     # Major axis angle of the 2x2 scatter; the normal is perpendicular to it.
     angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
     return np.stack((-np.sin(angle), np.cos(angle)), axis=1)
@@ -101,7 +105,12 @@ def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: floa
     scaled = information / root_outer
     if _all_eigenvalues_above(scaled.tolist(), floor):
         return np.zeros((3, 3))         # every direction observed: no pull (no eigh needed)
-    values, vectors = np.linalg.eigh(scaled)
+    return _weak_directions(scaled, root_outer, floor)
+
+
+def _weak_directions(scaled: np.ndarray, root_outer: np.ndarray, floor: float) -> np.ndarray:
+    """Return :func:`_weak_projector` of a ``scaled`` information with a weak direction."""
+    values, vectors = symmetric_eigh(scaled)
     weak = vectors[:, values < floor]
     return root_outer * (weak @ weak.T)
 
@@ -122,7 +131,7 @@ def _all_eigenvalues_above(matrix: list[list[float]], floor: float) -> bool:
 
 
 def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float, ...],
-                       root_outer: np.ndarray, weights: tuple[float, float, float],
+                       root_outer: tuple[np.ndarray, list], weights: tuple[float, float, float],
                        rotate: bool) -> tuple[float, float, float]:
     """
     Return one Gauss-Newton step ``(d tx, d ty, d theta)`` of :func:`register`.
@@ -137,8 +146,7 @@ def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float,
     """
     point_weight, static_weight, floor = weights
     (h00, h01, h02, g0), (_, h11, h12, g1), (_, _, h22, g2) = (row[:4] for row in sums[:3])
-    weak = _weak_projector(np.array(((h00, h01, h02), (h01, h11, h12), (h02, h12, h22))),
-                           root_outer, floor).tolist()
+    weak = _weak_pull((h00, h01, h02, h11, h12, h22), root_outer, floor)
     pull = static_weight * count
     (w00, w01, w02), (_, w11, w12), (_, _, w22) = weak
     o0, o1, o2 = offset
@@ -159,6 +167,24 @@ def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float,
         a22 = 1.0
     x0, x1, x2 = _solve_symmetric3((a00, a01, a02, a11, a12, a22), (b0, b1, b2))
     return -x0, -x1, -x2
+
+
+def _weak_pull(upper: tuple[float, ...], root_outer: tuple[np.ndarray, list], floor: float
+               ) -> list[list[float]]:
+    """
+    Return :func:`_weak_projector` of the information ``upper`` (its upper triangle) as lists.
+
+    The scaling and the eigenvalue test in Python floats (the same divisions numpy's
+    elementwise ``information / root_outer`` makes), so the ~40 % of steps observed in every
+    direction make no array at all; ``root_outer`` is the matrix and its ``tolist()``.
+    """
+    h00, h01, h02, h11, h12, h22 = upper
+    outer, r = root_outer
+    s01, s02, s12 = h01 / r[0][1], h02 / r[0][2], h12 / r[1][2]
+    scaled = [[h00 / r[0][0], s01, s02], [s01, h11 / r[1][1], s12], [s02, s12, h22 / r[2][2]]]
+    if _all_eigenvalues_above(scaled, floor):
+        return _NO_PULL
+    return _weak_directions(np.array(scaled), outer, floor).tolist()
 
 
 def _solve_symmetric3(matrix: tuple[float, ...], rhs: tuple[float, float, float]
@@ -202,10 +228,13 @@ def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np
     :param error: (k, 2) moved point minus its pair [m].
     :param normal: (k, 2) unit normal at each pair.
     """
-    perpendicular = rotated @ _QUARTER_TURN                # (-y, x): exact
-    rows = np.concatenate((normal, np.einsum('ij,ij->i', normal, perpendicular)[:, None],
-                           np.einsum('ij,ij->i', normal, error)[:, None], error, perpendicular,
-                           np.ones((rotated.shape[0], 1))), axis=1)
+    rows = np.empty((rotated.shape[0], 9))     # filled in place: no per-column arrays
+    rows[:, 0:2] = normal
+    perpendicular = np.matmul(rotated, _QUARTER_TURN, out=rows[:, 6:8])   # (-y, x): exact
+    einsum('ij,ij->i', normal, perpendicular, out=rows[:, 2])
+    einsum('ij,ij->i', normal, error, out=rows[:, 3])
+    rows[:, 4:6] = error
+    rows[:, 8] = 1.0
     return rows.T @ rows
 
 
@@ -243,26 +272,33 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         a track's predicted motion, so that along a moving bar, where its points cannot
         tell, the motion the track already has is kept instead of being pulled to rest.
     """
-    pivot = previous.mean(axis=0) if pivot is None else np.asarray(pivot, dtype=float)
+    count_previous = previous.shape[0]
+    # np.mean's sum and division without its Python wrapper (the same reduction).
+    pivot = (np.add.reduce(previous, axis=0) / count_previous if pivot is None
+             else np.asarray(pivot, dtype=float))
     local = previous - pivot
-    radius2 = max(float(np.mean(np.sum(local ** 2, axis=1))), 1e-4)   # [m^2]
+    radius2 = max(float(np.add.reduce(np.add.reduce(local ** 2, axis=1)) / count_previous),
+                  1e-4)   # [m^2]
     angle = start.dtheta
-    # Translation of the pivot under ``start``.
-    shift = start.apply(pivot[None, :])[0] - pivot
+    # Translation of the pivot under ``start``, kept in Python floats (the same sums numpy's
+    # elementwise adds gave, without an array per iteration).
+    sx, sy = (float(v) for v in start.apply(pivot[None, :])[0] - pivot)
+    px, py = float(pivot[0]), float(pivot[1])
     root = np.sqrt(np.array([1.0, 1.0, radius2]))
-    root_outer = np.outer(root, root)
-    target = np.zeros(3)
+    root_outer = np.multiply(root[:, None], root[None, :])     # np.outer's product
+    root_outer = (root_outer, root_outer.tolist())
+    target = (0.0, 0.0, 0.0)
     if prior is not None:
-        target[:2] = prior.apply(pivot[None, :])[0] - pivot
-        target[2] = prior.dtheta
+        tx, ty = prior.apply(pivot[None, :])[0] - pivot
+        target = (float(tx), float(ty), prior.dtheta)
+    pair = tree.nearest_within if hasattr(tree, 'nearest_within') else _nearest_within(tree)
     share, rms = 0.0, math.inf
     translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
-        moved = rotated + (pivot + shift)
-        distance, index = tree.query(moved, distance_upper_bound=gate_m)
-        paired = np.isfinite(distance)
+        moved = rotated + np.array((px + sx, py + sy))
+        index, paired = pair(moved, gate_m)
         count = int(np.count_nonzero(paired))
         if count == 0:
             share, rms = 0.0, math.inf
@@ -270,27 +306,35 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         if count < paired.shape[0]:
             rotated, moved, index = rotated[paired], moved[paired], index[paired]
         sums = _pair_sums(rotated, moved - current[index], normals[index]).tolist()
-        share = count / previous.shape[0]
+        share = count / count_previous
         rms = math.sqrt((sums[3][3] + point_weight * (sums[4][4] + sums[5][5])) / count)
         weights = (point_weight, static_weight, count * weak_share)
         translation_information = (((sums[0][0], sums[0][1]), (sums[0][1], sums[1][1])),
                                    weights[2])
-        step = _gauss_newton_step(sums, count, (shift[0] - target[0], shift[1] - target[1],
+        step = _gauss_newton_step(sums, count, (sx - target[0], sy - target[1],
                                                 angle - target[2]), root_outer, weights, rotate)
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
             break       # converged: the pairing and fit above are this motion's
-        shift = shift + np.array(step[:2])
+        sx, sy = sx + step[0], sy + step[1]
         angle = angle + step[2]
-    motion = _as_motion(shift, angle, pivot)
+    motion = _as_motion(np.array((sx, sy)), angle, pivot)
     unobserved = ((0.0, 0.0, 0.0) if translation_information is None
                   else _free_translation(np.array(translation_information[0]),
                                          translation_information[1]))
     return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms, unobserved)
 
 
+def _nearest_within(tree: object) -> object:
+    """Return ``NearestPoints.nearest_within`` for a ``cKDTree`` (``query`` with a bound)."""
+    def pair(x: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray]:
+        distance, index = tree.query(x, distance_upper_bound=bound)
+        return index, np.isfinite(distance)
+    return pair
+
+
 def _free_translation(information: np.ndarray, floor: float) -> tuple[float, float, float]:
     """Return the projector (xx, xy, yy) on the eigen-directions of ``information`` < floor."""
-    values, vectors = np.linalg.eigh(information)
+    values, vectors = symmetric_eigh(information)
     free = vectors[:, values < floor]
     projector = free @ free.T
     return float(projector[0, 0]), float(projector[0, 1]), float(projector[1, 1])
