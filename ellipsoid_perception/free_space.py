@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_perception.config import MveeConfig
 from ellipsoid_perception.mvee import mvee_many
+from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
 LLOYD_ITERATIONS = 5   # 2-means iterations of one bisection (few points; converges fast)
@@ -66,9 +67,9 @@ def beam_min_levels(ellipse: Ellipse, beams: Beams) -> np.ndarray:
     scale = np.array([1.0 / ellipse.r2, 1.0 / ellipse.r1])
     start = (beams.origin - ellipse.center) @ rotation * scale       # (2,)
     step = beams.directions @ rotation * scale                       # (n, 2) per metre
-    t_best = np.clip(-(step @ start) / np.einsum('ij,ij->i', step, step), 0.0, beams.free_m)
+    t_best = np.clip(-(step @ start) / einsum('ij,ij->i', step, step), 0.0, beams.free_m)
     nearest = start + t_best[:, None] * step
-    return np.einsum('ij,ij->i', nearest, nearest)
+    return einsum('ij,ij->i', nearest, nearest)
 
 
 def free_depth(ellipse: Ellipse, beams: Beams | None) -> float:

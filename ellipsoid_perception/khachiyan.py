@@ -23,6 +23,7 @@ is ``<= (d + 1)(1 + tol)``, which bounds the area of the rescaled ellipse by ``(
 """
 from __future__ import annotations
 
+from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
 _DIM = 2                       # d: the points are 2-D, lifted to d + 1 = 3
@@ -69,7 +70,7 @@ def khachiyan(points: np.ndarray, tol: float = 0.05, max_iter: int = 1000,
         scatter = (lifted * weights) @ lifted.T                            # X(u) (3, 3)
         if not np.linalg.det(scatter) > 0.0:
             raise np.linalg.LinAlgError('Khachiyan scatter matrix is singular')
-        distances = np.einsum('in,in->n', lifted, np.linalg.solve(scatter, lifted))
+        distances = einsum('in,in->n', lifted, np.linalg.solve(scatter, lifted))
         target = int(np.argmax(distances))
         step = (distances[target] - dim) / (dim * (distances[target] - 1.0))
         if variant == 'away-steps':
@@ -101,12 +102,12 @@ def _lifted_distances(px: np.ndarray, py: np.ndarray, weights: np.ndarray
     ``q^T X^-1 q = 1 + (p - c)^T S^-1 (p - c)`` with ``c = sum u p`` and
     ``S = sum u p p^T - c c^T``: closed-form 2x2 algebra on (sets, points) arrays.
     """
-    cx = np.einsum('cn,cn->c', weights, px)
-    cy = np.einsum('cn,cn->c', weights, py)
+    cx = einsum('cn,cn->c', weights, px)
+    cy = einsum('cn,cn->c', weights, py)
     dx, dy = px - cx[:, None], py - cy[:, None]
-    sxx = np.einsum('cn,cn,cn->c', weights, dx, dx)
-    sxy = np.einsum('cn,cn,cn->c', weights, dx, dy)
-    syy = np.einsum('cn,cn,cn->c', weights, dy, dy)
+    sxx = einsum('cn,cn,cn->c', weights, dx, dx)
+    sxy = einsum('cn,cn,cn->c', weights, dx, dy)
+    syy = einsum('cn,cn,cn->c', weights, dy, dy)
     det = sxx * syy - sxy * sxy
     if not np.all(det > 0.0):
         raise np.linalg.LinAlgError('Khachiyan scatter matrix is singular')
@@ -146,7 +147,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
         step, target, _, active = _step_rule(distances, far, weights, lifted_dim, tol,
                                              active, away)
         # ||u_new - u||^2 with u_new = (1 - step) u + step e_target, without building it.
-        change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
+        change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                    - 2.0 * weights[rows, target] + 1.0)
         weights *= (1.0 - step)[:, None]
         weights[rows, target] += step
@@ -237,7 +238,7 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
         step, target, target_distance, active = _step_rule(distances, far, weights, dim, tol,
                                                            active, away)
         if not away:
-            change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
+            change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                        - 2.0 * weights[rows, target] + 1.0)
             active &= change_sq >= tol * tol
         keep = 1.0 - step
@@ -254,8 +255,8 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
         if not np.all(denominator > 0.0):
             raise np.linalg.LinAlgError('Khachiyan scatter matrix became singular')
         coefficient = beta / denominator
-        v = np.einsum('cij,cj->ci', inverse, lifted[rows, target])
-        g = np.einsum('cni,ci->cn', lifted, v)
+        v = einsum('cij,cj->ci', inverse, lifted[rows, target])
+        g = einsum('cni,ci->cn', lifted, v)
         distances -= coefficient[:, None] * g * g
         distances /= keep[:, None]
         inverse -= coefficient[:, None, None] * (v[:, :, None] * v[:, None, :])

@@ -29,6 +29,7 @@ from ellipsoid_common.ellipse import Ellipse, ellipse_level
 from ellipsoid_perception.config import MveeConfig
 from ellipsoid_perception.hull import hull_rows, hull_vertices
 from ellipsoid_perception.khachiyan import khachiyan_batch, khachiyan_rank_one
+from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
 _LOG = logging.getLogger(__name__)
@@ -106,7 +107,7 @@ def _prepare(points: np.ndarray, min_semi_axis: float) -> tuple[_Cluster, bool]:
         cluster.local = Ellipse(0.0, 0.0, min_semi_axis, min_semi_axis, 0.0)
         return cluster, False
     unit = offsets / scale
-    moments = np.einsum('ni,nj->ij', unit, unit) / unit.shape[0]
+    moments = einsum('ni,nj->ij', unit, unit) / unit.shape[0]
     eigvals, eigvecs = np.linalg.eigh(moments)
     cluster.axis = eigvecs[:, 1]
     if points.shape[0] < 3 or eigvals[0] <= _COLLINEAR_EIG_RATIO * eigvals[1]:
@@ -170,7 +171,7 @@ def mvee_many(point_sets: list[np.ndarray], config: MveeConfig | None = None
     for points in point_sets:
         cluster, needs_khachiyan = _prepare(points, config.min_semi_axis)
         if needs_khachiyan:
-            white = np.einsum('ni,ij->nj', cluster.offsets, cluster.whiten)
+            white = einsum('ni,ij->nj', cluster.offsets, cluster.whiten)
             pending.append(len(clusters))
             inputs.append(hull_vertices(white, config.hull_directions) if config.on_hull
                           else white)

@@ -113,7 +113,11 @@ class FrameStats(Mapping):
 
     @classmethod
     def _names(cls) -> tuple[str, ...]:
-        return tuple(f.name for f in fields(cls))
+        names = cls.__dict__.get('_field_names')
+        if names is None:       # once per class: dataclasses.fields() costs ~3 us a call
+            names = tuple(f.name for f in fields(cls))
+            setattr(cls, '_field_names', names)
+        return names
 
 
 def clean_points(points_xy: np.ndarray, max_points: int) -> tuple[np.ndarray, int, int]:

@@ -306,12 +306,12 @@ def responsibilities(log_rho: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
     :param log_rho: ``ln rho`` ``(K, n)``; overwritten (it becomes ``ln r``).
     """
-    log_rho -= log_rho.max(axis=0)
+    log_rho -= np.maximum.reduce(log_rho, axis=0)      # .max(axis=0) without its wrapper
     # exp() of arguments below ~-708 underflows to subnormals/zero on a slow scalar path
     # (10-50x slower); responsibilities below e^-500 change no sum by more than 1e-200.
     np.maximum(log_rho, _LOG_RESP_FLOOR, out=log_rho)
     resp = np.exp(log_rho)
-    norm = resp.sum(axis=0)
+    norm = np.add.reduce(resp, axis=0)
     resp /= norm
     log_rho -= np.log(norm)
     return resp, log_rho
@@ -341,11 +341,11 @@ def lower_bound(params: VariationalParameters, resp: np.ndarray, log_resp: np.nd
     """
     p = params
     log_det_precision_chol = -0.5 * p.log_det - p.log_dof
-    log_wishart = np.sum(-(p.dof * log_det_precision_chol + p.dof * np.log(2.0)
+    log_wishart = np.add.reduce(-(p.dof * log_det_precision_chol + p.dof * np.log(2.0)
                            + gammaln(0.5 * p.dof) + gammaln(0.5 * (p.dof - 1.0))))
-    log_norm_weight = -np.sum(betaln(p.alpha, p.beta_stick))
+    log_norm_weight = -np.add.reduce(betaln(p.alpha, p.beta_stick))
     entropy = -float(np.vdot(resp, log_resp))
-    return float(entropy - log_wishart - log_norm_weight - np.sum(np.log(p.mean_precision)))
+    return float(entropy - log_wishart - log_norm_weight - np.add.reduce(np.log(p.mean_precision)))
 
 
 # --------------------------------------------------------------------------------------------

@@ -7,10 +7,11 @@ records the sim lidar frames once (``tracking_sources.lidar_sequence`` on the re
 the real bag (``--bag scan cloud``), and replays them through
 :class:`ellipsoid_perception.frontend.PerceptionFrontEnd` with ``config/perception_lidar.yaml``:
 
-- the median / p95 of the core's ``update`` wall time per frame (the front end's
-  ``compute_ms``, what ``bench tracking`` times) and a per-stage table (each stage's function
-  wrapped with a timer: segmentation, clustering, fitting, free-space splits, refinement,
-  beams' evidence, tracking and its parts);
+- the median / p95 of the time per frame of the front end's ``process`` (the core's
+  ``update`` and the front end's few checks; ``--clock cpu``, the default, counts this
+  process's CPU time, ``wall`` what ``bench tracking`` times) and a per-stage table (each
+  stage's function wrapped with a timer: segmentation, clustering, fitting, free-space
+  splits, refinement, beams' evidence, tracking and its parts);
 - with ``--profile``, a second replay under cProfile: the top functions by tottime and cumtime;
 - with ``--save-tracks PATH`` the tracks of every frame (pickled rows), and with
   ``--compare PATH`` the largest difference to such a file (another checkout's tracks: the
@@ -115,10 +116,19 @@ def frames_of(sequence: Any) -> list[tuple[float, np.ndarray, np.ndarray | None]
 
 # ------------------------------------------------------------------------------ timing
 
-class StageTimer:
-    """Wall time [ms] per stage per frame, by wrapping each stage's function."""
+CLOCKS = {'wall': time.perf_counter, 'cpu': time.process_time}
 
-    def __init__(self) -> None:
+
+class StageTimer:
+    """
+    Time [ms] per stage per frame, by wrapping each stage's function.
+
+    :param clock: 'wall' or 'cpu' (this process's CPU time: on a machine shared with other
+        jobs, waiting for a core is not counted, so two versions compare more fairly).
+    """
+
+    def __init__(self, clock: str = 'wall') -> None:
+        self.clock = CLOCKS[clock]
         self.frame: dict[str, float] = {}
         self.rows: list[dict[str, float]] = []
 
@@ -126,17 +136,17 @@ class StageTimer:
         """Return ``function`` timed into the current frame's ``label``."""
         @functools.wraps(function)
         def timed(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
+            start = self.clock()
             try:
                 return function(*args, **kwargs)
             finally:
-                elapsed = (time.perf_counter() - start) * 1e3
+                elapsed = (self.clock() - start) * 1e3
                 self.frame[label] = self.frame.get(label, 0.0) + elapsed
         return timed
 
     def next_frame(self, total_ms: float) -> None:
         """Close the current frame with its total."""
-        self.frame['total (update)'] = total_ms
+        self.frame['total (process)'] = total_ms
         self.rows.append(self.frame)
         self.frame = {}
 
@@ -171,24 +181,28 @@ def replay(frames: list, config: PerceptionConfig, timer: StageTimer | None = No
 
     Points are in the fixed frame ('odom') and the sensor origin is given, as ``bench
     tracking`` feeds the core; the background restart step runs after each frame (not timed).
-    ``timer`` (stages wrapped by :func:`stages_timed`) closes a frame after each.
+    ``timer`` (stages wrapped by :func:`stages_timed`) closes a frame after each with the
+    time of ``process`` on its clock; the returned times are the core's ``compute_ms``
+    (wall, as ``bench tracking``) without a timer, else the timer's.
     """
     front = PerceptionFrontEnd(pipeline.EllipsoidPerception(config), fixed_frame='odom')
     rows, ms = [], []
     for stamp, points, origin in frames:
+        start = timer.clock() if timer is not None else 0.0
         result = front.process(stamp, 'odom', points, sensor_origin=origin)
+        elapsed = (timer.clock() - start) * 1e3 if timer is not None else 0.0
         if not hasattr(result, 'tracks'):
             raise RuntimeError(f'frame {stamp} rejected: {result}')
         rows.append([tuple(float(getattr(t, n)) for n in TRACK_FIELDS) for t in result.tracks])
-        ms.append(result.compute_ms)
+        ms.append(result.compute_ms if timer is None else elapsed)
         if timer is not None:
-            timer.next_frame(result.compute_ms)
+            timer.next_frame(elapsed)
     return rows, ms
 
 
 def stage_table(rows: list[dict[str, float]]) -> str:
     """Return the markdown table of each stage's median / mean / p95 [ms per frame]."""
-    labels = [label for label, _, _ in STAGES] + ['total (update)']
+    labels = [label for label, _, _ in STAGES] + ['total (process)']
     lines = ['| stage | median ms | mean ms | p95 ms |', '| --- | ---: | ---: | ---: |']
     for label in labels:
         values = np.array([row.get(label, 0.0) for row in rows])
@@ -240,6 +254,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument('--cache', default=str(DEFAULT_CACHE))
     parser.add_argument('--profile', action='store_true', help='also the cProfile tables')
     parser.add_argument('--top', type=int, default=30)
+    parser.add_argument('--clock', default='cpu', choices=sorted(CLOCKS),
+                        help='what the tables time (cpu: this process, fairer when shared)')
     parser.add_argument('--save-tracks', default='')
     parser.add_argument('--compare', default='')
     return parser.parse_args(argv)
@@ -262,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     config = PerceptionConfig.from_yaml(args.config)
     frames_by_name = load_frames(args)
-    timer = StageTimer()
+    timer = StageTimer(args.clock)
     tracks, totals = {}, []
     with stages_timed(timer):
         for name, frames in frames_by_name.items():
@@ -272,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f'{name}: {len(frames)} frames, median {np.median(ms):.2f} ms, '
                   f'p95 {np.percentile(ms, 95):.2f} ms')
     print(f'\nall {len(totals)} frames: median {np.median(totals):.2f} ms, '
-          f'p95 {np.percentile(totals, 95):.2f} ms (stage timers on)\n')
+          f'p95 {np.percentile(totals, 95):.2f} ms ({args.clock} time, stage timers on)\n')
     print(stage_table(timer.rows))
     if args.profile:
         print('\n' + profile_text(frames_by_name, config, args.top))
