@@ -54,13 +54,9 @@ class NearestPoints:
         ``distance_upper_bound`` is reported as distance ``inf`` and index ``n``.
         """
         x = np.asarray(x, dtype=float).reshape(-1, 2)
-        if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
+        if self._use_tree(x):
             return self._tree_query(x, k, distance_upper_bound)
-        squared = x[:, :1] - self._x                                    # (m, n): dx
-        squared *= squared
-        dy = x[:, 1:] - self._y
-        dy *= dy
-        squared += dy                                                   # dx^2 + dy^2
+        squared = self._squared(x)
         if k == 1:
             index = squared.argmin(axis=1)
             distance = np.sqrt(squared.min(axis=1))       # the entry argmin found
@@ -84,16 +80,30 @@ class NearestPoints:
         unpaired rows (their index is the nearest point's, not ``n``). ``x`` must be an
         (m, 2) float array.
         """
-        if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
+        if self._use_tree(x):
             distance, index = self._tree_query(x, 1, bound)
             return index, np.isfinite(distance)
-        squared = x[:, :1] - self._x
+        squared = self._squared(x)
+        return squared.argmin(axis=1), np.sqrt(squared.min(axis=1)) < bound
+
+    def nearest_indices(self, x: np.ndarray, k: int) -> np.ndarray:
+        """Return :meth:`query`'s (m, k) indices alone (``x`` an (m, 2) float array, k > 1)."""
+        if self._use_tree(x):
+            return self._tree_query(x, k, np.inf)[1]
+        return _smallest_first(self._squared(x), k)
+
+    def _use_tree(self, x: np.ndarray) -> bool:
+        """Tell whether ``x``'s queries go to the k-d tree (too many pairs, or no points)."""
+        return x.shape[0] * self.n > self._brute_force_pairs or self.n == 0
+
+    def _squared(self, x: np.ndarray) -> np.ndarray:
+        """Return the (m, n) squared distances ``dx^2 + dy^2`` of ``x``'s rows to the points."""
+        squared = x[:, :1] - self._x                                    # (m, n): dx
         squared *= squared
         dy = x[:, 1:] - self._y
         dy *= dy
         squared += dy
-        index = squared.argmin(axis=1)
-        return index, np.sqrt(squared.min(axis=1)) < bound
+        return squared
 
     def _tree_query(self, x: np.ndarray, k: int, distance_upper_bound: float
                     ) -> tuple[np.ndarray, np.ndarray]:

@@ -72,7 +72,8 @@ def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) ->
     if count < 3:
         return np.zeros_like(points)
     k = min(max(int(neighbours), 3), count)
-    _, index = tree.query(points, k=k)
+    index = (tree.nearest_indices(points, k) if hasattr(tree, 'nearest_indices')
+             else tree.query(points, k=k)[1])
     grouped = points[index]                                                  # (m, k, 2)
     # np.mean / np.sum's reductions, without their Python wrappers.
     near = grouped - np.add.reduce(grouped, axis=1, keepdims=True) / k
@@ -81,15 +82,31 @@ def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) ->
     sxy = np.add.reduce(near[..., 0] * near[..., 1], axis=1)
     # Major axis angle of the 2x2 scatter; the normal is perpendicular to it.
     angle = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-    return np.stack((-np.sin(angle), np.cos(angle)), axis=1)
+    normals = np.empty((count, 2))       # (-sin, cos), filled in place (np.stack: ~3x)
+    np.negative(np.sin(angle), out=normals[:, 0])
+    np.cos(angle, out=normals[:, 1])
+    return normals
 
 
-def _as_motion(shift: np.ndarray, angle: float, pivot: np.ndarray) -> RigidMotion:
+def _as_motion(shift: tuple[float, float], angle: float, pivot: tuple[float, float]
+               ) -> RigidMotion:
     """Return ``p -> R(angle) (p - pivot) + pivot + shift`` as a :class:`RigidMotion`."""
     c, s = math.cos(angle), math.sin(angle)
-    rotated = np.array([c * pivot[0] - s * pivot[1], s * pivot[0] + c * pivot[1]])
-    offset = pivot + shift - rotated
-    return RigidMotion(float(offset[0]), float(offset[1]), float(angle))
+    (px, py), (sx, sy) = pivot, shift
+    return RigidMotion(px + sx - (c * px - s * py), py + sy - (s * px + c * py), float(angle))
+
+
+def _pivot_shift(motion: RigidMotion, pivot: np.ndarray) -> tuple[float, float]:
+    """
+    Return how far ``motion`` moves ``pivot`` [m], as floats.
+
+    Zero motion moves nothing: ``(0.0, 0.0)``, what ``motion.apply(pivot) - pivot`` gives
+    for it exactly (times one plus zero terms, minus itself), without the arrays.
+    """
+    if motion.dx == 0.0 and motion.dy == 0.0 and motion.dtheta == 0.0:
+        return 0.0, 0.0
+    sx, sy = motion.apply(pivot[None, :])[0] - pivot
+    return float(sx), float(sy)
 
 
 def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: float
@@ -282,15 +299,14 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
     angle = start.dtheta
     # Translation of the pivot under ``start``, kept in Python floats (the same sums numpy's
     # elementwise adds gave, without an array per iteration).
-    sx, sy = (float(v) for v in start.apply(pivot[None, :])[0] - pivot)
+    sx, sy = _pivot_shift(start, pivot)
     px, py = float(pivot[0]), float(pivot[1])
     root = np.sqrt(np.array([1.0, 1.0, radius2]))
     root_outer = np.multiply(root[:, None], root[None, :])     # np.outer's product
     root_outer = (root_outer, root_outer.tolist())
     target = (0.0, 0.0, 0.0)
     if prior is not None:
-        tx, ty = prior.apply(pivot[None, :])[0] - pivot
-        target = (float(tx), float(ty), prior.dtheta)
+        target = (*_pivot_shift(prior, pivot), prior.dtheta)
     pair = tree.nearest_within if hasattr(tree, 'nearest_within') else _nearest_within(tree)
     share, rms = 0.0, math.inf
     translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
@@ -317,7 +333,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
             break       # converged: the pairing and fit above are this motion's
         sx, sy = sx + step[0], sy + step[1]
         angle = angle + step[2]
-    motion = _as_motion(np.array((sx, sy)), angle, pivot)
+    motion = _as_motion((sx, sy), angle, (px, py))
     unobserved = ((0.0, 0.0, 0.0) if translation_information is None
                   else _free_translation(np.array(translation_information[0]),
                                          translation_information[1]))
