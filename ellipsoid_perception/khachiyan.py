@@ -27,6 +27,7 @@ from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
 _DIM = 2                       # d: the points are 2-D, lifted to d + 1 = 3
+_ANY, _ALL = np.logical_or.reduce, np.logical_and.reduce   # .any() / .all() without wrappers
 _REFRESH_EVERY = 50            # rank-one Khachiyan: exact distances every this many steps
 _VARIANTS = ('plain', 'away-steps')
 
@@ -165,7 +166,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
 
 
 def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim: float,
-               tol: float, active: np.ndarray, away: bool
+               tol: float, active: np.ndarray, away: bool, rows: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Return one Khachiyan step per set: ``(step, target, target_distance, active)``.
@@ -181,8 +182,9 @@ def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim:
     :param weights: current weights (C, n).
     :param dim: lifted dimension (3 in 2-D).
     :param active: sets still iterating (C,); inactive ones get step 0.
+    :param rows: ``np.arange(C)`` (made here if not given: callers iterating make it once).
     """
-    rows = np.arange(distances.shape[0])
+    rows = np.arange(distances.shape[0]) if rows is None else rows
     far_distance = distances[rows, far]
     toward = (far_distance - dim) / (dim * np.maximum(far_distance - 1.0, 1e-300))
     if not away:
@@ -236,7 +238,7 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
     for iteration in range(int(max_iter)):
         far = np.argmax(distances, axis=1)
         step, target, target_distance, active = _step_rule(distances, far, weights, dim, tol,
-                                                           active, away)
+                                                           active, away, rows)
         if not away:
             change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                        - 2.0 * weights[rows, target] + 1.0)
@@ -245,14 +247,14 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
         weights *= keep[:, None]
         weights[rows, target] += step
         np.maximum(weights, 0.0, out=weights)   # a full drop may leave -1e-17
-        if not active.any():
+        if not _ANY(active):
             break
         if (iteration + 1) % _REFRESH_EVERY == 0:
             distances, inverse = _lifted_inverse(px, py, weights)
             continue
         beta = step / keep
         denominator = 1.0 + beta * target_distance
-        if not np.all(denominator > 0.0):
+        if not _ALL(denominator > 0.0):
             raise np.linalg.LinAlgError('Khachiyan scatter matrix became singular')
         coefficient = beta / denominator
         v = einsum('cij,cj->ci', inverse, lifted[rows, target])

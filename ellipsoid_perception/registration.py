@@ -245,13 +245,24 @@ def _pair_sums(rotated: np.ndarray, error: np.ndarray, normal: np.ndarray) -> np
     :param error: (k, 2) moved point minus its pair [m].
     :param normal: (k, 2) unit normal at each pair.
     """
-    rows = np.empty((rotated.shape[0], 9))     # filled in place: no per-column arrays
+    rows = _pair_rows(rotated.shape[0])
+    rows[:, 4:6] = error
+    return _gram(rows, rotated, normal)
+
+
+def _pair_rows(count: int) -> np.ndarray:
+    """Return the (count, 9) rows of :func:`_pair_sums` with its constant column set."""
+    rows = np.empty((count, 9))     # filled in place: no per-column arrays
+    rows[:, 8] = 1.0
+    return rows
+
+
+def _gram(rows: np.ndarray, rotated: np.ndarray, normal: np.ndarray) -> np.ndarray:
+    """Fill :func:`_pair_sums`' ``rows`` (the error already in columns 4-5); return the Gram."""
     rows[:, 0:2] = normal
     perpendicular = np.matmul(rotated, _QUARTER_TURN, out=rows[:, 6:8])   # (-y, x): exact
     einsum('ij,ij->i', normal, perpendicular, out=rows[:, 2])
-    einsum('ij,ij->i', normal, error, out=rows[:, 3])
-    rows[:, 4:6] = error
-    rows[:, 8] = 1.0
+    einsum('ij,ij->i', normal, rows[:, 4:6], out=rows[:, 3])
     return rows.T @ rows
 
 
@@ -308,7 +319,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
     if prior is not None:
         target = (*_pivot_shift(prior, pivot), prior.dtheta)
     pair = tree.nearest_within if hasattr(tree, 'nearest_within') else _nearest_within(tree)
-    share, rms = 0.0, math.inf
+    share, rms, rows = 0.0, math.inf, None
     translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
@@ -321,7 +332,10 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
             break
         if count < paired.shape[0]:
             rotated, moved, index = rotated[paired], moved[paired], index[paired]
-        sums = _pair_sums(rotated, moved - current[index], normals[index]).tolist()
+        if rows is None or rows.shape[0] != count:
+            rows = _pair_rows(count)        # the count seldom changes between iterations
+        np.subtract(moved, current[index], out=rows[:, 4:6])        # the pairs' errors
+        sums = _gram(rows, rotated, normals[index]).tolist()
         share = count / count_previous
         rms = math.sqrt((sums[3][3] + point_weight * (sums[4][4] + sums[5][5])) / count)
         weights = (point_weight, static_weight, count * weak_share)
