@@ -19,7 +19,7 @@ _EIGH_LOWER = _umath_linalg.eigh_lo    # what np.linalg.eigh(a) (UPLO='L') calls
 
 def einsum(subscripts: str, *operands: np.ndarray, out: np.ndarray | None = None
            ) -> np.ndarray:
-    """Return ``np.einsum(subscripts, *operands, out=out)`` (``optimize=False``, its default)."""
+    """Return numpy's einsum of ``operands`` (``optimize=False``, its default), into ``out``."""
     if out is None:
         return c_einsum(subscripts, *operands)
     return c_einsum(subscripts, *operands, out=out)
@@ -30,8 +30,9 @@ def symmetric_eigh(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     Return ``np.linalg.eigh(matrix)`` for a real symmetric float64 matrix (or a stack).
 
     The same LAPACK call (numpy's ``eigh_lo`` gufunc) without ``eigh``'s argument checks and
-    error-state context. A result with a non-finite eigenvalue (no convergence: the gufunc
-    fills NaN) is asked of ``np.linalg.eigh`` again, which raises as before.
+    error-state context. A result with a non-finite eigenvalue (a non-finite matrix, or no
+    convergence: the gufunc fills NaN) is asked of ``np.linalg.eigh`` again, so whatever it
+    does then (NaN, or its ``LinAlgError``) is what happens.
     """
     values, vectors = _EIGH_LOWER(matrix, signature='d->dd')
     if not np.isfinite(values).all():

@@ -342,7 +342,7 @@ def lower_bound(params: VariationalParameters, resp: np.ndarray, log_resp: np.nd
     p = params
     log_det_precision_chol = -0.5 * p.log_det - p.log_dof
     log_wishart = np.add.reduce(-(p.dof * log_det_precision_chol + p.dof * np.log(2.0)
-                           + gammaln(0.5 * p.dof) + gammaln(0.5 * (p.dof - 1.0))))
+                                  + gammaln(0.5 * p.dof) + gammaln(0.5 * (p.dof - 1.0))))
     log_norm_weight = -np.add.reduce(betaln(p.alpha, p.beta_stick))
     entropy = -float(np.vdot(resp, log_resp))
     return float(entropy - log_wishart - log_norm_weight - np.add.reduce(np.log(p.mean_precision)))

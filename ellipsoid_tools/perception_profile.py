@@ -22,8 +22,8 @@ Timings on a shared machine are noisy: compare two versions only within one run,
 from __future__ import annotations
 
 import argparse
-import cProfile
 import contextlib
+import cProfile
 import functools
 import io
 from pathlib import Path

@@ -70,3 +70,19 @@ def test_k_nearest_with_ties_in_the_stable_sort_order(n: int) -> None:
     np.testing.assert_allclose(got_d, np.sqrt(np.take_along_axis(squared, want_i, axis=1)),
                                rtol=1e-12, atol=1e-15)
     assert (np.diff(got_d, axis=1) == 0.0).any()          # ties were there to order
+
+
+@pytest.mark.parametrize('pairs', [0, 10 ** 9])          # tree path, brute-force path
+@pytest.mark.parametrize('n, m', [(7, 3), (40, 25), (170, 90)])
+def test_pairing_and_indices_give_what_query_gives(pairs: int, n: int, m: int) -> None:
+    # The registration's shortcuts: which rows pair within the gate (and with which point),
+    # and the k nearest indices of the surface normals, without the distances.
+    points, queries = _clouds(n * m, n, m)
+    ours = NearestPoints(points, brute_force_pairs=pairs)
+    distance, index = ours.query(queries, distance_upper_bound=0.1)
+    got_index, paired = ours.nearest_within(queries, 0.1)
+    np.testing.assert_array_equal(paired, np.isfinite(distance))
+    assert paired.any() and not paired.all()
+    np.testing.assert_array_equal(got_index[paired], index[paired])
+    k = min(5, n)
+    np.testing.assert_array_equal(ours.nearest_indices(points, k), ours.query(points, k=k)[1])

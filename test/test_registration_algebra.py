@@ -80,3 +80,33 @@ def test_pair_sums_hold_the_normal_equations() -> None:
                                atol=1e-12)
     assert sums[6, 4] + sums[7, 5] == pytest.approx(float(np.sum(perpendicular * error)),
                                                     rel=1e-12)
+
+
+def test_pivot_shift_and_motion_floats_are_the_array_formulas_bitwise() -> None:
+    rng = np.random.default_rng(13)
+    for trial in range(200):
+        pivot = rng.normal(scale=5.0, size=2)
+        motion = registration.RigidMotion(*rng.normal(scale=0.3, size=3))
+        want = motion.apply(pivot[None, :])[0] - pivot
+        assert registration._pivot_shift(motion, pivot) == (want[0], want[1])
+        zero = registration.RigidMotion(0.0, -0.0, 0.0)     # the zero start, any zero sign
+        want = zero.apply(pivot[None, :])[0] - pivot
+        assert registration._pivot_shift(zero, pivot) == (want[0], want[1]) == (0.0, 0.0)
+        shift, angle = rng.normal(scale=0.2, size=2), float(rng.normal(scale=0.1))
+        c, s = np.cos(angle), np.sin(angle)
+        offset = pivot + shift - np.array([c * pivot[0] - s * pivot[1],
+                                           s * pivot[0] + c * pivot[1]])
+        got = registration._as_motion(tuple(shift), angle, tuple(pivot))
+        assert (got.dx, got.dy, got.dtheta) == (offset[0], offset[1], angle)
+
+
+def test_reused_rows_give_the_fresh_sums_bitwise() -> None:
+    # register() keeps one rows buffer while the pair count holds and writes the errors in it.
+    rng = np.random.default_rng(17)
+    rows = registration._pair_rows(30)
+    for trial in range(3):
+        rotated, error = rng.normal(size=(30, 2)), rng.normal(scale=0.05, size=(30, 2))
+        normal = rng.normal(size=(30, 2))
+        rows[:, 4:6] = error
+        got = registration._gram(rows, rotated, normal)
+        assert np.array_equal(got, registration._pair_sums(rotated, error, normal))
