@@ -27,6 +27,7 @@ BRUTE_FORCE_PAIRS = 8192
 # k nearest by k argmin rounds where k times this is below the points (else one full sort;
 # measured: 5 of 40 points about even, 5 of 90 ~6x cheaper by rounds).
 _ROUNDS_PER_SORT = 8
+_MINIMUM = np.minimum.reduce
 
 
 class NearestPoints:
@@ -83,8 +84,8 @@ class NearestPoints:
         if self._use_tree(x):
             distance, index = self._tree_query(x, 1, bound)
             return index, np.isfinite(distance)
-        squared = self._squared(x)
-        return squared.argmin(axis=1), np.sqrt(squared.min(axis=1)) < bound
+        squared = self._squared(x)      # .min(axis=1) is this reduction behind a wrapper
+        return squared.argmin(axis=1), np.sqrt(_MINIMUM(squared, axis=1)) < bound
 
     def nearest_indices(self, x: np.ndarray, k: int) -> np.ndarray:
         """Return :meth:`query`'s (m, k) indices alone (``x`` an (m, 2) float array, k > 1)."""

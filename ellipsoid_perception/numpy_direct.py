@@ -10,6 +10,8 @@ perception passes (measured, ``python -m ellipsoid_tools.perception_profile``: `
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy._core._multiarray_umath import c_einsum
 from numpy.linalg import _umath_linalg
@@ -35,6 +37,6 @@ def symmetric_eigh(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     does then (NaN, or its ``LinAlgError``) is what happens.
     """
     values, vectors = _EIGH_LOWER(matrix, signature='d->dd')
-    if not np.isfinite(values).all():
+    if not math.isfinite(float(np.add.reduce(values, axis=None))):   # any NaN or inf in it
         return np.linalg.eigh(matrix)
     return values, vectors

@@ -31,6 +31,7 @@ from scipy.special import betaln, digamma, gammaln
 
 _EPS = float(np.finfo(np.float64).eps)
 _LOG_2PI = float(np.log(2.0 * np.pi))
+_LOG_2 = np.log(2.0)
 _REG_COVAR = 1e-6          # sklearn's default reg_covar [m^2]
 _DEGENERATE_PRIOR = 1e-6   # [m^2] added to a singular cloud covariance (collinear/duplicates)
 _LOG_RESP_FLOOR = -500.0   # smallest log responsibility kept (see responsibilities)
@@ -182,8 +183,8 @@ def stick_breaking_update(nk: np.ndarray, concentration: float
     ``_estimate_weights`` for the Dirichlet process).
     """
     alpha = 1.0 + nk
-    after = np.zeros_like(nk)               # sum_{j > k} N_j (np.hstack: ~2x the time)
-    after[:-1] = np.cumsum(nk[::-1])[-2::-1]
+    after = np.zeros(nk.shape)              # sum_{j > k} N_j (np.hstack: ~2x the time)
+    after[:-1] = nk[::-1].cumsum()[-2::-1]  # (np.zeros_like / np.cumsum: Python wrappers)
     return alpha, concentration + after
 
 
@@ -252,8 +253,8 @@ def expected_log_weights(params: VariationalParameters) -> np.ndarray:
     digamma_sum = digamma(params.alpha + params.beta_stick)
     digamma_a = digamma(params.alpha)
     digamma_b = digamma(params.beta_stick)
-    before = np.zeros_like(digamma_a)       # sum_{j < k} E[ln(1 - v_j)]
-    before[1:] = np.cumsum(digamma_b - digamma_sum)[:-1]
+    before = np.zeros(digamma_a.shape)      # sum_{j < k} E[ln(1 - v_j)]
+    before[1:] = (digamma_b - digamma_sum).cumsum()[:-1]
     return digamma_a - digamma_sum + before
 
 
@@ -264,7 +265,7 @@ def expected_log_det_precision(dof: np.ndarray) -> np.ndarray:
     ``D ln 2 + sum_{i=1..D} psi((nu_k + 1 - i) / 2)``; the ``ln |W_k|`` part enters
     :func:`log_prob_coefficients` through the covariance determinant.
     """
-    return 2.0 * np.log(2.0) + digamma(0.5 * dof) + digamma(0.5 * (dof - 1.0))
+    return 2.0 * _LOG_2 + digamma(0.5 * dof) + digamma(0.5 * (dof - 1.0))
 
 
 def log_prob_coefficients(params: VariationalParameters) -> np.ndarray:
@@ -341,7 +342,7 @@ def lower_bound(params: VariationalParameters, resp: np.ndarray, log_resp: np.nd
     """
     p = params
     log_det_precision_chol = -0.5 * p.log_det - p.log_dof
-    log_wishart = np.add.reduce(-(p.dof * log_det_precision_chol + p.dof * np.log(2.0)
+    log_wishart = np.add.reduce(-(p.dof * log_det_precision_chol + p.dof * _LOG_2
                                   + gammaln(0.5 * p.dof) + gammaln(0.5 * (p.dof - 1.0))))
     log_norm_weight = -np.add.reduce(betaln(p.alpha, p.beta_stick))
     entropy = -float(np.vdot(resp, log_resp))
