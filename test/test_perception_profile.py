@@ -1,6 +1,8 @@
 """
-The perception profile's pieces: stage timers that leave the code as they found it, the track
-comparison between two checkouts, and one short replay through the front end.
+Check the perception profile's pieces on a short replay through the front end.
+
+The stage timers leave the code as they found it, and the track comparison between two
+checkouts finds a change.
 """
 from ellipsoid_perception import pipeline
 from ellipsoid_perception.config import PerceptionConfig
