@@ -13,10 +13,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numpy._core._multiarray_umath import c_einsum
-from numpy.linalg import _umath_linalg
 
-_EIGH_LOWER = _umath_linalg.eigh_lo    # what np.linalg.eigh(a) (UPLO='L') calls
+try:        # numpy 2 (requirements.txt pins it); another layout uses the public functions
+    from numpy._core._multiarray_umath import c_einsum
+    from numpy.linalg._umath_linalg import eigh_lo as _EIGH_LOWER   # np.linalg.eigh's UPLO='L'
+except ImportError:  # pragma: no cover - numpy 1.x (a distribution's python3-numpy)
+    c_einsum = np.einsum
+    _EIGH_LOWER = None
 
 
 def einsum(subscripts: str, *operands: np.ndarray, out: np.ndarray | None = None
@@ -36,6 +39,8 @@ def symmetric_eigh(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     convergence: the gufunc fills NaN) is asked of ``np.linalg.eigh`` again, so whatever it
     does then (NaN, or its ``LinAlgError``) is what happens.
     """
+    if _EIGH_LOWER is None:  # pragma: no cover - numpy 1.x
+        return np.linalg.eigh(matrix)
     values, vectors = _EIGH_LOWER(matrix, signature='d->dd')
     if not math.isfinite(float(np.add.reduce(values, axis=None))):   # any NaN or inf in it
         return np.linalg.eigh(matrix)
