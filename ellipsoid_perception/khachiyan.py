@@ -23,9 +23,11 @@ is ``<= (d + 1)(1 + tol)``, which bounds the area of the rescaled ellipse by ``(
 """
 from __future__ import annotations
 
+from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
 _DIM = 2                       # d: the points are 2-D, lifted to d + 1 = 3
+_ANY, _ALL = np.logical_or.reduce, np.logical_and.reduce   # .any() / .all() without wrappers
 _REFRESH_EVERY = 50            # rank-one Khachiyan: exact distances every this many steps
 _VARIANTS = ('plain', 'away-steps')
 
@@ -69,7 +71,7 @@ def khachiyan(points: np.ndarray, tol: float = 0.05, max_iter: int = 1000,
         scatter = (lifted * weights) @ lifted.T                            # X(u) (3, 3)
         if not np.linalg.det(scatter) > 0.0:
             raise np.linalg.LinAlgError('Khachiyan scatter matrix is singular')
-        distances = np.einsum('in,in->n', lifted, np.linalg.solve(scatter, lifted))
+        distances = einsum('in,in->n', lifted, np.linalg.solve(scatter, lifted))
         target = int(np.argmax(distances))
         step = (distances[target] - dim) / (dim * (distances[target] - 1.0))
         if variant == 'away-steps':
@@ -101,12 +103,12 @@ def _lifted_distances(px: np.ndarray, py: np.ndarray, weights: np.ndarray
     ``q^T X^-1 q = 1 + (p - c)^T S^-1 (p - c)`` with ``c = sum u p`` and
     ``S = sum u p p^T - c c^T``: closed-form 2x2 algebra on (sets, points) arrays.
     """
-    cx = np.einsum('cn,cn->c', weights, px)
-    cy = np.einsum('cn,cn->c', weights, py)
+    cx = einsum('cn,cn->c', weights, px)
+    cy = einsum('cn,cn->c', weights, py)
     dx, dy = px - cx[:, None], py - cy[:, None]
-    sxx = np.einsum('cn,cn,cn->c', weights, dx, dx)
-    sxy = np.einsum('cn,cn,cn->c', weights, dx, dy)
-    syy = np.einsum('cn,cn,cn->c', weights, dy, dy)
+    sxx = einsum('cn,cn,cn->c', weights, dx, dx)
+    sxy = einsum('cn,cn,cn->c', weights, dx, dy)
+    syy = einsum('cn,cn,cn->c', weights, dy, dy)
     det = sxx * syy - sxy * sxy
     if not np.all(det > 0.0):
         raise np.linalg.LinAlgError('Khachiyan scatter matrix is singular')
@@ -146,7 +148,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
         step, target, _, active = _step_rule(distances, far, weights, lifted_dim, tol,
                                              active, away)
         # ||u_new - u||^2 with u_new = (1 - step) u + step e_target, without building it.
-        change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
+        change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                    - 2.0 * weights[rows, target] + 1.0)
         weights *= (1.0 - step)[:, None]
         weights[rows, target] += step
@@ -164,7 +166,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
 
 
 def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim: float,
-               tol: float, active: np.ndarray, away: bool
+               tol: float, active: np.ndarray, away: bool, rows: np.ndarray | None = None
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Return one Khachiyan step per set: ``(step, target, target_distance, active)``.
@@ -180,8 +182,9 @@ def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim:
     :param weights: current weights (C, n).
     :param dim: lifted dimension (3 in 2-D).
     :param active: sets still iterating (C,); inactive ones get step 0.
+    :param rows: ``np.arange(C)`` (made here if not given: callers iterating make it once).
     """
-    rows = np.arange(distances.shape[0])
+    rows = np.arange(distances.shape[0]) if rows is None else rows
     far_distance = distances[rows, far]
     toward = (far_distance - dim) / (dim * np.maximum(far_distance - 1.0, 1e-300))
     if not away:
@@ -235,27 +238,27 @@ def khachiyan_rank_one(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: 
     for iteration in range(int(max_iter)):
         far = np.argmax(distances, axis=1)
         step, target, target_distance, active = _step_rule(distances, far, weights, dim, tol,
-                                                           active, away)
+                                                           active, away, rows)
         if not away:
-            change_sq = step * step * (np.einsum('cn,cn->c', weights, weights)
+            change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                        - 2.0 * weights[rows, target] + 1.0)
             active &= change_sq >= tol * tol
         keep = 1.0 - step
         weights *= keep[:, None]
         weights[rows, target] += step
         np.maximum(weights, 0.0, out=weights)   # a full drop may leave -1e-17
-        if not active.any():
+        if not _ANY(active):
             break
         if (iteration + 1) % _REFRESH_EVERY == 0:
             distances, inverse = _lifted_inverse(px, py, weights)
             continue
         beta = step / keep
         denominator = 1.0 + beta * target_distance
-        if not np.all(denominator > 0.0):
+        if not _ALL(denominator > 0.0):
             raise np.linalg.LinAlgError('Khachiyan scatter matrix became singular')
         coefficient = beta / denominator
-        v = np.einsum('cij,cj->ci', inverse, lifted[rows, target])
-        g = np.einsum('cni,ci->cn', lifted, v)
+        v = einsum('cij,cj->ci', inverse, lifted[rows, target])
+        g = einsum('cni,ci->cn', lifted, v)
         distances -= coefficient[:, None] * g * g
         distances /= keep[:, None]
         inverse -= coefficient[:, None, None] * (v[:, :, None] * v[:, None, :])

@@ -27,6 +27,7 @@ BRUTE_FORCE_PAIRS = 8192
 # k nearest by k argmin rounds where k times this is below the points (else one full sort;
 # measured: 5 of 40 points about even, 5 of 90 ~6x cheaper by rounds).
 _ROUNDS_PER_SORT = 8
+_MINIMUM = np.minimum.reduce
 
 
 class NearestPoints:
@@ -54,13 +55,9 @@ class NearestPoints:
         ``distance_upper_bound`` is reported as distance ``inf`` and index ``n``.
         """
         x = np.asarray(x, dtype=float).reshape(-1, 2)
-        if x.shape[0] * self.n > self._brute_force_pairs or self.n == 0:
+        if self._use_tree(x):
             return self._tree_query(x, k, distance_upper_bound)
-        squared = x[:, :1] - self._x                                    # (m, n): dx
-        squared *= squared
-        dy = x[:, 1:] - self._y
-        dy *= dy
-        squared += dy                                                   # dx^2 + dy^2
+        squared = self._squared(x)
         if k == 1:
             index = squared.argmin(axis=1)
             distance = np.sqrt(squared.min(axis=1))       # the entry argmin found
@@ -73,6 +70,41 @@ class NearestPoints:
                 distance = np.where(within, distance, np.inf)
                 index = np.where(within, index, self.n)
         return distance, index
+
+    def nearest_within(self, x: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray]:
+        """
+        Return the nearest point's index per row of ``x`` and whether it is closer than ``bound``.
+
+        :meth:`query` with ``k = 1`` for a caller that needs only which rows pair (the
+        registration, several times per track and frame): the same comparisons on the same
+        squared distances, without building the ``inf`` distances and ``n`` indices of the
+        unpaired rows (their index is the nearest point's, not ``n``). ``x`` must be an
+        (m, 2) float array.
+        """
+        if self._use_tree(x):
+            distance, index = self._tree_query(x, 1, bound)
+            return index, np.isfinite(distance)
+        squared = self._squared(x)      # .min(axis=1) is this reduction behind a wrapper
+        return squared.argmin(axis=1), np.sqrt(_MINIMUM(squared, axis=1)) < bound
+
+    def nearest_indices(self, x: np.ndarray, k: int) -> np.ndarray:
+        """Return :meth:`query`'s (m, k) indices alone (``x`` an (m, 2) float array, k > 1)."""
+        if self._use_tree(x):
+            return self._tree_query(x, k, np.inf)[1]
+        return _smallest_first(self._squared(x), k)
+
+    def _use_tree(self, x: np.ndarray) -> bool:
+        """Tell whether ``x``'s queries go to the k-d tree (too many pairs, or no points)."""
+        return x.shape[0] * self.n > self._brute_force_pairs or self.n == 0
+
+    def _squared(self, x: np.ndarray) -> np.ndarray:
+        """Return the (m, n) squared distances ``dx^2 + dy^2`` of ``x``'s rows to the points."""
+        squared = x[:, :1] - self._x                                    # (m, n): dx
+        squared *= squared
+        dy = x[:, 1:] - self._y
+        dy *= dy
+        squared += dy
+        return squared
 
     def _tree_query(self, x: np.ndarray, k: int, distance_upper_bound: float
                     ) -> tuple[np.ndarray, np.ndarray]:
