@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
 from ellipsoid_perception.association import AssociationConfig
+from ellipsoid_perception.registration_noise import RegistrationFitConfig
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')
@@ -426,6 +427,7 @@ class TrackerConfig:
            'tracked points (a new obstacle) is published at once; 1 = publish every track',
         low=1, high=10)
     association: AssociationConfig = field(default_factory=AssociationConfig)
+    registration_fit: RegistrationFitConfig = field(default_factory=RegistrationFitConfig)
 
 
 @dataclass

@@ -40,6 +40,10 @@ class RigidMotion:
     # Projector (xx, xy, yy) on the translation directions the surface normals leave free
     # (along a straight wall: its direction), where the motion is the prior's, not measured.
     unobserved: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # Upper triangle (h00, h01, h02, h11, h12, h22) of the fit's J^T J over (tx [m], ty [m],
+    # dtheta [rad]) about the pivot, at the last pairing: the information the noise model
+    # 'fit' turns into a covariance (ellipsoid_perception/registration_noise.py).
+    information: tuple[float, ...] = (0.0,) * 6
 
     @property
     def ok(self) -> bool:
@@ -257,6 +261,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         target[2] = prior.dtheta
     share, rms = 0.0, math.inf
     translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
+    information = (0.0,) * 6
     for _ in range(max(int(iterations), 1)):
         c, s = math.cos(angle), math.sin(angle)
         rotated = local @ np.array([[c, s], [-s, c]])
@@ -275,6 +280,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
         weights = (point_weight, static_weight, count * weak_share)
         translation_information = (((sums[0][0], sums[0][1]), (sums[0][1], sums[1][1])),
                                    weights[2])
+        information = _fit_information(sums, count, point_weight, rotate)
         step = _gauss_newton_step(sums, count, (shift[0] - target[0], shift[1] - target[1],
                                                 angle - target[2]), root_outer, weights, rotate)
         if abs(step[0]) + abs(step[1]) < 1e-4 and abs(step[2]) < 1e-4:
@@ -285,7 +291,25 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
     unobserved = ((0.0, 0.0, 0.0) if translation_information is None
                   else _free_translation(np.array(translation_information[0]),
                                          translation_information[1]))
-    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms, unobserved)
+    return RigidMotion(motion.dx, motion.dy, motion.dtheta, share, rms, unobserved, information)
+
+
+def _fit_information(sums: list[list[float]], count: int, point_weight: float,
+                     rotate: bool) -> tuple[float, ...]:
+    """
+    Return the upper triangle of ``J^T J`` of one pairing's residuals (no pull toward a prior).
+
+    The point-to-line rows plus ``point_weight`` times the point-to-point ones, as in
+    :func:`_gauss_newton_step`; without ``rotate`` the turn rows are zero (not estimated).
+    """
+    h00 = sums[0][0] + point_weight * count
+    h11 = sums[1][1] + point_weight * count
+    if not rotate:
+        return (h00, sums[0][1], 0.0, h11, 0.0, 0.0)
+    h02 = sums[0][2] + point_weight * sums[8][6]
+    h12 = sums[1][2] + point_weight * sums[8][7]
+    h22 = sums[2][2] + point_weight * (sums[6][6] + sums[7][7])
+    return (h00, sums[0][1], h02, h11, h12, h22)
 
 
 def _free_translation(information: np.ndarray, floor: float) -> tuple[float, float, float]:

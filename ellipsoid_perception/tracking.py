@@ -29,7 +29,8 @@ When too few points pair the track coasts (velocity predicted, pose re-anchored)
 With ``displacement_measurement`` the position is an exact anchor after each update
 (:func:`~ellipsoid_perception.kalman.anchor_pose`), so each registration is a velocity
 measurement of ``registration_noise_m`` / dt; along what the points cannot show its prior is
-left unmeasured (``unobserved_noise_m``) unless it is rest for an established slow track.
+left unmeasured (``unobserved_noise_m``) unless it is rest for an established slow track
+(``registration_fit``: the noise from each registration's own fit, :mod:`.registration_noise`).
 
 Track management (``config/perception_lidar.yaml``; off by default): an unseen track is kept for
 ``max_coast_s`` as well as ``max_missed_frames`` (an occlusion lasts a time, not a frame count);
@@ -57,6 +58,7 @@ from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, p
                                          update_batch)
 from ellipsoid_perception.nearest import NearestPoints
 from ellipsoid_perception.registration import best_motion, RigidMotion
+from ellipsoid_perception.registration_noise import registration_position_noise
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
@@ -451,7 +453,10 @@ class Tracker:
             if registered or not cfg.displacement_measurement:
                 zs.append(z)
                 free = registered and self._prior_is_no_evidence(track)
-                rs.append(self._registration_noise(meas, motion if free else None))
+                free_var = cfg.registration_noise_m ** 2 + free * cfg.unobserved_noise_m ** 2
+                fit = None if not registered else registration_position_noise(
+                    motion, free_var, cfg.registration_fit, z[:2] - x[:2], track.kf.P[:2, :2])
+                rs.append(self._registration_noise(meas, motion if free else None, fit))
                 updated.append(track)
         self._update_poses(updated, zs, rs)
         for (track, meas, points), shift in zip(matches, shifts):
@@ -513,8 +518,8 @@ class Tracker:
         """
         return track.age < self.config.rest_prior_min_age or self._moves_fast(track)
 
-    def _registration_noise(self, meas: tuple, motion: RigidMotion | None = None
-                            ) -> np.ndarray:
+    def _registration_noise(self, meas: tuple, motion: RigidMotion | None = None,
+                            fit: np.ndarray | None = None) -> np.ndarray:
         """
         Return ``R`` of a pose measured by registration (3x3).
 
@@ -522,7 +527,8 @@ class Tracker:
         ``registration_noise_m``, the error of one frame's registered displacement, plus
         ``unobserved_noise_m`` along the translation the surface leaves free (``motion``'s
         ``unobserved``; None: none added): there the registration returns its prior, which
-        is no measurement where :meth:`_prior_is_no_evidence`.
+        is no measurement where :meth:`_prior_is_no_evidence`. ``fit``: the position noise of
+        ``tracker.registration_fit`` instead (:mod:`.registration_noise`).
         """
         cfg = self.config
         r = self._measurement_noise(meas[2], meas[3])
@@ -530,7 +536,9 @@ class Tracker:
             return r
         r[0, 0] = r[1, 1] = cfg.registration_noise_m ** 2
         r[1, 0] = r[0, 1] = 0.0
-        if motion is not None and cfg.unobserved_noise_m > 0.0:
+        if fit is not None:
+            r[:2, :2] = fit
+        elif motion is not None and cfg.unobserved_noise_m > 0.0:
             xx, xy, yy = motion.unobserved
             r[:2, :2] += cfg.unobserved_noise_m ** 2 * np.array([[xx, xy], [xy, yy]])
         return r

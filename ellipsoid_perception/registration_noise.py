@@ -1,0 +1,117 @@
+"""
+Measurement noise of a registered displacement from the registration's own fit (issue 16).
+
+With ``displacement_measurement`` each frame's registration (:mod:`.registration`) is a
+velocity measurement. The shipped noise is isotropic, ``registration_noise_m`` in every
+direction: a 1 cm RMS fit of a bar whose ends are in view then counts as much as a fit that
+leaves the motion free along a wall, and a young track whose first frames read rest along
+itself (the aperture: only the prior decides there) creeps toward its speed by ~0.25 m/s a
+frame (``docs/design.md`` section 9, "Where the moving-part velocity error comes from").
+
+``tracker.registration_fit.model: fit`` takes the covariance of ``(tx, ty)`` at the pivot (the
+track's last centre, which the measurement carries) from the fit instead: the Gauss-Newton
+information ``J^T J`` of the fit's residuals over ``(tx, ty, dtheta)`` (point-to-line rows
+plus the small point-to-point ones, :attr:`RigidMotion.information`), over ``sigma^2`` with
+``sigma`` the fit's residual RMS floored at ``sigma_floor_m`` (range noise: a perfect fit of a
+few points is not a perfect displacement), times ``inflation`` (neighbouring residuals are not
+independent). What the isotropic model would say is kept as a prior on each direction, so a
+direction the fit leaves free (along a wall) gets that variance back: ``registration_noise_m``
+where the rest prior counts (a long-seen slow wall stays static) and ``unobserved_noise_m``
+on top where it does not (a young or fast track); well observed directions get the fit's,
+smaller, variance. ``min_noise_m`` is added in every direction, and a measurement whose
+innovation fails the chi-square ``gate`` under that noise falls back to the isotropic one (a
+wrong registration with a tiny covariance must not take the velocity whole).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from ellipsoid_common.config_io import describe
+from ellipsoid_perception.registration import RigidMotion
+import numpy as np
+
+REGISTRATION_NOISE_MODELS = ('isotropic', 'fit')
+# [rad^2] prior variance of the registration's turn when the translation's marginal is taken:
+# a weak regulariser (a turn of ~1 rad per frame is not a registration result).
+_TURN_PRIOR_VAR = 1.0
+
+
+@dataclass
+class RegistrationFitConfig:
+    """How a registration's displacement noise is set (``tracker.registration_fit``)."""
+
+    model: str = describe(
+        'isotropic', "displacement_measurement: 'isotropic' (registration_noise_m in every "
+        "direction, unobserved_noise_m added along what the surface leaves free) or 'fit' "
+        "(the covariance of the registration's own fit: small across a surface, "
+        'registration_noise_m / unobserved_noise_m along what it leaves free; '
+        'ellipsoid_perception/registration_noise.py)', choices=REGISTRATION_NOISE_MODELS)
+    sigma_floor_m: float = describe(
+        0.01, "model 'fit': the residual RMS [m] of a fit is taken as at least this (the "
+              'range noise): a near-perfect fit of few points is no perfect displacement',
+        above=0.0, high=1.0)
+    inflation: float = describe(
+        4.0, "model 'fit': the fit's covariance times this (residuals of neighbouring points "
+             'are correlated, not independent)', above=0.0, high=1e4)
+    min_noise_m: float = describe(
+        0.005, "model 'fit': std [m] added in every direction (the noise of the carried "
+               'centre no fit can remove)', low=0.0, high=1.0)
+    gate: float = describe(
+        0.0, "model 'fit': a measurement whose position innovation has a chi-square (2 dof) "
+             'above this under the fit noise takes the isotropic noise instead; 0 = no gate',
+        low=0.0, high=1e6)
+
+
+def fit_position_covariance(information: tuple[float, ...], rms_m: float,
+                            prior_var_m2: float, config: RegistrationFitConfig) -> np.ndarray:
+    """
+    Return the (2, 2) covariance [m^2] of a registered translation at the pivot.
+
+    ``inv(J^T J / (inflation sigma^2) + prior)`` marginalised to ``(tx, ty)``, plus
+    ``min_noise_m^2`` in every direction; the prior is ``prior_var_m2`` on each translation
+    direction and :data:`_TURN_PRIOR_VAR` on the turn.
+
+    :param information: upper triangle ``(h00, h01, h02, h11, h12, h22)`` of ``J^T J`` over
+        ``(tx [m], ty [m], dtheta [rad])`` (:attr:`RigidMotion.information`).
+    :param rms_m: the fit's residual RMS [m].
+    :param prior_var_m2: what the isotropic model says of a direction the fit leaves free.
+    """
+    h00, h01, h02, h11, h12, h22 = information
+    scale = 1.0 / (config.inflation * max(rms_m, config.sigma_floor_m) ** 2)
+    information_matrix = scale * np.array(((h00, h01, h02), (h01, h11, h12), (h02, h12, h22)))
+    information_matrix += np.diag((1.0 / prior_var_m2, 1.0 / prior_var_m2, 1.0 / _TURN_PRIOR_VAR))
+    covariance = np.linalg.inv(information_matrix)[:2, :2]
+    return covariance + config.min_noise_m ** 2 * np.eye(2)
+
+
+def passes_gate(innovation_m: np.ndarray, predicted_cov_m2: np.ndarray,
+                noise_m2: np.ndarray, gate: float) -> bool:
+    """
+    Tell whether a position innovation is within the chi-square ``gate`` (0: always).
+
+    :param innovation_m: (2,) measured minus predicted position [m].
+    :param predicted_cov_m2: (2, 2) the filter's predicted position covariance.
+    :param noise_m2: (2, 2) the measurement's noise.
+    """
+    if gate <= 0.0:
+        return True
+    innovation = np.asarray(innovation_m, dtype=float)
+    distance2 = innovation @ np.linalg.solve(predicted_cov_m2 + noise_m2, innovation)
+    return bool(distance2 <= gate)
+
+
+def registration_position_noise(motion: RigidMotion, prior_var_m2: float,
+                                config: RegistrationFitConfig, innovation_m: np.ndarray,
+                                predicted_cov_m2: np.ndarray) -> np.ndarray | None:
+    """
+    Return the fit model's (2, 2) position noise [m^2], or None where the isotropic one holds.
+
+    None for ``model: isotropic`` and for a measurement that fails the gate
+    (:func:`passes_gate`); otherwise :func:`fit_position_covariance` of ``motion``'s fit.
+    """
+    if config.model != 'fit':
+        return None
+    noise = fit_position_covariance(motion.information, motion.rms, prior_var_m2, config)
+    if not passes_gate(innovation_m, predicted_cov_m2, noise, config.gate):
+        return None
+    return noise

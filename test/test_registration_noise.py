@@ -1,0 +1,122 @@
+"""
+A registered displacement's noise from its own fit (``tracker.registration_fit``, issue 16).
+
+The isotropic model takes every registration as ``registration_noise_m`` in every direction,
+so a track that read rest along a bar while it saw only the bar crept toward the bar's speed
+once the bar's foot came into view. The fit model's covariance is small across what the points
+pin and the isotropic prior along what they leave free (a straight wall stays static).
+"""
+from __future__ import annotations
+
+import math
+
+from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
+from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.registration import best_motion
+from ellipsoid_perception.registration_noise import (fit_position_covariance, passes_gate,
+                                                     registration_position_noise,
+                                                     RegistrationFitConfig)
+from ellipsoid_perception.tracking import Tracker
+import numpy as np
+import pytest
+
+GATE_M = 0.2
+PRIOR_VAR_M2 = 0.05 ** 2        # registration_noise_m of config/perception_lidar.yaml
+RATE_HZ = 20.0
+SPEED_MPS = 3.0
+BAR_ONLY_FRAMES = 6             # past rest_prior_min_age: the rest read along the bar counts
+CONVERGE_FRAMES = 4             # frames after the foot comes into view
+
+
+def _wall_hits(sensor_x: float, seed: int) -> np.ndarray:
+    """Return the hits of 40 beams from (sensor_x, 0) on the wall y = 2, x in [-3, 3]."""
+    rng = np.random.default_rng(seed)
+    x = sensor_x + 2.0 / np.tan(np.linspace(0.35, math.pi - 0.35, 40))
+    points = np.column_stack((x[np.abs(x) <= 3.0], np.full(np.count_nonzero(np.abs(x) <= 3.0),
+                                                           2.0)))
+    return points + rng.normal(0.0, 0.005, points.shape)
+
+
+def test_a_straight_wall_is_pinned_across_and_free_along():
+    motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
+    covariance = fit_position_covariance(motion.information, motion.rms, PRIOR_VAR_M2,
+                                         RegistrationFitConfig(model='fit'))
+    along, across = covariance[0, 0], covariance[1, 1]     # the wall runs along x
+    assert along > 0.8 * PRIOR_VAR_M2, 'along the wall: the prior, not the fit'
+    assert along < 1.2 * PRIOR_VAR_M2 + 0.01 ** 2
+    assert math.sqrt(across) < 0.01, 'across the wall the fit pins the motion (< 1 cm)'
+    assert abs(covariance[0, 1]) < 0.1 * math.sqrt(along * across)
+
+
+def test_a_worse_fit_is_less_certain():
+    motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
+    config = RegistrationFitConfig(model='fit')
+    tight = fit_position_covariance(motion.information, 0.005, PRIOR_VAR_M2, config)
+    loose = fit_position_covariance(motion.information, 0.05, PRIOR_VAR_M2, config)
+    floored = fit_position_covariance(motion.information, 0.0, PRIOR_VAR_M2, config)
+    assert loose[1, 1] > 5.0 * tight[1, 1], (loose, tight)   # sigma 5 cm against 1 cm
+    assert floored[1, 1] == pytest.approx(tight[1, 1], rel=1e-9), 'sigma_floor_m 1 cm'
+
+
+def test_the_gate_falls_back_to_isotropic():
+    motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
+    config = RegistrationFitConfig(model='fit', gate=13.8)
+    small_p = np.eye(2) * 1e-4
+    assert registration_position_noise(motion, PRIOR_VAR_M2, config, np.array([0.0, 0.01]),
+                                       small_p) is not None
+    assert registration_position_noise(motion, PRIOR_VAR_M2, config, np.array([0.0, 0.2]),
+                                       small_p) is None, 'a 20 cm jump across a pinned wall'
+    assert passes_gate(np.array([0.0, 5.0]), small_p, small_p, 0.0), 'gate 0: off'
+    assert registration_position_noise(motion, PRIOR_VAR_M2, RegistrationFitConfig(),
+                                       np.zeros(2), small_p) is None, 'isotropic by default'
+
+
+def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
+    """
+    Return hits on an L moving along its long leg (x) at ``SPEED_MPS``, its foot late.
+
+    The first ``BAR_ONLY_FRAMES`` frames show the leg alone (its motion along itself cannot be
+    seen: the registrations read rest), then the foot too, which pins it.
+    """
+    rng = np.random.default_rng(seed)
+    frames = []
+    for k in range(BAR_ONLY_FRAMES + CONVERGE_FRAMES + 6):
+        x0 = SPEED_MPS * k / RATE_HZ
+        leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
+        foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
+                                rng.uniform(0.05, 0.8, 15)))
+        frames.append(leg if k < BAR_ONLY_FRAMES else np.vstack((leg, foot)))
+    return frames
+
+
+def _vx_errors(model: str) -> np.ndarray:
+    """Return |vx - SPEED_MPS| [m/s] of the one track, from CONVERGE_FRAMES after the foot."""
+    config = TrackerConfig(motion_source='points', moving_prior_speed=1.0,
+                           displacement_measurement=True, registration_noise_m=0.05,
+                           unobserved_noise_m=1.0, rest_prior_min_age=3,
+                           registration_fit=RegistrationFitConfig(model=model))
+    tracker = Tracker(config)
+    errors = []
+    for k, points in enumerate(_bar_then_l()):
+        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
+        assert len(tracks) == 1
+        errors.append(abs(tracks[0].vx - SPEED_MPS))
+    return np.asarray(errors[BAR_ONLY_FRAMES + CONVERGE_FRAMES - 1:])
+
+
+def test_the_fit_model_believes_a_pinned_mover_within_a_few_frames():
+    fit, isotropic = _vx_errors('fit'), _vx_errors('isotropic')
+    assert np.max(fit) < 0.3, fit
+    assert isotropic[0] > 1.0, 'the isotropic model creeps from the rest read'
+    assert np.all(fit < isotropic), (fit, isotropic)
+
+
+def test_the_model_is_validated():
+    config = PerceptionConfig()
+    config.tracker.registration_fit.model = 'anisotropic'
+    with pytest.raises(ValueError):
+        config.validate()
+    config.tracker.registration_fit.model = 'fit'
+    config.tracker.registration_fit.inflation = 0.0
+    with pytest.raises(ValueError):
+        config.validate()
