@@ -56,13 +56,18 @@ class RegistrationFitConfig:
     min_noise_m: float = describe(
         0.005, "model 'fit': std [m] added in every direction (the noise of the carried "
                'centre no fit can remove)', low=0.0, high=1.0)
+    unpaired_weight: float = describe(
+        0.0, "model 'fit': the fit's sigma^2 is its RMS^2 plus this x the share of the last "
+             'points left unpaired x registration_gate_m^2 (1: the trimmed cost the '
+             'registration minimises): a registration that paired half the points is less '
+             'sure than its inliers say; 0 = the RMS alone', low=0.0, high=100.0)
     gate: float = describe(
         0.0, "model 'fit': a measurement whose position innovation has a chi-square (2 dof) "
              'above this under the fit noise takes the isotropic noise instead; 0 = no gate',
         low=0.0, high=1e6)
 
 
-def fit_position_covariance(information: tuple[float, ...], rms_m: float,
+def fit_position_covariance(information: tuple[float, ...], sigma2_m2: float,
                             prior_var_m2: float, config: RegistrationFitConfig) -> np.ndarray:
     """
     Return the (2, 2) covariance [m^2] of a registered translation at the pivot.
@@ -73,15 +78,25 @@ def fit_position_covariance(information: tuple[float, ...], rms_m: float,
 
     :param information: upper triangle ``(h00, h01, h02, h11, h12, h22)`` of ``J^T J`` over
         ``(tx [m], ty [m], dtheta [rad])`` (:attr:`RigidMotion.information`).
-    :param rms_m: the fit's residual RMS [m].
+    :param sigma2_m2: the fit's residual variance (:func:`fit_sigma2`) [m^2].
     :param prior_var_m2: what the isotropic model says of a direction the fit leaves free.
     """
     h00, h01, h02, h11, h12, h22 = information
-    scale = 1.0 / (config.inflation * max(rms_m, config.sigma_floor_m) ** 2)
+    scale = 1.0 / (config.inflation * sigma2_m2)
     information_matrix = scale * np.array(((h00, h01, h02), (h01, h11, h12), (h02, h12, h22)))
     information_matrix += np.diag((1.0 / prior_var_m2, 1.0 / prior_var_m2, 1.0 / _TURN_PRIOR_VAR))
     covariance = np.linalg.inv(information_matrix)[:2, :2]
     return covariance + config.min_noise_m ** 2 * np.eye(2)
+
+
+def fit_sigma2(motion: RigidMotion, gate_m: float, config: RegistrationFitConfig) -> float:
+    """
+    Return the residual variance [m^2] a registration's covariance is scaled by.
+
+    ``max(rms, sigma_floor_m)^2`` plus ``unpaired_weight`` x the unpaired share x ``gate_m^2``.
+    """
+    unpaired = config.unpaired_weight * (1.0 - motion.inlier_share) * gate_m ** 2
+    return max(motion.rms, config.sigma_floor_m) ** 2 + unpaired
 
 
 def passes_gate(innovation_m: np.ndarray, predicted_cov_m2: np.ndarray,
@@ -100,18 +115,20 @@ def passes_gate(innovation_m: np.ndarray, predicted_cov_m2: np.ndarray,
     return bool(distance2 <= gate)
 
 
-def registration_position_noise(motion: RigidMotion, prior_var_m2: float,
+def registration_position_noise(motion: RigidMotion, prior_var_m2: float, gate_m: float,
                                 config: RegistrationFitConfig, innovation_m: np.ndarray,
                                 predicted_cov_m2: np.ndarray) -> np.ndarray | None:
     """
     Return the fit model's (2, 2) position noise [m^2], or None where the isotropic one holds.
 
     None for ``model: isotropic`` and for a measurement that fails the gate
-    (:func:`passes_gate`); otherwise :func:`fit_position_covariance` of ``motion``'s fit.
+    (:func:`passes_gate`); otherwise :func:`fit_position_covariance` of ``motion``'s fit
+    (``gate_m``: the registration's pairing distance, :func:`fit_sigma2`).
     """
     if config.model != 'fit':
         return None
-    noise = fit_position_covariance(motion.information, motion.rms, prior_var_m2, config)
+    noise = fit_position_covariance(motion.information, fit_sigma2(motion, gate_m, config),
+                                    prior_var_m2, config)
     if not passes_gate(innovation_m, predicted_cov_m2, noise, config.gate):
         return None
     return noise

@@ -12,9 +12,11 @@ import math
 
 from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
 from ellipsoid_perception.mvee import mvee
+from dataclasses import replace
+
 from ellipsoid_perception.registration import best_motion
-from ellipsoid_perception.registration_noise import (fit_position_covariance, passes_gate,
-                                                     registration_position_noise,
+from ellipsoid_perception.registration_noise import (fit_position_covariance, fit_sigma2,
+                                                     passes_gate, registration_position_noise,
                                                      RegistrationFitConfig)
 from ellipsoid_perception.tracking import Tracker
 import numpy as np
@@ -39,8 +41,9 @@ def _wall_hits(sensor_x: float, seed: int) -> np.ndarray:
 
 def test_a_straight_wall_is_pinned_across_and_free_along():
     motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
-    covariance = fit_position_covariance(motion.information, motion.rms, PRIOR_VAR_M2,
-                                         RegistrationFitConfig(model='fit'))
+    config = RegistrationFitConfig(model='fit')
+    covariance = fit_position_covariance(motion.information, fit_sigma2(motion, GATE_M, config),
+                                         PRIOR_VAR_M2, config)
     along, across = covariance[0, 0], covariance[1, 1]     # the wall runs along x
     assert along > 0.8 * PRIOR_VAR_M2, 'along the wall: the prior, not the fit'
     assert along < 1.2 * PRIOR_VAR_M2 + 0.01 ** 2
@@ -51,24 +54,34 @@ def test_a_straight_wall_is_pinned_across_and_free_along():
 def test_a_worse_fit_is_less_certain():
     motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
     config = RegistrationFitConfig(model='fit')
-    tight = fit_position_covariance(motion.information, 0.005, PRIOR_VAR_M2, config)
-    loose = fit_position_covariance(motion.information, 0.05, PRIOR_VAR_M2, config)
-    floored = fit_position_covariance(motion.information, 0.0, PRIOR_VAR_M2, config)
-    assert loose[1, 1] > 5.0 * tight[1, 1], (loose, tight)   # sigma 5 cm against 1 cm
-    assert floored[1, 1] == pytest.approx(tight[1, 1], rel=1e-9), 'sigma_floor_m 1 cm'
+
+    def across_var(changed, fit_config=config) -> float:
+        sigma2 = fit_sigma2(changed, GATE_M, fit_config)
+        return fit_position_covariance(motion.information, sigma2, PRIOR_VAR_M2,
+                                       fit_config)[1, 1]
+
+    tight = across_var(replace(motion, rms=0.005))
+    assert across_var(replace(motion, rms=0.05)) > 5.0 * tight, 'sigma 5 cm against 1 cm'
+    assert across_var(replace(motion, rms=0.0)) == pytest.approx(tight, rel=1e-9), 'floor'
+    half = replace(motion, rms=0.005, inlier_share=0.5)
+    assert across_var(half) == pytest.approx(tight, rel=1e-9), 'unpaired_weight 0: RMS alone'
+    assert across_var(half, replace(config, unpaired_weight=1.0)) > 5.0 * tight
 
 
 def test_the_gate_falls_back_to_isotropic():
     motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
     config = RegistrationFitConfig(model='fit', gate=13.8)
     small_p = np.eye(2) * 1e-4
-    assert registration_position_noise(motion, PRIOR_VAR_M2, config, np.array([0.0, 0.01]),
-                                       small_p) is not None
-    assert registration_position_noise(motion, PRIOR_VAR_M2, config, np.array([0.0, 0.2]),
-                                       small_p) is None, 'a 20 cm jump across a pinned wall'
-    assert passes_gate(np.array([0.0, 5.0]), small_p, small_p, 0.0), 'gate 0: off'
-    assert registration_position_noise(motion, PRIOR_VAR_M2, RegistrationFitConfig(),
-                                       np.zeros(2), small_p) is None, 'isotropic by default'
+
+    def noise(innovation_m, fit_config=config):
+        return registration_position_noise(motion, PRIOR_VAR_M2, GATE_M, fit_config,
+                                           np.asarray(innovation_m), small_p)
+
+    assert noise([0.0, 0.01]) is not None
+    assert noise([0.0, 0.2]) is None, 'a 20 cm jump across a pinned wall'
+    assert noise([0.0, 0.2], replace(config, gate=0.0)) is not None, 'gate 0: off'
+    assert passes_gate(np.array([0.0, 5.0]), small_p, small_p, 0.0)
+    assert noise([0.0, 0.0], RegistrationFitConfig()) is None, 'isotropic by default'
 
 
 def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
