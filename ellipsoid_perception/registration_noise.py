@@ -56,6 +56,11 @@ class RegistrationFitConfig:
     min_noise_m: float = describe(
         0.005, "model 'fit': std [m] added in every direction (the noise of the carried "
                'centre no fit can remove)', low=0.0, high=1.0)
+    relative_noise: float = describe(
+        0.0, "model 'fit': std added in every direction, this x the registered displacement "
+             "of the track's centre [m/m]: a registration of a larger motion (a fast body, a "
+             'low frame rate) pairs more points with the wrong ones than its residuals show',
+        low=0.0, high=10.0)
     unpaired_weight: float = describe(
         0.0, "model 'fit': the fit's sigma^2 is its RMS^2 plus this x the share of the last "
              'points left unpaired x registration_gate_m^2 (1: the trimmed cost the '
@@ -116,19 +121,22 @@ def passes_gate(innovation_m: np.ndarray, predicted_cov_m2: np.ndarray,
 
 
 def registration_position_noise(motion: RigidMotion, prior_var_m2: float, gate_m: float,
-                                config: RegistrationFitConfig, innovation_m: np.ndarray,
-                                predicted_cov_m2: np.ndarray) -> np.ndarray | None:
+                                config: RegistrationFitConfig, displacement_m: np.ndarray,
+                                innovation_m: np.ndarray, predicted_cov_m2: np.ndarray
+                                ) -> np.ndarray | None:
     """
     Return the fit model's (2, 2) position noise [m^2], or None where the isotropic one holds.
 
     None for ``model: isotropic`` and for a measurement that fails the gate
     (:func:`passes_gate`); otherwise :func:`fit_position_covariance` of ``motion``'s fit
-    (``gate_m``: the registration's pairing distance, :func:`fit_sigma2`).
+    (``gate_m``: the registration's pairing distance, :func:`fit_sigma2`) plus
+    ``relative_noise`` x ``|displacement_m|`` (the carried centre's move) in every direction.
     """
     if config.model != 'fit':
         return None
     noise = fit_position_covariance(motion.information, fit_sigma2(motion, gate_m, config),
                                     prior_var_m2, config)
+    noise += (config.relative_noise * float(np.hypot(*displacement_m))) ** 2 * np.eye(2)
     if not passes_gate(innovation_m, predicted_cov_m2, noise, config.gate):
         return None
     return noise

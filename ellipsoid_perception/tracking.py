@@ -456,7 +456,7 @@ class Tracker:
                 free_var = cfg.registration_noise_m ** 2 + free * cfg.unobserved_noise_m ** 2
                 fit = None if not registered else registration_position_noise(
                     motion, free_var, cfg.registration_gate_m, cfg.registration_fit,
-                    z[:2] - x[:2], track.kf.P[:2, :2])
+                    z[:2] - last[:2], z[:2] - x[:2], track.kf.P[:2, :2])
                 rs.append(self._registration_noise(meas, motion if free else None, fit))
                 updated.append(track)
         self._update_poses(updated, zs, rs)

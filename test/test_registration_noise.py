@@ -75,7 +75,7 @@ def test_the_gate_falls_back_to_isotropic():
 
     def noise(innovation_m, fit_config=config):
         return registration_position_noise(motion, PRIOR_VAR_M2, GATE_M, fit_config,
-                                           np.asarray(innovation_m), small_p)
+                                           np.zeros(2), np.asarray(innovation_m), small_p)
 
     assert noise([0.0, 0.01]) is not None
     assert noise([0.0, 0.2]) is None, 'a 20 cm jump across a pinned wall'
