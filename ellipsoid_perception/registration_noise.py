@@ -56,6 +56,11 @@ class RegistrationFitConfig:
     min_noise_m: float = describe(
         0.005, "model 'fit': std [m] added in every direction (the noise of the carried "
                'centre no fit can remove)', low=0.0, high=1.0)
+    min_velocity_noise_mps: float = describe(
+        0.0, "model 'fit': std added in every direction, this x the frame interval [m/s]: a "
+             "displacement over a longer interval is not a better velocity than this (a body's "
+             'velocity turns and changes within it; at 5 Hz the fit alone was overconfident)',
+        low=0.0, high=100.0)
     relative_noise: float = describe(
         0.0, "model 'fit': std added in every direction, this x the registered displacement "
              "of the track's centre [m/m]: a registration of a larger motion (a fast body, a "
@@ -121,22 +126,24 @@ def passes_gate(innovation_m: np.ndarray, predicted_cov_m2: np.ndarray,
 
 
 def registration_position_noise(motion: RigidMotion, prior_var_m2: float, gate_m: float,
-                                config: RegistrationFitConfig, displacement_m: np.ndarray,
-                                innovation_m: np.ndarray, predicted_cov_m2: np.ndarray
-                                ) -> np.ndarray | None:
+                                config: RegistrationFitConfig, dt_s: float,
+                                displacement_m: np.ndarray, innovation_m: np.ndarray,
+                                predicted_cov_m2: np.ndarray) -> np.ndarray | None:
     """
     Return the fit model's (2, 2) position noise [m^2], or None where the isotropic one holds.
 
     None for ``model: isotropic`` and for a measurement that fails the gate
     (:func:`passes_gate`); otherwise :func:`fit_position_covariance` of ``motion``'s fit
     (``gate_m``: the registration's pairing distance, :func:`fit_sigma2`) plus
-    ``relative_noise`` x ``|displacement_m|`` (the carried centre's move) in every direction.
+    ``relative_noise`` x ``|displacement_m|`` (the carried centre's move) and
+    ``min_velocity_noise_mps`` x ``dt_s`` (the frame interval) in every direction.
     """
     if config.model != 'fit':
         return None
     noise = fit_position_covariance(motion.information, fit_sigma2(motion, gate_m, config),
                                     prior_var_m2, config)
-    noise += (config.relative_noise * float(np.hypot(*displacement_m))) ** 2 * np.eye(2)
+    noise += ((config.relative_noise * float(np.hypot(*displacement_m))) ** 2
+              + (config.min_velocity_noise_mps * dt_s) ** 2) * np.eye(2)
     if not passes_gate(innovation_m, predicted_cov_m2, noise, config.gate):
         return None
     return noise

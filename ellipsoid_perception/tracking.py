@@ -455,7 +455,7 @@ class Tracker:
                 free = registered and self._prior_is_no_evidence(track)
                 free_var = cfg.registration_noise_m ** 2 + free * cfg.unobserved_noise_m ** 2
                 fit = None if not registered else registration_position_noise(
-                    motion, free_var, cfg.registration_gate_m, cfg.registration_fit,
+                    motion, free_var, cfg.registration_gate_m, cfg.registration_fit, dt,
                     z[:2] - last[:2], z[:2] - x[:2], track.kf.P[:2, :2])
                 rs.append(self._registration_noise(meas, motion if free else None, fit))
                 updated.append(track)

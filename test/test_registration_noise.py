@@ -75,13 +75,30 @@ def test_the_gate_falls_back_to_isotropic():
 
     def noise(innovation_m, fit_config=config):
         return registration_position_noise(motion, PRIOR_VAR_M2, GATE_M, fit_config,
-                                           np.zeros(2), np.asarray(innovation_m), small_p)
+                                           0.05, np.zeros(2), np.asarray(innovation_m),
+                                           small_p)
 
     assert noise([0.0, 0.01]) is not None
     assert noise([0.0, 0.2]) is None, 'a 20 cm jump across a pinned wall'
     assert noise([0.0, 0.2], replace(config, gate=0.0)) is not None, 'gate 0: off'
     assert passes_gate(np.array([0.0, 5.0]), small_p, small_p, 0.0)
     assert noise([0.0, 0.0], RegistrationFitConfig()) is None, 'isotropic by default'
+
+
+def test_the_floors_grow_with_the_interval_and_the_displacement():
+    motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
+    bare = RegistrationFitConfig(model='fit')
+    floored = replace(bare, min_velocity_noise_mps=0.2, relative_noise=0.1)
+
+    def across_var(config, dt_s, displacement_m) -> float:
+        return registration_position_noise(motion, PRIOR_VAR_M2, GATE_M, config, dt_s,
+                                           np.array(displacement_m), np.zeros(2),
+                                           np.eye(2))[1, 1]
+
+    base = across_var(bare, 0.05, [0.0, 0.0])
+    assert across_var(floored, 0.05, [0.0, 0.0]) == pytest.approx(base + 0.01 ** 2)
+    assert across_var(floored, 0.2, [0.0, 0.0]) == pytest.approx(base + 0.04 ** 2)
+    assert across_var(floored, 0.0, [0.3, 0.4]) == pytest.approx(base + 0.05 ** 2)
 
 
 def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
