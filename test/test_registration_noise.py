@@ -8,12 +8,11 @@ pin and the isotropic prior along what they leave free (a straight wall stays st
 """
 from __future__ import annotations
 
+from dataclasses import replace
 import math
 
 from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
 from ellipsoid_perception.mvee import mvee
-from dataclasses import replace
-
 from ellipsoid_perception.registration import best_motion
 from ellipsoid_perception.registration_noise import (fit_position_covariance, fit_sigma2,
                                                      passes_gate, registration_position_noise,
