@@ -146,6 +146,21 @@ perception_node:
                                     # bag static "moving" 3.2 -> 5.8 %, sim 20 Hz v no better)
       unobserved_noise_m: 1.0       # [m] i.e. not measured
       rest_prior_min_age: 3
+      # The noise of each registration from its own fit (ellipsoid_perception/
+      # registration_noise.py), not registration_noise_m in every direction: small across
+      # what the points pin, registration_noise_m (+ unobserved_noise_m where the rest prior
+      # is no evidence) along what they leave free, so a long-seen wall still rests while a
+      # body whose foot or corner comes into view is believed within a few frames (the
+      # isotropic 5 cm crept 0.25 m/s a frame from a rest read). The fit alone (floor 0.5 cm)
+      # was overconfident at 5 Hz (maps v 0.86 -> 0.99 m/s), hence the velocity floor
+      # min_velocity_noise_mps x dt. bench tracking (5 maps + 12 random + Neato bag, the
+      # isotropic file beside this one in one run), isotropic -> fit: moving-part v RMSE maps
+      # 20 Hz 0.97 -> 0.92, 5 Hz 1.04 -> 0.83, random 0.58 -> 0.54, 0.46 -> 0.42 m/s; static
+      # "moving" 0 / 0 / 3 / 2 -> 0 / 0 / 2 / 2 %, Neato scan 2 -> 1 %, person 1 id either
+      # way (docs/design.md section 9).
+      registration_fit:
+        model: fit
+        min_velocity_noise_mps: 0.3 # [m/s] x dt added in every direction (0.1 / 0.2 / 0.3)
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames
       # are 0.15 s at 20 Hz: each such occlusion was a new id (bench tracking frames, sim maps
       # 1-5 + random 0-9, before -> after: switches per part per 100 frames 1.20 -> 0.79 /

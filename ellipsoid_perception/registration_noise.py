@@ -57,7 +57,7 @@ class RegistrationFitConfig:
         0.005, "model 'fit': std [m] added in every direction (the noise of the carried "
                'centre no fit can remove)', low=0.0, high=1.0)
     min_velocity_noise_mps: float = describe(
-        0.0, "model 'fit': std added in every direction, this x the frame interval [m/s]: a "
+        0.3, "model 'fit': std added in every direction, this x the frame interval [m/s]: a "
              "displacement over a longer interval is not a better velocity than this (a body's "
              'velocity turns and changes within it; at 5 Hz the fit alone was overconfident)',
         low=0.0, high=100.0)

@@ -26,7 +26,6 @@ PRIOR_VAR_M2 = 0.05 ** 2        # registration_noise_m of config/perception_lida
 RATE_HZ = 20.0
 SPEED_MPS = 3.0
 BAR_ONLY_FRAMES = 6             # past rest_prior_min_age: the rest read along the bar counts
-CONVERGE_FRAMES = 4             # frames after the foot comes into view
 
 
 def _wall_hits(sensor_x: float, seed: int) -> np.ndarray:
@@ -86,7 +85,7 @@ def test_the_gate_falls_back_to_isotropic():
 
 def test_the_floors_grow_with_the_interval_and_the_displacement():
     motion = best_motion(_wall_hits(0.0, 0), _wall_hits(0.3, 1), [], GATE_M, 8, 0.7)
-    bare = RegistrationFitConfig(model='fit')
+    bare = RegistrationFitConfig(model='fit', min_velocity_noise_mps=0.0)
     floored = replace(bare, min_velocity_noise_mps=0.2, relative_noise=0.1)
 
     def across_var(config, dt_s, displacement_m) -> float:
@@ -109,7 +108,7 @@ def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
     """
     rng = np.random.default_rng(seed)
     frames = []
-    for k in range(BAR_ONLY_FRAMES + CONVERGE_FRAMES + 6):
+    for k in range(BAR_ONLY_FRAMES + 16):
         x0 = SPEED_MPS * k / RATE_HZ
         leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
         foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
@@ -118,25 +117,27 @@ def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
     return frames
 
 
-def _vx_errors(model: str) -> np.ndarray:
-    """Return |vx - SPEED_MPS| [m/s] of the one track, from CONVERGE_FRAMES after the foot."""
+def _vx_errors(model: str, after_frames: int, **fit_fields) -> np.ndarray:
+    """Return |vx - SPEED_MPS| [m/s] of the one track, from ``after_frames`` after the foot."""
     config = TrackerConfig(motion_source='points', moving_prior_speed=1.0,
                            displacement_measurement=True, registration_noise_m=0.05,
                            unobserved_noise_m=1.0, rest_prior_min_age=3,
-                           registration_fit=RegistrationFitConfig(model=model))
+                           registration_fit=RegistrationFitConfig(model=model, **fit_fields))
     tracker = Tracker(config)
     errors = []
     for k, points in enumerate(_bar_then_l()):
         tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
         assert len(tracks) == 1
         errors.append(abs(tracks[0].vx - SPEED_MPS))
-    return np.asarray(errors[BAR_ONLY_FRAMES + CONVERGE_FRAMES - 1:])
+    return np.asarray(errors[BAR_ONLY_FRAMES + after_frames - 1:])
 
 
-def test_the_fit_model_believes_a_pinned_mover_within_a_few_frames():
-    fit, isotropic = _vx_errors('fit'), _vx_errors('isotropic')
+@pytest.mark.parametrize('velocity_floor_mps, frames', [(0.0, 4), (0.3, 7)])
+def test_the_fit_model_believes_a_pinned_mover_within_a_few_frames(velocity_floor_mps, frames):
+    fit = _vx_errors('fit', frames, min_velocity_noise_mps=velocity_floor_mps)
+    isotropic = _vx_errors('isotropic', frames)
     assert np.max(fit) < 0.3, fit
-    assert isotropic[0] > 1.0, 'the isotropic model creeps from the rest read'
+    assert isotropic[0] > 0.9, 'the isotropic model creeps from the rest read'
     assert np.all(fit < isotropic), (fit, isotropic)
 
 
