@@ -2,25 +2,28 @@
 Measurement noise of a registered displacement from the registration's own fit (issue 16).
 
 With ``displacement_measurement`` each frame's registration (:mod:`.registration`) is a
-velocity measurement. The shipped noise is isotropic, ``registration_noise_m`` in every
-direction: a 1 cm RMS fit of a bar whose ends are in view then counts as much as a fit that
-leaves the motion free along a wall, and a young track whose first frames read rest along
-itself (the aperture: only the prior decides there) creeps toward its speed by ~0.25 m/s a
-frame (``docs/design.md`` section 9, "Where the moving-part velocity error comes from").
+velocity measurement. The default noise is isotropic, ``registration_noise_m`` in every
+direction: a 1 cm RMS fit of a body whose foot or corner is in view then counts as much as a
+fit that leaves the motion free along a wall, and a young track whose first frames read rest
+along a bar (the aperture: only the prior decides there) crept toward its speed by ~0.25 m/s
+a frame (``docs/design.md`` section 9, "Where the moving-part velocity error comes from").
 
-``tracker.registration_fit.model: fit`` takes the covariance of ``(tx, ty)`` at the pivot (the
-track's last centre, which the measurement carries) from the fit instead: the Gauss-Newton
-information ``J^T J`` of the fit's residuals over ``(tx, ty, dtheta)`` (point-to-line rows
-plus the small point-to-point ones, :attr:`RigidMotion.information`), over ``sigma^2`` with
-``sigma`` the fit's residual RMS floored at ``sigma_floor_m`` (range noise: a perfect fit of a
-few points is not a perfect displacement), times ``inflation`` (neighbouring residuals are not
-independent). What the isotropic model would say is kept as a prior on each direction, so a
-direction the fit leaves free (along a wall) gets that variance back: ``registration_noise_m``
-where the rest prior counts (a long-seen slow wall stays static) and ``unobserved_noise_m``
-on top where it does not (a young or fast track); well observed directions get the fit's,
-smaller, variance. ``min_noise_m`` is added in every direction, and a measurement whose
-innovation fails the chi-square ``gate`` under that noise falls back to the isotropic one (a
-wrong registration with a tiny covariance must not take the velocity whole).
+``tracker.registration_fit.model: fit`` (``config/perception_lidar.yaml``) takes the
+covariance of ``(tx, ty)`` at the pivot (the track's last centre, which the measurement
+carries) from the fit instead: the Gauss-Newton information ``J^T J`` of the fit's residuals
+over ``(tx, ty, dtheta)`` (point-to-line rows plus the small point-to-point ones,
+:attr:`RigidMotion.information`), over ``sigma^2`` with ``sigma`` the fit's residual RMS
+floored at ``sigma_floor_m`` (range noise: a perfect fit of a few points is not a perfect
+displacement), times ``inflation`` (neighbouring residuals are not independent). What the
+isotropic model would say is kept as a prior on each direction, so a direction the fit leaves
+free (along a wall) gets that variance back: ``registration_noise_m`` where the rest prior
+counts (a long-seen slow wall stays static) and ``unobserved_noise_m`` on top where it does
+not (a young or fast track); well observed directions get the fit's, smaller, variance.
+Added in every direction: ``min_noise_m``, ``min_velocity_noise_mps`` x dt (the fit alone was
+overconfident at 5 Hz) and ``relative_noise`` x the displacement. Opt-in, measured not to
+help (``docs/design.md``): ``unpaired_weight`` and a chi-square ``gate`` whose failures take
+the isotropic noise (at 20 Hz it rejected the good registrations that contradict a rest the
+filter had made certain).
 """
 from __future__ import annotations
 
