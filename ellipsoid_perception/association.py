@@ -3,8 +3,8 @@ Association and track-management rules of a laser's tracks (issue 16), beside th
 
 :class:`~ellipsoid_perception.tracking.Tracker` matches each frame's ellipses to its tracks one
 to one; with ``motion_source='points'`` a measurement lying on a track's last points (their
-``overlap``) matches it at a cost that falls to zero as the overlap grows. Two rules refine that,
-both off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
+``overlap``) matches it at a cost that falls to zero as the overlap grows. Three rules refine that,
+all off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
 
 - **Point fit** (``fit_weight``): when several tracks' points hold ALL of a measurement's
   points (a mover passing a wall piece that it hid a moment ago: both overlaps are 1, both
@@ -30,8 +30,10 @@ from dataclasses import dataclass
 from ellipsoid_common.config_io import describe
 from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 FULL_OVERLAP = 1.0 - 1e-9   # every point of the measurement near the track's points
+_NO_MATCH = 1e9             # cost of a pair outside the gate (never chosen)
 
 
 @dataclass
@@ -48,6 +50,14 @@ class AssociationConfig:
         0.0, "Keep an unseen track this long [s] (past max_coast_s) when the beams' evidence "
              'held it static at its last measurement (evidence.enabled): a static obstacle '
              'hidden behind a passing one is found where it was; 0 = off', low=0.0, high=60.0)
+    reacquire_speed_mps: float = describe(
+        0.0, 'After the assignment, match each track it left unmatched to a measurement it '
+             'left over when their cost is within match_gate + this x the time since the '
+             "track's last measurement [m/s x s] (one more assignment of the left-overs): a "
+             'piece of a spinning or partly hidden obstacle that coasted 0.4-0.8 s at 5 Hz '
+             'comes back 2-3 m (feature distance) from its prediction, as at 20 Hz it comes '
+             'back within the gate; never takes a measurement the assignment gave; 0 = off',
+        low=0.0, high=20.0)
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
@@ -105,3 +115,31 @@ def keeps_static(static: bool, unseen_s: float, config: AssociationConfig) -> bo
     :param unseen_s: time since that measurement [s].
     """
     return static and config.static_coast_s > 0.0 and unseen_s <= config.static_coast_s
+
+
+def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndarray,
+               gate: float, speed_mps: float) -> list[tuple[int, int]]:
+    """
+    Return more (track, measurement) pairs among those ``pairs`` left unmatched.
+
+    A left-over track may take a left-over measurement whose ``cost`` is within ``gate`` +
+    ``speed_mps`` x its ``unseen_s`` (time since its last measurement [s]), one to one at
+    the least total cost: the gate grows with the time the track went unmeasured, so a
+    frame interval of 0.2 s or a coast of 0.6 s allows what the prediction may have missed
+    in that time (a spinning part's piece, whose centre turns with the body, not the line
+    its filter predicts). The first assignment's pairs are never changed.
+
+    :param cost: (T, M) the match costs of the first assignment (before its gate).
+    :param unseen_s: (T,) time since each track's last measurement [s].
+    """
+    if speed_mps <= 0.0 or cost.size == 0:
+        return []
+    rows = np.setdiff1d(np.arange(cost.shape[0]), [t for t, _ in pairs])
+    cols = np.setdiff1d(np.arange(cost.shape[1]), [m for _, m in pairs])
+    if rows.size == 0 or cols.size == 0:
+        return []
+    left = cost[np.ix_(rows, cols)]
+    limit = gate + speed_mps * np.asarray(unseen_s, dtype=float)[rows]
+    gated = np.where(left <= limit[:, None], left, _NO_MATCH)
+    chosen = linear_sum_assignment(gated)
+    return [(int(rows[r]), int(cols[c])) for r, c in zip(*chosen) if gated[r, c] < _NO_MATCH]

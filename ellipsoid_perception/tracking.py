@@ -49,7 +49,7 @@ import math
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                              shared_costs)
+                                              reacquired, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -290,8 +290,10 @@ class Tracker:
                                 self.config.match_gate, self.config.overlap_min_share)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
-                overlap)
+        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        unseen_s = np.array([self._now - t.measured_stamp for t in self._tracks])
+        return pairs + reacquired(cost, pairs, unseen_s, self.config.match_gate,
+                                  self.config.association.reacquire_speed_mps), overlap
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
                    matched_meas: set[int]) -> set[int]:
