@@ -58,6 +58,14 @@ class AssociationConfig:
              'comes back 2-3 m (feature distance) from its prediction, as at 20 Hz it comes '
              'back within the gate; never takes a measurement the assignment gave; 0 = off',
         low=0.0, high=20.0)
+    reacquire_max_extra: float = describe(
+        0.6, 'reacquire_speed_mps: the gate grows by at most this (feature distance [m]): a '
+             'track unseen for a second came back 2.8-3.1 from its prediction on ANOTHER '
+             'obstacle (sim maps 1 and 5), its own pieces within 2.6', low=0.0, high=10.0)
+    reacquire_resets_velocity: bool = describe(
+        True, "reacquire_speed_mps: a track so re-identified gets a new track's velocity "
+              'variance (its prediction missed by more than the gate, so its velocity is no '
+              'evidence; the next registration sets it); False: kept')
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
@@ -118,28 +126,30 @@ def keeps_static(static: bool, unseen_s: float, config: AssociationConfig) -> bo
 
 
 def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndarray,
-               gate: float, speed_mps: float) -> list[tuple[int, int]]:
+               gate: float, config: AssociationConfig) -> list[tuple[int, int]]:
     """
     Return more (track, measurement) pairs among those ``pairs`` left unmatched.
 
     A left-over track may take a left-over measurement whose ``cost`` is within ``gate`` +
-    ``speed_mps`` x its ``unseen_s`` (time since its last measurement [s]), one to one at
-    the least total cost: the gate grows with the time the track went unmeasured, so a
-    frame interval of 0.2 s or a coast of 0.6 s allows what the prediction may have missed
-    in that time (a spinning part's piece, whose centre turns with the body, not the line
-    its filter predicts). The first assignment's pairs are never changed.
+    ``reacquire_speed_mps`` x its ``unseen_s`` (time since its last measurement [s]), at most
+    ``gate`` + ``reacquire_max_extra``, one to one at the least total cost: the gate grows
+    with the time the track went unmeasured, so a frame interval of 0.2 s or a coast of
+    0.6 s allows what the prediction may have missed in that time (a spinning part's piece,
+    whose centre turns with the body, not the line its filter predicts). The first
+    assignment's pairs are never changed.
 
     :param cost: (T, M) the match costs of the first assignment (before its gate).
     :param unseen_s: (T,) time since each track's last measurement [s].
     """
-    if speed_mps <= 0.0 or cost.size == 0:
+    if config.reacquire_speed_mps <= 0.0 or cost.size == 0:
         return []
     rows = np.setdiff1d(np.arange(cost.shape[0]), [t for t, _ in pairs])
     cols = np.setdiff1d(np.arange(cost.shape[1]), [m for _, m in pairs])
     if rows.size == 0 or cols.size == 0:
         return []
     left = cost[np.ix_(rows, cols)]
-    limit = gate + speed_mps * np.asarray(unseen_s, dtype=float)[rows]
+    grown = config.reacquire_speed_mps * np.asarray(unseen_s, dtype=float)[rows]
+    limit = gate + np.minimum(grown, config.reacquire_max_extra)
     gated = np.where(left <= limit[:, None], left, _NO_MATCH)
     chosen = linear_sum_assignment(gated)
     return [(int(rows[r]), int(cols[c])) for r, c in zip(*chosen) if gated[r, c] < _NO_MATCH]

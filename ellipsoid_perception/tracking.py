@@ -37,8 +37,9 @@ one matched again after ``reacquire_missed`` frames unseen gets a new track's ve
 (it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
 an obstacle already tracked is published once matched that many frames. A track faster than
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
-prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit
-tie-break, longer coast of static tracks) is :mod:`ellipsoid_perception.association`.
+prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit tie-break,
+longer coast of static tracks, re-identification of left-over tracks within a gate growing with
+their unseen time) is :mod:`ellipsoid_perception.association`.
 """
 from __future__ import annotations
 
@@ -292,8 +293,10 @@ class Tracker:
         rows, cols = linear_sum_assignment(gated)
         pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
         unseen_s = np.array([self._now - t.measured_stamp for t in self._tracks])
-        return pairs + reacquired(cost, pairs, unseen_s, self.config.match_gate,
-                                  self.config.association.reacquire_speed_mps), overlap
+        extra = reacquired(cost, pairs, unseen_s, self.config.match_gate, self.config.association)
+        for row, _ in extra if self.config.association.reacquire_resets_velocity else ():
+            reset_velocity_covariance(self._tracks[row].kf, self.config)
+        return pairs + extra, overlap
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
                    matched_meas: set[int]) -> set[int]:

@@ -45,29 +45,49 @@ def _hidden_then_jumped(jump_m: float) -> list[list[np.ndarray]]:
 
 @pytest.mark.parametrize('speed_mps, expected_ids', [(0.0, 2), (1.5, 1)])
 def test_a_piece_back_beyond_the_gate_after_a_coast_keeps_its_id(speed_mps, expected_ids):
-    # 2.4 m off after 0.6 s unseen: beyond the gate 2, within 2 + 1.5 x 0.6 = 2.9.
+    # 2.4 m off after 0.6 s unseen: beyond the gate 2, within 2 + min(1.5 x 0.6, 0.6) = 2.6.
     per_frame = _ids(_tracker(speed_mps), _hidden_then_jumped(2.4))
     assert len(set().union(*per_frame)) == expected_ids
     assert all(len(ids) == 1 for ids in per_frame if ids)
 
 
 def test_the_grown_gate_still_refuses_what_the_unseen_time_cannot_explain():
-    # 3.5 m off after 0.6 s: beyond 2.9, a new obstacle.
-    per_frame = _ids(_tracker(1.5), _hidden_then_jumped(3.5))
+    # 2.8 m off after 0.6 s: beyond 2.6, a new obstacle.
+    per_frame = _ids(_tracker(1.5), _hidden_then_jumped(2.8))
     assert len(set().union(*per_frame)) == 2
+
+
+ON = AssociationConfig(reacquire_speed_mps=1.5, reacquire_max_extra=0.6)
 
 
 def test_reacquired_never_changes_a_pair_of_the_first_assignment():
     cost = np.array([[0.5, 2.5],       # track 0 matched to measurement 0 by the assignment
-                     [2.2, 9.0]])      # track 1 left over, unseen 0.6 s
+                     [2.2, 9.0]])      # track 1 left over, unseen 0.3 s: gate 2.45
     pairs = [(0, 0)]
-    extra = reacquired(cost, pairs, np.array([0.2, 0.6]), gate=2.0, speed_mps=1.5)
-    assert extra == []                 # measurement 0 is taken; measurement 1 is too far
-    cost[1, 1] = 2.8
-    assert reacquired(cost, pairs, np.array([0.2, 0.6]), gate=2.0, speed_mps=1.5) == [(1, 1)]
+    assert reacquired(cost, pairs, np.array([0.2, 0.3]), 2.0, ON) == []
+    cost[1, 1] = 2.4
+    assert reacquired(cost, pairs, np.array([0.2, 0.3]), 2.0, ON) == [(1, 1)]
+
+
+def test_the_gate_grows_with_the_unseen_time_up_to_its_cap():
+    cost = np.array([[2.5]])
+    assert reacquired(cost, [], np.array([0.2]), 2.0, ON) == []        # 2.3
+    assert reacquired(cost, [], np.array([0.4]), 2.0, ON) == [(0, 0)]  # 2.6
+    cost[0, 0] = 2.7
+    assert reacquired(cost, [], np.array([2.0]), 2.0, ON) == []        # capped at 2.6
 
 
 def test_reacquired_is_off_at_zero_speed():
     cost = np.array([[2.1]])
-    assert reacquired(cost, [], np.array([1.0]), gate=2.0, speed_mps=0.0) == []
-    assert reacquired(cost, [], np.array([1.0]), gate=2.0, speed_mps=0.5) == [(0, 0)]
+    assert reacquired(cost, [], np.array([1.0]), 2.0, AssociationConfig()) == []
+
+
+def test_a_reacquired_track_restarts_its_velocity_variance():
+    tracker = _tracker(1.5)
+    _ids(tracker, _hidden_then_jumped(2.4)[:8])     # re-identified in frame 7
+    (track,) = tracker._tracks                      # noqa: SLF001 (the filter's state)
+    kept = _tracker(1.5)
+    kept.config.association.reacquire_resets_velocity = False
+    _ids(kept, _hidden_then_jumped(2.4)[:8])
+    (kept_track,) = kept._tracks                    # noqa: SLF001
+    assert track.kf.P[3, 3] > 10.0 * kept_track.kf.P[3, 3]
