@@ -26,6 +26,7 @@ all off by default (``config/perception.yaml`` unchanged), measured on ``bench t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable
 
 from ellipsoid_common.config_io import describe
 from ellipsoid_perception.nearest import NearestPoints
@@ -34,6 +35,7 @@ from scipy.optimize import linear_sum_assignment
 
 FULL_OVERLAP = 1.0 - 1e-9   # every point of the measurement near the track's points
 _NO_MATCH = 1e9             # cost of a pair outside the gate (never chosen)
+REACQUIRE_VELOCITY = ('variance', 'zero', 'keep')
 
 
 @dataclass
@@ -62,10 +64,12 @@ class AssociationConfig:
         0.6, 'reacquire_speed_mps: the gate grows by at most this (feature distance [m]): a '
              'track unseen for a second came back 2.8-3.1 from its prediction on ANOTHER '
              'obstacle (sim maps 1 and 5), its own pieces within 2.6', low=0.0, high=10.0)
-    reacquire_resets_velocity: bool = describe(
-        True, "reacquire_speed_mps: a track so re-identified gets a new track's velocity "
-              'variance (its prediction missed by more than the gate, so its velocity is no '
-              'evidence; the next registration sets it); False: kept')
+    reacquire_velocity: str = describe(
+        'variance', "reacquire_speed_mps: what a re-identified track's velocity keeps, its "
+                    "prediction having missed by more than the gate: 'variance' (a new "
+                    "track's velocity variance, the value kept: the next registration sets "
+                    "it), 'zero' (also the value set to zero) or 'keep' (unchanged)",
+        choices=REACQUIRE_VELOCITY)
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
@@ -153,3 +157,18 @@ def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndar
     gated = np.where(left <= limit[:, None], left, _NO_MATCH)
     chosen = linear_sum_assignment(gated)
     return [(int(rows[r]), int(cols[c])) for r, c in zip(*chosen) if gated[r, c] < _NO_MATCH]
+
+
+def restart_velocity(kf: Any, config: AssociationConfig, reset: Callable[[Any], None]) -> None:
+    """
+    Apply ``reacquire_velocity`` to the Kalman filter ``kf`` of a re-identified track.
+
+    :param reset: gives a filter a new track's velocity variance
+        (:func:`~ellipsoid_perception.kalman.reset_velocity_covariance`; passed in, as the
+        kalman module imports the config that imports this one).
+    """
+    if config.reacquire_velocity == 'keep':
+        return
+    if config.reacquire_velocity == 'zero':
+        kf.x[3:6] = 0.0
+    reset(kf)

@@ -50,7 +50,7 @@ import math
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                              reacquired, shared_costs)
+                                              reacquired, restart_velocity, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -294,8 +294,9 @@ class Tracker:
         pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
         unseen_s = np.array([self._now - t.measured_stamp for t in self._tracks])
         extra = reacquired(cost, pairs, unseen_s, self.config.match_gate, self.config.association)
-        for row, _ in extra if self.config.association.reacquire_resets_velocity else ():
-            reset_velocity_covariance(self._tracks[row].kf, self.config)
+        for row, _ in extra:
+            restart_velocity(self._tracks[row].kf, self.config.association,
+                             lambda kf: reset_velocity_covariance(kf, self.config))
         return pairs + extra, overlap
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],

@@ -39,7 +39,7 @@ def _ids(tracker: Tracker, frames: list[list[np.ndarray]]) -> list[set[int]]:
 
 
 def _hidden_then_jumped(jump_m: float) -> list[list[np.ndarray]]:
-    """A bar seen 5 frames, hidden 2 (0.6 s unseen), then seen ``jump_m`` further along x."""
+    """Return a bar seen 5 frames, hidden 2 (0.6 s unseen), then ``jump_m`` further along x."""
     return [[_bar(0.0, 0.0)]] * 5 + [[]] * 2 + [[_bar(jump_m, 0.0)]] * 3
 
 
@@ -87,7 +87,22 @@ def test_a_reacquired_track_restarts_its_velocity_variance():
     _ids(tracker, _hidden_then_jumped(2.4)[:8])     # re-identified in frame 7
     (track,) = tracker._tracks                      # noqa: SLF001 (the filter's state)
     kept = _tracker(1.5)
-    kept.config.association.reacquire_resets_velocity = False
+    kept.config.association.reacquire_velocity = 'keep'
     _ids(kept, _hidden_then_jumped(2.4)[:8])
     (kept_track,) = kept._tracks                    # noqa: SLF001
     assert track.kf.P[3, 3] > 10.0 * kept_track.kf.P[3, 3]
+
+
+def test_a_reacquired_track_may_restart_its_velocity_at_zero():
+    # A bar moving 1.5 m/s across itself, hidden 2 frames (predicted 0.9 m on), then seen
+    # 2.3 m beyond its prediction: re-identified, its velocity set to zero.
+    frames = [[_bar(0.0, 0.3 * k)] for k in range(5)] + [[]] * 2 + [[_bar(0.0, 4.4)]]
+    moving = _tracker(1.5)
+    _ids(moving, frames[:-1])
+    (before,) = moving._tracks                      # noqa: SLF001 (the filter's state)
+    assert before.kf.x[4] > 1.0
+    zeroed = _tracker(1.5)
+    zeroed.config.association.reacquire_velocity = 'zero'
+    assert len(set().union(*_ids(zeroed, frames))) == 1
+    (track,) = zeroed._tracks                       # noqa: SLF001
+    assert abs(track.kf.x[4]) < 0.5 * before.kf.x[4]
