@@ -64,6 +64,10 @@ class AssociationConfig:
         0.6, 'reacquire_speed_mps: the gate grows by at most this (feature distance [m]): a '
              'track unseen for a second came back 2.8-3.1 from its prediction on ANOTHER '
              'obstacle (sim maps 1 and 5), its own pieces within 2.6', low=0.0, high=10.0)
+    reacquire_max_unseen_s: float = describe(
+        0.0, 'reacquire_speed_mps: only a track unseen at most this long [s] is re-identified '
+             '(a longer coast has a stale prediction, and max_coast_s keeps it matchable '
+             'within match_gate); 0 = any', low=0.0, high=60.0)
     reacquire_velocity: str = describe(
         'variance', "reacquire_speed_mps: what a re-identified track's velocity keeps, its "
                     "prediction having missed by more than the gate: 'variance' (a new "
@@ -147,12 +151,15 @@ def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndar
     """
     if config.reacquire_speed_mps <= 0.0 or cost.size == 0:
         return []
+    unseen_s = np.asarray(unseen_s, dtype=float)
     rows = np.setdiff1d(np.arange(cost.shape[0]), [t for t, _ in pairs])
+    if config.reacquire_max_unseen_s > 0.0:
+        rows = rows[unseen_s[rows] <= config.reacquire_max_unseen_s]
     cols = np.setdiff1d(np.arange(cost.shape[1]), [m for _, m in pairs])
     if rows.size == 0 or cols.size == 0:
         return []
     left = cost[np.ix_(rows, cols)]
-    grown = config.reacquire_speed_mps * np.asarray(unseen_s, dtype=float)[rows]
+    grown = config.reacquire_speed_mps * unseen_s[rows]
     limit = gate + np.minimum(grown, config.reacquire_max_extra)
     gated = np.where(left <= limit[:, None], left, _NO_MATCH)
     chosen = linear_sum_assignment(gated)

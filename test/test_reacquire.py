@@ -77,6 +77,15 @@ def test_the_gate_grows_with_the_unseen_time_up_to_its_cap():
     assert reacquired(cost, [], np.array([2.0]), 2.0, ON) == []        # capped at 2.6
 
 
+def test_a_track_unseen_longer_than_the_limit_is_not_reacquired():
+    limited = AssociationConfig(reacquire_speed_mps=1.5, reacquire_max_extra=0.6,
+                                reacquire_max_unseen_s=0.6)
+    cost = np.array([[2.3]])
+    assert reacquired(cost, [], np.array([0.5]), 2.0, limited) == [(0, 0)]
+    assert reacquired(cost, [], np.array([0.8]), 2.0, limited) == []
+    assert reacquired(cost, [], np.array([0.8]), 2.0, ON) == [(0, 0)]
+
+
 def test_reacquired_is_off_at_zero_speed():
     cost = np.array([[2.1]])
     assert reacquired(cost, [], np.array([1.0]), 2.0, AssociationConfig()) == []
