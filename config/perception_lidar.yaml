@@ -158,6 +158,13 @@ perception_node:
       # stays off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
       # per 100 frames random 0.96 -> 0.95 / 2.76 -> 2.71 (20 / 5 Hz), maps unchanged; most
       # switches are new pieces of an object the segmentation cut (docs/design.md section 9).
+      # Its re-identification (reacquire_speed_mps 1.5, reacquire_max_extra 0.6,
+      # reacquire_max_unseen_s 0.6, reacquire_velocity zero: a left-over track unseen 0.2-0.6 s
+      # takes a left-over measurement within a gate grown by 1.5 m/s x that time, at most 0.6)
+      # stays off too: bench tracking (5 maps + 12 random + the bag, one run) switches per
+      # part per 100 frames 5 Hz maps 3.95 -> 3.46, random 1.98 -> 1.90, 20 Hz unchanged, the
+      # Neato person 100 % either way, but the 5 Hz random v RMSE 0.46 -> 0.48 m/s (docs/
+      # design.md section 9).
     # Static/dynamic evidence from the beams (ellipsoid_perception/occupancy.py): a log-odds
     # grid in the fixed frame carved along each beam; a track on cells occupied without a
     # break for static_after_s (2 s, longer than a person's pause) is static: velocity 0

@@ -22,6 +22,15 @@ all off by default (``config/perception.yaml`` unchanged), measured on ``bench t
   kept more ids (random seeds 0-5, 20 Hz switches per part per 100 frames 0.98 -> 0.83) but
   raised the 5 Hz omega RMSE 0.65 -> 0.79 rad/s and extra tracks per frame 0.34 -> 0.43
   (not analysed).
+- **Re-identification** (``reacquire_speed_mps``, :func:`reacquired`): the tracks and
+  measurements the assignment left over get a second assignment within a gate that grows
+  with each track's unseen time (capped by ``reacquire_max_extra``, only for tracks unseen
+  at most ``reacquire_max_unseen_s``). At 5 Hz a piece of a spinning plus or of a partly
+  hidden box that coasted 0.4-0.6 s came back 2.0-2.6 (feature distance) from its
+  prediction (its centre turns with the body, its filter predicts a line) and started a new
+  id beside its still coasting track (``tracking_switches``, sim maps at 5 Hz: 11 of 24
+  switches had such a track). The re-identified track's velocity restarts
+  (``reacquire_velocity``): its prediction missed, so its velocity is no evidence.
 """
 from __future__ import annotations
 
