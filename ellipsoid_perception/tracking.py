@@ -279,7 +279,8 @@ class Tracker:
         """
         One-to-one assignment of minimum total distance, pairs beyond the gate refused.
 
-        Also returns the (T, M) point overlap (``_point_overlap``) when points were given.
+        Then left-overs may be re-identified (``association.reacquire_speed_mps``, velocity
+        restarted). Also returns the (T, M) point overlap when points were given.
         """
         if not self._tracks or not measurements:
             return [], None
