@@ -3,8 +3,8 @@ Association and track-management rules of a laser's tracks (issue 16), beside th
 
 :class:`~ellipsoid_perception.tracking.Tracker` matches each frame's ellipses to its tracks one
 to one; with ``motion_source='points'`` a measurement lying on a track's last points (their
-``overlap``) matches it at a cost that falls to zero as the overlap grows. Two rules refine that,
-both off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
+``overlap``) matches it at a cost that falls to zero as the overlap grows. Three rules refine that,
+all off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
 
 - **Point fit** (``fit_weight``): when several tracks' points hold ALL of a measurement's
   points (a mover passing a wall piece that it hid a moment ago: both overlaps are 1, both
@@ -22,16 +22,29 @@ both off by default (``config/perception.yaml`` unchanged), measured on ``bench 
   kept more ids (random seeds 0-5, 20 Hz switches per part per 100 frames 0.98 -> 0.83) but
   raised the 5 Hz omega RMSE 0.65 -> 0.79 rad/s and extra tracks per frame 0.34 -> 0.43
   (not analysed).
+- **Re-identification** (``reacquire_speed_mps``, :func:`reacquired`): the tracks and
+  measurements the assignment left over get a second assignment within a gate that grows
+  with each track's unseen time (capped by ``reacquire_max_extra``, only for tracks unseen
+  at most ``reacquire_max_unseen_s``). At 5 Hz a piece of a spinning plus or of a partly
+  hidden box that coasted 0.4-0.6 s came back 2.0-2.6 (feature distance) from its
+  prediction (its centre turns with the body, its filter predicts a line) and started a new
+  id beside its still coasting track (``tracking_switches``, sim maps at 5 Hz: 11 of 24
+  switches had such a track). The re-identified track's velocity restarts
+  (``reacquire_velocity``): its prediction missed, so its velocity is no evidence.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, Callable
 
 from ellipsoid_common.config_io import describe
 from ellipsoid_perception.nearest import NearestPoints
 import numpy as np
+from scipy.optimize import linear_sum_assignment
 
 FULL_OVERLAP = 1.0 - 1e-9   # every point of the measurement near the track's points
+_NO_MATCH = 1e9             # cost of a pair outside the gate (never chosen)
+REACQUIRE_VELOCITY = ('variance', 'zero', 'keep')
 
 
 @dataclass
@@ -48,6 +61,28 @@ class AssociationConfig:
         0.0, "Keep an unseen track this long [s] (past max_coast_s) when the beams' evidence "
              'held it static at its last measurement (evidence.enabled): a static obstacle '
              'hidden behind a passing one is found where it was; 0 = off', low=0.0, high=60.0)
+    reacquire_speed_mps: float = describe(
+        0.0, 'After the assignment, match each track it left unmatched to a measurement it '
+             'left over when their cost is within match_gate + this x the time since the '
+             "track's last measurement [m/s x s] (one more assignment of the left-overs): a "
+             'piece of a spinning or partly hidden obstacle that coasted 0.4-0.8 s at 5 Hz '
+             'comes back 2-3 m (feature distance) from its prediction, as at 20 Hz it comes '
+             'back within the gate; never takes a measurement the assignment gave; 0 = off',
+        low=0.0, high=20.0)
+    reacquire_max_extra: float = describe(
+        0.6, 'reacquire_speed_mps: the gate grows by at most this (feature distance [m]): a '
+             'track unseen for a second came back 2.8-3.1 from its prediction on ANOTHER '
+             'obstacle (sim maps 1 and 5), its own pieces within 2.6', low=0.0, high=10.0)
+    reacquire_max_unseen_s: float = describe(
+        0.0, 'reacquire_speed_mps: only a track unseen at most this long [s] is re-identified '
+             '(a longer coast has a stale prediction, and max_coast_s keeps it matchable '
+             'within match_gate); 0 = any', low=0.0, high=60.0)
+    reacquire_velocity: str = describe(
+        'variance', "reacquire_speed_mps: what a re-identified track's velocity keeps, its "
+                    "prediction having missed by more than the gate: 'variance' (a new "
+                    "track's velocity variance, the value kept: the next registration sets "
+                    "it), 'zero' (also the value set to zero) or 'keep' (unchanged)",
+        choices=REACQUIRE_VELOCITY)
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,
@@ -105,3 +140,51 @@ def keeps_static(static: bool, unseen_s: float, config: AssociationConfig) -> bo
     :param unseen_s: time since that measurement [s].
     """
     return static and config.static_coast_s > 0.0 and unseen_s <= config.static_coast_s
+
+
+def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndarray,
+               gate: float, config: AssociationConfig) -> list[tuple[int, int]]:
+    """
+    Return more (track, measurement) pairs among those ``pairs`` left unmatched.
+
+    A left-over track may take a left-over measurement whose ``cost`` is within ``gate`` +
+    ``reacquire_speed_mps`` x its ``unseen_s`` (time since its last measurement [s]), at most
+    ``gate`` + ``reacquire_max_extra``, one to one at the least total cost: the gate grows
+    with the time the track went unmeasured, so a frame interval of 0.2 s or a coast of
+    0.6 s allows what the prediction may have missed in that time (a spinning part's piece,
+    whose centre turns with the body, not the line its filter predicts). The first
+    assignment's pairs are never changed.
+
+    :param cost: (T, M) the match costs of the first assignment (before its gate).
+    :param unseen_s: (T,) time since each track's last measurement [s].
+    """
+    if config.reacquire_speed_mps <= 0.0 or cost.size == 0:
+        return []
+    unseen_s = np.asarray(unseen_s, dtype=float)
+    rows = np.setdiff1d(np.arange(cost.shape[0]), [t for t, _ in pairs])
+    if config.reacquire_max_unseen_s > 0.0:
+        rows = rows[unseen_s[rows] <= config.reacquire_max_unseen_s]
+    cols = np.setdiff1d(np.arange(cost.shape[1]), [m for _, m in pairs])
+    if rows.size == 0 or cols.size == 0:
+        return []
+    left = cost[np.ix_(rows, cols)]
+    grown = config.reacquire_speed_mps * unseen_s[rows]
+    limit = gate + np.minimum(grown, config.reacquire_max_extra)
+    gated = np.where(left <= limit[:, None], left, _NO_MATCH)
+    chosen = linear_sum_assignment(gated)
+    return [(int(rows[r]), int(cols[c])) for r, c in zip(*chosen) if gated[r, c] < _NO_MATCH]
+
+
+def restart_velocity(kf: Any, config: AssociationConfig, reset: Callable[[Any], None]) -> None:
+    """
+    Apply ``reacquire_velocity`` to the Kalman filter ``kf`` of a re-identified track.
+
+    :param reset: gives a filter a new track's velocity variance
+        (:func:`~ellipsoid_perception.kalman.reset_velocity_covariance`; passed in, as the
+        kalman module imports the config that imports this one).
+    """
+    if config.reacquire_velocity == 'keep':
+        return
+    if config.reacquire_velocity == 'zero':
+        kf.x[3:6] = 0.0
+    reset(kf)

@@ -38,8 +38,9 @@ one matched again after ``reacquire_missed`` frames unseen gets a new track's ve
 (it may be on another obstacle now); with ``confirm_frames`` a new track that is only a piece of
 an obstacle already tracked is published once matched that many frames. A track faster than
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
-prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit
-tie-break, longer coast of static tracks) is :mod:`ellipsoid_perception.association`.
+prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit tie-break,
+longer coast of static tracks, re-identification of left-over tracks within a gate growing with
+their unseen time) is :mod:`ellipsoid_perception.association`.
 """
 from __future__ import annotations
 
@@ -50,7 +51,7 @@ import math
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                              shared_costs)
+                                              reacquired, restart_velocity, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -280,7 +281,8 @@ class Tracker:
         """
         One-to-one assignment of minimum total distance, pairs beyond the gate refused.
 
-        Also returns the (T, M) point overlap (``_point_overlap``) when points were given.
+        Then left-overs may be re-identified (``association.reacquire_speed_mps``, velocity
+        restarted). Also returns the (T, M) point overlap when points were given.
         """
         if not self._tracks or not measurements:
             return [], None
@@ -292,8 +294,13 @@ class Tracker:
                                 self.config.match_gate, self.config.overlap_min_share)
         gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
         rows, cols = linear_sum_assignment(gated)
-        return ([(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH],
-                overlap)
+        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        unseen_s = np.array([self._now - t.measured_stamp for t in self._tracks])
+        extra = reacquired(cost, pairs, unseen_s, self.config.match_gate, self.config.association)
+        for row, _ in extra:
+            restart_velocity(self._tracks[row].kf, self.config.association,
+                             lambda kf: reset_velocity_covariance(kf, self.config))
+        return pairs + extra, overlap
 
     def _fragments(self, overlap: np.ndarray | None, matched_tracks: set[int],
                    matched_meas: set[int]) -> set[int]:
