@@ -66,7 +66,8 @@ class PlannerNode(Node):
                                           on_change=self._on_node_config)
         self.guard = InputGuard(self.node_config)
         self.counters = self.guard.counters     # the input counters (tests read them)
-        self.latency = LatencyCompensator(self.node_config, self.config.mass, self.config.dt)
+        self.latency = LatencyCompensator(self.node_config, self.config.mass, self.config.dt,
+                                          self.config.u_max)
         self.governor = SpeedGovernor()
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
@@ -178,7 +179,7 @@ class PlannerNode(Node):
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
         command = self.latency.held(supervise(self._planner, inputs, self.node_config))
         command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
-                                       self.config)
+                                       self.config, self.latency.hold_s())
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
         decision = command.decision
@@ -205,7 +206,8 @@ class PlannerNode(Node):
         self._pending_config = None
         self.config = config
         self._planner = MpcPlanner(point_planner_config(config, self.base))
-        self.latency.mass, self.latency.dt = config.mass, config.dt
+        latency = self.latency
+        latency.mass, latency.dt, latency.u_max = config.mass, config.dt, config.u_max
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:

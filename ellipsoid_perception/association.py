@@ -188,3 +188,34 @@ def restart_velocity(kf: Any, config: AssociationConfig, reset: Callable[[Any], 
     if config.reacquire_velocity == 'zero':
         kf.x[3:6] = 0.0
     reset(kf)
+
+
+def point_overlap(carried: list[np.ndarray | None], point_sets: list[np.ndarray | None],
+                  gate_m: float) -> np.ndarray:
+    """
+    Share of each measurement's points near each track's last points, (T, M) in [0, 1].
+
+    ``carried`` holds each track's last points already moved by its predicted displacement
+    (None: no points); "near" is within ``gate_m`` [m]. A laser's ellipse of the same surface
+    may change its size and centre a lot from frame to frame (the clustering splits a wall
+    differently, the visible part grows), but its points lie where the track's were: such a
+    pair is matched however far apart the feature vectors are.
+    """
+    sizes = [0 if p is None else p.shape[0] for p in point_sets]
+    overlap = np.zeros((len(carried), len(point_sets)))
+    if not any(sizes):
+        return overlap
+    every = np.vstack([p for p in point_sets if p is not None and p.shape[0]])
+    owner = np.repeat(np.arange(len(point_sets)), sizes)
+    counts = np.bincount(owner, minlength=len(point_sets)).astype(float)
+    for row, moved in enumerate(carried):
+        if moved is None:
+            continue
+        lo, hi = moved.min(axis=0) - gate_m, moved.max(axis=0) + gate_m
+        near_box = np.all((every >= lo) & (every <= hi), axis=1)
+        if not np.any(near_box):
+            continue
+        distance, _ = NearestPoints(moved).query(every[near_box], distance_upper_bound=gate_m)
+        hits = np.bincount(owner[near_box][np.isfinite(distance)], minlength=len(point_sets))
+        overlap[row] = hits / np.maximum(counts, 1.0)
+    return overlap

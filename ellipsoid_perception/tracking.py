@@ -51,13 +51,13 @@ import math
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
 from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                              reacquired, restart_velocity, shared_costs)
+                                              point_overlap, reacquired, restart_velocity,
+                                              shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
                                          process_noise, reset_velocity_covariance, transition,
                                          update_batch)
-from ellipsoid_perception.nearest import NearestPoints
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.registration_noise import registration_position_noise
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
@@ -339,37 +339,10 @@ class Tracker:
         return track.points + np.array([track.kf.x[3], track.kf.x[4]]) * dt
 
     def _point_overlap(self, point_sets: list[np.ndarray | None]) -> np.ndarray:
-        """
-        Share of each measurement's points near each track's last points, (T, M) in [0, 1].
-
-        The last points are moved by the track's predicted displacement first; "near" is
-        within ``registration_gate_m``. A laser's ellipse of the same surface may change its
-        size and centre a lot from frame to frame (the clustering splits a wall differently,
-        the visible part grows), but its points lie where the track's were: such a pair is
-        matched however far apart the feature vectors are.
-        """
-        gate = self.config.registration_gate_m
-        sizes = [0 if p is None else p.shape[0] for p in point_sets]
-        overlap = np.zeros((len(self._tracks), len(point_sets)))
-        if not any(sizes):
-            return overlap
-        every = np.vstack([p for p in point_sets if p is not None and p.shape[0]])
-        owner = np.repeat(np.arange(len(point_sets)), sizes)
-        counts = np.bincount(owner, minlength=len(point_sets)).astype(float)
-        for row, track in enumerate(self._tracks):
-            if track.points is None or track.points.shape[0] == 0:
-                continue
-            moved = self._carried_points(track)
-            lo, hi = moved.min(axis=0) - gate, moved.max(axis=0) + gate
-            near_box = np.all((every >= lo) & (every <= hi), axis=1)
-            if not np.any(near_box):
-                continue
-            distance, _ = NearestPoints(moved).query(every[near_box],
-                                                     distance_upper_bound=gate)
-            hits = np.bincount(owner[near_box][np.isfinite(distance)],
-                               minlength=len(point_sets))
-            overlap[row] = hits / np.maximum(counts, 1.0)
-        return overlap
+        """Share of each measurement's points near each track's carried last points, (T, M)."""
+        carried = [None if t.points is None or t.points.shape[0] == 0 else self._carried_points(t)
+                   for t in self._tracks]
+        return point_overlap(carried, point_sets, self.config.registration_gate_m)
 
     def _cost_matrix(self, measurements: list[tuple]) -> np.ndarray:
         """

@@ -120,11 +120,13 @@ class LatencyCompensator:
         ``latency_window``, ``max_prediction_s``); the node replaces it on a parameter change.
     :param mass: the point mass [kg] of the prediction (the MPC's ``mass``).
     :param dt: the MPC step [s] (the plan's control period).
+    :param u_max: the force bound per axis [N] a held mean is clipped to (as the first force).
     """
 
-    def __init__(self, rules: PlannerNodeConfig, mass: float, dt: float):
+    def __init__(self, rules: PlannerNodeConfig, mass: float, dt: float, u_max: float):
         self.rules = rules
-        self.mass, self.dt = mass, dt     # the MPC's point mass [kg] and step [s]
+        # the MPC's point mass [kg], step [s] and force bound per axis [N]
+        self.mass, self.dt, self.u_max = mass, dt, u_max
         self._commands: deque[SentCommand] = deque(maxlen=COMMAND_HISTORY)
         self._latencies: deque[float] = deque(maxlen=max(rules.latency_window, 1))
         self._ticks: deque[tuple[float, float]] = deque(maxlen=max(rules.latency_window, 2))
@@ -184,7 +186,7 @@ class LatencyCompensator:
                 or result is None or not len(result.controls)
                 or not hold > self.dt * HOLD_TOLERANCE):
             return command
-        force = held_force(result.controls, self.dt, hold)
+        force = np.clip(held_force(result.controls, self.dt, hold), -self.u_max, self.u_max)
         return dataclasses.replace(command, force=force,
                                    result=dataclasses.replace(result, force=force))
 
@@ -199,8 +201,10 @@ class LatencyCompensator:
         """
         Return ``inputs`` at the time the command will act: state predicted, ``now`` moved.
 
-        Unchanged when off, without odometry or its stamp, or with nothing to predict. The
-        prediction starts at the odometry stamp and spans its age plus the latency, at most
+        Unchanged when off, without odometry or its stamp, with a stamp that is not within
+        ``max_prediction_s`` before ``now`` (an unset stamp, another clock: the plan would start
+        far from the vehicle and ``now`` move back), or with nothing to predict. The prediction
+        starts at the odometry stamp and spans its age plus the latency, at most
         ``max_prediction_s``; the ages (timeouts) stay those of the present.
         """
         self.last_lead_s = 0.0
@@ -208,6 +212,8 @@ class LatencyCompensator:
         if (self.rules.latency_compensation == 'none' or inputs.state is None or stamp is None
                 or not math.isfinite(stamp)):
             return inputs
+        if not -self.dt <= inputs.now - stamp <= self.rules.max_prediction_s:
+            return inputs       # a stamp on another clock, or too old to predict from
         t_act = inputs.now + self.latency_s()
         span = min(max(t_act - stamp, 0.0), self.rules.max_prediction_s)
         if span <= 0.0:

@@ -68,20 +68,22 @@ def governed_force(force: np.ndarray, velocity: np.ndarray, limit_mps: float, dt
     return np.clip(governed, -u_max, u_max)
 
 
-def govern(command: Command, inputs: PlannerInputs, budget_m: float, config: PlannerConfig
-           ) -> tuple[Command, float, bool]:
+def govern(command: Command, inputs: PlannerInputs, budget_m: float, config: PlannerConfig,
+           period_s: float = 0.0) -> tuple[Command, float, bool]:
     """
     Return ``command`` with its force governed, the speed limit [m/s] and whether it bit.
 
     The limit is :func:`speed_limit` of the view's age at ``inputs.now`` (the time the command
-    acts). Zero-force commands (no or stale odometry) are left alone. The force of the command
-    and of its MPC result (what the node publishes) are both replaced.
+    acts). The brake is sized for the longer of ``dt`` and ``period_s``, how long the command
+    is expected to be held [s] (a starved planner's brake held 4 steps would otherwise reverse
+    the vehicle). Zero-force commands (no or stale odometry) are left alone. The force of the
+    command and of its MPC result (what the node publishes) are both replaced.
     """
     limit = speed_limit(view_age_s(inputs.now, inputs.tracks, inputs.ellipses_age), budget_m)
     if inputs.state is None or not math.isfinite(limit) or not np.any(command.force):
         return command, limit, False
-    force = governed_force(command.force, inputs.state[2:4], limit, config.dt, config.mass,
-                           config.u_max)
+    force = governed_force(command.force, inputs.state[2:4], limit, max(config.dt, period_s),
+                           config.mass, config.u_max)
     if np.array_equal(force, command.force):
         return command, limit, False
     result = command.result
@@ -98,9 +100,9 @@ class SpeedGovernor:
         self.limited = 0     # commands governed so far
 
     def govern(self, command: Command, inputs: PlannerInputs, budget_m: float,
-               config: PlannerConfig) -> Command:
+               config: PlannerConfig, period_s: float = 0.0) -> Command:
         """Return ``command`` governed (:func:`govern`), keeping the limit and the count."""
-        command, self.limit_mps, limited = govern(command, inputs, budget_m, config)
+        command, self.limit_mps, limited = govern(command, inputs, budget_m, config, period_s)
         self.limited += int(limited)
         return command
 

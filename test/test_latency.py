@@ -53,18 +53,18 @@ def record(comp, latencies, period_s=0.05, rate=1.0):
 
 
 def test_auto_takes_the_median_latency_on_the_node_clock():
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0, 0.05)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0, 0.05, 20.0)
     assert comp.latency_s() == 0.0
     record(comp, (0.0, 0.05, 0.05, 0.05, 0.25, 0.03, 0.06))    # window: the last five
     assert comp.latency_s() == pytest.approx(0.05)
-    half_speed = LatencyCompensator(RULES, 1.0, 0.05)     # a sim at real_time_factor 0.5
+    half_speed = LatencyCompensator(RULES, 1.0, 0.05, 20.0)     # a sim at real_time_factor 0.5
     record(half_speed, (0.04,) * 10, rate=0.5)
     assert half_speed.clock_rate() == pytest.approx(0.5)
     assert half_speed.latency_s() == pytest.approx(0.02)
 
 
 def test_each_command_acts_from_its_measured_publish_time():
-    comp = LatencyCompensator(RULES, 1.0, 0.05)
+    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
     comp.record_command(1.0, 10.0, 10.03, np.array([0.0, 10.0]))
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old, latency 0.03 s
     # zero force from the stamp to 1.03 s, then 10 N in y to the act time 1.08 s
@@ -77,7 +77,7 @@ def test_each_command_acts_from_its_measured_publish_time():
 
 def test_compensate_moves_state_and_time_by_age_plus_latency():
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0, 0.05)
+                                                  latency_compensation_s=0.05), 1.0, 0.05, 20.0)
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))
     assert moved.now == pytest.approx(1.10)
     np.testing.assert_allclose(moved.state[0:2], MOVING[0:2] + MOVING[2:4] * 0.10)
@@ -90,7 +90,8 @@ def test_compensate_moves_state_and_time_by_age_plus_latency():
     ('auto', 2.0, 2.0),          # fresh odometry, no latency measured yet
 ])
 def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0, 0.05)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0, 0.05,
+                              20.0)
     original = inputs(now, stamp)
     assert comp.compensate(original) is original
     no_stamp = dataclasses.replace(original, odom_stamp=None)
@@ -98,15 +99,25 @@ def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
 
 
 def test_prediction_is_bounded_by_max_prediction_s():
-    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0, 0.05)
-    moved = comp.compensate(inputs(now=1.4, stamp=1.0))
+    rules = dataclasses.replace(RULES, max_prediction_s=0.1, latency_compensation='fixed',
+                                latency_compensation_s=0.1)
+    comp = LatencyCompensator(rules, 1.0, 0.05, 20.0)
+    moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old + 0.1 s latency
     assert moved.now == pytest.approx(1.1)
+
+
+@pytest.mark.parametrize('stamp', [0.0, 1.4, 1000.0])
+def test_a_stamp_on_another_clock_or_too_old_is_not_predicted_from(stamp):
+    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0, 0.05, 20.0)
+    original = inputs(now=1.6, stamp=stamp)     # unset, 0.2 s old (cap 0.1), in the future
+    assert comp.compensate(original) is original
+    assert comp.last_lead_s == 0.0
 
 
 def test_plan_starts_from_the_predicted_state():
     planner = MpcPlanner(PlannerConfig())
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0, 0.05)
+                                                  latency_compensation_s=0.05), 1.0, 0.05, 20.0)
     comp.record_command(0.9, 0.0, 0.0, np.array([0.0, 6.0]))   # the command acting meanwhile
     moved = comp.compensate(inputs(now=1.0, stamp=1.0))
     command = supervise(planner, moved, RULES)
@@ -140,6 +151,17 @@ def test_just_above_the_limit_the_governor_brakes_only_the_excess():
     np.testing.assert_allclose(force, [10.0, -2.0])       # -1 kg x 0.1 m/s / 0.05 s along v
 
 
+def test_a_brake_held_several_steps_is_sized_for_the_hold_and_does_not_reverse():
+    view = (Track(id=1, stamp=0.6, cx=5.0, cy=0.0, r1=0.5, r2=1.0, theta=0.0),)
+    fast = PlannerInputs(1.0, np.array([0.0, 0.0, 3.5, 0.0]), 0.0, np.array([9.0, 0.0]), view,
+                         0.2)
+    pushing = Command(np.array([15.0, 0.0]), Decision(PLAN, 'ok'))
+    governed, limit, limited = govern(pushing, fast, 1.0, PlannerConfig(), period_s=0.2)
+    assert limited and limit == pytest.approx(2.5)          # 1 m on a view 0.4 s old
+    speed_after_hold = 3.5 + governed.force[0] / 1.0 * 0.2
+    assert speed_after_hold == pytest.approx(2.5)           # not -0.5 m/s: sized for 0.2 s
+
+
 def test_a_held_command_is_the_mean_of_the_plan_over_the_hold():
     push_then_brake = np.array([[20.0, 0.0], [-20.0, 0.0], [-20.0, 4.0], [0.0, 4.0]])
     np.testing.assert_allclose(held_force(push_then_brake, 0.05, 0.05), [20.0, 0.0])
@@ -149,7 +171,7 @@ def test_a_held_command_is_the_mean_of_the_plan_over_the_hold():
 
 @pytest.mark.parametrize('period_s, expected', [(0.05, [20.0, 0.0]), (0.15, [-20.0 / 3, 0.0])])
 def test_the_command_is_held_as_long_as_the_planner_takes(period_s, expected):
-    comp = LatencyCompensator(RULES, 1.0, 0.05)
+    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
     for k in range(5):                  # the planner ticked every period_s (node clock)
         comp.record_command(k * period_s, k * 0.1, k * 0.1, np.zeros(2))
     plan = MpcResult(np.array([20.0, 0.0]), np.zeros((4, 4)), 'ok', True, 1.0,
@@ -159,3 +181,13 @@ def test_the_command_is_held_as_long_as_the_planner_takes(period_s, expected):
     np.testing.assert_allclose(held.result.force, expected, atol=1e-12)
     brake = Command(np.array([-3.0, 0.0]), Decision(BRAKE, 'stale_ellipses'))
     assert comp.held(brake) is brake
+
+
+def test_a_held_mean_is_clipped_to_u_max_as_the_first_force_is():
+    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
+    for k in range(5):                  # the planner ticked every 0.15 s
+        comp.record_command(k * 0.15, k * 0.1, k * 0.1, np.zeros(2))
+    over = np.array([[26.0, -30.0]] * 4)     # a result out of the solver's bounds
+    plan = MpcResult(over[0], np.zeros((4, 4)), 'ok', True, 1.0, controls=over)
+    held = comp.held(Command(plan.force, Decision(PLAN, 'ok'), plan))
+    np.testing.assert_allclose(held.force, [20.0, -20.0])
