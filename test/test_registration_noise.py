@@ -18,6 +18,7 @@ from ellipsoid_perception.registration_noise import (fit_position_covariance, fi
                                                      passes_gate, registration_position_noise,
                                                      RegistrationFitConfig)
 from ellipsoid_perception.tracking import Tracker
+from moving_l import bar_then_l
 import numpy as np
 import pytest
 
@@ -100,21 +101,8 @@ def test_the_floors_grow_with_the_interval_and_the_displacement():
 
 
 def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
-    """
-    Return hits on an L moving along its long leg (x) at ``SPEED_MPS``, its foot late.
-
-    The first ``BAR_ONLY_FRAMES`` frames show the leg alone (its motion along itself cannot be
-    seen: the registrations read rest), then the foot too, which pins it.
-    """
-    rng = np.random.default_rng(seed)
-    frames = []
-    for k in range(BAR_ONLY_FRAMES + 16):
-        x0 = SPEED_MPS * k / RATE_HZ
-        leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
-        foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
-                                rng.uniform(0.05, 0.8, 15)))
-        frames.append(leg if k < BAR_ONLY_FRAMES else np.vstack((leg, foot)))
-    return frames
+    """Return the L's frames (:func:`moving_l.bar_then_l`), its foot seen from BAR_ONLY_FRAMES."""
+    return bar_then_l(SPEED_MPS, RATE_HZ, BAR_ONLY_FRAMES, BAR_ONLY_FRAMES + 16, seed)
 
 
 def _vx_errors(model: str, after_frames: int, **fit_fields) -> np.ndarray:

@@ -15,6 +15,7 @@ from __future__ import annotations
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.tracking import Tracker
+from moving_l import bar_then_l
 import numpy as np
 
 RATE_HZ = 20.0
@@ -23,21 +24,8 @@ BAR_ONLY_FRAMES = 3
 
 
 def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
-    """
-    Return laser-like hits on an L moving along its long leg (x) at ``SPEED_MPS``.
-
-    The first ``BAR_ONLY_FRAMES`` frames show the leg alone (its motion along itself cannot
-    be seen), then the short leg too, which pins it. Hits are drawn anew each frame.
-    """
-    rng = np.random.default_rng(seed)
-    frames = []
-    for k in range(BAR_ONLY_FRAMES + 15):
-        x0 = SPEED_MPS * k / RATE_HZ
-        leg = np.column_stack((rng.uniform(x0 - 0.8, x0 + 0.8, 40), rng.normal(0.0, 0.005, 40)))
-        foot = np.column_stack((x0 - 0.8 + rng.normal(0.0, 0.005, 15),
-                                rng.uniform(0.05, 0.8, 15)))
-        frames.append(leg if k < BAR_ONLY_FRAMES else np.vstack((leg, foot)))
-    return frames
+    """Return the L's frames (:func:`moving_l.bar_then_l`), its foot seen from BAR_ONLY_FRAMES."""
+    return bar_then_l(SPEED_MPS, RATE_HZ, BAR_ONLY_FRAMES, BAR_ONLY_FRAMES + 15, seed)
 
 
 def _vx_errors(config: TrackerConfig) -> np.ndarray:
