@@ -170,9 +170,19 @@ def reacquired(cost: np.ndarray, pairs: list[tuple[int, int]], unseen_s: np.ndar
     left = cost[np.ix_(rows, cols)]
     grown = config.reacquire_speed_mps * unseen_s[rows]
     limit = gate + np.minimum(grown, config.reacquire_max_extra)
-    gated = np.where(left <= limit[:, None], left, _NO_MATCH)
-    chosen = linear_sum_assignment(gated)
-    return [(int(rows[r]), int(cols[c])) for r, c in zip(*chosen) if gated[r, c] < _NO_MATCH]
+    return [(int(rows[r]), int(cols[c])) for r, c in gated_assignment(left, limit[:, None])]
+
+
+def gated_assignment(cost: np.ndarray, limit: float | np.ndarray) -> list[tuple[int, int]]:
+    """
+    Return the optimal one-to-one (row, column) pairs of ``cost`` among those within ``limit``.
+
+    A pair above ``limit`` (a scalar, or broadcast per row) is never chosen over a gated one,
+    and never returned.
+    """
+    gated = np.where(cost <= limit, cost, _NO_MATCH)
+    rows, cols = linear_sum_assignment(gated)
+    return [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
 
 
 def restart_velocity(kf: Any, config: AssociationConfig, reset: Callable[[Any], None]) -> None:

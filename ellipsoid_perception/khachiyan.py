@@ -146,7 +146,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
         distances = _lifted_distances(px, py, weights)[0]
         far = np.argmax(np.where(valid, distances, -np.inf), axis=1)
         step, target, _, active = _step_rule(distances, far, weights, lifted_dim, tol,
-                                             active, away)
+                                             active, away, rows)
         # ||u_new - u||^2 with u_new = (1 - step) u + step e_target, without building it.
         change_sq = step * step * (einsum('cn,cn->c', weights, weights)
                                    - 2.0 * weights[rows, target] + 1.0)
@@ -166,7 +166,7 @@ def khachiyan_batch(point_sets: list[np.ndarray], tol: float = 0.05, max_iter: i
 
 
 def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim: float,
-               tol: float, active: np.ndarray, away: bool, rows: np.ndarray | None = None
+               tol: float, active: np.ndarray, away: bool, rows: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """
     Return one Khachiyan step per set: ``(step, target, target_distance, active)``.
@@ -182,9 +182,8 @@ def _step_rule(distances: np.ndarray, far: np.ndarray, weights: np.ndarray, dim:
     :param weights: current weights (C, n).
     :param dim: lifted dimension (3 in 2-D).
     :param active: sets still iterating (C,); inactive ones get step 0.
-    :param rows: ``np.arange(C)`` (made here if not given: callers iterating make it once).
+    :param rows: ``np.arange(C)`` (callers iterating make it once).
     """
-    rows = np.arange(distances.shape[0]) if rows is None else rows
     far_distance = distances[rows, far]
     toward = (far_distance - dim) / (dim * np.maximum(far_distance - 1.0, 1e-300))
     if not away:

@@ -14,10 +14,10 @@ import math
 
 import numpy as np
 
-try:        # numpy 2 (requirements.txt pins it); another layout uses the public functions
+try:        # numpy >= 1.26.1 (numpy._core; requirements.txt pins 2); older: the public functions
     from numpy._core._multiarray_umath import c_einsum
     from numpy.linalg._umath_linalg import eigh_lo as _EIGH_LOWER   # np.linalg.eigh's UPLO='L'
-except ImportError:  # pragma: no cover - numpy 1.x (a distribution's python3-numpy)
+except ImportError:  # pragma: no cover - numpy < 1.26.1 (no numpy._core)
     c_einsum = np.einsum
     _EIGH_LOWER = None
 
@@ -39,7 +39,7 @@ def symmetric_eigh(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     convergence: the gufunc fills NaN) is asked of ``np.linalg.eigh`` again, so whatever it
     does then (NaN, or its ``LinAlgError``) is what happens.
     """
-    if _EIGH_LOWER is None:  # pragma: no cover - numpy 1.x
+    if _EIGH_LOWER is None:  # pragma: no cover - numpy < 1.26.1
         return np.linalg.eigh(matrix)
     values, vectors = _EIGH_LOWER(matrix, signature='d->dd')
     if not math.isfinite(float(np.add.reduce(values, axis=None))):   # any NaN or inf in it

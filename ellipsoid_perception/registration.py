@@ -76,8 +76,7 @@ def surface_normals(points: np.ndarray, tree: NearestPoints, neighbours: int) ->
     if count < 3:
         return np.zeros_like(points)
     k = min(max(int(neighbours), 3), count)
-    index = (tree.nearest_indices(points, k) if hasattr(tree, 'nearest_indices')
-             else tree.query(points, k=k)[1])
+    index = tree.nearest_indices(points, k)
     grouped = points[index]                                                  # (m, k, 2)
     # np.mean / np.sum's reductions, without their Python wrappers.
     near = grouped - np.add.reduce(grouped, axis=1, keepdims=True) / k
@@ -113,24 +112,8 @@ def _pivot_shift(motion: RigidMotion, pivot: np.ndarray) -> tuple[float, float]:
     return float(sx), float(sy)
 
 
-def _weak_projector(information: np.ndarray, root_outer: np.ndarray, floor: float
-                    ) -> np.ndarray:
-    """
-    Return the prior's matrix ``S P S`` on the weakly observed directions of ``information``.
-
-    ``P`` projects on the eigen-directions of ``S^-1 information S^-1`` below ``floor``.
-    ``S = diag(sqrt(scale))`` puts the angle in metres (times the points' RMS radius), so a
-    translation and a turn of the same point displacement weigh the same; ``root_outer`` is
-    ``outer(sqrt(scale), sqrt(scale))`` (made once per registration).
-    """
-    scaled = information / root_outer
-    if _all_eigenvalues_above(scaled.tolist(), floor):
-        return np.zeros((3, 3))         # every direction observed: no pull (no eigh needed)
-    return _weak_directions(scaled, root_outer, floor)
-
-
 def _weak_directions(scaled: np.ndarray, root_outer: np.ndarray, floor: float) -> np.ndarray:
-    """Return :func:`_weak_projector` of a ``scaled`` information with a weak direction."""
+    """Return the prior's ``S P S`` (:func:`_weak_pull`) of a ``scaled`` information."""
     values, vectors = symmetric_eigh(scaled)
     weak = vectors[:, values < floor]
     return root_outer * (weak @ weak.T)
@@ -193,11 +176,15 @@ def _gauss_newton_step(sums: list[list[float]], count: int, offset: tuple[float,
 def _weak_pull(upper: tuple[float, ...], root_outer: tuple[np.ndarray, list], floor: float
                ) -> list[list[float]]:
     """
-    Return :func:`_weak_projector` of the information ``upper`` (its upper triangle) as lists.
+    Return the prior's matrix ``S P S`` on the weakly observed directions of ``upper``.
 
-    The scaling and the eigenvalue test in Python floats (the same divisions numpy's
-    elementwise ``information / root_outer`` makes), so the ~40 % of steps observed in every
-    direction make no array at all; ``root_outer`` is the matrix and its ``tolist()``.
+    ``upper`` is the information's upper triangle; ``P`` projects on the eigen-directions of
+    ``S^-1 information S^-1`` below ``floor``. ``S = diag(sqrt(scale))`` puts the angle in
+    metres (times the points' RMS radius), so a translation and a turn of the same point
+    displacement weigh the same; ``root_outer`` is ``outer(sqrt(scale), sqrt(scale))`` and its
+    ``tolist()`` (made once per registration). The scaling and the eigenvalue test run in
+    Python floats (the same divisions numpy's elementwise ``information / root_outer`` makes),
+    so the ~40 % of steps observed in every direction make no array at all.
     """
     h00, h01, h02, h11, h12, h22 = upper
     outer, r = root_outer
@@ -290,8 +277,8 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
     is not shrunk.
 
     :param previous: (n, 2) last frame's points of the track [m].
-    :param tree: ``NearestPoints(current)`` (or a ``cKDTree``: the same answers), made
-        once per measurement and shared by the starts.
+    :param tree: ``NearestPoints(current)``, made once per measurement and shared by the
+        starts.
     :param current: (m, 2) this frame's points of the matched ellipse [m].
     :param normals: (m, 2) :func:`surface_normals` of ``current``.
     :param gate_m: pairs farther apart than this are not paired [m].
@@ -322,7 +309,7 @@ def register(previous: np.ndarray, tree: NearestPoints, current: np.ndarray, nor
     target = (0.0, 0.0, 0.0)
     if prior is not None:
         target = (*_pivot_shift(prior, pivot), prior.dtheta)
-    pair = tree.nearest_within if hasattr(tree, 'nearest_within') else _nearest_within(tree)
+    pair = tree.nearest_within
     share, rms, rows = 0.0, math.inf, None
     translation_information = None      # (J^T J on (tx, ty), weak floor) of the last pairing
     information = (0.0,) * 6
@@ -376,14 +363,6 @@ def _fit_information(sums: list[list[float]], count: int, point_weight: float,
     h12 = sums[1][2] + point_weight * sums[8][7]
     h22 = sums[2][2] + point_weight * (sums[6][6] + sums[7][7])
     return (h00, sums[0][1], h02, h11, h12, h22)
-
-
-def _nearest_within(tree: object) -> object:
-    """Return ``NearestPoints.nearest_within`` for a ``cKDTree`` (``query`` with a bound)."""
-    def pair(x: np.ndarray, bound: float) -> tuple[np.ndarray, np.ndarray]:
-        distance, index = tree.query(x, distance_upper_bound=bound)
-        return index, np.isfinite(distance)
-    return pair
 
 
 def _free_translation(information: np.ndarray, floor: float) -> tuple[float, float, float]:

@@ -50,9 +50,9 @@ import math
 
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
-from ellipsoid_perception.association import (contested, keeps_static, point_fit,
-                                              point_overlap, reacquired, restart_velocity,
-                                              shared_costs)
+from ellipsoid_perception.association import (contested, gated_assignment, keeps_static,
+                                              point_fit, point_overlap, reacquired,
+                                              restart_velocity, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
 from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
@@ -64,11 +64,9 @@ from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 _LOG = logging.getLogger(__name__)
 
-_NO_MATCH = 1e9        # cost of a pair outside the gate (never chosen over a gated pair)
 _UNMEASURED_VAR = 1e6  # [rad^2] angle measurement variance of a near-circular ellipse
 _DUPLICATE_DT = 1e-9   # [s] stamps closer than this are the same frame
 
@@ -292,9 +290,9 @@ class Tracker:
             overlap = self._point_overlap(point_sets)
             cost = shared_costs(cost, overlap, self._point_fit(point_sets, overlap),
                                 self.config.match_gate, self.config.overlap_min_share)
-        gated = np.where(cost <= self.config.match_gate, cost, _NO_MATCH)
-        rows, cols = linear_sum_assignment(gated)
-        pairs = [(int(r), int(c)) for r, c in zip(rows, cols) if gated[r, c] < _NO_MATCH]
+        pairs = gated_assignment(cost, self.config.match_gate)
+        if self.config.association.reacquire_speed_mps <= 0.0:
+            return pairs, overlap
         unseen_s = np.array([self._now - t.measured_stamp for t in self._tracks])
         extra = reacquired(cost, pairs, unseen_s, self.config.match_gate, self.config.association)
         for row, _ in extra:
@@ -434,9 +432,11 @@ class Tracker:
                 zs.append(z)
                 free = registered and self._prior_is_no_evidence(track)
                 free_var = cfg.registration_noise_m ** 2 + free * cfg.unobserved_noise_m ** 2
-                fit = None if not registered else registration_position_noise(
-                    motion, free_var, cfg.registration_gate_m, cfg.registration_fit, dt,
-                    z[:2] - last[:2], z[:2] - x[:2], track.kf.P[:2, :2])
+                fit = None
+                if registered and cfg.registration_fit.model == 'fit':
+                    fit = registration_position_noise(
+                        motion, free_var, cfg.registration_gate_m, cfg.registration_fit, dt,
+                        z[:2] - last[:2], z[:2] - x[:2], track.kf.P[:2, :2])
                 rs.append(self._registration_noise(meas, motion if free else None, fit))
                 updated.append(track)
         self._update_poses(updated, zs, rs)

@@ -52,14 +52,20 @@ def test_eigenvalue_test_agrees_with_eigvalsh_away_from_the_floor() -> None:
     assert seen == {True, False}
 
 
-def test_weak_projector_is_zero_only_when_every_direction_is_observed() -> None:
+def test_weak_pull_is_zero_only_when_every_direction_is_observed() -> None:
     root = np.sqrt(np.array([1.0, 1.0, 0.3]))
     root_outer = np.outer(root, root)
     wall = np.diag([50.0, 1e-6, 8.0])            # along the wall (y) unobserved
-    projector = registration._weak_projector(wall, root_outer, 2.5)
-    np.testing.assert_allclose(projector, np.diag([0.0, 1.0, 0.0]), atol=1e-12)
+    pull = registration._weak_pull(_upper(wall), (root_outer, root_outer.tolist()), 2.5)
+    np.testing.assert_allclose(np.array(pull), np.diag([0.0, 1.0, 0.0]), atol=1e-12)
     compact = np.diag([50.0, 40.0, 8.0])
-    assert not registration._weak_projector(compact, root_outer, 2.5).any()
+    pull = registration._weak_pull(_upper(compact), (root_outer, root_outer.tolist()), 2.5)
+    assert not np.array(pull).any()
+
+
+def _upper(matrix: np.ndarray) -> tuple[float, ...]:
+    """Return a symmetric 3x3 matrix's upper triangle (a00, a01, a02, a11, a12, a22)."""
+    return tuple(float(matrix[i, j]) for i, j in ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2)))
 
 
 def test_pair_sums_hold_the_normal_equations() -> None:
