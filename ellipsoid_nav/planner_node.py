@@ -66,8 +66,7 @@ class PlannerNode(Node):
                                           on_change=self._on_node_config)
         self.guard = InputGuard(self.node_config)
         self.counters = self.guard.counters     # the input counters (tests read them)
-        self.latency = LatencyCompensator(self.node_config, self.config.mass, self.config.dt,
-                                          self.config.u_max)
+        self.latency = LatencyCompensator(self.node_config, self.config)
         self.governor = SpeedGovernor()
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
@@ -206,8 +205,7 @@ class PlannerNode(Node):
         self._pending_config = None
         self.config = config
         self._planner = MpcPlanner(point_planner_config(config, self.base))
-        latency = self.latency
-        latency.mass, latency.dt, latency.u_max = config.mass, config.dt, config.u_max
+        self.latency.vehicle = config
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
 
     def _publish_force(self, force: np.ndarray, now: float) -> None:

@@ -36,7 +36,7 @@ from dataclasses import dataclass
 import math
 from typing import Sequence
 
-from ellipsoid_planner.config import PlannerNodeConfig
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.point_mass import simulate_point_mass
 from ellipsoid_planner.supervisor import Command, FOLLOW, PLAN, PlannerInputs
 import numpy as np
@@ -118,15 +118,13 @@ class LatencyCompensator:
 
     :param rules: the node config (``latency_compensation``, ``latency_compensation_s``,
         ``latency_window``, ``max_prediction_s``); the node replaces it on a parameter change.
-    :param mass: the point mass [kg] of the prediction (the MPC's ``mass``).
-    :param dt: the MPC step [s] (the plan's control period).
-    :param u_max: the force bound per axis [N] a held mean is clipped to (as the first force).
+    :param vehicle: the MPC's config: ``mass`` [kg] of the prediction, ``dt`` [s] (the plan's
+        control period), ``u_max`` [N per axis] a held mean is clipped to (as the first
+        force); the node replaces it when it rebuilds the MPC.
     """
 
-    def __init__(self, rules: PlannerNodeConfig, mass: float, dt: float, u_max: float):
-        self.rules = rules
-        # the MPC's point mass [kg], step [s] and force bound per axis [N]
-        self.mass, self.dt, self.u_max = mass, dt, u_max
+    def __init__(self, rules: PlannerNodeConfig, vehicle: PlannerConfig):
+        self.rules, self.vehicle = rules, vehicle
         self._commands: deque[SentCommand] = deque(maxlen=COMMAND_HISTORY)
         self._latencies: deque[float] = deque(maxlen=max(rules.latency_window, 1))
         self._ticks: deque[tuple[float, float]] = deque(maxlen=max(rules.latency_window, 2))
@@ -184,9 +182,10 @@ class LatencyCompensator:
         result, hold = command.result, self.hold_s()
         if (not self.rules.hold_average or command.decision.action not in (PLAN, FOLLOW)
                 or result is None or not len(result.controls)
-                or not hold > self.dt * HOLD_TOLERANCE):
+                or not hold > self.vehicle.dt * HOLD_TOLERANCE):
             return command
-        force = np.clip(held_force(result.controls, self.dt, hold), -self.u_max, self.u_max)
+        u_max = self.vehicle.u_max
+        force = np.clip(held_force(result.controls, self.vehicle.dt, hold), -u_max, u_max)
         return dataclasses.replace(command, force=force,
                                    result=dataclasses.replace(result, force=force))
 
@@ -212,13 +211,13 @@ class LatencyCompensator:
         if (self.rules.latency_compensation == 'none' or inputs.state is None or stamp is None
                 or not math.isfinite(stamp)):
             return inputs
-        if not -self.dt <= inputs.now - stamp <= self.rules.max_prediction_s:
+        if not -self.vehicle.dt <= inputs.now - stamp <= self.rules.max_prediction_s:
             return inputs       # a stamp on another clock, or too old to predict from
         t_act = inputs.now + self.latency_s()
         span = min(max(t_act - stamp, 0.0), self.rules.max_prediction_s)
         if span <= 0.0:
             return inputs
         state = predict_state(inputs.state, stamp, stamp + span, tuple(self._commands),
-                              self.mass)
+                              self.vehicle.mass)
         self.last_lead_s = stamp + span - inputs.now
         return dataclasses.replace(inputs, now=stamp + span, state=state)

@@ -139,6 +139,7 @@ def run_paper(args: argparse.Namespace) -> Path:
     plan = plan_for(args)
     out = report_path(args)
     args.out = str(out)       # the report names the path it was written to
+    args.command_line = command_line(args)
     out.parent.mkdir(parents=True, exist_ok=True)
     ours = run_ours(plan)
     by_profile, free_space = run_profiles(plan, ours)
@@ -188,6 +189,31 @@ def run_seeds(seeds: list[int], methods: list[str], sensing: str = 'map') -> int
             reached += int(result.episode is not None and result.episode.reached)
     print(f'reached {reached}/{total}')
     return 0
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """
+    Return the ``ellipsoid-nav bench paper`` command line that gives ``args``.
+
+    The options off their defaults, then ``--jobs`` and ``--out``: the report's provenance,
+    rerunnable as it is.
+    """
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    parts = ['ellipsoid-nav bench paper']
+    for action in parser._actions:
+        value = getattr(args, action.dest, action.default)
+        if (not action.option_strings or action.dest in ('help', 'jobs', 'out')
+                or value == action.default):
+            continue
+        flag = action.option_strings[-1]
+        if isinstance(value, bool):
+            parts.append(flag)
+        elif isinstance(value, list):
+            parts.append(' '.join([flag, *map(str, value)]))
+        else:
+            parts.append(f'{flag} {value}')
+    return ' '.join(parts + [f'--jobs {args.jobs}', f'--out {args.out}'])
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

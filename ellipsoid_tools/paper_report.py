@@ -61,8 +61,9 @@ def render_report(args: argparse.Namespace, plan: PaperPlan, by_profile: dict[st
 def _header_lines(args: argparse.Namespace, plan: PaperPlan, ours: dict[str, Any],
                   elapsed_s: float, commit: str) -> list[str]:
     """Return the title and the provenance: command, machine, commit, scenarios, the loop."""
-    command = 'ellipsoid-nav bench paper' + (' --quick' if args.quick else '') + \
-        f' --jobs {args.jobs} --out {args.out}'
+    command = getattr(args, 'command_line', '') or (
+        'ellipsoid-nav bench paper' + (' --quick' if args.quick else '')
+        + f' --jobs {args.jobs} --out {args.out}')
     quick = ' (**quick mode**: fewer maps, methods and scenarios)' if args.quick else ''
     files = ', '.join(f'`{p}` (sha256 {d})' for p, d in scenario_files(sorted(set(ours))))
     return ['# Results: Kaymaz & Ure (ICRA 2023) §VI, reproduced', '',

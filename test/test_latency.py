@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 RULES = PlannerNodeConfig()
+VEHICLE = PlannerConfig()     # mass 1 kg, dt 0.05 s, u_max 20 N
 MOVING = np.array([1.0, 2.0, 8.0, -3.0])   # [m, m, m/s, m/s]
 
 
@@ -53,18 +54,18 @@ def record(comp, latencies, period_s=0.05, rate=1.0):
 
 
 def test_auto_takes_the_median_latency_on_the_node_clock():
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_window=5), VEHICLE)
     assert comp.latency_s() == 0.0
     record(comp, (0.0, 0.05, 0.05, 0.05, 0.25, 0.03, 0.06))    # window: the last five
     assert comp.latency_s() == pytest.approx(0.05)
-    half_speed = LatencyCompensator(RULES, 1.0, 0.05, 20.0)     # a sim at real_time_factor 0.5
+    half_speed = LatencyCompensator(RULES, VEHICLE)     # a sim at real_time_factor 0.5
     record(half_speed, (0.04,) * 10, rate=0.5)
     assert half_speed.clock_rate() == pytest.approx(0.5)
     assert half_speed.latency_s() == pytest.approx(0.02)
 
 
 def test_each_command_acts_from_its_measured_publish_time():
-    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(RULES, VEHICLE)
     comp.record_command(1.0, 10.0, 10.03, np.array([0.0, 10.0]))
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old, latency 0.03 s
     # zero force from the stamp to 1.03 s, then 10 N in y to the act time 1.08 s
@@ -77,7 +78,7 @@ def test_each_command_acts_from_its_measured_publish_time():
 
 def test_compensate_moves_state_and_time_by_age_plus_latency():
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0, 0.05, 20.0)
+                                                  latency_compensation_s=0.05), VEHICLE)
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))
     assert moved.now == pytest.approx(1.10)
     np.testing.assert_allclose(moved.state[0:2], MOVING[0:2] + MOVING[2:4] * 0.10)
@@ -90,8 +91,7 @@ def test_compensate_moves_state_and_time_by_age_plus_latency():
     ('auto', 2.0, 2.0),          # fresh odometry, no latency measured yet
 ])
 def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
-    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), 1.0, 0.05,
-                              20.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation=mode), VEHICLE)
     original = inputs(now, stamp)
     assert comp.compensate(original) is original
     no_stamp = dataclasses.replace(original, odom_stamp=None)
@@ -101,14 +101,14 @@ def test_nothing_to_compensate_leaves_inputs_alone(mode, now, stamp):
 def test_prediction_is_bounded_by_max_prediction_s():
     rules = dataclasses.replace(RULES, max_prediction_s=0.1, latency_compensation='fixed',
                                 latency_compensation_s=0.1)
-    comp = LatencyCompensator(rules, 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(rules, VEHICLE)
     moved = comp.compensate(inputs(now=1.05, stamp=1.0))     # 0.05 s old + 0.1 s latency
     assert moved.now == pytest.approx(1.1)
 
 
 @pytest.mark.parametrize('stamp', [0.0, 1.4, 1000.0])
 def test_a_stamp_on_another_clock_or_too_old_is_not_predicted_from(stamp):
-    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(dataclasses.replace(RULES, max_prediction_s=0.1), VEHICLE)
     original = inputs(now=1.6, stamp=stamp)     # unset, 0.2 s old (cap 0.1), in the future
     assert comp.compensate(original) is original
     assert comp.last_lead_s == 0.0
@@ -117,7 +117,7 @@ def test_a_stamp_on_another_clock_or_too_old_is_not_predicted_from(stamp):
 def test_plan_starts_from_the_predicted_state():
     planner = MpcPlanner(PlannerConfig())
     comp = LatencyCompensator(dataclasses.replace(RULES, latency_compensation='fixed',
-                                                  latency_compensation_s=0.05), 1.0, 0.05, 20.0)
+                                                  latency_compensation_s=0.05), VEHICLE)
     comp.record_command(0.9, 0.0, 0.0, np.array([0.0, 6.0]))   # the command acting meanwhile
     moved = comp.compensate(inputs(now=1.0, stamp=1.0))
     command = supervise(planner, moved, RULES)
@@ -171,7 +171,7 @@ def test_a_held_command_is_the_mean_of_the_plan_over_the_hold():
 
 @pytest.mark.parametrize('period_s, expected', [(0.05, [20.0, 0.0]), (0.15, [-20.0 / 3, 0.0])])
 def test_the_command_is_held_as_long_as_the_planner_takes(period_s, expected):
-    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(RULES, VEHICLE)
     for k in range(5):                  # the planner ticked every period_s (node clock)
         comp.record_command(k * period_s, k * 0.1, k * 0.1, np.zeros(2))
     plan = MpcResult(np.array([20.0, 0.0]), np.zeros((4, 4)), 'ok', True, 1.0,
@@ -184,7 +184,7 @@ def test_the_command_is_held_as_long_as_the_planner_takes(period_s, expected):
 
 
 def test_a_held_mean_is_clipped_to_u_max_as_the_first_force_is():
-    comp = LatencyCompensator(RULES, 1.0, 0.05, 20.0)
+    comp = LatencyCompensator(RULES, VEHICLE)
     for k in range(5):                  # the planner ticked every 0.15 s
         comp.record_command(k * 0.15, k * 0.1, k * 0.1, np.zeros(2))
     over = np.array([[26.0, -30.0]] * 4)     # a result out of the solver's bounds
