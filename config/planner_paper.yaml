@@ -104,3 +104,7 @@ planner_node:
                                   # planner's first force, often a full push, was held 3-4 steps)
     latency_speed_budget_m: 1.0   # [m] at most this travel on one obstacle view: speed <= 1 m /
                                   # its age (0.25 s old on starved cores -> 4 m/s); 0 = off
+    # inline: solve in the control tick (a slow solve delays the tick: 100-400 ms on loaded
+    # cores); async: the tick keeps its period and sends the present step of the newest plan
+    # while a worker thread solves (ellipsoid_planner/async_solve.py; start-up only).
+    solve_mode: inline            # inline | async

@@ -17,7 +17,9 @@ to when the command will act (``latency_compensation``: the state predicted from
 stamp under the commands sent, the obstacles to the same time); the node only records each
 command with its period's start and publish times (steady clock). After the supervisor,
 :func:`ellipsoid_planner.speed_governor.govern` bounds the speed by the obstacle view's age
-(``latency_speed_budget_m``).
+(``latency_speed_budget_m``). ``solve_mode: async`` (start-up only): the timer never waits for a
+solve, which runs in a worker thread; each tick sends the present step of the newest plan
+(:mod:`ellipsoid_planner.async_solve`); the default ``inline`` solves in the tick.
 Started without a parameter file, the node runs the ``PlannerConfig`` defaults, which are the
 default profile of ``config/planner.yaml`` (the fast one of issue 13).
 """
@@ -38,13 +40,14 @@ from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_
                                            quaternion_to_yaw, seconds_to_stamp,
                                            stamp_to_seconds, trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
+from ellipsoid_planner.async_solve import AsyncSolver
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard, LogLine
 from ellipsoid_planner.latency import LatencyCompensator
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
 from ellipsoid_planner.speed_governor import SpeedGovernor
-from ellipsoid_planner.supervisor import LatestInputs, supervise
+from ellipsoid_planner.supervisor import Command, LatestInputs, PlannerInputs, supervise
 from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
                                         twist_command)
 from geometry_msgs.msg import PoseStamped, Twist, Vector3, WrenchStamped
@@ -72,6 +75,7 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
+        self._async: AsyncSolver | None = None       # solve_mode async: made with the planner
         self._pending_config: PlannerConfig | None = None
         self._heading = 0.0      # yaw of the latest odometry [rad]
         ncfg = self.node_config
@@ -177,7 +181,8 @@ class PlannerNode(Node):
         with self._lock:
             inputs, heading = self._inputs.at(now), self._heading
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
-        command = self.latency.held(supervise(self._planner, inputs, self.node_config))
+        command, solved = self._command(inputs)
+        command = self.latency.held(command)
         command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
                                        self.config, self.latency.hold_s())
         if is_unicycle(self.base):
@@ -190,8 +195,21 @@ class PlannerNode(Node):
             self._publish_force(command.force, now)
         else:
             self._publish_result(command.result, now, inputs.now)
-            self._log_solve(command.result, now)
+        if solved is not None:
+            self._log_solve(solved, now)
         self.latency.record_command(now, tick_steady, time.monotonic(), command.force)
+
+    def _command(self, inputs: PlannerInputs) -> tuple[Command, MpcResult | None]:
+        """
+        Return the supervisor's command and the solve that finished for it (or None).
+
+        ``solve_mode`` inline: solved in this tick; async: the present step of the newest plan,
+        a solve running in a worker (:class:`ellipsoid_planner.async_solve.AsyncSolver`).
+        """
+        if self._async is not None:
+            return self._async.step(inputs, self.node_config)
+        command = supervise(self._planner, inputs, self.node_config)
+        return command, command.result
 
     def _build_once(self) -> None:
         self._build_timer.cancel()
@@ -205,7 +223,14 @@ class PlannerNode(Node):
         config = self._pending_config or self.config
         self._pending_config = None
         self.config = config
+        if self._async is not None:      # the running solve finishes on the old planner first
+            self._async.wait()
         self._planner = MpcPlanner(point_planner_config(config, self.base))
+        if self.base.solve_mode == 'async':     # start-up only, as the base type
+            if self._async is None:
+                self._async = AsyncSolver(self._planner)
+            else:
+                self._async.replace_planner(self._planner)
         latency = self.latency
         latency.mass, latency.dt, latency.u_max = config.mass, config.dt, config.u_max
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')

@@ -39,6 +39,7 @@ POSITION_COSTS = ('quadratic', 'distance')
 FAILURE_ACTIONS = ('follow_last_plan', 'brake')
 WARM_START_SHIFTS = ('zero_force', 'repeat')
 LATENCY_COMPENSATIONS = ('auto', 'fixed', 'none')   # not 'off': YAML reads it as false
+SOLVE_MODES = ('inline', 'async')   # planner_node: solve in the tick, or in a worker thread
 
 
 @dataclass
@@ -365,6 +366,14 @@ class PlannerNodeConfig:
         'ellipse stamp when the command acts) the push along the velocity becomes a brake back '
         'to that speed [m]; 1 m: 14 m/s on a view 0.07 s old (a quiet loop), 4 m/s on one '
         '0.25 s old (a starved loop). 0 = off', low=0.0)
+    solve_mode: str = describe(
+        'inline', "'inline': each control tick solves the MPC and publishes its first force (a "
+        'slow solve delays the tick: on loaded cores it ticked every 100-400 ms); '
+        "'async' (ellipsoid_planner/async_solve.py): the tick never waits for a solve, which "
+        'runs in a worker thread; every tick publishes the force of the present step of the '
+        'newest successful plan (braking when the vehicle left it or it ran out), and the '
+        'rules that need no solve (odometry, ellipses, goal) act at once',
+        choices=SOLVE_MODES)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (e.g. a rate <= 0)."""

@@ -309,8 +309,8 @@ def serves_target(plan_goal: np.ndarray, inputs: PlannerInputs, tolerance: float
     return float(np.hypot(*(plan_goal - nearest))) <= tolerance
 
 
-def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerConfig
-                ) -> tuple[int, str]:
+def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerConfig,
+                max_slack: float = FOLLOW_MAX_SLACK) -> tuple[int, str]:
     """
     Return the step of ``plan`` to follow at ``inputs.now``, or ``-1`` and why there is none.
 
@@ -318,14 +318,15 @@ def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerCon
     solve rounded to steps. A plan that has run out (or lies in the future: a clock that went
     back), is for another goal, that the vehicle has left (:func:`open_loop_drift` above
     ``failure_drift_tolerance``), that used collision slack above :data:`FOLLOW_MAX_SLACK`, or
-    a non-finite time is not followed.
+    a non-finite time is not followed. ``max_slack``: the slack limit (``inf``: none, for a
+    plan that is the newest solve's, which inline control would send as well).
     """
     if plan is None:
         return -1, 'no previous plan'
     age = inputs.now - plan.t_solved
     if not math.isfinite(age):
         return -1, f'the time since the last plan is {age}'
-    if not plan.max_slack <= FOLLOW_MAX_SLACK:
+    if not plan.max_slack <= max_slack:
         return -1, f'the last plan used collision slack {plan.max_slack:.2f}'
     steps = len(plan.controls)
     step = int(round(age / plan.dt))

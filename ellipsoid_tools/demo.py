@@ -47,6 +47,7 @@ import tempfile
 import time
 from typing import Any
 
+from ellipsoid_planner.config import SOLVE_MODES
 from ellipsoid_tools.demo_cycle import cycle_summary
 from ellipsoid_tools.demo_frames import (perception_frame_parameters, perception_input,
                                          perception_params_name, resolve_sensing, ROBOT_FRAME,
@@ -94,6 +95,7 @@ class DemoOptions:
     quiet: bool = False
     perception_params_file: Path | None = None   # None: the sensing's file in config/
     planner_params_file: Path | None = None      # None: config/planner.yaml (the default)
+    solve_mode: str = ''                  # planner solve_mode; '' = the parameter file's
 
 
 def default_bag_name(scenario: str, now: datetime | None = None) -> str:
@@ -160,6 +162,8 @@ def _planner_parameters(options: DemoOptions) -> dict[str, Any]:
         params['latency_compensation'] = 'none'
     if options.base_type != 'holonomic':
         params['base_type'] = options.base_type
+    if options.solve_mode:
+        params['solve_mode'] = options.solve_mode
     return params
 
 
@@ -370,6 +374,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help='do not run the sim in lockstep: it steps on its wall timer whether '
                              'or not perception and planner have answered (a real-time test; '
                              'outcomes then depend on machine speed, try --real-time-factor 0.5)')
+    parser.add_argument('--solve-mode', choices=SOLVE_MODES, default='',
+                        help="the planner's solve_mode: inline (solve in the control tick) or "
+                             'async (a worker thread solves, every tick follows the newest '
+                             "plan); default: the parameter file's")
     parser.add_argument('--no-png', action='store_true', help='do not draw the figure')
     parser.add_argument('--perception-config', type=_existing_file, default=None, metavar='YAML',
                         help='perception parameter file (default: config/perception.yaml in '
@@ -396,7 +404,7 @@ def options_from_args(args: argparse.Namespace) -> DemoOptions:
                        laser_offset_m=laser_offset_m, timeout_s=args.timeout_s,
                        real_time_factor=args.real_time_factor, lockstep=not args.free_run,
                        png=not args.no_png, perception_params_file=args.perception_config,
-                       planner_params_file=args.planner_config)
+                       planner_params_file=args.planner_config, solve_mode=args.solve_mode)
 
 
 def run(args: argparse.Namespace) -> int:

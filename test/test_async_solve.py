@@ -1,0 +1,201 @@
+"""
+``solve_mode: async`` without ROS: a fake planner whose solve blocks until the test lets it go.
+
+Every tick must give a command at once while a solve runs, follow the newest plan's steps in
+time, and fall back to the supervisor's follow / brake rules; rules that need no solve (stale
+odometry, stale ellipses) act at once. No timing: the solves are gated by events.
+"""
+import dataclasses
+import threading
+
+from ellipsoid_planner.async_solve import AsyncSolver
+from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
+from ellipsoid_planner.mpc_plan import LastPlan, MpcResult
+from ellipsoid_planner.point_mass import brake_command
+from ellipsoid_planner.supervisor import PlannerInputs
+import numpy as np
+import pytest
+
+GOAL = np.array([10.0, 0.0])
+RULES = PlannerNodeConfig()
+WAIT_S = 10.0    # [s] a safety net for a broken gate, never reached when the code works
+
+
+class GatedPlanner:
+    """A planner whose ``solve`` waits for ``release()``; its plan's step i pushes i N along x."""
+
+    def __init__(self, config: PlannerConfig | None = None):
+        self.config = config or PlannerConfig()
+        self.last_plan = None
+        self.fail_next = False
+        self.raise_next = False
+        self.calls: list[float] = []      # t_now of each solve
+        self.running = 0                  # solves inside solve() now (one thread at a time)
+        self.max_running = 0
+        self._gate = threading.Semaphore(0)
+
+    def release(self) -> None:
+        """Let one (running or next) solve finish."""
+        self._gate.release()
+
+    def solve(self, state, goal, tracks, t_now):
+        self.running += 1
+        self.max_running = max(self.max_running, self.running)
+        self.calls.append(t_now)
+        assert self._gate.acquire(timeout=WAIT_S)
+        self.running -= 1
+        if self.raise_next:
+            raise RuntimeError('solver exploded')
+        cfg = self.config
+        steps = cfg.horizon
+        if self.fail_next:
+            return MpcResult(brake_command(state, cfg.dt, cfg.mass, cfg.u_max),
+                             np.tile(state, (steps + 1, 1)), 'brake: cpu cap', False, 40.0)
+        controls = np.column_stack([np.arange(steps, dtype=float), np.zeros(steps)])
+        trajectory = np.tile(np.asarray(state, dtype=float), (steps + 1, 1))
+        self.last_plan = LastPlan(t_now, np.asarray(goal, dtype=float), trajectory, controls,
+                                  cfg.dt)
+        return MpcResult(controls[0], trajectory, 'ok', True, 30.0, controls=controls)
+
+
+def inputs_at(now, state=(0.0, 0.0, 0.0, 0.0), odom_age=0.0, ellipses_age=0.0):
+    """Return the inputs of one tick: odometry and ellipses fresh unless told, goal ahead."""
+    return PlannerInputs(now, np.array(state, dtype=float), odom_age, GOAL, (), ellipses_age)
+
+
+def solved(solver, planner):
+    """Let the running solve finish and wait until its thread is done."""
+    planner.release()
+    solver.wait(WAIT_S)
+    assert not solver.busy
+
+
+@pytest.fixture
+def setup():
+    planner = GatedPlanner()
+    return planner, AsyncSolver(planner)
+
+
+def test_every_tick_commands_while_the_first_solve_runs(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    reasons = []
+    for k in range(6):
+        command, finished = solver.step(inputs_at(k * dt), RULES)
+        reasons.append(command.decision.reason)
+        assert finished is None
+        np.testing.assert_allclose(command.force, [0.0, 0.0], atol=1e-9)   # brake at rest
+    assert reasons == ['waiting_for_plan'] * 6
+    assert solver.started == 1 and planner.calls == [0.0]
+    solved(solver, planner)
+
+
+def test_ticks_follow_the_newest_plan_in_time_while_the_next_solves(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    solver.step(inputs_at(0.0), RULES)            # starts solve 1 for t = 0
+    solved(solver, planner)
+    forces, reasons = [], []
+    for k in range(1, 6):                         # solve 2 (started at tick 1) stays blocked
+        command, finished = solver.step(inputs_at(k * dt), RULES)
+        assert (finished is not None) == (k == 1)
+        forces.append(command.force[0])
+        reasons.append(command.decision.reason)
+        assert command.result.trajectory.shape[0] == planner.config.horizon + 1 - k
+    np.testing.assert_allclose(forces, [1.0, 2.0, 3.0, 4.0, 5.0])      # step k of plan 1
+    assert set(reasons) == {'ok'}
+    assert planner.calls == [0.0, dt] and planner.max_running == 1
+    solved(solver, planner)                        # plan 2 solved for t = dt
+    command, finished = solver.step(inputs_at(6 * dt), RULES)
+    assert finished.ok
+    assert command.force[0] == pytest.approx(5.0)  # step 5 of plan 2
+    assert planner.calls == [0.0, dt, 6 * dt]
+    solved(solver, planner)
+
+
+def test_a_failed_solve_follows_the_last_plan_then_brakes_when_the_vehicle_left_it(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    solver.step(inputs_at(0.0), RULES)
+    solved(solver, planner)
+    solver.step(inputs_at(dt), RULES)              # starts solve 2, which fails
+    planner.fail_next = True
+    solved(solver, planner)
+    command, finished = solver.step(inputs_at(2 * dt), RULES)
+    assert not finished.ok
+    assert command.decision.reason == 'solver_failed_following_plan'
+    assert command.force[0] == pytest.approx(2.0)
+    command, _ = solver.step(inputs_at(3 * dt, state=(3.0, 0.0, 0.0, 0.0)), RULES)
+    assert command.decision.reason == 'solver_failed_brake'
+    assert command.result is None
+    solved(solver, planner)
+
+
+def test_failure_action_brake_brakes_after_a_failed_solve():
+    planner = GatedPlanner(dataclasses.replace(PlannerConfig(), failure_action='brake'))
+    solver = AsyncSolver(planner)
+    dt = planner.config.dt
+    solver.step(inputs_at(0.0), RULES)
+    solved(solver, planner)
+    solver.step(inputs_at(dt), RULES)
+    planner.fail_next = True
+    solved(solver, planner)
+    moving = (0.0, 0.0, 2.0, 0.0)
+    command, _ = solver.step(inputs_at(2 * dt, state=moving), RULES)
+    assert command.decision.reason == 'solver_failed_brake'
+    np.testing.assert_allclose(command.force, brake_command(np.array(moving), dt,
+                                                            planner.config.mass,
+                                                            planner.config.u_max))
+    solved(solver, planner)
+
+
+def test_a_plan_that_ran_out_is_not_followed(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    solver.step(inputs_at(0.0), RULES)
+    solved(solver, planner)
+    late = (planner.config.horizon + 1) * dt
+    command, _ = solver.step(inputs_at(late), RULES)
+    assert command.decision.reason == 'waiting_for_plan'
+    solved(solver, planner)
+
+
+def test_stale_odometry_gives_zero_force_at_once_while_a_solve_runs(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    solver.step(inputs_at(0.0), RULES)
+    solved(solver, planner)
+    solver.step(inputs_at(dt), RULES)              # solve 2 running
+    moving = (0.0, 0.0, 2.0, 0.0)
+    command, _ = solver.step(inputs_at(2 * dt, moving, odom_age=RULES.odom_timeout + 0.1),
+                             RULES)
+    assert command.decision.reason == 'stale_odom'
+    np.testing.assert_array_equal(command.force, [0.0, 0.0])
+    command, _ = solver.step(
+        inputs_at(3 * dt, moving, ellipses_age=RULES.ellipses_timeout + 0.1), RULES)
+    assert command.decision.reason == 'stale_ellipses'
+    assert command.force[0] < 0.0                   # the brake against the motion
+    assert solver.started == 2                       # no solve started by those ticks
+    solved(solver, planner)
+
+
+def test_a_solver_exception_reaches_the_tick(setup):
+    planner, solver = setup
+    planner.raise_next = True
+    solver.step(inputs_at(0.0), RULES)
+    solved(solver, planner)
+    with pytest.raises(RuntimeError, match='exploded'):
+        solver.step(inputs_at(planner.config.dt), RULES)
+
+
+def test_replace_planner_waits_for_the_running_solve_and_forgets_its_plan(setup):
+    planner, solver = setup
+    solver.step(inputs_at(0.0), RULES)
+    planner.release()                              # let it finish while replace waits
+    fresh = GatedPlanner()
+    solver.replace_planner(fresh)
+    assert not solver.busy and solver.planner is fresh
+    command, finished = solver.step(inputs_at(planner.config.dt), RULES)
+    assert finished is None and command.decision.reason == 'waiting_for_plan'
+    assert fresh.calls == [planner.config.dt]
+    solved(solver, fresh)
