@@ -8,14 +8,20 @@ it ticked every 100-400 ms instead of every ``dt`` and the base held one force a
 1. collects a finished solve: a successful one's plan becomes the newest plan;
 2. applies the rules that need no solve at once (:func:`ellipsoid_planner.supervisor.decide`:
    no or stale odometry -> zero force, no goal, goal reached, stale ellipses -> brake);
-3. to plan, starts a solve in a worker thread on the (latency-compensated) inputs of this
-   tick when none is running (CasADi's solve releases the GIL, so the timer keeps its period);
-4. sends the force of the step of the newest successful plan that acts now
-   (:func:`ellipsoid_planner.supervisor.follow_step`: the time since its solve in steps; a
+3. sends the force of the step of the active plan that acts now
+   (:func:`ellipsoid_planner.supervisor.follow_step`: the time since its start in steps; a
    plan that ran out, is for another goal or that the vehicle left by more than
    ``failure_drift_tolerance`` is not followed: the brake). After a failed solve the plan is
    followed as inline control follows it after a failure (``failure_action``; the collision
-   slack limit), until a solve succeeds again.
+   slack limit), until a solve succeeds again;
+4. to plan, when no solve is running and no plan waits for its start, starts one in a worker
+   thread (CasADi's solve releases the GIL, so the timer keeps its period) for the time the
+   plan will take over: ``lead`` ticks ahead, the 90th percentile of how many ticks the recent
+   solves took to come back (:data:`LEAD_WINDOW`), at least one; from the state predicted to
+   then under the forces this and the next ticks will send (:func:`predict_ahead`). A solved
+   plan waits until its start time, then becomes the active one. Solved for the state it was
+   handed (step 0 already past when it came back), the first plan after a brake asked for a
+   velocity the vehicle never had, and the drift check refused every plan (the first try).
 
 Thread safety: the planner is touched by one thread at a time (the worker while a solve runs;
 the tick only between solves, e.g. a rebuild waits for the solve), the worker gets copies of
@@ -24,23 +30,55 @@ publishes. Nothing here needs ROS (the tests use a planner whose solve sleeps).
 """
 from __future__ import annotations
 
+from collections import deque
 import dataclasses
+from dataclasses import dataclass
 import math
 import threading
 from typing import Sequence
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerNodeConfig
-from ellipsoid_planner.point_mass import brake_command
+from ellipsoid_planner.mpc_plan import LastPlan
+from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
 from ellipsoid_planner.supervisor import (BRAKE, Command, decide, Decision, FAILURE_THROTTLE_S,
                                           FOLLOW, FOLLOW_MAX_SLACK, follow_step,
                                           free_space_tracks, Planner, PlannerInputs, ZERO)
 import numpy as np
 
 
+LEAD_WINDOW = 20        # solves whose return time (in ticks) sets the lead
+LEAD_QUANTILE = 0.9     # the lead covers this share of the recent solves' return times
+
+
+@dataclass(frozen=True)
+class Solved:
+    """A successful solve: its plan (starting at ``plan.t_solved``) and its result."""
+
+    plan: LastPlan
+    result: object     # MpcResult
+
+
+def predict_ahead(state: np.ndarray, forces: Sequence[np.ndarray], dt: float, mass: float
+                  ) -> np.ndarray:
+    """Return the state [px, py, vx, vy] after holding each of ``forces`` [N] for ``dt`` [s]."""
+    predicted = np.asarray(state, dtype=float).copy()
+    for force in forces:
+        predicted = simulate_point_mass(predicted, force, dt, mass)
+    return predicted
+
+
+def lead_steps(returns: Sequence[int]) -> int:
+    """Return the ticks to plan ahead: :data:`LEAD_QUANTILE` of ``returns`` (ticks), >= 1."""
+    if not len(returns):
+        return 1
+    ordered = sorted(returns)
+    return max(1, int(ordered[min(len(ordered) - 1, int(LEAD_QUANTILE * len(ordered)))]))
+
+
 class AsyncSolver:
     """
-    The worker thread of one solve at a time and the newest plan it produced.
+    The worker thread of one solve at a time, the active plan and the one waiting to start.
 
     :param planner: an ``MpcPlanner`` (or anything with its ``config``, ``solve`` and
         ``last_plan``); only the worker uses it while a solve runs.
@@ -51,23 +89,35 @@ class AsyncSolver:
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
         self._finished: tuple | None = None    # (result, plan, error) handed over by the worker
-        self._plan = None                      # the newest successful plan (LastPlan)
-        self._result = None                    # the newest finished solve's MpcResult
+        self._forget()
         self.started = 0                       # solves started (diagnostics, tests)
+
+    def _forget(self) -> None:
+        self._active: Solved | None = None     # the plan followed now
+        self._pending: Solved | None = None    # solved, starting later
+        self._failed_result = None             # the newest solve's result when it failed
+        self._started_at = 0.0                 # the tick time of the running solve's start [s]
+        self._returns: deque[int] = deque(maxlen=LEAD_WINDOW)   # ticks each solve took
 
     @property
     def busy(self) -> bool:
         """Tell whether a solve is running."""
         return self._worker is not None and self._worker.is_alive()
 
+    @property
+    def lead(self) -> int:
+        """Return how many ticks ahead the next solve plans (from the recent solves)."""
+        return lead_steps(self._returns)
+
     def replace_planner(self, planner: Planner) -> None:
         """Wait for a running solve (its result is dropped), then use ``planner`` from now on."""
         self.wait()
-        self._finished = self._plan = self._result = None
+        self._finished = None
+        self._forget()
         self.planner = planner
 
     def wait(self, timeout_s: float | None = None) -> None:
-        """Wait until no solve is running (``timeout_s`` [s] at most; None = as long as it takes)."""
+        """Wait until no solve is running (at most ``timeout_s`` [s]; None: no limit)."""
         if self._worker is not None:
             self._worker.join(timeout_s)
 
@@ -75,11 +125,12 @@ class AsyncSolver:
         """
         Return this tick's command and the solve that finished since the last tick (or None).
 
-        The command's ``result``, when it follows a plan, is the newest solve's result with the
+        The command's ``result``, when it follows a plan, is that solve's result with the
         force of the present step and the rest of the plan as its trajectory (what is sent and
         published); the finished solve is for the solve statistics.
         """
-        finished = self._collect()
+        finished = self._collect(inputs.now)
+        self._activate(inputs.now)
         config = self.planner.config
         target = inputs.goal
         if inputs.path is not None and inputs.state is not None:
@@ -91,19 +142,23 @@ class AsyncSolver:
             return Command(self._brake(inputs.state), decision), finished
         tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
                                             rules.bridged_ellipse_depth)
-        if not self.busy:
-            self._start(inputs.state, target, tracks, inputs.now)
-        command = self._follow(inputs, decision)
+        command, step = self._follow(inputs, decision)
+        if not self.busy and self._pending is None:
+            lead = self.lead
+            ahead = predict_ahead(inputs.state, self._forces_ahead(command, step, inputs, lead),
+                                  config.dt, config.mass)
+            self._start(ahead, target, tracks, inputs.now, inputs.now + lead * config.dt)
         return dataclasses.replace(command, bridged_ellipses=bridged), finished
 
     # ------------------------------------------------------------ the worker
     def _start(self, state: np.ndarray, target: np.ndarray, tracks: Sequence[Track],
-               t_now: float) -> None:
-        """Start one solve in a new worker thread on copies of the inputs."""
+               now: float, t_start: float) -> None:
+        """Start one solve in a new worker thread, for ``t_start`` [s], on copies of the inputs."""
         args = (np.array(state, dtype=float), np.array(target, dtype=float), tuple(tracks),
-                float(t_now))
+                float(t_start))
         self._worker = threading.Thread(target=self._solve, args=args, daemon=True,
                                         name='mpc_solve')
+        self._started_at = now
         self.started += 1
         self._worker.start()
 
@@ -119,8 +174,8 @@ class AsyncSolver:
         with self._lock:
             self._finished = (result, plan, error)
 
-    def _collect(self):
-        """Take over a finished solve (its plan, when it succeeded); return its result or None."""
+    def _collect(self, now: float):
+        """Take over a finished solve (a successful one's plan waits); return its result."""
         with self._lock:
             finished, self._finished = self._finished, None
         if finished is None:
@@ -128,10 +183,18 @@ class AsyncSolver:
         result, plan, error = finished
         if error is not None:
             raise error
-        self._result = result
+        self._returns.append(int(round((now - self._started_at) / self.planner.config.dt)))
         if result.ok:
-            self._plan = plan
+            self._pending, self._failed_result = Solved(plan, result), None
+        else:
+            self._failed_result = result
         return result
+
+    def _activate(self, now: float) -> None:
+        """Make the waiting plan the active one once its first step acts (rounded to steps)."""
+        pending = self._pending
+        if pending is not None and now - pending.plan.t_solved >= -0.5 * pending.plan.dt:
+            self._active, self._pending = pending, None
 
     # ------------------------------------------------------------ the command of a tick
     def _brake(self, state: np.ndarray) -> np.ndarray:
@@ -139,36 +202,56 @@ class AsyncSolver:
         config = self.planner.config
         return brake_command(state, config.dt, config.mass, config.u_max)
 
-    def _follow(self, inputs: PlannerInputs, decision: Decision) -> Command:
-        """Return the force of the newest plan's present step, or the brake when none fits."""
-        config, result = self.planner.config, self._result
-        failed = result is not None and not result.ok
+    def _forces_ahead(self, command: Command, step: int, inputs: PlannerInputs, lead: int
+                      ) -> list[np.ndarray]:
+        """
+        Return the forces [N] of this tick and the next ``lead - 1`` (until the plan starts).
+
+        Following a plan: its next steps (the brake past its end); braking: the brake of the
+        state predicted so far.
+        """
+        config = self.planner.config
+        forces = [np.asarray(command.force, dtype=float)]
+        state = predict_ahead(inputs.state, forces, config.dt, config.mass)
+        controls = self._active.plan.controls if step >= 0 else np.zeros((0, 2))
+        for ahead in range(1, lead):
+            index = step + ahead
+            force = (np.clip(controls[index], -config.u_max, config.u_max)
+                     if step >= 0 and index < len(controls) else self._brake(state))
+            forces.append(force)
+            state = simulate_point_mass(state, force, config.dt, config.mass)
+        return forces
+
+    def _follow(self, inputs: PlannerInputs, decision: Decision) -> tuple[Command, int]:
+        """Return the force of the active plan's present step and the step (-1: the brake)."""
+        config, failed = self.planner.config, self._failed_result is not None
+        active = self._active
         if failed and config.failure_action != 'follow_last_plan':
             step, why = -1, 'failure_action brake'
-        else:    # the newest solve's own plan is sent whatever its slack, as inline control does
-            step, why = follow_step(self._plan, inputs, config,
+        else:    # a successful solve's plan is sent whatever its slack, as inline control does
+            step, why = follow_step(None if active is None else active.plan, inputs, config,
                                     FOLLOW_MAX_SLACK if failed else math.inf)
         if step < 0:
-            return self._no_plan(inputs.state, result, failed, why)
-        plan = self._plan
+            return self._no_plan(inputs.state, failed, why), -1
+        plan = active.plan
         force = np.clip(plan.controls[step], -config.u_max, config.u_max)
         note = f'step {step} of {len(plan.controls)}'
         followed = dataclasses.replace(
-            result, force=force, trajectory=plan.trajectory[step:].copy(),
+            active.result, force=force, trajectory=plan.trajectory[step:].copy(),
             controls=plan.controls[step:].copy(),
-            status=f'following the newest plan, {note} ({result.status})')
+            status=f'following the newest plan, {note} ({active.result.status})')
         if not failed:
-            return Command(force, decision, followed)
+            return Command(force, decision, followed), step
         return Command(force, Decision(
-            FOLLOW, 'solver_failed_following_plan', f'MPC {result.status}: following the '
-            f'last plan ({note})', True, FAILURE_THROTTLE_S), followed)
+            FOLLOW, 'solver_failed_following_plan', f'MPC {self._failed_result.status}: '
+            f'following the last plan ({note})', True, FAILURE_THROTTLE_S), followed), step
 
-    def _no_plan(self, state: np.ndarray, result, failed: bool, why: str) -> Command:
+    def _no_plan(self, state: np.ndarray, failed: bool, why: str) -> Command:
         """Return the brake when no plan can be followed: after a failure, or before a plan."""
-        if failed:     # no result: its force was for when it was solved, the brake is for now
+        if failed:
             return Command(self._brake(state), Decision(
-                BRAKE, 'solver_failed_brake', f'MPC {result.status}: braking ({why})', True,
-                FAILURE_THROTTLE_S))
+                BRAKE, 'solver_failed_brake', f'MPC {self._failed_result.status}: braking '
+                f'({why})', True, FAILURE_THROTTLE_S))
         return Command(self._brake(state), Decision(
             BRAKE, 'waiting_for_plan', f'no plan to follow ({why}): braking until a solve '
             'finishes', False, FAILURE_THROTTLE_S))
