@@ -185,6 +185,8 @@ class PlannerNode(Node):
         command = self.latency.held(command)
         command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
                                        self.config, self.latency.hold_s())
+        if self._async is not None:      # the next solve, from the state under this force
+            self._async.plan_next(command.force)
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
         decision = command.decision

@@ -11,17 +11,23 @@ it ticked every 100-400 ms instead of every ``dt`` and the base held one force a
 3. sends the force of the step of the active plan that acts now
    (:func:`ellipsoid_planner.supervisor.follow_step`: the time since its start in steps; a
    plan that ran out, is for another goal or that the vehicle left by more than
-   ``failure_drift_tolerance`` is not followed: the brake). After a failed solve the plan is
-   followed as inline control follows it after a failure (``failure_action``; the collision
-   slack limit), until a solve succeeds again;
-4. to plan, when no solve is running and no plan waits for its start, starts one in a worker
-   thread (CasADi's solve releases the GIL, so the timer keeps its period) for the time the
-   plan will take over: ``lead`` ticks ahead, the 90th percentile of how many ticks the recent
-   solves took to come back (:data:`LEAD_WINDOW`), at least one; from the state predicted to
-   then under the forces this and the next ticks will send (:func:`predict_ahead`). A solved
-   plan waits until its start time, then becomes the active one. Solved for the state it was
-   handed (step 0 already past when it came back), the first plan after a brake asked for a
-   velocity the vehicle never had, and the drift check refused every plan (the first try).
+   ``failure_drift_tolerance`` over the time until a newer plan takes over, ``lead + 1``
+   ticks, is not followed: the brake). After a failed solve the plan is followed as inline
+   control follows it after a failure (``failure_action``; the collision slack limit; the
+   drift over the plan's rest), until a solve succeeds again;
+4. (:meth:`AsyncSolver.plan_next`, after the node shaped and sent the force) to plan, when no
+   solve is running and no plan waits for its start, starts one in a worker thread (CasADi's
+   solve releases the GIL, so the timer keeps its period) for the time the plan will take
+   over: ``lead`` ticks ahead, the 90th percentile of how many ticks the recent solves took to
+   come back (:data:`LEAD_WINDOW`), at least one; from the state predicted to then under the
+   force just sent and the plan's next ones (:func:`predict_ahead`). A solved plan waits
+   until its start time, then becomes the active one.
+
+Measured on the Map-5 free-run demo, the first tries: solved for the state it was handed (its
+step 0 already past when it came back), the first plan after a brake asked for a velocity the
+vehicle never had; and with the drift checked over the plan's whole rest (up to 1 s), a tick
+10 ms late under a full 20 N push (0.2 m/s) already exceeded the 0.1 m tolerance: both braked
+at almost every tick.
 
 Thread safety: the planner is touched by one thread at a time (the worker while a solve runs;
 the tick only between solves, e.g. a rebuild waits for the solve), the worker gets copies of
@@ -98,6 +104,7 @@ class AsyncSolver:
         self._failed_result = None             # the newest solve's result when it failed
         self._started_at = 0.0                 # the tick time of the running solve's start [s]
         self._returns: deque[int] = deque(maxlen=LEAD_WINDOW)   # ticks each solve took
+        self._tick: tuple | None = None        # a planning tick's (inputs, target, tracks, step)
 
     @property
     def busy(self) -> bool:
@@ -127,10 +134,12 @@ class AsyncSolver:
 
         The command's ``result``, when it follows a plan, is that solve's result with the
         force of the present step and the rest of the plan as its trajectory (what is sent and
-        published); the finished solve is for the solve statistics.
+        published); the finished solve is for the solve statistics. No solve starts here:
+        :meth:`plan_next` does, once the force sent is known.
         """
         finished = self._collect(inputs.now)
         self._activate(inputs.now)
+        self._tick = None
         config = self.planner.config
         target = inputs.goal
         if inputs.path is not None and inputs.state is not None:
@@ -143,12 +152,25 @@ class AsyncSolver:
         tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
                                             rules.bridged_ellipse_depth)
         command, step = self._follow(inputs, decision)
-        if not self.busy and self._pending is None:
-            lead = self.lead
-            ahead = predict_ahead(inputs.state, self._forces_ahead(command, step, inputs, lead),
-                                  config.dt, config.mass)
-            self._start(ahead, target, tracks, inputs.now, inputs.now + lead * config.dt)
+        self._tick = (inputs, target, tracks, step)
         return dataclasses.replace(command, bridged_ellipses=bridged), finished
+
+    def plan_next(self, sent_force: np.ndarray) -> bool:
+        """
+        Start the next solve after a planning tick, unless one runs or a plan waits to start.
+
+        :param sent_force: the force [N] this tick sent, after the node's hold averaging and
+            speed governor (the solve's start state is predicted under it).
+        :return: whether a solve was started.
+        """
+        if self._tick is None or self.busy or self._pending is not None:
+            return False
+        inputs, target, tracks, step = self._tick
+        config, lead = self.planner.config, self.lead
+        forces = self._forces_ahead(sent_force, step, inputs.state, lead)
+        ahead = predict_ahead(inputs.state, forces, config.dt, config.mass)
+        self._start(ahead, target, tracks, inputs.now, inputs.now + lead * config.dt)
+        return True
 
     # ------------------------------------------------------------ the worker
     def _start(self, state: np.ndarray, target: np.ndarray, tracks: Sequence[Track],
@@ -202,7 +224,7 @@ class AsyncSolver:
         config = self.planner.config
         return brake_command(state, config.dt, config.mass, config.u_max)
 
-    def _forces_ahead(self, command: Command, step: int, inputs: PlannerInputs, lead: int
+    def _forces_ahead(self, sent_force: np.ndarray, step: int, state: np.ndarray, lead: int
                       ) -> list[np.ndarray]:
         """
         Return the forces [N] of this tick and the next ``lead - 1`` (until the plan starts).
@@ -211,8 +233,8 @@ class AsyncSolver:
         state predicted so far.
         """
         config = self.planner.config
-        forces = [np.asarray(command.force, dtype=float)]
-        state = predict_ahead(inputs.state, forces, config.dt, config.mass)
+        forces = [np.asarray(sent_force, dtype=float)]
+        state = predict_ahead(state, forces, config.dt, config.mass)
         controls = self._active.plan.controls if step >= 0 else np.zeros((0, 2))
         for ahead in range(1, lead):
             index = step + ahead
@@ -229,8 +251,10 @@ class AsyncSolver:
         if failed and config.failure_action != 'follow_last_plan':
             step, why = -1, 'failure_action brake'
         else:    # a successful solve's plan is sent whatever its slack, as inline control does
+            # a newer plan takes over within lead ticks: the drift matters until then (+1)
             step, why = follow_step(None if active is None else active.plan, inputs, config,
-                                    FOLLOW_MAX_SLACK if failed else math.inf)
+                                    FOLLOW_MAX_SLACK if failed else math.inf,
+                                    math.inf if failed else (self.lead + 1) * config.dt)
         if step < 0:
             return self._no_plan(inputs.state, failed, why), -1
         plan = active.plan

@@ -310,7 +310,8 @@ def serves_target(plan_goal: np.ndarray, inputs: PlannerInputs, tolerance: float
 
 
 def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerConfig,
-                max_slack: float = FOLLOW_MAX_SLACK) -> tuple[int, str]:
+                max_slack: float = FOLLOW_MAX_SLACK, open_loop_s: float = math.inf
+                ) -> tuple[int, str]:
     """
     Return the step of ``plan`` to follow at ``inputs.now``, or ``-1`` and why there is none.
 
@@ -319,7 +320,9 @@ def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerCon
     back), is for another goal, that the vehicle has left (:func:`open_loop_drift` above
     ``failure_drift_tolerance``), that used collision slack above :data:`FOLLOW_MAX_SLACK`, or
     a non-finite time is not followed. ``max_slack``: the slack limit (``inf``: none, for a
-    plan that is the newest solve's, which inline control would send as well).
+    plan that is the newest solve's, which inline control would send as well);
+    ``open_loop_s``: the drift is checked over at most this long [s] (the plan's rest: inf),
+    for a plan a newer one replaces by then (``solve_mode: async``).
     """
     if plan is None:
         return -1, 'no previous plan'
@@ -334,7 +337,8 @@ def follow_step(plan: LastPlan | None, inputs: PlannerInputs, config: PlannerCon
         return -1, f'the last plan ({age:.2f} s old) has run out'
     if not serves_target(plan.goal, inputs, config.goal_tolerance):
         return -1, 'the last plan was for another goal'
-    drift = open_loop_drift(inputs.state, plan.trajectory[step], (steps - step) * plan.dt)
+    drift = open_loop_drift(inputs.state, plan.trajectory[step],
+                            min((steps - step) * plan.dt, open_loop_s))
     if not drift <= config.failure_drift_tolerance:     # NaN (a non-finite state) is off it
         return -1, f'the vehicle would be {drift:.2f} m off the last plan'
     return step, ''

@@ -68,6 +68,13 @@ def inputs_at(now, state=(0.0, 0.0, 0.0, 0.0), odom_age=0.0, ellipses_age=0.0):
     return PlannerInputs(now, np.array(state, dtype=float), odom_age, GOAL, (), ellipses_age)
 
 
+def tick(solver, inputs):
+    """Run one tick as the node does: the command, then the next solve under its force."""
+    command, finished = solver.step(inputs, RULES)
+    solver.plan_next(command.force)
+    return command, finished
+
+
 def solved(solver, planner):
     """Let the running solve finish and wait until its thread is done."""
     planner.release()
@@ -78,10 +85,10 @@ def solved(solver, planner):
 def first_plan(solver, planner):
     """Solve the first plan (for t = dt, one tick ahead) and start following it at t = dt."""
     dt = planner.config.dt
-    solver.step(inputs_at(0.0), RULES)
+    tick(solver, inputs_at(0.0))
     solved(solver, planner)
     plan = planner.last_plan
-    command, finished = solver.step(inputs_at(dt), RULES)
+    command, finished = tick(solver, inputs_at(dt))
     assert finished.ok and command.decision.reason == 'ok'
     return plan, command
 
@@ -112,7 +119,7 @@ def test_every_tick_commands_while_the_first_solve_runs(setup):
     dt = planner.config.dt
     reasons = []
     for k in range(6):
-        command, finished = solver.step(inputs_at(k * dt), RULES)
+        command, finished = tick(solver, inputs_at(k * dt))
         reasons.append(command.decision.reason)
         assert finished is None
         np.testing.assert_allclose(command.force, [0.0, 0.0], atol=1e-9)   # brake at rest
@@ -131,7 +138,7 @@ def test_ticks_follow_the_newest_plan_in_time_while_the_next_solves(setup):
     np.testing.assert_allclose(planner.states[-1], plan1.trajectory[1], atol=1e-12)
     forces, reasons = [], []
     for k in range(2, 6):                   # solve 2 stays blocked: plan 1 goes on in time
-        command, finished = solver.step(inputs_at(k * dt, plan1.trajectory[k - 1]), RULES)
+        command, finished = tick(solver, inputs_at(k * dt, plan1.trajectory[k - 1]))
         assert finished is None
         forces.append(command.force[0])
         reasons.append(command.decision.reason)
@@ -140,17 +147,17 @@ def test_ticks_follow_the_newest_plan_in_time_while_the_next_solves(setup):
     assert set(reasons) == {'ok'} and planner.max_running == 1
     solved(solver, planner)                  # plan 2 (for 2 dt) comes back at tick 6: 5 ticks
     plan2 = planner.last_plan
-    command, finished = solver.step(inputs_at(6 * dt, plan2.trajectory[4]), RULES)
+    command, finished = tick(solver, inputs_at(6 * dt, plan2.trajectory[4]))
     assert finished.ok and command.force[0] == pytest.approx(5.0)      # plan 2, step 4
     # the lead grew to 5 ticks: solve 3 is for 11 dt, from plan 2's state there
     assert solver.lead == 5 and planner.calls[-1] == pytest.approx(11 * dt)
     np.testing.assert_allclose(planner.states[-1], plan2.trajectory[9], atol=1e-9)
     solved(solver, planner)                  # plan 3 is back early: it waits for 11 dt
-    command, finished = solver.step(inputs_at(7 * dt, plan2.trajectory[5]), RULES)
+    command, finished = tick(solver, inputs_at(7 * dt, plan2.trajectory[5]))
     assert finished.ok and command.force[0] == pytest.approx(6.0)      # still plan 2
     assert len(planner.calls) == 3           # no solve while a plan waits to start
     plan3 = planner.last_plan
-    command, _ = solver.step(inputs_at(11 * dt, plan3.trajectory[0]), RULES)
+    command, _ = tick(solver, inputs_at(11 * dt, plan3.trajectory[0]))
     assert command.force[0] == pytest.approx(1.0)                      # plan 3, step 0
     assert len(planner.calls) == 4
     solved(solver, planner)
@@ -162,13 +169,13 @@ def test_a_failed_solve_follows_the_last_plan_then_brakes_when_the_vehicle_left_
     plan1, _ = first_plan(solver, planner)    # solve 2 started at tick 1: it fails
     planner.fail_next = True
     solved(solver, planner)
-    command, finished = solver.step(inputs_at(2 * dt, plan1.trajectory[1]), RULES)
+    command, finished = tick(solver, inputs_at(2 * dt, plan1.trajectory[1]))
     assert not finished.ok
     assert command.decision.reason == 'solver_failed_following_plan'
     assert command.force[0] == pytest.approx(2.0)                     # plan 1, step 1
     assert len(planner.calls) == 3            # a new solve at once
     off = plan1.trajectory[2] + np.array([0.5, 0.0, 0.0, 0.0])
-    command, _ = solver.step(inputs_at(3 * dt, off), RULES)
+    command, _ = tick(solver, inputs_at(3 * dt, off))
     assert command.decision.reason == 'solver_failed_brake'
     assert command.result is None
     solved(solver, planner)
@@ -182,7 +189,7 @@ def test_failure_action_brake_brakes_after_a_failed_solve():
     planner.fail_next = True
     solved(solver, planner)
     state = plan1.trajectory[1]
-    command, _ = solver.step(inputs_at(2 * dt, state), RULES)
+    command, _ = tick(solver, inputs_at(2 * dt, state))
     assert command.decision.reason == 'solver_failed_brake'
     np.testing.assert_allclose(command.force, brake_command(state, dt, planner.config.mass,
                                                             planner.config.u_max))
@@ -192,11 +199,11 @@ def test_failure_action_brake_brakes_after_a_failed_solve():
 def test_a_plan_that_ran_out_is_not_followed(setup):
     planner, solver = setup
     dt = planner.config.dt
-    solver.step(inputs_at(0.0), RULES)
+    tick(solver, inputs_at(0.0))
     solved(solver, planner)
     plan = planner.last_plan
     late = (planner.config.horizon + 2) * dt
-    command, _ = solver.step(inputs_at(late, plan.trajectory[-1]), RULES)
+    command, _ = tick(solver, inputs_at(late, plan.trajectory[-1]))
     assert command.decision.reason == 'waiting_for_plan'
     solved(solver, planner)
 
@@ -206,35 +213,71 @@ def test_stale_odometry_gives_zero_force_at_once_while_a_solve_runs(setup):
     dt = planner.config.dt
     plan1, _ = first_plan(solver, planner)    # solve 2 running
     moving = plan1.trajectory[1]
-    command, _ = solver.step(inputs_at(2 * dt, moving, odom_age=RULES.odom_timeout + 0.1),
-                             RULES)
+    command, _ = tick(solver, inputs_at(2 * dt, moving, odom_age=RULES.odom_timeout + 0.1))
     assert command.decision.reason == 'stale_odom'
     np.testing.assert_array_equal(command.force, [0.0, 0.0])
-    command, _ = solver.step(
-        inputs_at(3 * dt, moving, ellipses_age=RULES.ellipses_timeout + 0.1), RULES)
+    command, _ = tick(solver, inputs_at(3 * dt, moving,
+                                        ellipses_age=RULES.ellipses_timeout + 0.1))
     assert command.decision.reason == 'stale_ellipses'
     assert command.force[0] < 0.0                   # the brake against the motion
-    assert solver.started == 2                       # no solve started by those ticks
+    solved(solver, planner)
+
+
+def test_ticks_that_need_no_solve_start_none(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    for k in range(3):
+        command, _ = tick(solver, inputs_at(k * dt, ellipses_age=RULES.ellipses_timeout + 0.1))
+        assert command.decision.reason == 'stale_ellipses'
+        command, _ = tick(solver, inputs_at(k * dt, odom_age=RULES.odom_timeout + 0.1))
+        assert command.decision.reason == 'stale_odom'
+    assert solver.started == 0 and not solver.busy
+
+
+def test_the_next_solve_starts_from_the_state_under_the_force_sent(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    state = np.array([0.0, 0.0, 1.0, 0.0])
+    command, _ = solver.step(inputs_at(0.0, state), RULES)
+    sent = np.array([-3.0, 2.0])                    # e.g. the speed governor's brake
+    assert solver.plan_next(sent)
+    np.testing.assert_allclose(planner.states[-1],
+                               simulate_point_mass(state, sent, dt, planner.config.mass))
+    assert not solver.plan_next(sent)               # one solve at a time
+    solved(solver, planner)
+
+
+def test_a_new_plan_is_followed_through_a_velocity_error_a_failed_one_is_not(setup):
+    planner, solver = setup
+    dt = planner.config.dt
+    plan1, _ = first_plan(solver, planner)
+    slow = plan1.trajectory[1] - np.array([0.0, 0.0, 0.3, 0.0])   # 0.3 m/s behind the plan
+    command, _ = tick(solver, inputs_at(2 * dt, slow))          # 0.3 x 2 dt = 0.03 m drift
+    assert command.decision.reason == 'ok' and command.force[0] == pytest.approx(2.0)
+    planner.fail_next = True
+    solved(solver, planner)                                      # solve 2 failed
+    command, _ = tick(solver, inputs_at(3 * dt, plan1.trajectory[2] - [0.0, 0.0, 0.3, 0.0]))
+    assert command.decision.reason == 'solver_failed_brake'      # 0.3 x 0.85 s = 0.26 m
     solved(solver, planner)
 
 
 def test_a_solver_exception_reaches_the_tick(setup):
     planner, solver = setup
     planner.raise_next = True
-    solver.step(inputs_at(0.0), RULES)
+    tick(solver, inputs_at(0.0))
     solved(solver, planner)
     with pytest.raises(RuntimeError, match='exploded'):
-        solver.step(inputs_at(planner.config.dt), RULES)
+        tick(solver, inputs_at(planner.config.dt))
 
 
 def test_replace_planner_waits_for_the_running_solve_and_forgets_its_plan(setup):
     planner, solver = setup
-    solver.step(inputs_at(0.0), RULES)
+    tick(solver, inputs_at(0.0))
     planner.release()                              # let it finish while replace waits
     fresh = GatedPlanner()
     solver.replace_planner(fresh)
     assert not solver.busy and solver.planner is fresh
-    command, finished = solver.step(inputs_at(planner.config.dt), RULES)
+    command, finished = tick(solver, inputs_at(planner.config.dt))
     assert finished is None and command.decision.reason == 'waiting_for_plan'
     assert fresh.calls == [pytest.approx(2 * planner.config.dt)]
     solved(solver, fresh)
