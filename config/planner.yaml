@@ -144,3 +144,4 @@ planner_node:
     # cores); async: the tick keeps its period and sends the present step of the newest plan
     # while a worker thread solves (ellipsoid_planner/async_solve.py; start-up only).
     solve_mode: inline            # inline | async
+    async_drift_tolerance: 0.3    # [m] async: the newest plan is followed while within this

@@ -268,7 +268,9 @@ class PlannerNode(Node):
         values = {**timing_values('solve', self.stats.recent_ms),
                   'solves': self.stats.solves, 'failures': self.stats.failures,
                   **self.guard.diagnostics(), **self.latency.diagnostics(),
-                  **self.governor.diagnostics(), 'solver_ready': self._planner is not None}
+                  **self.governor.diagnostics(), 'solver_ready': self._planner is not None,
+                  'solve_mode': self.base.solve_mode,
+                  **(self._async.diagnostics() if self._async is not None else {})}
         message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
                    f'{values["failures"]} failures, decision {values["decision"] or "-"}')
         warn = bool(self.stats.failures or self.guard.refused_any)

@@ -11,7 +11,7 @@ it ticked every 100-400 ms instead of every ``dt`` and the base held one force a
 3. sends the force of the step of the active plan that acts now
    (:func:`ellipsoid_planner.supervisor.follow_step`: the time since its start in steps; a
    plan that ran out, is for another goal or that the vehicle left by more than
-   ``failure_drift_tolerance`` over the time until a newer plan takes over, ``lead + 1``
+   ``async_drift_tolerance`` over the time until a newer plan takes over, ``lead + 1``
    ticks, is not followed: the brake). After a failed solve the plan is followed as inline
    control follows it after a failure (``failure_action``; the collision slack limit; the
    drift over the plan's rest), until a solve succeeds again;
@@ -36,7 +36,7 @@ publishes. Nothing here needs ROS (the tests use a planner whose solve sleeps).
 """
 from __future__ import annotations
 
-from collections import deque
+from collections import Counter, deque
 import dataclasses
 from dataclasses import dataclass
 import math
@@ -48,7 +48,7 @@ from ellipsoid_planner.config import PlannerNodeConfig
 from ellipsoid_planner.mpc_plan import LastPlan
 from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
 from ellipsoid_planner.supervisor import (BRAKE, Command, decide, Decision, FAILURE_THROTTLE_S,
-                                          FOLLOW, FOLLOW_MAX_SLACK, follow_step,
+                                          FOLLOW, follow_step,
                                           free_space_tracks, Planner, PlannerInputs, ZERO)
 import numpy as np
 
@@ -97,6 +97,7 @@ class AsyncSolver:
         self._finished: tuple | None = None    # (result, plan, error) handed over by the worker
         self._forget()
         self.started = 0                       # solves started (diagnostics, tests)
+        self.reasons: Counter[str] = Counter()   # planning ticks by decision reason
 
     def _forget(self) -> None:
         self._active: Solved | None = None     # the plan followed now
@@ -115,6 +116,11 @@ class AsyncSolver:
     def lead(self) -> int:
         """Return how many ticks ahead the next solve plans (from the recent solves)."""
         return lead_steps(self._returns)
+
+    def diagnostics(self) -> dict[str, object]:
+        """Return the lead and how the planning ticks went, for ``/diagnostics``."""
+        return {'async_lead_ticks': self.lead, 'async_solves_started': self.started,
+                **{f'async_{reason}': count for reason, count in sorted(self.reasons.items())}}
 
     def replace_planner(self, planner: Planner) -> None:
         """Wait for a running solve (its result is dropped), then use ``planner`` from now on."""
@@ -151,7 +157,8 @@ class AsyncSolver:
             return Command(self._brake(inputs.state), decision), finished
         tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
                                             rules.bridged_ellipse_depth)
-        command, step = self._follow(inputs, decision)
+        command, step = self._follow(inputs, decision, rules)
+        self.reasons[command.decision.reason] += 1
         self._tick = (inputs, target, tracks, step)
         return dataclasses.replace(command, bridged_ellipses=bridged), finished
 
@@ -244,17 +251,32 @@ class AsyncSolver:
             state = simulate_point_mass(state, force, config.dt, config.mass)
         return forces
 
-    def _follow(self, inputs: PlannerInputs, decision: Decision) -> tuple[Command, int]:
+    def _follow_step(self, inputs: PlannerInputs, failed: bool, rules: PlannerNodeConfig
+                     ) -> tuple[int, str]:
+        """
+        Return the active plan's step to follow now (-1 and why: none), by the drift rules.
+
+        After a failed solve as inline control: the slack limit, ``failure_drift_tolerance``
+        over the plan's rest. Otherwise a newer plan takes over within ``lead`` ticks: the drift
+        over ``lead + 1`` ticks within ``async_drift_tolerance``.
+        """
+        config, active = self.planner.config, self._active
+        plan = None if active is None else active.plan
+        if failed:
+            return follow_step(plan, inputs, config)
+        bridging = dataclasses.replace(config,
+                                       failure_drift_tolerance=rules.async_drift_tolerance)
+        return follow_step(plan, inputs, bridging, math.inf, (self.lead + 1) * config.dt)
+
+    def _follow(self, inputs: PlannerInputs, decision: Decision, rules: PlannerNodeConfig
+                ) -> tuple[Command, int]:
         """Return the force of the active plan's present step and the step (-1: the brake)."""
         config, failed = self.planner.config, self._failed_result is not None
         active = self._active
         if failed and config.failure_action != 'follow_last_plan':
             step, why = -1, 'failure_action brake'
         else:    # a successful solve's plan is sent whatever its slack, as inline control does
-            # a newer plan takes over within lead ticks: the drift matters until then (+1)
-            step, why = follow_step(None if active is None else active.plan, inputs, config,
-                                    FOLLOW_MAX_SLACK if failed else math.inf,
-                                    math.inf if failed else (self.lead + 1) * config.dt)
+            step, why = self._follow_step(inputs, failed, rules)
         if step < 0:
             return self._no_plan(inputs.state, failed, why), -1
         plan = active.plan

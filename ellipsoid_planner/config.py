@@ -374,6 +374,12 @@ class PlannerNodeConfig:
         'newest successful plan (braking when the vehicle left it or it ran out), and the '
         'rules that need no solve (odometry, ellipses, goal) act at once',
         choices=SOLVE_MODES)
+    async_drift_tolerance: float = describe(
+        0.3, 'solve_mode async: the newest plan is followed while following it open loop until '
+        'a newer one takes over keeps the vehicle within this of it [m] (else the brake); '
+        'after a failed solve failure_drift_tolerance applies, as inline. Ticks 10-20 ms off '
+        "the plan's steps under the fast profile's full pushes (20 N: 0.2-0.4 m/s) exceeded "
+        '0.1 m at most ticks (Map-5 free run)', above=0.0)
 
     def validate(self) -> None:
         """Raise ``ValueError`` naming every field outside its rule (e.g. a rate <= 0)."""
