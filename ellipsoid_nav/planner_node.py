@@ -1,27 +1,18 @@
 """
 ``planner_node``: the ROS wiring of :class:`ellipsoid_planner.mpc.MpcPlanner`.
 
-Subscriptions only store the latest odometry, ellipses, goal, path; a timer at ``control_rate_hz``
-(its own mutually exclusive callback group, so a slow solve never starves the subscriptions)
-asks :func:`ellipsoid_planner.supervisor.supervise` what to do (zero force, brake or plan: the
-safety rules of issue 4 live there) and publishes ``/cmd_force`` (WrenchStamped, force in
-``odom`` [N]) and ``/planner/path``. Every message passes
-:class:`ellipsoid_planner.input_guard.InputGuard` first: odometry or goals in a wrong frame or
-not finite, and ellipse messages with an unusable row, are refused, counted and logged (issue
-12); at most ``max_input_ellipses`` ellipses per message are decoded, nearest first. The
-counters and the last decision are on ``/diagnostics``. ``base_type: unicycle``: the MPC plans
-a point ahead of the axle and ``cmd_vel_topic`` carries ``(v, omega)`` (:mod:`ellipsoid_planner.
-unicycle`). ``t_now`` is ``get_clock().now()`` (``use_sim_time``); track stamps: the messages.
-Before the supervisor, :class:`ellipsoid_planner.latency.LatencyCompensator` moves the inputs
-to when the command will act (``latency_compensation``: the state predicted from the odometry
-stamp under the commands sent, the obstacles to the same time); the node only records each
-command with its period's start and publish times (steady clock). After the supervisor,
-:func:`ellipsoid_planner.speed_governor.govern` bounds the speed by the obstacle view's age
-(``latency_speed_budget_m``). ``solve_mode: async`` (start-up only): the timer never waits for a
-solve, which runs in a worker thread; each tick sends the present step of the newest plan
-(:mod:`ellipsoid_planner.async_solve`); the default ``inline`` solves in the tick.
-Started without a parameter file, the node runs the ``PlannerConfig`` defaults, which are the
-default profile of ``config/planner.yaml`` (the fast one of issue 13).
+Subscriptions store the latest odometry, ellipses, goal, path, each checked first by
+:class:`ellipsoid_planner.input_guard.InputGuard` (wrong frame, not finite, unusable rows:
+refused, counted, logged; at most ``max_input_ellipses`` decoded, nearest first). A timer at
+``control_rate_hz`` (its own callback group) moves the inputs to when the command acts
+(:mod:`ellipsoid_planner.latency`), asks the ``solve_mode``'s solver
+(:mod:`ellipsoid_planner.async_solve`: ``inline`` = :func:`ellipsoid_planner.supervisor.supervise`
+in the tick; ``async`` = a worker thread solves, the tick follows the newest plan) for zero
+force, the brake or a plan, bounds the speed by the obstacle view's age
+(:mod:`ellipsoid_planner.speed_governor`) and publishes ``/cmd_force`` (force in ``odom`` [N])
+and ``/planner/path``; counters and the decision go to ``/diagnostics``. ``base_type:
+unicycle``: the MPC plans a point ahead of the axle, ``cmd_vel_topic`` carries ``(v, omega)``.
+Without a parameter file the node runs the ``PlannerConfig`` defaults (= config/planner.yaml).
 """
 from __future__ import annotations
 
@@ -40,14 +31,14 @@ from ellipsoid_nav.nav_conversions import (force_to_wrench_stamped, odometry_to_
                                            quaternion_to_yaw, seconds_to_stamp,
                                            stamp_to_seconds, trajectory_to_path)
 from ellipsoid_nav.ros_params import declare_config
-from ellipsoid_planner.async_solve import AsyncSolver
+from ellipsoid_planner.async_solve import tick_solver
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.input_guard import InputGuard, LogLine
 from ellipsoid_planner.latency import LatencyCompensator
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
 from ellipsoid_planner.solve_stats import describe_solve, SolveStats
 from ellipsoid_planner.speed_governor import SpeedGovernor
-from ellipsoid_planner.supervisor import Command, LatestInputs, PlannerInputs, supervise
+from ellipsoid_planner.supervisor import LatestInputs
 from ellipsoid_planner.unicycle import (is_unicycle, planned_state, point_planner_config,
                                         twist_command)
 from geometry_msgs.msg import PoseStamped, Twist, Vector3, WrenchStamped
@@ -75,7 +66,7 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._inputs = LatestInputs()
         self._planner: MpcPlanner | None = None      # built by a one-shot timer, not here
-        self._async: AsyncSolver | None = None       # solve_mode async: made with the planner
+        self._solver = tick_solver(self.node_config.solve_mode, None)   # planner: _rebuild's
         self._pending_config: PlannerConfig | None = None
         self._heading = 0.0      # yaw of the latest odometry [rad]
         ncfg = self.node_config
@@ -106,7 +97,7 @@ class PlannerNode(Node):
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.stats = SolveStats(self._now())
         self.get_logger().info(
-            f'planner_node: N={self.config.horizon}, dt={self.config.dt} s, '
+            f'planner_node: N={self.config.horizon}, dt={self.config.dt} s, {ncfg.solve_mode}, '
             f'{self.config.max_ellipses} ellipse slots, {ncfg.control_rate_hz} Hz, '
             f'{ncfg.odom_topic} + {ncfg.ellipses_topic} + {ncfg.goal_topic} -> '
             f'{ncfg.cmd_force_topic}')
@@ -181,12 +172,11 @@ class PlannerNode(Node):
         with self._lock:
             inputs, heading = self._inputs.at(now), self._heading
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
-        command, solved = self._command(inputs)
-        command = self.latency.held(command)
-        command = self.governor.govern(command, inputs, self.node_config.latency_speed_budget_m,
-                                       self.config, self.latency.hold_s())
-        if self._async is not None:      # the next solve, from the state under this force
-            self._async.plan_next(command.force)
+        command, solved = self._solver.step(inputs, self.node_config)
+        command = self.governor.govern(self.latency.held(command), inputs,
+                                       self.node_config.latency_speed_budget_m, self.config,
+                                       self.latency.hold_s())
+        self._solver.plan_next(command.force)     # async: the next solve, under this force
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
         decision = command.decision
@@ -201,38 +191,18 @@ class PlannerNode(Node):
             self._log_solve(solved, now)
         self.latency.record_command(now, tick_steady, time.monotonic(), command.force)
 
-    def _command(self, inputs: PlannerInputs) -> tuple[Command, MpcResult | None]:
-        """
-        Return the supervisor's command and the solve that finished for it (or None).
-
-        ``solve_mode`` inline: solved in this tick; async: the present step of the newest plan,
-        a solve running in a worker (:class:`ellipsoid_planner.async_solve.AsyncSolver`).
-        """
-        if self._async is not None:
-            return self._async.step(inputs, self.node_config)
-        command = supervise(self._planner, inputs, self.node_config)
-        return command, command.result
-
     def _build_once(self) -> None:
         self._build_timer.cancel()
         if self._planner is None:
             self._rebuild()
-            # One throw-away solve so IPOPT's first-call costs are not paid in the loop.
-            self._planner.solve(np.zeros(4), np.array([1.0, 0.0]), (), 0.0)
+            self._planner.solve(np.zeros(4), np.array([1.0, 0.0]), (), 0.0)  # IPOPT warm-up
             self._planner.reset()
 
     def _rebuild(self) -> None:
-        config = self._pending_config or self.config
+        config = self.config = self._pending_config or self.config
         self._pending_config = None
-        self.config = config
-        if self._async is not None:      # the running solve finishes on the old planner first
-            self._async.wait()
         self._planner = MpcPlanner(point_planner_config(config, self.base))
-        if self.base.solve_mode == 'async':     # start-up only, as the base type
-            if self._async is None:
-                self._async = AsyncSolver(self._planner)
-            else:
-                self._async.replace_planner(self._planner)
+        self._solver.replace_planner(self._planner)    # async: after the running solve
         latency = self.latency
         latency.mass, latency.dt, latency.u_max = config.mass, config.dt, config.u_max
         self.get_logger().info(f'MPC built: N={config.horizon}, {config.max_ellipses} slots')
@@ -269,8 +239,7 @@ class PlannerNode(Node):
                   'solves': self.stats.solves, 'failures': self.stats.failures,
                   **self.guard.diagnostics(), **self.latency.diagnostics(),
                   **self.governor.diagnostics(), 'solver_ready': self._planner is not None,
-                  'solve_mode': self.base.solve_mode,
-                  **(self._async.diagnostics() if self._async is not None else {})}
+                  **self._solver.diagnostics()}
         message = (f'{values["solves"]} solves, {values["solve_ms_median"]} ms median, '
                    f'{values["failures"]} failures, decision {values["decision"] or "-"}')
         warn = bool(self.stats.failures or self.guard.refused_any)

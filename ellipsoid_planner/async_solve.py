@@ -48,8 +48,8 @@ from ellipsoid_planner.config import PlannerNodeConfig
 from ellipsoid_planner.mpc_plan import LastPlan
 from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
 from ellipsoid_planner.supervisor import (BRAKE, Command, decide, Decision, FAILURE_THROTTLE_S,
-                                          FOLLOW, follow_step,
-                                          free_space_tracks, Planner, PlannerInputs, ZERO)
+                                          FOLLOW, follow_step, free_space_tracks, Planner,
+                                          PlannerInputs, supervise, ZERO)
 import numpy as np
 
 
@@ -87,10 +87,11 @@ class AsyncSolver:
     The worker thread of one solve at a time, the active plan and the one waiting to start.
 
     :param planner: an ``MpcPlanner`` (or anything with its ``config``, ``solve`` and
-        ``last_plan``); only the worker uses it while a solve runs.
+        ``last_plan``); only the worker uses it while a solve runs. None: set it with
+        :meth:`replace_planner` before the first tick.
     """
 
-    def __init__(self, planner: Planner):
+    def __init__(self, planner: Planner | None):
         self.planner = planner
         self._lock = threading.Lock()
         self._worker: threading.Thread | None = None
@@ -119,7 +120,8 @@ class AsyncSolver:
 
     def diagnostics(self) -> dict[str, object]:
         """Return the lead and how the planning ticks went, for ``/diagnostics``."""
-        return {'async_lead_ticks': self.lead, 'async_solves_started': self.started,
+        return {'solve_mode': 'async', 'async_lead_ticks': self.lead,
+                'async_solves_started': self.started,
                 **{f'async_{reason}': count for reason, count in sorted(self.reasons.items())}}
 
     def replace_planner(self, planner: Planner) -> None:
@@ -301,3 +303,32 @@ class AsyncSolver:
         return Command(self._brake(state), Decision(
             BRAKE, 'waiting_for_plan', f'no plan to follow ({why}): braking until a solve '
             'finishes', False, FAILURE_THROTTLE_S))
+
+
+class InlineSolver:
+    """``solve_mode: inline``: each tick solves (:func:`supervise`); the same face as async."""
+
+    def __init__(self, planner: Planner | None):
+        self.planner = planner
+
+    def step(self, inputs: PlannerInputs, rules: PlannerNodeConfig) -> tuple[Command, object]:
+        """Return the supervisor's command and its solve's result (None: no solve)."""
+        command = supervise(self.planner, inputs, rules)
+        return command, command.result
+
+    def plan_next(self, sent_force: np.ndarray) -> bool:
+        """Start nothing: the next tick solves (the method async control needs)."""
+        return False
+
+    def replace_planner(self, planner: Planner) -> None:
+        """Use ``planner`` from the next tick on."""
+        self.planner = planner
+
+    def diagnostics(self) -> dict[str, object]:
+        """Return the mode for ``/diagnostics``."""
+        return {'solve_mode': 'inline'}
+
+
+def tick_solver(solve_mode: str, planner: Planner | None) -> InlineSolver | AsyncSolver:
+    """Return the solver of ``solve_mode`` ('inline' or 'async') around ``planner``."""
+    return AsyncSolver(planner) if solve_mode == 'async' else InlineSolver(planner)

@@ -8,7 +8,7 @@ odometry, stale ellipses) act at once. No timing: the solves are gated by events
 import dataclasses
 import threading
 
-from ellipsoid_planner.async_solve import AsyncSolver, lead_steps, predict_ahead
+from ellipsoid_planner.async_solve import AsyncSolver, lead_steps, predict_ahead, tick_solver
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.mpc_plan import LastPlan, MpcResult
 from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
@@ -281,3 +281,15 @@ def test_replace_planner_waits_for_the_running_solve_and_forgets_its_plan(setup)
     assert finished is None and command.decision.reason == 'waiting_for_plan'
     assert fresh.calls == [pytest.approx(2 * planner.config.dt)]
     solved(solver, fresh)
+
+
+def test_tick_solver_inline_solves_in_the_tick_and_async_does_not():
+    inline = tick_solver('inline', None)
+    planner = GatedPlanner()
+    inline.replace_planner(planner)
+    planner.release()                               # the inline solve runs in this thread
+    command, finished = inline.step(inputs_at(0.0), RULES)
+    assert finished.ok and command.decision.reason == 'ok' and planner.calls == [0.0]
+    assert not inline.plan_next(command.force)
+    assert inline.diagnostics() == {'solve_mode': 'inline'}
+    assert isinstance(tick_solver('async', planner), AsyncSolver)
