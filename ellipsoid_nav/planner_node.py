@@ -173,9 +173,9 @@ class PlannerNode(Node):
             inputs, heading = self._inputs.at(now), self._heading
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
         command, solved = self._solver.step(inputs, self.node_config)
-        command = self.governor.govern(self.latency.held(command), inputs,
-                                       self.node_config.latency_speed_budget_m, self.config,
-                                       self.latency.hold_s())
+        planned, command = command.result, self.governor.govern(
+            self.latency.held(command), inputs, self.node_config.latency_speed_budget_m,
+            self.config, self.latency.hold_s())
         self._solver.plan_next(command.force)     # async: the next solve, under this force
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))
@@ -187,8 +187,8 @@ class PlannerNode(Node):
             self._publish_force(command.force, now)
         else:
             self._publish_result(command.result, now, inputs.now)
-        if solved is not None:
-            self._log_solve(solved, now)
+        if solved is not None:    # inline: the solve as sent (as before); async: as it came back
+            self._log_solve(command.result if solved is planned else solved, now)
         self.latency.record_command(now, tick_steady, time.monotonic(), command.force)
 
     def _build_once(self) -> None:
