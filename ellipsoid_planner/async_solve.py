@@ -101,6 +101,7 @@ class AsyncSolver:
         self.reasons: Counter[str] = Counter()   # planning ticks by decision reason
 
     def _forget(self) -> None:
+        """Drop the plans and the solve history (a new planner starts afresh)."""
         self._active: Solved | None = None     # the plan followed now
         self._pending: Solved | None = None    # solved, starting later
         self._failed_result = None             # the newest solve's result when it failed
@@ -120,9 +121,11 @@ class AsyncSolver:
 
     def diagnostics(self) -> dict[str, object]:
         """Return the lead and how the planning ticks went, for ``/diagnostics``."""
+        with self._lock:     # another timer may call this (a multi-threaded executor)
+            reasons = sorted(self.reasons.items())
         return {'solve_mode': 'async', 'async_lead_ticks': self.lead,
                 'async_solves_started': self.started,
-                **{f'async_{reason}': count for reason, count in sorted(self.reasons.items())}}
+                **{f'async_{reason}': count for reason, count in reasons}}
 
     def replace_planner(self, planner: Planner) -> None:
         """Wait for a running solve (its result is dropped), then use ``planner`` from now on."""
@@ -160,7 +163,8 @@ class AsyncSolver:
         tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
                                             rules.bridged_ellipse_depth)
         command, step = self._follow(inputs, decision, rules)
-        self.reasons[command.decision.reason] += 1
+        with self._lock:
+            self.reasons[command.decision.reason] += 1
         self._tick = (inputs, target, tracks, step)
         return dataclasses.replace(command, bridged_ellipses=bridged), finished
 
