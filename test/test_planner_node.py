@@ -25,20 +25,31 @@ from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 TIMEOUT = 15.0   # [s] per condition; discovery takes 1-3 s
-PREFIX = f'/planner_test_{os.getpid()}'
-TOPICS = {name: PREFIX + topic for name, topic in [
-    ('odom_topic', '/odom'), ('ellipses_topic', '/ellipses'), ('goal_topic', '/goal_pose'),
-    ('cmd_force_topic', '/cmd_force'), ('path_topic', '/planner/path')]}
+
+
+def node_topics(prefix: str) -> dict[str, str]:
+    """Return the planner's topic parameters under ``prefix`` (one test module's graph)."""
+    return {name: prefix + topic for name, topic in [
+        ('odom_topic', '/odom'), ('ellipses_topic', '/ellipses'), ('goal_topic', '/goal_pose'),
+        ('cmd_force_topic', '/cmd_force'), ('path_topic', '/planner/path')]}
+
+
+def planner_maker(topics: dict[str, str], *extra: Parameter):
+    """Return a ``make_node(context)`` for a 4-slot planner on ``topics``, plus ``extra``."""
+    def make_planner(context):
+        return PlannerNode(context=context, parameter_overrides=[
+            Parameter('max_ellipses', Parameter.Type.INTEGER, 4), *extra] + [
+            Parameter(name, Parameter.Type.STRING, topic) for name, topic in topics.items()])
+    return make_planner
+
+
+TOPICS = node_topics(f'/planner_test_{os.getpid()}')
 
 
 @pytest.fixture
 def ros():
     """Yield the planner node, a peer node and the spinning executor; tear down."""
-    def make_planner(context):
-        return PlannerNode(context=context, parameter_overrides=[
-            Parameter('max_ellipses', Parameter.Type.INTEGER, 4)] + [
-            Parameter(name, Parameter.Type.STRING, topic) for name, topic in TOPICS.items()])
-    with spinning(make_planner, 'planner_test_peer') as (planner, peer, executor):
+    with spinning(planner_maker(TOPICS), 'planner_test_peer') as (planner, peer, executor):
         yield planner, peer, executor
 
 

@@ -12,7 +12,6 @@ from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
 from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, state_to_odometry,
                                            wrench_stamped_to_force)
-from ellipsoid_nav.planner_node import PlannerNode
 from ellipsoid_planner.point_mass import simulate_point_mass
 from geometry_msgs.msg import PoseStamped, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -21,22 +20,15 @@ import numpy as np
 import pytest
 from rclpy.parameter import Parameter
 from std_msgs.msg import Float64MultiArray
-from test_planner_node import spin_until
+from test_planner_node import node_topics, planner_maker, spin_until
 
-PREFIX = f'/planner_async_test_{os.getpid()}'
-TOPICS = {name: PREFIX + topic for name, topic in [
-    ('odom_topic', '/odom'), ('ellipses_topic', '/ellipses'), ('goal_topic', '/goal_pose'),
-    ('cmd_force_topic', '/cmd_force'), ('path_topic', '/planner/path')]}
+TOPICS = node_topics(f'/planner_async_test_{os.getpid()}')
 
 
 @pytest.fixture
 def ros():
     """Yield the async planner node, a peer node and the spinning executor; tear down."""
-    def make_planner(context):
-        return PlannerNode(context=context, parameter_overrides=[
-            Parameter('max_ellipses', Parameter.Type.INTEGER, 4),
-            Parameter('solve_mode', Parameter.Type.STRING, 'async')] + [
-            Parameter(name, Parameter.Type.STRING, topic) for name, topic in TOPICS.items()])
+    make_planner = planner_maker(TOPICS, Parameter('solve_mode', Parameter.Type.STRING, 'async'))
     with spinning(make_planner, 'planner_async_test_peer') as (planner, peer, executor):
         yield planner, peer, executor
 
