@@ -173,8 +173,8 @@ class PlannerNode(Node):
         inputs = self.latency.compensate(inputs)     # plan for when the command acts
         command, solved = self._solver.step(inputs, self.node_config)
         planned, command = command.result, self.governor.govern(
-            self.latency.held(command), inputs, self.node_config.latency_speed_budget_m,
-            self.config, self.latency.hold_s())
+            self.latency.held(command, inputs.state), inputs,
+            self.node_config.latency_speed_budget_m, self.config, self.latency.hold_s())
         self._solver.plan_next(command.force)     # async: the next solve, under this force
         if is_unicycle(self.base):
             self._publish_twist(*twist_command(command, heading, self.base))

@@ -359,7 +359,9 @@ class PlannerNodeConfig:
         True, 'Send the mean of the forces of the plan over the time the command will be held '
         '(the median control period measured on the node clock) instead of its first force: a '
         'starved planner ticks every 150-200 ms and the fast profile often starts a plan with a '
-        'full push it takes back a step later. Every period on time (lockstep): the first force')
+        'full push it takes back a step later; a brake is sized to rest over that time, not one '
+        'step (held 4 steps it would reverse the vehicle). Every period on time (lockstep): the '
+        'first force and the one-step brake')
     latency_speed_budget_m: float = describe(
         1.0, 'Speed governor (ellipsoid_planner/speed_governor.py): the vehicle may cover at '
         'most this distance on one obstacle view, so above budget / age (the age of the newest '

@@ -37,8 +37,8 @@ import math
 from typing import Sequence
 
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
-from ellipsoid_planner.point_mass import simulate_point_mass
-from ellipsoid_planner.supervisor import Command, FOLLOW, PLAN, PlannerInputs
+from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
+from ellipsoid_planner.supervisor import BRAKE, Command, FOLLOW, PLAN, PlannerInputs
 import numpy as np
 
 COMMAND_HISTORY = 64   # sent commands kept (3 s at 20 Hz: more than max_prediction_s needs)
@@ -169,25 +169,32 @@ class LatencyCompensator:
         periods = np.diff([node for _, node in self._ticks])
         return float(np.median(periods)) if len(periods) else 0.0
 
-    def held(self, command: Command) -> Command:
+    def held(self, command: Command, state: np.ndarray | None = None) -> Command:
         """
-        Return a planned command with the plan's mean force over the expected hold.
+        Return ``command`` as it should be sent to be held for the expected hold.
 
         ``hold_average`` (on by default): a planner that ticks less often than ``dt`` (a starved
         free run: every 150-200 ms) has each force held for several planned steps, and the fast
         profile's first force is often a full push that the plan takes back a step later
-        (:func:`held_force`). Commands come every ``dt`` (the MPC step) in lockstep, so there it
-        is the first force; brakes, zero force and plans without controls are left alone.
+        (:func:`held_force`); a planned command becomes the plan's mean force over the hold. A
+        brake (``-m v / dt``: to rest in one step) held that long would reverse the vehicle, so
+        with the vehicle ``state`` it becomes the brake to rest over the hold. Commands come
+        every ``dt`` (the MPC step) in lockstep, so there both are as planned; zero force and
+        plans without controls are left alone.
         """
-        result, hold = command.result, self.hold_s()
-        if (not self.rules.hold_average or command.decision.action not in (PLAN, FOLLOW)
-                or result is None or not len(result.controls)
-                or not hold > self.vehicle.dt * HOLD_TOLERANCE):
+        result, hold, vehicle = command.result, self.hold_s(), self.vehicle
+        if not self.rules.hold_average or not hold > vehicle.dt * HOLD_TOLERANCE:
             return command
-        u_max = self.vehicle.u_max
-        force = np.clip(held_force(result.controls, self.vehicle.dt, hold), -u_max, u_max)
-        return dataclasses.replace(command, force=force,
-                                   result=dataclasses.replace(result, force=force))
+        if command.decision.action == BRAKE and state is not None:
+            force = brake_command(state, hold, vehicle.mass, vehicle.u_max)
+        elif command.decision.action in (PLAN, FOLLOW) and result is not None and len(
+                result.controls):
+            force = np.clip(held_force(result.controls, vehicle.dt, hold), -vehicle.u_max,
+                            vehicle.u_max)
+        else:
+            return command
+        return dataclasses.replace(command, force=force, result=None if result is None
+                                   else dataclasses.replace(result, force=force))
 
     def diagnostics(self) -> dict[str, object]:
         """Return the mode, the latency assumed and the last prediction span for /diagnostics."""

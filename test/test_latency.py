@@ -13,6 +13,7 @@ from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
 from ellipsoid_planner.latency import (held_force, LatencyCompensator, predict_state,
                                        SentCommand)
 from ellipsoid_planner.mpc import MpcPlanner, MpcResult
+from ellipsoid_planner.point_mass import brake_command
 from ellipsoid_planner.speed_governor import govern, governed_force, speed_limit, view_age_s
 from ellipsoid_planner.supervisor import (BRAKE, Command, Decision, PLAN, PlannerInputs,
                                           supervise)
@@ -191,3 +192,20 @@ def test_a_held_mean_is_clipped_to_u_max_as_the_first_force_is():
     plan = MpcResult(over[0], np.zeros((4, 4)), 'ok', True, 1.0, controls=over)
     held = comp.held(Command(plan.force, Decision(PLAN, 'ok'), plan))
     np.testing.assert_allclose(held.force, [20.0, -20.0])
+
+
+@pytest.mark.parametrize('period_s', [0.05, 0.2])
+def test_a_brake_held_for_the_hold_stops_the_vehicle_and_does_not_reverse_it(period_s):
+    comp = LatencyCompensator(RULES, VEHICLE)
+    for k in range(5):                  # the planner ticked every period_s (node clock)
+        comp.record_command(k * period_s, k * 0.1, k * 0.1, np.zeros(2))
+    state = np.array([0.0, 0.0, 3.0, -0.5])
+    one_step = brake_command(state, VEHICLE.dt, VEHICLE.mass, VEHICLE.u_max)
+    brake = Command(one_step, Decision(BRAKE, 'stale_ellipses'))
+    held = comp.held(brake, state)
+    if period_s == VEHICLE.dt:
+        assert held is brake                                  # lockstep: as computed
+    else:
+        np.testing.assert_allclose(state[2:4] + held.force / VEHICLE.mass * period_s, 0.0,
+                                   atol=1e-12)                # at rest after the hold
+        assert np.all(np.abs(held.force) <= VEHICLE.u_max)
