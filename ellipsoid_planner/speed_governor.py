@@ -41,8 +41,14 @@ def view_age_s(now: float, tracks: Sequence[Track], ellipses_age: float | None) 
 
 
 def speed_limit(age_s: float, budget_m: float) -> float:
-    """Return the speed limit [m/s] for a view ``age_s`` old (``inf`` when off or fresh)."""
-    if not budget_m > 0.0 or not age_s > 0.0:
+    """
+    Return the speed limit [m/s] for a view ``age_s`` old (``inf`` when off or fresh).
+
+    No view at all (``inf``: no ellipse message yet) is no limit either: the supervisor's
+    ``wait_for_ellipses`` owns that case (brake, or plan in free space when the user chose it;
+    a limit of 0 would hold the vehicle still against that choice).
+    """
+    if not budget_m > 0.0 or not 0.0 < age_s < math.inf:
         return math.inf
     return budget_m / age_s
 

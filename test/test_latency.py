@@ -7,6 +7,7 @@ there; 'none' (a lockstep sim), fresh odometry without latencies and missing sta
 nothing. Above budget / age of the obstacle view the governor brakes the push along v.
 """
 import dataclasses
+import math
 
 from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerConfig, PlannerNodeConfig
@@ -209,3 +210,8 @@ def test_a_brake_held_for_the_hold_stops_the_vehicle_and_does_not_reverse_it(per
         np.testing.assert_allclose(state[2:4] + held.force / VEHICLE.mass * period_s, 0.0,
                                    atol=1e-12)                # at rest after the hold
         assert np.all(np.abs(held.force) <= VEHICLE.u_max)
+
+
+def test_no_view_at_all_is_left_to_wait_for_ellipses_not_a_zero_speed_limit():
+    assert speed_limit(view_age_s(1.0, (), None), 1.0) == math.inf    # no ellipse message yet
+    assert speed_limit(view_age_s(1.0, (), 0.5), 1.0) == pytest.approx(2.0)   # free space
