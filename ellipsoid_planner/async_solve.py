@@ -6,7 +6,8 @@ it ticked every 100-400 ms instead of every ``dt`` and the base held one force a
 (docs/design.md §5, the free-running loop). Here each tick, in this order:
 
 1. collects a finished solve: a successful one's plan becomes the newest plan;
-2. applies the rules that need no solve at once (:func:`ellipsoid_planner.supervisor.decide`:
+2. applies the rules that need no solve at once (:func:`ellipsoid_planner.supervisor.rules_first`,
+   as inline control does:
    no or stale odometry -> zero force, no goal, goal reached, stale ellipses -> brake);
 3. sends the force of the step of the active plan that acts now
    (:func:`ellipsoid_planner.supervisor.follow_step`: the time since its start in steps; a
@@ -47,9 +48,9 @@ from ellipsoid_common.track import Track
 from ellipsoid_planner.config import PlannerNodeConfig
 from ellipsoid_planner.mpc_plan import LastPlan
 from ellipsoid_planner.point_mass import brake_command, simulate_point_mass
-from ellipsoid_planner.supervisor import (BRAKE, Command, decide, Decision, FAILURE_THROTTLE_S,
-                                          FOLLOW, follow_step, free_space_tracks, Planner,
-                                          PlannerInputs, supervise, ZERO)
+from ellipsoid_planner.supervisor import (BRAKE, Command, Decision, FAILURE_THROTTLE_S, FOLLOW,
+                                          follow_step, Planner, PlannerInputs, rules_first,
+                                          supervise)
 import numpy as np
 
 
@@ -151,22 +152,14 @@ class AsyncSolver:
         finished = self._collect(inputs.now)
         self._activate(inputs.now)
         self._tick = None
-        config = self.planner.config
-        target = inputs.goal
-        if inputs.path is not None and inputs.state is not None:
-            target = inputs.path.follow(inputs.state[0:2], config.path_lookahead)
-        decision = decide(inputs, config, rules)
-        if decision.action == ZERO:
-            return Command(np.zeros(2), decision), finished
-        if decision.action == BRAKE:
-            return Command(self._brake(inputs.state), decision), finished
-        tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
-                                            rules.bridged_ellipse_depth)
-        command, step = self._follow(inputs, decision, rules)
+        tick = rules_first(inputs, self.planner.config, rules, self._brake)
+        if isinstance(tick, Command):
+            return tick, finished
+        command, step = self._follow(inputs, tick.decision, rules)
         with self._lock:
             self.reasons[command.decision.reason] += 1
-        self._tick = (inputs, target, tracks, step)
-        return dataclasses.replace(command, bridged_ellipses=bridged), finished
+        self._tick = (inputs, tick.target, tick.tracks, step)
+        return dataclasses.replace(command, bridged_ellipses=tick.bridged), finished
 
     def plan_next(self, sent_force: np.ndarray) -> bool:
         """

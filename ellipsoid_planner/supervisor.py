@@ -53,7 +53,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 import math
-from typing import Protocol, Sequence, TYPE_CHECKING
+from typing import Callable, Protocol, Sequence, TYPE_CHECKING
 
 from ellipsoid_common.ellipse import Ellipse
 from ellipsoid_common.track import Track
@@ -373,6 +373,38 @@ def failed_solve(planner: Planner, inputs: PlannerInputs, result) -> Command:
         FAILURE_THROTTLE_S), result)
 
 
+@dataclass(frozen=True)
+class PlanningTick:
+    """A tick the rules leave to the MPC: its decision, target [m] and (bridged) tracks."""
+
+    decision: Decision
+    target: np.ndarray
+    tracks: list[Track]
+    bridged: int          # ellipses shrunk to the vehicle (:func:`free_space_tracks`)
+
+
+def rules_first(inputs: PlannerInputs, config: PlannerConfig, rules: PlannerNodeConfig,
+                brake: Callable[[np.ndarray], np.ndarray]) -> Command | PlanningTick:
+    """
+    Return the command of rules 1-5 (zero force, ``brake(state)``), or what the MPC works on.
+
+    With a path, its carrot is advanced first (whatever the decision, so progress follows the
+    vehicle) and is the MPC's target. Shared by :func:`supervise` (inline) and
+    :class:`ellipsoid_planner.async_solve.AsyncSolver`.
+    """
+    target = inputs.goal
+    if inputs.path is not None and inputs.state is not None:
+        target = inputs.path.follow(inputs.state[0:2], config.path_lookahead)
+    decision = decide(inputs, config, rules)
+    if decision.action == ZERO:
+        return Command(np.zeros(2), decision)
+    if decision.action == BRAKE:
+        return Command(brake(inputs.state), decision)
+    tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
+                                        rules.bridged_ellipse_depth)
+    return PlanningTick(decision, target, tracks, bridged)
+
+
 def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig) -> Command:
     """
     Decide, then act: zero force, the brake, or the MPC's first force.
@@ -380,20 +412,14 @@ def supervise(planner: Planner, inputs: PlannerInputs, rules: PlannerNodeConfig)
     A solve that did not succeed gives :func:`failed_solve`: the last plan's present step
     (``solver_failed_following_plan``) or the MPC's brake result (``solver_failed_brake``;
     the result's ``status`` says why the solve failed). With a path, its carrot is advanced
-    first (whatever the decision, so progress follows the vehicle) and is the MPC's goal.
+    first and is the MPC's goal (:func:`rules_first`).
     """
-    target = inputs.goal
-    if inputs.path is not None and inputs.state is not None:
-        target = inputs.path.follow(inputs.state[0:2], planner.config.path_lookahead)
-    decision = decide(inputs, planner.config, rules)
-    if decision.action == ZERO:
-        return Command(np.zeros(2), decision)
-    if decision.action == BRAKE:
-        return Command(planner.brake_command(inputs.state), decision)
-    tracks, bridged = free_space_tracks(inputs.tracks, inputs.state[0:2],
-                                        rules.bridged_ellipse_depth)
-    result = planner.solve(inputs.state, target, tracks, inputs.now)
+    # the brake looked up only when a rule brakes (a planner stand-in may have none)
+    tick = rules_first(inputs, planner.config, rules, lambda state: planner.brake_command(state))
+    if isinstance(tick, Command):
+        return tick
+    result = planner.solve(inputs.state, tick.target, tick.tracks, inputs.now)
     if not result.ok:
         return dataclasses.replace(failed_solve(planner, inputs, result),
-                                   bridged_ellipses=bridged)
-    return Command(np.asarray(result.force, dtype=float), decision, result, bridged)
+                                   bridged_ellipses=tick.bridged)
+    return Command(np.asarray(result.force, dtype=float), tick.decision, result, tick.bridged)
