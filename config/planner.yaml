@@ -56,6 +56,8 @@ planner_node:
     guide_lookahead: 1.0          # [m] carrot arc length along the path
     guide_margin: 0.1             # [m] extra ellipse growth on the grid
     guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
+    guide_reuse_solves: 0         # >0: reuse the last guide path for up to this many solves
+                                  # while it stays free (guide_memory.py; design.md §9)
     guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess

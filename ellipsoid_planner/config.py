@@ -165,6 +165,11 @@ class PlannerConfig:
     guide_escape_radius: float = describe(
         0.5, 'The guide path may start this far from the vehicle (the vehicle can stand inside '
         'a grown ellipse) [m]', above=0.0)
+    guide_reuse_solves: int = describe(
+        0, 'A guide path found by a grid search is used again for up to this many following '
+        'solves while the goal stays, a path cell is within guide_escape_radius of the vehicle '
+        'and every cell on from there is still free (ellipsoid_planner/guide_memory.py); 0 = '
+        'search every solve', low=0)
     guide_retry_slack: float = describe(
         0.5, 'When the guide is engaged and a solve fails or its largest slack exceeds this, '
         'a second solve starts cold from the guide path and the cheaper usable plan is kept',

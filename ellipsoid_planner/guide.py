@@ -281,16 +281,53 @@ def guide_goal(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
     :param escape_radius: how far from the vehicle the path may start [m].
     :param window: half-size of the square window round the vehicle the guide looks at [m].
     """
+    def search(start: np.ndarray, end: np.ndarray, obstacles: np.ndarray) -> np.ndarray | None:
+        return grid_path(start, end, obstacles, resolution, padding, escape_radius)
+
+    return guide_result(position, window_goal(position, goal, window), ellipses,
+                        resolution=resolution, lookahead=lookahead, find_path=search)
+
+
+def guide_result(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray, *,
+                 resolution: float, lookahead: float, find_path) -> GuideResult:
+    """
+    Return the guide's answer with ``find_path(position, goal, ellipses)`` as its path finder.
+
+    The one policy of :func:`guide_goal` (straight when free, else the path's virtual goal,
+    straight again when there is no path) whatever finds the path: a fresh grid search, or
+    :class:`ellipsoid_planner.guide_memory.GuideMemory`'s re-checked last path.
+
+    :param goal: the goal already inside the window (:func:`window_goal`) [m].
+    """
     position = np.asarray(position, dtype=float)
-    goal = window_goal(position, goal, window)
-    distance = float(np.hypot(*(goal - position)))
-    straight = GuideResult(goal, False, np.vstack([position, goal]), distance)
     ellipses = np.asarray(ellipses, dtype=float).reshape(-1, 5)
-    if len(ellipses) == 0 or segment_is_free(position, goal, ellipses, 0.5 * resolution):
+    straight = straight_result(position, goal)
+    if straight_is_free(position, goal, ellipses, resolution):
         return straight
-    path = grid_path(position, goal, ellipses, resolution, padding, escape_radius)
-    if path is None:
-        return straight
+    path = find_path(position, goal, ellipses)
+    return straight if path is None else path_result(position, goal, path, lookahead)
+
+
+def straight_result(position: np.ndarray, goal: np.ndarray) -> GuideResult:
+    """Return the guide's answer when it does not engage: the goal itself, straight to it."""
+    return GuideResult(goal, False, np.vstack([position, goal]),
+                       float(np.hypot(*(goal - position))))
+
+
+def straight_is_free(position: np.ndarray, goal: np.ndarray, ellipses: np.ndarray,
+                     resolution: float) -> bool:
+    """Tell whether the guide stays off: no ellipse, or the straight line to the goal is free."""
+    return len(ellipses) == 0 or segment_is_free(position, goal, ellipses, 0.5 * resolution)
+
+
+def path_result(position: np.ndarray, goal: np.ndarray, path: np.ndarray, lookahead: float
+                ) -> GuideResult:
+    """
+    Return the engaged guide's answer for ``path``: the virtual goal towards its carrot.
+
+    The virtual goal lies towards the point ``lookahead`` [m] along the path, as far from the
+    vehicle as the path is long; it is the goal itself when the path is no longer than that.
+    """
     point, length = carrot(path, lookahead)
     heading = point - position
     norm = float(np.hypot(*heading))

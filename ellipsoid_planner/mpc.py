@@ -40,7 +40,8 @@ from ellipsoid_planner.costs import state_cost
 from ellipsoid_planner.detour_guess import detour_guess
 from ellipsoid_planner.ellipse_geometry import (enlarged_semi_axes, grown_track_axes, right_of,
                                                 signed_distance_local)
-from ellipsoid_planner.guide import guide_goal, path_guess, window_goal
+from ellipsoid_planner.guide import path_guess, window_goal
+from ellipsoid_planner.guide_memory import GuideMemory
 from ellipsoid_planner.mpc_plan import Attempt, LastPlan, MpcResult, shift_plan, shift_rows
 from ellipsoid_planner.obstacle_slots import (grow_layout, relevance_order, ROW_FIELDS,
                                               slot_count, violated)
@@ -102,6 +103,10 @@ class MpcPlanner:
         self._detour_until = -np.inf     # [s] detour reward on until then
         self._detour_sign = 1.0          # +1 right of the way to the goal, -1 left
         self._guide_path: np.ndarray | None = None   # (k, 2) [m] when the guide is engaged
+        self.guide = GuideMemory(resolution=cfg.guide_resolution, padding=cfg.guide_padding,
+                                 lookahead=cfg.guide_lookahead, window=cfg.guide_window,
+                                 escape_radius=cfg.guide_escape_radius,
+                                 reuse_solves=cfg.guide_reuse_solves)
         self.reset()
 
     # ------------------------------------------------------------ build once
@@ -265,13 +270,14 @@ class MpcPlanner:
         return np.concatenate([goal, self._side, obs.ravel()]), obs
 
     def _guided_goal(self, state: np.ndarray, goal: np.ndarray,
-                     selected: list[tuple[Track, tuple[float, float, float]]]
+                     selected: list[tuple[Track, tuple[float, float, float]]], rows: np.ndarray
                      ) -> tuple[np.ndarray, bool]:
         """
         Return the goal the NLP tracks: ``goal``, or the guide's virtual goal.
 
         See :mod:`ellipsoid_planner.guide`; the ellipses are the selected ones where they are
-        now, grown by vehicle radius + safety margin + ``guide_margin``.
+        now, grown by vehicle radius + safety margin + ``guide_margin``; a reused path must
+        keep off ``rows``, the NLP's (:mod:`ellipsoid_planner.guide_memory`).
         """
         cfg = self.config
         self._guide_path = None
@@ -281,9 +287,7 @@ class MpcPlanner:
         grown = grown_track_axes(selected, radius, self.config.enlargement)
         ellipses = np.array([(cx, cy, r1, r2, theta)
                              for (_, (cx, cy, theta)), (r1, r2) in zip(selected, grown)])
-        guided = guide_goal(state[0:2], goal, ellipses, resolution=cfg.guide_resolution,
-                            padding=cfg.guide_padding, lookahead=cfg.guide_lookahead,
-                            escape_radius=cfg.guide_escape_radius, window=cfg.guide_window)
+        guided = self.guide.goal(state[0:2], goal, ellipses, keep_out=rows[:, 0:5])
         if guided.engaged:
             self._guide_path = guided.path
         return np.asarray(guided.goal, dtype=float), guided.engaged
@@ -480,9 +484,9 @@ class MpcPlanner:
         if not np.all(np.isfinite(goal)):
             return self._brake(state, start, 'brake: goal out of range')
         selected = self.select_tracks(state, tracks, t_now)
-        goal, engaged = self._guided_goal(state, goal, selected)
-        self._side = self._sideways_reward(state, goal, t_now)
         rows = self._obstacle_rows(selected)
+        goal, engaged = self._guided_goal(state, goal, selected, rows)
+        self._side = self._sideways_reward(state, goal, t_now)
         keys = [track.id for track, _ in selected]
         # after a failure (no previous solution) the rest of the followed plan, if any
         plan_guess = self._plan_guess(state, t_now) if self._previous is None else None

@@ -51,8 +51,16 @@ ARMS.update({f'{base}-{name}': {**ARMS.get(base, {}), 'plan_step_schedule': step
 
 
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
-    """Return ``config`` changed as the arm says (an :data:`ARMS` entry or a solver name)."""
-    return replace(config, **ARMS.get(arm, {'solver': arm}))
+    """
+    Return ``config`` changed as the arm says (an :data:`ARMS` entry or a solver name).
+
+    A suffix ``-reuse-K`` also sets ``guide_reuse_solves: K`` (``ipopt-reuse-5``).
+    """
+    base, _, reuse = arm.partition('-reuse-')
+    changes = dict(ARMS.get(base, {'solver': base}))
+    if reuse:
+        changes['guide_reuse_solves'] = int(reuse)
+    return replace(config, **changes)
 
 
 class _RecordingPlanner(MpcPlanner):
