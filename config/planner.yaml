@@ -96,6 +96,9 @@ planner_node:
     warm_start_shift: zero_force  # the shifted plan ends with a zero-force step (meets the
                                   # dynamics; 'repeat' = before: its last step broke them)
     hessian_approximation: exact
+    jit: false                    # true: the NLP compiled to C (IPOPT ~10 % faster, the same
+                                  # plans, but ~20 s of gcc per NLP at start; design.md §9)
+    jit_compiler: gcc             # no compiler or a failed compile = no jit, never an error
     # --- goal ---
     goal_tolerance: 0.15          # [m]
     goal_speed_tolerance: 0.3     # [m/s]

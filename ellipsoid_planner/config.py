@@ -237,6 +237,13 @@ class PlannerConfig:
         choices=WARM_START_SHIFTS)
     hessian_approximation: str = describe(
         'exact', "IPOPT Hessian: 'exact' or 'limited-memory'", choices=HESSIAN_APPROXIMATIONS)
+    jit: bool = describe(
+        False, "Compile the NLP's functions to C with jit_compiler: IPOPT through casadi's "
+        'nlpsol jit (every planner compiles, ~20 s per NLP on a loaded machine; Map-5 replay '
+        "~10 % off the median solve, the same plans), the SCP's derivatives through "
+        'ellipsoid_planner/compiled.py (cached on disk by source hash: compiled once per NLP '
+        'shape; ~2 % off). No compiler or a failed compile = no jit, never an error')
+    jit_compiler: str = describe('gcc', 'C compiler command of jit', nonempty=True)
     # --- goal ---
     goal_tolerance: float = describe(0.15, 'Goal reached when the position is this close [m]',
                                      above=0.0)

@@ -87,7 +87,8 @@ def enlarged_semi_axes_many(r1: np.ndarray, r2: np.ndarray, radius: float,
     return np.sqrt(minor2[rows, best]), np.sqrt(major2[rows, best])
 
 
-def signed_distance_local(local: np.ndarray, r1, r2) -> np.ndarray:
+def signed_distance_local(local: np.ndarray, r1, r2, steps: int = _BISECTION_STEPS
+                          ) -> np.ndarray:
     """
     Return the exact signed distance of points to an axis-aligned ellipse (< 0 inside).
 
@@ -100,6 +101,7 @@ def signed_distance_local(local: np.ndarray, r1, r2) -> np.ndarray:
     :param local: (..., 2) points in the ellipse frame (x along ``r2``) [m].
     :param r1: semi-axis along local y [m] (scalar or broadcastable to ``local[..., 0]``).
     :param r2: semi-axis along local x [m] (either may be the larger: they are sorted here).
+    :param steps: bisection steps (each halves the root's bracket).
     """
     local = np.asarray(local, dtype=float)
     a = np.asarray(r2, dtype=float)
@@ -108,21 +110,21 @@ def signed_distance_local(local: np.ndarray, r1, r2) -> np.ndarray:
     e0, e1 = np.where(swap, b, a), np.where(swap, a, b)
     y0 = np.abs(np.where(swap, local[..., 1], local[..., 0]))
     y1 = np.abs(np.where(swap, local[..., 0], local[..., 1]))
-    x0, x1 = _closest_first_quadrant(y0, y1, e0, e1)
+    x0, x1 = _closest_first_quadrant(y0, y1, e0, e1, steps)
     distance = np.hypot(x0 - y0, x1 - y1)
     inside = (y0 / e0) ** 2 + (y1 / e1) ** 2 < 1.0
     return np.where(inside, -distance, distance)
 
 
-def _closest_first_quadrant(y0: np.ndarray, y1: np.ndarray, e0: np.ndarray, e1: np.ndarray
-                            ) -> tuple[np.ndarray, np.ndarray]:
+def _closest_first_quadrant(y0: np.ndarray, y1: np.ndarray, e0: np.ndarray, e1: np.ndarray,
+                            steps: int = _BISECTION_STEPS) -> tuple[np.ndarray, np.ndarray]:
     """Return the closest ellipse point to ``(y0, y1) >= 0`` for semi-axes ``e0 >= e1 > 0``."""
     y0, y1, e0, e1 = np.broadcast_arrays(y0, y1, e0, e1)
     z0, z1 = e0 * y0, e1 * y1
     sq0, sq1 = e0 * e0, e1 * e1
     lo = -sq1 + z1
     hi = -sq1 + np.hypot(z0, z1)
-    for _ in range(_BISECTION_STEPS):
+    for _ in range(steps):
         t = 0.5 * (lo + hi)
         f = (z0 / (t + sq0)) ** 2 + (z1 / (t + sq1)) ** 2 - 1.0
         above = f > 0.0

@@ -8,11 +8,12 @@ last path is nearly always still the way. With ``guide_reuse_solves`` k > 0 a pa
 search is used again for up to k following solves when
 
 - the goal (inside the window) is within half a grid cell of the one it was searched for,
-- the vehicle can enter it: the path cell within ``guide_lookahead`` (at least
-  ``guide_escape_radius``) of the vehicle with the least distance + arc length from it to the
-  goal (the search's own start rule restricted to the path's cells, whose arc lengths are their
-  costs to go), reached by a straight segment that is free of the ``keep_out`` ellipses unless
-  it is within ``guide_escape_radius`` (where the search too starts without a check), and
+- the vehicle can enter it: the path cell within ``guide_escape_radius`` of the vehicle with
+  the least distance + arc length from it to the goal (the search's own start rule restricted
+  to the path's cells, whose arc lengths are their costs to go); when none is that near (the
+  MPC does not follow the path exactly: at 8 m/s the vehicle is 0.5-0.8 m off it), the same
+  rule within ``guide_lookahead``, reached by a straight segment free of the ``keep_out``
+  ellipses, and
 - every cell from there on is outside the ``keep_out`` ellipses (the NLP's own, grown by
   vehicle radius + safety margin, not by ``guide_margin``).
 
@@ -97,13 +98,12 @@ class GuideMemory:
                 float(np.hypot(*(goal - self._goal))) > 0.5 * self._resolution:
             return None
         cells = self._path[1:]                  # the grid cells, the goal last
-        reach = max(self._escape_radius, self._lookahead, self._resolution)    # [m]
-        entry = entry_cell(position, cells, reach)
-        if entry is None:
-            return None
-        if float(np.hypot(*(cells[entry] - position))) > self._escape_radius and \
-                not segment_is_free(position, cells[entry], keep_out, 0.5 * self._resolution):
-            return None                         # no straight way onto the path
+        entry = entry_cell(position, cells, max(self._escape_radius, self._resolution))
+        if entry is None:                       # off the path: onto it in a straight line
+            entry = entry_cell(position, cells, max(self._lookahead, self._resolution))
+            if entry is None or not segment_is_free(position, cells[entry], keep_out,
+                                                    0.5 * self._resolution):
+                return None
         if np.any(ellipse_values(cells[entry:-1], keep_out) < 1.0):
             return None                         # a cell of the way is blocked now
         return np.vstack([position, cells[entry:-1], goal])

@@ -23,6 +23,10 @@ import numpy as np
 # (cx, cy, r1, r2, theta, vx, vy, omega): an enlarged ellipse at the present (the NLP's slot
 # columns without ``active``)
 ROW_FIELDS = ('cx', 'cy', 'r1', 'r2', 'theta', 'vx', 'vy', 'omega')
+# Bisection steps of the guess's clearances (the exact distance's default: 48). The clearances
+# only rank the ellipses and meet the 1 m relevance distance: 24 steps (6e-8 of the root's
+# bracket) gave the same order and counts on all 70 Map-5 replay solves, 0.98 -> 0.60 ms each.
+CLEARANCE_BISECTION_STEPS = 24
 
 
 def slot_count(needed: int, counts: Sequence[int], max_slots: int) -> int:
@@ -56,7 +60,8 @@ def guess_clearance(trajectory: np.ndarray, rows: np.ndarray, dt: float) -> np.n
     dx, dy = points[..., 0] - cx, points[..., 1] - cy
     local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=-1)
     with np.errstate(invalid='ignore', divide='ignore'):
-        distance = signed_distance_local(local, rows[:, 2:3], rows[:, 3:4])
+        distance = signed_distance_local(local, rows[:, 2:3], rows[:, 3:4],
+                                         CLEARANCE_BISECTION_STEPS)
     # a point exactly at a centre has no closest boundary point (0 / 0): it is deep inside
     return np.where(np.isnan(distance), -np.inf, distance).min(axis=1)
 

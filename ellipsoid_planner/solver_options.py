@@ -86,5 +86,18 @@ def make_solver(cfg: PlannerConfig, name: str, nlp: dict, warm: bool, n_slots: i
     if cfg.solver == 'scp':
         head = N_STATE * (horizon + 1) + N_INPUT * horizon
         return ScpSolver(name, nlp, order, np.arange(head, head + n_slots * horizon),
-                         {**scp_options(cfg), **extra}, cfg.max_cpu_time, FEASIBILITY_TOL)
-    return ca.nlpsol(name, 'ipopt', nlp, {**ipopt_options(cfg, warm), **extra})
+                         {**scp_options(cfg), **extra}, cfg.max_cpu_time, FEASIBILITY_TOL,
+                         compiler=cfg.jit_compiler if cfg.jit else '')
+    options = {**ipopt_options(cfg, warm), **extra}
+    if cfg.jit:
+        try:
+            return ca.nlpsol(name, 'ipopt', nlp, {**options, **jit_options(cfg)})
+        except RuntimeError:     # no compiler, a compile error: the same NLP uncompiled
+            pass
+    return ca.nlpsol(name, 'ipopt', nlp, options)
+
+
+def jit_options(cfg: PlannerConfig) -> dict:
+    """Return casadi's ``nlpsol`` jit options: ``jit_compiler`` through the shell, -O1."""
+    return {'jit': True, 'compiler': 'shell',
+            'jit_options': {'compiler': cfg.jit_compiler, 'flags': ['-O1'], 'verbose': False}}

@@ -29,6 +29,7 @@ import time
 from typing import Sequence
 
 import casadi as ca
+from ellipsoid_planner.compiled import compiled
 from ellipsoid_planner.solver_fatrop import bound_violation, CPU_CAP, INFEASIBLE, SOLVED
 import numpy as np
 
@@ -61,10 +62,13 @@ class ScpSolver:
     :param max_cpu_time: a solve that takes longer [s] is reported as failed (checked after
         each iteration).
     :param feasibility_tol: largest bound or row violation certified as feasible.
+    :param compiler: a C compiler: the derivative and merit functions are compiled and cached
+        (:func:`ellipsoid_planner.compiled.compiled`); '' = casadi's virtual machine.
     """
 
     def __init__(self, name: str, nlp: dict, order: np.ndarray, slacks: Sequence[int],
-                 options: dict, max_cpu_time: float, feasibility_tol: float):
+                 options: dict, max_cpu_time: float, feasibility_tol: float,
+                 compiler: str = ''):
         self._order = np.asarray(order)
         self._inverse = np.argsort(self._order)
         self._slacks = np.asarray(slacks, dtype=int)
@@ -77,6 +81,9 @@ class ScpSolver:
         self._qp_data = ca.Function(f'{name}_qp_data', [x, nlp['p']], [
             nlp['f'], ca.gradient(nlp['f'], x), nlp['g'], jacobian, hessian])
         self._values = ca.Function(f'{name}_values', [x, nlp['p']], [nlp['g'], nlp['f']])
+        if compiler:
+            self._qp_data = compiled(self._qp_data, compiler)
+            self._values = compiled(self._values, compiler)
         qpsol = options['qpsol']
         self._qp = ca.conic(f'{name}_qp', qpsol,
                             {'h': hessian.sparsity(), 'a': jacobian.sparsity()},

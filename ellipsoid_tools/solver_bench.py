@@ -50,16 +50,25 @@ ARMS.update({f'{base}-{name}': {**ARMS.get(base, {}), 'plan_step_schedule': step
              for base in ('ipopt', 'scp-slots-3-6') for name, steps in SCHEDULES.items()})
 
 
+# arm modifiers ``+name=value`` (or ``+name``): the PlannerConfig field and its type
+MODIFIERS: dict[str, tuple[str, type]] = {'reuse': ('guide_reuse_solves', int),
+                                          'steptol': ('scp_step_tol', float),
+                                          'jit': ('jit', bool)}
+
+
 def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
     """
     Return ``config`` changed as the arm says (an :data:`ARMS` entry or a solver name).
 
-    A suffix ``-reuse-K`` also sets ``guide_reuse_solves: K`` (``ipopt-reuse-5``).
+    Modifiers after ``+`` set more fields (:data:`MODIFIERS`):
+    ``scp-slots-3-6+reuse=5+steptol=1e-2+jit``.
     """
-    base, _, reuse = arm.partition('-reuse-')
+    base, *modifiers = arm.split('+')
     changes = dict(ARMS.get(base, {'solver': base}))
-    if reuse:
-        changes['guide_reuse_solves'] = int(reuse)
+    for modifier in modifiers:
+        name, _, value = modifier.partition('=')
+        field, kind = MODIFIERS[name]
+        changes[field] = kind(value) if value else True
     return replace(config, **changes)
 
 
