@@ -48,7 +48,10 @@ planner_node:
     guide_margin: 0.1             # [m] extra ellipse growth on the grid
     guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
     guide_reuse_solves: 0         # >0: reuse the last guide path for up to this many solves
-                                  # while it stays free (guide_memory.py; design.md §9)
+                                  # while it stays free (guide_memory.py): guide median 2.3 ->
+                                  # 0.7 ms on Map-5, but a longer way is kept after a shorter
+                                  # one opens (Map-1 1.34 -> 2.26 s, seed 1003 3.2 -> 8.1 s
+                                  # with 5): opt-in (design.md §9)
     guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess

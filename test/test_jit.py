@@ -45,6 +45,7 @@ def test_compiled_function_is_bit_identical_and_cached(tmp_path, monkeypatch):
     stamp = libraries[0].stat().st_mtime_ns
     for got, want in zip(first(*_point()), function(*_point())):
         assert_array_equal(np.asarray(got), np.asarray(want))
+
     def no_compile(*args, **kwargs):
         raise AssertionError('compiled again')
 
