@@ -84,7 +84,9 @@ planner_node:
     # --- solver: scp (ellipsoid_planner/solver_scp.py; used only with solver: scp) ---
     scp_qpsol: hpipm              # Riccati interior point; qpoases / osqp were 5-10x slower
     scp_max_iter: 8               # QPs per solve; a capped plan is used only feasible, no slack
-    scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N]
+    scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N];
+                                  # 0.01: one QP fewer at the median (~6 % off the Map-5
+                                  # replay), loops the same but seed 1007 0.045 -> 0.039 m
     scp_proximal_weight: 0.0001   # rho |step|^2: strictly convex QP (1e-2 took 10 QPs, 1e-4 4)
     scp_line_search: 6            # step halvings until the l1 merit decreases (0: full steps
                                   # bounced between the sides of a row, Map-1 replay)
