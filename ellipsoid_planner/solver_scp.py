@@ -122,7 +122,7 @@ class ScpSolver:
             if np.max(np.abs(step), initial=0.0) <= self._options['step_tol']:
                 status = SOLVED
                 break
-        g, f = (np.asarray(value, dtype=float).ravel() for value in self._values(w, p))
+        g, f = (_vector(value) for value in self._values(w, p))
         result = {'x': w[self._inverse], 'lam_x': lam_x[self._inverse], 'lam_g': lam_g,
                   'f': float(f[0])}
         self._stats = {'iter_count': iterations, 'cpu_s': time.process_time() - start,
@@ -141,16 +141,14 @@ class ScpSolver:
         A ``None`` step: the QP failed.
         """
         f, gradient, g, jacobian, hessian = self._qp_data(w, p)
-        g = np.asarray(g, dtype=float).ravel()
-        here = (float(f), np.asarray(gradient, dtype=float).ravel(), g)
+        g = _vector(g)
+        here = (float(f), _vector(gradient), g)
         solution = self._qp(h=hessian, g=gradient, a=jacobian,
                             lba=np.clip(lbg - g, -FAR_BOUND, FAR_BOUND),
                             uba=np.clip(ubg - g, -FAR_BOUND, FAR_BOUND),
                             lbx=np.clip(lbx - w, -FAR_BOUND, FAR_BOUND),
                             ubx=np.clip(ubx - w, -FAR_BOUND, FAR_BOUND))
-        step = np.asarray(solution['x'], dtype=float).ravel()
-        lam_x = np.asarray(solution['lam_x'], dtype=float).ravel()
-        lam_g = np.asarray(solution['lam_a'], dtype=float).ravel()
+        step, lam_x, lam_g = (_vector(solution[key]) for key in ('x', 'lam_x', 'lam_a'))
         if not self._qp.stats().get('success', False) or not np.all(np.isfinite(step)):
             return None, lam_x, lam_g, here
         return step, lam_x, lam_g, here
@@ -162,7 +160,7 @@ class ScpSolver:
 
     def _merit(self, w: np.ndarray, p, lbg, ubg, weight: float) -> float:
         """Return the l1 merit ``f + weight * sum(row violations)`` of ``w``."""
-        g, f = (np.asarray(value, dtype=float).ravel() for value in self._values(w, p))
+        g, f = (_vector(value) for value in self._values(w, p))
         return float(f[0]) + weight * self._row_violation(g, lbg, ubg)
 
     def _step_length(self, w: np.ndarray, step: np.ndarray, p, lbg, ubg,
@@ -205,3 +203,15 @@ class ScpSolver:
                 self._options['unconverged_max_slack']:
             return SLACK_UNCONVERGED
         return status
+
+
+def _vector(value: ca.DM) -> np.ndarray:
+    """
+    Return a casadi column as a flat float array, the same numbers as ``np.asarray``.
+
+    A dense column's nonzeros are its elements, and reading them skips the dense-matrix copy
+    ``np.asarray`` makes (~10 us of ~27 per vector, ~30 vectors per solve).
+    """
+    if value.is_dense() and value.size2() == 1:
+        return np.array(value.nonzeros(), dtype=float)
+    return np.asarray(value, dtype=float).ravel()
