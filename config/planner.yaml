@@ -56,6 +56,11 @@ planner_node:
     guide_lookahead: 1.0          # [m] carrot arc length along the path
     guide_margin: 0.1             # [m] extra ellipse growth on the grid
     guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
+    guide_reuse_solves: 0         # >0: reuse the last guide path for up to this many solves
+                                  # while it stays free (guide_memory.py): guide median 2.3 ->
+                                  # 0.7 ms on Map-5, but a longer way is kept after a shorter
+                                  # one opens (Map-1 1.34 -> 2.26 s, seed 1003 3.2 -> 8.1 s
+                                  # with 5): opt-in (design.md §9)
     guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
@@ -79,7 +84,9 @@ planner_node:
     # --- solver: scp (ellipsoid_planner/solver_scp.py; used only with solver: scp) ---
     scp_qpsol: hpipm              # Riccati interior point; qpoases / osqp were 5-10x slower
     scp_max_iter: 8               # QPs per solve; a capped plan is used only feasible, no slack
-    scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N]
+    scp_step_tol: 0.001           # converged: no variable moves more in a step [m, m/s, N];
+                                  # 0.01: one QP fewer at the median (~6 % off the Map-5
+                                  # replay), loops the same but seed 1007 0.045 -> 0.039 m
     scp_proximal_weight: 0.0001   # rho |step|^2: strictly convex QP (1e-2 took 10 QPs, 1e-4 4)
     scp_line_search: 6            # step halvings until the l1 merit decreases (0: full steps
                                   # bounced between the sides of a row, Map-1 replay)
@@ -94,6 +101,9 @@ planner_node:
     warm_start_shift: zero_force  # the shifted plan ends with a zero-force step (meets the
                                   # dynamics; 'repeat' = before: its last step broke them)
     hessian_approximation: exact
+    jit: false                    # true: the NLP compiled to C (IPOPT ~10 % faster, the same
+                                  # plans, but ~20 s of gcc per NLP at start; design.md §9)
+    jit_compiler: gcc             # no compiler or a failed compile = no jit, never an error
     # --- goal ---
     goal_tolerance: 0.15          # [m]
     goal_speed_tolerance: 0.3     # [m/s]

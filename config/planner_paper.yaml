@@ -43,6 +43,11 @@ planner_node:
     guide_lookahead: 1.0          # [m] carrot arc length along the path
     guide_margin: 0.1             # [m] extra ellipse growth on the grid
     guide_escape_radius: 0.5      # [m] the path may start this far from the vehicle
+    guide_reuse_solves: 0         # >0: reuse the last guide path for up to this many solves
+                                  # while it stays free (guide_memory.py): guide median 2.3 ->
+                                  # 0.7 ms on Map-5, but a longer way is kept after a shorter
+                                  # one opens (Map-1 1.34 -> 2.26 s, seed 1003 3.2 -> 8.1 s
+                                  # with 5): opt-in (design.md §9)
     guide_retry_slack: 0.5        # failed solve or slack above this -> 2nd solve from the path
     # --- IPOPT and warm start ---
     stall_progress: 0.05          # [m] less progress per plan = stalled -> detour guess
@@ -65,6 +70,9 @@ planner_node:
     warm_start: true
     warm_start_shift: zero_force  # the shifted plan ends with a zero-force step
     hessian_approximation: exact
+    jit: false                    # true: the NLP compiled to C (IPOPT ~10 % faster, the same
+                                  # plans, but ~20 s of gcc per NLP at start; design.md §9)
+    jit_compiler: gcc             # no compiler or a failed compile = no jit, never an error
     # --- goal ---
     goal_tolerance: 0.15          # [m]
     goal_speed_tolerance: 0.3     # [m/s]

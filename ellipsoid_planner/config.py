@@ -165,6 +165,11 @@ class PlannerConfig:
     guide_escape_radius: float = describe(
         0.5, 'The guide path may start this far from the vehicle (the vehicle can stand inside '
         'a grown ellipse) [m]', above=0.0)
+    guide_reuse_solves: int = describe(
+        0, 'A guide path found by a grid search is used again for up to this many following '
+        'solves while the goal stays, a path cell is within guide_escape_radius of the vehicle '
+        'and every cell on from there is still free (ellipsoid_planner/guide_memory.py); 0 = '
+        'search every solve', low=0)
     guide_retry_slack: float = describe(
         0.5, 'When the guide is engaged and a solve fails or its largest slack exceeds this, '
         'a second solve starts cold from the guide path and the cheaper usable plan is kept',
@@ -232,6 +237,13 @@ class PlannerConfig:
         choices=WARM_START_SHIFTS)
     hessian_approximation: str = describe(
         'exact', "IPOPT Hessian: 'exact' or 'limited-memory'", choices=HESSIAN_APPROXIMATIONS)
+    jit: bool = describe(
+        False, "Compile the NLP's functions to C with jit_compiler: IPOPT through casadi's "
+        'nlpsol jit (every planner compiles, ~20 s per NLP on a loaded machine; Map-5 replay '
+        "~10 % off the median solve, the same plans), the SCP's derivatives through "
+        'ellipsoid_planner/compiled.py (cached on disk by source hash: compiled once per NLP '
+        'shape; ~2 % off). No compiler or a failed compile = no jit, never an error')
+    jit_compiler: str = describe('gcc', 'C compiler command of jit', nonempty=True)
     # --- goal ---
     goal_tolerance: float = describe(0.15, 'Goal reached when the position is this close [m]',
                                      above=0.0)
