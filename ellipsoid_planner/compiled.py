@@ -34,11 +34,13 @@ def compiled(function: ca.Function, compiler: str = 'gcc', cache_dir: str = DEFA
     :param compiler: the C compiler command (``gcc``, ``cc``, a path).
     :param cache_dir: where the libraries are kept (``~`` expanded; created when missing).
     """
-    try:
-        library = _library(function, compiler, Path(cache_dir).expanduser())
-        return ca.external(function.name(), str(library))
-    except (OSError, RuntimeError, subprocess.SubprocessError):
-        return function
+    for fresh in (False, True):     # a cached library that does not load is built anew
+        try:
+            library = _library(function, compiler, Path(cache_dir).expanduser(), fresh)
+            return ca.external(function.name(), str(library))
+        except (OSError, RuntimeError, subprocess.SubprocessError):
+            continue
+    return function
 
 
 def source_code(function: ca.Function) -> str:
@@ -48,12 +50,18 @@ def source_code(function: ca.Function) -> str:
     return generator.dump()
 
 
-def _library(function: ca.Function, compiler: str, cache_dir: Path) -> Path:
-    """Return the cached library of ``function``, compiling it first when it is not there."""
+def _library(function: ca.Function, compiler: str, cache_dir: Path, fresh: bool = False
+             ) -> Path:
+    """
+    Return the cached library of ``function``, compiling it first when it is not there.
+
+    ``fresh``: compile even when a library is cached (a truncated or corrupt one, which
+    passes ``exists()`` but does not load, is replaced instead of disabling jit for good).
+    """
     source = source_code(function)
     key = hashlib.sha256('\n'.join([source, compiler, *FLAGS, ca.__version__]).encode())
     library = cache_dir / f'{function.name()}_{key.hexdigest()[:20]}.so'
-    if library.exists():
+    if library.exists() and not fresh:
         return library
     cache_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache_dir) as scratch:

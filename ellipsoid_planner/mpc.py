@@ -200,9 +200,10 @@ class MpcPlanner:
 
     # ------------------------------------------------------------ state
     def reset(self) -> None:
-        """Forget the previous solution (the next solve starts cold) and the last plan."""
+        """Forget the last solution (the next solve starts cold), plan and guide path."""
         self._previous: dict | None = None
         self.last_plan: LastPlan | None = None
+        self.guide.reset()
 
     def brake_command(self, state: np.ndarray) -> np.ndarray:
         """Return the safe brake force [N] for ``state`` (see :func:`brake_command`)."""

@@ -21,11 +21,11 @@ the parts' medians need not add up to the total's).
 from __future__ import annotations
 
 import argparse
-import time
 
 from ellipsoid_planner.config import PlannerConfig
 from ellipsoid_planner.mpc import MpcPlanner
 from ellipsoid_planner.solver_scp import ScpSolver
+from ellipsoid_tools.perception_profile import StageTimer
 from ellipsoid_tools.solver_bench import arm_config, record_solves
 import numpy as np
 
@@ -33,50 +33,32 @@ PARTS = ('total', 'guide', 'select', 'nlp', 'evals', 'qp', 'other', 'runs')
 _IPOPT_EVALS = ('nlp_f', 'nlp_g', 'nlp_grad_f', 'nlp_jac_g', 'nlp_grad', 'nlp_hess_l')
 
 
-class _Clock:
-    """Per-solve sums of CPU time [s] by part, and the solver calls."""
-
-    def __init__(self):
-        self.solve: dict[str, float] = {}
-
-    def add(self, part: str, seconds: float) -> None:
-        """Add ``seconds`` to ``part`` of the present solve."""
-        self.solve[part] = self.solve.get(part, 0.0) + seconds
-
-
-def _timed(clock: _Clock, part: str, function):
-    """Return ``function`` wrapped to add its CPU time to ``part``."""
-    def wrapper(*args, **kwargs):
-        start = time.process_time()
-        try:
-            return function(*args, **kwargs)
-        finally:
-            clock.add(part, time.process_time() - start)
-    return wrapper
+def _add(clock: StageTimer, part: str, amount: float) -> None:
+    """Add ``amount`` (ms, or a count for ``runs``) to ``part`` of the present solve."""
+    clock.frame[part] = clock.frame.get(part, 0.0) + amount
 
 
 class _TimedSolver:
     """A solver proxy: its calls count as ``nlp`` and IPOPT's evaluation times as ``evals``."""
 
-    def __init__(self, solver, clock: _Clock):
+    def __init__(self, solver, clock: StageTimer):
         self._solver, self._clock = solver, clock
+        self._call = clock.wrap('nlp', solver)
         if isinstance(solver, ScpSolver):
-            solver._qp_data = _timed(clock, 'evals', solver._qp_data)
-            solver._values = _timed(clock, 'evals', solver._values)
+            solver._qp_data = clock.wrap('evals', solver._qp_data)
+            solver._values = clock.wrap('evals', solver._values)
             solver._qp = _TimedQp(solver._qp, clock)
 
     def __call__(self, **kwargs):
         """Run the solver; count the call."""
-        self._clock.add('runs', 1.0)
-        start = time.process_time()
+        _add(self._clock, 'runs', 1.0)
         try:
-            return self._solver(**kwargs)
+            return self._call(**kwargs)
         finally:
-            self._clock.add('nlp', time.process_time() - start)
             if not isinstance(self._solver, ScpSolver):
                 stats = self._solver.stats()
-                self._clock.add('evals', sum(stats.get(f't_proc_{name}', 0.0)
-                                             for name in _IPOPT_EVALS))
+                _add(self._clock, 'evals', 1e3 * sum(stats.get(f't_proc_{name}', 0.0)
+                                                     for name in _IPOPT_EVALS))
 
     def stats(self) -> dict:
         """Return the solver's statistics."""
@@ -86,8 +68,8 @@ class _TimedSolver:
 class _TimedQp:
     """A casadi conic proxy whose calls count as ``qp``."""
 
-    def __init__(self, qp, clock: _Clock):
-        self._qp, self._call = qp, _timed(clock, 'qp', qp)
+    def __init__(self, qp, clock: StageTimer):
+        self._qp, self._call = qp, clock.wrap('qp', qp)
 
     def __call__(self, **kwargs):
         """Solve the QP."""
@@ -98,11 +80,11 @@ class _TimedQp:
         return self._qp.stats()
 
 
-def instrument(planner: MpcPlanner) -> _Clock:
-    """Wrap ``planner``'s guide, selection and solvers with CPU timers; return the clock."""
-    clock = _Clock()
-    planner._guided_goal = _timed(clock, 'guide', planner._guided_goal)
-    planner.select_tracks = _timed(clock, 'select', planner.select_tracks)
+def instrument(planner: MpcPlanner) -> StageTimer:
+    """Wrap ``planner``'s guide, selection and solvers with CPU timers [ms]; return the clock."""
+    clock = StageTimer('cpu')
+    planner._guided_goal = clock.wrap('guide', planner._guided_goal)
+    planner.select_tracks = clock.wrap('select', planner.select_tracks)
     planner._solvers = {count: tuple(None if solver is None else _TimedSolver(solver, clock)
                                      for solver in pair)
                         for count, pair in planner._solvers.items()}
@@ -117,16 +99,13 @@ def profile(calls: list[tuple], configs: dict[str, PlannerConfig]) -> dict[str, 
     for state, goal, tracks, t_now in calls:
         for name, planner in planners.items():
             clock = clocks[name]
-            clock.solve = {}
-            start = time.process_time()
-            planner.solve(state, goal, tracks, t_now)
-            clock.add('total', time.process_time() - start)
-            parts = clock.solve
+            clock.frame = {}
+            clock.wrap('total', planner.solve)(state, goal, tracks, t_now)
+            parts = clock.frame
             parts['other'] = parts['total'] - sum(parts.get(key, 0.0)
                                                   for key in ('guide', 'select', 'nlp'))
             for part in PARTS:
-                scale = 1.0 if part == 'runs' else 1e3
-                rows[name][part].append(scale * parts.get(part, 0.0))
+                rows[name][part].append(parts.get(part, 0.0))
     return {name: {part: np.array(values) for part, values in row.items()}
             for name, row in rows.items()}
 

@@ -68,7 +68,10 @@ def arm_config(config: PlannerConfig, arm: str) -> PlannerConfig:
     for modifier in modifiers:
         name, _, value = modifier.partition('=')
         field, kind = MODIFIERS[name]
-        changes[field] = kind(value) if value else True
+        if kind is bool:    # '+jit', '+jit=1'; '+jit=0' / 'false' / 'off' switch it off
+            changes[field] = value.lower() not in ('0', 'false', 'no', 'off')
+        else:
+            changes[field] = kind(value) if value else True
     return replace(config, **changes)
 
 
