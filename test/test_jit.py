@@ -57,6 +57,20 @@ def test_compiled_function_is_bit_identical_and_cached(tmp_path, monkeypatch):
     assert_array_equal(np.asarray(again(*_point())[0]), np.asarray(function(*_point())[0]))
 
 
+@pytest.mark.skipif(shutil.which('gcc') is None, reason='needs gcc')
+def test_a_corrupt_cached_library_is_rebuilt(tmp_path):
+    function = _function()
+    compiled(function, 'gcc', str(tmp_path / 'good'))
+    name = next((tmp_path / 'good').glob('*.so')).name
+    broken = tmp_path / 'broken'
+    broken.mkdir()
+    (broken / name).write_bytes(b'truncated')      # passes exists(), does not load
+    rebuilt = compiled(function, 'gcc', str(broken))
+    assert rebuilt is not function                  # jit is not off for good
+    assert (broken / name).stat().st_size > len(b'truncated')
+    assert_array_equal(np.asarray(rebuilt(*_point())[0]), np.asarray(function(*_point())[0]))
+
+
 def _small(**fields) -> PlannerConfig:
     return replace(PlannerConfig(), horizon=5, max_ellipses=1, **fields)
 
