@@ -83,6 +83,19 @@ class AssociationConfig:
                     "track's velocity variance, the value kept: the next registration sets "
                     "it), 'zero' (also the value set to zero) or 'keep' (unchanged)",
         choices=REACQUIRE_VELOCITY)
+    absorb_min_share: float = describe(
+        0.0, "motion_source 'points': a measurement the assignment left over that has at "
+             "least this share of its points near the carried last points of a track matched "
+             "this frame (and lies in the same segment as that track's measurement, when the "
+             "pipeline segments) is a piece of that track's object the clustering cut off: "
+             "its points join the track's measurement (one covering ellipse, "
+             'ellipsoid_perception/absorption.py) instead of starting a new track; 0 = off',
+        low=0.0, high=1.0)
+    absorb_max_growth_m: float = describe(
+        0.5, 'absorb_min_share: a piece is absorbed only if the covering ellipse of the '
+             "joined points exceeds neither of the track's last semi-axes by more than this "
+             '[m]: the piece lies where the track already was, so its ellipse barely grows '
+             '(a larger one would cover space the track never held)', low=0.0, high=10.0)
 
 
 def shared_costs(cost: np.ndarray, overlap: np.ndarray, fit: np.ndarray | None,

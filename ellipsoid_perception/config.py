@@ -13,6 +13,7 @@ from pathlib import Path
 from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
 from ellipsoid_perception.association import AssociationConfig
 from ellipsoid_perception.registration_noise import RegistrationFitConfig
+from ellipsoid_perception.track_continuation import ContinuationConfig
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')
@@ -216,6 +217,7 @@ class SegmentationConfig:
     merge_across_segments: bool = describe(
         False, 'Let the refinement (Alg. 1) merge ellipses of different segments; False = it '
         'merges only within a segment, so no merged ellipse bridges a gap either')
+    continuation: ContinuationConfig = field(default_factory=ContinuationConfig)
 
 
 @dataclass

@@ -248,7 +248,8 @@ class EllipsoidPerception:
             evidence = self._observe_beams(sensor_origin, float(stamp))
             tick = time.perf_counter()
             if self._point_sets is not None:
-                tracks = self._tracker.update(ellipses, float(stamp), self._point_sets)
+                tracks = self._tracker.update(ellipses, float(stamp), self._point_sets,
+                                              **self._segment_argument())
             else:
                 tracks = self._tracker.update(ellipses, float(stamp))
             if evidence is not None:
@@ -342,6 +343,7 @@ class EllipsoidPerception:
             points_xy, self.config.max_points)
         self.last_points = points
         self._point_sets = [] if self._want_point_sets else None
+        self._ellipse_segments: list[int] | None = None    # segment of each ellipse
         if points.shape[0] == 0:
             return []
 
@@ -378,6 +380,8 @@ class EllipsoidPerception:
             stats.n_unions_reused = cache.hits - hits_before
             cache.next_frame()
         ellipses = []
+        self._ellipse_segments = None if segment_of is None else [
+            int(segment_of[group[0]]) for group in refined.groups]
         for ellipse, group in zip(refined.ellipses, refined.groups):
             if len(group) > 1:   # single clusters are covered by mvee already
                 ellipse, grown = _grow_to_cover(
@@ -391,6 +395,18 @@ class EllipsoidPerception:
         stats.n_ellipses = len(ellipses)
         stats.refinement_ms = (time.perf_counter() - tick) * 1e3
         return ellipses
+
+    def _segment_argument(self) -> dict:
+        """
+        Return the tracker's ``segments`` keyword: each ellipse's segment, when it uses them.
+
+        Only for ``tracker.association.absorb_min_share`` (the pieces it joins are of one
+        segment), so a tracker without the keyword is still driven as before.
+        """
+        association = getattr(self.config.tracker, 'association', None)
+        if getattr(association, 'absorb_min_share', 0.0) <= 0.0:
+            return {}
+        return {'segments': self._ellipse_segments}
 
     def _segmented_labels(self, points: np.ndarray, sensor_xy: np.ndarray | None,
                           stamp: float | None = None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -415,7 +431,7 @@ class EllipsoidPerception:
         predict = getattr(self._tracker, 'predicted_ellipses', None)  # a TrackerLike may lack it
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
             segments, tips = track_groups_and_tips(
-                points, segments, predict(stamp, config.track_min_age), config)
+                points, segments, predict(stamp, config.track_min_age), config, sensor)
         segments, tips = stray_tips(points, segments, tips, config, sensor)
         labels = np.zeros_like(segments)
         base = np.flatnonzero(~tips)

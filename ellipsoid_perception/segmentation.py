@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from ellipsoid_common.ellipse import Ellipse, ellipse_level
 from ellipsoid_perception.config import SegmentationConfig
+from ellipsoid_perception.track_continuation import continuation_owners
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -206,7 +207,8 @@ def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellip
 
 
 def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: list[Ellipse],
-                          config: SegmentationConfig) -> tuple[np.ndarray, np.ndarray]:
+                          config: SegmentationConfig, sensor_xy: np.ndarray | None = None
+                          ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the segments with the pieces of one tracked object joined, and a per-point tip mask.
 
@@ -220,9 +222,14 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     a tiny segment inside no grown ellipse but within reach of a compact track joins it too
     (:func:`_tip_owners`), and the points of every tiny segment in a group are the mask's
     True ones: the caller gives them the cluster of the group's nearest other point, so the
-    mixture never makes them a cluster (and a track) of their own.
+    mixture never makes them a cluster (and a track) of their own. With
+    ``continuation.max_gap_m`` (and ``sensor_xy``) a segment of no track that continues a thin
+    track's line past an occluder's shadow joins it the same way, its points tips too
+    (:func:`~ellipsoid_perception.track_continuation.continuation_owners`).
 
     :param predicted: the tracks' ellipses carried to this frame's stamp.
+    :param sensor_xy: ``(2,)`` sensor position [m], for the shadow test (None: no
+        continuations).
     :returns: contiguous group labels ``(n,)`` and the tip mask ``(n,)``.
     """
     no_tips = np.zeros(segments.shape, dtype=bool)
@@ -243,9 +250,25 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
         owner = np.where(reached, tip_owner, owner)
         owned |= reached
         tips = owned & (sizes <= config.tip_max_points)
+    continued = _continuations(points, segments, ~owned, predicted, sensor_xy, config)
+    owner = np.where(continued >= 0, continued, owner)
+    owned |= continued >= 0
+    tips |= continued >= 0
     group = np.where(owned, owner, len(predicted) + np.arange(count))
     groups = np.unique(group, return_inverse=True)[1].reshape(-1)[segments].astype(np.int64)
     return groups, tips[segments]
+
+
+def _continuations(points: np.ndarray, segments: np.ndarray, candidates: np.ndarray,
+                   predicted: list[Ellipse], sensor_xy: np.ndarray | None,
+                   config: SegmentationConfig) -> np.ndarray:
+    """Return the thin track each candidate segment continues past a shadow, or -1."""
+    if config.continuation.max_gap_m <= 0.0 or sensor_xy is None:
+        return np.full(candidates.size, -1, dtype=np.int64)
+    sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
+    return continuation_owners(points, segments, candidates, predicted, sensor_xy,
+                               beam_spacing_rad(points, sensor_xy, config),
+                               config.continuation)
 
 
 def _inside_grown(points: np.ndarray, predicted: list[Ellipse], margin_m: float) -> np.ndarray:

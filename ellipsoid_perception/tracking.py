@@ -50,6 +50,7 @@ import math
 
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
+from ellipsoid_perception.absorption import absorb_pieces
 from ellipsoid_perception.association import (contested, gated_assignment, keeps_static,
                                               point_fit, point_overlap, reacquired,
                                               restart_velocity, shared_costs)
@@ -126,7 +127,8 @@ class Tracker:
 
     # ---- the frame step --------------------------------------------------------------------
     def update(self, ellipses: list[Ellipse], stamp: float,
-               point_sets: list[np.ndarray] | None = None) -> list[Track]:
+               point_sets: list[np.ndarray] | None = None,
+               segments: list[int] | None = None) -> list[Track]:
         """
         Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
 
@@ -134,6 +136,8 @@ class Tracker:
         :param stamp: source stamp [s]; only differences matter.
         :param point_sets: the (n, 2) points each ellipse covers [m]; used (and needed) by
             ``motion_source='points'``, ignored otherwise.
+        :param segments: the segment of each ellipse (the pieces ``association.absorb_*``
+            joins are of one segment; None: any).
         """
         stamp = float(stamp)
         if self._stamp is not None:
@@ -153,8 +157,12 @@ class Tracker:
             point_sets = [None] * len(measurements)
         self._now = stamp
         pairs, overlap = self._match(measurements, point_sets)
+        measurements, point_sets, absorbed = absorb_pieces(
+            measurements, point_sets, pairs, overlap,
+            {m: (self._tracks[t].r1, self._tracks[t].r2) for t, m in pairs}, segments,
+            self.config.association)
         matched_tracks = {t for t, _ in pairs}
-        matched_meas = {m for _, m in pairs}
+        matched_meas = {m for _, m in pairs} | absorbed
         for track in self._tracks:
             track.seen_now = False
         self._reset_reacquired([self._tracks[t] for t, _ in pairs])
