@@ -85,7 +85,7 @@ class AssociationConfig:
         choices=REACQUIRE_VELOCITY)
     absorb_min_share: float = describe(
         0.0, "motion_source 'points': a measurement the assignment left over that has at "
-             "least this share of its points near the carried last points of a track matched "
+             'least this share of its points near the carried last points of a track matched '
              "this frame (and lies in the same segment as that track's measurement, when the "
              "pipeline segments) is a piece of that track's object the clustering cut off: "
              "its points join the track's measurement (one covering ellipse, "

@@ -80,8 +80,8 @@ def continuation_owners(points: np.ndarray, segments: np.ndarray, candidates: np
         return owner
     sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
     offsets = points - sensor_xy
-    returns = _Returns(np.arctan2(offsets[:, 1], offsets[:, 0]), np.linalg.norm(offsets, axis=1),
-                     _BEARING_SHARE * spacing_rad)
+    returns = _Returns(np.arctan2(offsets[:, 1], offsets[:, 0]),
+                       np.linalg.norm(offsets, axis=1), _BEARING_SHARE * spacing_rad)
     for segment in np.flatnonzero(candidates):
         piece = points[segments == segment]
         gaps = [_gap_along(piece, predicted[k], config) for k in thin]
