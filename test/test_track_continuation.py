@@ -50,14 +50,15 @@ def lidar_config(max_gap_m: float, absorb_min_share: float = 0.0) -> PerceptionC
     return dataclasses.replace(config, segmentation=segmentation, tracker=tracker)
 
 
-def run_scene(config: PerceptionConfig, scene, seed: int) -> tuple[dict, int]:
+def run_scene(config: PerceptionConfig, scene, seed: int, frames: int = FRAMES
+              ) -> tuple[dict, int]:
     """Return each object's track ids over the frames and how many tracks held two objects."""
     perception = EllipsoidPerception(config)
     lidar = Lidar(LidarConfig(beams=360, range_noise_std_m=0.01))
     rng = np.random.default_rng(seed)
     ids: dict[int, set[int]] = {}
     glued = 0
-    for k in range(FRAMES):
+    for k in range(frames):
         stamp = k / RATE_HZ
         scan = lidar.scan([0.0, 0.0], scene(stamp), rng)
         tracks = perception.update(scan.points, stamp, sensor_origin=[0.0, 0.0])
@@ -90,6 +91,30 @@ def test_a_person_walking_a_quarter_metre_before_a_wall_stays_a_separate_track(s
     assert glued == 0
     assert len(ids[WALKER]) == 1
     assert -1 not in ids             # every ellipse is on an object
+
+
+def turning_plus(omega_rps: float = 0.3):
+    """Return a scene: a plus of two 2 m bars centred 3 m ahead, turning at ``omega_rps``."""
+    def scene(t: float) -> list[tuple[int, np.ndarray]]:
+        bars = []
+        for angle in (omega_rps * t, omega_rps * t + np.pi / 2):
+            c, s = np.cos(angle), np.sin(angle)
+            bars.append((WALL, box(0.0, 0.0, 2.0, 0.1) @ np.array([[c, s], [-s, c]])
+                         + [0.0, 3.0]))
+        return bars
+    return scene
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_a_turning_plus_keeps_its_two_ids_while_its_arms_hide_each_other(seed):
+    # The near bar hides the middle of the far one: the mixture cuts that bar in two, and
+    # the half its track did not take is absorbed (its points are on the track's last ones).
+    frames = 15
+    ids, _ = run_scene(lidar_config(max_gap_m=3.0, absorb_min_share=0.5), turning_plus(),
+                           seed, frames)
+    assert len(ids[WALL]) == 2
+    without, _ = run_scene(lidar_config(max_gap_m=3.0), turning_plus(), seed, frames)
+    assert len(without[WALL]) >= 3
 
 
 def wall_track() -> Ellipse:
