@@ -111,7 +111,7 @@ def test_a_turning_plus_keeps_its_two_ids_while_its_arms_hide_each_other(seed):
     # the half its track did not take is absorbed (its points are on the track's last ones).
     frames = 15
     ids, _ = run_scene(lidar_config(max_gap_m=3.0, absorb_min_share=0.5), turning_plus(),
-                         seed, frames)
+                       seed, frames)
     assert len(ids[WALL]) == 2
     without, _ = run_scene(lidar_config(max_gap_m=3.0), turning_plus(), seed, frames)
     assert len(without[WALL]) >= 3
