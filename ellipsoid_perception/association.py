@@ -3,7 +3,7 @@ Association and track-management rules of a laser's tracks (issue 16), beside th
 
 :class:`~ellipsoid_perception.tracking.Tracker` matches each frame's ellipses to its tracks one
 to one; with ``motion_source='points'`` a measurement lying on a track's last points (their
-``overlap``) matches it at a cost that falls to zero as the overlap grows. Three rules refine that,
+``overlap``) matches it at a cost that falls to zero as the overlap grows. Four rules refine that,
 all off by default (``config/perception.yaml`` unchanged), measured on ``bench tracking``:
 
 - **Point fit** (``fit_weight``): when several tracks' points hold ALL of a measurement's
@@ -31,6 +31,12 @@ all off by default (``config/perception.yaml`` unchanged), measured on ``bench t
   id beside its still coasting track (``tracking_switches``, sim maps at 5 Hz: 11 of 24
   switches had such a track). The re-identified track's velocity restarts
   (``reacquire_velocity``): its prediction missed, so its velocity is no evidence.
+- **Absorbed pieces** (``absorb_min_share``, ``absorb_max_growth_m``): a measurement left
+  over that lies on the carried points of a track matched this frame, in the same segment, is
+  a piece of that track's object the clustering cut off (the far bar of a plus cut in two by
+  the near one): its points join that track's measurement instead of starting a track
+  (:mod:`ellipsoid_perception.absorption`, which does the joining; the rule's fields are here
+  as the config imports this module).
 """
 from __future__ import annotations
 
