@@ -84,6 +84,15 @@ perception_node:
       # merges stay within a segment too (true measured: ids / part 20 Hz maps 1.72 -> 1.61,
       # random 1.81 -> 1.72, but then a merge may bridge the gap kept open before a wall)
       merge_across_segments: false
+      # A segment of no track on the major axis of a thin track (a wall, a bar: r1 <= 0.2 m),
+      # past the end of its predicted ellipse by at most max_gap_m, with no beam seeing through
+      # the gap (a passing obstacle's shadow), is a piece of that track and joins its cluster
+      # (ellipsoid_perception/track_continuation.py): a wall cut by a passer-by showed its far
+      # piece outside the track's ellipse and away from its last points, a new id each time
+      # (test/test_track_continuation.py). Measured with tracker.association.absorb_min_share
+      # below (docs/design.md section 9, "Pieces joined").
+      continuation:
+        max_gap_m: 3.0
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:
@@ -169,8 +178,17 @@ perception_node:
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
       reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
                                     # its velocity afresh (it may be on another obstacle now)
-      # tracker.association (fit_weight, static_coast_s: ellipsoid_perception/association.py)
-      # stays off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
+      # A measurement the assignment left over with half or more of its points on the carried
+      # last points of a track matched this frame, in the same segment, is a piece the mixture
+      # cut off that track's object (the far bar of a plus cut in two by the near one): its
+      # points join the track's measurement, one covering ellipse no more than 0.5 m larger
+      # in either semi-axis than the track's, instead of a new track
+      # (ellipsoid_perception/absorption.py). MEASURED_ABSORB
+      association:
+        absorb_min_share: 0.5
+        absorb_max_growth_m: 0.5
+      # The other tracker.association rules (fit_weight, static_coast_s)
+      # stay off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
       # per 100 frames random 0.96 -> 0.95 / 2.76 -> 2.71 (20 / 5 Hz), maps unchanged; most
       # switches are new pieces of an object the segmentation cut (docs/design.md section 9).
       # Its re-identification (reacquire_speed_mps 1.5, reacquire_max_extra 0.6,
