@@ -14,8 +14,8 @@ which becomes the covering ellipse of both (Khachiyan, so every point stays cove
 track starts. Two guards keep an absorption from gluing two objects:
 
 - the piece must be in the same segment as the track's measurement (the pipeline passes each
-  ellipse's segment): the range-adaptive segmentation never joins a person to the wall behind
-  it, so neither does this;
+  ellipse's segment; an unsegmented frame absorbs nothing): the range-adaptive segmentation
+  never joins a person to the wall behind it, so neither does this;
 - the covering ellipse may exceed neither of the track's last semi-axes by more than
   ``absorb_max_growth_m``: the joined points are where the track already was.
 
@@ -39,16 +39,18 @@ def piece_owners(overlap: np.ndarray, pairs: list[tuple[int, int]],
     Return, per left-over measurement that is a piece of a matched track, the main measurement.
 
     A left-over measurement ``m`` belongs to the matched track ``t`` it shares the largest
-    overlap with, if that overlap is at least ``min_share`` and (``segments`` given) ``m``
-    lies in the segment of the measurement ``t`` matched.
+    overlap with, if that overlap is at least ``min_share`` and ``m`` lies in the segment of
+    the measurement ``t`` matched. Without segments nothing is absorbed: an unsegmented
+    frame's ellipses may already bridge two objects (closed-loop Map-5 in lidar sensing,
+    unsegmented, collided with the absorption on).
 
     :param overlap: (T, M) share of each measurement's points near each track's carried
         points.
     :param pairs: the assignment's (track row, measurement) pairs.
-    :param segments: the segment of each measurement (None: no segment guard).
+    :param segments: the segment of each measurement (None: not segmented, none joins).
     :returns: ``{piece measurement: measurement of its track}``.
     """
-    if min_share <= 0.0 or not pairs or overlap is None:
+    if min_share <= 0.0 or not pairs or overlap is None or segments is None:
         return {}
     rows = np.array([t for t, _ in pairs])
     mains = np.array([m for _, m in pairs])
@@ -56,8 +58,7 @@ def piece_owners(overlap: np.ndarray, pairs: list[tuple[int, int]],
     owners: dict[int, int] = {}
     for piece in left:
         shares = overlap[rows, piece].copy()
-        if segments is not None:
-            shares[[segments[m] != segments[piece] for m in mains]] = 0.0
+        shares[[segments[m] != segments[piece] for m in mains]] = 0.0
         best = int(np.argmax(shares))
         if shares[best] >= min_share:
             owners[int(piece)] = int(mains[best])

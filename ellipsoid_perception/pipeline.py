@@ -430,8 +430,10 @@ class EllipsoidPerception:
         tips = np.zeros(segments.shape, dtype=bool)
         predict = getattr(self._tracker, 'predicted_ellipses', None)  # a TrackerLike may lack it
         if config.track_margin_m > 0.0 and stamp is not None and callable(predict):
+            speeds = getattr(self._tracker, 'track_speeds', None)
             segments, tips = track_groups_and_tips(
-                points, segments, predict(stamp, config.track_min_age), config, sensor)
+                points, segments, predict(stamp, config.track_min_age), config, sensor,
+                speeds(config.track_min_age) if callable(speeds) else None)
         segments, tips = stray_tips(points, segments, tips, config, sensor)
         labels = np.zeros_like(segments)
         base = np.flatnonzero(~tips)

@@ -207,7 +207,8 @@ def track_groups(points: np.ndarray, segments: np.ndarray, predicted: list[Ellip
 
 
 def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: list[Ellipse],
-                          config: SegmentationConfig, sensor_xy: np.ndarray | None = None
+                          config: SegmentationConfig, sensor_xy: np.ndarray | None = None,
+                          speeds_mps: np.ndarray | None = None
                           ) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the segments with the pieces of one tracked object joined, and a per-point tip mask.
@@ -230,6 +231,7 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
     :param predicted: the tracks' ellipses carried to this frame's stamp.
     :param sensor_xy: ``(2,)`` sensor position [m], for the shadow test (None: no
         continuations).
+    :param speeds_mps: each predicted track's speed [m/s], for the continuations (None: any).
     :returns: contiguous group labels ``(n,)`` and the tip mask ``(n,)``.
     """
     no_tips = np.zeros(segments.shape, dtype=bool)
@@ -250,7 +252,8 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
         owner = np.where(reached, tip_owner, owner)
         owned |= reached
         tips = owned & (sizes <= config.tip_max_points)
-    continued = _continuations(points, segments, ~owned, predicted, sensor_xy, config)
+    continued = _continuations(points, segments, ~owned, predicted, sensor_xy, config,
+                               speeds_mps)
     owner = np.where(continued >= 0, continued, owner)
     owned |= continued >= 0
     tips |= continued >= 0
@@ -261,14 +264,14 @@ def track_groups_and_tips(points: np.ndarray, segments: np.ndarray, predicted: l
 
 def _continuations(points: np.ndarray, segments: np.ndarray, candidates: np.ndarray,
                    predicted: list[Ellipse], sensor_xy: np.ndarray | None,
-                   config: SegmentationConfig) -> np.ndarray:
+                   config: SegmentationConfig, speeds_mps: np.ndarray | None) -> np.ndarray:
     """Return the thin track each candidate segment continues past a shadow, or -1."""
     if config.continuation.max_gap_m <= 0.0 or sensor_xy is None:
         return np.full(candidates.size, -1, dtype=np.int64)
     sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
     return continuation_owners(points, segments, candidates, predicted, sensor_xy,
                                beam_spacing_rad(points, sensor_xy, config),
-                               config.continuation)
+                               config.continuation, speeds_mps)
 
 
 def _inside_grown(points: np.ndarray, predicted: list[Ellipse], margin_m: float) -> np.ndarray:

@@ -10,8 +10,9 @@ reaches it, and it started a new track: an id switch (``extra-piece`` in ``pytho
 ellipsoid_tools.tracking_switches``). The same happens to an arm of a rotating plus behind its
 other arm.
 
-A segment that no track owns is a *continuation* of a thin track (``r1 <=
-max_track_r1_m``, ``r2 >= 3 r1``) when
+A segment that no track owns is a *continuation* of a thin slow track (``r1 <=
+max_track_r1_m``, ``r2 >= 3 r1``, slower than ``max_track_speed_mps``: a moving or turning
+bar's predicted line is not where its pieces are) when
 
 - every one of its points lies within ``r1 + line_tolerance_m`` of the track's major axis
   (the same line, not a person 0.25 m in front of the wall: that is farther than 0.1 m),
@@ -54,6 +55,10 @@ class ContinuationConfig:
     max_track_r1_m: float = describe(
         0.2, 'max_gap_m: only a track with a minor semi-axis of at most this [m] (and r2 >= 3 '
              'r1) is thin enough to continue along its line', above=0.0, high=5.0)
+    max_track_speed_mps: float = describe(
+        0.5, 'max_gap_m: only a track slower than this [m/s] continues (a wall, a parked '
+             "object): a moving or turning bar's predicted line is not where its pieces are",
+        above=0.0, high=100.0)
     line_tolerance_m: float = describe(
         0.1, "max_gap_m: a continuation's points are within the track's r1 + this [m] of its "
              'major axis (a person 0.25 m before a wall is not on it)', above=0.0, high=1.0)
@@ -61,7 +66,8 @@ class ContinuationConfig:
 
 def continuation_owners(points: np.ndarray, segments: np.ndarray, candidates: np.ndarray,
                         predicted: list[Ellipse], sensor_xy: np.ndarray | None,
-                        spacing_rad: float, config: ContinuationConfig) -> np.ndarray:
+                        spacing_rad: float, config: ContinuationConfig,
+                        speeds_mps: np.ndarray | None = None) -> np.ndarray:
     """
     Return the track (index into ``predicted``) each candidate segment continues, or -1.
 
@@ -71,11 +77,14 @@ def continuation_owners(points: np.ndarray, segments: np.ndarray, candidates: np
     :param predicted: the tracks' ellipses carried to this frame.
     :param sensor_xy: ``(2,)`` sensor position [m] (None: nothing is a continuation).
     :param spacing_rad: the angle between beams [rad].
+    :param speeds_mps: each predicted track's speed [m/s] (None: all count as slow).
     """
     count = candidates.size
     owner = np.full(count, -1, dtype=np.int64)
+    slow = np.ones(len(predicted), dtype=bool) if speeds_mps is None else \
+        np.asarray(speeds_mps) <= config.max_track_speed_mps
     thin = [k for k, e in enumerate(predicted)
-            if e.r1 <= config.max_track_r1_m and e.r2 >= _ELONGATION * e.r1]
+            if slow[k] and e.r1 <= config.max_track_r1_m and e.r2 >= _ELONGATION * e.r1]
     if config.max_gap_m <= 0.0 or sensor_xy is None or not thin or not candidates.any():
         return owner
     sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)

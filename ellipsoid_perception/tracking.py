@@ -226,6 +226,11 @@ class Tracker:
                                track.r2, wrap_angle_pi(float(x[2] + x[5] * dt))))
         return out
 
+    def track_speeds(self, min_age: int = 1) -> np.ndarray:
+        """Return the filtered speed [m/s] of the tracks ``predicted_ellipses`` returns."""
+        return np.array([math.hypot(t.kf.x[3], t.kf.x[4]) for t in self._tracks
+                         if t.age >= min_age], dtype=float)
+
     # ---- steps -----------------------------------------------------------------------------
     def _keeps(self, track: _TrackState) -> bool:
         """

@@ -153,7 +153,7 @@ def test_a_piece_on_the_line_behind_a_shadow_continues_the_track_but_not_across_
 
 def test_a_left_over_piece_on_a_matched_tracks_points_joins_only_within_its_segment():
     overlap = np.array([[0.9, 0.8, 0.0]])          # track 0 matched measurement 0
-    assert piece_owners(overlap, [(0, 0)], None, 0.5) == {1: 0}
+    assert piece_owners(overlap, [(0, 0)], None, 0.5) == {}        # not segmented
     assert piece_owners(overlap, [(0, 0)], [0, 0, 1], 0.5) == {1: 0}
     assert piece_owners(overlap, [(0, 0)], [0, 1, 1], 0.5) == {}   # a beam gap between
     assert piece_owners(overlap, [(0, 0)], None, 0.0) == {}        # off
@@ -166,7 +166,7 @@ def test_an_absorbed_piece_is_covered_and_a_piece_that_grows_the_track_is_not_ab
     config = AssociationConfig(absorb_min_share=0.5, absorb_max_growth_m=0.5)
     measurements = [(0.0, 3.0, 0.05, 1.0, 0.0), (1.25, 3.0, 0.05, 0.15, 0.0)]
     out, sets, absorbed = absorb_pieces(measurements, [main, piece], [(0, 0)],
-                                        np.array([[1.0, 1.0]]), {0: (0.05, 1.0)}, None, config)
+                                        np.array([[1.0, 1.0]]), {0: (0.05, 1.0)}, [0, 0], config)
     assert absorbed == {1}
     cx, cy, r1, r2, theta = out[0]
     level = Ellipse(cx, cy, r1, r2, theta)
@@ -174,5 +174,5 @@ def test_an_absorbed_piece_is_covered_and_a_piece_that_grows_the_track_is_not_ab
     assert sets[0].shape[0] == 25 and r2 <= 1.5
     out, _, absorbed = absorb_pieces([measurements[0], (2.3, 3.0, 0.05, 0.3, 0.0)],
                                      [main, far], [(0, 0)], np.array([[1.0, 1.0]]),
-                                     {0: (0.05, 1.0)}, None, config)
+                                     {0: (0.05, 1.0)}, [0, 0], config)
     assert absorbed == set() and out[0] == measurements[0]
