@@ -40,7 +40,8 @@ an obstacle already tracked is published once matched that many frames. A track 
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
 prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit tie-break,
 longer coast of static tracks, re-identification of left-over tracks within a gate growing with
-their unseen time) is :mod:`ellipsoid_perception.association`.
+their unseen time) is :mod:`ellipsoid_perception.association`; its absorbed pieces (a left-over
+piece on a matched track's points joins that measurement) :mod:`ellipsoid_perception.absorption`.
 """
 from __future__ import annotations
 
