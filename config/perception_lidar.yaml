@@ -93,6 +93,8 @@ perception_node:
       # below (docs/design.md section 9, "Pieces joined").
       continuation:
         max_gap_m: 3.0
+        max_track_speed_mps: 0.5    # only slow tracks: a turning bar's predicted line is off
+                                    # (without: maps 5 Hz v RMSE 0.83 -> 1.04 m/s)
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:
@@ -183,7 +185,13 @@ perception_node:
       # cut off that track's object (the far bar of a plus cut in two by the near one): its
       # points join the track's measurement, one covering ellipse no more than 0.5 m larger
       # in either semi-axis than the track's, instead of a new track
-      # (ellipsoid_perception/absorption.py). MEASURED_ABSORB
+      # (ellipsoid_perception/absorption.py). With segmentation.continuation above, bench
+      # tracking (5 maps + 30 random + Neato bag, the file before beside this one in one run),
+      # before -> after, switches / part / 100 frames 20 Hz maps 1.04 -> 0.79, random 0.79 ->
+      # 0.54; 5 Hz maps 3.95 -> 3.62, random 2.17 -> 1.41; ids / part 2.00 -> 1.79, 1.78 ->
+      # 1.49, 1.96 -> 1.89, 1.53 -> 1.33; v RMSE 0.92 -> 0.76, 0.58 -> 0.60, 0.83 -> 0.85, 0.58
+      # -> 0.56 m/s; coverage 100 %, static p90 within 0.01 m/s; Neato person 1 id, 100 %, both
+      # paths (docs/results_tracking_pieces.md, docs/design.md section 9).
       association:
         absorb_min_share: 0.5
         absorb_max_growth_m: 0.5
