@@ -138,7 +138,7 @@ class Tracker:
         :param point_sets: the (n, 2) points each ellipse covers [m]; used (and needed) by
             ``motion_source='points'``, ignored otherwise.
         :param segments: the segment of each ellipse (the pieces ``association.absorb_*``
-            joins are of one segment; None: any).
+            joins are of one segment; None: nothing is absorbed).
         """
         stamp = float(stamp)
         if self._stamp is not None:
