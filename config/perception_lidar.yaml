@@ -84,6 +84,17 @@ perception_node:
       # merges stay within a segment too (true measured: ids / part 20 Hz maps 1.72 -> 1.61,
       # random 1.81 -> 1.72, but then a merge may bridge the gap kept open before a wall)
       merge_across_segments: false
+      # A segment of no track on the major axis of a thin track (a wall, a bar: r1 <= 0.2 m),
+      # past the end of its predicted ellipse by at most max_gap_m, with no beam seeing through
+      # the gap (a passing obstacle's shadow), is a piece of that track and joins its cluster
+      # (ellipsoid_perception/track_continuation.py): a wall cut by a passer-by showed its far
+      # piece outside the track's ellipse and away from its last points, a new id each time
+      # (test/test_track_continuation.py). Measured with tracker.association.absorb_min_share
+      # below (docs/design.md section 9, "Pieces joined").
+      continuation:
+        max_gap_m: 3.0
+        max_track_speed_mps: 0.5    # only slow tracks: a turning bar's predicted line is off
+                                    # (without: maps 5 Hz v RMSE 0.83 -> 1.04 m/s)
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
     refinement:
@@ -169,8 +180,23 @@ perception_node:
       max_coast_s: 1.0              # [s] an unseen track is kept this long (not 3 frames)
       reacquire_missed: 4           # ... and, matched again after > 3 frames unseen, starts
                                     # its velocity afresh (it may be on another obstacle now)
-      # tracker.association (fit_weight, static_coast_s: ellipsoid_perception/association.py)
-      # stays off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
+      # A measurement the assignment left over with half or more of its points on the carried
+      # last points of a track matched this frame, in the same segment, is a piece the mixture
+      # cut off that track's object (the far bar of a plus cut in two by the near one): its
+      # points join the track's measurement, one covering ellipse no more than 0.5 m larger
+      # in either semi-axis than the track's, instead of a new track
+      # (ellipsoid_perception/absorption.py). With segmentation.continuation above, bench
+      # tracking (5 maps + 30 random + Neato bag, the file before beside this one in one run),
+      # before -> after, switches / part / 100 frames 20 Hz maps 1.04 -> 0.79, random 0.79 ->
+      # 0.54; 5 Hz maps 3.95 -> 3.62, random 2.17 -> 1.41; ids / part 2.00 -> 1.79, 1.78 ->
+      # 1.49, 1.96 -> 1.89, 1.53 -> 1.33; v RMSE 0.92 -> 0.76, 0.58 -> 0.60, 0.83 -> 0.85, 0.58
+      # -> 0.56 m/s; coverage 100 %, static p90 within 0.01 m/s; Neato person 1 id, 100 %, both
+      # paths (docs/results_tracking_pieces.md, docs/design.md section 9).
+      association:
+        absorb_min_share: 0.5
+        absorb_max_growth_m: 0.5
+      # The other tracker.association rules (fit_weight, static_coast_s)
+      # stay off: with both on (bench tracking, 5 maps + 30 random, one run) switches per part
       # per 100 frames random 0.96 -> 0.95 / 2.76 -> 2.71 (20 / 5 Hz), maps unchanged; most
       # switches are new pieces of an object the segmentation cut (docs/design.md section 9).
       # Its re-identification (reacquire_speed_mps 1.5, reacquire_max_extra 0.6,

@@ -40,7 +40,8 @@ an obstacle already tracked is published once matched that many frames. A track 
 ``moving_prior_speed`` has the registration's unobservable directions pulled toward its
 prediction rather than rest (:meth:`Tracker._weak_prior`). ``association`` (point-fit tie-break,
 longer coast of static tracks, re-identification of left-over tracks within a gate growing with
-their unseen time) is :mod:`ellipsoid_perception.association`.
+their unseen time) is :mod:`ellipsoid_perception.association`; its absorbed pieces (a left-over
+piece on a matched track's points joins that measurement) :mod:`ellipsoid_perception.absorption`.
 """
 from __future__ import annotations
 
@@ -50,6 +51,7 @@ import math
 
 from ellipsoid_common.ellipse import wrap_angle_pi
 from ellipsoid_common.track import Track
+from ellipsoid_perception.absorption import absorb_pieces
 from ellipsoid_perception.association import (contested, gated_assignment, keeps_static,
                                               point_fit, point_overlap, reacquired,
                                               restart_velocity, shared_costs)
@@ -126,7 +128,8 @@ class Tracker:
 
     # ---- the frame step --------------------------------------------------------------------
     def update(self, ellipses: list[Ellipse], stamp: float,
-               point_sets: list[np.ndarray] | None = None) -> list[Track]:
+               point_sets: list[np.ndarray] | None = None,
+               segments: list[int] | None = None) -> list[Track]:
         """
         Match ``ellipses`` seen at ``stamp`` [s] to the tracks and return the tracks.
 
@@ -134,6 +137,8 @@ class Tracker:
         :param stamp: source stamp [s]; only differences matter.
         :param point_sets: the (n, 2) points each ellipse covers [m]; used (and needed) by
             ``motion_source='points'``, ignored otherwise.
+        :param segments: the segment of each ellipse (the pieces ``association.absorb_*``
+            joins are of one segment; None: nothing is absorbed).
         """
         stamp = float(stamp)
         if self._stamp is not None:
@@ -153,8 +158,12 @@ class Tracker:
             point_sets = [None] * len(measurements)
         self._now = stamp
         pairs, overlap = self._match(measurements, point_sets)
+        measurements, point_sets, absorbed = absorb_pieces(
+            measurements, point_sets, pairs, overlap,
+            {m: (self._tracks[t].r1, self._tracks[t].r2) for t, m in pairs}, segments,
+            self.config.association)
         matched_tracks = {t for t, _ in pairs}
-        matched_meas = {m for _, m in pairs}
+        matched_meas = {m for _, m in pairs} | absorbed
         for track in self._tracks:
             track.seen_now = False
         self._reset_reacquired([self._tracks[t] for t, _ in pairs])
@@ -217,6 +226,11 @@ class Tracker:
             out.append(Ellipse(float(x[0] + x[3] * dt), float(x[1] + x[4] * dt), track.r1,
                                track.r2, wrap_angle_pi(float(x[2] + x[5] * dt))))
         return out
+
+    def track_speeds(self, min_age: int = 1) -> np.ndarray:
+        """Return the filtered speed [m/s] of the tracks ``predicted_ellipses`` returns."""
+        return np.array([math.hypot(t.kf.x[3], t.kf.x[4]) for t in self._tracks
+                         if t.age >= min_age], dtype=float)
 
     # ---- steps -----------------------------------------------------------------------------
     def _keeps(self, track: _TrackState) -> bool:
