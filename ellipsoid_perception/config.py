@@ -242,6 +242,8 @@ class MveeConfig:
         'with rank-one updates of the inverse, cover); the same ellipses as the per-cluster '
         'code up to rounding. False = per-cluster preparation and Khachiyan recomputing the '
         'scatter each iteration (the reference)')
+    per_set: bool = describe(False, 'Vectorised Khachiyan set by set in Python floats (each '
+                             'stops on its own; ~3x faster, rounding-level differences)')
 
 
 @dataclass

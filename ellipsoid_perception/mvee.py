@@ -29,6 +29,7 @@ from ellipsoid_common.ellipse import Ellipse, ellipse_level
 from ellipsoid_perception.config import MveeConfig
 from ellipsoid_perception.hull import hull_rows, hull_vertices
 from ellipsoid_perception.khachiyan import khachiyan_batch, khachiyan_rank_one
+from ellipsoid_perception.khachiyan_sets import khachiyan_sets
 from ellipsoid_perception.numpy_direct import einsum
 import numpy as np
 
@@ -301,8 +302,9 @@ def _fit_khachiyan(white: np.ndarray, which: np.ndarray, n_sets: int, config: Mv
     """
     px, py, counts = _padded(white, which, n_sets)
     try:
-        centres, shapes = khachiyan_rank_one(px, py, counts, config.tolerance,
-                                             config.max_iter, config.variant)
+        solve = khachiyan_sets if config.per_set else khachiyan_rank_one
+        centres, shapes = solve(px, py, counts, config.tolerance, config.max_iter,
+                                config.variant)
         return centres, shapes, np.ones(n_sets, dtype=bool)
     except (np.linalg.LinAlgError, FloatingPointError):
         centres, shapes = np.zeros((n_sets, 2)), np.ones((n_sets, 3))
