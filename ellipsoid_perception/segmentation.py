@@ -28,6 +28,7 @@ _NOISE_SIGMAS = 3.0 * np.sqrt(2.0)
 _SMALLEST_SPACING_RAD = np.radians(0.01)   # floor of an estimated beam spacing
 _NEIGHBOURS = 10                           # candidate links per point (nearest neighbours)
 _CONTAINS_TOL = 1e-9                       # Ellipse.contains' default slack on the level
+_ANY = np.logical_or.reduce                # ndarray.any() without its wrapper
 
 
 def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
@@ -49,7 +50,20 @@ def beam_spacing_rad(points: np.ndarray, sensor_xy: np.ndarray,
     steps = steps[steps > 0.0]
     if steps.size == 0:
         return _SMALLEST_SPACING_RAD
-    return max(float(np.median(steps)), _SMALLEST_SPACING_RAD)
+    return max(_median(steps), _SMALLEST_SPACING_RAD)
+
+
+def _median(values: np.ndarray) -> float:
+    """
+    Return ``np.median`` of finite ``values`` (1-D, not empty), without its wrapper (~40 us).
+
+    The same partition and, for an even count, the same mean of the two middle values.
+    """
+    half = values.size // 2
+    if values.size % 2:
+        return float(np.partition(values, half)[half])
+    middle = np.partition(values, (half - 1, half))
+    return float((middle[half - 1] + middle[half]) / 2.0)
 
 
 def allowed_gaps(ranges_m: np.ndarray, spacing_rad: float, config: SegmentationConfig
@@ -162,13 +176,16 @@ def _components(n: int, pairs: np.ndarray) -> np.ndarray:
         np.minimum.at(hooked, label[b], low)
         while True:                      # pointer jumping to the roots
             jumped = hooked[hooked]
-            if np.array_equal(jumped, hooked):
+            if not _ANY(jumped != hooked):   # np.array_equal without its wrapper
                 break
             hooked = jumped
-        if np.array_equal(hooked, label):
+        if not _ANY(hooked != label):
             break
         label = hooked
-    return np.unique(label, return_inverse=True)[1].reshape(-1).astype(np.int64)
+    # Every label is now a root (label[r] == r), so numbering the roots in increasing order
+    # is np.unique's inverse (~0.1 ms a call here) in two vector operations.
+    roots = label == np.arange(n)
+    return (np.cumsum(roots) - 1)[label].astype(np.int64)
 
 
 def segment_extents(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
