@@ -22,8 +22,10 @@ from scipy.spatial import cKDTree
 
 # Query points x indexed points up to which every pair is compared (above: the k-d tree).
 # Brute force was cheaper up to ~10^4 pairs (a k-d tree built once and queried 4 times, as in a
-# registration, against 4 brute-force queries); the default stays below.
-BRUTE_FORCE_PAIRS = 8192
+# registration, against 4 brute-force queries); on recorded laser registrations (issue 16,
+# 1385 best_motion calls, 13 % of whose pairings went to the tree at 8192) 20000 took ~4 % off
+# the registration time with the same motions, bitwise; above it the tree's log n wins.
+BRUTE_FORCE_PAIRS = 20000
 # k nearest by k argmin rounds where k times this is below the points (else one full sort;
 # measured: 5 of 40 points about even, 5 of 90 ~6x cheaper by rounds).
 _ROUNDS_PER_SORT = 8
