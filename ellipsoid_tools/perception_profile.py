@@ -9,7 +9,8 @@ the real bag (``--bag scan cloud``), and replays them through
 
 - the median / p95 of the time per frame of the front end's ``process`` (the core's
   ``update`` and the front end's few checks; ``--clock cpu``, the default, counts this
-  process's CPU time, ``wall`` what ``bench tracking`` times) and a per-stage table (each
+  process's CPU time, ``wall`` what ``bench tracking`` times), per sequence and pooled per
+  ``bench tracking`` row ('sim maps, 20 Hz', ...), and a per-stage table (each
   stage's function wrapped with a timer: segmentation, clustering, fitting, free-space
   splits, refinement, beams' evidence, tracking and its parts);
 - with ``--profile``, a second replay under cProfile: the top functions by tottime and cumtime;
@@ -226,6 +227,27 @@ def profile_text(frames_by_name: dict[str, list], config: PerceptionConfig, top:
 
 # ------------------------------------------------------------------------------ outputs
 
+def bench_row(name: str) -> str:
+    """Return the ``bench tracking`` row a sequence name falls in ('sim maps, 20 Hz', ...)."""
+    if name.startswith('bag-'):
+        return f'real bag, {name[4:]}'
+    scenario, _, rate = name.partition('@')
+    group = 'random' if scenario.startswith('random-') else 'maps'
+    return f'sim {group}, {rate[:-2]} Hz'
+
+
+def row_table(ms_by_name: dict[str, list[float]]) -> str:
+    """Return the markdown table of median / p95 [ms per frame] pooled per bench row."""
+    pooled: dict[str, list[float]] = {}
+    for name, ms in ms_by_name.items():
+        pooled.setdefault(bench_row(name), []).extend(ms)
+    lines = ['| row | frames | median ms | p95 ms |', '| --- | ---: | ---: | ---: |']
+    for row, ms in pooled.items():
+        lines.append(f'| {row} | {len(ms)} | {np.median(ms):.2f} | '
+                     f'{np.percentile(ms, 95):.2f} |')
+    return '\n'.join(lines)
+
+
 def largest_difference(ours: dict[str, list], theirs: dict[str, list]) -> tuple[float, str]:
     """Return the largest |difference| between two runs' track rows and where (inf: shapes)."""
     worst, where = 0.0, ''
@@ -279,16 +301,17 @@ def main(argv: list[str] | None = None) -> int:
     config = PerceptionConfig.from_yaml(args.config)
     frames_by_name = load_frames(args)
     timer = StageTimer(args.clock)
-    tracks, totals = {}, []
+    tracks, totals, ms_by_name = {}, [], {}
     with stages_timed(timer):
         for name, frames in frames_by_name.items():
             rows, ms = replay(frames, config, timer)
-            tracks[name] = rows
+            tracks[name], ms_by_name[name] = rows, ms
             totals.extend(ms)
             print(f'{name}: {len(frames)} frames, median {np.median(ms):.2f} ms, '
                   f'p95 {np.percentile(ms, 95):.2f} ms')
     print(f'\nall {len(totals)} frames: median {np.median(totals):.2f} ms, '
           f'p95 {np.percentile(totals, 95):.2f} ms ({args.clock} time, stage timers on)\n')
+    print(row_table(ms_by_name) + '\n')
     print(stage_table(timer.rows))
     if args.profile:
         print('\n' + profile_text(frames_by_name, config, args.top))

@@ -15,6 +15,7 @@ from ellipsoid_perception.config import (MveeConfig, PerceptionConfig, Refinemen
 from ellipsoid_perception.geometry import (covered_mask, Ellipse, max_level_on, max_levels_on,
                                            volume_ratio_matrix, volume_ratio_upper_bounds)
 from ellipsoid_perception.khachiyan import khachiyan_batch, khachiyan_rank_one
+from ellipsoid_perception.khachiyan_sets import khachiyan_sets
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_perception.refinement import refine_groups, union_ellipse, union_ellipses
@@ -57,8 +58,10 @@ def assert_same_ellipse(fast: Ellipse, slow: Ellipse, rel: float) -> None:
 
 # ---------------------------------------------------------------------- MVEE
 @pytest.mark.parametrize('options', [{}, {'variant': 'plain'}, {'hull_directions': 0},
-                                     {'on_hull': False, 'variant': 'plain'}],
-                         ids=['default', 'plain', 'qhull', 'all-points'])
+                                     {'on_hull': False, 'variant': 'plain'}, {'per_set': True},
+                                     {'per_set': True, 'variant': 'plain'}],
+                         ids=['default', 'plain', 'qhull', 'all-points', 'per-set',
+                              'per-set-plain'])
 def test_vectorised_mvee_matches_per_cluster(options):
     rng = np.random.default_rng(21)
     for _ in range(12):
@@ -90,6 +93,33 @@ def test_rank_one_khachiyan_matches_the_recomputing_one(variant):
             np.testing.assert_allclose(centres[k], centre, atol=1e-9)
             np.testing.assert_allclose(shapes[k], [shape[0, 0], shape[0, 1], shape[1, 1]],
                                        rtol=1e-7, atol=1e-9)
+
+
+@pytest.mark.parametrize('variant', ['away-steps', 'plain'])
+def test_per_set_khachiyan_matches_the_lock_step(variant):
+    # Sets of very different sizes and shapes, so they stop at very different iterations
+    # (the lock-step carries the stopped ones along; the per-set loop drops them).
+    rng = np.random.default_rng(17)
+    sets = [rng.normal(size=(int(rng.integers(3, 40)), 2)) * rng.uniform(0.05, 5.0, 2)
+            for _ in range(11)]
+    width = max(len(s) for s in sets)
+    px = np.array([np.r_[s[:, 0], np.full(width - len(s), s[0, 0])] for s in sets])
+    py = np.array([np.r_[s[:, 1], np.full(width - len(s), s[0, 1])] for s in sets])
+    counts = np.array([len(s) for s in sets])
+    for tol in (0.05, 1e-4):   # 1e-4 runs past the periodic exact refresh
+        lock_centres, lock_shapes = khachiyan_rank_one(px, py, counts, tol, 5000, variant)
+        centres, shapes = khachiyan_sets(px, py, counts, tol, 5000, variant)
+        np.testing.assert_allclose(centres, lock_centres, rtol=0.0, atol=1e-9)
+        np.testing.assert_allclose(shapes, lock_shapes, rtol=1e-9, atol=1e-9)
+
+
+def test_per_set_khachiyan_raises_on_collinear_points_as_the_lock_step():
+    line = np.arange(5.0)
+    px, py, counts = line[None, :], 2.0 * line[None, :], np.array([5])
+    with pytest.raises(np.linalg.LinAlgError):
+        khachiyan_rank_one(px, py, counts, 0.05, 100, 'away-steps')
+    with pytest.raises(np.linalg.LinAlgError):
+        khachiyan_sets(px, py, counts, 0.05, 100, 'away-steps')
 
 
 # ---------------------------------------------------------------------- refinement

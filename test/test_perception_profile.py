@@ -48,3 +48,15 @@ def test_the_same_frames_give_the_same_tracks_and_a_change_is_found() -> None:
     assert gap == np.float64(1e-6) or abs(gap - 1e-6) < 1e-12
     assert where == 'a frame 2'
     assert perception_profile.largest_difference(first, {'a': moved['a'][:2]})[0] == np.inf
+
+
+def test_sequences_pool_into_the_bench_rows() -> None:
+    assert perception_profile.bench_row('map-5@20Hz') == 'sim maps, 20 Hz'
+    assert perception_profile.bench_row('random-11@5Hz') == 'sim random, 5 Hz'
+    assert perception_profile.bench_row('bag-scan') == 'real bag, scan'
+    table = perception_profile.row_table({'map-2@20Hz': [1.0, 2.0], 'map-5@20Hz': [30.0],
+                                          'random-0@20Hz': [4.0]})
+    lines = table.splitlines()
+    assert len(lines) == 4                                      # header, rule, two rows
+    assert lines[2] == '| sim maps, 20 Hz | 3 | 2.00 | 27.20 |'  # pooled: median of 1, 2, 30
+    assert lines[3].startswith('| sim random, 20 Hz | 1 | 4.00 |')
