@@ -86,6 +86,13 @@ perception_node:
       merge_across_segments: false
     mvee:
       tolerance: 0.05               # Table I Khachiyan tolerance
+      # Khachiyan set by set in Python floats (ellipsoid_perception/khachiyan_sets.py): a laser
+      # frame has ~5 clusters of ~9 hull points, where the lock-step's ~55 numpy calls per
+      # iteration were the time and a cluster done early still rode along; the same iterates,
+      # sums in another order (ellipses within ~4e-15). Khachiyan 1.0 -> 0.3 ms per frame;
+      # bench tracking (5 maps + 12 random + the Neato bag, off beside on in one run): every
+      # quality column the same; docs/design.md section 11.
+      per_set: true
     refinement:
       merge_threshold: 0.6          # Table I r_ell_threshold
       # Free space of this frame's beams (sensor to 5 cm before each return) inside an

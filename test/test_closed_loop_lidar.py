@@ -39,11 +39,15 @@ LIDAR = PerceptionConfig.from_yaml(CONFIG / 'perception_lidar.yaml')
 # The shipped lidar file without segments (with it seed 1010 hits a corner seen late).
 UNSEGMENTED = dataclasses.replace(
     LIDAR, segmentation=dataclasses.replace(LIDAR.segmentation, enabled=False))
+# The perception of that time also fitted with the lock-step Khachiyan (mvee.per_set off): the
+# per-set one's rounding-level differences (~1e-15) grow over this unstable episode into
+# another path, on which no ellipse bridges and the rule-off run does not collide.
 BRIDGING = dataclasses.replace(
     UNSEGMENTED, refinement=dataclasses.replace(LIDAR.refinement, free_space_depth_m=0.0,
                                                 free_space_split_depth_m=0.0),
     tracker=dataclasses.replace(UNSEGMENTED.tracker, displacement_measurement=False,
-                                registration_min_pairs=0))
+                                registration_min_pairs=0),
+    mvee=dataclasses.replace(LIDAR.mvee, per_set=False))
 
 
 def _map5_lidar(rules: PlannerNodeConfig, max_frames: int = 0):
