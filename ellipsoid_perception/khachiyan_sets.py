@@ -17,10 +17,14 @@ from __future__ import annotations
 import math
 
 from ellipsoid_perception.khachiyan import _check_variant, _DIM, _lifted_distances, \
-    _REFRESH_EVERY
+    _REFRESH_EVERY, khachiyan_rank_one
 import numpy as np
 
 _LIFTED = _DIM + 1.0        # d + 1: the lifted dimension
+# Sets with more points than this run in the lock-step instead: a Python step is linear in
+# the points, ~3x faster than the lock-step's at 9 points, even at ~30 (5 sets, CPU time),
+# 2x slower at 100 and 5x at 300. With mvee.on_hull a set has at most hull_directions (32).
+PER_SET_MAX_POINTS = 32
 
 
 def _exact(xs: list[float], ys: list[float], weights: list[float]
@@ -151,11 +155,29 @@ def khachiyan_sets(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: floa
 
     The same arguments (padded (C, n) coordinates, counts) and results (centres (C, 2), the
     (xx, xy, yy) of ``M``); the centre and shape are read off the final weights by the same
-    ``_lifted_distances``.
+    ``_lifted_distances``. Sets of more than :data:`PER_SET_MAX_POINTS` points go to the
+    lock-step (all points of big clusters, ``mvee.on_hull`` off).
 
     :raises numpy.linalg.LinAlgError: if a scatter matrix is (or becomes) singular.
     """
     _check_variant(variant)
+    small = counts <= PER_SET_MAX_POINTS
+    if not small.all():       # the big sets in the lock-step (set by set is slower there)
+        centres, shapes = np.empty((counts.size, 2)), np.empty((counts.size, 3))
+        big, width = ~small, int(counts[~small].max())
+        centres[big], shapes[big] = khachiyan_rank_one(px[big, :width], py[big, :width],
+                                                       counts[big], tol, max_iter, variant)
+        if small.any():
+            width = int(counts[small].max())
+            centres[small], shapes[small] = _per_set(px[small, :width], py[small, :width],
+                                                     counts[small], tol, max_iter, variant)
+        return centres, shapes
+    return _per_set(px, py, counts, tol, max_iter, variant)
+
+
+def _per_set(px: np.ndarray, py: np.ndarray, counts: np.ndarray, tol: float, max_iter: int,
+             variant: str) -> tuple[np.ndarray, np.ndarray]:
+    """Return :func:`khachiyan_sets`' answer with every set run alone on floats."""
     away = variant == 'away-steps'
     weights = np.zeros(px.shape)
     for row, (xs, ys, count) in enumerate(zip(px.tolist(), py.tolist(), counts.tolist())):

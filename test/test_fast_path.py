@@ -15,7 +15,7 @@ from ellipsoid_perception.config import (MveeConfig, PerceptionConfig, Refinemen
 from ellipsoid_perception.geometry import (covered_mask, Ellipse, max_level_on, max_levels_on,
                                            volume_ratio_matrix, volume_ratio_upper_bounds)
 from ellipsoid_perception.khachiyan import khachiyan_batch, khachiyan_rank_one
-from ellipsoid_perception.khachiyan_sets import khachiyan_sets
+from ellipsoid_perception.khachiyan_sets import khachiyan_sets, PER_SET_MAX_POINTS
 from ellipsoid_perception.mvee import mvee_many
 from ellipsoid_perception.pipeline import EllipsoidPerception
 from ellipsoid_perception.refinement import refine_groups, union_ellipse, union_ellipses
@@ -102,6 +102,7 @@ def test_per_set_khachiyan_matches_the_lock_step(variant):
     rng = np.random.default_rng(17)
     sets = [rng.normal(size=(int(rng.integers(3, 40)), 2)) * rng.uniform(0.05, 5.0, 2)
             for _ in range(11)]
+    assert min(map(len, sets)) <= PER_SET_MAX_POINTS < max(map(len, sets))   # both paths
     width = max(len(s) for s in sets)
     px = np.array([np.r_[s[:, 0], np.full(width - len(s), s[0, 0])] for s in sets])
     py = np.array([np.r_[s[:, 1], np.full(width - len(s), s[0, 1])] for s in sets])
