@@ -40,14 +40,82 @@ from dataclasses import dataclass, replace
 import math
 from typing import Protocol, Sequence
 
+from ellipsoid_common.config_io import describe
 from ellipsoid_common.ellipse import ellipse_level
 from ellipsoid_common.track import Track
-from ellipsoid_perception.config import EvidenceConfig
 import numpy as np
 
 _STEP_PER_CELL = 0.75       # beam samples per cell side (< 1: no cell skipped along a beam)
 _SCROLL_SHARE = 0.125       # recentre when the sensor is this share of the extent off centre
 _INSIDE_LEVEL = 1.0 + 1e-9  # a point belongs to a track when its level is <= this
+
+
+@dataclass
+class EvidenceConfig:
+    """
+    Static/dynamic evidence from the beams: an occupancy grid in the fixed frame.
+
+    Each frame carves the cells from the sensor origin to each hit (free) and marks the hit
+    cell (occupied); see :mod:`ellipsoid_perception.occupancy`. A track whose points lie on
+    cells occupied without a break for ``static_after_s`` is reported static (velocity zero).
+    Needs the sensor origin per frame; without it (or disabled) nothing changes.
+    """
+
+    enabled: bool = describe(
+        False, 'Keep an occupancy grid along the beams and report tracks on long-occupied '
+        'cells as static (vx = vy = 0, small covariance, the static column 1); needs the '
+        'sensor origin per frame (a laser: the frame pose)')
+    cell_m: float = describe(0.1, 'Grid cell side [m]', above=0.0, high=1.0)
+    extent_m: float = describe(
+        24.0, 'Side of the square grid kept around the sensor [m] (it scrolls with the '
+        'robot; hits beyond it give no evidence)', above=0.0, high=200.0)
+    hit_log_odds: float = describe(0.85, 'Log-odds added to a hit cell per frame', above=0.0)
+    free_log_odds: float = describe(0.4, 'Log-odds taken from a carved cell per frame',
+                                    above=0.0)
+    log_odds_max: float = describe(3.5, 'Upper clamp of a cell log-odds', above=0.0)
+    log_odds_min: float = describe(-2.0, 'Lower clamp of a cell log-odds', below=0.0)
+    free_threshold: float = describe(
+        -1.0, 'A point whose cell had log-odds <= this before the frame lies where beams '
+        'passed freely: moving evidence', below=0.0)
+    carve_margin_m: float = describe(
+        0.3, 'Carving stops this short of the hit [m] (range noise and grazing beams must '
+        'not free the surface cells)', low=0.0)
+    max_gap_s: float = describe(
+        1.0, 'An occupied streak of a cell ends when it goes unhit this long [s] (a cell '
+        'left in a shadow is not known to stay occupied)', above=0.0)
+    streak_free_frames: int = describe(
+        2, 'An occupied streak also ends when the cell is seen free (a beam through it) in '
+        'this many frames since its last hit: the arms of a spinning obstacle hit a cell now '
+        'and then and leave it free between; one grazing beam through a wall cell does not',
+        low=1)
+    streak_hit_share: float = describe(
+        0.3, 'A streak is static evidence only if its cell was hit in at least this share of '
+        'the frames since the streak began (0: any): the arms of a body spinning in place '
+        're-hit its cells now and then, a wall is hit nearly every frame', low=0.0, high=1.0)
+    static_after_s: float = describe(
+        2.0, 'A cell is static evidence after this long occupied without a break [s]: longer '
+        'than a moving obstacle stands still for a moment (a person who stops for 1 s stays '
+        'moving: test/test_occupancy.py)', above=0.0)
+    neighbour_cells: int = describe(
+        1, 'Cells around a point also looked at for static evidence (0: its own cell; 1: the '
+        '3 x 3 block): static if any is long-occupied (sparse beams hit a wall in different '
+        'cells each frame)', low=0, high=3)
+    static_share: float = describe(
+        0.6, "Share of a track's points that must be static evidence for the track to be "
+        'static', above=0.0, high=1.0)
+    keep_share: float = describe(
+        0.3, 'A static track stays static while this share of its points is static evidence '
+        '(hysteresis: sparse beams make the share flicker, and each release widens the '
+        'velocity covariance)', above=0.0, high=1.0)
+    moving_veto_share: float = describe(
+        0.1, 'A track with more than this share of its points on free cells is never static',
+        low=0.0, high=1.0)
+    min_points: int = describe(3, 'Fewest points of a track for a static decision', low=1)
+    static_velocity_std: float = describe(
+        0.02, 'Velocity std of a static track [m/s] (its velocity is set to zero)', above=0.0)
+    release_velocity_std: float = describe(
+        1.0, 'Velocity std given back to a track that stops being static [m/s], so its '
+        'filter picks its motion up within a few frames', above=0.0)
 
 
 @dataclass
