@@ -13,6 +13,7 @@ from pathlib import Path
 from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_fields
 from ellipsoid_perception.association import AssociationConfig
 from ellipsoid_perception.registration_noise import RegistrationFitConfig
+from ellipsoid_perception.rigid_model import MotionModelConfig
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
                       'hierarchical')
@@ -428,6 +429,7 @@ class TrackerConfig:
         low=1, high=10)
     association: AssociationConfig = field(default_factory=AssociationConfig)
     registration_fit: RegistrationFitConfig = field(default_factory=RegistrationFitConfig)
+    motion: MotionModelConfig = field(default_factory=MotionModelConfig)
 
 
 @dataclass

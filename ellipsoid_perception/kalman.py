@@ -4,12 +4,16 @@ A track's Kalman model: constant velocity on (x, y, theta, vx, vy, omega), seein
 One filter per track, filterpy's ``KalmanFilter`` or (``kalman='batch'``) a plain
 :class:`KalmanState` run through :func:`predict_batch` / :func:`update_batch`, which compute
 filterpy's equations on all tracks at once (the tracker's per-frame cost at many tracks).
+``tracker.motion.model: rigid_body`` appends the body's translation velocity to the state and
+predicts with :mod:`.rigid_model`'s EKF (batch states only).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.rigid_model import (is_rigid, rigid_prior, rigid_process_noise,
+                                              rigid_transition)
 from filterpy.kalman import KalmanFilter
 import numpy as np
 
@@ -52,6 +56,11 @@ class KalmanState:
 _H = np.hstack((np.eye(3), np.zeros((3, 3))))   # measurement [x, y, theta] of the state
 
 
+def _measurement_matrix(dim: int) -> np.ndarray:
+    """Return ``H = [I 0]`` (3, dim): the pose is the state's first three entries."""
+    return _H if dim == _H.shape[1] else np.hstack((np.eye(3), np.zeros((3, dim - 3))))
+
+
 def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
                ) -> KalmanFilter | KalmanState:
     """
@@ -64,6 +73,9 @@ def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
     theta_var = config.measurement_noise_theta ** 2
     covariance = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
                           config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
+    if config.motion.model == 'rigid_body':
+        return KalmanState(np.concatenate((x, [0.0, 0.0])), rigid_prior(
+            covariance, config.initial_omega_std ** 2, config.motion))
     if config.kalman == 'batch':
         return KalmanState(x, covariance)
     kf = KalmanFilter(dim_x=6, dim_z=3)
@@ -72,6 +84,30 @@ def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
     kf.H = _H.copy()
     kf.R = np.diag([pos_var, pos_var, theta_var])
     return kf
+
+
+def predict_all(filters: list[KalmanFilter | KalmanState], dt: float,
+                config: TrackerConfig) -> None:
+    """Predict every track's filter ``dt`` [s] ahead with the configured model and implementation."""
+    if not filters:
+        return
+    q = process_noise(dt, config.process_noise_accel, config.process_noise_alpha)
+    if is_rigid(filters[0].x):
+        predict_rigid(filters, dt, rigid_process_noise(q, dt, config.motion))
+    elif config.kalman == 'batch':
+        predict_batch(filters, transition(dt), q)
+    else:
+        f = transition(dt)
+        for kf in filters:
+            kf.predict(F=f, Q=q)
+
+
+def predict_rigid(states: list[KalmanState], dt: float, q: np.ndarray) -> None:
+    """Run the rigid-body EKF prediction on every state at once (``P = F P F^T + Q``)."""
+    x, f = rigid_transition(np.stack([state.x for state in states]), dt)
+    covariance = f @ np.stack([state.P for state in states]) @ f.transpose(0, 2, 1) + q
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k
 
 
 def predict_batch(states: list[KalmanState], f: np.ndarray, q: np.ndarray) -> None:
@@ -102,7 +138,7 @@ def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> Non
     p_ht = covariance[:, :, :3]                                   # P H^T
     gain = p_ht @ np.linalg.inv(covariance[:, :3, :3] + r)       # K = P H^T S^-1
     x = x + (gain @ residual[:, :, None])[:, :, 0]
-    i_kh = np.eye(6) - gain @ _H
+    i_kh = np.eye(x.shape[1]) - gain @ _measurement_matrix(x.shape[1])
     covariance = (i_kh @ covariance @ i_kh.transpose(0, 2, 1)
                   + gain @ r @ gain.transpose(0, 2, 1))
     for state, x_k, p_k in zip(states, x, covariance):
@@ -110,16 +146,24 @@ def update_batch(states: list[KalmanState], z: np.ndarray, r: np.ndarray) -> Non
 
 
 def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerConfig) -> None:
-    """Give a filter a new track's velocity variances (and no pose-velocity coupling)."""
+    """
+    Give a filter a new track's velocity variances (and no pose-velocity coupling).
+
+    A rigid-body state's body velocity is set to its point velocity with a new track's prior.
+    """
     covariance = np.array(kf.P, dtype=float)
     covariance[3:, :] = 0.0
     covariance[:, 3:] = 0.0
     covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
     covariance[5, 5] = config.initial_omega_std ** 2
+    if is_rigid(kf.x):
+        kf.x[6:8] = kf.x[3:5]
+        covariance = rigid_prior(covariance[:6, :6], config.initial_omega_std ** 2,
+                                 config.motion)
     kf.P = covariance
 
 
-def anchor_pose(kf: KalmanFilter | KalmanState) -> None:
+def anchor_pose(kf: KalmanFilter | KalmanState, with_angle: bool = False) -> None:
     """
     Make the filter's position an exact anchor: zero variance, no coupling to the rest.
 
@@ -131,9 +175,11 @@ def anchor_pose(kf: KalmanFilter | KalmanState) -> None:
     a new track's first registrations (a fast bar read as resting along itself) became so
     certain that correct ones took 20+ frames to pull the velocity (issue 16). The angle is
     not anchored: a partial view's registered turn is too noisy for that (bench tracking,
-    5 Hz maps: omega RMSE 0.75 -> 1.8 rad/s when it was).
+    5 Hz maps: omega RMSE 0.75 -> 1.8 rad/s when it was, constant velocity; ``with_angle``:
+    anchored too, ``tracker.motion.anchor_turn``).
     """
+    anchored = 3 if with_angle else 2
     covariance = np.array(kf.P, dtype=float)
-    covariance[:2, :] = 0.0
-    covariance[:, :2] = 0.0
+    covariance[:anchored, :] = 0.0
+    covariance[:, :anchored] = 0.0
     kf.P = covariance

@@ -55,11 +55,11 @@ from ellipsoid_perception.association import (contested, gated_assignment, keeps
                                               restart_velocity, shared_costs)
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.geometry import Ellipse
-from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_batch,
-                                         process_noise, reset_velocity_covariance, transition,
-                                         update_batch)
+from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, predict_all,
+                                         reset_velocity_covariance, update_batch)
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.registration_noise import registration_position_noise
+from ellipsoid_perception.rigid_model import pose_step, transport_velocity
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
@@ -116,6 +116,8 @@ class Tracker:
     def __post_init__(self) -> None:
         if self.config.kalman not in ('batch', 'filterpy'):
             raise ValueError(f"kalman must be 'batch' or 'filterpy', got {self.config.kalman!r}")
+        if self.config.motion.model == 'rigid_body' and self.config.kalman != 'batch':
+            raise ValueError("motion.model 'rigid_body' needs kalman 'batch'")
         self.held_back = 0      # tracks not published last frame (confirm_frames)
 
     def reset(self) -> None:
@@ -250,15 +252,7 @@ class Tracker:
                 reset_velocity_covariance(track.kf, self.config)
 
     def _predict(self, dt: float) -> None:
-        cfg = self.config
-        f = transition(dt)
-        q = process_noise(dt, cfg.process_noise_accel, cfg.process_noise_alpha)
-        if cfg.kalman == 'batch':
-            if self._tracks:
-                predict_batch([track.kf for track in self._tracks], f, q)
-            return
-        for track in self._tracks:
-            track.kf.predict(F=f, Q=q)
+        predict_all([track.kf for track in self._tracks], dt, self.config)
 
     def _feature_distance(self, track: _TrackState, meas: tuple) -> float:
         """
@@ -412,7 +406,7 @@ class Tracker:
             centre = self._unwrapped_measurement(track, meas)
             dt = self._now - track.measured_stamp
             x = track.kf.x
-            last = np.array([x[0] - x[3] * dt, x[1] - x[4] * dt, x[2] - x[5] * dt])
+            last = x[:3] - pose_step(x, dt)     # the pose the last update left
             motion = self._registered_motion(track, meas, points, last, dt)
             registered = self._registration_counts(track, motion)
             if registered:
@@ -442,8 +436,9 @@ class Tracker:
         self._update_poses(updated, zs, rs)
         for (track, meas, points), shift in zip(matches, shifts):
             track.kf.x[:3] = track.kf.x[:3] + shift
+            transport_velocity(track.kf, shift[:2])     # rigid_body: v at the moved point
             if cfg.displacement_measurement:
-                anchor_pose(track.kf)
+                anchor_pose(track.kf, cfg.motion.anchor_turn)
             self._record(track, meas)
             track.points = points
 
@@ -474,7 +469,7 @@ class Tracker:
         if cfg.velocity_evidence_max_s <= 0.0 or not cfg.displacement_measurement:
             return
         if self._now - track.registered_stamp > cfg.velocity_evidence_max_s:
-            track.kf.x[3:6] = 0.0
+            track.kf.x[3:] = 0.0
             reset_velocity_covariance(track.kf, cfg)
 
     def _update_poses(self, tracks: list[_TrackState], zs: list[np.ndarray],
@@ -530,12 +525,12 @@ class Tracker:
         cfg = self.config
         if track.points.shape[0] == 0 or points.shape[0] == 0:
             return RigidMotion()
-        x = track.kf.x
-        angle = float(x[5] * dt)
+        step = pose_step(track.kf.x, dt)
+        angle = float(step[2])
         c, s = math.cos(angle), math.sin(angle)
         # Rotation about the last centre plus the predicted translation.
-        px = last[0] + x[3] * dt - (c * last[0] - s * last[1])
-        py = last[1] + x[4] * dt - (s * last[0] + c * last[1])
+        px = last[0] + step[0] - (c * last[0] - s * last[1])
+        py = last[1] + step[1] - (s * last[0] + c * last[1])
         predicted = RigidMotion(float(px), float(py), angle)
         shift = points.mean(axis=0) - track.points.mean(axis=0)
         by_centroid = RigidMotion(float(shift[0]), float(shift[1]))
