@@ -4,7 +4,7 @@ A track's Kalman model: constant velocity on (x, y, theta, vx, vy, omega), seein
 One filter per track, filterpy's ``KalmanFilter`` or (``kalman='batch'``) a plain
 :class:`KalmanState` run through :func:`predict_batch` / :func:`update_batch`, which compute
 filterpy's equations on all tracks at once (the tracker's per-frame cost at many tracks).
-``tracker.motion.model: rigid_body`` appends the body's translation velocity to the state and
+``tracker.motion.model: rigid_body`` appends the point's offset from the turn centre and
 predicts with :mod:`.rigid_model`'s EKF (batch states only).
 """
 from __future__ import annotations
@@ -74,8 +74,8 @@ def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
     covariance = np.diag([pos_var, pos_var, theta_var, config.initial_velocity_std ** 2,
                           config.initial_velocity_std ** 2, config.initial_omega_std ** 2])
     if config.motion.model == 'rigid_body':
-        return KalmanState(np.concatenate((x, [0.0, 0.0])), rigid_prior(
-            covariance, config.initial_omega_std ** 2, config.motion))
+        return KalmanState(np.concatenate((x, [0.0, 0.0])), rigid_prior(covariance,
+                                                                        config.motion))
     if config.kalman == 'batch':
         return KalmanState(x, covariance)
     kf = KalmanFilter(dim_x=6, dim_z=3)
@@ -149,7 +149,7 @@ def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerCon
     """
     Give a filter a new track's velocity variances (and no pose-velocity coupling).
 
-    A rigid-body state's body velocity is set to its point velocity with a new track's prior.
+    A rigid-body state's offset from the turn centre gets a new track's prior (mean 0).
     """
     covariance = np.array(kf.P, dtype=float)
     covariance[3:, :] = 0.0
@@ -157,9 +157,8 @@ def reset_velocity_covariance(kf: KalmanFilter | KalmanState, config: TrackerCon
     covariance[3, 3] = covariance[4, 4] = config.initial_velocity_std ** 2
     covariance[5, 5] = config.initial_omega_std ** 2
     if is_rigid(kf.x):
-        kf.x[6:8] = kf.x[3:5]
-        covariance = rigid_prior(covariance[:6, :6], config.initial_omega_std ** 2,
-                                 config.motion)
+        kf.x[6:8] = 0.0
+        covariance = rigid_prior(covariance[:6, :6], config.motion)
     kf.P = covariance
 
 

@@ -27,7 +27,7 @@ from ellipsoid_common.config_io import describe
 import numpy as np
 
 MOTION_MODELS = ('constant_velocity', 'rigid_body')
-RIGID_DIM = 8                   # [px, py, theta, vx, vy, omega, Vx, Vy]
+RIGID_DIM = 8                   # [px, py, theta, vx, vy, omega, rx, ry]
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])   # a quarter turn: J r is r turned by +90 deg
 
 
@@ -42,11 +42,26 @@ class MotionModelConfig:
         "kalman 'batch'; ellipsoid_perception/rigid_model.py)", choices=MOTION_MODELS)
     turn_radius_std_m: float = describe(
         0.5, "rigid_body: std [m] of a new track's offset from its body's turn centre (about "
-             "an obstacle's size): V - v starts with std this x initial_omega_std",
+             "an obstacle's size; the offset's mean is 0: the body turns about the point)",
         low=0.0, high=100.0)
-    body_accel_std: float = describe(
-        0.5, "rigid_body: process noise of the body's translation V [m/s^2 std]",
+    offset_drift_mps: float = describe(
+        0.1, "rigid_body: process noise of the tracked point's offset from the turn centre, "
+             'a random walk [m/s std] (the tracked point is not exactly a material point)',
         low=0.0, high=100.0)
+    offset_after_frames: int = describe(
+        0, "rigid_body: a track matched fewer frames than this keeps its offset from the turn "
+           'centre at 0 exactly (the constant-velocity model): its first velocities are still '
+           "settling (a bar's motion along itself is not seen yet), and read as a turning "
+           'velocity they set a wrong offset that later frames hardly correct; then the '
+           'offset is released with its prior; 0 = from the first frame', low=0, high=1000)
+    max_offset_m: float = describe(
+        0.0, "rigid_body: the offset from the turn centre is held within this [m] (about the "
+             'largest obstacle half-size): a wrong turn rate makes a large offset a large '
+             'wrong velocity; 0 = not bounded', low=0.0, high=100.0)
+    turn_gate: float = describe(
+        0.0, "rigid_body: an angle innovation beyond this many standard deviations is not "
+             "measured that frame (a registration's outlier turn would swing the velocity "
+             'through the offset); 0 = no gate', low=0.0, high=100.0)
     anchor_turn: bool = describe(
         False, "motion_source 'points' with displacement_measurement: the angle is an exact "
                "anchor after each update like the position, so each registration's turn is "
@@ -67,15 +82,19 @@ def rotations(angles: np.ndarray) -> np.ndarray:
 
 def pose_step(x: np.ndarray, dt: float) -> np.ndarray:
     """
-    Return the predicted change of ``(px, py, theta)`` over ``dt`` [s] for one state.
+    Return the change of ``(px, py, theta)`` over the ``dt`` [s] that led to the state ``x``.
 
-    ``x[3:6] * dt`` for the constant-velocity state (the same arithmetic as its transition),
-    the rigid-body prediction's position change for the extended one.
+    ``x`` is a prediction ``dt`` ahead of the last update, so ``x[:3]`` minus this is the pose
+    that update left and this is the displacement the registration should find.
+    ``x[3:6] * dt`` for the constant-velocity state (the same arithmetic as its transition);
+    for the rigid-body one ``V dt + dt R(-omega dt / 2) u`` with ``u = omega J r = v - V`` now
+    (the prediction run backwards: ``u`` was ``R(-omega dt) u`` at the start).
     """
     if not is_rigid(x):
         return x[3:6] * dt
-    half = rotations(np.array([0.5 * x[5] * dt]))[0]
-    moved = x[6:8] * dt + dt * half @ (x[3:5] - x[6:8])
+    turning = x[5] * (_J @ x[6:8])                      # u = omega J r = v - V [m/s]
+    back_half = rotations(np.array([-0.5 * x[5] * dt]))[0]
+    moved = (x[3:5] - turning) * dt + dt * back_half @ turning
     return np.array([moved[0], moved[1], x[5] * dt])
 
 
@@ -86,67 +105,105 @@ def rigid_transition(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     See the module docstring for the model; ``F`` is its derivative at ``x``.
     """
     n = x.shape[0]
-    omega, body = x[:, 5], x[:, 6:8]
-    offset = x[:, 3:5] - body                                   # v - V [m/s]
+    omega, offset = x[:, 5], x[:, 6:8]
+    turned = offset @ _J.T                                   # J r [m]
+    turning = omega[:, None] * turned                        # u = omega J r = v - V [m/s]
+    eye2 = np.eye(2)
     half = rotations(0.5 * omega * dt)
     full = rotations(omega * dt)
-    half_offset = np.einsum('nij,nj->ni', half, offset)
-    full_offset = np.einsum('nij,nj->ni', full, offset)
+    half_u = np.einsum('nij,nj->ni', half, turning)
+    full_u = np.einsum('nij,nj->ni', full, turning)
     out = x.copy()
-    out[:, 0:2] += body * dt + dt * half_offset
+    out[:, 0:2] += x[:, 3:5] * dt + dt * (half_u - turning)
     out[:, 2] += omega * dt
-    out[:, 3:5] = body + full_offset
-    eye2 = np.eye(2)
+    out[:, 3:5] += full_u - turning
+    out[:, 6:8] = np.einsum('nij,nj->ni', full, offset)
+    omega_j = omega[:, None, None] * _J                      # du/dr
     f = np.tile(np.eye(RIGID_DIM), (n, 1, 1))
-    f[:, 0:2, 3:5] = dt * half
-    f[:, 0:2, 6:8] = dt * eye2 - dt * half
-    f[:, 0:2, 5] = 0.5 * dt * dt * half_offset @ _J.T
+    f[:, 0:2, 3:5] = dt * eye2
+    f[:, 0:2, 5] = dt * (np.einsum('nij,nj->ni', half - eye2, turned)
+                         + 0.5 * dt * half_u @ _J.T)
+    f[:, 0:2, 6:8] = dt * (half - eye2) @ omega_j
     f[:, 2, 5] = dt
-    f[:, 3:5, 3:5] = full
-    f[:, 3:5, 6:8] = eye2 - full
-    f[:, 3:5, 5] = dt * full_offset @ _J.T
+    f[:, 3:5, 5] = np.einsum('nij,nj->ni', full - eye2, turned) + dt * full_u @ _J.T
+    f[:, 3:5, 6:8] = (full - eye2) @ omega_j
+    f[:, 6:8, 5] = dt * out[:, 6:8] @ _J.T
+    f[:, 6:8, 6:8] = full
     return out, f
 
 
 def rigid_process_noise(q6: np.ndarray, dt: float, config: MotionModelConfig) -> np.ndarray:
-    """Return the (8, 8) process noise: the constant-velocity ``q6`` plus ``V``'s random walk."""
+    """Return the (8, 8) process noise: the constant-velocity ``q6`` plus ``r``'s random walk."""
     q = np.zeros((RIGID_DIM, RIGID_DIM))
     q[:6, :6] = q6
-    q[6, 6] = q[7, 7] = (config.body_accel_std * dt) ** 2
+    q[6, 6] = q[7, 7] = (config.offset_drift_mps * dt) ** 2
     return q
 
 
-def rigid_prior(covariance6: np.ndarray, omega_var: float,
-                config: MotionModelConfig) -> np.ndarray:
-    """
-    Extend a (6, 6) covariance with ``V = v - omega J r``, ``r ~ N(0, turn_radius_std_m^2)``.
-
-    ``V`` is ``v``'s copy plus an independent ``omega J r`` of variance
-    ``omega_var x turn_radius_std_m^2`` per axis (the second moment of ``omega r`` at a zero
-    mean turn rate, where the linearised one would be 0).
-    """
-    copy = np.zeros((RIGID_DIM, 6))
-    copy[:6, :6] = np.eye(6)
-    copy[6:8, 3:5] = np.eye(2)
-    covariance = copy @ covariance6 @ copy.T
-    covariance[6, 6] += omega_var * config.turn_radius_std_m ** 2
-    covariance[7, 7] += omega_var * config.turn_radius_std_m ** 2
+def rigid_prior(covariance6: np.ndarray, config: MotionModelConfig) -> np.ndarray:
+    """Extend a (6, 6) covariance with an unknown offset ``r ~ N(0, turn_radius_std_m^2)``."""
+    covariance = np.zeros((RIGID_DIM, RIGID_DIM))
+    covariance[:6, :6] = covariance6
+    covariance[6, 6] = covariance[7, 7] = config.turn_radius_std_m ** 2
     return covariance
+
+
+def settle_offset(kf, age: int, config: MotionModelConfig) -> None:
+    """
+    Hold a young rigid state's offset at exactly 0, release it at ``offset_after_frames``.
+
+    Called after each update with the track's frames matched; see
+    :attr:`MotionModelConfig.offset_after_frames`. A constant-velocity state is left alone.
+    """
+    if not is_rigid(kf.x):
+        return
+    limit = config.max_offset_m
+    norm = float(np.hypot(kf.x[6], kf.x[7]))
+    if limit > 0.0 and norm > limit:
+        kf.x[6:8] *= limit / norm
+    if age > config.offset_after_frames:
+        return
+    covariance = np.array(kf.P, dtype=float)
+    covariance[6:8, :] = 0.0
+    covariance[:, 6:8] = 0.0
+    kf.x[6:8] = 0.0
+    if age == config.offset_after_frames:
+        covariance[6, 6] = covariance[7, 7] = config.turn_radius_std_m ** 2
+    kf.P = covariance
+
+
+def gate_turn(noise: np.ndarray, innovation_rad: float, predicted_var: float,
+              config: MotionModelConfig) -> np.ndarray:
+    """
+    Return the pose noise ``noise`` (3, 3), its angle unmeasured when beyond ``turn_gate``.
+
+    ``innovation_rad`` is the measured minus predicted angle, ``predicted_var`` the filter's
+    angle variance [rad^2].
+    """
+    if config.model != 'rigid_body' or config.turn_gate <= 0.0:
+        return noise
+    if innovation_rad ** 2 <= config.turn_gate ** 2 * (predicted_var + noise[2, 2]):
+        return noise
+    gated = np.array(noise, dtype=float)
+    gated[2, 2] = 1e6
+    return gated
 
 
 def transport_velocity(kf, delta_m: np.ndarray) -> None:
     """
     Move a rigid state's velocity along the body's field as its point moves by ``delta_m``.
 
-    ``v += omega J delta`` (``V`` and ``omega`` are the body's, unchanged), the covariance
-    through its Jacobian (``delta`` is taken as exact: it is the view's measured change). A
-    constant-velocity state is left as it is.
+    ``v += omega J delta`` and ``r += delta`` (``omega`` is the body's, unchanged), the
+    covariance through the Jacobian (``delta`` is taken as exact: it is the view's measured
+    change). A constant-velocity state is left as it is.
     """
     if not is_rigid(kf.x):
         return
-    turned = _J @ np.asarray(delta_m, dtype=float)
+    delta = np.asarray(delta_m, dtype=float)
+    turned = _J @ delta
     x = np.array(kf.x, dtype=float)
     x[3:5] += x[5] * turned
+    x[6:8] += delta
     jacobian = np.eye(RIGID_DIM)
     jacobian[3:5, 5] = turned
     kf.x = x

@@ -59,7 +59,8 @@ from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, p
                                          reset_velocity_covariance, update_batch)
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.registration_noise import registration_position_noise
-from ellipsoid_perception.rigid_model import pose_step, transport_velocity
+from ellipsoid_perception.rigid_model import (gate_turn, pose_step, settle_offset,
+                                              transport_velocity)
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
@@ -431,12 +432,14 @@ class Tracker:
                     fit = registration_position_noise(
                         motion, free_var, cfg.registration_gate_m, cfg.registration_fit, dt,
                         z[:2] - last[:2], z[:2] - x[:2], track.kf.P[:2, :2])
-                rs.append(self._registration_noise(meas, motion if free else None, fit))
+                rs.append(gate_turn(self._registration_noise(meas, motion if free else None, fit),
+                                    z[2] - x[2], track.kf.P[2, 2], cfg.motion))
                 updated.append(track)
         self._update_poses(updated, zs, rs)
         for (track, meas, points), shift in zip(matches, shifts):
             track.kf.x[:3] = track.kf.x[:3] + shift
             transport_velocity(track.kf, shift[:2])     # rigid_body: v at the moved point
+            settle_offset(track.kf, track.age, cfg.motion)
             if cfg.displacement_measurement:
                 anchor_pose(track.kf, cfg.motion.anchor_turn)
             self._record(track, meas)
