@@ -88,7 +88,7 @@ def new_filter(cx: float, cy: float, theta: float, config: TrackerConfig
 
 def predict_all(filters: list[KalmanFilter | KalmanState], dt: float,
                 config: TrackerConfig) -> None:
-    """Predict every track's filter ``dt`` [s] ahead with the configured model and implementation."""
+    """Predict every track's filter ``dt`` [s] ahead (the configured model and implementation)."""
     if not filters:
         return
     q = process_noise(dt, config.process_noise_accel, config.process_noise_alpha)

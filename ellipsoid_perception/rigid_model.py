@@ -8,16 +8,19 @@ offset from the turn centre, ``J`` the quarter turn), so ``dv/dt = omega J (v - 
 velocity turns with the body. The constant-velocity filter (:mod:`.kalman`) cannot follow
 that: on a plus turning in place at pi/2 rad/s its estimate trailed the truth by 20-30 deg.
 
-``rigid_body`` appends ``V`` to the state, ``x = [px, py, theta, vx, vy, omega, Vx, Vy]``, so
-``x[3:5]`` stays the velocity AT the tracked point and ``x[5]`` the turn rate; the prediction
-over ``dt`` is ``v' = V + R(omega dt) (v - V)``, ``p' = p + V dt + dt R(omega dt / 2) (v - V)``
-(the midpoint rule for the integral of ``R(omega s)``: 0.4 % off at 5 Hz and pi/2 rad/s),
-an EKF with each track's own Jacobian, on all tracks at once. A new track has ``V = v`` with
-``V - v`` of std ``turn_radius_std_m`` x ``initial_omega_std`` (``r`` unknown, about the size
-of an obstacle); where ``omega`` is ~0 (a wall, a person) ``V`` drops out of the prediction and
-the model is the constant-velocity one. When the tracked point moves by the view change
-``delta`` its velocity moves along the rigid field: ``v += omega J delta``
-(:func:`transport_velocity`).
+``rigid_body`` appends the offset ``r`` to the state, ``x = [px, py, theta, vx, vy, omega,
+rx, ry]``, so ``x[3:5]`` stays the velocity AT the tracked point and ``x[5]`` the turn rate.
+With ``u = omega J r = v - V`` the prediction over ``dt`` is ``r' = R(omega dt) r``,
+``v' = v - u + R(omega dt) u`` and ``p' = p + (v - u) dt + dt R(omega dt / 2) u`` (the midpoint
+rule for the integral of ``R(omega s)``: 0.4 % off at 5 Hz and pi/2 rad/s), an EKF with each
+track's own Jacobian, on all tracks at once. ``r`` rather than ``V`` because it is bounded by
+the obstacle's size whatever the turn rate: a new track has ``r ~ N(0, turn_radius_std_m^2)``
+(the body turns about the point until its velocity shows otherwise), and where ``omega`` is ~0
+(a wall, a person) ``u`` vanishes and the model is the constant-velocity one. When the tracked
+point moves by the view change ``delta`` it moves along the rigid field: ``v += omega J delta``,
+``r += delta`` (:func:`transport_velocity`). The velocity now depends on the turn rate, so a
+registration's outlier turn is kept out (``turn_gate``) and the offset bounded
+(``max_offset_m``).
 """
 from __future__ import annotations
 
@@ -37,9 +40,9 @@ class MotionModelConfig:
 
     model: str = describe(
         'constant_velocity', "Kalman motion model: 'constant_velocity' (x, y, theta, vx, vy, "
-        "omega) or 'rigid_body' (the tracked point is a point of a body translating at V and "
-        'turning at omega: its velocity turns with the body; V appended to the state; needs '
-        "kalman 'batch'; ellipsoid_perception/rigid_model.py)", choices=MOTION_MODELS)
+        "omega) or 'rigid_body' (the tracked point is a point of a turning rigid body: its "
+        'velocity turns with the body; its offset from the turn centre appended to the state; '
+        "needs kalman 'batch'; ellipsoid_perception/rigid_model.py)", choices=MOTION_MODELS)
     turn_radius_std_m: float = describe(
         0.5, "rigid_body: std [m] of a new track's offset from its body's turn centre (about "
              "an obstacle's size; the offset's mean is 0: the body turns about the point)",
@@ -48,18 +51,12 @@ class MotionModelConfig:
         0.1, "rigid_body: process noise of the tracked point's offset from the turn centre, "
              'a random walk [m/s std] (the tracked point is not exactly a material point)',
         low=0.0, high=100.0)
-    offset_after_frames: int = describe(
-        0, "rigid_body: a track matched fewer frames than this keeps its offset from the turn "
-           'centre at 0 exactly (the constant-velocity model): its first velocities are still '
-           "settling (a bar's motion along itself is not seen yet), and read as a turning "
-           'velocity they set a wrong offset that later frames hardly correct; then the '
-           'offset is released with its prior; 0 = from the first frame', low=0, high=1000)
     max_offset_m: float = describe(
-        0.0, "rigid_body: the offset from the turn centre is held within this [m] (about the "
+        0.0, 'rigid_body: the offset from the turn centre is held within this [m] (about the '
              'largest obstacle half-size): a wrong turn rate makes a large offset a large '
              'wrong velocity; 0 = not bounded', low=0.0, high=100.0)
     turn_gate: float = describe(
-        0.0, "rigid_body: an angle innovation beyond this many standard deviations is not "
+        0.0, 'rigid_body: an angle innovation beyond this many standard deviations is not '
              "measured that frame (a registration's outlier turn would swing the velocity "
              'through the offset); 0 = no gate', low=0.0, high=100.0)
     anchor_turn: bool = describe(
@@ -70,7 +67,7 @@ class MotionModelConfig:
 
 
 def is_rigid(x: np.ndarray) -> bool:
-    """Tell whether a state vector is the rigid-body one (``V`` appended)."""
+    """Tell whether a state vector is the rigid-body one (the offset ``r`` appended)."""
     return x.shape[-1] == RIGID_DIM
 
 
@@ -148,28 +145,14 @@ def rigid_prior(covariance6: np.ndarray, config: MotionModelConfig) -> np.ndarra
     return covariance
 
 
-def settle_offset(kf, age: int, config: MotionModelConfig) -> None:
-    """
-    Hold a young rigid state's offset at exactly 0, release it at ``offset_after_frames``.
-
-    Called after each update with the track's frames matched; see
-    :attr:`MotionModelConfig.offset_after_frames`. A constant-velocity state is left alone.
-    """
-    if not is_rigid(kf.x):
-        return
+def bound_offset(kf, config: MotionModelConfig) -> None:
+    """Shorten a rigid state's offset from the turn centre to ``max_offset_m`` (0: no bound)."""
     limit = config.max_offset_m
-    norm = float(np.hypot(kf.x[6], kf.x[7]))
-    if limit > 0.0 and norm > limit:
-        kf.x[6:8] *= limit / norm
-    if age > config.offset_after_frames:
+    if not is_rigid(kf.x) or limit <= 0.0:
         return
-    covariance = np.array(kf.P, dtype=float)
-    covariance[6:8, :] = 0.0
-    covariance[:, 6:8] = 0.0
-    kf.x[6:8] = 0.0
-    if age == config.offset_after_frames:
-        covariance[6, 6] = covariance[7, 7] = config.turn_radius_std_m ** 2
-    kf.P = covariance
+    norm = float(np.hypot(kf.x[6], kf.x[7]))
+    if norm > limit:
+        kf.x[6:8] *= limit / norm
 
 
 def gate_turn(noise: np.ndarray, innovation_rad: float, predicted_var: float,
