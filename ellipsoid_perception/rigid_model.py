@@ -30,6 +30,7 @@ from ellipsoid_common.config_io import describe
 import numpy as np
 
 MOTION_MODELS = ('constant_velocity', 'rigid_body')
+UNMEASURED_ANGLE_VAR = 1e6      # [rad^2] an angle measurement that says nothing
 RIGID_DIM = 8                   # [px, py, theta, vx, vy, omega, rx, ry]
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])   # a quarter turn: J r is r turned by +90 deg
 
@@ -52,11 +53,11 @@ class MotionModelConfig:
              'a random walk [m/s std] (the tracked point is not exactly a material point)',
         low=0.0, high=100.0)
     max_offset_m: float = describe(
-        0.0, 'rigid_body: the offset from the turn centre is held within this [m] (about the '
+        1.0, 'rigid_body: the offset from the turn centre is held within this [m] (about the '
              'largest obstacle half-size): a wrong turn rate makes a large offset a large '
              'wrong velocity; 0 = not bounded', low=0.0, high=100.0)
     turn_gate: float = describe(
-        0.0, 'rigid_body: an angle innovation beyond this many standard deviations is not '
+        3.0, 'rigid_body: an angle innovation beyond this many standard deviations is not '
              "measured that frame (a registration's outlier turn would swing the velocity "
              'through the offset); 0 = no gate', low=0.0, high=100.0)
     anchor_turn: bool = describe(
@@ -161,14 +162,16 @@ def gate_turn(noise: np.ndarray, innovation_rad: float, predicted_var: float,
     Return the pose noise ``noise`` (3, 3), its angle unmeasured when beyond ``turn_gate``.
 
     ``innovation_rad`` is the measured minus predicted angle, ``predicted_var`` the filter's
-    angle variance [rad^2].
+    angle variance [rad^2]; the gate is ``turn_gate`` standard deviations of their sum.
+    Unchanged for the constant-velocity model.
     """
-    if config.model != 'rigid_body' or config.turn_gate <= 0.0:
+    gate = config.turn_gate
+    if config.model != 'rigid_body' or gate <= 0.0:
         return noise
-    if innovation_rad ** 2 <= config.turn_gate ** 2 * (predicted_var + noise[2, 2]):
+    if innovation_rad ** 2 <= gate ** 2 * (predicted_var + noise[2, 2]):
         return noise
     gated = np.array(noise, dtype=float)
-    gated[2, 2] = 1e6
+    gated[2, 2] = UNMEASURED_ANGLE_VAR
     return gated
 
 

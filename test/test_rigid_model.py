@@ -36,11 +36,9 @@ def _rotation(angle: float) -> np.ndarray:
 
 
 def _lidar_tracker_config(model: str) -> TrackerConfig:
-    """Return the shipped laser tracker with ``model`` (and the rigid model's bound and gate)."""
+    """Return the shipped laser tracker with the motion model ``model``."""
     config = copy.deepcopy(PerceptionConfig.from_yaml(LIDAR_YAML).tracker)
     config.motion.model = model
-    config.motion.max_offset_m = 1.0
-    config.motion.turn_gate = 3.0
     return config
 
 
