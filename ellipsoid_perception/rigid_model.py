@@ -146,16 +146,6 @@ def rigid_prior(covariance6: np.ndarray, config: MotionModelConfig) -> np.ndarra
     return covariance
 
 
-def bound_offset(kf, config: MotionModelConfig) -> None:
-    """Shorten a rigid state's offset from the turn centre to ``max_offset_m`` (0: no bound)."""
-    limit = config.max_offset_m
-    if not is_rigid(kf.x) or limit <= 0.0:
-        return
-    norm = float(np.hypot(kf.x[6], kf.x[7]))
-    if norm > limit:
-        kf.x[6:8] *= limit / norm
-
-
 def gate_turn(noise: np.ndarray, innovation_rad: float, predicted_var: float,
               config: MotionModelConfig) -> np.ndarray:
     """
@@ -175,22 +165,31 @@ def gate_turn(noise: np.ndarray, innovation_rad: float, predicted_var: float,
     return gated
 
 
-def transport_velocity(kf, delta_m: np.ndarray) -> None:
+def transport_velocities(states: list, deltas_m: np.ndarray, config: MotionModelConfig) -> None:
     """
-    Move a rigid state's velocity along the body's field as its point moves by ``delta_m``.
+    Move rigid states' velocities along their bodies' fields as their points move by ``deltas_m``.
 
     ``v += omega J delta`` and ``r += delta`` (``omega`` is the body's, unchanged), the
     covariance through the Jacobian (``delta`` is taken as exact: it is the view's measured
-    change). A constant-velocity state is left as it is.
+    change), all states at once; then each offset is shortened to ``max_offset_m`` (0: no
+    bound). Constant-velocity states are left as they are.
+
+    :param states: the filters (``KalmanState``) of the tracks, one model for all.
+    :param deltas_m: (N, 2) how far each tracked point moved [m].
     """
-    if not is_rigid(kf.x):
+    if not states or not is_rigid(states[0].x):
         return
-    delta = np.asarray(delta_m, dtype=float)
-    turned = _J @ delta
-    x = np.array(kf.x, dtype=float)
-    x[3:5] += x[5] * turned
-    x[6:8] += delta
-    jacobian = np.eye(RIGID_DIM)
-    jacobian[3:5, 5] = turned
-    kf.x = x
-    kf.P = jacobian @ kf.P @ jacobian.T
+    deltas = np.asarray(deltas_m, dtype=float).reshape(-1, 2)
+    turned = deltas @ _J.T                                          # J delta
+    x = np.stack([state.x for state in states])
+    covariance = np.stack([state.P for state in states])
+    x[:, 3:5] += x[:, 5:6] * turned
+    x[:, 6:8] += deltas
+    if config.max_offset_m > 0.0:
+        norm = np.hypot(x[:, 6], x[:, 7])
+        x[:, 6:8] *= np.minimum(1.0, config.max_offset_m / np.maximum(norm, 1e-12))[:, None]
+    # T P T^T with T = I except T[3:5, 5] = J delta: rows 3:5, then columns 3:5.
+    covariance[:, 3:5, :] += turned[:, :, None] * covariance[:, None, 5, :]
+    covariance[:, :, 3:5] += covariance[:, :, 5:6] * turned[:, None, :]
+    for state, x_k, p_k in zip(states, x, covariance):
+        state.x, state.P = x_k, p_k

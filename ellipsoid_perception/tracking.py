@@ -59,8 +59,7 @@ from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, p
                                          reset_velocity_covariance, update_batch)
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.registration_noise import registration_position_noise
-from ellipsoid_perception.rigid_model import (bound_offset, gate_turn, pose_step,
-                                              transport_velocity)
+from ellipsoid_perception.rigid_model import gate_turn, pose_step, transport_velocities
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
@@ -436,10 +435,10 @@ class Tracker:
                                     z[2] - x[2], track.kf.P[2, 2], cfg.motion))
                 updated.append(track)
         self._update_poses(updated, zs, rs)
+        # rigid_body: the velocity at the moved point (no-op for constant velocity)
+        transport_velocities([t.kf for t, _, _ in matches], np.array(shifts)[:, :2], cfg.motion)
         for (track, meas, points), shift in zip(matches, shifts):
             track.kf.x[:3] = track.kf.x[:3] + shift
-            transport_velocity(track.kf, shift[:2])     # rigid_body: v at the moved point
-            bound_offset(track.kf, cfg.motion)
             if cfg.displacement_measurement:
                 anchor_pose(track.kf, cfg.motion.anchor_turn)
             self._record(track, meas)

@@ -19,7 +19,7 @@ from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
 from ellipsoid_perception.kalman import KalmanState, new_filter
 from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.rigid_model import (MotionModelConfig, pose_step, rigid_transition,
-                                              transport_velocity)
+                                              transport_velocities)
 from ellipsoid_perception.tracking import Tracker
 import numpy as np
 import pytest
@@ -81,14 +81,20 @@ def test_no_turn_is_constant_velocity():
 
 
 def test_transport_moves_the_velocity_along_the_rigid_field():
-    config = TrackerConfig(motion=MotionModelConfig(model='rigid_body'))
-    state = new_filter(0.0, 0.0, 0.0, config)
-    state.x[3:6] = [1.0, 0.0, 2.0]
-    transport_velocity(state, np.array([0.5, 0.0]))
-    assert np.allclose(state.x[3:5], [1.0, 1.0])        # + omega J delta
-    assert np.allclose(state.x[6:8], [0.5, 0.0])        # the offset moved with the point
+    motion = MotionModelConfig(model='rigid_body', max_offset_m=1.0)
+    states = [new_filter(0.0, 0.0, 0.0, TrackerConfig(motion=motion)) for _ in range(2)]
+    for state in states:
+        state.x[3:6] = [1.0, 0.0, 2.0]
+    covariance = np.array(states[0].P)
+    transport_velocities(states, np.array([[0.5, 0.0], [3.0, 0.0]]), motion)
+    assert np.allclose(states[0].x[3:5], [1.0, 1.0])        # + omega J delta
+    assert np.allclose(states[0].x[6:8], [0.5, 0.0])        # the offset moved with the point
+    assert np.allclose(states[1].x[6:8], [1.0, 0.0])        # ... within max_offset_m
+    jacobian = np.eye(8)
+    jacobian[3:5, 5] = [0.0, 0.5]
+    assert np.allclose(states[0].P, jacobian @ covariance @ jacobian.T)
     cv = KalmanState(np.array([0.0, 0.0, 0.0, 1.0, 0.0, 2.0]), np.eye(6))
-    transport_velocity(cv, np.array([0.5, 0.0]))
+    transport_velocities([cv], np.array([[0.5, 0.0]]), motion)
     assert np.array_equal(cv.x, [0.0, 0.0, 0.0, 1.0, 0.0, 2.0])
 
 
