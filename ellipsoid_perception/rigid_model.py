@@ -96,37 +96,51 @@ def pose_step(x: np.ndarray, dt: float) -> np.ndarray:
     return np.array([moved[0], moved[1], x[5] * dt])
 
 
+def _turn(c: np.ndarray, s: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Return (N, 2) ``vectors`` turned by the angles of cosines ``c`` and sines ``s`` (N,)."""
+    return np.column_stack((c * vectors[:, 0] - s * vectors[:, 1],
+                            s * vectors[:, 0] + c * vectors[:, 1]))
+
+
+def _turn_minus_identity(c: np.ndarray, s: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """Return ``(R - I) scale J`` (N, 2, 2) of cosines ``c``, sines ``s``, scales (N,)."""
+    # (R - I) J = [[-s, -(c - 1)], [c - 1, -s]]
+    out = np.empty((c.shape[0], 2, 2))
+    out[:, 0, 0] = out[:, 1, 1] = -s * scale
+    out[:, 0, 1] = -(c - 1.0) * scale
+    out[:, 1, 0] = (c - 1.0) * scale
+    return out
+
+
 def rigid_transition(x: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """
     Return the predicted states (N, 8) and the Jacobians ``F`` (N, 8, 8) of states ``x``.
 
     See the module docstring for the model; ``F`` is its derivative at ``x``.
     """
-    n = x.shape[0]
     omega, offset = x[:, 5], x[:, 6:8]
     turned = offset @ _J.T                                   # J r [m]
     turning = omega[:, None] * turned                        # u = omega J r = v - V [m/s]
-    eye2 = np.eye(2)
-    half = rotations(0.5 * omega * dt)
-    full = rotations(omega * dt)
-    half_u = np.einsum('nij,nj->ni', half, turning)
-    full_u = np.einsum('nij,nj->ni', full, turning)
+    c_half, s_half = np.cos(0.5 * omega * dt), np.sin(0.5 * omega * dt)
+    c_full, s_full = np.cos(omega * dt), np.sin(omega * dt)
+    half_u = _turn(c_half, s_half, turning)
+    full_u = _turn(c_full, s_full, turning)
     out = x.copy()
     out[:, 0:2] += x[:, 3:5] * dt + dt * (half_u - turning)
     out[:, 2] += omega * dt
     out[:, 3:5] += full_u - turning
-    out[:, 6:8] = np.einsum('nij,nj->ni', full, offset)
-    omega_j = omega[:, None, None] * _J                      # du/dr
-    f = np.tile(np.eye(RIGID_DIM), (n, 1, 1))
-    f[:, 0:2, 3:5] = dt * eye2
-    f[:, 0:2, 5] = dt * (np.einsum('nij,nj->ni', half - eye2, turned)
-                         + 0.5 * dt * half_u @ _J.T)
-    f[:, 0:2, 6:8] = dt * (half - eye2) @ omega_j
-    f[:, 2, 5] = dt
-    f[:, 3:5, 5] = np.einsum('nij,nj->ni', full - eye2, turned) + dt * full_u @ _J.T
-    f[:, 3:5, 6:8] = (full - eye2) @ omega_j
+    out[:, 6:8] = _turn(c_full, s_full, offset)
+    f = np.zeros((x.shape[0], RIGID_DIM, RIGID_DIM))
+    f[:, np.arange(RIGID_DIM), np.arange(RIGID_DIM)] = 1.0
+    f[:, 0, 3] = f[:, 1, 4] = f[:, 2, 5] = dt
+    # d/d omega: (R_h - I) J r + dt/2 J R_h u (position), (R - I) J r + dt J R u (velocity)
+    f[:, 0:2, 5] = dt * (_turn(c_half, s_half, turned) - turned) + 0.5 * dt * dt * half_u @ _J.T
+    f[:, 3:5, 5] = _turn(c_full, s_full, turned) - turned + dt * full_u @ _J.T
+    f[:, 0:2, 6:8] = _turn_minus_identity(c_half, s_half, dt * omega)
+    f[:, 3:5, 6:8] = _turn_minus_identity(c_full, s_full, omega)
     f[:, 6:8, 5] = dt * out[:, 6:8] @ _J.T
-    f[:, 6:8, 6:8] = full
+    f[:, 6, 6] = f[:, 7, 7] = c_full
+    f[:, 6, 7], f[:, 7, 6] = -s_full, s_full
     return out, f
 
 
