@@ -60,6 +60,11 @@ class MotionModelConfig:
         3.0, 'rigid_body: an angle innovation beyond this many standard deviations is not '
              "measured that frame (a registration's outlier turn would swing the velocity "
              'through the offset); 0 = no gate', low=0.0, high=100.0)
+    min_turn_rps: float = describe(
+        0.3, 'rigid_body: a track turning slower than this [rad/s] keeps its offset at 0 with '
+             "the prior's variance (it turns about its tracked point: constant velocity), so "
+             "a noisy turn rate of a body that does not turn moves no velocity; 0 = never",
+        low=0.0, high=100.0)
     anchor_turn: bool = describe(
         False, "motion_source 'points' with displacement_measurement: the angle is an exact "
                "anchor after each update like the position, so each registration's turn is "
@@ -185,8 +190,9 @@ def transport_velocities(states: list, deltas_m: np.ndarray, config: MotionModel
 
     ``v += omega J delta`` and ``r += delta`` (``omega`` is the body's, unchanged), the
     covariance through the Jacobian (``delta`` is taken as exact: it is the view's measured
-    change), all states at once; then each offset is shortened to ``max_offset_m`` (0: no
-    bound). Constant-velocity states are left as they are.
+    change), all states at once; a state slower than ``min_turn_rps`` is not transported and
+    its offset is reset to the prior (it turns about its point); then each offset is
+    shortened to ``max_offset_m`` (0: no bound). Constant-velocity states are left as they are.
 
     :param states: the filters (``KalmanState``) of the tracks, one model for all.
     :param deltas_m: (N, 2) how far each tracked point moved [m].
@@ -194,16 +200,22 @@ def transport_velocities(states: list, deltas_m: np.ndarray, config: MotionModel
     if not states or not is_rigid(states[0].x):
         return
     deltas = np.asarray(deltas_m, dtype=float).reshape(-1, 2)
-    turned = deltas @ _J.T                                          # J delta
     x = np.stack([state.x for state in states])
     covariance = np.stack([state.P for state in states])
+    slow = np.abs(x[:, 5]) < config.min_turn_rps
+    turned = np.where(slow[:, None], 0.0, deltas @ _J.T)           # J delta
     x[:, 3:5] += x[:, 5:6] * turned
     x[:, 6:8] += deltas
-    if config.max_offset_m > 0.0:
-        norm = np.hypot(x[:, 6], x[:, 7])
-        x[:, 6:8] *= np.minimum(1.0, config.max_offset_m / np.maximum(norm, 1e-12))[:, None]
     # T P T^T with T = I except T[3:5, 5] = J delta: rows 3:5, then columns 3:5.
     covariance[:, 3:5, :] += turned[:, :, None] * covariance[:, None, 5, :]
     covariance[:, :, 3:5] += covariance[:, :, 5:6] * turned[:, None, :]
+    if slow.any():
+        x[slow, 6:8] = 0.0
+        covariance[slow, 6:8, :] = 0.0
+        covariance[slow, :, 6:8] = 0.0
+        covariance[slow, 6, 6] = covariance[slow, 7, 7] = config.turn_radius_std_m ** 2
+    if config.max_offset_m > 0.0:
+        norm = np.hypot(x[:, 6], x[:, 7])
+        x[:, 6:8] *= np.minimum(1.0, config.max_offset_m / np.maximum(norm, 1e-12))[:, None]
     for state, x_k, p_k in zip(states, x, covariance):
         state.x, state.P = x_k, p_k
