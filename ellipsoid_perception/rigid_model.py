@@ -63,7 +63,7 @@ class MotionModelConfig:
     min_turn_rps: float = describe(
         0.3, 'rigid_body: a track turning slower than this [rad/s] keeps its offset at 0 with '
              "the prior's variance (it turns about its tracked point: constant velocity), so "
-             "a noisy turn rate of a body that does not turn moves no velocity; 0 = never",
+             'a noisy turn rate of a body that does not turn moves no velocity; 0 = never',
         low=0.0, high=100.0)
     anchor_turn: bool = describe(
         False, "motion_source 'points' with displacement_measurement: the angle is an exact "
