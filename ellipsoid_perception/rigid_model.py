@@ -65,6 +65,11 @@ class MotionModelConfig:
              "the prior's variance (it turns about its tracked point: constant velocity), so "
              'a noisy turn rate of a body that does not turn moves no velocity; 0 = never',
         low=0.0, high=100.0)
+    min_turn_sd: float = describe(
+        3.0, 'rigid_body: ... and so does one whose turn rate is within this many of its '
+             'standard deviations of 0 (a young piece whose turn rate is not known yet: a '
+             'wrong one swings a coasting velocity by omega x offset); 0 = the rate alone '
+             'decides', low=0.0, high=100.0)
     anchor_turn: bool = describe(
         False, "motion_source 'points' with displacement_measurement: the angle is an exact "
                "anchor after each update like the position, so each registration's turn is "
@@ -190,8 +195,9 @@ def transport_velocities(states: list, deltas_m: np.ndarray, config: MotionModel
 
     ``v += omega J delta`` and ``r += delta`` (``omega`` is the body's, unchanged), the
     covariance through the Jacobian (``delta`` is taken as exact: it is the view's measured
-    change), all states at once; a state slower than ``min_turn_rps`` is not transported and
-    its offset is reset to the prior (it turns about its point); then each offset is
+    change), all states at once; a state slower than ``min_turn_rps`` or than ``min_turn_sd``
+    of its turn rate's standard deviations is not transported and its offset is reset to the
+    prior (it turns about its point); then each offset is
     shortened to ``max_offset_m`` (0: no bound). Constant-velocity states are left as they are.
 
     :param states: the filters (``KalmanState``) of the tracks, one model for all.
@@ -202,7 +208,8 @@ def transport_velocities(states: list, deltas_m: np.ndarray, config: MotionModel
     deltas = np.asarray(deltas_m, dtype=float).reshape(-1, 2)
     x = np.stack([state.x for state in states])
     covariance = np.stack([state.P for state in states])
-    slow = np.abs(x[:, 5]) < config.min_turn_rps
+    omega_sd = np.sqrt(np.maximum(covariance[:, 5, 5], 0.0))
+    slow = np.abs(x[:, 5]) < np.maximum(config.min_turn_rps, config.min_turn_sd * omega_sd)
     turned = np.where(slow[:, None], 0.0, deltas @ _J.T)           # J delta
     x[:, 3:5] += x[:, 5:6] * turned
     x[:, 6:8] += deltas

@@ -81,7 +81,7 @@ def test_no_turn_is_constant_velocity():
 
 
 def test_transport_moves_the_velocity_along_the_rigid_field():
-    motion = MotionModelConfig(model='rigid_body', max_offset_m=1.0)
+    motion = MotionModelConfig(model='rigid_body', max_offset_m=1.0, min_turn_sd=0.0)
     states = [new_filter(0.0, 0.0, 0.0, TrackerConfig(motion=motion)) for _ in range(2)]
     for state in states:
         state.x[3:6] = [1.0, 0.0, 2.0]
@@ -170,8 +170,8 @@ def test_a_translating_and_turning_bar_is_followed():
     # A straight piece shows its motion along itself only as it turns (the aperture): the
     # rigid model halves the error, it does not remove it.
     assert np.percentile(constant, 90) > 0.9
-    assert np.percentile(rigid, 90) < 0.7, rigid
-    assert np.median(rigid) < 0.4
+    assert np.percentile(rigid, 90) < 0.6, rigid
+    assert np.median(rigid) < 0.5
 
 
 def test_a_wall_stays_static():
