@@ -167,9 +167,9 @@ perception_node:
       # filter trails 20-30 deg behind, but over the whole bench it does not pay (bench
       # tracking, 5 maps + 30 random + the Neato bag, this file beside the same with
       # model: rigid_body, one run; docs/results_tracking_rigid.md), constant velocity ->
-      # rigid body: moving-part v RMSE 20 Hz maps 0.92 -> 0.76, random 0.58 -> 0.68; 5 Hz
+      # rigid body: moving-part v RMSE 20 Hz maps 0.92 -> 0.76, random 0.58 -> 0.65; 5 Hz
       # maps 0.83 -> 0.85, random 0.58 -> 0.59 m/s; 5 Hz switches / part / 100 fr maps 3.95
-      # -> 3.46; Neato person v cloud 0.40 -> 0.43, scan 0.37 -> 0.39 m/s; static unchanged.
+      # -> 3.62; Neato person v cloud 0.40 -> 0.42, scan 0.37 -> 0.38 m/s; static unchanged.
       # Its error median halves (20 Hz 0.41 -> 0.18 m/s) but its tail (coasting pieces, wrong
       # turn rates of small pieces) grows (docs/design.md section 9, "A rigid-body motion model").
       motion:
