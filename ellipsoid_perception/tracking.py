@@ -10,7 +10,8 @@ The paper's numerical derivative ``v = dx / dt``, ``omega = dtheta / dt`` is noi
 ellipses come from an approximation; like the paper we filter it, here with a constant-velocity
 Kalman filter per track on ``[x, y, theta, vx, vy, omega]`` measuring ``[x, y, theta]``
 (filterpy's ``KalmanFilter`` per track, or with ``kalman='batch'`` the same equations on all
-tracks at once: ``predict_batch`` and ``update_batch``).
+tracks at once: ``predict_batch`` and ``update_batch``); ``tracker.motion.model: rigid_body``
+takes the tracked point for a point of a turning body instead (:mod:`.rigid_model`).
 A matched ellipse whose semi-axes changed since its last measurement (a refit, e.g. a cold
 VB-GMM restart) has its centre moved by about as much without the obstacle moving, so before the
 update the track's position covariance is widened along those axes
