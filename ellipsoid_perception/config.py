@@ -14,6 +14,7 @@ from ellipsoid_common.config_io import describe, from_ros_params_yaml, validate_
 from ellipsoid_perception.association import AssociationConfig
 from ellipsoid_perception.occupancy import EvidenceConfig
 from ellipsoid_perception.registration_noise import RegistrationFitConfig
+from ellipsoid_perception.rigid_model import MotionModelConfig
 from ellipsoid_perception.track_continuation import ContinuationConfig
 
 CLUSTERING_METHODS = ('vbgmm', 'spectral', 'dbscan', 'affinity', 'kmeans', 'meanshift',
@@ -433,6 +434,7 @@ class TrackerConfig:
         low=1, high=10)
     association: AssociationConfig = field(default_factory=AssociationConfig)
     registration_fit: RegistrationFitConfig = field(default_factory=RegistrationFitConfig)
+    motion: MotionModelConfig = field(default_factory=MotionModelConfig)
 
 
 @dataclass
