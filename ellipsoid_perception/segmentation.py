@@ -283,7 +283,7 @@ def _continuations(points: np.ndarray, segments: np.ndarray, candidates: np.ndar
                    predicted: list[Ellipse], sensor_xy: np.ndarray | None,
                    config: SegmentationConfig, speeds_mps: np.ndarray | None) -> np.ndarray:
     """Return the thin track each candidate segment continues past a shadow, or -1."""
-    if config.continuation.max_gap_m <= 0.0 or sensor_xy is None:
+    if config.continuation.max_gap_m <= 0.0 or sensor_xy is None or not candidates.any():
         return np.full(candidates.size, -1, dtype=np.int64)
     sensor_xy = np.asarray(sensor_xy, dtype=float).reshape(2)
     return continuation_owners(points, segments, candidates, predicted, sensor_xy,

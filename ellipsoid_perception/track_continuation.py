@@ -105,8 +105,7 @@ def continuation_owners(points: np.ndarray, segments: np.ndarray, candidates: np
 
 def _axes(ellipse: Ellipse) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Return the centre, the unit major-axis direction and the unit minor-axis direction."""
-    along = np.array([np.cos(ellipse.theta), np.sin(ellipse.theta)])
-    return np.array([ellipse.cx, ellipse.cy]), along, np.array([-along[1], along[0]])
+    return ellipse.center, *ellipse.rotation.T
 
 
 def _gap_along(piece: np.ndarray, ellipse: Ellipse, config: ContinuationConfig) -> float:

@@ -62,7 +62,8 @@ from ellipsoid_perception.kalman import (anchor_pose, KalmanState, new_filter, p
                                          reset_velocity_covariance, update_batch)
 from ellipsoid_perception.registration import best_motion, RigidMotion
 from ellipsoid_perception.registration_noise import registration_position_noise
-from ellipsoid_perception.rigid_model import gate_turn, pose_step, transport_velocities
+from ellipsoid_perception.rigid_model import (gate_turn, pose_step, transport_velocities,
+                                              UNMEASURED_ANGLE_VAR)
 from ellipsoid_perception.track_geometry import (canonical, is_near_circular,
                                                  shape_change_covariance, wrap_half_pi)
 from filterpy.kalman import KalmanFilter
@@ -70,7 +71,6 @@ import numpy as np
 
 _LOG = logging.getLogger(__name__)
 
-_UNMEASURED_VAR = 1e6  # [rad^2] angle measurement variance of a near-circular ellipse
 _DUPLICATE_DT = 1e-9   # [s] stamps closer than this are the same frame
 
 
@@ -161,10 +161,12 @@ class Tracker:
             point_sets = [None] * len(measurements)
         self._now = stamp
         pairs, overlap = self._match(measurements, point_sets)
-        measurements, point_sets, absorbed = absorb_pieces(
-            measurements, point_sets, pairs, overlap,
-            {m: (self._tracks[t].r1, self._tracks[t].r2) for t, m in pairs}, segments,
-            self.config.association)
+        absorbed: set[int] = set()
+        if segments is not None:        # the pipeline passes them when absorb_min_share > 0
+            measurements, point_sets, absorbed = absorb_pieces(
+                measurements, point_sets, pairs, overlap,
+                {m: (self._tracks[t].r1, self._tracks[t].r2) for t, m in pairs}, segments,
+                self.config.association)
         matched_tracks = {t for t, _ in pairs}
         matched_meas = {m for _, m in pairs} | absorbed
         for track in self._tracks:
@@ -375,7 +377,7 @@ class Tracker:
         pos_var = cfg.measurement_noise_pos ** 2
         theta_var = cfg.measurement_noise_theta ** 2
         if is_near_circular(r1, r2, cfg.circular_tolerance):
-            theta_var = _UNMEASURED_VAR
+            theta_var = UNMEASURED_ANGLE_VAR   # a near-circular ellipse has no angle
         return np.diag([pos_var, pos_var, theta_var])
 
     def _correct_all(self, matches: list[tuple[_TrackState, tuple, np.ndarray | None]]
@@ -450,8 +452,9 @@ class Tracker:
                                     z[2] - x[2], track.kf.P[2, 2], cfg.motion))
                 updated.append(track)
         self._update_poses(updated, zs, rs)
-        # rigid_body: the velocity at the moved point (no-op for constant velocity)
-        transport_velocities([t.kf for t, _, _ in matches], np.array(shifts)[:, :2], cfg.motion)
+        if cfg.motion.model == 'rigid_body':    # the velocity at the moved point
+            transport_velocities([t.kf for t, _, _ in matches], np.array(shifts)[:, :2],
+                                 cfg.motion)
         for (track, meas, points), shift in zip(matches, shifts):
             track.kf.x[:3] = track.kf.x[:3] + shift
             if cfg.displacement_measurement:

@@ -144,7 +144,7 @@ def test_a_piece_on_the_line_behind_a_shadow_continues_the_track_but_not_across_
     occluder = line_points(0.48, 0.82, 1.5)     # hides x in [0.96, 1.64] of the wall
     assert owners_of([seen, piece, occluder], config)[1] == 0
     # The same piece with the gap seen through (nothing there, the beams go on to 6 m).
-    beyond = line_points(2.2, 3.0, 6.0)
+    beyond = line_points(1.9, 3.3, 6.0)    # returns at the gap's bearings, farther than the line
     assert owners_of([seen, piece, beyond], config)[1] == -1
     # Off the line by 0.25 m (a person before the wall's continuation): not the wall.
     assert owners_of([seen, line_points(1.6, 2.2, 2.75), occluder], config)[1] == -1
@@ -156,7 +156,7 @@ def test_a_left_over_piece_on_a_matched_tracks_points_joins_only_within_its_segm
     assert piece_owners(overlap, [(0, 0)], None, 0.5) == {}        # not segmented
     assert piece_owners(overlap, [(0, 0)], [0, 0, 1], 0.5) == {1: 0}
     assert piece_owners(overlap, [(0, 0)], [0, 1, 1], 0.5) == {}   # a beam gap between
-    assert piece_owners(overlap, [(0, 0)], None, 0.0) == {}        # off
+    assert piece_owners(overlap, [(0, 0)], [0, 0, 1], 0.0) == {}   # off
 
 
 def test_an_absorbed_piece_is_covered_and_a_piece_that_grows_the_track_is_not_absorbed():
