@@ -372,7 +372,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument('--random', type=int, default=None,
                         help='random scenarios (default 30, --quick 1)')
     parser.add_argument('--maps', nargs='*', default=None,
-                        help='paper maps (default all five, --quick map-1)')
+                        help='paper maps (default all five, --quick map-1; --maps with no '
+                        'name: no maps)')
     parser.add_argument('--no-real', action='store_true', help='skip the real bag')
     parser.add_argument('--methods', nargs='*', choices=METHODS, default=None,
                         help=f'built-in methods to run (default all: {", ".join(METHODS)})')

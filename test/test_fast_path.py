@@ -78,15 +78,20 @@ def test_vectorised_mvee_matches_per_cluster(options):
             assert a.contains(finite, tol=0.0).all()
 
 
+def _padded(sets: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the sets as the batched Khachiyans take them: padded with a set's first point."""
+    width = max(len(s) for s in sets)
+    px = np.array([np.r_[s[:, 0], np.full(width - len(s), s[0, 0])] for s in sets])
+    py = np.array([np.r_[s[:, 1], np.full(width - len(s), s[0, 1])] for s in sets])
+    return px, py, np.array([len(s) for s in sets])
+
+
 @pytest.mark.parametrize('variant', ['away-steps', 'plain'])
 def test_rank_one_khachiyan_matches_the_recomputing_one(variant):
     rng = np.random.default_rng(8)
     sets = [rng.normal(size=(int(rng.integers(3, 40)), 2)) * rng.uniform(0.2, 3.0, 2)
             for _ in range(9)]
-    width = max(len(s) for s in sets)
-    px = np.array([np.r_[s[:, 0], np.full(width - len(s), s[0, 0])] for s in sets])
-    py = np.array([np.r_[s[:, 1], np.full(width - len(s), s[0, 1])] for s in sets])
-    counts = np.array([len(s) for s in sets])
+    px, py, counts = _padded(sets)
     for tol in (0.05, 1e-4):   # 1e-4 runs past the periodic exact refresh
         centres, shapes = khachiyan_rank_one(px, py, counts, tol, 5000, variant)
         for k, (centre, shape) in enumerate(khachiyan_batch(sets, tol, 5000, variant)):
@@ -103,10 +108,7 @@ def test_per_set_khachiyan_matches_the_lock_step(variant):
     sets = [rng.normal(size=(int(rng.integers(3, 40)), 2)) * rng.uniform(0.05, 5.0, 2)
             for _ in range(11)]
     assert min(map(len, sets)) <= PER_SET_MAX_POINTS < max(map(len, sets))   # both paths
-    width = max(len(s) for s in sets)
-    px = np.array([np.r_[s[:, 0], np.full(width - len(s), s[0, 0])] for s in sets])
-    py = np.array([np.r_[s[:, 1], np.full(width - len(s), s[0, 1])] for s in sets])
-    counts = np.array([len(s) for s in sets])
+    px, py, counts = _padded(sets)
     for tol in (0.05, 1e-4):   # 1e-4 runs past the periodic exact refresh
         lock_centres, lock_shapes = khachiyan_rank_one(px, py, counts, tol, 5000, variant)
         centres, shapes = khachiyan_sets(px, py, counts, tol, 5000, variant)
