@@ -313,6 +313,16 @@ def test_the_table_i_files_differ_from_the_default_only_in_their_costs_and_guide
         assert PlannerNodeConfig.from_yaml(REPO / 'config' / name) == PlannerNodeConfig()
 
 
+def test_the_scp_file_is_the_default_with_only_the_quicker_solver():
+    """config/planner_scp.yaml (opt-in, issue 13) changes the solver fields and nothing else."""
+    scp = PlannerConfig.from_yaml(REPO / 'config' / 'planner_scp.yaml')
+    assert _differences(scp) == {
+        'solver': 'scp', 'obstacle_slot_counts': [3, 6], 'horizon': 15, 'scp_step_tol': 0.01,
+        'plan_step_schedule': [0.05] * 10 + [0.1] * 5}
+    assert sum(scp.plan_step_schedule) == pytest.approx(FAST.horizon * FAST.dt)   # still 1 s
+    assert PlannerNodeConfig.from_yaml(REPO / 'config' / 'planner_scp.yaml') == PlannerNodeConfig()
+
+
 def test_the_fast_profile_plan_ends_at_rest():
     planner = MpcPlanner(FAST)
     result = planner.solve(np.array([0.0, 0.0, 8.0, -3.0]), np.array([10.0, 0.0]), [], 0.0)
