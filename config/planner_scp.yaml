@@ -8,7 +8,8 @@
 # 0 failed solves, 3.42 s, clearance 0.45 m) against the default's 0.87-0.89x (16-17 ms, 3 of
 # 64 failed), alternating runs on a quiet machine. Not the default: its closed loops take other
 # local minima (random seed 1003 4.71x the bang-bang bound against IPOPT's 2.29x; Maps 1 / 3 / 4
-# / 5 1.14 / 1.10 / 1.12 / 1.71x), and the whole random suite has not been run with it.
+# / 5 1.14 / 1.10 / 1.12 / 1.71x); in lidar sensing 43 of 45 deterministic loops reached against
+# IPOPT's 45 of 45 (`python -m ellipsoid_tools.solver_bench --no-replay --sensing lidar`).
 planner_node:
   ros__parameters:
     # --- MPC model and horizon ---
