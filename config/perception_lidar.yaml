@@ -182,14 +182,14 @@ perception_node:
       # Motion model (ellipsoid_perception/rigid_model.py): constant velocity. rigid_body
       # (the tracked point of a turning body: its velocity turns with the body, its offset from
       # the turn centre in the state) follows the turning sim bodies the constant-velocity
-      # filter trails 20-30 deg behind, but over the whole bench it does not pay (bench
+      # filter trails (test/test_rigid_model.py), but over the whole bench it does not pay (bench
       # tracking, 5 maps + 30 random + the Neato bag, this file beside the same with
       # model: rigid_body, one run; docs/results_tracking_rigid.md), constant velocity ->
       # rigid body: moving-part v RMSE 20 Hz maps 0.92 -> 0.76, random 0.58 -> 0.65; 5 Hz
       # maps 0.83 -> 0.85, random 0.58 -> 0.59 m/s; 5 Hz switches / part / 100 fr maps 3.95
       # -> 3.62; Neato person v cloud 0.40 -> 0.42, scan 0.37 -> 0.38 m/s; static unchanged.
-      # Its error median halves (20 Hz 0.41 -> 0.18 m/s) but its tail (coasting pieces, wrong
-      # turn rates of small pieces) grows (docs/design.md section 9, "A rigid-body motion model").
+      # Its errors' bulk shrinks but their tail (coasting pieces, wrong turn rates of small
+      # pieces) grows (docs/design.md section 9, "A rigid-body motion model").
       motion:
         model: constant_velocity
       # A laser loses an obstacle whenever another passes in front of it, and 3 missed frames

@@ -1,6 +1,9 @@
 """Laser-like hits of an L moving along its long leg: the aperture case of the tracker tests."""
 from __future__ import annotations
 
+from ellipsoid_perception.config import TrackerConfig
+from ellipsoid_perception.mvee import mvee
+from ellipsoid_perception.tracking import Tracker
 import numpy as np
 
 
@@ -22,3 +25,15 @@ def bar_then_l(speed_mps: float, rate_hz: float, bar_only_frames: int, frames: i
                                 rng.uniform(0.05, 0.8, 15)))
         out.append(leg if k < bar_only_frames else np.vstack((leg, foot)))
     return out
+
+
+def vx_errors(config: TrackerConfig, frames: list[np.ndarray], speed_mps: float,
+              rate_hz: float) -> np.ndarray:
+    """Return |vx - ``speed_mps``| [m/s] of the one track a fresh tracker keeps, per frame."""
+    tracker = Tracker(config)
+    errors = []
+    for k, points in enumerate(frames):
+        tracks = tracker.update([mvee(points)], k / rate_hz, [points])
+        assert len(tracks) == 1
+        errors.append(abs(tracks[0].vx - speed_mps))
+    return np.asarray(errors)

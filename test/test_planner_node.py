@@ -69,13 +69,20 @@ def spin_until(executor, condition, timeout=TIMEOUT, step=None):
     return False
 
 
-def record_forces(peer) -> list:
+def record_forces(peer, topics: dict[str, str] = TOPICS) -> list:
     """Subscribe ``peer`` to the planner's force output; return the list it fills [N]."""
     forces = []
-    peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
+    peer.create_subscription(WrenchStamped, topics['cmd_force_topic'],
                              lambda m: forces.append(wrench_stamped_to_force(m)),
                              qos.reliable(10))
     return forces
+
+
+def input_publishers(peer, topics: dict[str, str] = TOPICS) -> tuple:
+    """Return ``peer``'s odometry, ellipse and goal publishers to the planner on ``topics``."""
+    return (peer.create_publisher(Odometry, topics['odom_topic'], qos.reliable(10)),
+            peer.create_publisher(Float64MultiArray, topics['ellipses_topic'], qos.reliable(5)),
+            peer.create_publisher(PoseStamped, topics['goal_topic'], qos.latched()))
 
 
 def test_without_odometry_publishes_zero_force(ros):
@@ -87,15 +94,9 @@ def test_without_odometry_publishes_zero_force(ros):
 
 def test_plans_with_odometry_ellipses_and_goal(ros):
     planner, peer, executor = ros
-    forces, paths = [], []
-    peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
-                             lambda m: forces.append(wrench_stamped_to_force(m)),
-                             qos.reliable(10))
+    forces, paths = record_forces(peer), []
     peer.create_subscription(Path, TOPICS['path_topic'], paths.append, qos.reliable(1))
-    odom_pub = peer.create_publisher(Odometry, TOPICS['odom_topic'], qos.reliable(10))
-    ellipse_pub = peer.create_publisher(Float64MultiArray, TOPICS['ellipses_topic'],
-                                        qos.reliable(5))
-    goal_pub = peer.create_publisher(PoseStamped, TOPICS['goal_topic'], qos.latched())
+    odom_pub, ellipse_pub, goal_pub = input_publishers(peer)
     assert spin_until(executor, lambda: odom_pub.get_subscription_count() > 0
                       and ellipse_pub.get_subscription_count() > 0
                       and goal_pub.get_subscription_count() > 0

@@ -8,19 +8,15 @@ counted, and odometry that stops arriving gives zero force without waiting for a
 import os
 
 from ellipsoid_common.track import Track
-from ellipsoid_nav import qos
 from ellipsoid_nav.ellipse_array import encode_tracks
-from ellipsoid_nav.nav_conversions import (goal_to_pose_stamped, state_to_odometry,
-                                           wrench_stamped_to_force)
+from ellipsoid_nav.nav_conversions import goal_to_pose_stamped, state_to_odometry
 from ellipsoid_planner.point_mass import simulate_point_mass
-from geometry_msgs.msg import PoseStamped, WrenchStamped
-from nav_msgs.msg import Odometry
 from node_harness import spinning
 import numpy as np
 import pytest
 from rclpy.parameter import Parameter
-from std_msgs.msg import Float64MultiArray
-from test_planner_node import node_topics, planner_maker, spin_until
+from test_planner_node import (input_publishers, node_topics, planner_maker, record_forces,
+                               spin_until)
 
 TOPICS = node_topics(f'/planner_async_test_{os.getpid()}')
 
@@ -35,14 +31,8 @@ def ros():
 
 def test_async_node_drives_to_the_goal_side_and_stops_on_stale_odometry(ros):
     planner, peer, executor = ros
-    forces = []
-    peer.create_subscription(WrenchStamped, TOPICS['cmd_force_topic'],
-                             lambda m: forces.append(wrench_stamped_to_force(m)),
-                             qos.reliable(10))
-    odom_pub = peer.create_publisher(Odometry, TOPICS['odom_topic'], qos.reliable(10))
-    ellipse_pub = peer.create_publisher(Float64MultiArray, TOPICS['ellipses_topic'],
-                                        qos.reliable(5))
-    goal_pub = peer.create_publisher(PoseStamped, TOPICS['goal_topic'], qos.latched())
+    forces = record_forces(peer, TOPICS)
+    odom_pub, ellipse_pub, goal_pub = input_publishers(peer, TOPICS)
     assert spin_until(executor, lambda: odom_pub.get_subscription_count() > 0
                       and ellipse_pub.get_subscription_count() > 0
                       and goal_pub.get_subscription_count() > 0 and len(forces) > 0)

@@ -12,13 +12,11 @@ from dataclasses import replace
 import math
 
 from ellipsoid_perception.config import PerceptionConfig, TrackerConfig
-from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.registration import best_motion
 from ellipsoid_perception.registration_noise import (fit_position_covariance, fit_sigma2,
                                                      passes_gate, registration_position_noise,
                                                      RegistrationFitConfig)
-from ellipsoid_perception.tracking import Tracker
-from moving_l import bar_then_l
+from moving_l import bar_then_l, vx_errors
 import numpy as np
 import pytest
 
@@ -111,13 +109,8 @@ def _vx_errors(model: str, after_frames: int, **fit_fields) -> np.ndarray:
                            displacement_measurement=True, registration_noise_m=0.05,
                            unobserved_noise_m=1.0, rest_prior_min_age=3,
                            registration_fit=RegistrationFitConfig(model=model, **fit_fields))
-    tracker = Tracker(config)
-    errors = []
-    for k, points in enumerate(_bar_then_l()):
-        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
-        assert len(tracks) == 1
-        errors.append(abs(tracks[0].vx - SPEED_MPS))
-    return np.asarray(errors[BAR_ONLY_FRAMES + after_frames - 1:])
+    errors = vx_errors(config, _bar_then_l(), SPEED_MPS, RATE_HZ)
+    return errors[BAR_ONLY_FRAMES + after_frames - 1:]
 
 
 @pytest.mark.parametrize('velocity_floor_mps, frames', [(0.0, 4), (0.3, 7)])

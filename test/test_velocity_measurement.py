@@ -15,7 +15,7 @@ from __future__ import annotations
 from ellipsoid_perception.config import TrackerConfig
 from ellipsoid_perception.mvee import mvee
 from ellipsoid_perception.tracking import Tracker
-from moving_l import bar_then_l
+from moving_l import bar_then_l, vx_errors
 import numpy as np
 
 RATE_HZ = 20.0
@@ -30,13 +30,7 @@ def _bar_then_l(seed: int = 3) -> list[np.ndarray]:
 
 def _vx_errors(config: TrackerConfig) -> np.ndarray:
     """Return |vx - SPEED_MPS| of the one track from the 5th frame showing the L on."""
-    tracker = Tracker(config)
-    errors = []
-    for k, points in enumerate(_bar_then_l()):
-        tracks = tracker.update([mvee(points)], k / RATE_HZ, [points])
-        assert len(tracks) == 1
-        errors.append(abs(tracks[0].vx - SPEED_MPS))
-    return np.asarray(errors[BAR_ONLY_FRAMES + 4:])
+    return vx_errors(config, _bar_then_l(), SPEED_MPS, RATE_HZ)[BAR_ONLY_FRAMES + 4:]
 
 
 def _config(**changes) -> TrackerConfig:
